@@ -1,0 +1,330 @@
+"""The YAML mission file, validated once at load and typed everywhere after.
+
+Units: every physical quantity carries its unit in its name. Angles are degrees in the
+YAML (``*_deg``) and this module is the one place they become radians (the ``*_rad``
+properties). Positions are ``[north_m, east_m]`` pairs relative to home (``*_ne_m``).
+
+Unknown keys are rejected. :func:`load_config` turns every problem (missing file, YAML
+syntax, wrong type, out-of-range value, inconsistent values) into one
+:class:`ConfigError` whose message names the file, the field path and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+NE = tuple[float, float]
+"""A horizontal position [north_m, east_m] relative to home."""
+
+
+class ConfigError(Exception):
+    """A mission file could not be used. ``str()`` is the whole user-facing message."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class InitialState(_Model):
+    """Where the aircraft starts, wings level at cruise airspeed."""
+
+    position_ne_m: NE = Field((0.0, 0.0), description="Start position [north, east], m")
+    heading_deg: float = Field(0.0, ge=-360.0, le=360.0, description="Start heading psi, deg")
+
+    @property
+    def heading_rad(self) -> float:
+        return math.radians(self.heading_deg)
+
+
+class Vehicle(_Model):
+    airspeed_m_s: float = Field(15.0, gt=0.0, le=60.0, description="Airspeed V, held by the autopilot, m/s")
+    altitude_m: float = Field(50.0, gt=0.0, le=1000.0, description="Flight altitude above home, m")
+    initial: InitialState = InitialState()
+
+
+class Autopilot(_Model):
+    """The inner loop the companion flies through (real or simulated autopilot)."""
+
+    profile: Literal["ardupilot", "px4"] = Field("ardupilot", description="Which autopilot the SITL mimics")
+    roll_limit_deg: float = Field(
+        45.0, gt=0.0, lt=89.0, description="Roll limit, deg (ArduPlane ROLL_LIMIT_DEG, default 45)"
+    )
+    roll_time_constant_s: float = Field(
+        0.3, gt=0.0, le=5.0, description="First-order lag of achieved roll behind commanded roll, s"
+    )
+    roll_rate_limit_deg_s: float = Field(90.0, gt=0.0, le=720.0, description="Roll rate limit, deg/s")
+    guided_timeout_s: float = Field(
+        3.0, gt=0.0, le=120.0, description="Hold the last target this long after targets stop (GUIDED_TIMEOUT), s"
+    )
+    loiter_radius_m: float = Field(60.0, gt=0.0, description="Autopilot's own loiter radius, m")
+
+    @property
+    def roll_limit_rad(self) -> float:
+        return math.radians(self.roll_limit_deg)
+
+    @property
+    def roll_rate_limit_rad_s(self) -> float:
+        return math.radians(self.roll_rate_limit_deg_s)
+
+
+class Guidance(_Model):
+    """The paper's bearing-only laws, section 3. Symbols follow the paper."""
+
+    law: Literal["sliding", "lyapunov"] = Field(
+        "sliding",
+        description="sliding: bearing-only eqs (17)/(22); lyapunov: range-and-bearing eqs (14)/(19)",
+    )
+    k_per_s: float = Field(0.5, gt=0.0, le=20.0, description="Gain k of eqs (14)/(19), 1/s")
+    beta0_rad_s: float = Field(0.5, gt=0.0, le=20.0, description="beta0 of eqs (17)/(22), rad/s")
+    rho_hat_min_m: float = Field(1.0, gt=0.0, description="rho_hat_min, lower bound on edge range, m")
+    epsilon_deg: float = Field(2.0, gt=0.0, le=30.0, description="Boundary-layer half-width epsilon of sat(), deg")
+    eta_d_cylinder_deg: float = Field(
+        35.0, gt=0.0, lt=90.0, description="|eta_d| for cylinders (sign from the side passed), deg"
+    )
+    eta_d_wall_deg: float = Field(
+        35.0, gt=0.0, lt=90.0, description="|eta_d| for walls (sign from the side followed), deg"
+    )
+
+    @property
+    def epsilon_rad(self) -> float:
+        return math.radians(self.epsilon_deg)
+
+    @property
+    def eta_d_cylinder_rad(self) -> float:
+        return math.radians(self.eta_d_cylinder_deg)
+
+    @property
+    def eta_d_wall_rad(self) -> float:
+        return math.radians(self.eta_d_wall_deg)
+
+
+class Navigation(_Model):
+    """Waypoint following (Beard & McLain straight-line law) and the mode manager."""
+
+    path_gain_per_m: float = Field(0.02, gt=0.0, le=1.0, description="k_path of the straight-line law, 1/m")
+    approach_angle_deg: float = Field(
+        60.0, gt=0.0, le=90.0, description="chi_inf: course offset commanded far from the path, deg"
+    )
+    course_gain_per_s: float = Field(
+        0.8, gt=0.0, le=10.0, description="Course loop gain: psi_dot = k (chi_c - chi), 1/s"
+    )
+    avoid_enter_margin_deg: float = Field(
+        10.0, ge=0.0, le=90.0,
+        description="Enter avoidance when the nose or the desired course is within this of an obstacle's extent, deg",
+    )
+    avoid_exit_margin_deg: float = Field(
+        20.0, ge=0.0, le=120.0,
+        description="Leave avoidance when the waypoint and desired course are clear of the extent by this, deg",
+    )
+    orbit_radius_m: float = Field(60.0, gt=0.0, description="Terminal orbit radius about the last waypoint, m")
+
+    @model_validator(mode="after")
+    def _hysteresis(self) -> "Navigation":
+        if self.avoid_exit_margin_deg < self.avoid_enter_margin_deg:
+            raise ValueError(
+                f"avoid_exit_margin_deg ({self.avoid_exit_margin_deg:g}) must be at least "
+                f"avoid_enter_margin_deg ({self.avoid_enter_margin_deg:g}), or modes would chatter"
+            )
+        return self
+
+    @property
+    def approach_angle_rad(self) -> float:
+        return math.radians(self.approach_angle_deg)
+
+    @property
+    def avoid_enter_margin_rad(self) -> float:
+        return math.radians(self.avoid_enter_margin_deg)
+
+    @property
+    def avoid_exit_margin_rad(self) -> float:
+        return math.radians(self.avoid_exit_margin_deg)
+
+
+class Sensor(_Model):
+    """The bearing sensor: geometric (truth + noise, as in the paper) or a camera."""
+
+    kind: Literal["geometric", "vision"] = Field("geometric", description="Where bearings come from")
+    fov_deg: float = Field(90.0, gt=0.0, lt=180.0, description="Horizontal field of view, full angle, deg")
+    detection_range_m: float = Field(100.0, gt=0.0, description="Obstacles farther than this are not seen, m")
+    rate_hz: float = Field(30.0, gt=0.0, le=200.0, description="Frame / measurement rate, Hz")
+    bearing_noise_deg: float = Field(0.0, ge=0.0, le=10.0, description="1-sigma bearing noise (geometric), deg")
+    dropout_probability: float = Field(0.0, ge=0.0, lt=1.0, description="Chance a frame is lost")
+    seed: int = Field(0, description="Random seed for noise and dropouts")
+
+    @property
+    def fov_half_rad(self) -> float:
+        return math.radians(self.fov_deg) / 2.0
+
+    @property
+    def bearing_noise_rad(self) -> float:
+        return math.radians(self.bearing_noise_deg)
+
+
+class Camera(_Model):
+    """The camera behind the vision sensor. Its horizontal FOV is ``sensor.fov_deg``."""
+
+    width_px: int = Field(640, ge=64, le=4096)
+    height_px: int = Field(480, ge=48, le=4096)
+    calibration_file: Path | None = Field(
+        None, description="OpenCV calibration (fx, fy, cx, cy, distortion); overrides FOV-derived intrinsics"
+    )
+
+
+class Cylinder(_Model):
+    type: Literal["cylinder"]
+    center_ne_m: NE
+    radius_m: float = Field(gt=0.0)
+    height_m: float = Field(100.0, gt=0.0)
+
+
+class Wall(_Model):
+    """A straight wall (two points) or a polyline wall (more), a vertical plane."""
+
+    type: Literal["wall"]
+    points_ne_m: list[NE] = Field(min_length=2)
+    height_m: float = Field(100.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _no_zero_segments(self) -> "Wall":
+        for i, (a, b) in enumerate(zip(self.points_ne_m, self.points_ne_m[1:])):
+            if a == b:
+                raise ValueError(f"points_ne_m[{i}] and points_ne_m[{i + 1}] are the same point")
+        return self
+
+
+class SineWall(_Model):
+    """A wall whose trace is start + s*d + A sin(2 pi s / lambda)*n, s in [0, length]."""
+
+    type: Literal["sine_wall"]
+    start_ne_m: NE
+    direction_deg: float = Field(ge=-360.0, le=360.0, description="Direction d of the wall's axis, deg from north")
+    length_m: float = Field(gt=0.0)
+    amplitude_m: float = Field(ge=0.0)
+    wavelength_m: float = Field(gt=0.0)
+    height_m: float = Field(100.0, gt=0.0)
+
+    @property
+    def direction_rad(self) -> float:
+        return math.radians(self.direction_deg)
+
+
+Obstacle = Annotated[Union[Cylinder, Wall, SineWall], Field(discriminator="type")]
+
+
+class World(_Model):
+    obstacles: list[Obstacle] = []
+
+
+class Mission(_Model):
+    waypoints_ne_m: list[NE] = Field(min_length=1, description="Waypoints [north, east], m from home")
+    end_action: Literal["orbit", "loiter", "rtl"] = Field(
+        "orbit",
+        description="At mission end: orbit the last waypoint under companion control, "
+        "or hand control back to the autopilot in LOITER or RTL",
+    )
+
+
+class Sim(_Model):
+    dt_s: float = Field(0.01, gt=0.0, le=0.1, description="Dynamics step (fixed-step RK4), s")
+    duration_s: float = Field(300.0, gt=0.0, le=36000.0, description="Longest simulated time, s")
+    after_mission_s: float = Field(10.0, ge=0.0, description="Keep flying this long after mission end, s")
+    control_rate_hz: float = Field(50.0, gt=0.0, le=200.0, description="Brain / setpoint rate, Hz")
+
+
+class MavlinkHome(_Model):
+    lat_deg: float = Field(40.2469, ge=-90.0, le=90.0)
+    lon_deg: float = Field(-111.6492, ge=-180.0, le=180.0)
+    alt_amsl_m: float = Field(1400.0)
+
+
+class MissionConfig(_Model):
+    """A whole mission file."""
+
+    scenario: str = Field(min_length=1)
+    description: str = ""
+    vehicle: Vehicle = Vehicle()
+    autopilot: Autopilot = Autopilot()
+    guidance: Guidance = Guidance()
+    navigation: Navigation = Navigation()
+    sensor: Sensor = Sensor()
+    camera: Camera = Camera()
+    world: World = World()
+    mission: Mission
+    sim: Sim = Sim()
+    home: MavlinkHome = MavlinkHome()
+
+    @model_validator(mode="after")
+    def _edges_stay_in_view(self) -> "MissionConfig":
+        half = self.sensor.fov_deg / 2.0
+        for name in ("eta_d_cylinder_deg", "eta_d_wall_deg"):
+            value = getattr(self.guidance, name)
+            if value >= half:
+                raise ValueError(
+                    f"guidance.{name} ({value:g}) must be less than half the sensor field of view "
+                    f"({half:g} deg), or the guided edge leaves the image (paper: |eta_d| < eta_bar)"
+                )
+        return self
+
+
+def _format_location(loc: tuple[int | str, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+def _format_validation(path: Path, err: ValidationError) -> str:
+    lines = []
+    for e in err.errors(include_url=False):
+        # Discriminated unions add the tag to the location ('cylinder'): keep it, it
+        # tells the user which obstacle type the field belongs to.
+        loc = _format_location(tuple(e["loc"]))
+        msg = e["msg"].removeprefix("Value error, ")
+        got = ""
+        if e["type"] not in ("missing", "extra_forbidden") and "input" in e and not isinstance(e["input"], dict):
+            got = f" (got {e['input']!r})"
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (check spelling; see configs/ for the schema)"
+        where = f"{loc}: " if loc else ""
+        lines.append(f"{path}: {where}{msg}{got}")
+    return "\n".join(lines)
+
+
+def parse_config(data: object, path: Path | str = "<config>") -> MissionConfig:
+    """Validate already-parsed YAML data. Raises :class:`ConfigError`."""
+    path = Path(path)
+    if data is None:
+        raise ConfigError(f"{path}: the file is empty")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of sections, not {type(data).__name__}")
+    try:
+        return MissionConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_validation(path, err)) from None
+
+
+def load_config(path: Path | str) -> MissionConfig:
+    """Read and validate a YAML mission file. Raises :class:`ConfigError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: cannot read: {err}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(err, "problem", None) or str(err)
+        raise ConfigError(f"{path}: {where}invalid YAML: {problem}") from None
+    return parse_config(data, path)

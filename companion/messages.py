@@ -1,0 +1,99 @@
+"""The data that crosses the companion's boundaries, one frozen dataclass each.
+
+Read these like message definitions. Conventions (DESIGN.md, written once here):
+
+* World frame NED: ``north_m``, ``east_m``; altitude positive up (``altitude_m``).
+* Heading ``psi`` clockwise from north, radians, wrapped to (-pi, pi].
+* Roll ``phi`` positive = right wing down = right turn: psi_dot = g/V tan(phi), eq (1).
+* Bearing ``eta`` from the nose in the horizontal plane, positive to the right, so
+  eq (3) holds as printed: eta_dot = V/rho sin(eta) - g/V tan(phi).
+* Angles in radians and lengths in metres everywhere inside; degrees exist only in
+  YAML, plots and at the MAVLink edge.
+* A field that may be unknown is ``None`` and its docstring says what the consumer
+  does instead (STYLE.md rule 7).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+
+class ObstacleKind(enum.Enum):
+    """What an obstacle was classified as, from sensor evidence only."""
+
+    CYLINDER = "cylinder"
+    WALL = "wall"
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleObservation:
+    """One obstacle seen in one frame: the angular extent of its visible part.
+
+    The visible part is what lies inside both the field of view and the detection range
+    (a wall is seen as the chord of it inside the detection circle). ``left`` and
+    ``right`` are the silhouette edges: for a cylinder the two tangent bearings
+    eta -/+ asin(R/rho), eqs (4)-(5); for a wall the two ends of the visible chord.
+    ``left_bearing_rad <= right_bearing_rad`` always.
+    """
+
+    track_id: int
+    """Identity kept across frames by the sensor/tracker; new obstacle -> new id."""
+    kind: ObstacleKind
+    left_bearing_rad: float
+    right_bearing_rad: float
+    left_clipped: bool = False
+    """True when the left edge is the field-of-view border: the real edge is further left
+    and ``left_bearing_rad`` is only a bound."""
+    right_clipped: bool = False
+    """As ``left_clipped``, for the right edge."""
+    wall_relative_heading_rad: float | None = None
+    """psi - psi_w for a wall, psi_w being the wall direction nearer the aircraft heading,
+    so the value lies in (-pi/2, pi/2]. For a curved wall, the tangent at the guidance
+    end of the chord. None for cylinders, or when the image gave no orientation
+    (the wall law then uses 0: the aircraft assumed parallel to the wall)."""
+    left_range_m: float | None = None
+    """Range to the left edge point (tangent point / chord end). Only the geometric
+    sensor knows it (from truth): it exists for the range-and-bearing laws (14)/(19)
+    that the paper compares against. None from a camera."""
+    right_range_m: float | None = None
+    """As ``left_range_m``, for the right edge."""
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """Everything the obstacle sensor saw in one frame."""
+
+    time_s: float
+    """Capture time on the vehicle clock (time since vehicle boot), never wall time."""
+    obstacles: tuple[ObstacleObservation, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """What the companion knows of the aircraft, from telemetry (or SITL truth in-process)."""
+
+    time_s: float
+    """Vehicle clock, seconds since boot (MAVLink time_boot_ms / 1000)."""
+    north_m: float
+    east_m: float
+    altitude_m: float
+    """Height above home, positive up."""
+    heading_rad: float
+    """psi; with zero wind also the course."""
+    airspeed_m_s: float
+    roll_rad: float
+    pitch_rad: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class RollSetpoint:
+    """The brain's one output in every mode (STYLE.md rule 5): a roll angle to hold.
+
+    The MAVLink stage turns it into SET_ATTITUDE_TARGET without looking at the mode.
+    """
+
+    time_s: float
+    """Vehicle time of the state this setpoint was computed from."""
+    roll_rad: float
+    """Commanded roll, finite and already within the autopilot's roll limit."""
