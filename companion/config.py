@@ -222,6 +222,9 @@ class World(_Model):
 
 class Mission(_Model):
     waypoints_ne_m: list[NE] = Field(min_length=1, description="Waypoints [north, east], m from home")
+    waypoint_radius_m: float = Field(
+        30.0, gt=0.0, description="Scoring: a waypoint counts as reached when the aircraft passes this close, m"
+    )
     end_action: Literal["orbit", "loiter", "rtl"] = Field(
         "orbit",
         description="At mission end: orbit the last waypoint under companion control, "
@@ -268,6 +271,19 @@ class MissionConfig(_Model):
                     f"guidance.{name} ({value:g}) must be less than half the sensor field of view "
                     f"({half:g} deg), or the guided edge leaves the image (paper: |eta_d| < eta_bar)"
                 )
+        for name in ("eta_d_cylinder_deg", "eta_d_wall_deg"):
+            value = getattr(self.guidance, name)
+            if self.navigation.avoid_enter_margin_deg >= value:
+                raise ValueError(
+                    f"navigation.avoid_enter_margin_deg ({self.navigation.avoid_enter_margin_deg:g}) must be less "
+                    f"than guidance.{name} ({value:g}): with the edge held at eta_d the nose would still "
+                    "count as threatened and avoidance could never end"
+                )
+        if self.guidance.law == "lyapunov" and self.sensor.kind != "geometric":
+            raise ValueError(
+                "guidance.law 'lyapunov' needs the range to the obstacle edge, which only the geometric "
+                "sensor provides; use law 'sliding' (bearing only) with sensor.kind 'vision'"
+            )
         return self
 
 

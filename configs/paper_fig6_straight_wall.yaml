@@ -1,0 +1,36 @@
+# Paper fig 6: a straight wall at psi_w = 60 deg. psi -> psi_w, eta_hat -> eta_d, and a
+# steady standoff r_det sin(eta_d) (DESIGN.md's measurable virtual obstacle).
+scenario: paper_fig6_straight_wall
+description: >
+  A long straight wall running at 60 deg crosses the initial track. The waypoint lies
+  behind the wall, so the aircraft keeps following it: heading 60 deg, standoff
+  r_det sin(eta_d) = 80 sin(30 deg) = 40 m.
+vehicle:
+  airspeed_m_s: 15            # paper: V = 15 m/s
+  altitude_m: 50
+  initial: {position_ne_m: [0, 0], heading_deg: 0}
+autopilot:
+  roll_limit_deg: 50          # as fig 4
+  roll_time_constant_s: 0.3
+  roll_rate_limit_deg_s: 90
+guidance:
+  law: sliding
+  k_per_s: 0.5                # paper
+  beta0_rad_s: 0.5            # paper
+  rho_hat_min_m: 1.0          # paper
+  epsilon_deg: 2.0
+  eta_d_cylinder_deg: 35
+  eta_d_wall_deg: 30          # paper: open. Standoff r_det sin(30 deg) = half the detection range
+sensor:
+  kind: geometric
+  fov_deg: 90
+  detection_range_m: 80       # paper: open. Above the 32.9 m wall guarantee minimum
+  rate_hz: 30
+world:
+  obstacles:
+    # Through (150, 0) at 60 deg: from 600 m before that point to 2000 m after it.
+    - {type: wall, points_ne_m: [[-150, -519.6], [1150, 1732.1]], height_m: 120}
+mission:
+  waypoints_ne_m: [[500, -100]]
+sim:
+  duration_s: 120

@@ -1,0 +1,34 @@
+# Paper fig 7: a sinusoidal wall, followed at a safe distance.
+scenario: paper_fig7_sine_wall
+description: >
+  A sinusoidal wall (amplitude 20 m, wavelength 300 m) along the north axis, 60 m to the
+  west of the start. The waypoint is behind the wall, so the aircraft follows it.
+vehicle:
+  airspeed_m_s: 15            # paper: V = 15 m/s
+  altitude_m: 50
+  initial: {position_ne_m: [0, 0], heading_deg: -20}
+autopilot:
+  roll_limit_deg: 50
+  roll_time_constant_s: 0.3
+  roll_rate_limit_deg_s: 90
+guidance:
+  law: sliding
+  k_per_s: 0.5                # paper
+  beta0_rad_s: 0.5            # paper
+  rho_hat_min_m: 1.0          # paper
+  epsilon_deg: 2.0
+  eta_d_cylinder_deg: 35
+  eta_d_wall_deg: 30          # as fig 6
+sensor:
+  kind: geometric
+  fov_deg: 90
+  detection_range_m: 80       # as fig 6
+  rate_hz: 30
+world:
+  obstacles:
+    - {type: sine_wall, start_ne_m: [-100, -60], direction_deg: 0, length_m: 2200,
+       amplitude_m: 20, wavelength_m: 300, height_m: 120}
+mission:
+  waypoints_ne_m: [[2000, -300]]
+sim:
+  duration_s: 120

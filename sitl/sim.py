@@ -1,0 +1,181 @@
+"""The in-process closed loop: sensors -> brain -> autopilot -> dynamics, at fixed steps.
+
+The loop below is the whole simulator, written out once like the block diagram:
+
+    every frame period:   measurement = sensor.measure(t, truth)
+    every control period: setpoint    = brain.step(telemetry(truth), newest frame or None)
+    every dt:             truth       = dynamics.step(truth, roll command, roll loop, dt)
+                          score clearance and collision from truth
+
+The brain is the same object the MAVLink companion flies (companion.navigation.Brain).
+Truth is used only to drive the sensor and to score.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from companion.config import MissionConfig
+from companion.messages import Measurement, VehicleState
+from companion.navigation import Brain, Mode
+from sitl import dynamics
+from sitl.world import World
+
+LOG_COLUMNS = (
+    "time_s", "north_m", "east_m", "heading_rad", "roll_rad", "roll_cmd_rad", "mode",
+    "waypoint_index", "target_id", "eta_hat_rad", "eta_d_rad", "clearance_m",
+    "target_range_m",
+)
+"""Columns of the flight log, one row per control step (timeseries.csv has these)."""
+
+
+class Sensor(Protocol):
+    def measure(self, time_s: float, state: dynamics.AircraftState) -> Measurement | None: ...
+
+
+@dataclass
+class FlightLog:
+    """Rows of :data:`LOG_COLUMNS` plus events; ``array(name)`` gives a column."""
+
+    rows: list[tuple] = field(default_factory=list)
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+    def array(self, name: str) -> np.ndarray:
+        i = LOG_COLUMNS.index(name)
+        if name == "mode":
+            return np.array([r[i] for r in self.rows], dtype=object)
+        return np.array([np.nan if r[i] is None else r[i] for r in self.rows], dtype=float)
+
+
+@dataclass
+class SimResult:
+    config: MissionConfig
+    world: World
+    log: FlightLog
+    collided: bool
+    min_clearance_m: float
+    waypoints_reached: int
+    mission_complete: bool
+    sim_time_s: float
+    wall_time_s: float
+    time_in_mode_s: dict[str, float]
+    sensor_kind: str
+
+
+def roll_loop(config: MissionConfig) -> dynamics.RollLoop:
+    ap = config.autopilot
+    return dynamics.RollLoop(
+        airspeed_m_s=config.vehicle.airspeed_m_s,
+        roll_limit_rad=ap.roll_limit_rad,
+        roll_time_constant_s=ap.roll_time_constant_s,
+        roll_rate_limit_rad_s=ap.roll_rate_limit_rad_s,
+    )
+
+
+def initial_state(config: MissionConfig) -> dynamics.AircraftState:
+    n, e = config.vehicle.initial.position_ne_m
+    return dynamics.AircraftState(n, e, config.vehicle.initial.heading_rad, 0.0)
+
+
+def make_sensor(config: MissionConfig, world: World) -> Sensor:
+    if config.sensor.kind == "vision":
+        from sitl.camera import VisionSensor  # OpenCV rendering only when asked for
+
+        return VisionSensor(config, world)
+    from sitl.sensors import GeometricSensor
+
+    return GeometricSensor(config.sensor, world)
+
+
+class WaypointScore:
+    """Scores waypoints from truth: waypoint i counts once the aircraft passes within
+    ``mission.waypoint_radius_m`` of it after waypoint i-1 was reached."""
+
+    def __init__(self, config: MissionConfig):
+        self._wps = [tuple(w) for w in config.mission.waypoints_ne_m]
+        self._r2 = config.mission.waypoint_radius_m**2
+        self.reached = 0
+
+    def update(self, north_m: float, east_m: float) -> None:
+        if self.reached < len(self._wps):
+            wn, we = self._wps[self.reached]
+            if (north_m - wn) ** 2 + (east_m - we) ** 2 <= self._r2:
+                self.reached += 1
+
+
+def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) -> SimResult:
+    """Fly ``config`` in process. ``on_control(t, truth, output)`` is called each control
+    step (the vision run uses it to record frames)."""
+    world = World.from_config(config.world, config.vehicle.altitude_m)
+    sensor = sensor if sensor is not None else make_sensor(config, world)
+    brain = Brain(config)
+    loop = roll_loop(config)
+    truth = initial_state(config)
+    score = WaypointScore(config)
+    log = FlightLog()
+    dt = config.sim.dt_s
+    frame_period, control_period = 1.0 / config.sensor.rate_hz, 1.0 / config.sim.control_rate_hz
+    v, alt = config.vehicle.airspeed_m_s, config.vehicle.altitude_m
+    mode_time = {m.value: 0.0 for m in Mode}
+    cylinders = {c.index: c for c in world.cylinders}
+
+    t, next_frame, next_control = 0.0, 0.0, 0.0
+    roll_cmd, frame, mode = 0.0, None, Mode.WAYPOINT
+    collided = False
+    clear = min_clear = world.clearance_m(truth.north_m, truth.east_m)
+    end_time = config.sim.duration_s
+    wall_start = time.perf_counter()
+    n_steps = int(round(config.sim.duration_s / dt))
+    for k in range(n_steps):
+        t = k * dt
+        if t >= end_time:
+            break
+        if t + 1e-9 >= next_frame:  # sensor
+            next_frame += frame_period
+            m = sensor.measure(t, truth)
+            if m is not None:
+                frame = m
+        if t + 1e-9 >= next_control:  # brain
+            next_control += control_period
+            telemetry = VehicleState(t, truth.north_m, truth.east_m, alt, truth.heading_rad, v, truth.roll_rad)
+            out = brain.step(telemetry, frame)
+            frame = None
+            roll_cmd, mode = out.setpoint.roll_rad, out.mode
+            for ev in out.events:
+                log.events.append((t, ev))
+            target = cylinders.get(out.target_id) if out.target_id is not None else None
+            log.rows.append((
+                t, truth.north_m, truth.east_m, truth.heading_rad, truth.roll_rad, roll_cmd, mode.value,
+                out.waypoint_index, out.target_id, out.eta_hat_rad, out.eta_d_rad,
+                clear,
+                math.hypot(truth.north_m - target.north_m, truth.east_m - target.east_m) if target else None,
+            ))
+            if on_control is not None:
+                on_control(t, truth, out)
+            if out.mission_complete and end_time == config.sim.duration_s:
+                end_time = min(end_time, t + config.sim.after_mission_s)
+        new = dynamics.step(truth, roll_cmd, loop, dt)  # autopilot inner loop + eq (1)
+        if world.collided((truth.north_m, truth.east_m), (new.north_m, new.east_m)):
+            if not collided:
+                log.events.append((t + dt, "COLLISION"))
+            collided = True
+        truth = new
+        clear = world.clearance_m(truth.north_m, truth.east_m)
+        if clear < min_clear:
+            min_clear = clear
+        score.update(truth.north_m, truth.east_m)
+        mode_time[mode.value] += dt
+    sim_time = t + dt
+    return SimResult(
+        config=config, world=world, log=log, collided=collided, min_clearance_m=min_clear,
+        waypoints_reached=score.reached,
+        mission_complete=score.reached == len(config.mission.waypoints_ne_m) and brain.mission_complete,
+        sim_time_s=sim_time, wall_time_s=time.perf_counter() - wall_start,
+        time_in_mode_s={k: round(v_, 3) for k, v_ in mode_time.items()},
+        sensor_kind=config.sensor.kind,
+    )
