@@ -91,8 +91,10 @@ def cylinder_edge(rho_m: float, eta_rad: float, radius_m: float, side: int) -> t
     ``side`` = +1 when the obstacle is passed with it on the right (guided edge = left
     edge, eta_hat = eta - asin(R/rho)); -1 for the mirror case. Returns
     ``(eta_hat, rho_hat)``; (NaN, NaN) if the aircraft is inside the cylinder or an
-    input is not finite.
+    input is not finite. Any other ``side`` (e.g. 0 from sign(0)) raises ValueError.
     """
+    if side not in (1, -1):
+        raise ValueError(f"side must be +1 or -1 (which edge is guided), got {side!r}")
     if not (_isfinite(rho_m) and _isfinite(eta_rad) and _isfinite(radius_m)) or rho_m <= radius_m:
         return math.nan, math.nan
     half_width = math.asin(radius_m / rho_m)
