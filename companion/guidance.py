@@ -78,7 +78,9 @@ def sat(x: float) -> float:
 
 
 def wrap_pi(angle_rad: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
+    """Angle wrapped to (-pi, pi]; NaN for a non-finite angle (math.fmod would raise)."""
+    if not _isfinite(angle_rad):
+        return math.nan
     a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
     if a <= 0.0:
         a += 2.0 * math.pi
