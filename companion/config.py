@@ -310,6 +310,17 @@ def _format_validation(path: Path, err: ValidationError) -> str:
             got = f" (got {e['input']!r})"
         if e["type"] == "extra_forbidden":
             msg = "unknown key (check spelling; see configs/ for the schema)"
+        if e["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            # pydantic's "Input tag 'x' found using 'type' does not match..." -> name the key.
+            key = e["ctx"]["discriminator"].strip("'")
+            loc = f"{loc}.{key}"
+            if e["type"] == "union_tag_invalid":
+                msg = f"unknown value {e['input'][key]!r}; expected one of {e['ctx']['expected_tags']}"
+            else:
+                msg = "Field required"
+        if e["type"] in ("model_type", "model_attributes_type"):
+            # not "...valid dictionary or instance of Guidance" (a Python class name)
+            msg = "Input should be a mapping of keys to values"
         where = f"{loc}: " if loc else ""
         lines.append(f"{path}: {where}{msg}{got}")
     return "\n".join(lines)
