@@ -152,7 +152,7 @@ class Sensor(_Model):
     kind: Literal["geometric", "vision"] = Field("geometric", description="Where bearings come from")
     fov_deg: float = Field(90.0, gt=0.0, lt=180.0, description="Horizontal field of view, full angle, deg")
     detection_range_m: float = Field(100.0, gt=0.0, description="Obstacles farther than this are not seen, m")
-    rate_hz: float = Field(30.0, gt=0.0, le=200.0, description="Frame / measurement rate, Hz")
+    rate_hz: float = Field(30.0, gt=0.0, le=200.0, description="Geometric sensor measurement rate, Hz")
     bearing_noise_deg: float = Field(0.0, ge=0.0, le=10.0, description="1-sigma bearing noise (geometric), deg")
     dropout_probability: float = Field(0.0, ge=0.0, lt=1.0, description="Chance a frame is lost")
     seed: int = Field(0, description="Random seed for noise and dropouts")
@@ -171,6 +171,7 @@ class Camera(_Model):
 
     width_px: int = Field(640, ge=64, le=4096)
     height_px: int = Field(480, ge=48, le=4096)
+    frame_rate_hz: float = Field(30.0, gt=0.0, le=240.0, description="Frame rate of the vision sensor, Hz")
     calibration_file: Path | None = Field(
         None, description="OpenCV calibration (fx, fy, cx, cy, distortion); overrides FOV-derived intrinsics"
     )
@@ -262,6 +263,11 @@ class MissionConfig(_Model):
     sim: Sim = Sim()
     home: MavlinkHome = MavlinkHome()
 
+    @property
+    def measurement_rate_hz(self) -> float:
+        """Rate of the active bearing sensor: the camera's frame rate, or the geometric rate."""
+        return self.camera.frame_rate_hz if self.sensor.kind == "vision" else self.sensor.rate_hz
+
     @model_validator(mode="after")
     def _edges_stay_in_view(self) -> "MissionConfig":
         half = self.sensor.fov_deg / 2.0
@@ -339,8 +345,27 @@ def parse_config(data: object, path: Path | str = "<config>") -> MissionConfig:
         raise ConfigError(_format_validation(path, err)) from None
 
 
-def load_config(path: Path | str) -> MissionConfig:
-    """Read and validate a YAML mission file. Raises :class:`ConfigError`."""
+def _apply_overrides(data: object, overrides: dict[str, object]) -> None:
+    if not isinstance(data, dict):
+        return
+    for dotted, value in overrides.items():
+        node = data
+        *parents, leaf = dotted.split(".")
+        for key in parents:
+            child = node.get(key)
+            if not isinstance(child, dict):
+                child = node[key] = {}
+            node = child
+        node[leaf] = value
+
+
+def load_config(path: Path | str, overrides: dict[str, object] | None = None) -> MissionConfig:
+    """Read and validate a YAML mission file. Raises :class:`ConfigError`.
+
+    ``overrides`` maps dotted field paths to values (e.g. ``{"guidance.law": "lyapunov"}``,
+    from command-line options); they are applied before validation, so an override that
+    makes the file inconsistent is reported like a bad file.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -355,4 +380,5 @@ def load_config(path: Path | str) -> MissionConfig:
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(err, "problem", None) or str(err)
         raise ConfigError(f"{path}: {where}invalid YAML: {problem}") from None
+    _apply_overrides(data, overrides or {})
     return parse_config(data, path)

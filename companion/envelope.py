@@ -55,7 +55,7 @@ class Envelope:
         delay = (
             ap.roll_time_constant_s
             + ap.roll_limit_rad / ap.roll_rate_limit_rad_s
-            + 1.0 / config.sensor.rate_hz
+            + 1.0 / config.measurement_rate_hz
             + 1.0 / config.sim.control_rate_hz
         )
         return cls(gd.turn_radius_m(v, ap.roll_limit_rad), delay, v, ap.roll_limit_rad)

@@ -216,10 +216,13 @@ class Brain:
 
         eta_hat = eta_d = None
         if self.mode in AVOID_MODES:
-            if target_ob is None:  # target momentarily unseen: hold the last command
+            side = self.target.side
+            eta_d = side * (self._eta_d_wall if self.target.kind is ObstacleKind.WALL else self._eta_d_cyl)
+            if target_ob is None:  # no new frame of the target: hold the last command
                 roll = self._last_roll
             else:
-                eta_hat, eta_d, roll = self._avoid(state, target_ob, self.target.side)
+                eta_hat = target_ob.left_bearing_rad if side > 0 else target_ob.right_bearing_rad
+                roll = self._avoid(state, target_ob, side, eta_hat, eta_d)
         else:
             roll = math.atan(state.airspeed_m_s * self._k_chi * course_rel / gd.GRAVITY_M_S2) + roll_ff
         roll = gd.limit_roll(roll, self._roll_limit)
@@ -266,23 +269,17 @@ class Brain:
         start = self._leg_start if i == 0 else self._waypoints[i - 1]
         return line_course_rad(state.north_m, state.east_m, start, self._waypoints[i], self._k_path, self._chi_inf), 0.0
 
-    def _avoid(self, state: VehicleState, ob: ObstacleObservation, side: int) -> tuple[float, float, float]:
-        """Eta_hat, eta_d and the paper's roll command for the target."""
-        eta_hat = ob.left_bearing_rad if side > 0 else ob.right_bearing_rad
+    def _avoid(self, state: VehicleState, ob: ObstacleObservation, side: int, eta_hat: float, eta_d: float) -> float:
+        """The paper's roll command for the target's guided edge."""
         rho_hat = ob.left_range_m if side > 0 else ob.right_range_m
         v = state.airspeed_m_s
+        rel, v_w = 0.0, 0.0
         if ob.kind is ObstacleKind.WALL:
-            eta_d = side * self._eta_d_wall
             rel = ob.wall_relative_heading_rad or 0.0
             v_w = gd.wall_point_speed_m_s(v, rel)
-        else:
-            eta_d = side * self._eta_d_cyl
-            rel, v_w = 0.0, 0.0
         if self._use_range and rho_hat is not None:
-            roll = gd.roll_lyapunov(eta_hat, eta_d, rho_hat, v, self._k, v_w, rel)
-        else:
-            roll = gd.roll_sliding(eta_hat, eta_d, v, self._rho_min, self._beta0, self._eps, v_w, rel)
-        return eta_hat, eta_d, roll
+            return gd.roll_lyapunov(eta_hat, eta_d, rho_hat, v, self._k, v_w, rel)
+        return gd.roll_sliding(eta_hat, eta_d, v, self._rho_min, self._beta0, self._eps, v_w, rel)
 
 
 def transition(

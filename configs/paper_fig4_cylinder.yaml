@@ -26,11 +26,13 @@ sensor:
   kind: geometric             # the paper's simulations used geometric bearings
   fov_deg: 90                 # paper: open. A common wide-angle MAV camera; must exceed 2 |eta_d|
   detection_range_m: 100      # paper: open. Well above the 27.8 m guarantee minimum (companion/envelope.py)
-  rate_hz: 30                 # a 30 fps camera
+  rate_hz: 100                # paper: continuous time. 100 Hz bearings ~ continuous; vision runs use the 30 fps camera
 world:
   obstacles:
     - {type: cylinder, center_ne_m: [0, 10], radius_m: 20, height_m: 120}   # paper: R = 20 m
 mission:
   waypoints_ne_m: [[0, 10]]
+  waypoint_radius_m: 5        # the waypoint is inside the obstacle: never "reached"
 sim:
+  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   duration_s: 120

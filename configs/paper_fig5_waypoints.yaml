@@ -23,7 +23,7 @@ sensor:
   kind: geometric
   fov_deg: 90
   detection_range_m: 100
-  rate_hz: 30
+  rate_hz: 100                # paper: continuous time. 100 Hz bearings ~ continuous; vision runs use the 30 fps camera
 world:
   obstacles:
     - {type: cylinder, center_ne_m: [250, 5], radius_m: 20, height_m: 120}
@@ -34,4 +34,5 @@ mission:
   waypoints_ne_m: [[900, 0], [900, 600], [1600, 600]]
   waypoint_radius_m: 30
 sim:
+  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   duration_s: 300

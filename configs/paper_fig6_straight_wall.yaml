@@ -25,7 +25,7 @@ sensor:
   kind: geometric
   fov_deg: 90
   detection_range_m: 80       # paper: open. Above the 32.9 m wall guarantee minimum
-  rate_hz: 30
+  rate_hz: 100                # paper: continuous time. 100 Hz bearings ~ continuous; vision runs use the 30 fps camera
 world:
   obstacles:
     # Through (150, 0) at 60 deg: from 600 m before that point to 2000 m after it.
@@ -33,4 +33,5 @@ world:
 mission:
   waypoints_ne_m: [[500, -100]]
 sim:
+  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   duration_s: 120

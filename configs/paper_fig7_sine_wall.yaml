@@ -23,7 +23,7 @@ sensor:
   kind: geometric
   fov_deg: 90
   detection_range_m: 80       # as fig 6
-  rate_hz: 30
+  rate_hz: 100                # paper: continuous time. 100 Hz bearings ~ continuous; vision runs use the 30 fps camera
 world:
   obstacles:
     - {type: sine_wall, start_ne_m: [-100, -60], direction_deg: 0, length_m: 2200,
@@ -31,4 +31,5 @@ world:
 mission:
   waypoints_ne_m: [[2000, -300]]
 sim:
+  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   duration_s: 120

@@ -119,7 +119,7 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
     score = WaypointScore(config)
     log = FlightLog()
     dt = config.sim.dt_s
-    frame_period, control_period = 1.0 / config.sensor.rate_hz, 1.0 / config.sim.control_rate_hz
+    frame_period, control_period = 1.0 / config.measurement_rate_hz, 1.0 / config.sim.control_rate_hz
     v, alt = config.vehicle.airspeed_m_s, config.vehicle.altitude_m
     mode_time = {m.value: 0.0 for m in Mode}
     cylinders = {c.index: c for c in world.cylinders}

@@ -1,0 +1,86 @@
+"""The ``sitl`` command: fly missions on the built-in simulated aircraft.
+
+    sitl sim CONFIG --out DIR [--law sliding|lyapunov] [--sensor geometric|vision]
+    sitl paper --out DIR
+
+Every user error (bad config, unwritable output) is one message on stderr and exit
+status 2; no tracebacks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from companion import envelope
+from companion.config import ConfigError, load_config
+
+
+def _load(path: str, law: str | None, sensor: str | None):
+    overrides: dict[str, object] = {}
+    if law:
+        overrides["guidance.law"] = law
+    if sensor:
+        overrides["sensor.kind"] = sensor
+    return load_config(path, overrides)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from sitl import report, sim
+
+    config = _load(args.config, args.law, args.sensor)
+    for w in envelope.check(config):
+        print(f"warning: outside the guarantee envelope: {w}", file=sys.stderr)
+    result = sim.run(config)
+    s = report.write_outputs(result, Path(args.out))
+    print(
+        f"{s['scenario']}: mission_complete={s['mission_complete']} collided={s['collided']} "
+        f"min_clearance={s['min_clearance_m']:.1f} m waypoints={s['waypoints_reached']}/{s['waypoints_total']} "
+        f"sim {s['sim_time_s']:.0f} s in {s['wall_time_s']:.2f} s wall"
+    )
+    print(f"outputs in {args.out}/")
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from sitl import paper
+
+    paper.reproduce(Path(args.configs), Path(args.out))
+    print(f"figures and report.md in {args.out}/")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl", description="Built-in fixed-wing SITL for bearing-only guidance.")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("sim", help="fly a mission in process (fast, deterministic)")
+    s.add_argument("config", help="YAML mission file")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--law", choices=("sliding", "lyapunov"), help="override guidance.law")
+    s.add_argument("--sensor", choices=("geometric", "vision"), help="override sensor.kind")
+    s.set_defaults(func=cmd_sim)
+    pp = sub.add_parser("paper", help="reproduce the paper's four figures with both laws, plus report.md")
+    pp.add_argument("--out", required=True, help="output directory")
+    pp.add_argument("--configs", default=str(Path(__file__).resolve().parent.parent / "configs"),
+                    help="directory holding paper_fig*.yaml (default: the repo's configs/)")
+    pp.set_defaults(func=cmd_paper)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
