@@ -120,6 +120,26 @@ def wall_standoff_m(detection_range_m: float, eta_d_rad: float) -> float:
     return detection_range_m * abs(math.sin(eta_d_rad))
 
 
+def curved_wall_bound_m(detection_range_m: float, eta_d_rad: float, min_curvature_radius_m: float) -> float:
+    """Lower bound on the distance to a wall whose radius of curvature is >= rc everywhere.
+
+    With the chord end P held at (r_det, eta_d) and the heading along the wall's tangent
+    at P (the wall law's equilibrium), a straight wall would be r_det |sin eta_d| away,
+    its nearest point x = r_det cos(eta_d) behind P along the tangent. A wall of
+    curvature <= 1/rc cannot bend toward the aircraft over that distance more than a
+    circle of radius rc tangent at P, which departs from the tangent by
+    rc - sqrt(rc^2 - x^2). Hence the bound r_det |sin eta_d| - (rc - sqrt(rc^2 - x^2));
+    -inf when x >= rc (no bound: the wall may wrap round the aircraft). A straight wall
+    (rc = inf) gives the steady standoff itself.
+    """
+    x = detection_range_m * math.cos(eta_d_rad)
+    if x >= min_curvature_radius_m:
+        return -math.inf
+    rc = min_curvature_radius_m
+    sag = 0.0 if math.isinf(rc) else rc - math.sqrt(rc * rc - x * x)
+    return wall_standoff_m(detection_range_m, eta_d_rad) - sag
+
+
 def wall_point_speed_m_s(airspeed_m_s: float, rel_heading_rad: float) -> float:
     """Eq (8): V_w = V cos(psi - psi_w), the speed of the virtual obstacle along the wall."""
     return airspeed_m_s * math.cos(rel_heading_rad)

@@ -1,0 +1,181 @@
+"""Waypoint following and the mode manager, step by step (no simulator).
+
+Expected values come from the geometry of the situation, not from the code.
+"""
+
+import math
+
+import pytest
+
+from companion.config import parse_config
+from companion.messages import Measurement, ObstacleKind, ObstacleObservation, VehicleState
+from companion.navigation import (
+    TARGET_LOST_S,
+    Brain,
+    Mode,
+    choose_side,
+    clear_of,
+    line_course_rad,
+    orbit_course_rad,
+    passed_half_plane,
+    threatens,
+)
+
+D = math.radians
+
+
+def config(**mission):
+    return parse_config({"scenario": "t", "mission": {"waypoints_ne_m": [[1000, 0]], **mission}})
+
+
+def state(t=0.0, n=0.0, e=0.0, psi=0.0, v=15.0):
+    return VehicleState(t, n, e, 50.0, psi, v, 0.0)
+
+
+def cyl(track, left_deg, right_deg, **kw):
+    return ObstacleObservation(track, ObstacleKind.CYLINDER, D(left_deg), D(right_deg), **kw)
+
+
+def wall(track, left_deg, right_deg, rel_deg, **kw):
+    return ObstacleObservation(track, ObstacleKind.WALL, D(left_deg), D(right_deg), wall_relative_heading_rad=D(rel_deg), **kw)
+
+
+# ----------------------------------------------------------------------------- path laws
+
+
+def test_on_the_line_the_course_is_the_line_direction():
+    # GIVEN a leg due east and an aircraft on it; THEN chi_c = chi_q = 90 deg
+    chi = line_course_rad(0.0, 50.0, (0.0, 0.0), (0.0, 100.0), 0.02, D(60))
+    assert chi == pytest.approx(D(90))
+
+
+def test_far_right_of_the_line_the_course_approaches_at_chi_inf():
+    # GIVEN a leg due north, aircraft 10 km east (right of it): course -> chi_q - chi_inf
+    chi = line_course_rad(0.0, 10_000.0, (0.0, 0.0), (100.0, 0.0), 0.02, D(60))
+    assert chi == pytest.approx(-D(60), abs=D(0.2))
+
+
+def test_left_of_the_line_steers_right():
+    chi = line_course_rad(0.0, -20.0, (0.0, 0.0), (100.0, 0.0), 0.02, D(60))
+    # e_py = -20: chi = 60 deg * (2/pi) atan(0.4)
+    assert chi == pytest.approx(D(60) * 2 / math.pi * math.atan(0.4))
+
+
+def test_orbit_course_on_the_circle_is_tangent_clockwise():
+    # GIVEN an aircraft due north of the centre on the circle; clockwise tangent is east
+    assert orbit_course_rad(60.0, 0.0, (0.0, 0.0), 60.0) == pytest.approx(D(90))
+    # half the radius inside: atan(k_orbit (30 - 60) / 60) = -45 deg, turned outward
+    assert orbit_course_rad(30.0, 0.0, (0.0, 0.0), 60.0) == pytest.approx(D(45))
+
+
+def test_half_plane_switching_uses_the_bisector():
+    # Leg north to (100, 0), next leg east: bisector normal (1, 1)/sqrt 2 through the waypoint
+    assert not passed_half_plane(90.0, 0.0, (0.0, 0.0), (100.0, 0.0), (100.0, 100.0))
+    assert passed_half_plane(95.0, 6.0, (0.0, 0.0), (100.0, 0.0), (100.0, 100.0))
+    # last waypoint: plane normal to the leg
+    assert passed_half_plane(100.0, -500.0, (0.0, 0.0), (100.0, 0.0), None)
+
+
+# ----------------------------------------------------------------------------- threat / side / exit
+
+
+def test_threat_when_the_nose_is_inside_the_widened_extent():
+    ob = cyl(1, 12, 30)
+    assert not threatens(ob, (0.0,), D(10))  # nose 12 deg left of the extent
+    assert threatens(ob, (0.0,), D(13))
+    assert threatens(ob, (D(20),), 0.0)  # desired course through it
+
+
+def test_cylinder_side_is_the_edge_nearer_the_nose():
+    assert choose_side(cyl(1, -5, 25)) == 1  # obstacle to the right: guide its left edge
+    assert choose_side(cyl(1, -25, 5)) == -1
+
+
+def test_wall_side_from_its_vanishing_direction():
+    # GIVEN psi - psi_w = -60 deg (wall runs 60 deg right of the heading), chord left of
+    # the vanishing bearing +60 deg: the wall is on the left of the followed direction
+    assert choose_side(wall(1, -45, 45, -60, left_clipped=True, right_clipped=True)) == -1
+    # mirrored
+    assert choose_side(wall(1, -45, 45, 60, left_clipped=True, right_clipped=True)) == 1
+
+
+def test_exit_needs_clearance_on_the_passing_side_and_a_real_edge():
+    ob = cyl(1, 10, 40)
+    assert clear_of(ob, 1, (D(-15),), D(20))  # 25 deg left of the left edge
+    assert not clear_of(ob, 1, (D(-5),), D(20))
+    assert not clear_of(ob, -1, (D(-15),), D(20))  # wrong side
+    assert not clear_of(cyl(1, -45, 40, left_clipped=True), 1, (D(-80),), D(20))
+
+
+# ----------------------------------------------------------------------------- the brain
+
+
+def test_brain_follows_the_leg_without_obstacles():
+    brain = Brain(config())
+    out = brain.step(state(psi=D(10)), Measurement(0.0))
+    assert out.mode is Mode.WAYPOINT
+    # course loop: tan(phi) = V k_chi (chi_c - psi) / g with chi_c = 0
+    expected = math.atan(15.0 * 0.8 * D(-10) / 9.80665)
+    assert out.setpoint.roll_rad == pytest.approx(expected)
+
+
+def test_brain_enters_avoidance_and_turns_away_from_an_obstacle_ahead():
+    brain = Brain(config())
+    out = brain.step(state(), Measurement(0.0, (cyl(7, -5, 20),)))
+    assert out.mode is Mode.AVOID_CYLINDER and out.target_id == 7
+    assert out.eta_d_rad == pytest.approx(D(35))  # obstacle to the right: eta_d > 0
+    assert out.eta_hat_rad == pytest.approx(D(-5))
+    assert out.setpoint.roll_rad == pytest.approx(-D(45))  # sliding law saturated left, clamped to the roll limit
+
+
+def test_brain_holds_the_command_between_frames_and_drops_a_lost_target():
+    brain = Brain(config())
+    first = brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    held = brain.step(state(0.5), None)
+    assert held.mode is Mode.AVOID_CYLINDER and held.setpoint.roll_rad == first.setpoint.roll_rad
+    assert held.eta_hat_rad is None and held.eta_d_rad == first.eta_d_rad
+    lost = brain.step(state(TARGET_LOST_S + 0.1), Measurement(TARGET_LOST_S + 0.1))
+    assert lost.mode is Mode.WAYPOINT and any("lost" in e for e in lost.events)
+
+
+def test_brain_exits_when_the_waypoint_is_clear_and_not_before():
+    brain = Brain(config())
+    brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    # edge at +35 deg, waypoint (due north, bearing 0) only 35 deg left of it: exit margin 20 -> clear
+    out = brain.step(state(0.1, psi=0.0), Measurement(0.1, (cyl(7, 35, 60),)))
+    assert out.mode is Mode.WAYPOINT
+    brain = Brain(config())
+    brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    out = brain.step(state(0.1), Measurement(0.1, (cyl(7, 15, 60),)))  # only 15 deg clear
+    assert out.mode is Mode.AVOID_CYLINDER
+
+
+def test_waypoints_are_not_sequenced_while_avoiding():
+    brain = Brain(config(waypoints_ne_m=[[100, 0], [200, 0]]))
+    brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    # GIVEN the aircraft is carried past waypoint 0's half-plane while avoiding
+    out = brain.step(state(0.1, n=150.0, e=40.0), Measurement(0.1, (cyl(7, 0, 20),)))
+    assert out.mode is Mode.AVOID_CYLINDER and out.waypoint_index == 0
+
+
+def test_mission_complete_switches_to_the_terminal_orbit():
+    brain = Brain(config(waypoints_ne_m=[[100, 0]]))
+    brain.step(state(0.0), None)
+    out = brain.step(state(1.0, n=101.0), None)
+    assert out.mission_complete and out.mode is Mode.ORBIT
+    assert "waypoint 0 reached" in out.events
+
+
+def test_a_much_wider_threat_preempts_the_current_target():
+    brain = Brain(config())
+    brain.step(state(0.0), Measurement(0.0, (cyl(1, -2, 4),)))
+    out = brain.step(state(0.1), Measurement(0.1, (cyl(1, -2, 4), wall(2, -40, 40, 80))))
+    assert out.mode is Mode.FOLLOW_WALL and out.target_id == 2
+
+
+def test_nan_bearing_gives_a_finite_held_command():
+    brain = Brain(config())
+    ok = brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    out = brain.step(state(0.1), Measurement(0.1, (cyl(7, math.nan, 20),)))
+    assert math.isfinite(out.setpoint.roll_rad) and out.setpoint.roll_rad == ok.setpoint.roll_rad
+    assert any("no finite command" in e for e in out.events)
