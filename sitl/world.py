@@ -63,7 +63,7 @@ class CylinderObstacle:
 # The run is vertices i0..i1 (segments i0..i1-1); the chord goes from vertex i0 (a) to
 # vertex i1 (a + d); inv_len2 = 1/|d|^2 (0 for a closed run whose chord has no length);
 # left/right are the child nodes, both None for a leaf.
-_LEAF_SEGMENTS = 4
+_LEAF_SEGMENTS = 8
 """Segments per leaf of the hierarchy: small enough to prune, large enough to keep it shallow."""
 
 

@@ -1,0 +1,406 @@
+"""Geometric bearing sensor: the ideal camera of the paper's own simulations.
+
+Bearings come from truth plus Gaussian noise, limited by the field of view and the
+detection range, in the conventions of :mod:`companion.messages`: horizontal, from the
+nose, positive right, eta = wrap_pi(atan2(dE, dN) - psi). What is seen (only collidable
+obstacles: lower ones are flown over, see :mod:`sitl.world`):
+
+Cylinder (centre at range rho, bearing eta, radius R), eqs (4)-(5): visible iff its
+nearest surface point is within the detection range (rho - R <= r_det) and its
+silhouette [eta - asin(R/rho), eta + asin(R/rho)] overlaps the field of view
+|eta| <= eta_bar. Both edge ranges are the tangent range sqrt(rho^2 - R^2), also for an
+edge clipped to the FOV border. With the aircraft inside the cylinder nothing is
+reported: it has collided (``World.collided`` says so).
+
+Wall (a polyline): the polyline is cut into *pieces*, the maximal connected runs of it
+inside the closed detection disc of radius r_det about the aircraft. A piece ends at a
+circle crossing (range r_det: the paper's virtual obstacle, which slides along the wall
+with the MAV, DESIGN.md) or at a real wall end (range < r_det). Walking a piece, its
+bearing is unwrapped continuously; its angular extent is [min, max] of that bearing.
+Where the extent overlaps the FOV (modulo 2 pi) it is clipped to the FOV border, with
+the ``*_clipped`` flag on a clipped edge. Choices where the brief is silent:
+
+* Several pieces (or a piece wrapping round into the FOV more than once): the one whose
+  clipped extent is nearest the nose (containing it, else the smaller |edge|) is reported.
+* The edges are the extreme bearings of the piece (for a straight wall its two ends; for
+  a curved one an extreme may be a silhouette point inside). ``left_range_m`` /
+  ``right_range_m`` are the true ranges of the piece's two *ends*, the left one being the
+  end of smaller unwrapped bearing, clipped or not (as a cylinder's clipped edge keeps
+  its tangent range).
+* ``wall_relative_heading_rad`` = psi - psi_w, psi_w the direction of the segment at the
+  piece's end nearer the nose (smaller |true bearing|), taken mod pi into (-pi/2, pi/2].
+
+No occlusion is modelled: an obstacle behind another is still reported, as in the
+paper's simulations (the rendered camera sees occlusion, this sensor does not).
+
+Noise: independent N(0, sigma^2) on each edge bearing that is not clipped (the image
+border is known exactly) and on the wall relative heading; an edge pushed past the FOV
+border by noise is clipped and flagged; if noise crosses the two edges they are both
+set to their mean, so ``left <= right`` always. Visibility is decided on truth.
+Dropouts: a frame is lost with ``dropout_probability``. Dropouts and noise come from two
+``numpy.random.Generator`` streams spawned from ``SeedSequence(sensor.seed)``, so the
+dropout pattern depends only on the seed and the call count, not on the scene.
+
+Speed: plain floats; a long wall is searched through its capsule hierarchy
+(:class:`sitl.world.Polyline`): runs wholly outside the disc are skipped, runs wholly
+inside it with the aircraft outside their capsule are stepped over in one go (their
+bearing sweep is < pi, so the unwrap is exact from their end vertices), and are opened
+later only if their bearing bound could move an extreme that lands inside the FOV.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion import config as cfg
+from companion.guidance import wrap_pi
+from companion.messages import Measurement, ObstacleKind, ObstacleObservation
+from sitl.dynamics import AircraftState
+from sitl.world import Polyline, World, capsule_gap_m
+
+_TWO_PI = 2.0 * math.pi
+_PI = math.pi
+_HALF_PI = 0.5 * math.pi
+_atan2 = math.atan2
+_asin = math.asin
+_hypot = math.hypot
+_sqrt = math.sqrt
+_ceil = math.ceil
+_floor = math.floor
+_isfinite = math.isfinite
+
+_NOISE_BATCH = 4096
+"""Standard normals drawn from the generator at a time (one numpy call, not one per edge)."""
+
+
+def wrap_half_pi(angle_rad: float) -> float:
+    """A direction taken mod pi, in (-pi/2, pi/2]: the wall direction nearer the heading."""
+    a = math.fmod(angle_rad, _PI)
+    if a > _HALF_PI:
+        a -= _PI
+    elif a <= -_HALF_PI:
+        a += _PI
+    return a
+
+
+class _WallWalk:
+    """Cuts one polyline into pieces inside the detection disc (module docstring).
+
+    Bearings here are world bearings atan2(dE, dN), unwrapped along each piece; a piece
+    is recorded as (lo, hi, u_start, rho_start, seg_start, u_end, rho_end, seg_end).
+    """
+
+    __slots__ = (
+        "poly", "mn", "me", "r_det", "psi", "fov", "pieces", "in_piece",
+        "raw", "u", "lo", "hi", "start", "deferred",
+    )
+
+    def __init__(self, poly: Polyline, mn: float, me: float, r_det: float, psi: float, fov: float) -> None:
+        self.poly, self.mn, self.me, self.r_det, self.psi, self.fov = poly, mn, me, r_det, psi, fov
+        self.pieces: list[tuple] = []
+        self.in_piece = False
+        self.raw = self.u = self.lo = self.hi = 0.0
+        self.start: tuple[float, float, int] = (0.0, 0.0, 0)
+        self.deferred: list[tuple] = []
+
+    # -- one piece ---------------------------------------------------------------------
+    def begin(self, pn: float, pe: float, seg: int) -> None:
+        raw = _atan2(pe, pn)
+        self.raw = self.u = self.lo = self.hi = raw
+        self.start = (raw, _hypot(pn, pe), seg)
+        self.deferred = []
+        self.in_piece = True
+
+    def extend(self, pn: float, pe: float) -> None:
+        """Walk on to the point (relative to the aircraft) along a sweep shorter than pi."""
+        raw = _atan2(pe, pn)
+        d = raw - self.raw
+        if d > _PI:
+            d -= _TWO_PI
+        elif d < -_PI:
+            d += _TWO_PI
+        u = self.u + d
+        if u < self.lo:
+            self.lo = u
+        elif u > self.hi:
+            self.hi = u
+        self.raw = raw
+        self.u = u
+
+    def end(self, pn: float, pe: float, seg: int) -> None:
+        """Close the piece at the point already walked to."""
+        self._refine()
+        s_u, s_rho, s_seg = self.start
+        self.pieces.append((self.lo, self.hi, s_u, s_rho, s_seg, self.u, _hypot(pn, pe), seg))
+        self.in_piece = False
+
+    def _hits_fov(self, a: float, b: float) -> bool:
+        """Does the world-bearing interval [a, b] meet the FOV modulo 2 pi?"""
+        fov = self.fov
+        k = _ceil((a - self.psi - fov) / _TWO_PI)
+        return _TWO_PI * k - fov <= b - self.psi
+
+    def _refine(self) -> None:
+        """Open stepped-over runs whose bearing bound could move lo or hi within the FOV."""
+        north, east, mn, me = self.poly.north, self.poly.east, self.mn, self.me
+        stack = self.deferred
+        while stack:
+            node, u0, raw0, rho0, u1, raw1, rho1, blo, bhi = stack.pop()
+            if not ((blo < self.lo and self._hits_fov(blo, self.lo)) or (bhi > self.hi and self._hits_fov(self.hi, bhi))):
+                continue
+            left = node[8]
+            if left is None:
+                for i in range(node[6] + 1, node[7]):
+                    d = _atan2(east[i] - me, north[i] - mn) - raw0
+                    if d > _PI:
+                        d -= _TWO_PI
+                    elif d < -_PI:
+                        d += _TWO_PI
+                    u = u0 + d
+                    if u < self.lo:
+                        self.lo = u
+                    elif u > self.hi:
+                        self.hi = u
+                continue
+            im = left[7]
+            pn, pe = north[im] - mn, east[im] - me
+            raw_m = _atan2(pe, pn)
+            d = raw_m - raw0
+            if d > _PI:
+                d -= _TWO_PI
+            elif d < -_PI:
+                d += _TWO_PI
+            u_m = u0 + d
+            rho_m = _hypot(pn, pe)
+            if u_m < self.lo:
+                self.lo = u_m
+            elif u_m > self.hi:
+                self.hi = u_m
+            for child, ua, rawa, rhoa, ub, rawb, rhob in (
+                (left, u0, raw0, rho0, u_m, raw_m, rho_m),
+                (node[9], u_m, raw_m, rho_m, u1, raw1, rho1),
+            ):
+                inflation = child[5]
+                if inflation == 0.0:
+                    continue  # a straight run: its extreme bearings are its ends, known
+                if capsule_gap_m(child, mn, me) > inflation:
+                    aa, ab = _asin(inflation / rhoa), _asin(inflation / rhob)
+                    clo, chi = min(ua - aa, ub - ab), max(ua + aa, ub + ab)
+                else:
+                    clo, chi = blo, bhi  # aircraft inside the child's capsule: keep the parent's bound
+                stack.append((child, ua, rawa, rhoa, ub, rawb, rhob, clo, chi))
+
+    # -- the whole polyline --------------------------------------------------------------
+    def run(self) -> list[tuple]:
+        poly, mn, me, r_det = self.poly, self.mn, self.me, self.r_det
+        north, east, segments = poly.north, poly.east, poly.segments
+        r2 = r_det * r_det
+        pn, pe = north[0] - mn, east[0] - me
+        if _hypot(pn, pe) <= r_det:
+            self.begin(pn, pe, 0)  # a real wall end inside the disc
+        stack = [poly.root]
+        while stack:
+            an, ae, dn, de, inv, inflation, i0, i1, left, right = node = stack.pop()
+            wn = mn - an
+            we = me - ae
+            t = (wn * dn + we * de) * inv
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qn = wn - t * dn
+            qe = we - t * de
+            gap = _sqrt(qn * qn + qe * qe)  # distance to the chord
+            if not self.in_piece:
+                if gap - inflation > r_det:
+                    continue  # wholly outside the disc
+            elif gap > inflation:
+                rho_a = _hypot(wn, we)
+                bn, be = north[i1] - mn, east[i1] - me
+                rho_b = _hypot(bn, be)
+                if (rho_a if rho_a > rho_b else rho_b) + inflation <= r_det:
+                    # Wholly inside, aircraft outside the capsule: step over the run.
+                    u0, raw0 = self.u, self.raw
+                    self.extend(bn, be)
+                    if inflation > 0.0:
+                        aa, ab = _asin(inflation / rho_a), _asin(inflation / rho_b)
+                        u1 = self.u
+                        blo = u0 - aa if u0 - aa < u1 - ab else u1 - ab
+                        bhi = u0 + aa if u0 + aa > u1 + ab else u1 + ab
+                        if blo < self.lo or bhi > self.hi:
+                            self.deferred.append((node, u0, raw0, rho_a, u1, self.raw, rho_b, blo, bhi))
+                    continue
+            if left is not None:
+                stack.append(right)
+                stack.append(left)
+                continue
+            for k in range(i0, i1):
+                # Segment k against the circle |a + t d - M| = r_det, t in [0, 1].
+                an, ae, dn, de, inv = segments[k]
+                fn = an - mn
+                fe = ae - me
+                b = fn * dn + fe * de
+                c = fn * fn + fe * fe - r2
+                if self.in_piece:
+                    bn, be = fn + dn, fe + de
+                    if bn * bn + be * be <= r2:
+                        self.extend(bn, be)  # still inside at the segment's end
+                        continue
+                    a = dn * dn + de * de
+                    disc = b * b - a * c
+                    t = (-b + _sqrt(disc)) / a if disc > 0.0 else 0.0
+                    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                    pn, pe = fn + t * dn, fe + t * de
+                    self.extend(pn, pe)
+                    self.end(pn, pe, k)  # leaves through the circle
+                    continue
+                if b >= 0.0 and c > 0.0:
+                    continue  # starts outside and moves away: cannot enter
+                a = dn * dn + de * de
+                disc = b * b - a * c
+                if disc < 0.0:
+                    continue
+                sq = _sqrt(disc)
+                t1 = (-b - sq) / a
+                t2 = (-b + sq) / a
+                if t1 > 1.0 or t2 < 0.0:
+                    continue
+                t = t1 if t1 > 0.0 else 0.0
+                self.begin(fn + t * dn, fe + t * de, k)  # enters through the circle
+                if t2 >= 1.0:
+                    self.extend(fn + dn, fe + de)
+                else:
+                    pn, pe = fn + t2 * dn, fe + t2 * de
+                    self.extend(pn, pe)
+                    self.end(pn, pe, k)
+        if self.in_piece:
+            self.end(north[-1] - mn, east[-1] - me, len(segments) - 1)  # a real wall end
+        return self.pieces
+
+
+class GeometricSensor:
+    """Bearings of the obstacles in view, from truth + noise (module docstring)."""
+
+    def __init__(self, sensor: cfg.Sensor, world: World) -> None:
+        if not isinstance(sensor, cfg.Sensor):
+            raise TypeError(f"GeometricSensor: sensor must be a companion.config.Sensor, got {type(sensor).__name__}")
+        if not isinstance(world, World):
+            raise TypeError(f"GeometricSensor: world must be a sitl.world.World, got {type(world).__name__}")
+        if sensor.seed < 0:
+            raise ValueError(f"sensor.seed must be >= 0 (a numpy SeedSequence seed), got {sensor.seed}")
+        self._fov_half = sensor.fov_half_rad
+        self._r_det = sensor.detection_range_m
+        self._sigma = sensor.bearing_noise_rad
+        self._p_drop = sensor.dropout_probability
+        dropout_seed, noise_seed = np.random.SeedSequence(sensor.seed).spawn(2)
+        self._dropout_rng = np.random.default_rng(dropout_seed)
+        self._noise_rng = np.random.default_rng(noise_seed)
+        self._normals: list[float] = []
+        obstacles: list[tuple] = [(c.index, c.north_m, c.east_m, c.radius_m) for c in world.cylinders if c.collidable]
+        obstacles += [(w.index, w.polyline) for w in world.walls if w.collidable]
+        self._obstacles = tuple(sorted(obstacles, key=lambda ob: ob[0]))
+
+    def measure(self, time_s: float, state: AircraftState) -> Measurement | None:
+        """What the sensor reports at ``time_s`` from ``state``; None for a dropped frame.
+
+        Observations are in obstacle-index order. Raises ValueError for a non-finite
+        time or state.
+        """
+        mn, me, psi = state.north_m, state.east_m, state.heading_rad
+        if not (_isfinite(time_s) and _isfinite(mn) and _isfinite(me) and _isfinite(psi)):
+            raise ValueError(f"measure: time and aircraft state must be finite, got t={time_s}, state={state}")
+        if self._p_drop > 0.0 and self._dropout_rng.random() < self._p_drop:
+            return None
+        seen = []
+        for ob in self._obstacles:
+            o = self._see_cylinder(ob, mn, me, psi) if len(ob) == 4 else self._see_wall(ob, mn, me, psi)
+            if o is not None:
+                seen.append(o)
+        return Measurement(time_s, tuple(seen))
+
+    def _see_cylinder(self, ob: tuple, mn: float, me: float, psi: float) -> ObstacleObservation | None:
+        index, cn, ce, radius = ob
+        dn, de = cn - mn, ce - me
+        rho = _hypot(dn, de)
+        if rho <= radius or rho - radius > self._r_det:
+            return None
+        eta = wrap_pi(_atan2(de, dn) - psi)
+        half = _asin(radius / rho)
+        left, right = eta - half, eta + half
+        fov = self._fov_half
+        if left > fov or right < -fov:
+            return None
+        tangent_m = _sqrt(rho * rho - radius * radius)
+        return self._observation(index, ObstacleKind.CYLINDER, left, right, tangent_m, tangent_m, None)
+
+    def _see_wall(self, ob: tuple, mn: float, me: float, psi: float) -> ObstacleObservation | None:
+        index, poly = ob
+        fov = self._fov_half
+        best = None
+        best_nose = math.inf
+        for piece in _WallWalk(poly, mn, me, self._r_det, psi, fov).run():
+            lo, hi = piece[0] - psi, piece[1] - psi
+            for k in range(_ceil((lo - fov) / _TWO_PI), _floor((hi + fov) / _TWO_PI) + 1):
+                off = _TWO_PI * k
+                left = lo - off if lo - off > -fov else -fov
+                right = hi - off if hi - off < fov else fov
+                nose = 0.0 if left <= 0.0 <= right else min(abs(left), abs(right))
+                if nose < best_nose:
+                    best_nose, best = nose, (piece, off, left, right)
+        if best is None:
+            return None
+        (lo, hi, s_u, s_rho, s_seg, e_u, e_rho, e_seg), off, left, right = best
+        start_first = s_u <= e_u
+        left_range, right_range = (s_rho, e_rho) if start_first else (e_rho, s_rho)
+        nose_seg = s_seg if abs(s_u - psi - off) <= abs(e_u - psi - off) else e_seg
+        seg = poly.segments[nose_seg]
+        rel = wrap_half_pi(psi - _atan2(seg[3], seg[2]))
+        return self._observation(
+            index, ObstacleKind.WALL, lo - psi - off, hi - psi - off, left_range, right_range, rel
+        )
+
+    def _normal(self) -> float:
+        if not self._normals:
+            self._normals = self._noise_rng.standard_normal(_NOISE_BATCH).tolist()
+        return self._normals.pop()
+
+    def _observation(
+        self, track_id: int, kind: ObstacleKind, left: float, right: float,
+        left_range_m: float, right_range_m: float, rel_heading: float | None,
+    ) -> ObstacleObservation:
+        """Clip true edges to the FOV, add noise to the unclipped ones, keep left <= right."""
+        fov = self._fov_half
+        left_clipped = left < -fov
+        right_clipped = right > fov
+        if left_clipped:
+            left = -fov
+        if right_clipped:
+            right = fov
+        sigma = self._sigma
+        if sigma > 0.0:
+            if not left_clipped:
+                left += sigma * self._normal()
+            if not right_clipped:
+                right += sigma * self._normal()
+            if rel_heading is not None:
+                rel_heading = wrap_half_pi(rel_heading + sigma * self._normal())
+            if left > right:
+                left = right = 0.5 * (left + right)
+            if left < -fov:
+                left, left_clipped = -fov, True
+            elif left > fov:
+                left = fov
+            if right > fov:
+                right, right_clipped = fov, True
+            elif right < -fov:
+                right = -fov
+        return ObstacleObservation(
+            track_id=track_id,
+            kind=kind,
+            left_bearing_rad=left,
+            right_bearing_rad=right,
+            left_clipped=left_clipped,
+            right_clipped=right_clipped,
+            wall_relative_heading_rad=rel_heading,
+            left_range_m=left_range_m,
+            right_range_m=right_range_m,
+        )
