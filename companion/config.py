@@ -175,6 +175,18 @@ class Camera(_Model):
     calibration_file: Path | None = Field(
         None, description="OpenCV calibration (fx, fy, cx, cy, distortion); overrides FOV-derived intrinsics"
     )
+    # Image effects of the SITL renderer (sitl.camera); a real camera ignores them.
+    noise_sigma: float = Field(
+        0.0, ge=0.0, le=50.0, description="1-sigma additive Gaussian pixel noise per colour channel, 8-bit levels"
+    )
+    blur_px: float = Field(0.0, ge=0.0, le=10.0, description="Gaussian blur sigma (defocus, motion), px")
+    exposure_gain: float = Field(
+        1.0, ge=0.25, le=4.0, description="Scene brightness multiplier (1 = nominal exposure), dimensionless"
+    )
+    exposure_jitter: float = Field(
+        0.0, ge=0.0, le=0.5,
+        description="Per-frame random exposure change: the gain varies uniformly by +-this fraction",
+    )
 
 
 class Cylinder(_Model):
