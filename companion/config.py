@@ -83,7 +83,14 @@ class Guidance(_Model):
     k_per_s: float = Field(0.5, gt=0.0, le=20.0, description="Gain k of eqs (14)/(19), 1/s")
     beta0_rad_s: float = Field(0.5, gt=0.0, le=20.0, description="beta0 of eqs (17)/(22), rad/s")
     rho_hat_min_m: float = Field(1.0, gt=0.0, description="rho_hat_min, lower bound on edge range, m")
-    epsilon_deg: float = Field(2.0, gt=0.0, le=30.0, description="Boundary-layer half-width epsilon of sat(), deg")
+    epsilon_cylinder_deg: float = Field(
+        5.0, gt=0.0, le=30.0, description="Boundary-layer half-width epsilon of sat() in eq (17), deg"
+    )
+    epsilon_wall_deg: float = Field(
+        10.0, gt=0.0, le=30.0,
+        description="Boundary-layer half-width epsilon of sat() in eq (22), deg; wider than for cylinders "
+        "because (22)'s gain bound adds the |V_w| term",
+    )
     eta_d_cylinder_deg: float = Field(
         35.0, gt=0.0, lt=90.0, description="|eta_d| for cylinders (sign from the side passed), deg"
     )
@@ -92,8 +99,12 @@ class Guidance(_Model):
     )
 
     @property
-    def epsilon_rad(self) -> float:
-        return math.radians(self.epsilon_deg)
+    def epsilon_cylinder_rad(self) -> float:
+        return math.radians(self.epsilon_cylinder_deg)
+
+    @property
+    def epsilon_wall_rad(self) -> float:
+        return math.radians(self.epsilon_wall_deg)
 
     @property
     def eta_d_cylinder_rad(self) -> float:

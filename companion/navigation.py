@@ -174,7 +174,8 @@ class Brain:
         self._k = g.k_per_s
         self._beta0 = g.beta0_rad_s
         self._rho_min = g.rho_hat_min_m
-        self._eps = g.epsilon_rad
+        self._eps_cyl = g.epsilon_cylinder_rad
+        self._eps_wall = g.epsilon_wall_rad
         self._eta_d_cyl = g.eta_d_cylinder_rad
         self._eta_d_wall = g.eta_d_wall_rad
         self._k_path = nav.path_gain_per_m
@@ -273,13 +274,13 @@ class Brain:
         """The paper's roll command for the target's guided edge."""
         rho_hat = ob.left_range_m if side > 0 else ob.right_range_m
         v = state.airspeed_m_s
-        rel, v_w = 0.0, 0.0
+        rel, v_w, eps = 0.0, 0.0, self._eps_cyl
         if ob.kind is ObstacleKind.WALL:
             rel = ob.wall_relative_heading_rad or 0.0
-            v_w = gd.wall_point_speed_m_s(v, rel)
+            v_w, eps = gd.wall_point_speed_m_s(v, rel), self._eps_wall
         if self._use_range and rho_hat is not None:
             return gd.roll_lyapunov(eta_hat, eta_d, rho_hat, v, self._k, v_w, rel)
-        return gd.roll_sliding(eta_hat, eta_d, v, self._rho_min, self._beta0, self._eps, v_w, rel)
+        return gd.roll_sliding(eta_hat, eta_d, v, self._rho_min, self._beta0, eps, v_w, rel)
 
 
 def transition(

@@ -19,7 +19,8 @@ guidance:
   k_per_s: 0.5                # paper: k = 0.5
   beta0_rad_s: 0.5            # paper: beta0 = 0.5
   rho_hat_min_m: 1.0          # paper: rho_hat_min = 1 m
-  epsilon_deg: 2.0            # paper: open. Boundary layer 2 deg: no chattering, steady error << 1 deg
+  epsilon_cylinder_deg: 5      # paper: open. Boundary layer of (17): wide enough that roll lag and sampling don't chatter
+  epsilon_wall_deg: 10         # paper: open. (22)'s gain is about twice (17)'s, so its boundary layer is twice as wide
   eta_d_cylinder_deg: 35      # paper: open. Orbit 24.4 m; edge 10 deg inside the 45 deg half field of view
   eta_d_wall_deg: 30
 sensor:

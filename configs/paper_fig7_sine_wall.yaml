@@ -16,7 +16,8 @@ guidance:
   k_per_s: 0.5                # paper
   beta0_rad_s: 0.5            # paper
   rho_hat_min_m: 1.0          # paper
-  epsilon_deg: 2.0
+  epsilon_cylinder_deg: 5      # paper: open. Boundary layer of (17): wide enough that roll lag and sampling don't chatter
+  epsilon_wall_deg: 10         # paper: open. (22)'s gain is about twice (17)'s, so its boundary layer is twice as wide
   eta_d_cylinder_deg: 35
   eta_d_wall_deg: 30          # as fig 6
 sensor:

@@ -50,7 +50,7 @@ def test_degrees_in_the_file_are_radians_through_the_rad_properties(tmp_path):
     text = MINIMAL + (
         "vehicle: {initial: {heading_deg: 90}}\n"
         "autopilot: {roll_limit_deg: 30, roll_rate_limit_deg_s: 180}\n"
-        "guidance: {epsilon_deg: 3, eta_d_cylinder_deg: 36, eta_d_wall_deg: 45}\n"
+        "guidance: {epsilon_cylinder_deg: 3, epsilon_wall_deg: 6, eta_d_cylinder_deg: 36, eta_d_wall_deg: 45}\n"
         "navigation: {approach_angle_deg: 60, avoid_enter_margin_deg: 18, avoid_exit_margin_deg: 20}\n"
         "sensor: {fov_deg: 120, bearing_noise_deg: 1}\n"
         "world:\n  obstacles:\n"
@@ -62,7 +62,8 @@ def test_degrees_in_the_file_are_radians_through_the_rad_properties(tmp_path):
     assert config.vehicle.initial.heading_rad == pytest.approx(math.pi / 2)
     assert config.autopilot.roll_limit_rad == pytest.approx(math.pi / 6)
     assert config.autopilot.roll_rate_limit_rad_s == pytest.approx(math.pi)
-    assert config.guidance.epsilon_rad == pytest.approx(math.pi / 60)
+    assert config.guidance.epsilon_cylinder_rad == pytest.approx(math.pi / 60)
+    assert config.guidance.epsilon_wall_rad == pytest.approx(math.pi / 30)
     assert config.guidance.eta_d_cylinder_rad == pytest.approx(math.pi / 5)
     assert config.guidance.eta_d_wall_rad == pytest.approx(math.pi / 4)
     assert config.navigation.approach_angle_rad == pytest.approx(math.pi / 3)
