@@ -52,7 +52,7 @@ def checks_for(figure: int, law: str, result: sim.SimResult, s: dict) -> list[Ch
         c.append(Check(4, law, "orbit radius (m)", f"{measured:.2f}", f"R/cos(eta_d) = {predicted:.2f}",
                        abs(measured - predicted) <= 0.01 * predicted))
         err = steady.get("eta_hat_max_error_deg", math.nan)
-        c.append(Check(4, law, "|eta_hat - eta_d| max (deg)", f"{err:.3f}", "< 1", err < 1.0))
+        c.append(Check(4, law, "max abs(eta_hat - eta_d) (deg)", f"{err:.3f}", "< 1", err < 1.0))
     if figure == 5:
         c.append(Check(5, law, "waypoints reached", f"{s['waypoints_reached']}/{s['waypoints_total']}",
                        "all", s["waypoints_reached"] == s["waypoints_total"]))
@@ -60,7 +60,7 @@ def checks_for(figure: int, law: str, result: sim.SimResult, s: dict) -> list[Ch
         err = steady.get("heading_error_deg", math.nan)
         c.append(Check(6, law, "psi - psi_w (deg)", f"{err:.3f}", "0 (within 1)", abs(err) <= 1.0))
         e = steady.get("eta_hat_max_error_deg", math.nan)
-        c.append(Check(6, law, "|eta_hat - eta_d| max (deg)", f"{e:.3f}", "< 1", e < 1.0))
+        c.append(Check(6, law, "max abs(eta_hat - eta_d) (deg)", f"{e:.3f}", "< 1", e < 1.0))
         m, p = steady.get("standoff_mean_m", math.nan), steady.get("standoff_predicted_m", math.nan)
         c.append(Check(6, law, "standoff (m)", f"{m:.2f}", f"r_det sin(eta_d) = {p:.2f} (2 %)",
                        abs(m - p) <= 0.02 * p))

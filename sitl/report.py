@@ -172,6 +172,10 @@ def plot_states(results: list[SimResult], labels: list[str], path: Path, title: 
         axes[1].plot(t, np.degrees(res.log.array("eta_d_rad")), "k--", lw=0.8)
         axes[2].plot(t, res.log.array("target_range_m"), label=label)
         axes[3].plot(t, res.log.array("clearance_m"), label=label)
+    if all(np.all(np.isnan(r.log.array("target_range_m"))) for r in results):
+        axes[2].text(0.5, 0.5, "no cylinder target: for a wall the virtual obstacle sits at the\n"
+                     "detection range, so rho = r_det by construction", ha="center", va="center",
+                     transform=axes[2].transAxes, fontsize=9)
     for ax, name in zip(axes, ("psi (deg)", "eta_hat, eta_d (deg)", "rho to cylinder centre (m)", "R_min clearance (m)")):
         ax.set_ylabel(name, fontsize=9)
         ax.grid(alpha=0.3)
