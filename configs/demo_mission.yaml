@@ -34,7 +34,7 @@ camera:
   frame_rate_hz: 30
 world:
   obstacles:
-    - {type: cylinder, center_ne_m: [220, 4], radius_m: 15, height_m: 60}
+    - {type: cylinder, center_ne_m: [220, 4], radius_m: 18, height_m: 60}
     - {type: cylinder, center_ne_m: [450, -6], radius_m: 25, height_m: 70}
     - {type: cylinder, center_ne_m: [700, 240], radius_m: 20, height_m: 60}
     - {type: wall, points_ne_m: [[400, 620], [250, 380]], height_m: 80}
