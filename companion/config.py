@@ -16,9 +16,20 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-NE = tuple[float, float]
+def _not_bool(value: object) -> object:
+    # YAML reads true/yes/on as booleans and pydantic would take them as 1 / 0.
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got the boolean {str(value).lower()}")
+    return value
+
+
+Num = Annotated[float, BeforeValidator(_not_bool)]
+"""A float field that refuses YAML booleans."""
+Int = Annotated[int, BeforeValidator(_not_bool)]
+"""An int field that refuses YAML booleans."""
+NE = tuple[Num, Num]
 """A horizontal position [north_m, east_m] relative to home."""
 
 
@@ -35,7 +46,7 @@ class InitialState(_Model):
     """Where the aircraft starts, wings level at cruise airspeed."""
 
     position_ne_m: NE = Field((0.0, 0.0), description="Start position [north, east], m")
-    heading_deg: float = Field(0.0, ge=-360.0, le=360.0, description="Start heading psi, deg")
+    heading_deg: Num = Field(0.0, ge=-360.0, le=360.0, description="Start heading psi, deg")
 
     @property
     def heading_rad(self) -> float:
@@ -43,8 +54,8 @@ class InitialState(_Model):
 
 
 class Vehicle(_Model):
-    airspeed_m_s: float = Field(15.0, gt=0.0, le=60.0, description="Airspeed V, held by the autopilot, m/s")
-    altitude_m: float = Field(50.0, gt=0.0, le=1000.0, description="Flight altitude above home, m")
+    airspeed_m_s: Num = Field(15.0, gt=0.0, le=60.0, description="Airspeed V, held by the autopilot, m/s")
+    altitude_m: Num = Field(50.0, gt=0.0, le=1000.0, description="Flight altitude above home, m")
     initial: InitialState = InitialState()
 
 
@@ -52,17 +63,17 @@ class Autopilot(_Model):
     """The inner loop the companion flies through (real or simulated autopilot)."""
 
     profile: Literal["ardupilot", "px4"] = Field("ardupilot", description="Which autopilot the SITL mimics")
-    roll_limit_deg: float = Field(
+    roll_limit_deg: Num = Field(
         45.0, gt=0.0, lt=89.0, description="Roll limit, deg (ArduPlane ROLL_LIMIT_DEG, default 45)"
     )
-    roll_time_constant_s: float = Field(
+    roll_time_constant_s: Num = Field(
         0.3, gt=0.0, le=5.0, description="First-order lag of achieved roll behind commanded roll, s"
     )
-    roll_rate_limit_deg_s: float = Field(90.0, gt=0.0, le=720.0, description="Roll rate limit, deg/s")
-    guided_timeout_s: float = Field(
+    roll_rate_limit_deg_s: Num = Field(90.0, gt=0.0, le=720.0, description="Roll rate limit, deg/s")
+    guided_timeout_s: Num = Field(
         3.0, gt=0.0, le=120.0, description="Hold the last target this long after targets stop (GUIDED_TIMEOUT), s"
     )
-    loiter_radius_m: float = Field(60.0, gt=0.0, description="Autopilot's own loiter radius, m")
+    loiter_radius_m: Num = Field(60.0, gt=0.0, description="Autopilot's own loiter radius, m")
 
     @property
     def roll_limit_rad(self) -> float:
@@ -80,21 +91,21 @@ class Guidance(_Model):
         "sliding",
         description="sliding: bearing-only eqs (17)/(22); lyapunov: range-and-bearing eqs (14)/(19)",
     )
-    k_per_s: float = Field(0.5, gt=0.0, le=20.0, description="Gain k of eqs (14)/(19), 1/s")
-    beta0_rad_s: float = Field(0.5, gt=0.0, le=20.0, description="beta0 of eqs (17)/(22), rad/s")
-    rho_hat_min_m: float = Field(1.0, gt=0.0, description="rho_hat_min, lower bound on edge range, m")
-    epsilon_cylinder_deg: float = Field(
+    k_per_s: Num = Field(0.5, gt=0.0, le=20.0, description="Gain k of eqs (14)/(19), 1/s")
+    beta0_rad_s: Num = Field(0.5, gt=0.0, le=20.0, description="beta0 of eqs (17)/(22), rad/s")
+    rho_hat_min_m: Num = Field(1.0, gt=0.0, description="rho_hat_min, lower bound on edge range, m")
+    epsilon_cylinder_deg: Num = Field(
         5.0, gt=0.0, le=30.0, description="Boundary-layer half-width epsilon of sat() in eq (17), deg"
     )
-    epsilon_wall_deg: float = Field(
+    epsilon_wall_deg: Num = Field(
         10.0, gt=0.0, le=30.0,
         description="Boundary-layer half-width epsilon of sat() in eq (22), deg; wider than for cylinders "
         "because (22)'s gain bound adds the |V_w| term",
     )
-    eta_d_cylinder_deg: float = Field(
+    eta_d_cylinder_deg: Num = Field(
         35.0, gt=0.0, lt=90.0, description="|eta_d| for cylinders (sign from the side passed), deg"
     )
-    eta_d_wall_deg: float = Field(
+    eta_d_wall_deg: Num = Field(
         35.0, gt=0.0, lt=90.0, description="|eta_d| for walls (sign from the side followed), deg"
     )
 
@@ -118,22 +129,22 @@ class Guidance(_Model):
 class Navigation(_Model):
     """Waypoint following (Beard & McLain straight-line law) and the mode manager."""
 
-    path_gain_per_m: float = Field(0.02, gt=0.0, le=1.0, description="k_path of the straight-line law, 1/m")
-    approach_angle_deg: float = Field(
+    path_gain_per_m: Num = Field(0.02, gt=0.0, le=1.0, description="k_path of the straight-line law, 1/m")
+    approach_angle_deg: Num = Field(
         60.0, gt=0.0, le=90.0, description="chi_inf: course offset commanded far from the path, deg"
     )
-    course_gain_per_s: float = Field(
+    course_gain_per_s: Num = Field(
         0.8, gt=0.0, le=10.0, description="Course loop gain: psi_dot = k (chi_c - chi), 1/s"
     )
-    avoid_enter_margin_deg: float = Field(
+    avoid_enter_margin_deg: Num = Field(
         10.0, ge=0.0, le=90.0,
         description="Enter avoidance when the nose or the desired course is within this of an obstacle's extent, deg",
     )
-    avoid_exit_margin_deg: float = Field(
+    avoid_exit_margin_deg: Num = Field(
         20.0, ge=0.0, le=120.0,
         description="Leave avoidance when the waypoint and desired course are clear of the extent by this, deg",
     )
-    orbit_radius_m: float = Field(60.0, gt=0.0, description="Terminal orbit radius about the last waypoint, m")
+    orbit_radius_m: Num = Field(60.0, gt=0.0, description="Terminal orbit radius about the last waypoint, m")
 
     @model_validator(mode="after")
     def _hysteresis(self) -> "Navigation":
@@ -161,12 +172,12 @@ class Sensor(_Model):
     """The bearing sensor: geometric (truth + noise, as in the paper) or a camera."""
 
     kind: Literal["geometric", "vision"] = Field("geometric", description="Where bearings come from")
-    fov_deg: float = Field(90.0, gt=0.0, lt=180.0, description="Horizontal field of view, full angle, deg")
-    detection_range_m: float = Field(100.0, gt=0.0, description="Obstacles farther than this are not seen, m")
-    rate_hz: float = Field(30.0, gt=0.0, le=200.0, description="Geometric sensor measurement rate, Hz")
-    bearing_noise_deg: float = Field(0.0, ge=0.0, le=10.0, description="1-sigma bearing noise (geometric), deg")
-    dropout_probability: float = Field(0.0, ge=0.0, lt=1.0, description="Chance a frame is lost")
-    seed: int = Field(0, description="Random seed for noise and dropouts")
+    fov_deg: Num = Field(90.0, gt=0.0, lt=180.0, description="Horizontal field of view, full angle, deg")
+    detection_range_m: Num = Field(100.0, gt=0.0, description="Obstacles farther than this are not seen, m")
+    rate_hz: Num = Field(30.0, gt=0.0, le=200.0, description="Geometric sensor measurement rate, Hz")
+    bearing_noise_deg: Num = Field(0.0, ge=0.0, le=10.0, description="1-sigma bearing noise (geometric), deg")
+    dropout_probability: Num = Field(0.0, ge=0.0, lt=1.0, description="Chance a frame is lost")
+    seed: Int = Field(0, description="Random seed for noise and dropouts")
 
     @property
     def fov_half_rad(self) -> float:
@@ -180,21 +191,21 @@ class Sensor(_Model):
 class Camera(_Model):
     """The camera behind the vision sensor. Its horizontal FOV is ``sensor.fov_deg``."""
 
-    width_px: int = Field(640, ge=64, le=4096)
-    height_px: int = Field(480, ge=48, le=4096)
-    frame_rate_hz: float = Field(30.0, gt=0.0, le=240.0, description="Frame rate of the vision sensor, Hz")
+    width_px: Int = Field(640, ge=64, le=4096)
+    height_px: Int = Field(480, ge=48, le=4096)
+    frame_rate_hz: Num = Field(30.0, gt=0.0, le=240.0, description="Frame rate of the vision sensor, Hz")
     calibration_file: Path | None = Field(
         None, description="OpenCV calibration (fx, fy, cx, cy, distortion); overrides FOV-derived intrinsics"
     )
     # Image effects of the SITL renderer (sitl.camera); a real camera ignores them.
-    noise_sigma: float = Field(
+    noise_sigma: Num = Field(
         0.0, ge=0.0, le=50.0, description="1-sigma additive Gaussian pixel noise per colour channel, 8-bit levels"
     )
-    blur_px: float = Field(0.0, ge=0.0, le=10.0, description="Gaussian blur sigma (defocus, motion), px")
-    exposure_gain: float = Field(
+    blur_px: Num = Field(0.0, ge=0.0, le=10.0, description="Gaussian blur sigma (defocus, motion), px")
+    exposure_gain: Num = Field(
         1.0, ge=0.25, le=4.0, description="Scene brightness multiplier (1 = nominal exposure), dimensionless"
     )
-    exposure_jitter: float = Field(
+    exposure_jitter: Num = Field(
         0.0, ge=0.0, le=0.5,
         description="Per-frame random exposure change: the gain varies uniformly by +-this fraction",
     )
@@ -203,8 +214,8 @@ class Camera(_Model):
 class Cylinder(_Model):
     type: Literal["cylinder"]
     center_ne_m: NE
-    radius_m: float = Field(gt=0.0)
-    height_m: float = Field(100.0, gt=0.0)
+    radius_m: Num = Field(gt=0.0)
+    height_m: Num = Field(100.0, gt=0.0)
 
 
 class Wall(_Model):
@@ -212,7 +223,7 @@ class Wall(_Model):
 
     type: Literal["wall"]
     points_ne_m: list[NE] = Field(min_length=2)
-    height_m: float = Field(100.0, gt=0.0)
+    height_m: Num = Field(100.0, gt=0.0)
 
     @model_validator(mode="after")
     def _no_zero_segments(self) -> "Wall":
@@ -227,11 +238,11 @@ class SineWall(_Model):
 
     type: Literal["sine_wall"]
     start_ne_m: NE
-    direction_deg: float = Field(ge=-360.0, le=360.0, description="Direction d of the wall's axis, deg from north")
-    length_m: float = Field(gt=0.0)
-    amplitude_m: float = Field(ge=0.0)
-    wavelength_m: float = Field(gt=0.0)
-    height_m: float = Field(100.0, gt=0.0)
+    direction_deg: Num = Field(ge=-360.0, le=360.0, description="Direction d of the wall's axis, deg from north")
+    length_m: Num = Field(gt=0.0)
+    amplitude_m: Num = Field(ge=0.0)
+    wavelength_m: Num = Field(gt=0.0)
+    height_m: Num = Field(100.0, gt=0.0)
 
     @property
     def direction_rad(self) -> float:
@@ -247,7 +258,7 @@ class World(_Model):
 
 class Mission(_Model):
     waypoints_ne_m: list[NE] = Field(min_length=1, description="Waypoints [north, east], m from home")
-    waypoint_radius_m: float = Field(
+    waypoint_radius_m: Num = Field(
         30.0, gt=0.0, description="Scoring: a waypoint counts as reached when the aircraft passes this close, m"
     )
     end_action: Literal["orbit", "loiter", "rtl"] = Field(
@@ -258,16 +269,16 @@ class Mission(_Model):
 
 
 class Sim(_Model):
-    dt_s: float = Field(0.01, gt=0.0, le=0.1, description="Dynamics step (fixed-step RK4), s")
-    duration_s: float = Field(300.0, gt=0.0, le=36000.0, description="Longest simulated time, s")
-    after_mission_s: float = Field(10.0, ge=0.0, description="Keep flying this long after mission end, s")
-    control_rate_hz: float = Field(50.0, gt=0.0, le=200.0, description="Brain / setpoint rate, Hz")
+    dt_s: Num = Field(0.01, gt=0.0, le=0.1, description="Dynamics step (fixed-step RK4), s")
+    duration_s: Num = Field(300.0, gt=0.0, le=36000.0, description="Longest simulated time, s")
+    after_mission_s: Num = Field(10.0, ge=0.0, description="Keep flying this long after mission end, s")
+    control_rate_hz: Num = Field(50.0, gt=0.0, le=200.0, description="Brain / setpoint rate, Hz")
 
 
 class MavlinkHome(_Model):
-    lat_deg: float = Field(40.2469, ge=-90.0, le=90.0)
-    lon_deg: float = Field(-111.6492, ge=-180.0, le=180.0)
-    alt_amsl_m: float = Field(1400.0)
+    lat_deg: Num = Field(40.2469, ge=-90.0, le=90.0)
+    lon_deg: Num = Field(-111.6492, ge=-180.0, le=180.0)
+    alt_amsl_m: Num = Field(1400.0)
 
 
 class MissionConfig(_Model):

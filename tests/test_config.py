@@ -223,11 +223,6 @@ def test_missing_file(tmp_path):
     assert load_error(path) == f"{path}: no such file"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pydantic's lax mode turns YAML true/yes/on into 1.0 (silent acceptance). A field_validator('*', "
-    "mode='before') on _Model breaks the obstacle discriminator; left to the config owner",
-)
 @pytest.mark.parametrize(
     "field, yaml_value",
     [("vehicle.airspeed_m_s", "true"), ("sensor.bearing_noise_deg", "yes"), ("sensor.dropout_probability", "off")],
@@ -236,6 +231,8 @@ def test_boolean_is_not_a_number(tmp_path, field, yaml_value):
     # GIVEN a YAML boolean where a number belongs (each would load as a valid 1.0 or 0.0)
     section, key = field.split(".")
     path = write(tmp_path, MINIMAL + f"{section}: {{{key}: {yaml_value}}}\n")
-    # THEN the field is named in the error
-    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+    # THEN the one error names the field and says what is wrong
+    with pytest.raises(ConfigError) as err:
         load_config(path)
+    word = {"true": "true", "yes": "true", "off": "false"}[yaml_value]
+    assert str(err.value) == f"{path}: {field}: expected a number, got the boolean {word} (got {word.title()})"
