@@ -46,6 +46,8 @@ Speed: plain floats; a long wall is searched through its capsule hierarchy
 inside it with the aircraft outside their capsule are stepped over in one go (their
 bearing sweep is < pi, so the unwrap is exact from their end vertices), and are opened
 later only if their bearing bound could move an extreme that lands inside the FOV.
+The top of each wall's hierarchy is pre-cut once per 4 m cell of aircraft position
+(:func:`_cut`) and cached, so a frame starts from the few nodes near the disc's edge.
 """
 
 from __future__ import annotations
@@ -193,14 +195,15 @@ class _WallWalk:
                 stack.append((child, ua, rawa, rhoa, ub, rawb, rhob, clo, chi))
 
     # -- the whole polyline --------------------------------------------------------------
-    def run(self) -> list[tuple]:
+    def run(self, cut: tuple[tuple, ...]) -> list[tuple]:
+        """Walk the polyline, starting from ``cut`` (see :func:`_cut`), in order."""
         poly, mn, me, r_det = self.poly, self.mn, self.me, self.r_det
         north, east, segments = poly.north, poly.east, poly.segments
         r2 = r_det * r_det
         pn, pe = north[0] - mn, east[0] - me
         if _hypot(pn, pe) <= r_det:
             self.begin(pn, pe, 0)  # a real wall end inside the disc
-        stack = [poly.root]
+        stack = list(reversed(cut))
         while stack:
             an, ae, dn, de, inv, inflation, i0, i1, left, right = node = stack.pop()
             wn = mn - an
@@ -277,6 +280,47 @@ class _WallWalk:
         return self.pieces
 
 
+_CUT_CELL_M = 4.0
+"""Side of the square cells for which a wall's hierarchy is pre-cut (:func:`_cut`)."""
+_CUT_CACHE_CELLS = 200_000
+"""Cells remembered per wall before the cache is cleared (bounds memory on long flights)."""
+
+
+def _cut(poly: Polyline, cell_n: int, cell_e: int, r_det: float) -> tuple[tuple, ...]:
+    """The hierarchy pre-classified for every aircraft position in one cell.
+
+    Descends from the root, in polyline order, dropping nodes that are outside the
+    detection disc for every position in the cell, keeping whole the nodes that are
+    inside it (aircraft outside their capsule) for every position, and descending the
+    rest down to leaves. The walk from this cut does exactly what the walk from the
+    root would, minus the top of the tree (the disc moves by at most the cell's
+    half-diagonal ``h``, so each test is the point test with ``h`` of margin).
+    """
+    north, east = poly.north, poly.east
+    cn, ce = (cell_n + 0.5) * _CUT_CELL_M, (cell_e + 0.5) * _CUT_CELL_M
+    h = _CUT_CELL_M * math.sqrt(0.5)
+    out = []
+    stack = [poly.root]
+    while stack:
+        node = stack.pop()
+        gap = capsule_gap_m(node, cn, ce)
+        inflation = node[5]
+        if gap - inflation - h > r_det:
+            continue
+        if gap - h > inflation:
+            rho_a = _hypot(north[node[6]] - cn, east[node[6]] - ce)
+            rho_b = _hypot(north[node[7]] - cn, east[node[7]] - ce)
+            if max(rho_a, rho_b) + h + inflation <= r_det:
+                out.append(node)
+                continue
+        if node[8] is None:
+            out.append(node)
+            continue
+        stack.append(node[9])
+        stack.append(node[8])
+    return tuple(out)
+
+
 class GeometricSensor:
     """Bearings of the obstacles in view, from truth + noise (module docstring)."""
 
@@ -296,7 +340,7 @@ class GeometricSensor:
         self._noise_rng = np.random.default_rng(noise_seed)
         self._normals: list[float] = []
         obstacles: list[tuple] = [(c.index, c.north_m, c.east_m, c.radius_m) for c in world.cylinders if c.collidable]
-        obstacles += [(w.index, w.polyline) for w in world.walls if w.collidable]
+        obstacles += [(w.index, w.polyline, {}) for w in world.walls if w.collidable]
         self._obstacles = tuple(sorted(obstacles, key=lambda ob: ob[0]))
 
     def measure(self, time_s: float, state: AircraftState) -> Measurement | None:
@@ -333,11 +377,17 @@ class GeometricSensor:
         return self._observation(index, ObstacleKind.CYLINDER, left, right, tangent_m, tangent_m, None)
 
     def _see_wall(self, ob: tuple, mn: float, me: float, psi: float) -> ObstacleObservation | None:
-        index, poly = ob
+        index, poly, cuts = ob
         fov = self._fov_half
+        key = (_floor(mn / _CUT_CELL_M), _floor(me / _CUT_CELL_M))
+        cut = cuts.get(key)
+        if cut is None:
+            if len(cuts) >= _CUT_CACHE_CELLS:
+                cuts.clear()
+            cut = cuts[key] = _cut(poly, key[0], key[1], self._r_det)
         best = None
         best_nose = math.inf
-        for piece in _WallWalk(poly, mn, me, self._r_det, psi, fov).run():
+        for piece in _WallWalk(poly, mn, me, self._r_det, psi, fov).run(cut):
             lo, hi = piece[0] - psi, piece[1] - psi
             for k in range(_ceil((lo - fov) / _TWO_PI), _floor((hi + fov) / _TWO_PI) + 1):
                 off = _TWO_PI * k

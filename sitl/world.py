@@ -20,8 +20,10 @@ distance of the run's vertices from that chord). A capsule contains its whole ru
 segment lies in the convex hull of its end vertices), so ``dist(p, chord) - inflation``
 is a lower bound on the distance from p to the run: a far wall is dismissed at the
 root, and a query near a long sine wall opens only the few nodes near its nearest point.
-Results are exact (to rounding); the hierarchy only prunes.
-``scripts/bench_geometry.py`` prints the timings.
+The distance search starts not from the root but from a per-cell frontier (the leaves
+that can hold the nearest point of any position in a 4 m grid cell), computed the first
+time a cell is queried and cached. Results are exact (to rounding); the hierarchy and
+the cache only prune. ``scripts/bench_geometry.py`` prints the timings.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import numpy as np
 from companion import config as cfg
 
 _sqrt = math.sqrt
+_floor = math.floor
 _hypot = math.hypot
 _isfinite = math.isfinite
 
@@ -81,6 +84,12 @@ def _build_node(north: np.ndarray, east: np.ndarray, i0: int, i1: int) -> tuple:
     return (an, ae, dn, de, inv, inflation, i0, i1, _build_node(north, east, i0, mid), _build_node(north, east, mid, i1))
 
 
+FRONTIER_CELL_M = 4.0
+"""Side of the grid cells for which a wall's distance search frontier is cached."""
+FRONTIER_CACHE_CELLS = 200_000
+"""Cells remembered per wall before the cache is cleared (bounds memory on long flights)."""
+
+
 def capsule_gap_m(node: tuple, north_m: float, east_m: float) -> float:
     """Distance from the point to a node's chord (not yet minus its inflation)."""
     an, ae, dn, de, inv = node[0], node[1], node[2], node[3], node[4]
@@ -104,7 +113,7 @@ class Polyline:
     ``(a_n, a_e, d_n, d_e, inv_len2)`` for the segment from vertex k to k+1.
     """
 
-    __slots__ = ("north", "east", "segments", "root")
+    __slots__ = ("north", "east", "segments", "root", "_frontiers")
 
     def __init__(self, points_ne_m: np.ndarray) -> None:
         north, east = points_ne_m[:, 0], points_ne_m[:, 1]
@@ -116,16 +125,56 @@ class Polyline:
             dn, de = self.north[k + 1] - an, self.east[k + 1] - ae
             self.segments.append((an, ae, dn, de, 1.0 / (dn * dn + de * de)))
         self.root = _build_node(north, east, 0, len(self.north) - 1)
+        self._frontiers: dict[tuple[int, int], list[tuple[float, tuple]]] = {}
 
     def distance_below_m(self, north_m: float, east_m: float, upper_m: float = math.inf) -> float:
         """min(upper_m, distance from the point to the polyline).
 
         Branch and bound: a node is opened only if its capsule could hold a point nearer
-        than the best found so far (or ``upper_m``), nearer child first.
+        than the best found so far (or ``upper_m``), nearer child first. The search
+        starts from the frontier of the point's grid cell (:meth:`_frontier`), not from
+        the root.
         """
-        best = upper_m
+        key = (_floor(north_m / FRONTIER_CELL_M), _floor(east_m / FRONTIER_CELL_M))
+        frontier = self._frontiers.get(key)
+        if frontier is None:
+            if len(self._frontiers) >= FRONTIER_CACHE_CELLS:
+                self._frontiers.clear()
+            frontier = self._frontiers[key] = self._frontier(key)
+        return self._search(north_m, east_m, upper_m, frontier[:])
+
+    def _frontier(self, key: tuple[int, int]) -> list[tuple[float, tuple]]:
+        """The nodes from which to search for any point of one grid cell.
+
+        With c the cell centre, h its half-diagonal and u the distance from c, every
+        point p of the cell has a distance within [u - h, u + h], and a node's lower
+        bound at p is within h of its bound at c. Nodes whose bound at c exceeds u + 2h
+        can never hold the nearest point and are dropped; the others are opened down to
+        their leaves. Those leaves, each with ``bound at c - h`` (a lower bound for the
+        whole cell), are the frontier, nearest last (popped first).
+        """
+        h = FRONTIER_CELL_M * math.sqrt(0.5)
+        cn, ce = (key[0] + 0.5) * FRONTIER_CELL_M, (key[1] + 0.5) * FRONTIER_CELL_M
         root = self.root
-        stack = [(capsule_gap_m(root, north_m, east_m) - root[5], root)]
+        u = self._search(cn, ce, math.inf, [(capsule_gap_m(root, cn, ce) - root[5], root)])
+        frontier = []
+        stack = [root]
+        while stack:
+            node = stack.pop()
+            bound = capsule_gap_m(node, cn, ce) - node[5]
+            if bound - h > u + h:
+                continue
+            if node[8] is not None:
+                stack.append(node[8])
+                stack.append(node[9])
+                continue
+            frontier.append((bound - h, node))
+        frontier.sort(key=lambda entry: -entry[0])
+        return frontier
+
+    def _search(self, north_m: float, east_m: float, upper_m: float, stack: list[tuple[float, tuple]]) -> float:
+        """Branch and bound from ``stack`` of (lower bound, node), nearest last."""
+        best = upper_m
         segments = self.segments
         while stack:
             bound, node = stack.pop()
@@ -133,6 +182,8 @@ class Polyline:
                 continue
             left = node[8]
             if left is None:
+                if capsule_gap_m(node, north_m, east_m) - node[5] >= best:
+                    continue  # (a frontier leaf comes with the cell's bound only)
                 best_sq = best * best
                 for k in range(node[6], node[7]):
                     an, ae, dn, de, inv = segments[k]
