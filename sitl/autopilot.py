@@ -1,0 +1,671 @@
+"""The simulated autopilot: flight modes, parameters, attitude targets and failsafes.
+
+This is what sits behind the MAVLink endpoint (sitl.vehicle) and in front of the one
+dynamics (sitl.dynamics: eq (1), the roll loop, and the longitudinal model). It has no
+sockets and no clock of its own: the caller feeds it messages and calls :meth:`step`.
+
+Two profiles, after the real autopilots' sources and docs (DESIGN.md, MAVLink):
+
+``ardupilot`` (ArduPlane)
+    Custom modes by ArduPlane's numbers (AUTO 10, RTL 11, LOITER 12, GUIDED 15, ...),
+    so pymavlink's ``mode_mapping()`` names them. SET_ATTITUDE_TARGET is honoured in
+    GUIDED only. The type_mask is read as ArduPlane reads it: with the attitude-ignore
+    bit (128) set, each *clear* rate-ignore bit selects that Euler angle from the
+    quaternion; with it clear, all angles are taken; a clear throttle-ignore bit (64)
+    sends ``thrust`` to the throttle. So 198 and 254 command roll only and leave pitch
+    and throttle to the autopilot's own altitude/airspeed hold. Roll is clamped to
+    ROLL_LIMIT_DEG. Each forced axis is held GUIDED_TIMEOUT after its last message,
+    then the plane flies GUIDED's own navigation: a loiter about the guided point,
+    which is where GUIDED was entered (ArduPlane ``ModeGuided::_enter``). It never
+    resumes AUTO by itself. AUTO flies the mission's waypoints with no avoidance and,
+    at its end, switches to RTL ("Mission complete, changing mode to RTL").
+
+``px4`` (PX4 fixed wing)
+    custom_mode = main_mode << 16 | sub_mode << 24 (OFFBOARD 6; AUTO 4 with LOITER 3,
+    MISSION 4, RTL 5). OFFBOARD takes attitude quaternion + thrust (type_mask 7: rates
+    ignored). Targets are accepted in any mode as the offboard signal, but switching to
+    OFFBOARD needs that signal at > 2 Hz (one within the last 0.5 s); in OFFBOARD,
+    after COM_OF_LOSS_T without one, the vehicle takes the default COM_OBL_RC_ACT,
+    Position (a fixed wing holds: loiters about where it is). Altitude and airspeed
+    then follow the commanded pitch and thrust: there is no autopilot altitude hold
+    in OFFBOARD attitude mode.
+
+What the simulator adds to both, as DESIGN.md asks: every rejected target (malformed
+quaternion, NaN, inverted attitude, thrust outside [0, 1], a type_mask the profile
+cannot fly, a target outside the control mode) is reported in a STATUSTEXT, at most
+one per reason every :data:`TEXT_REPEAT_S` with the number suppressed; and the
+GUIDED_TIMEOUT / offboard-loss fallback is announced in a STATUSTEXT, which the real
+autopilots do not do.
+
+Own navigation (AUTO, LOITER, RTL, GUIDED without targets) uses the companion's pure
+path laws (companion.navigation: straight lines with half-plane switching, the orbit
+law), turned into roll by the course loop tan(phi) = V k_chi (chi_c - psi) / g.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass
+
+from companion import guidance as gd
+from companion.config import MissionConfig
+from companion.longitudinal import HoldGains, hold_pitch_thrust
+from companion.navigation import line_course_rad, orbit_course_rad, passed_half_plane
+from sitl import dynamics
+
+TEXT_REPEAT_S = 2.0
+"""The same rejection reason is reported at most once per this much vehicle time."""
+OFFBOARD_SIGNAL_S = 0.5
+"""PX4: switching to OFFBOARD needs a target within this long (> 2 Hz stream)."""
+ORBIT_FEEDFORWARD_BAND = 1.0
+"""Orbit roll feed-forward applies within this many radii of the circle."""
+
+
+class Severity(enum.IntEnum):
+    """MAV_SEVERITY values used in STATUSTEXT."""
+
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+
+
+class Result(enum.IntEnum):
+    """MAV_RESULT values of COMMAND_ACK."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+class Nav(enum.Enum):
+    """What the autopilot's own navigation does in a mode."""
+
+    MISSION = "mission"
+    ORBIT = "orbit"
+    COMPANION = "companion"
+    """Targets from the companion; the fallback is an orbit about the guided point."""
+
+
+# --------------------------------------------------------------------------- profiles
+
+
+@dataclass(frozen=True, slots=True)
+class ModeSpec:
+    name: str
+    custom_mode: int
+    nav: Nav
+    base_flags: int
+    """MAV_MODE_FLAG bits besides CUSTOM_MODE_ENABLED and SAFETY_ARMED."""
+
+
+_STABILIZE, _GUIDED, _AUTO = 16, 8, 4  # MAV_MODE_FLAG_STABILIZE/GUIDED/AUTO_ENABLED
+_AUTO_FLAGS = _STABILIZE | _GUIDED | _AUTO
+
+
+def _px4_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One autopilot's modes, parameter names and target rules."""
+
+    name: str
+    mav_autopilot: int
+    """MAV_AUTOPILOT_ARDUPILOTMEGA (3) or MAV_AUTOPILOT_PX4 (12)."""
+    modes: tuple[ModeSpec, ...]
+    known_unsimulated: dict[int, str]
+    """custom_mode -> name of the real autopilot's modes this SITL cannot fly (-> FAILED)."""
+    initial_mode: str
+    control_mode: str
+    """The mode in which the companion's targets fly the aircraft."""
+    loiter_mode: str
+    rtl_mode: str
+    roll_limit_param: str
+    timeout_param: str
+    loiter_radius_param: str
+    airspeed_param: str
+
+    def mode(self, name: str) -> ModeSpec:
+        return next(m for m in self.modes if m.name == name)
+
+    def mode_by_custom(self, custom_mode: int) -> ModeSpec | None:
+        return next((m for m in self.modes if m.custom_mode == custom_mode), None)
+
+
+ARDUPILOT = Profile(
+    name="ardupilot",
+    mav_autopilot=3,
+    modes=(
+        ModeSpec("CIRCLE", 1, Nav.ORBIT, _AUTO_FLAGS),
+        ModeSpec("AUTO", 10, Nav.MISSION, _AUTO_FLAGS),
+        ModeSpec("RTL", 11, Nav.ORBIT, _AUTO_FLAGS),
+        ModeSpec("LOITER", 12, Nav.ORBIT, _AUTO_FLAGS),
+        ModeSpec("GUIDED", 15, Nav.COMPANION, _AUTO_FLAGS),
+    ),
+    known_unsimulated={
+        0: "MANUAL", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB", 7: "CRUISE",
+        8: "AUTOTUNE", 13: "TAKEOFF", 14: "AVOID_ADSB", 16: "INITIALISING", 17: "QSTABILIZE", 18: "QHOVER",
+        19: "QLOITER", 20: "QLAND", 21: "QRTL", 22: "QAUTOTUNE", 23: "QACRO", 24: "THERMAL",
+        25: "LOITERALTQLAND", 26: "AUTOLAND",
+    },
+    initial_mode="AUTO",
+    control_mode="GUIDED",
+    loiter_mode="LOITER",
+    rtl_mode="RTL",
+    roll_limit_param="ROLL_LIMIT_DEG",
+    timeout_param="GUIDED_TIMEOUT",
+    loiter_radius_param="WP_LOITER_RAD",
+    airspeed_param="AIRSPEED_CRUISE",
+)
+
+PX4 = Profile(
+    name="px4",
+    mav_autopilot=12,
+    modes=(
+        ModeSpec("LOITER", _px4_mode(4, 3), Nav.ORBIT, _AUTO_FLAGS),
+        ModeSpec("MISSION", _px4_mode(4, 4), Nav.MISSION, _AUTO_FLAGS),
+        ModeSpec("RTL", _px4_mode(4, 5), Nav.ORBIT, _AUTO_FLAGS),
+        ModeSpec("OFFBOARD", _px4_mode(6), Nav.COMPANION, _AUTO_FLAGS),
+    ),
+    known_unsimulated={
+        _px4_mode(1): "MANUAL", _px4_mode(2): "ALTCTL", _px4_mode(3): "POSCTL", _px4_mode(5): "ACRO",
+        _px4_mode(7): "STABILIZED", _px4_mode(8): "RATTITUDE", _px4_mode(4, 2): "TAKEOFF",
+        _px4_mode(4, 6): "LAND", _px4_mode(4, 7): "RTGS", _px4_mode(4, 8): "FOLLOWME",
+    },
+    initial_mode="MISSION",
+    control_mode="OFFBOARD",
+    loiter_mode="LOITER",
+    rtl_mode="RTL",
+    roll_limit_param="FW_R_LIM",
+    timeout_param="COM_OF_LOSS_T",
+    loiter_radius_param="NAV_LOITER_RAD",
+    airspeed_param="FW_AIRSPD_TRIM",
+)
+
+PROFILES = {p.name: p for p in (ARDUPILOT, PX4)}
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+@dataclass(slots=True)
+class Param:
+    name: str
+    value: float
+    min_value: float
+    max_value: float
+    unit: str
+    description: str
+
+
+class Parameters:
+    """The vehicle's parameters, in a fixed order (PARAM_VALUE indices)."""
+
+    def __init__(self, params: list[Param]):
+        self._list = params
+        self._by_name = {p.name: p for p in params}
+
+    def __len__(self) -> int:
+        return len(self._list)
+
+    def __iter__(self):
+        return iter(self._list)
+
+    def index(self, name: str) -> int:
+        return next(i for i, p in enumerate(self._list) if p.name == name)
+
+    def get(self, name: str) -> Param | None:
+        return self._by_name.get(name)
+
+    def by_index(self, index: int) -> Param | None:
+        return self._list[index] if 0 <= index < len(self._list) else None
+
+    def value(self, name: str) -> float:
+        return self._by_name[name].value
+
+    def set(self, name: str, value: float) -> str | None:
+        """Set a parameter; returns None, or why the value was refused (left unchanged)."""
+        p = self._by_name.get(name)
+        if p is None:
+            return f"no parameter {name!r}"
+        if not math.isfinite(value):
+            return f"{name}: {value} is not a number"
+        if not p.min_value <= value <= p.max_value:
+            return f"{name}: {value:g} outside [{p.min_value:g}, {p.max_value:g}] {p.unit}".rstrip()
+        p.value = float(value)
+        return None
+
+
+def make_parameters(profile: Profile, config: MissionConfig) -> Parameters:
+    ap, v = config.autopilot, config.vehicle
+    hold = HoldGains()
+    return Parameters([
+        Param(profile.roll_limit_param, ap.roll_limit_deg, 5.0, 85.0, "deg", "Roll limit"),
+        Param(profile.timeout_param, ap.guided_timeout_s, 0.1, 120.0, "s",
+              "Hold the last target this long after targets stop, then loiter"),
+        Param(profile.loiter_radius_param, ap.loiter_radius_m, 10.0, 1000.0, "m", "Loiter radius"),
+        Param(profile.airspeed_param, v.airspeed_m_s, 5.0, 60.0, "m/s", "Cruise airspeed held by the autopilot"),
+        Param("ROLL_TCONST_S", ap.roll_time_constant_s, 0.01, 5.0, "s", "Roll response time constant (SITL)"),
+        Param("ROLL_RATE_MAX", ap.roll_rate_limit_deg_s, 5.0, 720.0, "deg/s", "Roll rate limit (SITL)"),
+        Param("TRIM_THROTTLE", hold.trim_throttle * 100.0, 0.0, 100.0, "%", "Throttle of level flight at trim"),
+    ])
+
+
+# --------------------------------------------------------------------------- attitude targets
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeCommand:
+    """The axes a SET_ATTITUDE_TARGET forces; None = not forced by this message."""
+
+    roll_rad: float | None
+    pitch_rad: float | None
+    throttle: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    key: str
+    """Reason category, for rate-limiting the STATUSTEXT."""
+    text: str
+
+
+def quaternion_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """(w, x, y, z) -> roll, pitch, yaw (ZYX Euler angles, radians)."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """Roll, pitch, yaw (ZYX) -> (w, x, y, z)."""
+    cr, sr = math.cos(roll_rad / 2.0), math.sin(roll_rad / 2.0)
+    cp, sp = math.cos(pitch_rad / 2.0), math.sin(pitch_rad / 2.0)
+    cy, sy = math.cos(yaw_rad / 2.0), math.sin(yaw_rad / 2.0)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+QUATERNION_NORM_TOLERANCE = 0.05
+"""|q| must be within this of 1."""
+
+
+def _selected_axes(profile: Profile, type_mask: int) -> tuple[bool, bool, bool] | Rejection:
+    """Which of roll, pitch, throttle a type_mask forces, per the profile's rules."""
+    if profile is PX4:
+        attitude = not type_mask & 128
+        rates_ignored = type_mask & 7 == 7
+        thrust = not type_mask & 64
+        if attitude and rates_ignored and thrust:
+            return True, True, True
+        if not attitude and not rates_ignored:
+            return Rejection("type_mask", f"type_mask {type_mask}: body-rate setpoints are not simulated; "
+                                          "PX4 fixed-wing offboard here takes attitude + thrust, type_mask 7")
+        if attitude and rates_ignored:
+            return Rejection("type_mask", f"type_mask {type_mask}: offboard attitude needs thrust "
+                                          "(throttle bit 64 clear), type_mask 7")
+        return Rejection("type_mask", f"type_mask {type_mask}: neither attitude alone nor rates alone; "
+                                      "use type_mask 7 (attitude + thrust)")
+    inverted = (type_mask ^ 0xFF) & 0xFF
+    att = inverted & 0b10000111
+    roll = bool(att & 0b10000001) or att == 0b10000000
+    pitch = bool(att & 0b10000010) or att == 0b10000000
+    throttle = bool(inverted & 0b01000000)
+    if not (roll or pitch or throttle):
+        return Rejection("type_mask", f"type_mask {type_mask} selects no roll, pitch or throttle; "
+                                      "roll only is 198 (or 254)")
+    return roll, pitch, throttle
+
+
+def decode_attitude_target(
+    profile: Profile, type_mask: int, q: tuple[float, float, float, float], thrust: float
+) -> AttitudeCommand | Rejection:
+    """Turn SET_ATTITUDE_TARGET fields into forced axes, or say why not.
+
+    Only the fields the type_mask selects are checked: a NaN in an ignored field is
+    fine (it is ignored). Roll and pitch must be non-inverted (|angle| < 90 deg); the
+    caller clamps them to the limits, as the autopilots do. Thrust must lie in [0, 1].
+    """
+    axes = _selected_axes(profile, int(type_mask))
+    if isinstance(axes, Rejection):
+        return axes
+    use_roll, use_pitch, use_throttle = axes
+    roll = pitch = throttle = None
+    if use_roll or use_pitch:
+        if not all(math.isfinite(c) for c in q):
+            return Rejection("nan", f"quaternion {_fmt_q(q)} is not finite")
+        norm = math.sqrt(sum(c * c for c in q))
+        if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+            return Rejection("quaternion", f"malformed quaternion {_fmt_q(q)}: norm {norm:.3g}, expected 1")
+        r, p, _ = quaternion_to_euler(tuple(c / norm for c in q))
+        if use_roll:
+            if abs(r) >= math.pi / 2:
+                return Rejection("roll", f"roll {math.degrees(r):.0f} deg is inverted flight")
+            roll = r
+        if use_pitch:
+            if abs(p) >= math.pi / 2 - 1e-6:
+                return Rejection("pitch", f"pitch {math.degrees(p):.0f} deg is vertical")
+            pitch = p
+    if use_throttle:
+        if not math.isfinite(thrust):
+            return Rejection("thrust_nan", f"thrust {thrust} is not finite")
+        if not 0.0 <= thrust <= 1.0:
+            return Rejection("thrust", f"thrust {thrust:g} outside [0, 1]")
+        throttle = float(thrust)
+    return AttitudeCommand(roll, pitch, throttle)
+
+
+def _fmt_q(q) -> str:
+    return "(" + ", ".join(f"{c:.3g}" for c in q) + ")"
+
+
+# --------------------------------------------------------------------------- the autopilot
+
+
+@dataclass(slots=True)
+class _Forced:
+    value: float
+    time_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """Everything telemetry reports, at one instant (truth of the simulated aircraft)."""
+
+    time_s: float
+    north_m: float
+    east_m: float
+    altitude_m: float
+    heading_rad: float
+    roll_rad: float
+    pitch_rad: float
+    airspeed_m_s: float
+    roll_rate_rad_s: float
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+    throttle: float
+    mode: str
+    custom_mode: int
+    base_flags: int
+
+    @property
+    def velocity_ned_m_s(self) -> tuple[float, float, float]:
+        horizontal = self.airspeed_m_s * math.cos(self.pitch_rad)
+        return (horizontal * math.cos(self.heading_rad), horizontal * math.sin(self.heading_rad),
+                -self.airspeed_m_s * math.sin(self.pitch_rad))
+
+
+class SimAutopilot:
+    """One simulated autopilot of a given profile, flying the config's aircraft.
+
+    Inputs: :meth:`request_mode`, :meth:`attitude_target`, :meth:`set_param`;
+    :meth:`step` advances the aircraft. Outputs: :meth:`snapshot` and the STATUSTEXTs
+    collected in :attr:`texts` (the caller sends and clears them).
+    """
+
+    def __init__(self, config: MissionConfig, profile: Profile):
+        self.config = config
+        self.profile = profile
+        self.params = make_parameters(profile, config)
+        self.time_s = 0.0
+        self._steps = 0
+        n, e = config.vehicle.initial.position_ne_m
+        self.truth = dynamics.AircraftState(n, e, config.vehicle.initial.heading_rad, 0.0)
+        self.longitudinal = dynamics.LongitudinalState(config.vehicle.altitude_m, config.vehicle.airspeed_m_s, 0.0)
+        self.airframe = dynamics.Airframe(trim_airspeed_m_s=config.vehicle.airspeed_m_s)
+        self.altitude_ref_m = config.vehicle.altitude_m
+        self._waypoints = [tuple(map(float, w)) for w in config.mission.waypoints_ne_m]
+        self._k_chi = config.navigation.course_gain_per_s
+        self._k_path = config.navigation.path_gain_per_m
+        self._chi_inf = config.navigation.approach_angle_rad
+        self.texts: list[tuple[Severity, str]] = []
+        self._text_last: dict[str, float] = {}
+        self._text_suppressed: dict[str, int] = {}
+        self._roll: _Forced | None = None
+        self._pitch: _Forced | None = None
+        self._throttle: _Forced | None = None
+        self._last_target_s: float | None = None
+        self._last_command: AttitudeCommand | None = None
+        self._targets_were_fresh = False
+        self.mission_index = 0
+        self._leg_start = (n, e)
+        self.orbit_center: tuple[float, float] = (n, e)
+        self.mode = profile.mode(profile.initial_mode)
+        self.roll_cmd_rad = 0.0
+        self.pitch_cmd_rad = 0.0
+        self.throttle_cmd = self.airframe.trim_throttle
+        self._rates = (0.0, 0.0, 0.0)
+        self.targets_received = 0
+        self._enter(self.mode)
+
+    # -- inputs ------------------------------------------------------------------------
+
+    def say(self, severity: Severity, text: str) -> None:
+        self.texts.append((severity, text))
+
+    def _reject(self, rejection: Rejection) -> None:
+        last = self._text_last.get(rejection.key)
+        if last is not None and self.time_s - last < TEXT_REPEAT_S:
+            self._text_suppressed[rejection.key] = self._text_suppressed.get(rejection.key, 0) + 1
+            return
+        n = self._text_suppressed.pop(rejection.key, 0)
+        more = f" (+{n} more)" if n else ""
+        self._text_last[rejection.key] = self.time_s
+        self.say(Severity.WARNING, f"Target rejected: {rejection.text}{more}")
+
+    def request_mode(self, name: str) -> tuple[Result, str]:
+        """A mode change by name (from DO_SET_MODE, SET_MODE or a NAV command)."""
+        spec = next((m for m in self.profile.modes if m.name == name), None)
+        if spec is None:
+            why = "not simulated" if name in self.profile.known_unsimulated.values() else "unknown mode"
+            self.say(Severity.WARNING, f"Mode change to {name} failed: {why}")
+            return Result.FAILED, why
+        if spec.name == "OFFBOARD" and not self._offboard_signal_ok():
+            self.say(Severity.WARNING, "Switching to Offboard is currently not available: no setpoint stream (>2 Hz)")
+            return Result.TEMPORARILY_REJECTED, "no offboard signal"
+        if spec is not self.mode:
+            self._enter(spec)
+        return Result.ACCEPTED, ""
+
+    def request_custom_mode(self, custom_mode: int) -> tuple[Result, str]:
+        spec = self.profile.mode_by_custom(custom_mode)
+        if spec is None and custom_mode in self.profile.known_unsimulated:
+            return self.request_mode(self.profile.known_unsimulated[custom_mode])
+        if spec is None:
+            self.say(Severity.WARNING, f"Mode change to custom mode {custom_mode} failed: not a mode of this vehicle")
+            return Result.FAILED, "unknown custom mode"
+        return self.request_mode(spec.name)
+
+    def attitude_target(self, type_mask: int, q: tuple[float, float, float, float], thrust: float) -> None:
+        """SET_ATTITUDE_TARGET, already addressed to this vehicle."""
+        decoded = decode_attitude_target(self.profile, type_mask, q, thrust)
+        if isinstance(decoded, Rejection):
+            self._reject(decoded)
+            return
+        in_control = self.mode.name == self.profile.control_mode
+        if self.profile is ARDUPILOT and not in_control:
+            self._reject(Rejection("mode", f"SET_ATTITUDE_TARGET is honoured in GUIDED only (mode {self.mode.name})"))
+            return
+        self.targets_received += 1
+        self._last_target_s = self.time_s
+        self._last_command = decoded
+        if in_control:  # PX4 outside OFFBOARD: only the offboard signal, flown once in OFFBOARD
+            self._force(decoded, self.time_s)
+
+    def _force(self, command: AttitudeCommand, t: float) -> None:
+        if command.roll_rad is not None:
+            self._roll = _Forced(command.roll_rad, t)
+        if command.pitch_rad is not None:
+            self._pitch = _Forced(command.pitch_rad, t)
+        if command.throttle is not None:
+            self._throttle = _Forced(command.throttle, t)
+
+    def set_param(self, name: str, value: float) -> str | None:
+        """PARAM_SET; returns None or why it was refused. Limits take effect at once."""
+        err = self.params.set(name, value)
+        if err is not None:
+            self.say(Severity.WARNING, f"PARAM_SET refused: {err}")
+        return err
+
+    # -- modes -------------------------------------------------------------------------
+
+    def _enter(self, spec: ModeSpec) -> None:
+        here = (self.truth.north_m, self.truth.east_m)
+        previous = self.mode
+        self.mode = spec
+        self._roll = self._pitch = self._throttle = None
+        self._targets_were_fresh = False
+        if spec.name == "OFFBOARD" and self._last_command is not None:
+            self._force(self._last_command, self._last_target_s)  # PX4 flies the latest setpoint of the stream
+            self._targets_were_fresh = True
+        if spec.nav is Nav.MISSION:
+            self._leg_start = here
+            if self.mission_index >= len(self._waypoints):
+                self.mission_index = 0
+        elif spec.name == self.profile.rtl_mode:
+            self.orbit_center = (0.0, 0.0)
+        else:  # LOITER, CIRCLE, GUIDED: about where the mode was entered
+            self.orbit_center = here
+        if previous is not spec:
+            self.say(Severity.INFO, f"Mode {spec.name}")
+
+    def _offboard_signal_ok(self) -> bool:
+        return self._last_target_s is not None and self.time_s - self._last_target_s <= OFFBOARD_SIGNAL_S
+
+    def _fresh(self, forced: _Forced | None) -> bool:
+        timeout = self.params.value(self.profile.timeout_param)
+        return forced is not None and self.time_s - forced.time_s < timeout
+
+    # -- the step ----------------------------------------------------------------------
+
+    def roll_loop(self) -> dynamics.RollLoop:
+        return dynamics.RollLoop(
+            airspeed_m_s=self.longitudinal.airspeed_m_s,
+            roll_limit_rad=math.radians(self.params.value(self.profile.roll_limit_param)),
+            roll_time_constant_s=self.params.value("ROLL_TCONST_S"),
+            roll_rate_limit_rad_s=math.radians(self.params.value("ROLL_RATE_MAX")),
+        )
+
+    def _course_roll(self, chi_c: float, feedforward_rad: float = 0.0) -> float:
+        v = self.longitudinal.airspeed_m_s
+        return math.atan(v * self._k_chi * gd.wrap_pi(chi_c - self.truth.heading_rad) / gd.GRAVITY_M_S2) + feedforward_rad
+
+    def _orbit_roll(self, center: tuple[float, float]) -> float:
+        r = self.params.value(self.profile.loiter_radius_param)
+        s = self.truth
+        chi = orbit_course_rad(s.north_m, s.east_m, center, r)
+        d = math.hypot(s.north_m - center[0], s.east_m - center[1])
+        v = self.longitudinal.airspeed_m_s
+        ff = math.atan(v * v / (gd.GRAVITY_M_S2 * r)) if abs(d - r) < ORBIT_FEEDFORWARD_BAND * r else 0.0
+        return self._course_roll(chi, ff)
+
+    def _mission_roll(self) -> float:
+        s = self.truth
+        while self.mission_index < len(self._waypoints):
+            i = self.mission_index
+            prev = self._leg_start if i == 0 else self._waypoints[i - 1]
+            nxt = self._waypoints[i + 1] if i + 1 < len(self._waypoints) else None
+            if not passed_half_plane(s.north_m, s.east_m, prev, self._waypoints[i], nxt):
+                break
+            self.mission_index += 1
+            self.say(Severity.INFO, f"Reached waypoint #{i + 1}")
+        if self.mission_index >= len(self._waypoints):
+            if self.profile is ARDUPILOT:
+                self.say(Severity.INFO, "Mission complete, changing mode to RTL")
+                self._enter(self.profile.mode(self.profile.rtl_mode))
+            else:
+                self.say(Severity.INFO, "Mission finished, loitering")
+                self._enter(self.profile.mode(self.profile.loiter_mode))
+                self.orbit_center = self._waypoints[-1]
+            return self._orbit_roll(self.orbit_center)
+        i = self.mission_index
+        start = self._leg_start if i == 0 else self._waypoints[i - 1]
+        chi = line_course_rad(s.north_m, s.east_m, start, self._waypoints[i], self._k_path, self._chi_inf)
+        return self._course_roll(chi)
+
+    def _companion_commands(self) -> float:
+        """Roll in the control mode, and the timeout / signal-loss handling."""
+        fresh = self._fresh(self._roll) or self._fresh(self._pitch) or self._fresh(self._throttle)
+        timeout = self.params.value(self.profile.timeout_param)
+        if self.profile is PX4 and not fresh:
+            self.say(Severity.CRITICAL, f"Failsafe: offboard signal lost for {timeout:g} s, holding (loiter)")
+            self._enter(self.profile.mode(self.profile.loiter_mode))
+            return self._orbit_roll(self.orbit_center)
+        if self._targets_were_fresh and not fresh:
+            self.say(Severity.WARNING, f"GUIDED: no attitude target for {timeout:g} s, loitering at the guided point")
+        elif fresh and not self._targets_were_fresh and self._last_target_s is not None:
+            self.say(Severity.INFO, f"{self.mode.name}: following attitude targets")
+        self._targets_were_fresh = fresh
+        if self._fresh(self._roll):
+            return self._roll.value
+        return self._orbit_roll(self.orbit_center)
+
+    def _longitudinal_commands(self, in_control: bool) -> tuple[float, float]:
+        hold = hold_pitch_thrust(
+            self.longitudinal.altitude_m, self.longitudinal.airspeed_m_s, self.altitude_ref_m,
+            self.params.value(self.profile.airspeed_param), self._hold_gains(),
+        )
+        pitch, throttle = hold.pitch_rad, hold.throttle
+        if in_control and self._fresh(self._pitch):
+            pitch = self._pitch.value
+        if in_control and self._fresh(self._throttle):
+            throttle = self._throttle.value
+        return pitch, throttle
+
+    def _hold_gains(self) -> HoldGains:
+        return dataclasses.replace(
+            HoldGains(), trim_throttle=self.params.value("TRIM_THROTTLE") / 100.0,
+            full_throttle_accel_m_s2=self.airframe.full_throttle_accel_m_s2,
+            pitch_limit_rad=self.airframe.pitch_limit_rad,
+        )
+
+    def step(self, dt_s: float) -> None:
+        """Fly ``dt_s``: the mode's commands, then the inner loops and eq (1).
+
+        Time is counted in steps (time_s = steps * dt_s), so it does not drift.
+        """
+        nav = self.mode.nav
+        if nav is Nav.COMPANION:
+            roll = self._companion_commands()
+        elif nav is Nav.MISSION:
+            roll = self._mission_roll()
+        else:
+            roll = self._orbit_roll(self.orbit_center)
+        in_control = self.mode.nav is Nav.COMPANION
+        pitch, throttle = self._longitudinal_commands(in_control)
+        loop = self.roll_loop()
+        self.roll_cmd_rad = gd.limit_roll(roll, loop.roll_limit_rad)
+        self.pitch_cmd_rad, self.throttle_cmd = pitch, throttle
+        before, before_lon = self.truth, self.longitudinal
+        self.truth = dynamics.step(self.truth, self.roll_cmd_rad, loop, dt_s)
+        self.longitudinal = dynamics.step_longitudinal(self.longitudinal, pitch, throttle, self.airframe, dt_s)
+        self._rates = (
+            (self.truth.roll_rad - before.roll_rad) / dt_s,
+            (self.longitudinal.pitch_rad - before_lon.pitch_rad) / dt_s,
+            gd.wrap_pi(self.truth.heading_rad - before.heading_rad) / dt_s,
+        )
+        self._steps += 1
+        self.time_s = self._steps * dt_s
+
+    def snapshot(self) -> Snapshot:
+        s, lon = self.truth, self.longitudinal
+        return Snapshot(
+            time_s=self.time_s, north_m=s.north_m, east_m=s.east_m, altitude_m=lon.altitude_m,
+            heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=lon.pitch_rad,
+            airspeed_m_s=lon.airspeed_m_s, roll_rate_rad_s=self._rates[0], pitch_rate_rad_s=self._rates[1],
+            yaw_rate_rad_s=self._rates[2], throttle=self.throttle_cmd, mode=self.mode.name,
+            custom_mode=self.mode.custom_mode, base_flags=self.mode.base_flags,
+        )

@@ -1,0 +1,310 @@
+"""The SITL's camera outputs: the frame stream to the companion and an MJPEG view.
+
+Frame stream (``sitl serve --camera-port``, default 5600; a TCP server on 127.0.0.1)
+    One client at a time, the companion (``companion run --camera
+    tcp://127.0.0.1:5600``). Each rendered frame goes out as a FRAME record, raw BGR8
+    with its capture time on the vehicle clock; the wire format, and the SYNC / GRANT
+    records of lockstep, are documented in :mod:`companion.link.framing` (one
+    definition, used by both ends). Outside lockstep the stream never holds the
+    vehicle back: if the previous frame has not left the socket yet, the new one is
+    dropped and counted (the freshest frame wins, as with a real camera driver). A
+    second client is refused while one is connected; a client that sends anything but
+    well-formed GRANT records is disconnected with a message saying what it sent.
+
+MJPEG view (``sitl serve --mjpeg-port``, default 8090; HTTP on 127.0.0.1)
+    ``http://127.0.0.1:8090/`` in a browser shows the camera live, with the vehicle
+    time, mode and sequence number drawn on it; ``/stream.mjpg`` is the bare
+    ``multipart/x-mixed-replace`` stream and ``/frame.jpg`` the latest frame. Frames
+    are JPEG-encoded in the HTTP threads, at most :data:`MJPEG_MAX_FPS` per viewer, and
+    only while someone watches.
+"""
+
+from __future__ import annotations
+
+import collections
+import http.server
+import select
+import socket
+import threading
+import time
+
+import cv2
+import numpy as np
+
+from companion.link import framing
+
+DEFAULT_CAMERA_PORT = 5600
+DEFAULT_MJPEG_PORT = 8090
+MJPEG_MAX_FPS = 15.0
+BLOCKING_SEND_TIMEOUT_S = 10.0
+"""Lockstep: a client that does not take a frame within this long is dropped."""
+
+
+class FrameServer:
+    """The frame stream's TCP server side (non-blocking; driven by the SITL's loop)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_CAMERA_PORT, log=print):
+        self._log = log
+        self._listen = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._listen.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._listen.bind((host, port))
+        self._listen.listen(4)
+        self._listen.setblocking(False)
+        self.host, self.port = self._listen.getsockname()[:2]
+        self._client: socket.socket | None = None
+        self._out: collections.deque[memoryview] = collections.deque()
+        self._in = bytearray()
+        self.grants: collections.deque[tuple[int, int]] = collections.deque()
+        """(until_us, targets_sent) of GRANT records received, oldest first."""
+        self.frames_sent = 0
+        self.frames_dropped = 0
+        self.connections = 0
+        """How many clients have connected so far (the SITL re-syncs on a new one)."""
+
+    @property
+    def connected(self) -> bool:
+        return self._client is not None
+
+    def read_fds(self) -> list[socket.socket]:
+        return [self._listen] + ([self._client] if self._client is not None else [])
+
+    def write_fds(self) -> list[socket.socket]:
+        return [self._client] if self._client is not None and self._out else []
+
+    def handle_readable(self, sock: socket.socket) -> None:
+        if sock is self._listen:
+            self._accept()
+        elif sock is self._client:
+            self._receive()
+
+    def handle_writable(self) -> None:
+        self._flush()
+
+    def _accept(self) -> None:
+        try:
+            conn, addr = self._listen.accept()
+        except BlockingIOError:
+            return
+        if self._client is not None:
+            self._log(f"camera: refused a second client from {addr[0]}:{addr[1]} (one is connected)")
+            conn.close()
+            return
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._client = conn
+        self._out.clear()
+        self._in.clear()
+        self.grants.clear()
+        self.connections += 1
+        self._log(f"camera: client connected from {addr[0]}:{addr[1]}")
+
+    def drop(self, why: str) -> None:
+        if self._client is None:
+            return
+        self._log(f"camera: client disconnected: {why}")
+        try:
+            self._client.close()
+        finally:
+            self._client = None
+            self._out.clear()
+            self._in.clear()
+            self.grants.clear()
+
+    def _receive(self) -> None:
+        try:
+            data = self._client.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as err:
+            self.drop(str(err))
+            return
+        if not data:
+            self.drop("closed by the client")
+            return
+        self._in += data
+        while len(self._in) >= framing.HEADER.size:
+            try:
+                header = framing.unpack_header(bytes(self._in[: framing.HEADER.size]))
+                if header.kind is not framing.Kind.GRANT:
+                    raise framing.FramingError(f"a {header.kind.name} record (clients send GRANT only)")
+            except framing.FramingError as err:
+                self.drop(f"protocol error: {err}")
+                return
+            end = framing.HEADER.size + header.length
+            if len(self._in) < end:
+                return
+            try:
+                targets = framing.unpack_grant(bytes(self._in[framing.HEADER.size:end]))
+            except framing.FramingError as err:
+                self.drop(f"protocol error: {err}")
+                return
+            del self._in[:end]
+            self.grants.append((header.time_us, targets))
+
+    def _flush(self) -> None:
+        while self._out and self._client is not None:
+            chunk = self._out[0]
+            try:
+                n = self._client.send(chunk)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as err:
+                self.drop(str(err))
+                return
+            if n == len(chunk):
+                self._out.popleft()
+            else:
+                self._out[0] = chunk[n:]
+
+    def _queue(self, pieces: list[bytes]) -> None:
+        for p in pieces:
+            if len(p):
+                self._out.append(memoryview(p))
+        self._flush()
+
+    def _flush_blocking(self) -> None:
+        deadline = time.monotonic() + BLOCKING_SEND_TIMEOUT_S
+        while self._out and self._client is not None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.drop(f"did not read a frame within {BLOCKING_SEND_TIMEOUT_S:g} s")
+                return
+            select.select([], [self._client], [], min(left, 0.5))
+            self._flush()
+
+    def send_frame(self, seq: int, time_us: int, image: np.ndarray, lockstep: bool) -> bool:
+        """Send one BGR8 frame. Outside lockstep a frame is dropped (False) while the
+        previous one is still going out; in lockstep it is always delivered."""
+        if self._client is None:
+            return False
+        if self._out and not lockstep:
+            self.frames_dropped += 1
+            return False
+        h, w = image.shape[:2]
+        self._queue(framing.frame_record(seq, time_us, w, h, framing.Encoding.BGR8,
+                                            np.ascontiguousarray(image).reshape(-1).data))
+        if lockstep:
+            self._flush_blocking()
+        self.frames_sent += 1
+        return True
+
+    def send_sync(self, time_us: int) -> None:
+        if self._client is not None:
+            self._queue([framing.sync_record(time_us)])
+            self._flush_blocking()
+
+    def close(self) -> None:
+        self.drop("SITL stopping")
+        self._listen.close()
+
+
+class _LatestFrame:
+    """The newest frame for the MJPEG threads (shared between threads under a lock)."""
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self._image: np.ndarray | None = None
+        self._caption = ""
+        self._serial = 0
+        self.viewers = 0
+
+    def publish(self, image: np.ndarray, caption: str) -> None:
+        with self._cond:
+            self._image, self._caption = image, caption
+            self._serial += 1
+            self._cond.notify_all()
+
+    def wait_newer(self, serial: int, timeout_s: float) -> tuple[int, np.ndarray | None, str]:
+        with self._cond:
+            self._cond.wait_for(lambda: self._serial != serial, timeout=timeout_s)
+            return self._serial, self._image, self._caption
+
+
+def _jpeg(image: np.ndarray, caption: str) -> bytes:
+    img = image.copy()
+    cv2.putText(img, caption, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, caption, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+    return buf.tobytes() if ok else b""
+
+
+_PAGE = b"""<!doctype html><html><head><title>sitl camera</title></head>
+<body style="background:#222;color:#ddd;font-family:sans-serif">
+<p>SITL camera (the companion's view). Raw stream: <a href="/stream.mjpg">/stream.mjpg</a></p>
+<img src="/stream.mjpg" style="max-width:100%"></body></html>"""
+
+
+class MjpegServer:
+    """HTTP server of the MJPEG view, in daemon threads."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_MJPEG_PORT):
+        self.latest = _LatestFrame()
+        latest = self.latest
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def log_message(self, format, *args):  # noqa: A002 - the base class's name
+                pass
+
+            def do_GET(self):
+                if self.path in ("/", "/index.html"):
+                    self._send(200, "text/html", _PAGE)
+                elif self.path == "/frame.jpg":
+                    _, image, caption = latest.wait_newer(-1, 0.0)
+                    if image is None:
+                        self._send(503, "text/plain", b"no frame yet\n")
+                    else:
+                        self._send(200, "image/jpeg", _jpeg(image, caption))
+                elif self.path == "/stream.mjpg":
+                    self._stream()
+                else:
+                    self._send(404, "text/plain", b"not found: try / or /stream.mjpg\n")
+
+            def _send(self, code: int, ctype: str, body: bytes) -> None:
+                self.send_response(code)
+                self.send_header("Content-Type", ctype)
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def _stream(self) -> None:
+                self.send_response(200)
+                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+                self.send_header("Cache-Control", "no-cache")
+                self.end_headers()
+                with latest._cond:
+                    latest.viewers += 1
+                try:
+                    serial, last = -1, 0.0
+                    while True:
+                        serial, image, caption = latest.wait_newer(serial, 1.0)
+                        if image is None:
+                            continue
+                        wait = 1.0 / MJPEG_MAX_FPS - (time.monotonic() - last)
+                        if wait > 0:
+                            time.sleep(wait)
+                        last = time.monotonic()
+                        jpg = _jpeg(image, caption)
+                        self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
+                                         + str(len(jpg)).encode() + b"\r\n\r\n" + jpg + b"\r\n")
+                except (BrokenPipeError, ConnectionResetError, OSError):
+                    pass
+                finally:
+                    with latest._cond:
+                        latest.viewers -= 1
+
+        self._httpd = http.server.ThreadingHTTPServer((host, port), Handler)
+        self._httpd.daemon_threads = True
+        self.host, self.port = self._httpd.server_address[:2]
+        self._thread = threading.Thread(target=self._httpd.serve_forever, name="mjpeg", daemon=True)
+        self._thread.start()
+
+    @property
+    def viewers(self) -> int:
+        return self.latest.viewers
+
+    def publish(self, image: np.ndarray, caption: str) -> None:
+        self.latest.publish(image, caption)
+
+    def close(self) -> None:
+        self._httpd.shutdown()
+        self._httpd.server_close()

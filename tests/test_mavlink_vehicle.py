@@ -1,0 +1,355 @@
+"""sitl serve as an ordinary MAVLink vehicle, seen by a plain pymavlink client.
+
+Expected values come from the MAVLink spec, the autopilots' documented behaviour
+(ArduPlane mode numbers, PX4 custom_mode encoding), the config, and the physics of the
+model (a first-order roll lag, h_dot = V sin(theta)); never from the code under test.
+The vehicle runs in a thread at 10-20x real time; rates are measured on the vehicle
+clock (time_boot_ms), so they do not depend on the speed-up.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from mavlink_support import MAV, client_for, command, config, recv, running_vehicle, small_config, statustexts_until
+from sitl.autopilot import euler_to_quaternion
+
+ARDUPLANE_MODES = {"AUTO": 10, "RTL": 11, "LOITER": 12, "GUIDED": 15}
+ROLL_ONLY = 198  # ignore attitude (128) + throttle (64) + pitch/yaw rates (2, 4): roll from q
+
+
+def send_target(conn, roll_deg=0.0, pitch_deg=0.0, type_mask=ROLL_ONLY, thrust=0.5, q=None):
+    q = q if q is not None else euler_to_quaternion(math.radians(roll_deg), math.radians(pitch_deg), 0.0)
+    conn.mav.set_attitude_target_send(0, 1, 1, type_mask, q, 0.0, 0.0, 0.0, thrust)
+
+
+def stream_targets(conn, seconds: float, **target):
+    """Send one target per ATTITUDE (25 Hz of vehicle time) for ``seconds`` of vehicle time;
+    returns the ATTITUDE messages seen."""
+    first = recv(conn, "ATTITUDE")
+    seen = [first]
+    while seen[-1].time_boot_ms - first.time_boot_ms < seconds * 1000:
+        send_target(conn, **target)
+        seen.append(recv(conn, "ATTITUDE"))
+    return seen
+
+
+def set_mode(conn, custom_mode: int, base=MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, sub=0.0):
+    return command(conn, MAV.MAV_CMD_DO_SET_MODE, base, custom_mode, sub)
+
+
+def next_heartbeat(conn):
+    conn.recv_match(type="HEARTBEAT", blocking=False)  # drop a stale one, if any
+    return recv(conn, "HEARTBEAT")
+
+
+# --------------------------------------------------------------------------- identity and modes
+
+
+def test_ardupilot_profile_looks_like_arduplane_to_pymavlink():
+    # GIVEN the ardupilot profile WHEN a client hears its heartbeat
+    with running_vehicle(small_config(), speedup=10) as server:
+        conn = client_for(server)
+        hb = recv(conn, "HEARTBEAT")
+        # THEN it is a fixed wing ArduPilot, and pymavlink names its modes with ArduPlane's numbers
+        assert hb.type == MAV.MAV_TYPE_FIXED_WING
+        assert hb.autopilot == MAV.MAV_AUTOPILOT_ARDUPILOTMEGA
+        mapping = conn.mode_mapping()
+        for name, number in ARDUPLANE_MODES.items():
+            assert mapping[name] == number
+        assert conn.flightmode == "AUTO"
+
+
+def test_do_set_mode_shows_in_the_next_heartbeat_and_impossible_modes_fail():
+    with running_vehicle(small_config(), speedup=10) as server:
+        conn = client_for(server)
+        # WHEN GUIDED is asked for THEN it is accepted and the next heartbeat carries it
+        assert set_mode(conn, ARDUPLANE_MODES["GUIDED"]).result == MAV.MAV_RESULT_ACCEPTED
+        assert next_heartbeat(conn).custom_mode == 15
+        assert conn.flightmode == "GUIDED"
+        # WHEN a mode number no ArduPlane has is asked for THEN FAILED, mode unchanged
+        assert set_mode(conn, 99).result == MAV.MAV_RESULT_FAILED
+        # WHEN a real ArduPlane mode this SITL cannot fly (MANUAL = 0) THEN FAILED with a reason
+        assert set_mode(conn, 0).result == MAV.MAV_RESULT_FAILED
+        assert any("not simulated" in t for t in statustexts_until(conn, "MANUAL"))
+        assert next_heartbeat(conn).custom_mode == 15
+        # WHEN the legacy SET_MODE message asks for LOITER THEN it is acknowledged as ArduPilot does (command 11)
+        conn.mav.set_mode_send(1, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPLANE_MODES["LOITER"])
+        ack = recv(conn, "COMMAND_ACK", where=lambda m: m.command == MAV.MAVLINK_MSG_ID_SET_MODE)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        assert next_heartbeat(conn).custom_mode == 12
+        # WHEN DO_SET_MODE comes without the custom-mode flag THEN it is refused, not guessed
+        assert set_mode(conn, 15, base=0).result == MAV.MAV_RESULT_FAILED
+
+
+# --------------------------------------------------------------------------- streams and requests
+
+
+def test_message_interval_is_honoured_reported_and_measured_on_the_vehicle_clock():
+    with running_vehicle(small_config(), speedup=10) as server:
+        conn = client_for(server)
+        # WHEN ATTITUDE is set to 20 000 us (50 Hz)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 20000)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        # THEN GET_MESSAGE_INTERVAL reports it
+        conn.mav.command_long_send(1, 1, MAV.MAV_CMD_GET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
+                                   0, 0, 0, 0, 0, 0)
+        reply = recv(conn, "MESSAGE_INTERVAL", where=lambda m: m.message_id == MAV.MAVLINK_MSG_ID_ATTITUDE)
+        assert reply.interval_us == 20000
+        # AND the measured rate over 2 s of vehicle time is 50 Hz
+        recv(conn, "ATTITUDE")
+        stamps = [recv(conn, "ATTITUDE").time_boot_ms for _ in range(101)]
+        rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
+        assert rate == pytest.approx(50.0, rel=0.02)
+        # WHEN faster than the 10 ms simulation step is asked THEN it is clamped, and GET says so
+        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1000)
+        conn.mav.command_long_send(1, 1, MAV.MAV_CMD_GET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
+                                   0, 0, 0, 0, 0, 0)
+        assert recv(conn, "MESSAGE_INTERVAL").interval_us == 10000
+        # WHEN ATTITUDE is disabled (-1) THEN none arrives over 1 s of vehicle time
+        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, -1)
+        start = recv(conn, "LOCAL_POSITION_NED").time_boot_ms
+        count = 0
+        while True:
+            msg = recv(conn, ["ATTITUDE", "LOCAL_POSITION_NED"])
+            if msg.get_type() == "ATTITUDE":
+                count += 1
+            elif msg.time_boot_ms - start >= 1000:
+                break
+        assert count == 0
+        # WHEN a message the vehicle does not stream is asked for THEN UNSUPPORTED
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_RAW_IMU, 100000)
+        assert ack.result == MAV.MAV_RESULT_UNSUPPORTED
+
+
+def test_request_message_answers_autopilot_version_and_home_position():
+    cfg = small_config(home={"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0})
+    with running_vehicle(cfg, speedup=10) as server:
+        conn = client_for(server)
+        ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        version = recv(conn, "AUTOPILOT_VERSION")
+        assert version.capabilities & MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        assert version.capabilities & MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_HOME_POSITION)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        home = recv(conn, "HOME_POSITION")
+        assert (home.latitude, home.longitude, home.altitude) == (473977420, 85455940, 488000)
+        # a message it does not have is UNSUPPORTED, not silence
+        ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_RAW_IMU)
+        assert ack.result == MAV.MAV_RESULT_UNSUPPORTED
+
+
+def test_global_position_is_the_local_position_offset_from_the_configured_home():
+    # GIVEN a home lat/lon and a start 100 m south of home, at 50 m
+    cfg = small_config(home={"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0},
+                       vehicle={"altitude_m": 50.0, "initial": {"position_ne_m": [-100.0, 30.0], "heading_deg": 90}})
+    with running_vehicle(cfg, speedup=10) as server:
+        conn = client_for(server)
+        local = recv(conn, "LOCAL_POSITION_NED")
+        glob = recv(conn, "GLOBAL_POSITION_INT", where=lambda m: m.time_boot_ms == local.time_boot_ms)
+        # THEN lat/lon differ from home by north/R and east/(R cos lat) (flat earth, R = 6378137 m)
+        r = 6378137.0
+        assert glob.lat / 1e7 == pytest.approx(40.0 + math.degrees(local.x / r), abs=2e-7)
+        assert glob.lon / 1e7 == pytest.approx(-111.0 + math.degrees(local.y / (r * math.cos(math.radians(40.0)))),
+                                               abs=2e-7)
+        assert glob.relative_alt == pytest.approx(-local.z * 1000.0, abs=1.0)
+        assert glob.alt == pytest.approx(1400_000 + glob.relative_alt, abs=1.0)
+        # AND the aircraft is where the config put it, flying east at the configured airspeed
+        assert local.x == pytest.approx(-100.0, abs=1.0)
+        assert local.vy == pytest.approx(15.0, abs=0.1)
+
+
+def test_system_time_streams_and_timesync_is_answered_on_the_vehicle_clock():
+    with running_vehicle(small_config(), speedup=10) as server:
+        conn = client_for(server)
+        a = recv(conn, "SYSTEM_TIME")
+        b = recv(conn, "SYSTEM_TIME")
+        assert b.time_boot_ms > a.time_boot_ms
+        assert abs(a.time_unix_usec / 1e6 - time.time()) < 86400.0
+        conn.mav.timesync_send(0, 123456789)
+        reply = recv(conn, "TIMESYNC", where=lambda m: m.ts1 == 123456789)
+        assert reply.tc1 > 0
+        later = recv(conn, "ATTITUDE")
+        assert reply.tc1 <= later.time_boot_ms * 1_000_000
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+def test_params_are_listed_read_set_echoed_and_the_roll_limit_takes_effect():
+    cfg = small_config(autopilot={"roll_limit_deg": 45.0, "guided_timeout_s": 3.0})
+    with running_vehicle(cfg, speedup=10) as server:
+        conn = client_for(server)
+        # WHEN the list is requested THEN every parameter comes, with the config's limits
+        conn.mav.param_request_list_send(1, 1)
+        first = recv(conn, "PARAM_VALUE")
+        values = {first.param_id: first.param_value}
+        while len(values) < first.param_count:
+            p = recv(conn, "PARAM_VALUE")
+            values[p.param_id] = p.param_value
+        assert values["ROLL_LIMIT_DEG"] == 45.0
+        assert values["GUIDED_TIMEOUT"] == 3.0
+        # WHEN ROLL_LIMIT_DEG is set to 20 THEN PARAM_VALUE echoes 20
+        conn.mav.param_set_send(1, 1, b"ROLL_LIMIT_DEG", 20.0, MAV.MAV_PARAM_TYPE_REAL32)
+        assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == "ROLL_LIMIT_DEG").param_value == 20.0
+        # AND a 40 deg roll target in GUIDED only reaches 20 deg
+        set_mode(conn, ARDUPLANE_MODES["GUIDED"])
+        rolls = [math.degrees(m.roll) for m in stream_targets(conn, 3.0, roll_deg=40.0)]
+        assert max(rolls) == pytest.approx(20.0, abs=0.05)
+        # WHEN an out-of-range value is set THEN it is refused, explained and the value kept
+        conn.mav.param_set_send(1, 1, b"ROLL_LIMIT_DEG", 200.0, MAV.MAV_PARAM_TYPE_REAL32)
+        assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == "ROLL_LIMIT_DEG").param_value == 20.0
+        assert "ROLL_LIMIT_DEG" in statustexts_until(conn, "refused")[-1]
+        # WHEN an unknown parameter is read THEN a STATUSTEXT names it
+        conn.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+        statustexts_until(conn, "NO_SUCH_PARAM")
+        # AND reading by index works
+        conn.mav.param_request_read_send(1, 1, b"", 1)
+        assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_index == 1).param_id == "GUIDED_TIMEOUT"
+
+
+# --------------------------------------------------------------------------- attitude targets
+
+
+def test_roll_only_target_flies_in_guided_with_the_autopilot_holding_altitude_and_airspeed():
+    cfg = small_config(autopilot={"roll_limit_deg": 45.0, "roll_time_constant_s": 0.3})
+    with running_vehicle(cfg, speedup=10) as server:
+        conn = client_for(server)
+        # GIVEN AUTO WHEN a roll target arrives THEN it is refused and the refusal said
+        send_target(conn, roll_deg=30.0)
+        assert "GUIDED only" in statustexts_until(conn, "GUIDED only")[-1]
+        # GIVEN GUIDED WHEN 30 deg roll-only targets stream for 3 s (10 time constants)
+        set_mode(conn, ARDUPLANE_MODES["GUIDED"])
+        seen = stream_targets(conn, 3.0, roll_deg=30.0)
+        # THEN roll settles at 30 deg and yaw turns at g/V tan(30 deg)
+        assert math.degrees(seen[-1].roll) == pytest.approx(30.0, abs=0.2)
+        assert seen[-1].yawspeed == pytest.approx(9.80665 / 15.0 * math.tan(math.radians(30.0)), rel=0.02)
+        # AND the autopilot's own hold keeps 50 m and 15 m/s
+        hud = recv(conn, "VFR_HUD")
+        glob = recv(conn, "GLOBAL_POSITION_INT")
+        assert hud.airspeed == pytest.approx(15.0, abs=0.05)
+        assert glob.relative_alt / 1000.0 == pytest.approx(50.0, abs=0.1)
+        # AND 254 (thrust-body bit too) is roll only as well
+        seen = stream_targets(conn, 2.0, roll_deg=-10.0, type_mask=254)
+        assert math.degrees(seen[-1].roll) == pytest.approx(-10.0, abs=0.2)
+
+
+@pytest.mark.parametrize(
+    ("target", "reason"),
+    [
+        ({"q": (math.nan, 0.0, 0.0, 0.0)}, "not finite"),
+        ({"q": (0.5, 0.0, 0.0, 0.0)}, "malformed quaternion"),
+        ({"q": (0.0, 0.0, 0.0, 0.0)}, "malformed quaternion"),
+        ({"type_mask": 199}, "selects no"),
+        ({"roll_deg": 170.0}, "inverted"),
+        ({"type_mask": 7, "thrust": 5.0}, "outside [0, 1]"),
+        ({"type_mask": 7, "thrust": math.nan}, "thrust nan"),
+    ],
+)
+def test_every_rejected_target_is_reported_and_the_last_good_one_kept(target, reason):
+    with running_vehicle(small_config(), speedup=10) as server:
+        conn = client_for(server)
+        set_mode(conn, ARDUPLANE_MODES["GUIDED"])
+        stream_targets(conn, 1.5, roll_deg=20.0)
+        # WHEN a bad target arrives THEN a STATUSTEXT says why
+        send_target(conn, **target)
+        assert reason in statustexts_until(conn, reason)[-1]
+        # AND the aircraft still flies the last good roll
+        assert math.degrees(recv(conn, "ATTITUDE").roll) == pytest.approx(20.0, abs=0.3)
+
+
+def test_guided_timeout_holds_the_last_roll_then_loiters_about_the_guided_point():
+    cfg = small_config(autopilot={"guided_timeout_s": 3.0, "loiter_radius_m": 60.0})
+    with running_vehicle(cfg, speedup=20) as server:
+        conn = client_for(server)
+        entry = recv(conn, "LOCAL_POSITION_NED")
+        set_mode(conn, ARDUPLANE_MODES["GUIDED"])
+        guided_point = recv(conn, "LOCAL_POSITION_NED")
+        last = stream_targets(conn, 1.0, roll_deg=10.0)[-1]
+        # WHEN targets stop THEN the roll is held for GUIDED_TIMEOUT
+        texts = []
+        while True:
+            msg = recv(conn, ["ATTITUDE", "STATUSTEXT"])
+            if msg.get_type() == "STATUSTEXT":
+                texts.append((msg.text, att.time_boot_ms))
+                if "loitering" in msg.text:
+                    break
+                continue
+            att = msg
+            if att.time_boot_ms - last.time_boot_ms < 2900:
+                assert math.degrees(att.roll) == pytest.approx(10.0, abs=0.2)
+        # AND then the vehicle says it loiters, about 3 s after the last target
+        text, at_ms = texts[-1]
+        assert (at_ms - last.time_boot_ms) / 1000.0 == pytest.approx(3.0, abs=0.1)
+        # AND it stays in GUIDED (it does not resume AUTO) and circles the guided point
+        assert next_heartbeat(conn).custom_mode == 15
+        start = recv(conn, "LOCAL_POSITION_NED").time_boot_ms
+        distances = []
+        while True:
+            pos = recv(conn, "LOCAL_POSITION_NED")
+            if pos.time_boot_ms - start > 80_000:
+                break
+            if pos.time_boot_ms - start > 50_000:
+                distances.append(math.hypot(pos.x - guided_point.x, pos.y - guided_point.y))
+        assert min(distances) == pytest.approx(60.0, rel=0.1)
+        assert max(distances) == pytest.approx(60.0, rel=0.1)
+        assert abs(entry.x - guided_point.x) < 5.0  # the guided point is where GUIDED was entered
+
+
+# --------------------------------------------------------------------------- the px4 profile
+
+
+PX4_OFFBOARD = 6 << 16
+PX4_LOITER = (4 << 16) | (3 << 24)
+
+
+def px4_config(**sections):
+    return small_config(autopilot={"profile": "px4", "guided_timeout_s": 1.0}, **sections)
+
+
+def test_px4_profile_offboard_needs_the_stream_and_falls_back_to_loiter_when_it_stops():
+    with running_vehicle(px4_config(), speedup=10) as server:
+        conn = client_for(server)
+        hb = recv(conn, "HEARTBEAT")
+        assert hb.autopilot == MAV.MAV_AUTOPILOT_PX4
+        assert conn.flightmode == "MISSION"
+        # WHEN OFFBOARD is asked for with no setpoint stream THEN it is rejected for now
+        ack = set_mode(conn, 6, base=MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
+        # WHEN attitude + thrust targets (type_mask 7) stream first THEN OFFBOARD is accepted
+        stream_targets(conn, 0.5, roll_deg=15.0, type_mask=7, thrust=0.5)
+        send_target(conn, roll_deg=15.0, type_mask=7, thrust=0.5)
+        assert set_mode(conn, 6).result == MAV.MAV_RESULT_ACCEPTED
+        assert next_heartbeat(conn).custom_mode == PX4_OFFBOARD
+        assert conn.flightmode == "OFFBOARD"
+        seen = stream_targets(conn, 2.0, roll_deg=15.0, type_mask=7, thrust=0.5)
+        assert math.degrees(seen[-1].roll) == pytest.approx(15.0, abs=0.3)
+        # AND roll-only 198 is a body-rate setpoint to PX4: refused here, with the reason
+        send_target(conn, roll_deg=15.0, type_mask=ROLL_ONLY)
+        statustexts_until(conn, "body-rate")
+        # WHEN the stream stops THEN after COM_OF_LOSS_T (1 s) it holds: LOITER, and says so
+        statustexts_until(conn, "offboard signal lost")
+        assert next_heartbeat(conn).custom_mode == PX4_LOITER
+        assert conn.flightmode == "LOITER"
+
+
+def test_px4_altitude_and_airspeed_follow_commanded_pitch_and_thrust():
+    with running_vehicle(px4_config(), speedup=10) as server:
+        conn = client_for(server)
+        stream_targets(conn, 0.3, pitch_deg=8.0, type_mask=7, thrust=1.0)
+        assert set_mode(conn, 6).result == MAV.MAV_RESULT_ACCEPTED
+        # WHEN pitch 8 deg at full thrust for 3 s THEN it climbs at about V sin(8 deg)
+        stream_targets(conn, 3.0, pitch_deg=8.0, type_mask=7, thrust=1.0)
+        hud = recv(conn, "VFR_HUD")
+        assert hud.climb == pytest.approx(hud.airspeed * math.sin(math.radians(8.0)), rel=0.1)
+        assert hud.climb > 1.5
+        # WHEN level at zero thrust THEN drag slows it down and altitude stays
+        v0 = hud.airspeed
+        stream_targets(conn, 3.0, pitch_deg=0.0, type_mask=7, thrust=0.0)
+        hud = recv(conn, "VFR_HUD")
+        assert hud.airspeed < v0 - 2.0
+        assert abs(hud.climb) < 0.3
