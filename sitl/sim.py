@@ -121,6 +121,7 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
     dt = config.sim.dt_s
     frame_period, control_period = 1.0 / config.measurement_rate_hz, 1.0 / config.sim.control_rate_hz
     v, alt = config.vehicle.airspeed_m_s, config.vehicle.altitude_m
+    step_m = 1.01 * v * dt  # longest distance flown in one step, with margin
     mode_time = {m.value: 0.0 for m in Mode}
     cylinders = {c.index: c for c in world.cylinders}
 
@@ -160,7 +161,8 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
             if out.mission_complete and end_time == config.sim.duration_s:
                 end_time = min(end_time, t + config.sim.after_mission_s)
         new = dynamics.step(truth, roll_cmd, loop, dt)  # autopilot inner loop + eq (1)
-        if world.collided((truth.north_m, truth.east_m), (new.north_m, new.east_m)):
+        # A step can only reach an obstacle if it is longer than the clearance at its start.
+        if clear <= step_m and world.collided((truth.north_m, truth.east_m), (new.north_m, new.east_m)):
             if not collided:
                 log.events.append((t + dt, "COLLISION"))
             collided = True

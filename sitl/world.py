@@ -282,12 +282,20 @@ class WallObstacle:
         object.__setattr__(self, "polyline", Polyline(pts))
 
 
-SINE_WALL_STEP_M = 0.5
-"""Sampling step of a sine wall's polyline; chord error <= A (2 pi / lambda)^2 step^2 / 8."""
+SINE_WALL_CHORD_ERROR_M = 0.0025
+"""Largest gap between a sine wall and its polyline. The chord error of a step h on a
+curve of curvature kappa is kappa h^2 / 8, and a sine wall's largest curvature is
+A (2 pi / lambda)^2, so h = sqrt(8 e / kappa_max) (capped at 5 m)."""
 
 
-def sine_wall_points(wall: cfg.SineWall, step_m: float = SINE_WALL_STEP_M) -> np.ndarray:
+def sine_wall_step_m(wall: cfg.SineWall) -> float:
+    kappa = wall.amplitude_m * (2.0 * math.pi / wall.wavelength_m) ** 2
+    return 5.0 if kappa == 0.0 else min(5.0, math.sqrt(8.0 * SINE_WALL_CHORD_ERROR_M / kappa))
+
+
+def sine_wall_points(wall: cfg.SineWall) -> np.ndarray:
     """start + s d + A sin(2 pi s / lambda) n for s in [0, length], n = d rotated +90 deg."""
+    step_m = sine_wall_step_m(wall)
     n = max(2, int(math.ceil(wall.length_m / step_m)) + 1)
     s = np.linspace(0.0, wall.length_m, n)
     d = np.array([math.cos(wall.direction_rad), math.sin(wall.direction_rad)])
