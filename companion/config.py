@@ -177,7 +177,7 @@ class Sensor(_Model):
     rate_hz: Num = Field(30.0, gt=0.0, le=200.0, description="Geometric sensor measurement rate, Hz")
     bearing_noise_deg: Num = Field(0.0, ge=0.0, le=10.0, description="1-sigma bearing noise (geometric), deg")
     dropout_probability: Num = Field(0.0, ge=0.0, lt=1.0, description="Chance a frame is lost")
-    seed: Int = Field(0, description="Random seed for noise and dropouts")
+    seed: Int = Field(0, ge=0, description="Random seed for noise and dropouts")
 
     @property
     def fov_half_rad(self) -> float:
