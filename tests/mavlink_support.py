@@ -42,9 +42,15 @@ def small_config(**sections):
 
 
 @contextlib.contextmanager
-def running_vehicle(cfg, **options):
-    """A VehicleServer in a thread; yields it. Stopped and joined on exit."""
-    opts = ServeOptions(links=["udpin:127.0.0.1:0"], camera_port=None, mjpeg_port=None, **options)
+def running_vehicle(cfg, extra_links=(), **options):
+    """A VehicleServer in a thread; yields it. Stopped and joined on exit.
+
+    Its first link is ``udpin`` on a free port (see :func:`client_for`); ``extra_links``
+    are more connection strings (e.g. ``udpout`` to a MAVSDK listener).
+    """
+    options.setdefault("camera_port", None)
+    options.setdefault("mjpeg_port", None)
+    opts = ServeOptions(links=["udpin:127.0.0.1:0", *extra_links], **options)
     server = VehicleServer(cfg, opts, log=lambda text: None)
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
