@@ -329,8 +329,6 @@ class GeometricSensor:
             raise TypeError(f"GeometricSensor: sensor must be a companion.config.Sensor, got {type(sensor).__name__}")
         if not isinstance(world, World):
             raise TypeError(f"GeometricSensor: world must be a sitl.world.World, got {type(world).__name__}")
-        if sensor.seed < 0:
-            raise ValueError(f"sensor.seed must be >= 0 (a numpy SeedSequence seed), got {sensor.seed}")
         self._fov_half = sensor.fov_half_rad
         self._r_det = sensor.detection_range_m
         self._sigma = sensor.bearing_noise_rad
