@@ -1,0 +1,503 @@
+"""Obstacle detection from one camera frame: Canny edges -> bearings.
+
+What is measured (companion.messages, DESIGN.md): the horizontal bearings of the
+silhouette edges of cylinders (eqs (4)-(5)) and of the visible ends of walls (the
+virtual obstacle of section 2.2), plus a wall's relative orientation psi - psi_w.
+
+Method, per frame (all vectorised over edge pixels; no per-pixel Python):
+
+1. Canny on the grey image; the edge pixels' rays come from the camera model's ray
+   table and are de-rotated into the level frame with the roll and pitch at capture
+   time, giving each pixel a bearing eta and an elevation (tan_el = tan(elevation)).
+2. Vertical world edges. The image of the world vertical through a pixel has
+   direction t = (d_x - x d_z, d_y - y d_z) (d: world down in camera axes, (x, y) the
+   pixel's normalised coordinates). A pixel whose intensity gradient is perpendicular to
+   t (within ``vertical_tolerance_deg``) lies on a vertical edge, and after
+   de-rotation every pixel of one vertical world edge has the same bearing. So the
+   vertical edges are the peaks of a histogram of those pixels' bearings (bins of
+   ``bin_px`` pixels at the image centre) holding at least ``min_edge_px`` pixels.
+3. Sub-pixel bearing. Each edge pixel is re-located along its image row (or column,
+   for edges nearer horizontal than 45 deg in the image) at the centroid of the
+   intensity differences of one sign in a 7-pixel window: for an anti-aliased or
+   blurred step, the derivative's centroid is the step position whatever the blur. The
+   edge's bearing is the mean of its re-located pixels' bearings within 0.5 px of
+   their median.
+4. Obstacles. A collidable obstacle is taller than the aircraft flies, so it hides the
+   horizon (elevation 0, known from the attitude) over its bearings, and its
+   silhouette edges cross the horizon. The bearings along the horizon, from where it
+   enters the image to where it leaves it, are cut at the vertical edges that cross it;
+   an interval over which the horizon's own edge is missing is an obstacle, bounded by
+   its two edges (or by the image border: a clipped edge). Obstacles lower than the
+   aircraft do not reach the horizon and are flown over: they are not reported, as the
+   geometric sensor does not report them.
+5. Cylinder or wall, from the obstacle's top and bottom outlines (edge pixels inside
+   the interval off the horizon). A wall's top (or foot) is a horizontal line: the
+   level-frame points at height z below the camera on the line x sin(a) - y cos(a) = D
+   satisfy tan_el = (z/D) sin(a - eta), a linear model tan_el = A cos(eta) + B sin(eta).
+   A cylinder's outline is the near arc of its top (or base) circle: with the
+   silhouette's centre eta_c and half-width beta (from its two edges), the near surface
+   lies at d(eta) = rho [cos(delta) - sqrt(sin^2 beta - sin^2 delta)], delta = eta -
+   eta_c, so tan_el = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)]. Both models are
+   fitted by linear least squares near the obstacle's guidance end (the unclipped end
+   nearer the nose; ``fit_window_deg``) and compared by their residuals in pixels.
+   Without enough outline (the obstacle fills the image height) the evidence is
+   "unknown" and the tracker keeps the kind it had.
+6. Wall orientation from the vanishing point. The de-rotated top and foot lines of a
+   wall meet the horizon at the bearing of their vanishing point, which is the wall's
+   direction a = psi_w - psi (tan_el = 0 at eta = a). Each fitted line gives a =
+   atan2(A, -B) (mod pi); top and foot are combined weighted by their Fisher
+   information, and ``wall_relative_heading_rad`` = psi - psi_w = -a, taken into
+   (-pi/2, pi/2].
+
+Needs the horizon in view (|pitch| below the vertical half field of view): a frame
+without it gives no measurement (None). Occlusion: an obstacle in front of another
+cuts it; each visible part is reported.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.messages import ObstacleKind
+from companion.vision.camera_model import CameraModel, level_from_camera
+
+_WINDOW = np.arange(-3, 4)
+_MAX_HALF_WIDTH_RAD = math.radians(80.0)
+_N_BETA = 16
+MAX_BEARING_DEG = 80.0
+"""Edge pixels at larger bearings are ignored (beyond any field of view this code serves)."""
+VALLEY_RATIO = 0.3
+_RING_STEP = 4
+"""Border pixels sampled to find the horizon (linear interpolation in between)."""
+_DIFF_POS = np.arange(-2.5, 3.0, 1.0)
+_ONES = np.ones(6)
+
+
+@dataclass(frozen=True)
+class DetectionParams:
+    """Tuning of the edge detector. Pixel quantities are at the image centre."""
+
+    canny_low: float = 40.0
+    """Canny hysteresis low threshold on the L1 Sobel magnitude (8-bit image)."""
+    canny_high: float = 90.0
+    """Canny high threshold: a 1-level step gives ~4, so ~25 grey levels of contrast."""
+    vertical_tolerance_deg: float = 20.0
+    """How far an edge pixel's direction may be from the image of the world vertical."""
+    bin_px: float = 0.75
+    """Bearing histogram bin width, px."""
+    edge_band_deg: float = 15.0
+    """Vertical edges are measured on their pixels within this elevation of the horizon."""
+    min_edge_px: int = 25
+    """Pixels (within the band) a vertical edge needs; a collidable obstacle's edge crosses
+    the whole band (2 x 15 deg = 170 px at the image centre)."""
+    horizon_band_px: float = 2.5
+    """Half-height of the band around the computed horizon where its edge is looked for."""
+    horizon_cover: float = 0.5
+    """An interval is background when the horizon edge covers at least this fraction."""
+    border_px: int = 4
+    """Edge pixels this close to the image border are ignored (sub-pixel window)."""
+    end_margin_px: float = 3.0
+    """Outline pixels this close to an obstacle's edges are left out of the outline fits."""
+    fit_window_deg: float = 25.0
+    """Outline fits use the part of the obstacle within this bearing of its guidance end."""
+    min_outline_px: int = 8
+    """Outline pixels needed for a fit."""
+    min_outline_span_px: float = 6.0
+    """Bearing span an outline must cover for a fit, px."""
+    max_wall_residual_px: float = 0.8
+    """A straight-line outline fits a wall at least this well (RMS, px)."""
+    min_model_gap_px: float = 0.3
+    """With both edges visible, the better model must win by this much (RMS, px)."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One obstacle found in one frame, before tracking (bearings in radians)."""
+
+    left_bearing_rad: float
+    right_bearing_rad: float
+    left_clipped: bool
+    right_clipped: bool
+    kind_evidence: ObstacleKind | None
+    """What the outline says, or None when the frame shows too little of it."""
+    evidence_px: float
+    """How clearly: the residual gap between the models (or to the wall threshold), px."""
+    wall_relative_heading_rad: float | None
+    """psi - psi_w if the outline fits a wall, in (-pi/2, pi/2], else None."""
+
+
+@dataclass(frozen=True)
+class FrameDetections:
+    """Everything the detector found in one frame, for tracking and for overlays."""
+
+    detections: tuple[Detection, ...]
+    edges: np.ndarray
+    """The Canny edge image (uint8, 255 on edges)."""
+    edge_bearings_rad: tuple[float, ...]
+    """Sub-pixel bearing of every vertical edge crossing the horizon."""
+    horizon_bearings_rad: tuple[float, float]
+    """Bearings where the horizon enters and leaves the image."""
+
+
+def wrap_half_pi(angle_rad: float) -> float:
+    """A direction mod pi, in (-pi/2, pi/2]."""
+    a = math.fmod(angle_rad, math.pi)
+    if a > 0.5 * math.pi:
+        a -= math.pi
+    elif a <= -0.5 * math.pi:
+        a += math.pi
+    return a
+
+
+class EdgeDetector:
+    """Canny + vertical-edge histogram + horizon occlusion (module docstring)."""
+
+    def __init__(self, camera: CameraModel, params: DetectionParams = DetectionParams()):
+        self.camera = camera
+        self.params = params
+        k = camera.intrinsics
+        self._w, self._h = k.width_px, k.height_px
+        self._f = k.fx
+        self._bin = params.bin_px / k.fx  # in tan(eta)
+        self._tan_max = math.tan(math.radians(MAX_BEARING_DEG))
+        self._inv_bin = 1.0 / self._bin
+        self._n_bins = int(math.ceil(2.0 * self._tan_max / self._bin)) + 2
+        self._tan_band = math.tan(math.radians(params.edge_band_deg))
+        self._sin2_tol = math.sin(math.radians(params.vertical_tolerance_deg)) ** 2
+        self._cos2_horizon = math.cos(math.radians(30.0)) ** 2
+        b = params.border_px
+        # The ring of pixels just inside the ignored border, in order round the image,
+        # to find where the horizon enters and leaves the usable image.
+        top = [(u, b) for u in range(b, self._w - b)]
+        right = [(self._w - 1 - b, v) for v in range(b, self._h - b)]
+        bottom = [(u, self._h - 1 - b) for u in range(self._w - 1 - b, b - 1, -1)]
+        left = [(b, v) for v in range(self._h - 1 - b, b - 1, -1)]
+        ring = np.array(top + right + bottom + left, dtype=np.float64)[::_RING_STEP]
+        self._ring_xn, self._ring_yn = camera.normalized(ring[:, 0], ring[:, 1])
+
+    # ------------------------------------------------------------------ frame
+
+    def detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float) -> FrameDetections | None:
+        """Obstacles in a grey frame taken at this roll and pitch; None without a horizon."""
+        p = self.params
+        w, h = self._w, self._h
+        m = level_from_camera(roll_rad, pitch_rad)
+        horizon = self._horizon_span(m)
+        edges = cv2.Canny(gray, p.canny_low, p.canny_high)
+        if horizon is None:
+            return None
+        b = p.border_px
+        edges[:b] = 0
+        edges[h - b:] = 0
+        edges[:, :b] = 0
+        edges[:, w - b:] = 0
+        nz = cv2.findNonZero(edges)
+        if nz is None:
+            return FrameDetections((), edges, (), horizon)
+        xy = nz.reshape(-1, 2)
+        x, y = xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64)
+        idx = y * w + x
+        g = gray.ravel()
+        gx = g[idx + 1].astype(np.float64) - g[idx - 1]
+        gy = g[idx + w].astype(np.float64) - g[idx - w]
+        k = self.camera.intrinsics
+        if k.has_distortion:
+            xn, yn = np.take(self.camera._flat_x, idx), np.take(self.camera._flat_y, idx)
+        else:  # the ray table is linear: compute it (no scattered reads of a large table)
+            xn, yn = (x - k.cx) * (1.0 / k.fx), (y - k.cy) * (1.0 / k.fy)
+        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
+        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
+        lz = m[2, 0] * xn + m[2, 1] * yn + m[2, 2]
+        # Image direction of the world vertical at each pixel (normalised coordinates):
+        # t = d_xy - (x, y) d_z, d = world down in camera axes = m's last row.
+        dz = m[2, 2]
+        tx = m[2, 0] - xn * dz
+        ty = m[2, 1] - yn * dz
+        g_dot_t = gx * tx + gy * ty
+        g_dot_t *= g_dot_t
+        g2t2 = (gx * gx + gy * gy) * (tx * tx + ty * ty)
+        # Bins are uniform in tan(eta), i.e. nearly uniform in pixels across the image.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tan_eta = ly / lx
+            tan_el = -lz / np.sqrt(lx * lx + ly * ly)
+        bins = ((tan_eta + self._tan_max) * self._inv_bin).astype(np.int64)
+        ahead = (lx > 0.0) & (bins >= 1) & (bins < self._n_bins - 1)
+        if not ahead.any():
+            return FrameDetections((), edges, (), horizon)
+        # Work on the bins this frame uses only (its edge pixels and its horizon).
+        h_lo, h_hi = (int((math.tan(e) + self._tan_max) * self._inv_bin) for e in horizon)
+        offset = min(int(bins[ahead].min()), h_lo) - 1
+        bins -= offset
+        n_bins = max(int(bins[ahead].max()), h_hi - offset) + 2
+        near_horizon = ahead & (np.abs(tan_el) < self._tan_band)
+        vertical = g_dot_t <= self._sin2_tol * g2t2
+        band = p.horizon_band_px / self._f
+        on_horizon = near_horizon & (g_dot_t >= self._cos2_horizon * g2t2) & (np.abs(tan_el) < band)
+        cover = np.bincount(bins[on_horizon], minlength=n_bins) > 0
+        cover[1:-1] |= cover[:-2] | cover[2:]
+
+        v = near_horizon & vertical
+        edge_list = self._vertical_edges(gray, x[v], y[v], gx[v], gy[v], bins[v], n_bins, tan_el[v], m, band)
+        outline = ahead & ~vertical & ~on_horizon
+        eta_o = np.arctan(tan_eta[outline])
+        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline])
+        return FrameDetections(tuple(detections), edges, tuple(e[0] for e in edge_list), horizon)
+
+    def _bin_of(self, eta_rad: float, offset: int, n_bins: int) -> int:
+        """The (offset) bin of a bearing, clamped to the frame's bins."""
+        b = int(math.floor((math.tan(eta_rad) + self._tan_max) * self._inv_bin)) - offset
+        return min(max(b, 0), n_bins)
+
+    # ------------------------------------------------------------------ parts
+
+    def _horizon_span(self, m: np.ndarray) -> tuple[float, float] | None:
+        """Bearings (left, right) where the horizon crosses the usable image border."""
+        xn, yn = self._ring_xn, self._ring_yn
+        lz = m[2, 0] * xn + m[2, 1] * yn + m[2, 2]
+        s = lz > 0.0
+        flips = np.flatnonzero(s != np.roll(s, -1))
+        if len(flips) != 2:
+            return None
+        etas = []
+        for i in flips:
+            j = (i + 1) % len(xn)
+            t = lz[i] / (lz[i] - lz[j])
+            px, py = xn[i] + t * (xn[j] - xn[i]), yn[i] + t * (yn[j] - yn[i])
+            v = m @ np.array([px, py, 1.0])
+            etas.append(math.atan2(v[1], v[0]))
+        lo, hi = min(etas), max(etas)
+        if (hi - lo) * self._f < 4.0 * self.params.min_outline_span_px:
+            return None
+        return lo, hi
+
+    def _vertical_edges(self, gray, x, y, gx, gy, bins, n_bins, tan_el, m, band) -> list[tuple[float, int]]:
+        """(bearing, pixel count) of each vertical edge that crosses the horizon."""
+        p = self.params
+        if len(bins) < p.min_edge_px:
+            return []
+        counts = np.bincount(bins, minlength=n_bins)
+        solid = np.concatenate([[0], (counts >= 2).astype(np.int8), [0]])
+        change = np.diff(solid)
+        starts, ends = np.flatnonzero(change == 1), np.flatnonzero(change == -1)
+        csum = np.concatenate([[0], np.cumsum(counts)])
+        keep = csum[ends] - csum[starts] >= p.min_edge_px
+        starts, ends = _split_runs(counts, starts[keep], ends[keep], p.min_edge_px)
+        if len(starts) == 0:
+            return []
+        n_runs = len(starts)
+        step = np.zeros(n_bins + 1, dtype=np.int64)
+        step[starts] += 1
+        step[ends] -= 1
+        first = np.zeros(n_bins, dtype=np.int64)
+        first[starts] = 1
+        run_of_bin = np.where(np.cumsum(step)[:-1] > 0, np.cumsum(first) - 1, -1)
+        run = run_of_bin[bins]
+        sel = run >= 0
+        x, y, gx, gy, run, tan_el = x[sel], y[sel], gx[sel], gy[sel], run[sel], tan_el[sel]
+        eta_sub = self._subpixel_bearing(gray, x, y, gx, gy, m)
+        count = np.bincount(run, minlength=n_runs)
+        below = np.bincount(run[tan_el < -band], minlength=n_runs) > 0
+        above = np.bincount(run[tan_el > band], minlength=n_runs) > 0
+        # Robust mean per run: the mean, then the mean of the pixels close to it.
+        ref = np.bincount(run, weights=eta_sub, minlength=n_runs) / count
+        for tol_px in (1.5, 0.5):
+            close = np.abs(eta_sub - ref[run]) <= tol_px / self._f
+            n_close = np.bincount(run[close], minlength=n_runs)
+            ref = np.where(n_close > 0,
+                           np.bincount(run[close], weights=eta_sub[close], minlength=n_runs) / np.maximum(n_close, 1),
+                           ref)
+        # An edge must cross the horizon; one that does not belongs to a low obstacle,
+        # flown over.
+        crosses = below & above
+        return [(float(e), int(n)) for e, n in zip(ref[crosses], count[crosses])]
+
+    def _subpixel_bearing(self, gray, x, y, gx, gy, m) -> np.ndarray:
+        """Bearing of each edge pixel re-located to sub-pixel precision (docstring, 3)."""
+        w = self._w
+        g = gray.ravel()
+        along_row = np.abs(gx) >= np.abs(gy)
+        step = np.where(along_row, 1, w)
+        idx = y * w + x
+        window = g[idx[:, None] + step[:, None] * _WINDOW[None, :]].astype(np.int16)
+        diffs = window[:, 1:] - window[:, :-1]
+        sign = np.where(along_row, gx, gy) < 0
+        diffs[sign] *= -1
+        np.maximum(diffs, 0, out=diffs)
+        weights = diffs.astype(np.float64)
+        offset = (weights @ _DIFF_POS) / np.maximum(weights @ _ONES, 1.0)
+        u = x + np.where(along_row, offset, 0.0)
+        v = y + np.where(along_row, 0.0, offset)
+        xn, yn = self.camera.normalized(u, v)
+        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
+        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
+        return np.arctan2(ly, lx)
+
+    def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o) -> list[Detection]:
+        """Cut the horizon at the edges; intervals without horizon are obstacles."""
+        lo, hi = horizon
+        bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
+        margin = self.params.end_margin_px / self._f
+        found = []
+        for i in range(len(bearings) - 1):
+            a, b = bearings[i], bearings[i + 1]
+            n = len(cover)
+            ia, ib = self._bin_of(a + margin, offset, n), self._bin_of(b - margin, offset, n)
+            if ib <= ia:
+                ia, ib = self._bin_of(a, offset, n) + 1, self._bin_of(b, offset, n)
+                if ib <= ia:
+                    continue
+            if cover[ia:ib].mean() >= self.params.horizon_cover:
+                continue
+            found.append((a, b, i == 0, i == len(bearings) - 2))
+        out = []
+        for a, b, left_clipped, right_clipped in found:
+            kind, evidence, rel = self._classify(a, b, left_clipped, right_clipped, eta_o, tan_o)
+            out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel))
+        return out
+
+    def _classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o):
+        """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6)."""
+        p = self.params
+        f = self._f
+        margin = p.end_margin_px / f
+        window = math.radians(p.fit_window_deg)
+        # Guidance end: the unclipped end nearer the nose.
+        if left_clipped and right_clipped:
+            lo, hi = a, b
+        elif right_clipped or (not left_clipped and abs(a) <= abs(b)):
+            lo, hi = a, min(b, a + window)
+        else:
+            lo, hi = max(a, b - window), b
+        inside = (eta_o > max(lo, a + margin)) & (eta_o < min(hi, b - margin))
+        if not inside.any():
+            return None, 0.0, None
+        e_in, t_in = eta_o[inside], tan_o[inside]
+        fits = []  # (wall RMS px, vanishing-point bearing, its information, eta, tan_el)
+        for part in (t_in > 0.0, t_in < 0.0):
+            if np.count_nonzero(part) < p.min_outline_px:
+                continue
+            e, t = e_in[part], t_in[part]
+            if (e.max() - e.min()) * f < p.min_outline_span_px:
+                continue
+            fits.append(_fit_wall(e, t, f) + (e, t))
+        if not fits:
+            return None, 0.0, None
+        # The outline most like a wall's decides: a wall must pass the line test, and
+        # then also fit clearly better than a cylinder when one could be fitted.
+        r_wall, _, _, e, t = min(fits, key=lambda fit: fit[0])
+        gap = p.min_model_gap_px
+        if left_clipped and right_clipped:
+            r_cyl = None  # spans the image: no cylinder edge to fit
+        elif r_wall > p.max_wall_residual_px:
+            return ObstacleKind.CYLINDER, r_wall - p.max_wall_residual_px, None
+        else:
+            r_cyl = _fit_cylinder(e, t, f, a, b, left_clipped, right_clipped)
+        if r_cyl is None:
+            if r_wall <= p.max_wall_residual_px:
+                kind, evidence = ObstacleKind.WALL, p.max_wall_residual_px - r_wall
+            else:
+                kind, evidence = ObstacleKind.CYLINDER, r_wall - p.max_wall_residual_px
+        elif r_wall + gap < r_cyl and r_wall <= p.max_wall_residual_px:
+            kind, evidence = ObstacleKind.WALL, r_cyl - r_wall
+        elif r_cyl + gap < r_wall:
+            kind, evidence = ObstacleKind.CYLINDER, r_wall - r_cyl
+        else:
+            return None, 0.0, None
+        rel = None
+        if kind is ObstacleKind.WALL:
+            # Vanishing-point bearing a of each outline, combined on 2a by information.
+            s2 = c2 = 0.0
+            for r_w, a_dir, info, _, _ in fits:
+                if r_w <= p.max_wall_residual_px:
+                    s2 += info * math.sin(2.0 * a_dir)
+                    c2 += info * math.cos(2.0 * a_dir)
+            if s2 or c2:
+                rel = wrap_half_pi(-0.5 * math.atan2(s2, c2))
+        return kind, evidence, rel
+
+
+def _split_runs(counts: np.ndarray, starts: np.ndarray, ends: np.ndarray, min_px: int):
+    """Split runs of occupied bearing bins that hold several peaks.
+
+    A slanting outline (a wall seen nearly end-on) fills the bins between two vertical
+    edges sparsely; the edges are the peaks. Peaks are local maxima of the 3-bin sum
+    holding at least ``min_px``; two neighbours are split at the valley between them
+    when it falls below ``VALLEY_RATIO`` of the lower peak.
+    """
+    out_s, out_e = [], []
+    for s0, s1 in zip(starts.tolist(), ends.tolist()):
+        if s1 - s0 <= 4:
+            out_s.append(s0)
+            out_e.append(s1)
+            continue
+        c = counts[s0 - 1: s1 + 1]
+        c3 = c[:-2] + c[1:-1] + c[2:]  # c3[i]: bins s0+i-1 .. s0+i+1, centred on bin s0+i
+        inner = c3[1:-1]
+        candidates = np.flatnonzero((inner >= c3[:-2]) & (inner > c3[2:]) & (inner >= min_px)) + 1
+        # Keep peaks from the highest down; a lower one only if a deep enough valley
+        # separates it from every peak kept (its prominence).
+        kept: list[int] = []
+        for i in sorted(candidates.tolist(), key=lambda i: -c3[i]):
+            if all(c3[min(i, j): max(i, j) + 1].min() < VALLEY_RATIO * c3[i] for j in kept):
+                kept.append(i)
+        kept.sort()
+        cut = s0
+        for p0, p1 in zip(kept[:-1], kept[1:]):
+            valley = p0 + int(np.argmin(c3[p0:p1 + 1]))
+            out_s.append(cut)
+            out_e.append(s0 + valley)
+            cut = s0 + valley
+        out_s.append(cut)
+        out_e.append(s1)
+    return np.array(out_s, dtype=np.int64), np.array(out_e, dtype=np.int64)
+
+
+def _fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, float]:
+    """Fit an outline (tan elevation t vs bearing eta) as a wall's top or foot line,
+    t = A cos(eta) + B sin(eta) (module docstring, 5).
+
+    Returns (RMS residual px, vanishing-point bearing a = psi_w - psi, Fisher
+    information of a up to the noise variance).
+    """
+    c, s = np.cos(eta), np.sin(eta)
+    scc, scs, sss = float(c @ c), float(c @ s), float(s @ s)
+    stc, sts = float(t @ c), float(t @ s)
+    det = scc * sss - scs * scs
+    if det <= 1e-18:
+        return math.inf, 0.0, 0.0
+    coef_a = (stc * sss - sts * scs) / det
+    coef_b = (sts * scc - stc * scs) / det
+    to_px = f / (1.0 + t * t)  # d(elevation) = d(tan) / (1 + tan^2)
+    r_wall = float(np.sqrt(np.mean(((t - coef_a * c - coef_b * s) * to_px) ** 2)))
+    # t = scale * sin(a - eta): coef_a = scale sin(a), coef_b = -scale cos(a).
+    a_dir = math.atan2(coef_a, -coef_b)
+    scale2 = coef_a * coef_a + coef_b * coef_b
+    info = scale2 * float(np.sum((np.cos(a_dir - eta) * to_px) ** 2))
+    return r_wall, a_dir, info
+
+
+def _fit_cylinder(eta: np.ndarray, t: np.ndarray, f: float, a: float, b: float, left_clipped: bool,
+                  right_clipped: bool) -> float:
+    """RMS residual (px) of an outline fitted as a cylinder's near top or base arc,
+    t = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)] (module docstring, 5).
+
+    Both edges seen: beta and the centre are known, k is fitted. One edge seen: the
+    half-width is searched too (the silhouette must contain what is visible).
+    """
+    if left_clipped or right_clipped:
+        beta = np.geomspace(0.5 * (b - a) + 1e-6, max(0.5 * (b - a), _MAX_HALF_WIDTH_RAD) + 2e-6, _N_BETA)
+        centre = a + beta if right_clipped else b - beta
+    else:
+        beta = np.array([0.5 * (b - a)])
+        centre = np.array([0.5 * (a + b)])
+    delta = eta[None, :] - centre[:, None]
+    sb = np.sin(beta)[:, None]
+    g = np.cos(delta) - np.sqrt(np.maximum(sb * sb - np.sin(delta) ** 2, 0.0))
+    inv = 1.0 / g
+    k = (inv @ t) / np.einsum("ij,ij->i", inv, inv)
+    to_px = f / (1.0 + t * t)
+    return float(np.sqrt(np.min(np.mean(((t[None, :] - k[:, None] * inv) * to_px[None, :]) ** 2, axis=1))))

@@ -1,0 +1,258 @@
+"""Accuracy of the vision sensor against truth, on randomised frames.
+
+Truth is the geometric sensor with no noise and no dropouts (sitl.sensors), the same
+geometry the paper's simulations used; the frames come from the renderer
+(sitl.camera) and go through the companion's vision pipeline with a fresh tracker per
+frame, so every figure is a single-frame figure.
+
+A scene: the aircraft at the origin at the configured altitude, random heading, roll
+uniform in +-``max_roll_deg``, pitch uniform in +-``max_pitch_deg``; 1 to 4 obstacles,
+each a cylinder (radius 1-20 m) or a straight wall (10-150 m long, any orientation),
+at bearings within +-50 deg and nearest-surface ranges up to the detection range,
+taller than the flight altitude; with probability ``p_low`` one extra obstacle lower
+than the flight altitude (rendered, flown over: it must not be reported). Extents are
+kept 1.5 deg apart at the horizon (with the renderer's visibility), so that each truth
+obstacle has one visible image; image effects are drawn per scene from
+:data:`EFFECTS`. Obstacle-free scenes have only sky, ground and the horizon.
+
+Scoring: a vision obstacle matches the truth obstacle its extent overlaps most.
+
+* Edge error: for each truth edge not clipped by the field of view, inside the image
+  by ``edge_margin_px`` at the horizon, matched by an unclipped vision edge.
+* Wall orientation error: psi - psi_w of matched walls the vision called walls, mod pi.
+* Recall: truth obstacles wider than 4 px in the image (along the horizon) and inside
+  the detection range that some vision obstacle overlaps.
+* False obstacles: vision obstacles overlapping no truth obstacle; a frame with one is
+  a frame with a false obstacle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion import config as cfg
+from companion.vision import CameraModel, VisionPipeline
+from sitl.camera import CameraPose, Renderer
+from sitl.dynamics import AircraftState
+from sitl.sensors import GeometricSensor, wrap_half_pi
+from sitl.world import World
+
+EFFECTS = (
+    {},
+    {"noise_sigma": 2.0, "exposure_gain": 0.8},
+    {"noise_sigma": 3.0, "blur_px": 0.7, "exposure_gain": 1.2, "exposure_jitter": 0.1},
+    {"noise_sigma": 1.5, "blur_px": 0.5, "exposure_gain": 0.7},
+)
+"""Image-effect profiles (companion.config.Camera fields) scenes are rendered with."""
+SEPARATION_DEG = 1.5
+EDGE_MARGIN_PX = 8.0
+MIN_WIDTH_PX = 4.0
+
+
+@dataclass
+class AccuracyResult:
+    frames: int = 0
+    edge_errors_rad: list[float] = field(default_factory=list)
+    wall_edge_errors_rad: list[float] = field(default_factory=list)
+    wall_heading_errors_rad: list[float] = field(default_factory=list)
+    walls_matched: int = 0
+    walls_with_heading: int = 0
+    kind_total: int = 0
+    kind_correct: int = 0
+    recall_total: int = 0
+    recall_found: int = 0
+    false_frames: int = 0
+    false_obstacles: int = 0
+    empty_frames: int = 0
+    empty_false_frames: int = 0
+    no_measurement_frames: int = 0
+
+    def summary(self) -> dict[str, float]:
+        e = np.degrees(np.abs(self.edge_errors_rad)) if self.edge_errors_rad else np.array([np.nan])
+        we = np.degrees(np.abs(self.wall_edge_errors_rad)) if self.wall_edge_errors_rad else np.array([np.nan])
+        wh = np.degrees(np.abs(self.wall_heading_errors_rad)) if self.wall_heading_errors_rad else np.array([np.nan])
+        return {
+            "frames": self.frames,
+            "cylinder_edges": len(self.edge_errors_rad),
+            "cylinder_edge_median_deg": float(np.median(e)),
+            "cylinder_edge_p95_deg": float(np.percentile(e, 95)),
+            "cylinder_edge_max_deg": float(np.max(e)),
+            "wall_edges": len(self.wall_edge_errors_rad),
+            "wall_edge_median_deg": float(np.median(we)),
+            "wall_edge_p95_deg": float(np.percentile(we, 95)),
+            "walls_matched": self.walls_matched,
+            "walls_with_heading": self.walls_with_heading,
+            "wall_heading_median_deg": float(np.median(wh)),
+            "wall_heading_p95_deg": float(np.percentile(wh, 95)),
+            "kind_accuracy": self.kind_correct / max(1, self.kind_total),
+            "recall": self.recall_found / max(1, self.recall_total),
+            "recall_total": self.recall_total,
+            "false_obstacle_frame_rate": self.false_frames / max(1, self.frames),
+            "empty_frames": self.empty_frames,
+            "empty_false_frame_rate": self.empty_false_frames / max(1, self.empty_frames),
+            "no_measurement_frames": self.no_measurement_frames,
+        }
+
+
+def _random_obstacle(rng: np.random.Generator, r_det: float, alt: float, low: bool) -> dict:
+    height = float(rng.uniform(5.0, alt - 5.0)) if low else float(rng.uniform(alt + 10.0, alt + 100.0))
+    bearing = rng.uniform(-math.radians(50.0), math.radians(50.0))
+    if rng.random() < 0.7:
+        radius = float(rng.uniform(1.0, 20.0))
+        rng_surface = float(rng.uniform(8.0, r_det))
+        rho = rng_surface + radius
+        return {"type": "cylinder", "center_ne_m": [rho * math.cos(bearing), rho * math.sin(bearing)],
+                "radius_m": radius, "height_m": height}
+    dist = float(rng.uniform(15.0, r_det))
+    p = np.array([dist * math.cos(bearing), dist * math.sin(bearing)])
+    direction = rng.uniform(0.0, math.pi)
+    d = np.array([math.cos(direction), math.sin(direction)])
+    length = float(rng.uniform(10.0, 150.0))
+    s0 = float(rng.uniform(-length, 0.0))
+    a, b = p + s0 * d, p + (s0 + length) * d
+    if min(np.hypot(*a), np.hypot(*b), _segment_distance(a, b)) < 8.0:
+        a, b = p, p + length * d
+    return {"type": "wall", "points_ne_m": [a.tolist(), b.tolist()], "height_m": height}
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray) -> float:
+    d = b - a
+    t = float(np.clip(-(a @ d) / (d @ d), 0.0, 1.0))
+    return float(np.hypot(*(a + t * d)))
+
+
+TRUTH_FOV_DEG = 170.0
+"""Field of view of the truth sensor: wider than any rolled image, so nothing the camera
+can see is missing from truth; the image border is scored in pixels instead."""
+
+
+def truth_sensor_config(config: cfg.MissionConfig) -> cfg.Sensor:
+    return config.sensor.model_copy(update={"fov_deg": TRUTH_FOV_DEG, "bearing_noise_deg": 0.0,
+                                            "dropout_probability": 0.0})
+
+
+def _extents(config: cfg.MissionConfig, world_cfg: cfg.World, heading: float):
+    """Truth observations of every obstacle, collidable or not (the low ones too)."""
+    everything = World.from_config(world_cfg, None)
+    sensor = GeometricSensor(truth_sensor_config(config), everything)
+    return sensor.measure(0.0, AircraftState(0.0, 0.0, heading, 0.0)).obstacles
+
+
+def random_scene(rng: np.random.Generator, config: cfg.MissionConfig, p_low: float = 0.2,
+                 n_obstacles: int | None = None) -> tuple[cfg.World, float]:
+    """A world and a heading whose obstacles' extents are SEPARATION_DEG apart."""
+    r_det, alt = config.sensor.detection_range_m, config.vehicle.altitude_m
+    sep = math.radians(SEPARATION_DEG)
+    for _ in range(200):
+        n = int(rng.integers(1, 5)) if n_obstacles is None else n_obstacles
+        obs = [_random_obstacle(rng, r_det, alt, False) for _ in range(n)]
+        if n_obstacles is None and rng.random() < p_low:
+            obs.append(_random_obstacle(rng, r_det, alt, True))
+        heading = 0.0
+        world_cfg = cfg.World(obstacles=obs)
+        ext = sorted(_extents(config, world_cfg, heading), key=lambda o: o.left_bearing_rad)
+        if len(ext) != len(obs):
+            continue  # one is wholly behind: draw again
+        if all(b.left_bearing_rad - a.right_bearing_rad >= sep for a, b in zip(ext, ext[1:])):
+            return world_cfg, heading
+    raise RuntimeError("could not place separated obstacles in 200 tries")
+
+
+def _horizon_px(camera: CameraModel, eta: float, roll: float, pitch: float) -> tuple[float, float]:
+    u, v = camera.bearing_to_pixel(np.array([eta]), np.array([0.0]), roll, pitch)
+    return float(u[0]), float(v[0])
+
+
+def _inside(camera: CameraModel, u: float, v: float, margin: float) -> bool:
+    return margin <= u <= camera.width_px - 1 - margin and margin <= v <= camera.height_px - 1 - margin
+
+
+def _visible_width_px(camera: CameraModel, left: float, right: float, roll: float, pitch: float) -> float:
+    """Pixel length along the horizon of the part of [left, right] inside the image."""
+    etas = np.linspace(left, right, 64)
+    u, v = camera.bearing_to_pixel(etas, np.zeros_like(etas), roll, pitch)
+    ok = (u >= 0) & (u <= camera.width_px - 1) & (v >= 0) & (v <= camera.height_px - 1)
+    if ok.sum() < 2:
+        return 0.0
+    uu, vv = u[ok], v[ok]
+    return float(np.sum(np.hypot(np.diff(uu), np.diff(vv))))
+
+
+def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: int = 1,
+             max_roll_deg: float = 45.0, max_pitch_deg: float = 10.0) -> AccuracyResult:
+    """Render, measure and score ``frames`` obstacle scenes and ``empty_frames`` empty ones."""
+    rng = np.random.default_rng(seed)
+    camera = CameraModel.from_config(config.camera, config.sensor)
+    pipeline = VisionPipeline(camera)
+    truth_sensor_cfg = truth_sensor_config(config)
+    res = AccuracyResult()
+    alt = config.vehicle.altitude_m
+    for k in range(frames + empty_frames):
+        empty = k >= frames
+        if empty:
+            world_cfg, heading = cfg.World(obstacles=[]), float(rng.uniform(-math.pi, math.pi))
+        else:
+            world_cfg, heading = random_scene(rng, config)
+        effects = EFFECTS[int(rng.integers(len(EFFECTS)))]
+        camera_cfg = config.camera.model_copy(update=effects)
+        roll = math.radians(float(rng.uniform(-max_roll_deg, max_roll_deg)))
+        pitch = math.radians(float(rng.uniform(-max_pitch_deg, max_pitch_deg)))
+        world = World.from_config(world_cfg, alt)
+        renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), world)
+        image = renderer.render(CameraPose(0.0, 0.0, alt, heading, roll, pitch))
+        truth = GeometricSensor(truth_sensor_cfg, world).measure(0.0, AircraftState(0.0, 0.0, heading, roll))
+        pipeline.tracker.reset()
+        seen = pipeline.process(image, 0.0, roll, pitch)
+        res.frames += not empty
+        res.empty_frames += empty
+        if seen is None:
+            res.no_measurement_frames += 1
+            continue
+        _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty)
+    return res
+
+
+def _overlap(a, b) -> float:
+    return min(a.right_bearing_rad, b.right_bearing_rad) - max(a.left_bearing_rad, b.left_bearing_rad)
+
+
+def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, pitch: float, empty: bool) -> None:
+    from companion.messages import ObstacleKind
+
+    matched_seen = set()
+    for t in truth:
+        best = max(seen, key=lambda s: _overlap(t, s), default=None)
+        found = best is not None and _overlap(t, best) >= 0.0
+        if found:
+            matched_seen.add(id(best))
+        if _visible_width_px(camera, t.left_bearing_rad, t.right_bearing_rad, roll, pitch) > MIN_WIDTH_PX:
+            res.recall_total += 1
+            res.recall_found += found
+        if not found:
+            continue
+        res.kind_total += 1
+        res.kind_correct += best.kind is t.kind
+        errors = res.edge_errors_rad if t.kind is ObstacleKind.CYLINDER else res.wall_edge_errors_rad
+        for eta_t, clip_t, eta_v, clip_v in (
+            (t.left_bearing_rad, t.left_clipped, best.left_bearing_rad, best.left_clipped),
+            (t.right_bearing_rad, t.right_clipped, best.right_bearing_rad, best.right_clipped),
+        ):
+            if clip_t or clip_v:
+                continue
+            if _inside(camera, *_horizon_px(camera, eta_t, roll, pitch), EDGE_MARGIN_PX):
+                errors.append(eta_v - eta_t)
+        if t.kind is ObstacleKind.WALL:
+            res.walls_matched += 1
+            if best.kind is ObstacleKind.WALL and best.wall_relative_heading_rad is not None:
+                res.walls_with_heading += 1
+                res.wall_heading_errors_rad.append(
+                    wrap_half_pi(best.wall_relative_heading_rad - t.wall_relative_heading_rad))
+    false = sum(1 for s in seen if id(s) not in matched_seen)
+    res.false_obstacles += false
+    if empty:
+        res.empty_false_frames += false > 0
+    else:
+        res.false_frames += false > 0
