@@ -51,6 +51,7 @@ from dataclasses import dataclass
 
 from companion import guidance as gd
 from companion.config import MissionConfig
+from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
 from companion.navigation import line_course_rad, orbit_course_rad, passed_half_plane
 from sitl import dynamics
@@ -275,28 +276,6 @@ class Rejection:
     key: str
     """Reason category, for rate-limiting the STATUSTEXT."""
     text: str
-
-
-def quaternion_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """(w, x, y, z) -> roll, pitch, yaw (ZYX Euler angles, radians)."""
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
-    """Roll, pitch, yaw (ZYX) -> (w, x, y, z)."""
-    cr, sr = math.cos(roll_rad / 2.0), math.sin(roll_rad / 2.0)
-    cp, sp = math.cos(pitch_rad / 2.0), math.sin(pitch_rad / 2.0)
-    cy, sy = math.cos(yaw_rad / 2.0), math.sin(yaw_rad / 2.0)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 QUATERNION_NORM_TOLERANCE = 0.05

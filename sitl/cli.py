@@ -2,6 +2,8 @@
 
     sitl sim CONFIG --out DIR [--law sliding|lyapunov] [--sensor geometric|vision]
     sitl paper --out DIR
+    sitl serve CONFIG [--mavlink URL] [--speedup N | --lockstep] ...   (sitl.vehicle)
+    sitl fly CONFIG --out DIR [--lockstep | --speedup N] ...           (sitl.fly)
 
 Every user error (bad config, unwritable output) is one message on stderr and exit
 status 2; no tracebacks.
@@ -65,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--configs", default=str(Path(__file__).resolve().parent.parent / "configs"),
                     help="directory holding paper_fig*.yaml (default: the repo's configs/)")
     pp.set_defaults(func=cmd_paper)
+    from sitl import fly  # the MAVLink subcommands: sitl serve, sitl fly
+
+    fly.add_parsers(sub)
     return p
 
 

@@ -71,6 +71,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink
 from pymavlink import mavutil  # noqa: E402
 
 from companion.config import MissionConfig  # noqa: E402
+from companion.link.quaternion import euler_to_quaternion  # noqa: E402
 from sitl import autopilot as ap  # noqa: E402
 from sitl.world import World  # noqa: E402
 
@@ -161,7 +162,7 @@ class Telemetry:
             return m.attitude_encode(t_ms, s.roll_rad, s.pitch_rad, s.heading_rad,
                                      s.roll_rate_rad_s, s.pitch_rate_rad_s, s.yaw_rate_rad_s)
         if msg_id == MAV.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            q = ap.euler_to_quaternion(s.roll_rad, s.pitch_rad, s.heading_rad)
+            q = euler_to_quaternion(s.roll_rad, s.pitch_rad, s.heading_rad)
             return m.attitude_quaternion_encode(t_ms, *q, s.roll_rate_rad_s, s.pitch_rate_rad_s, s.yaw_rate_rad_s)
         vn, ve, vd = s.velocity_ned_m_s
         if msg_id == MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
@@ -796,3 +797,50 @@ def _param_name(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return raw.split("\x00", 1)[0].strip()
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def cmd_serve(args) -> int:
+    import sys
+
+    from companion.config import load_config
+
+    config = load_config(args.config)
+    problems = []
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        problems.append(f"--speedup must be a positive number, got {args.speedup}")
+    for name in ("camera_port", "mjpeg_port"):
+        port = getattr(args, name)
+        if not 0 <= port <= 65535:
+            problems.append(f"--{name.replace('_', '-')} must be 0..65535, got {port}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        problems.append(f"--duration must be a positive number of seconds, got {args.duration}")
+    if args.lockstep and args.no_camera:
+        problems.append("--lockstep needs the frame stream (it paces the SITL by the companion's answers)")
+    if problems:
+        for p in problems:
+            print(f"error: {p}", file=sys.stderr)
+        return 2
+    options = ServeOptions(
+        links=args.mavlink or ["udpin:127.0.0.1:14550"],
+        camera_port=None if args.no_camera else args.camera_port,
+        mjpeg_port=None if args.no_mjpeg else args.mjpeg_port,
+        speedup=args.speedup, lockstep=args.lockstep, duration_s=args.duration,
+        stop_after_mission=args.stop_after_mission,
+        record_dir=Path(args.record) if args.record else None,
+        tlog=Path(args.tlog) if args.tlog else None,
+        ready_file=Path(args.ready_file) if args.ready_file else None,
+        profile=args.profile,
+    )
+    try:
+        server = VehicleServer(config, options, log=lambda text: print(text, flush=True))
+    except OSError as err:
+        print(f"error: cannot open the vehicle's sockets or files: {err}", file=sys.stderr)
+        return 2
+    except ValueError as err:  # pymavlink: malformed connection string
+        print(f"error: bad --mavlink connection string: {err}", file=sys.stderr)
+        return 2
+    server.run()
+    return 0

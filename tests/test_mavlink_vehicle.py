@@ -15,7 +15,7 @@ import time
 import pytest
 
 from mavlink_support import MAV, client_for, command, config, recv, running_vehicle, small_config, statustexts_until
-from sitl.autopilot import euler_to_quaternion
+from companion.link.quaternion import euler_to_quaternion
 
 ARDUPLANE_MODES = {"AUTO": 10, "RTL": 11, "LOITER": 12, "GUIDED": 15}
 ROLL_ONLY = 198  # ignore attitude (128) + throttle (64) + pitch/yaw rates (2, 4): roll from q

@@ -1,0 +1,128 @@
+"""The ``companion`` command: fly a mission through a MAVLink autopilot and a camera.
+
+    companion run CONFIG --connect URL --camera URL [--backend pymavlink|mavsdk]
+                  [--log-dir DIR] [--source-system N]
+
+``--connect``: a pymavlink connection string (default ``udpout:127.0.0.1:14550``, the
+address ``sitl serve`` listens on; ``udpin:0.0.0.0:14550``, ``tcp:HOST:PORT`` and
+``/dev/ttyACM0,115200`` work too). With ``--backend mavsdk`` (PX4 offboard through
+mavsdk 4.x) the same strings are accepted, or MAVSDK's own (``udpin://0.0.0.0:14540``).
+``--camera``: ``tcp://HOST:PORT``, the SITL's frame stream (default
+``tcp://127.0.0.1:5600``).
+
+Exit status: 0 after a clean stop (SIGINT/SIGTERM: control is handed back first, no
+traceback), 2 for a bad config or bad arguments (the message names the problem), 1
+when the vehicle cannot be reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+from pathlib import Path
+
+from companion.config import ConfigError, load_config
+
+
+def _open_camera(url: str, log):
+    from companion.link.frame_stream import FrameStreamSource
+
+    return FrameStreamSource(url, log=log)
+
+
+def _open_link(backend: str, url: str, source_system: int):
+    if backend == "mavsdk":
+        from companion.link.mavsdk_backend import MavsdkLink
+
+        return MavsdkLink(url)
+    from companion.link.mavlink import PymavlinkLink
+
+    return PymavlinkLink(url, source_system=source_system)
+
+
+async def _run(args, config, pipeline) -> int:
+    from companion.app import CompanionApp
+    from companion.link.base import LinkError
+
+    def log(text: str) -> None:
+        print(text, flush=True)
+
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        link = _open_link(args.backend, args.connect, args.source_system)
+    except LinkError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    camera = _open_camera(args.camera, log)
+    app = CompanionApp(config, link, camera, pipeline, log=log)
+    status = 0
+    try:
+        await app.run(stop)
+        log("companion: stopped")
+    except* LinkError as group:
+        print(f"error: {group.exceptions[0]}", file=sys.stderr)
+        status = 1
+    finally:
+        await camera.close()
+        await link.close()
+        if args.log_dir:
+            figures = app.write_log(Path(args.log_dir))
+            if figures["latency_samples"]:
+                log(f"companion: frame->target latency p50 {figures['latency_p50_ms']:.2f} ms, "
+                    f"p99 {figures['latency_p99_ms']:.2f} ms over {figures['latency_samples']} frames")
+    return status
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from companion.link.frame_stream import parse_camera_url
+    from companion.vision import CameraModel, CameraModelError, VisionPipeline
+
+    config = load_config(args.config)
+    try:
+        parse_camera_url(args.camera)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    try:
+        pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))
+    except CameraModelError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return asyncio.run(_run(args, config, pipeline))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="companion",
+                                description="Bearing-only obstacle avoidance through a MAVLink autopilot.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="fly CONFIG's mission: camera in, SET_ATTITUDE_TARGET out")
+    r.add_argument("config", help="YAML mission file")
+    r.add_argument("--connect", default="udpout:127.0.0.1:14550", help="MAVLink connection (pymavlink string)")
+    r.add_argument("--camera", default="tcp://127.0.0.1:5600", help="camera: tcp://HOST:PORT (SITL frame stream)")
+    r.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
+                   help="MAVLink library (mavsdk: PX4 offboard through mavsdk 4.x)")
+    r.add_argument("--log-dir", help="write control.csv, events.log and latency.json here at exit")
+    r.add_argument("--source-system", type=int, default=1, help="MAVLink system id of the companion (default 1)")
+    r.set_defaults(func=cmd_run)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

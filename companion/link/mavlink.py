@@ -1,0 +1,240 @@
+"""The pymavlink backend of :class:`companion.link.base.VehicleLink`.
+
+Connection strings are pymavlink's (``udpout:127.0.0.1:14550``, ``udpin:0.0.0.0:14550``,
+``tcp:HOST:PORT``, ``/dev/ttyACM0,115200``). The socket is read from the asyncio loop
+(``add_reader``), one task: :meth:`PymavlinkLink.run`.
+
+What goes out, per autopilot (DESIGN.md, MAVLink):
+
+* ArduPlane: SET_ATTITUDE_TARGET type_mask 198 (ignore attitude, throttle and the pitch
+  and yaw rates: ArduPlane then takes the roll from the quaternion and leaves pitch and
+  throttle to its TECS); mode changes by DO_SET_MODE with ArduPlane's mode numbers.
+* PX4: type_mask 7 (attitude quaternion + thrust, rates ignored); DO_SET_MODE with PX4's
+  main/sub modes (pymavlink's ``px4_map``).
+
+Only messages from the autopilot that answered first (its system and component ids)
+are believed; everything else on the link is ignored. Bytes that do not parse are
+counted in :attr:`PymavlinkLink.bad_bytes`, implausible values (NaN attitude, ...) in
+``telemetry.rejected_samples``; neither stops the link.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
+
+from pymavlink import mavutil  # noqa: E402
+
+from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, VehicleLink  # noqa: E402
+from companion.link.quaternion import euler_to_quaternion  # noqa: E402
+
+MAV = mavutil.mavlink
+if MAV.WIRE_PROTOCOL_VERSION != "2.0":
+    raise ImportError("pymavlink was imported for MAVLink 1 first: set MAVLINK20=1 before importing it")
+
+ROLL_ONLY_TYPE_MASK = (
+    MAV.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE | MAV.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+    | MAV.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE | MAV.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)
+"""198: ArduPlane reads roll from the quaternion and nothing else."""
+ATTITUDE_THRUST_TYPE_MASK = (
+    MAV.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | MAV.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | MAV.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)
+"""7: PX4 offboard attitude + thrust."""
+AUTOPILOTS = {MAV.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV.MAV_AUTOPILOT_PX4: "px4"}
+_NOT_VEHICLES = (MAV.MAV_TYPE_GCS, MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_TYPE_GIMBAL, MAV.MAV_TYPE_CAMERA)
+COMMAND_ATTEMPTS = 3
+
+
+class PymavlinkLink(VehicleLink):
+    """A companion's MAVLink link through pymavlink."""
+
+    def __init__(self, url: str, source_system: int = 1, source_component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER):
+        super().__init__()
+        self.url = url
+        try:
+            self._conn = mavutil.mavlink_connection(url, source_system=source_system,
+                                                    source_component=source_component, robust_parsing=True)
+        except Exception as err:  # pymavlink raises whatever the transport raises
+            raise LinkError(f"cannot open MAVLink connection {url!r}: {err}") from None
+        self._target: tuple[int, int] | None = None
+        self._vehicle = asyncio.get_running_loop().create_future()
+        self._readable = asyncio.Event()
+        self._acks: dict[int, list[asyncio.Future]] = {}
+        self._params: dict[str, list[asyncio.Future]] = {}
+        self._text_parts: dict[int, str] = {}
+        self.bad_bytes = 0
+
+    # -- receive -----------------------------------------------------------------------
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        fd = self._conn.fd
+        loop.add_reader(fd, self._readable.set)
+        try:
+            while True:
+                await self._readable.wait()
+                self._readable.clear()
+                self._drain()
+        finally:
+            loop.remove_reader(fd)
+
+    def _drain(self) -> None:
+        for _ in range(2000):
+            try:
+                msg = self._conn.recv_msg()
+            except Exception:  # hostile bytes can make pymavlink raise; they are skipped
+                self.bad_bytes += 1
+                continue
+            if msg is None:
+                return
+            if msg.get_type() == "BAD_DATA":
+                self.bad_bytes += len(msg.get_msgbuf() or b"")
+                continue
+            self._handle(msg)
+        self._readable.set()  # more left: come back after other tasks ran
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT" and self._target is None:
+            if msg.type in _NOT_VEHICLES or msg.autopilot == MAV.MAV_AUTOPILOT_INVALID:
+                return
+            self._target = src
+            if not self._vehicle.done():
+                name = AUTOPILOTS.get(msg.autopilot)
+                if name is None:
+                    self._vehicle.set_exception(LinkError(
+                        f"the vehicle's autopilot is MAV_AUTOPILOT {msg.autopilot}; this companion flies "
+                        "ArduPilot (3) and PX4 (12)"))
+                    return
+                self.telemetry.autopilot = name
+                self._vehicle.set_result(name)
+        if src != self._target:
+            return
+        tel = self.telemetry
+        if kind == "HEARTBEAT":
+            tel.on_heartbeat(self._mode_name(msg))
+        elif kind == "ATTITUDE":
+            tel.on_attitude(AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
+                                           msg.pitchspeed))
+        elif kind == "LOCAL_POSITION_NED":
+            tel.on_position(msg.time_boot_ms / 1000.0, msg.x, msg.y, -msg.z)
+        elif kind == "VFR_HUD":
+            tel.on_airspeed(msg.airspeed)
+        elif kind in ("GLOBAL_POSITION_INT", "SYSTEM_TIME"):
+            tel.on_time(msg.time_boot_ms / 1000.0)
+        elif kind == "COMMAND_ACK":
+            for fut in self._acks.pop(msg.command, []):
+                if not fut.done():
+                    fut.set_result(msg.result)
+        elif kind == "PARAM_VALUE":
+            for fut in self._params.pop(msg.param_id, []):
+                if not fut.done():
+                    fut.set_result(float(msg.param_value))
+        elif kind == "STATUSTEXT":
+            self._statustext(msg)
+
+    def _statustext(self, msg) -> None:
+        text = msg.text
+        if msg.id:  # MAVLink 2 chunked text: the last chunk is shorter than 50 characters
+            self._text_parts[msg.id] = self._text_parts.get(msg.id, "") + text
+            if len(text) == 50:
+                return
+            text = self._text_parts.pop(msg.id)
+        self.on_text(msg.severity, text)
+
+    def _mode_name(self, hb) -> str:
+        if self.telemetry.autopilot == "px4":
+            return mavutil.interpret_px4_mode(hb.base_mode, hb.custom_mode)
+        names = mavutil.mode_mapping_bynumber(hb.type) or {}
+        return names.get(hb.custom_mode, f"MODE({hb.custom_mode})")
+
+    # -- requests ----------------------------------------------------------------------
+
+    async def wait_vehicle(self, timeout_s: float) -> str:
+        try:
+            return await asyncio.wait_for(asyncio.shield(self._vehicle), timeout_s)
+        except TimeoutError:
+            raise LinkError(f"no autopilot HEARTBEAT on {self.url} within {timeout_s:g} s") from None
+
+    def _require_target(self) -> tuple[int, int]:
+        if self._target is None:
+            raise LinkError("no vehicle yet (no autopilot HEARTBEAT)")
+        return self._target
+
+    async def command(self, cmd: int, *params: float, timeout_s: float = 1.5) -> int | None:
+        """COMMAND_LONG with retransmission; the MAV_RESULT, or None without an answer."""
+        sysid, compid = self._require_target()
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(COMMAND_ATTEMPTS):
+            fut = asyncio.get_running_loop().create_future()
+            self._acks.setdefault(cmd, []).append(fut)
+            self._conn.mav.command_long_send(sysid, compid, cmd, attempt, *p)
+            try:
+                return await asyncio.wait_for(fut, timeout_s / COMMAND_ATTEMPTS)
+            except TimeoutError:
+                continue
+        return None
+
+    async def send_heartbeat(self) -> None:
+        self._conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
+                                      MAV.MAV_STATE_ACTIVE)
+
+    async def request_rates(self, rates_hz: dict[str, float], timeout_s: float) -> list[str]:
+        refused = []
+        for name, hz in rates_hz.items():
+            msg_id = getattr(MAV, f"MAVLINK_MSG_ID_{name}")
+            result = await self.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, timeout_s=timeout_s)
+            if result != MAV.MAV_RESULT_ACCEPTED:
+                why = "no answer" if result is None else MAV.enums["MAV_RESULT"][result].name
+                refused.append(f"{name} at {hz:g} Hz: {why}")
+        return refused
+
+    async def read_param(self, name: str, timeout_s: float) -> float | None:
+        sysid, compid = self._require_target()
+        for _ in range(COMMAND_ATTEMPTS):
+            fut = asyncio.get_running_loop().create_future()
+            self._params.setdefault(name, []).append(fut)
+            self._conn.mav.param_request_read_send(sysid, compid, name.encode(), -1)
+            try:
+                return await asyncio.wait_for(fut, timeout_s / COMMAND_ATTEMPTS)
+            except TimeoutError:
+                continue
+        return None
+
+    async def set_mode(self, mode: str, timeout_s: float) -> tuple[bool, str]:
+        if self.telemetry.autopilot == "px4":
+            if mode not in mavutil.px4_map:
+                return False, f"PX4 has no mode {mode!r}"
+            base, main, sub = mavutil.px4_map[mode]
+            result = await self.command(MAV.MAV_CMD_DO_SET_MODE, base, main, sub, timeout_s=timeout_s)
+        else:
+            number = (mavutil.mode_mapping_byname(MAV.MAV_TYPE_FIXED_WING) or {}).get(mode)
+            if number is None:
+                return False, f"ArduPlane has no mode {mode!r}"
+            result = await self.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number,
+                                        timeout_s=timeout_s)
+        if result == MAV.MAV_RESULT_ACCEPTED:
+            self.telemetry.mode = mode  # acknowledged: the next heartbeat will say so too
+            return True, ""
+        return False, "no answer" if result is None else MAV.enums["MAV_RESULT"][result].name
+
+    async def send_target(self, target: AttitudeTarget) -> None:
+        sysid, compid = self._require_target()
+        if target.pitch_rad is None and target.thrust is None:
+            mask, pitch, thrust = ROLL_ONLY_TYPE_MASK, 0.0, 0.0
+        elif target.pitch_rad is not None and target.thrust is not None:
+            mask, pitch, thrust = ATTITUDE_THRUST_TYPE_MASK, target.pitch_rad, target.thrust
+        else:
+            raise ValueError("an attitude target commands pitch and thrust together, or neither")
+        q = euler_to_quaternion(target.roll_rad, pitch, target.yaw_rad)
+        t_ms = int(round(target.time_s * 1000.0)) & 0xFFFFFFFF
+        self._conn.mav.set_attitude_target_send(t_ms, sysid, compid, mask, q, 0.0, 0.0, 0.0, thrust)
+        self.targets_sent += 1
+
+    async def close(self) -> None:
+        self._conn.close()

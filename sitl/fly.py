@@ -1,0 +1,307 @@
+"""``sitl fly``: the product's shape in one command, the CI loop in one function.
+
+    sitl fly CONFIG --out DIR [--speedup N] [--timeout S] [--backend pymavlink|mavsdk]
+
+starts two OS processes on loopback, ``sitl serve`` (the simulated autopilot, its
+camera and truth) and ``companion run`` (the app exactly as it would run on the
+aircraft), lets them fly the mission through real UDP MAVLink and the TCP frame stream,
+and waits for the end: the SITL stops itself ``sim.after_mission_s`` after truth has
+every waypoint reached, or at ``sim.duration_s``; a wall-clock ``--timeout`` bounds the
+whole run. Default is lockstep (deterministic, as fast as the two processes go);
+``--speedup N`` runs free at N x real time instead. The companion always flies on
+camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for
+the in-process ``sitl sim``.
+
+DIR receives what ``sitl sim`` writes (summary.json with the same keys, timeseries.csv,
+events.log, trajectory.png, states.png; written by sitl.report) plus ``flight.tlog``
+(the vehicle's MAVLink log, for mavlogdump.py or a ground station), ``sitl.log`` and
+``companion.log`` (both processes' output), and their records in ``sitl/`` and
+``companion/``. Scoring is the SITL's, from truth: collision and clearance on every
+simulation step, waypoints by truth distance. ``mission_complete`` needs both truth
+(every waypoint reached) and the companion's brain (mission sequenced to its end), as
+in ``sitl sim``. The rows of timeseries.csv are the companion's control steps joined
+with the truth at that vehicle time; their ``target_id`` is the truth obstacle nearest
+the aircraft while the brain was avoiding (the brain's own ids are camera track ids).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+DEFAULT_TIMEOUT_S = 600.0
+READY_TIMEOUT_S = 30.0
+COMPANION_STOP_S = 10.0
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_parsers(sub) -> None:
+    """Register ``sitl serve`` and ``sitl fly`` (the heavy imports wait for the command)."""
+    s = sub.add_parser("serve", help="run the aircraft as a MAVLink vehicle with a camera stream")
+    s.add_argument("config", help="YAML mission file")
+    s.add_argument("--mavlink", action="append", metavar="URL",
+                   help="MAVLink link, repeatable (default udpin:127.0.0.1:14550; port 0 = any free port)")
+    s.add_argument("--camera-port", type=int, default=5600, help="frame stream TCP port on 127.0.0.1 (default 5600)")
+    s.add_argument("--no-camera", action="store_true", help="no frame stream")
+    s.add_argument("--mjpeg-port", type=int, default=8090, help="MJPEG view HTTP port on 127.0.0.1 (default 8090)")
+    s.add_argument("--no-mjpeg", action="store_true", help="no MJPEG view")
+    s.add_argument("--speedup", type=float, default=1.0, help="run N times faster than real time (default 1)")
+    s.add_argument("--lockstep", action="store_true",
+                   help="advance only as the companion answers each frame (deterministic, as fast as both go)")
+    s.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
+    s.add_argument("--duration", type=float, help="stop at this vehicle time, s (default: run until interrupted)")
+    s.add_argument("--stop-after-mission", action="store_true",
+                   help="stop sim.after_mission_s after every waypoint was reached (truth)")
+    s.add_argument("--record", metavar="DIR", help="write truth.csv and sitl.json here at exit")
+    s.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (.tlog)")
+    s.add_argument("--ready-file", metavar="FILE", help="write the bound addresses as JSON once listening")
+    s.set_defaults(func=_cmd_serve)
+
+    f = sub.add_parser("fly", help="fly CONFIG through MAVLink: sitl serve + companion run as two processes")
+    f.add_argument("config", help="YAML mission file")
+    f.add_argument("--out", required=True, help="output directory")
+    f.add_argument("--speedup", type=float, help="run free at N x real time instead of lockstep")
+    f.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
+                   help=f"give up after this many wall-clock seconds (default {DEFAULT_TIMEOUT_S:g})")
+    f.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
+                   help="the companion's MAVLink library")
+    f.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
+    f.set_defaults(func=cmd_fly)
+
+
+def _cmd_serve(args) -> int:
+    from sitl.vehicle import cmd_serve
+
+    return cmd_serve(args)
+
+
+def cmd_fly(args) -> int:
+    from companion.config import load_config
+
+    config = load_config(args.config, {"autopilot.profile": args.profile} if args.profile else None)
+    if args.speedup is not None and not (math.isfinite(args.speedup) and args.speedup > 0):
+        print(f"error: --speedup must be a positive number, got {args.speedup}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        print(f"error: --timeout must be a positive number of seconds, got {args.timeout}", file=sys.stderr)
+        return 2
+    result = fly(Path(args.config), Path(args.out), speedup=args.speedup, timeout_s=args.timeout,
+                 backend=args.backend, profile=args.profile, config=config)
+    s = result["summary"]
+    pace = "lockstep" if s["lockstep"] else f"{s['speedup']:g}x"
+    print(
+        f"{s['scenario']} over MAVLink ({pace}): "
+        f"mission_complete={s['mission_complete']} collided={s['collided']} "
+        f"min_clearance={s['min_clearance_m']:.1f} m waypoints={s['waypoints_reached']}/{s['waypoints_total']} "
+        f"sim {s['sim_time_s']:.0f} s in {s['wall_time_s']:.1f} s wall ({s['speed_x_real_time']:.1f}x)"
+    )
+    for problem in result["problems"]:
+        print(f"warning: {problem}", file=sys.stderr)
+    print(f"outputs in {args.out}/")
+    return 0 if not result["problems"] else 1
+
+
+# --------------------------------------------------------------------------- the run
+
+
+def _wait_file(path: Path, proc: subprocess.Popen, timeout_s: float) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists():
+            return json.loads(path.read_text())
+        if proc.poll() is not None:
+            raise RuntimeError(f"sitl serve exited with status {proc.returncode} before it was ready")
+        time.sleep(0.05)
+    raise RuntimeError(f"sitl serve was not ready within {timeout_s:g} s")
+
+
+def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
+    """SIGTERM, then SIGKILL after ``timeout_s``; the exit status."""
+    if proc is None:
+        return None
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5.0)
+    return proc.returncode
+
+
+def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: float = DEFAULT_TIMEOUT_S,
+        backend: str = "pymavlink", profile: str | None = None, config=None,
+        on_started=None, companion_args: tuple[str, ...] = ()) -> dict:
+    """Fly ``config_path`` as two processes; write the outputs in ``out``.
+
+    ``speedup`` None is lockstep. ``on_started(sitl_proc, companion_proc, ready)`` is
+    called once both run (tests use it to interfere). Returns {"summary": the summary
+    dict, "problems": [what went wrong, as text]}. Processes are always reaped.
+    """
+    from companion.config import load_config
+
+    config = config or load_config(config_path, {"autopilot.profile": profile} if profile else None)
+    out.mkdir(parents=True, exist_ok=True)
+    ready_file = out / "sitl.ready.json"
+    ready_file.unlink(missing_ok=True)
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    serve_cmd = [
+        sys.executable, "-m", "sitl.cli", "serve", str(config_path),
+        "--mavlink", "udpin:127.0.0.1:0", "--camera-port", "0", "--mjpeg-port", "0",
+        "--ready-file", str(ready_file), "--record", str(out / "sitl"), "--tlog", str(out / "flight.tlog"),
+        "--stop-after-mission", "--duration", repr(config.sim.duration_s),
+    ]
+    serve_cmd += ["--lockstep"] if speedup is None else ["--speedup", repr(speedup)]
+    if profile:
+        serve_cmd += ["--profile", profile]
+    problems: list[str] = []
+    sitl = companion = None
+    wall0 = time.monotonic()
+    with (out / "sitl.log").open("w") as sitl_log, (out / "companion.log").open("w") as comp_log:
+        try:
+            sitl = subprocess.Popen(serve_cmd, stdout=sitl_log, stderr=subprocess.STDOUT, env=env)
+            ready = _wait_file(ready_file, sitl, READY_TIMEOUT_S)
+            companion_cmd = [
+                sys.executable, "-m", "companion.cli", "run", str(config_path),
+                "--connect", "udpout:" + ready["mavlink"][0].split(":", 1)[1], "--camera", ready["camera"],
+                "--log-dir", str(out / "companion"), "--backend", backend, *companion_args,
+            ]
+            companion = subprocess.Popen(companion_cmd, stdout=comp_log, stderr=subprocess.STDOUT, env=env)
+            if on_started is not None:
+                on_started(sitl, companion, ready)
+            deadline = wall0 + timeout_s
+            while sitl.poll() is None:
+                if time.monotonic() > deadline:
+                    problems.append(f"timed out after {timeout_s:g} s wall")
+                    break
+                if companion.poll() is not None and on_started is None:
+                    problems.append(f"companion exited early with status {companion.returncode}")
+                    break
+                time.sleep(0.05)
+        except RuntimeError as err:
+            problems.append(str(err))
+        finally:
+            sitl_status = _stop(sitl, 20.0)
+            companion_status = _stop(companion, COMPANION_STOP_S)
+    wall = time.monotonic() - wall0
+    if sitl_status not in (0, None):
+        problems.append(f"sitl serve exited with status {sitl_status}")
+    if companion_status not in (0, None) and on_started is None:
+        problems.append(f"companion exited with status {companion_status}")
+    summary = write_outputs(config, out, wall, lockstep=speedup is None, speedup=speedup or 1.0,
+                            companion_status=companion_status)
+    return {"summary": summary, "problems": problems}
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def _read_csv(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _num(text: str):
+    return None if text == "" else float(text)
+
+
+def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup: float,
+                  companion_status: int | None) -> dict:
+    """Join the two processes' records into sitl.report's outputs; returns the summary."""
+    from companion.navigation import Mode
+    from sitl import report
+    from sitl.sim import FlightLog, SimResult
+    from sitl.world import World
+
+    world = World.from_config(config.world, config.vehicle.altitude_m)
+    record_path = out / "sitl" / "sitl.json"
+    record = json.loads(record_path.read_text()) if record_path.exists() else {}
+    truth = _read_csv(out / "sitl" / "truth.csv")
+    control = _read_csv(out / "companion" / "control.csv")
+    latency_path = out / "companion" / "latency.json"
+    latency = json.loads(latency_path.read_text()) if latency_path.exists() else {}
+    dt = config.sim.dt_s
+    log = FlightLog()
+    mode_time = {m.value: 0.0 for m in Mode}
+    avoiding = (Mode.AVOID_CYLINDER.value, Mode.FOLLOW_WALL.value)
+    brain_complete = False
+    for i, row in enumerate(control):
+        t = float(row["time_s"])
+        k = min(len(truth) - 1, max(0, int(round(t / dt)) - 1)) if truth else None
+        tr = truth[k] if k is not None else None
+        n, e = (float(tr["north_m"]), float(tr["east_m"])) if tr else (math.nan, math.nan)
+        target, target_range = None, None
+        if row["mode"] in avoiding and tr:
+            target, target_range = _nearest_obstacle(world, n, e, row["mode"] == Mode.AVOID_CYLINDER.value)
+        log.rows.append((
+            t, n, e, float(tr["heading_rad"]) if tr else math.nan, float(tr["roll_rad"]) if tr else math.nan,
+            float(row["roll_cmd_rad"]), row["mode"], int(row["waypoint_index"]), target,
+            _num(row["eta_hat_rad"]), _num(row["eta_d_rad"]), float(tr["clearance_m"]) if tr else math.nan,
+            target_range,
+        ))
+        if i + 1 < len(control):
+            mode_time[row["mode"]] += float(control[i + 1]["time_s"]) - t
+        brain_complete = brain_complete or row["mission_complete"] == "True"
+    for line in (out / "companion" / "events.log").read_text().splitlines() if (
+            out / "companion" / "events.log").exists() else []:
+        t, _, text = line.strip().partition("  ")
+        log.events.append((float(t), "companion: " + text.strip()))
+    log.events += [(float(t), "sitl: " + text) for t, text in record.get("events", [])]
+    log.events.sort(key=lambda ev: ev[0])
+    total = len(config.mission.waypoints_ne_m)
+    reached = int(record.get("waypoints_reached", 0))
+    result = SimResult(
+        config=config, world=world, log=log, collided=bool(record.get("collided", False)),
+        min_clearance_m=float(record.get("min_clearance_m", math.nan)), waypoints_reached=reached,
+        mission_complete=reached == total and brain_complete, sim_time_s=float(record.get("sim_time_s", 0.0)),
+        wall_time_s=wall_time_s, time_in_mode_s={k: round(v, 3) for k, v in mode_time.items()},
+        sensor_kind="vision",
+    )
+    if log.rows:
+        summary = report.write_outputs(result, out)
+    else:
+        summary = report.summary(result)
+    summary |= {
+        "transport": "mavlink",
+        "lockstep": lockstep,
+        "speedup": speedup,
+        "profile": record.get("profile", config.autopilot.profile),
+        "speed_x_real_time": result.sim_time_s / wall_time_s if wall_time_s > 0 else None,
+        "sitl_stop_reason": record.get("stop_reason"),
+        "companion_exit_status": companion_status,
+        "companion_final_state": latency.get("final_state"),
+        "frames_sent": record.get("frames_sent"),
+        "frames_dropped": record.get("frames_dropped"),
+        "latency_p50_ms": latency.get("latency_p50_ms"),
+        "latency_p99_ms": latency.get("latency_p99_ms"),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _nearest_obstacle(world, north_m: float, east_m: float, cylinder: bool) -> tuple[int | None, float | None]:
+    """The truth obstacle nearest the aircraft (a cylinder, or a wall), and the range to
+    a cylinder's centre (None for walls)."""
+    best, best_d, best_range = None, math.inf, None
+    if cylinder:
+        for c in world.cylinders:
+            rng = math.hypot(north_m - c.north_m, east_m - c.east_m)
+            if rng - c.radius_m < best_d:
+                best, best_d, best_range = c.index, rng - c.radius_m, rng
+    else:
+        for w in world.walls:
+            d = w.polyline.distance_below_m(north_m, east_m)
+            if d < best_d:
+                best, best_d = w.index, d
+    return best, best_range
