@@ -43,17 +43,24 @@ import cv2
 import numpy as np
 
 from companion import config as cfg
+from companion.messages import Measurement
 from companion.vision.camera_model import CameraModel, Intrinsics, body_from_level
+from companion.vision.overlay import draw_overlay
+from companion.vision.pipeline import FrameOverlay, VisionPipeline
 
 AA_GROWTH_PX = 0.65
 """How far OpenCV's LINE_AA polygon fill reaches beyond the true edge, px (see docstring)."""
 NEAR_PLANE_M = 0.2
 """Geometry nearer than this in front of the camera is clipped away."""
-CYLINDER_STRIPS = 8
-"""Shading strips of a cylinder at least MIN_STRIPED_PX wide: the surface normal turns by
-at most 180/8 deg per strip, so the Lambert step between strips is under 5 grey levels,
-far below any edge threshold. Narrower cylinders are drawn in one flat shade."""
+CYLINDER_STRIPS = 5
+"""Shading strips of a cylinder at least MIN_STRIPED_PX wide (equal bearing widths). With
+the lighting below the Lambert step between strips is at most ~6 grey levels (any view,
+exposure gain 1.3), a Sobel response near 25, below the detector's Canny thresholds.
+Narrower cylinders are drawn in one flat shade."""
 MIN_STRIPED_PX = 24.0
+GUARD_PX = 1500.0
+"""Polygons reaching further than this outside the image are clipped there before filling
+(OpenCV's fill time grows with a polygon's extent: +0.004 us per pixel of it)."""
 WALL_PIECE_M = 25.0
 """Walls are drawn in pieces at most this long, each ordered by its own distance."""
 WALL_SIMPLIFY_M = 0.01
@@ -71,7 +78,7 @@ ALBEDO_VARIATION = (1.0, 0.82, 1.12, 0.9, 1.06)
 SUN_AZIMUTH_RAD = math.radians(135.0)
 SUN_ELEVATION_RAD = math.radians(50.0)
 AMBIENT = 0.6
-DIFFUSE = 0.3
+DIFFUSE = 0.25
 
 _SUN_NED = np.array([
     math.cos(SUN_ELEVATION_RAD) * math.cos(SUN_AZIMUTH_RAD),
@@ -143,34 +150,45 @@ def _offset_polygons(pts: np.ndarray, inward_px: np.ndarray, starts: np.ndarray)
     return out
 
 
-def _clip_near(pts: np.ndarray, silhouette: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sutherland-Hodgman clip of a camera-frame polygon to z >= NEAR_PLANE_M.
+def _drop_degenerate(pts: np.ndarray, flags: np.ndarray, poly: np.ndarray):
+    """Remove polygons left with fewer than 3 vertices by clipping."""
+    if not len(pts):
+        return pts, flags, poly
+    count = np.bincount(poly)
+    keep = count[poly] >= 3
+    if keep.all():
+        return pts, flags, poly
+    return pts[keep], flags[keep], poly[keep]
 
-    ``silhouette[i]`` flags edge i (pts[i] -> pts[i+1]); each output edge keeps the flag
-    of the input edge it lies on, and the new edge along the near plane is not a
-    silhouette (it projects far outside the image).
+
+def _clip_polygons(pts: np.ndarray, flags: np.ndarray, poly: np.ndarray, dist: np.ndarray):
+    """Sutherland-Hodgman clip of many polygons to the half-space ``dist >= 0``, at once.
+
+    ``pts`` (N, d) holds the polygons' vertices back to back, ``poly`` (N,) the polygon
+    of each (non-decreasing), ``dist`` (N,) each vertex's signed distance to the plane.
+    ``flags[i]`` marks edge i (vertex i to the next vertex of its polygon) a silhouette;
+    an output edge keeps the flag of the input edge it lies on, and a new edge along
+    the plane is not a silhouette. Returns the clipped (pts, flags, poly).
     """
-    z = pts[:, 2]
-    inside = z >= NEAR_PLANE_M
-    if inside.all():
-        return pts, silhouette
-    if not inside.any():
-        return pts[:0], silhouette[:0]
-    out_pts, out_flags = [], []
     n = len(pts)
-    for i in range(n):
-        j = (i + 1) % n
-        if inside[i] or inside[j]:
-            if inside[i]:
-                out_pts.append(pts[i])
-                out_flags.append(silhouette[i])  # edge i, or its part up to the exit point
-            if inside[i] != inside[j]:
-                t = (NEAR_PLANE_M - z[i]) / (z[j] - z[i])
-                out_pts.append(pts[i] + t * (pts[j] - pts[i]))
-                # Exit point: the edge that follows runs along the near plane. Entry
-                # point: the edge that follows is the rest of edge i.
-                out_flags.append(_SHARED if inside[i] else silhouette[i])
-    return np.array(out_pts), np.array(out_flags, dtype=bool)
+    starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
+    ends = np.append(starts[1:], n)
+    nxt = np.arange(1, n + 1)
+    nxt[ends - 1] = starts
+    inside = dist >= 0.0
+    inside_next = inside[nxt]
+    cross = inside != inside_next
+    d_next = dist[nxt]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(cross, dist / (dist - d_next), 0.0)
+    hit = pts + t[:, None] * (pts[nxt] - pts)
+    # Per input vertex i: the vertex itself if inside, then the crossing on edge i if
+    # any. Leaving through the plane, the edge that follows runs along it.
+    out_pts = np.stack([pts, hit], axis=1).reshape(2 * n, -1)
+    out_flags = np.stack([flags, np.where(inside, False, flags)], axis=1).reshape(2 * n)
+    keep = np.stack([inside, cross], axis=1).reshape(2 * n)
+    out_poly = np.repeat(poly, 2)
+    return out_pts[keep], out_flags[keep], out_poly[keep]
 
 
 @dataclass(frozen=True, eq=False)
@@ -310,28 +328,38 @@ class Renderer:
             cv2.fillConvexPoly(img, np.rint(np.array(poly) * _SCALE).astype(np.int32), colour, cv2.LINE_AA, _SHIFT)
 
     def _fill_all(self, img: np.ndarray, polys: list[tuple[np.ndarray, np.ndarray, tuple]]) -> None:
-        """Clip, project, move silhouette edges in (AA_GROWTH_PX) and fill, in order."""
-        clipped = []
-        for pts_cam, flags, colour in polys:
-            if pts_cam[:, 2].min() < NEAR_PLANE_M:
-                pts_cam, flags = _clip_near(pts_cam, flags)
-                if len(pts_cam) < 3:
-                    continue
-            clipped.append((pts_cam, flags, colour))
-        if not clipped:
+        """Clip to the near plane, project, move silhouette edges in (AA_GROWTH_PX),
+        clip to just outside the image (OpenCV's fill time grows with the polygon's
+        extent, even off-image) and fill, in order."""
+        if not polys:
             return
         k = self.intrinsics
-        pts = np.concatenate([p for p, _, _ in clipped])
-        flags = np.concatenate([f for _, f, _ in clipped])
-        sizes = np.array([len(p) for p, _, _ in clipped])
-        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        pts = np.concatenate([p for p, _, _ in polys])
+        flags = np.concatenate([f for _, f, _ in polys])
+        poly = np.repeat(np.arange(len(polys)), [len(p) for p, _, _ in polys])
+        if pts[:, 2].min() < NEAR_PLANE_M:
+            pts, flags, poly = _clip_polygons(pts, flags, poly, pts[:, 2] - NEAR_PLANE_M)
+        pts, flags, poly = _drop_degenerate(pts, flags, poly)
+        if not len(pts):
+            return
         z = pts[:, 2]
         uv = np.stack([k.fx * pts[:, 0] / z + k.cx, k.fy * pts[:, 1] / z + k.cy], axis=1)
-        np.clip(uv, -1.0e6, 1.0e6, out=uv)  # keeps int32 fixed point in range; such vertices are far off-image
+        np.clip(uv, -1.0e7, 1.0e7, out=uv)
+        starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
         uv = _offset_polygons(uv, np.where(flags, AA_GROWTH_PX, 0.0), starts)
+        g = GUARD_PX
+        for axis, limit in ((0, self.width_px - 1.0), (1, self.height_px - 1.0)):
+            if len(uv) and uv[:, axis].min() < -g:
+                uv, flags, poly = _clip_polygons(uv, flags, poly, uv[:, axis] + g)
+            if len(uv) and uv[:, axis].max() > limit + g:
+                uv, flags, poly = _clip_polygons(uv, flags, poly, limit + g - uv[:, axis])
+        uv, flags, poly = _drop_degenerate(uv, flags, poly)
+        if not len(uv):
+            return
         fixed = np.rint(uv * _SCALE).astype(np.int32)
-        for (_, _, colour), s0, n in zip(clipped, starts, sizes):
-            cv2.fillPoly(img, [fixed[s0:s0 + n]], colour, cv2.LINE_AA, _SHIFT)
+        starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
+        for s0, s1 in zip(starts, np.append(starts[1:], len(fixed))):
+            cv2.fillPoly(img, [fixed[s0:s1]], polys[poly[s0]][2], cv2.LINE_AA, _SHIFT)
 
     def _cylinder_items(self, cyl, pose: CameraPose, rot, origin, gain: float, items: list) -> None:
         dn, de = cyl.north_m - pose.north_m, cyl.east_m - pose.east_m
@@ -408,6 +436,8 @@ class Renderer:
         starts = np.concatenate([[0], np.flatnonzero(~joined) + 1])
         ends = np.concatenate([starts[1:], [len(seg)]])
         albedo = gain * ALBEDO_VARIATION[wall.index % len(ALBEDO_VARIATION)]
+        forward = np.array([math.cos(pose.heading_rad), math.sin(pose.heading_rad)])
+        up = rot[:, 2] * (-wall.height_m)  # the wall's height as a camera-frame vector
         for s0, s1 in zip(starts, ends):
             run = seg[s0:s1]
             pts = np.concatenate([
@@ -418,50 +448,135 @@ class Renderer:
             if len(pts) > 2:
                 pts = cv2.approxPolyDP(pts.astype(np.float32).reshape(-1, 1, 2), WALL_SIMPLIFY_M, False)
                 pts = pts.reshape(-1, 2).astype(np.float64)
-            for piece, start_cut, end_cut in _wall_pieces(pts):
-                ang = np.arctan2(piece[:, 1], piece[:, 0]) - pose.heading_rad
-                if np.all(np.cos(ang) < 0.0):
+            pts, bounds, cut = _wall_pieces(pts)
+            ahead = pts @ forward > 0.0
+            bottom = (np.column_stack([pts + cam, np.zeros(len(pts))]) - origin) @ rot.T
+            top = bottom + up
+            for (i0, i1), start_cut, end_cut in zip(bounds, cut[:-1], cut[1:]):
+                if not ahead[i0:i1 + 1].any():
                     continue  # wholly behind the aircraft: outside any field of view < 180 deg
-                mid = piece[len(piece) // 2] if len(piece) > 2 else 0.5 * (piece[0] + piece[-1])
+                mid = pts[(i0 + i1) // 2] if i1 - i0 > 1 else 0.5 * (pts[i0] + pts[i1])
                 normal = wall.normal_ne if float(wall.normal_ne @ -mid) > 0.0 else -wall.normal_ne
                 colour = _colour(WALL_BGR, albedo * _lambert(np.array([normal[0], normal[1], 0.0])))
-                m = len(piece)
-                ned_bottom = np.column_stack([piece + cam, np.zeros(m)])
+                m = i1 - i0 + 1
                 # Outline: top edge along the piece, down its end, bottom edge back, up its start.
-                ned = np.concatenate([ned_bottom + np.array([0.0, 0.0, -wall.height_m]), ned_bottom[::-1]])
+                outline = np.concatenate([top[i0:i1 + 1], bottom[i0:i1 + 1][::-1]])
                 flags = np.ones(2 * m, dtype=bool)
                 flags[m - 1] = not end_cut
                 flags[2 * m - 1] = not start_cut
-                items.append((float(np.hypot(*mid)), [((ned - origin) @ rot.T, flags, colour)]))
+                items.append((math.hypot(mid[0], mid[1]), [(outline, flags, colour)]))
 
 
-def _wall_pieces(pts: np.ndarray) -> list[tuple[np.ndarray, bool, bool]]:
-    """Split a camera-relative polyline where its bearing reverses (so each piece's
-    outline is a simple polygon) and into pieces at most WALL_PIECE_M long.
+def _wall_pieces(pts: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]], list[bool]]:
+    """Cut a camera-relative polyline into pieces: where its bearing reverses (so each
+    piece's outline is a simple polygon) and so that none is longer than WALL_PIECE_M.
 
-    Returns (points, start_is_cut, end_is_cut): a cut is a split made here only for
-    painter's order, an edge shared with the neighbouring piece, not a silhouette.
+    Returns the polyline with the cut points inserted, each piece's first and last
+    vertex index, and for each piece boundary (len(pieces) + 1 of them) whether it is a
+    length cut: a split made only for painter's order, an edge shared with the
+    neighbouring piece, not a silhouette (the polyline's own ends and the bearing
+    reversals are silhouettes).
     """
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     cross = pts[:-1, 0] * pts[1:, 1] - pts[:-1, 1] * pts[1:, 0]
-    turn = np.flatnonzero(np.sign(cross[1:]) * np.sign(cross[:-1]) < 0) + 1
-    pieces = []
-    for lo, hi in zip(np.concatenate([[0], turn]), np.concatenate([turn, [len(pts) - 1]])):
-        run = pts[lo: hi + 1]
-        if len(run) < 2:
-            continue
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(run, axis=0).T))])
-        n_piece = max(1, int(math.ceil(s[-1] / WALL_PIECE_M)))
-        if n_piece == 1:
-            pieces.append((run, False, False))
-            continue
-        cuts = np.linspace(0.0, s[-1], n_piece + 1)
-        for i, (c0, c1) in enumerate(zip(cuts[:-1], cuts[1:])):
-            inner = (s > c0) & (s < c1)
-            p0 = np.array([np.interp(c0, s, run[:, 0]), np.interp(c0, s, run[:, 1])])
-            p1 = np.array([np.interp(c1, s, run[:, 0]), np.interp(c1, s, run[:, 1])])
-            pieces.append((np.concatenate([p0[None], run[inner], p1[None]]), i > 0, i < n_piece - 1))
-    return pieces
+    turn_s = s[np.flatnonzero(np.sign(cross[1:]) * np.sign(cross[:-1]) < 0) + 1]
+    n_cut = int(math.ceil(s[-1] / WALL_PIECE_M))
+    cut_s = np.linspace(0.0, s[-1], n_cut + 1)[1:-1] if n_cut > 1 else np.empty(0)
+    new_s = np.union1d(s, cut_s)
+    out = np.column_stack([np.interp(new_s, s, pts[:, 0]), np.interp(new_s, s, pts[:, 1])])
+    marks = np.union1d(np.union1d(turn_s, cut_s), [0.0, s[-1]])
+    idx = np.searchsorted(new_s, marks)
+    is_cut = np.isin(marks, cut_s) & ~np.isin(marks, turn_s)
+    bounds = [(int(i0), int(i1)) for i0, i1 in zip(idx[:-1], idx[1:]) if i1 > i0]
+    cuts = [bool(is_cut[0])] + [bool(is_cut[k + 1]) for k, (i0, i1) in enumerate(zip(idx[:-1], idx[1:])) if i1 > i0]
+    return out, bounds, cuts
 
 
 def _colour(bgr: tuple[float, float, float], factor: float) -> tuple[float, float, float]:
     return tuple(min(255.0, max(0.0, c * factor)) for c in bgr)
+
+
+# ----------------------------------------------------------------------- vision sensor
+
+
+class VisionSensor:
+    """The in-process vision sensor: renders the true pose, runs the companion's
+    vision pipeline, returns its Measurement (same call as sitl.sensors.GeometricSensor).
+
+    The camera is at ``vehicle.altitude_m`` with the aircraft's heading and roll and
+    pitch 0 (the autopilot holds altitude). The pipeline is told the renderer's pinhole
+    (a calibration file's fx, fy, cx, cy without distortion: the rendered frames are
+    undistorted). Frames are lost with ``sensor.dropout_probability`` (no frame is
+    rendered then); the dropout stream is seeded from ``sensor.seed`` apart from the
+    image noise. :attr:`last_frame` and :attr:`last_overlay` hold the newest frame and
+    what the pipeline saw in it, for camera.mp4 (:class:`CameraVideo`).
+    """
+
+    def __init__(self, config: cfg.MissionConfig, world):
+        self.renderer = Renderer(config.camera, config.sensor, world)
+        self.camera = CameraModel(self.renderer.intrinsics)
+        self.pipeline = VisionPipeline(self.camera)
+        self._altitude_m = config.vehicle.altitude_m
+        self._p_drop = config.sensor.dropout_probability
+        self._drop_rng = np.random.default_rng(np.random.SeedSequence(config.sensor.seed).spawn(1)[0])
+        self.last_frame: np.ndarray | None = None
+
+    @property
+    def last_overlay(self) -> FrameOverlay | None:
+        return self.pipeline.last_overlay
+
+    def measure(self, time_s: float, state) -> Measurement | None:
+        """Render and measure one frame at ``time_s``; None for a lost frame or no horizon."""
+        if not (math.isfinite(time_s) and math.isfinite(state.north_m) and math.isfinite(state.east_m)
+                and math.isfinite(state.heading_rad) and math.isfinite(state.roll_rad)):
+            raise ValueError(f"measure: time and aircraft state must be finite, got t={time_s}, state={state}")
+        if self._p_drop > 0.0 and self._drop_rng.random() < self._p_drop:
+            return None
+        pose = CameraPose(state.north_m, state.east_m, self._altitude_m, state.heading_rad, state.roll_rad, 0.0)
+        self.last_frame = self.renderer.render(pose)
+        return self.pipeline.process(self.last_frame, time_s, pose.roll_rad, pose.pitch_rad)
+
+
+class CameraVideo:
+    """camera.mp4: the vision sensor's frames with overlays (companion.vision.overlay).
+
+    ``add`` draws one frame; call it once per camera frame (:meth:`add_newest` skips a
+    frame already written). Written with OpenCV's 'mp4v' codec at ``fps``. Use as a
+    context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, path, camera: CameraModel, fps: float):
+        self.path = str(path)
+        self.camera = camera
+        size = (camera.width_px, camera.height_px)
+        self._writer = cv2.VideoWriter(self.path, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size)
+        if not self._writer.isOpened():
+            raise OSError(f"{self.path}: cannot open an mp4v video writer (check the directory exists and is writable)")
+        self.frames = 0
+        self._last_time_s: float | None = None
+
+    def add(self, frame_bgr: np.ndarray, overlay: FrameOverlay | None, *, mode: str | None = None,
+            eta_d_rad: float | None = None, eta_hat_rad: float | None = None, target_id: int | None = None) -> None:
+        self._writer.write(draw_overlay(frame_bgr, self.camera, overlay, mode=mode, eta_d_rad=eta_d_rad,
+                                        eta_hat_rad=eta_hat_rad, target_id=target_id))
+        self.frames += 1
+
+    def add_newest(self, sensor: VisionSensor, *, mode: str | None = None, eta_d_rad: float | None = None,
+                   eta_hat_rad: float | None = None, target_id: int | None = None) -> bool:
+        """Write the sensor's newest frame if not written yet; True if one was written."""
+        overlay = sensor.last_overlay
+        if sensor.last_frame is None or overlay is None or overlay.time_s == self._last_time_s:
+            return False
+        self._last_time_s = overlay.time_s
+        self.add(sensor.last_frame, overlay, mode=mode, eta_d_rad=eta_d_rad, eta_hat_rad=eta_hat_rad,
+                 target_id=target_id)
+        return True
+
+    def close(self) -> None:
+        self._writer.release()
+
+    def __enter__(self) -> "CameraVideo":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -2,11 +2,16 @@
 
 Each track remembers its last extent, the bearing rate of each unclipped edge and a
 kind score. A new frame's detections are matched to the tracks' predicted extents
-(last extent + rate x elapsed time) greedily by cost, the cost being the mean bearing
-difference of the edges unclipped in both (or of the centres when no edge is), with
-matches only inside ``gate_rad`` and only between overlapping extents. Unmatched
-detections start new tracks (ids count up from 1 and are never reused); a track unseen
-for ``max_age_s`` is dropped.
+(last extent + rate x elapsed time, the rate applied over at most
+:data:`PREDICT_HORIZON_S`) greedily by cost, the cost being the mean bearing
+difference of the edges unclipped in both (or of the centres when no edge is). A
+match needs the cost, and the gap between the two extents, within a gate that widens
+the longer the track has gone unseen (``gate_rad`` + ``gate_growth_rad_s`` x unseen
+time): an obstacle that leaves the image across a border while the aircraft turns,
+and comes back across it, keeps its id. Unmatched detections start new tracks (ids
+count up from 1 and are never reused); a track unseen for ``max_age_s`` is dropped.
+The default age outlives the brain's target-lost time (companion.navigation), so a
+target that briefly leaves the view is recognised when it returns.
 
 Kind: a detection's outline evidence (px, companion.vision.detector) adds to the
 score, + for a wall and - for a cylinder, after the old score decays by
@@ -25,6 +30,8 @@ from dataclasses import dataclass
 from companion.messages import ObstacleKind, ObstacleObservation
 from companion.vision.detector import Detection
 
+PREDICT_HORIZON_S = 0.2
+"""Edge rates extrapolate a track's extent over at most this long."""
 EVIDENCE_CAP_PX = 20.0
 """Upper bound of the kind score's magnitude, px: keeps a kind revisable."""
 
@@ -39,7 +46,7 @@ class _Track:
     kind_score: float = 0.0
 
     def predicted(self, time_s: float) -> tuple[float, float]:
-        dt = time_s - self.time_s
+        dt = min(time_s - self.time_s, PREDICT_HORIZON_S)
         d = self.detection
         return d.left_bearing_rad + self.left_rate_rad_s * dt, d.right_bearing_rad + self.right_rate_rad_s * dt
 
@@ -47,9 +54,12 @@ class _Track:
 class Tracker:
     """Assigns track ids and kinds to per-frame detections (module docstring)."""
 
-    def __init__(self, gate_rad: float = math.radians(5.0), max_age_s: float = 0.5, evidence_decay: float = 0.95):
+    def __init__(self, gate_rad: float = math.radians(5.0), max_age_s: float = 2.0, evidence_decay: float = 0.95,
+                 gate_growth_rad_s: float = math.radians(20.0)):
         if not gate_rad > 0.0:
             raise ValueError(f"gate_rad must be positive, got {gate_rad}")
+        if not gate_growth_rad_s >= 0.0:
+            raise ValueError(f"gate_growth_rad_s must be >= 0, got {gate_growth_rad_s}")
         if not max_age_s > 0.0:
             raise ValueError(f"max_age_s must be positive, got {max_age_s}")
         if not 0.0 < evidence_decay <= 1.0:
@@ -57,6 +67,7 @@ class Tracker:
         self.gate_rad = gate_rad
         self.max_age_s = max_age_s
         self.evidence_decay = evidence_decay
+        self.gate_growth_rad_s = gate_growth_rad_s
         self._tracks: list[_Track] = []
         self._next_id = 1
         self._last_time_s: float | None = None
@@ -76,9 +87,10 @@ class Tracker:
         pairs = []
         for ti, track in enumerate(self._tracks):
             pl, pr = track.predicted(time_s)
+            gate = self.gate_rad + self.gate_growth_rad_s * (time_s - track.time_s)
             for di, det in enumerate(detections):
-                cost = _match_cost(track.detection, pl, pr, det)
-                if cost <= self.gate_rad:
+                cost = _match_cost(track.detection, pl, pr, det, gate)
+                if cost <= gate:
                     pairs.append((cost, ti, di))
         pairs.sort()
         track_of: dict[int, _Track] = {}
@@ -126,9 +138,10 @@ class Tracker:
         track.time_s = time_s
 
 
-def _match_cost(old: Detection, pred_left: float, pred_right: float, det: Detection) -> float:
-    """Mean bearing difference of the edges both see; inf if the extents do not overlap."""
-    if det.right_bearing_rad < pred_left or det.left_bearing_rad > pred_right:
+def _match_cost(old: Detection, pred_left: float, pred_right: float, det: Detection, gate: float) -> float:
+    """Mean bearing difference of the edges both see; inf unless the extents overlap
+    once the predicted one is widened by the gate."""
+    if det.right_bearing_rad < pred_left - gate or det.left_bearing_rad > pred_right + gate:
         return math.inf
     diffs = []
     if not (old.left_clipped or det.left_clipped):
