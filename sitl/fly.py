@@ -221,10 +221,11 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
     """Join the two processes' records into sitl.report's outputs; returns the summary."""
     from companion.navigation import Mode
     from sitl import report
-    from sitl.sim import FlightLog, SimResult
+    from sitl.sim import FlightLog, SimResult, nearest_cylinder
     from sitl.world import World
 
     world = World.from_config(config.world, config.vehicle.altitude_m)
+    cylinders = [c for c in world.cylinders if c.collidable]
     record_path = out / "sitl" / "sitl.json"
     record = json.loads(record_path.read_text()) if record_path.exists() else {}
     truth = _read_csv(out / "sitl" / "truth.csv")
@@ -234,21 +235,18 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
     dt = config.sim.dt_s
     log = FlightLog()
     mode_time = {m.value: 0.0 for m in Mode}
-    avoiding = (Mode.AVOID_CYLINDER.value, Mode.FOLLOW_WALL.value)
     brain_complete = False
     for i, row in enumerate(control):
         t = float(row["time_s"])
         k = min(len(truth) - 1, max(0, int(round(t / dt)) - 1)) if truth else None
         tr = truth[k] if k is not None else None
         n, e = (float(tr["north_m"]), float(tr["east_m"])) if tr else (math.nan, math.nan)
-        target, target_range = None, None
-        if row["mode"] in avoiding and tr:
-            target, target_range = _nearest_obstacle(world, n, e, row["mode"] == Mode.AVOID_CYLINDER.value)
+        near_id, near_range = nearest_cylinder(cylinders, n, e) if tr else (None, None)
         log.rows.append((
             t, n, e, float(tr["heading_rad"]) if tr else math.nan, float(tr["roll_rad"]) if tr else math.nan,
-            float(row["roll_cmd_rad"]), row["mode"], int(row["waypoint_index"]), target,
+            float(row["roll_cmd_rad"]), row["mode"], int(row["waypoint_index"]), _num(row.get("target_id", "")),
             _num(row["eta_hat_rad"]), _num(row["eta_d_rad"]), float(tr["clearance_m"]) if tr else math.nan,
-            target_range,
+            near_id, near_range,
         ))
         if i + 1 < len(control):
             mode_time[row["mode"]] += float(control[i + 1]["time_s"]) - t
@@ -290,18 +288,3 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
     return summary
 
 
-def _nearest_obstacle(world, north_m: float, east_m: float, cylinder: bool) -> tuple[int | None, float | None]:
-    """The truth obstacle nearest the aircraft (a cylinder, or a wall), and the range to
-    a cylinder's centre (None for walls)."""
-    best, best_d, best_range = None, math.inf, None
-    if cylinder:
-        for c in world.cylinders:
-            rng = math.hypot(north_m - c.north_m, east_m - c.east_m)
-            if rng - c.radius_m < best_d:
-                best, best_d, best_range = c.index, rng - c.radius_m, rng
-    else:
-        for w in world.walls:
-            d = w.polyline.distance_below_m(north_m, east_m)
-            if d < best_d:
-                best, best_d = w.index, d
-    return best, best_range

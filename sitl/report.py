@@ -67,9 +67,13 @@ def steady_metrics(result: SimResult) -> dict | None:
         "eta_hat_mean_deg": math.degrees(float(np.nanmean(eta_hat))),
         "eta_hat_max_error_deg": math.degrees(float(np.nanmax(np.abs(eta_hat - eta_d)))),
     }
-    cyl = next((c for c in result.world.cylinders if c.index == target), None)
+    # Geometry from truth: the target's track id is the sensor's, not the world's.
+    cylinder_ids = set(log.array("cylinder_id")[sel])
+    cyl = None
+    if len(cylinder_ids) == 1 and not math.isnan(next(iter(cylinder_ids))):
+        cyl = next(c for c in result.world.cylinders if c.index == int(next(iter(cylinder_ids))))
     if mode == Mode.AVOID_CYLINDER.value and cyl is not None:
-        rho = log.array("target_range_m")[sel]
+        rho = log.array("cylinder_range_m")[sel]
         predicted = gd.orbit_radius_m(cyl.radius_m, eta_d)
         out |= {
             "orbit_radius_mean_m": float(np.mean(rho)),
@@ -78,7 +82,8 @@ def steady_metrics(result: SimResult) -> dict | None:
             "orbit_radius_predicted_m": predicted,
             "orbit_radius_error_pct": 100.0 * (float(np.mean(rho)) - predicted) / predicted,
         }
-    wall = next((w for w in result.world.walls if w.index == target), None)
+    here = np.array([log.array("north_m")[-1], log.array("east_m")[-1]])
+    wall = min(result.world.walls, key=lambda w: float(np.min(np.hypot(*(w.points_ne_m - here).T))), default=None)
     if mode == Mode.FOLLOW_WALL.value and wall is not None:
         clear = log.array("clearance_m")[sel]
         heading = log.array("heading_rad")[sel]
@@ -170,10 +175,10 @@ def plot_states(results: list[SimResult], labels: list[str], path: Path, title: 
         axes[0].plot(t, np.degrees(np.unwrap(res.log.array("heading_rad"))), label=label)
         axes[1].plot(t, np.degrees(res.log.array("eta_hat_rad")), label=f"{label} eta_hat")
         axes[1].plot(t, np.degrees(res.log.array("eta_d_rad")), "k--", lw=0.8)
-        axes[2].plot(t, res.log.array("target_range_m"), label=label)
-        axes[3].plot(t, res.log.array("clearance_m"), label=label)
-    if all(np.all(np.isnan(r.log.array("target_range_m"))) for r in results):
-        axes[2].text(0.5, 0.5, "no cylinder target: for a wall the virtual obstacle sits at the\n"
+        avoiding = res.log.array("mode") == Mode.AVOID_CYLINDER.value
+        axes[2].plot(t, np.where(avoiding, res.log.array("cylinder_range_m"), np.nan), label=label)
+    if not any(np.any(r.log.array("mode") == Mode.AVOID_CYLINDER.value) for r in results):
+        axes[2].text(0.5, 0.5, "no cylinder avoided: for a wall the virtual obstacle sits at the\n"
                      "detection range, so rho = r_det by construction", ha="center", va="center",
                      transform=axes[2].transAxes, fontsize=9)
     for ax, name in zip(axes, ("psi (deg)", "eta_hat, eta_d (deg)", "rho to cylinder centre (m)", "R_min clearance (m)")):

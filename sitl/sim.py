@@ -29,9 +29,11 @@ from sitl.world import World
 LOG_COLUMNS = (
     "time_s", "north_m", "east_m", "heading_rad", "roll_rad", "roll_cmd_rad", "mode",
     "waypoint_index", "target_id", "eta_hat_rad", "eta_d_rad", "clearance_m",
-    "target_range_m",
+    "cylinder_id", "cylinder_range_m",
 )
-"""Columns of the flight log, one row per control step (timeseries.csv has these)."""
+"""Columns of the flight log, one row per control step (timeseries.csv has these).
+``target_id`` is the sensor's track id; ``cylinder_id``/``cylinder_range_m`` are truth:
+the world index of the cylinder whose surface is nearest and the range to its centre."""
 
 
 class Sensor(Protocol):
@@ -92,6 +94,16 @@ def make_sensor(config: MissionConfig, world: World) -> Sensor:
     return GeometricSensor(config.sensor, world)
 
 
+def nearest_cylinder(cylinders, north_m: float, east_m: float) -> tuple[int | None, float | None]:
+    """World index of the cylinder whose surface is nearest, and the range to its centre."""
+    best, best_gap, best_range = None, math.inf, None
+    for c in cylinders:
+        rho = math.hypot(north_m - c.north_m, east_m - c.east_m)
+        if rho - c.radius_m < best_gap:
+            best, best_gap, best_range = c.index, rho - c.radius_m, rho
+    return best, best_range
+
+
 class WaypointScore:
     """Scores waypoints from truth: waypoint i counts once the aircraft passes within
     ``mission.waypoint_radius_m`` of it after waypoint i-1 was reached."""
@@ -123,7 +135,7 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
     v, alt = config.vehicle.airspeed_m_s, config.vehicle.altitude_m
     step_m = 1.01 * v * dt  # longest distance flown in one step, with margin
     mode_time = {m.value: 0.0 for m in Mode}
-    cylinders = {c.index: c for c in world.cylinders}
+    cylinders = [c for c in world.cylinders if c.collidable]
 
     t, next_frame, next_control = 0.0, 0.0, 0.0
     roll_cmd, frame, mode = 0.0, None, Mode.WAYPOINT
@@ -149,12 +161,11 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
             roll_cmd, mode = out.setpoint.roll_rad, out.mode
             for ev in out.events:
                 log.events.append((t, ev))
-            target = cylinders.get(out.target_id) if out.target_id is not None else None
+            near_id, near_range = nearest_cylinder(cylinders, truth.north_m, truth.east_m)
             log.rows.append((
                 t, truth.north_m, truth.east_m, truth.heading_rad, truth.roll_rad, roll_cmd, mode.value,
                 out.waypoint_index, out.target_id, out.eta_hat_rad, out.eta_d_rad,
-                clear,
-                math.hypot(truth.north_m - target.north_m, truth.east_m - target.east_m) if target else None,
+                clear, near_id, near_range,
             ))
             if on_control is not None:
                 on_control(t, truth, out)

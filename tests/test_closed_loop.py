@@ -45,7 +45,7 @@ def test_fig4_both_laws_settle_on_the_orbit_r_over_cos_eta_d(flights, law):
     eta_d = result.config.guidance.eta_d_cylinder_rad
     predicted = cyl.radius_m / math.cos(eta_d)
     # WHEN settled THEN every sample of the range to the centre is within 1 % of R/cos(eta_d)
-    rho = settled(result, "target_range_m")
+    rho = settled(result, "cylinder_range_m")
     assert np.all(np.abs(rho - predicted) <= 0.01 * predicted), (rho.min(), rho.max(), predicted)
     # AND eta_hat is within 1 deg of eta_d (|eta_d|: the side is the aircraft's choice)
     eta_hat = settled(result, "eta_hat_rad")
