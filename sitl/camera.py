@@ -21,7 +21,9 @@ Rendering is OpenCV polygon fills with anti-aliasing and 1/256-pixel vertex prec
 OpenCV's anti-aliased fill covers the polygon grown by about :data:`AA_GROWTH_PX` on
 every side (measured: 0.60-0.70 px perpendicular to the edge, for any edge direction),
 so every silhouette edge is moved inward by that much before filling: the rendered
-coverage then puts each edge where the geometry says, to a few hundredths of a pixel.
+coverage then puts each edge where the geometry says, to ~0.05 px for edges within 60
+deg of vertical (the obstacle edges bearings are measured on); near-horizontal ones
+(horizon, tops and feet) to ~0.3 px, OpenCV's anti-aliasing quantising them by scanline.
 Edges shared by two polygons of one object (shading strips) are not moved, so the
 later polygon overlaps the earlier one and no background shows through the seam.
 
@@ -37,12 +39,14 @@ frames.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from companion import config as cfg
+from companion.link.frame_stream import Frame
 from companion.messages import Measurement
 from companion.vision.camera_model import CameraModel, Intrinsics, body_from_level
 from companion.vision.overlay import draw_overlay
@@ -259,7 +263,15 @@ class Renderer:
         return _CAMERA_FROM_BODY @ body_from_level(pose.roll_rad, pose.pitch_rad) @ r_z
 
     def render(self, pose: CameraPose, rng: np.random.Generator | None = None) -> np.ndarray:
-        """One frame at ``pose``. Returns a new array (the renderer keeps no reference)."""
+        """One frame at ``pose``. Returns a new array (the renderer keeps no reference).
+
+        Raises ValueError for a non-finite pose or one not above the ground.
+        """
+        values = (pose.north_m, pose.east_m, pose.altitude_m, pose.heading_rad, pose.roll_rad, pose.pitch_rad)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"render: the camera pose must be finite, got {pose}")
+        if pose.altitude_m <= 0.0:
+            raise ValueError(f"render: the camera must be above the ground, got altitude {pose.altitude_m} m")
         rng = self._rng if rng is None else rng
         gain = self._gain * (1.0 + self._jitter * rng.uniform(-1.0, 1.0)) if self._jitter > 0.0 else self._gain
         img = self._image
@@ -580,3 +592,30 @@ class CameraVideo:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class RendererSource:
+    """The renderer as a camera source (companion.vision.sources.FrameSource): one frame
+    per (time_s, pose) of ``poses``, then None. The in-process adapter, in sitl because
+    companion never imports sitl."""
+
+    def __init__(self, renderer: Renderer, poses):
+        self.renderer = renderer
+        self._poses = iter(poses)
+        self._seq = 0
+
+    def read(self) -> Frame | None:
+        if self._poses is None:
+            return None
+        try:
+            time_s, pose = next(self._poses)
+        except StopIteration:
+            self._poses = None
+            return None
+        frame = Frame(image=self.renderer.render(pose), time_s=float(time_s), seq=self._seq,
+                      arrival_monotonic=time.perf_counter())
+        self._seq += 1
+        return frame
+
+    def close(self) -> None:
+        self._poses = None

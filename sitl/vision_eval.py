@@ -62,6 +62,10 @@ class AccuracyResult:
     walls_with_heading: int = 0
     kind_total: int = 0
     kind_correct: int = 0
+    kind_undecided: int = 0
+    """Matched obstacles whose frame showed too little outline (reported as cylinders)."""
+    kind_wrong_decided: int = 0
+    """Matched obstacles the outline classified, wrongly."""
     recall_total: int = 0
     recall_found: int = 0
     false_frames: int = 0
@@ -88,6 +92,8 @@ class AccuracyResult:
             "wall_heading_median_deg": float(np.median(wh)),
             "wall_heading_p95_deg": float(np.percentile(wh, 95)),
             "kind_accuracy": self.kind_correct / max(1, self.kind_total),
+            "kind_undecided_fraction": self.kind_undecided / max(1, self.kind_total),
+            "kind_wrong_when_decided": self.kind_wrong_decided / max(1, self.kind_total - self.kind_undecided),
             "recall": self.recall_found / max(1, self.recall_total),
             "recall_total": self.recall_total,
             "false_obstacle_frame_rate": self.false_frames / max(1, self.frames),
@@ -211,7 +217,9 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         if seen is None:
             res.no_measurement_frames += 1
             continue
-        _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty)
+        evidence = {(d.left_bearing_rad, d.right_bearing_rad): d.kind_evidence
+                    for d in pipeline.last_overlay.detections.detections}
+        _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty, evidence)
     return res
 
 
@@ -219,7 +227,8 @@ def _overlap(a, b) -> float:
     return min(a.right_bearing_rad, b.right_bearing_rad) - max(a.left_bearing_rad, b.left_bearing_rad)
 
 
-def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, pitch: float, empty: bool) -> None:
+def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, pitch: float, empty: bool,
+           evidence: dict) -> None:
     from companion.messages import ObstacleKind
 
     matched_seen = set()
@@ -235,6 +244,9 @@ def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, p
             continue
         res.kind_total += 1
         res.kind_correct += best.kind is t.kind
+        decided = evidence.get((best.left_bearing_rad, best.right_bearing_rad)) is not None
+        res.kind_undecided += not decided
+        res.kind_wrong_decided += decided and best.kind is not t.kind
         errors = res.edge_errors_rad if t.kind is ObstacleKind.CYLINDER else res.wall_edge_errors_rad
         for eta_t, clip_t, eta_v, clip_v in (
             (t.left_bearing_rad, t.left_clipped, best.left_bearing_rad, best.left_clipped),

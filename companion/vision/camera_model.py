@@ -155,14 +155,15 @@ class CameraModel:
     def normalized(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Undistorted normalised coordinates (x/z, y/z) at sub-pixel (u, v).
 
-        Positions are clamped to the pixel-centre grid [0, W-1] x [0, H-1].
+        Exact for an undistorted camera (anywhere); with distortion, positions are
+        clamped to the table's pixel-centre grid [0, W-1] x [0, H-1].
         """
+        k = self.intrinsics
+        if not k.has_distortion:  # the table is linear: evaluate it exactly
+            return (np.asarray(u, dtype=np.float64) - k.cx) / k.fx, (np.asarray(v, dtype=np.float64) - k.cy) / k.fy
         w, h = self.width_px, self.height_px
         u = np.clip(np.asarray(u, dtype=np.float64), 0.0, w - 1.0)
         v = np.clip(np.asarray(v, dtype=np.float64), 0.0, h - 1.0)
-        k = self.intrinsics
-        if not k.has_distortion:  # the table is linear: evaluate it exactly
-            return (u - k.cx) / k.fx, (v - k.cy) / k.fy
         u0 = np.minimum(u.astype(np.int64), w - 2)
         v0 = np.minimum(v.astype(np.int64), h - 2)
         fu, fv = u - u0, v - v0

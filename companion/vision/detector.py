@@ -37,9 +37,12 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    A cylinder's outline is the near arc of its top (or base) circle: with the
    silhouette's centre eta_c and half-width beta (from its two edges), the near surface
    lies at d(eta) = rho [cos(delta) - sqrt(sin^2 beta - sin^2 delta)], delta = eta -
-   eta_c, so tan_el = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)]. Both models are
-   fitted by linear least squares near the obstacle's guidance end (the unclipped end
-   nearer the nose; ``fit_window_deg``) and compared by their residuals in pixels.
+   eta_c, so tan_el = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)] (one edge
+   clipped: beta searched too). Both models are fitted by linear least squares near
+   the obstacle's guidance end (the unclipped end nearer the nose; ``fit_window_deg``,
+   so a curved wall is judged on its local curvature), or over the whole extent when
+   that part of the outline is out of the image, and compared by their RMS residuals
+   in pixels.
    Without enough outline (the obstacle fills the image height) the evidence is
    "unknown" and the tracker keeps the kind it had.
 6. Wall orientation from the vanishing point. The de-rotated top and foot lines of a
@@ -359,6 +362,24 @@ class EdgeDetector:
             out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel))
         return out
 
+    def _outline_fits(self, eta_o, tan_o, lo, hi) -> list[tuple]:
+        """Wall-line fits of the top (tan_el > 0) and foot outlines between bearings lo
+        and hi: (RMS px, vanishing-point bearing, its information, eta, tan_el) each."""
+        p = self.params
+        inside = (eta_o > lo) & (eta_o < hi)
+        if not inside.any():
+            return []
+        e_in, t_in = eta_o[inside], tan_o[inside]
+        fits = []
+        for part in (t_in > 0.0, t_in < 0.0):
+            if np.count_nonzero(part) < p.min_outline_px:
+                continue
+            e, t = e_in[part], t_in[part]
+            if (e.max() - e.min()) * self._f < p.min_outline_span_px:
+                continue
+            fits.append(_fit_wall(e, t, self._f) + (e, t))
+        return fits
+
     def _classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o):
         """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6)."""
         p = self.params
@@ -372,18 +393,10 @@ class EdgeDetector:
             lo, hi = a, min(b, a + window)
         else:
             lo, hi = max(a, b - window), b
-        inside = (eta_o > max(lo, a + margin)) & (eta_o < min(hi, b - margin))
-        if not inside.any():
-            return None, 0.0, None
-        e_in, t_in = eta_o[inside], tan_o[inside]
-        fits = []  # (wall RMS px, vanishing-point bearing, its information, eta, tan_el)
-        for part in (t_in > 0.0, t_in < 0.0):
-            if np.count_nonzero(part) < p.min_outline_px:
-                continue
-            e, t = e_in[part], t_in[part]
-            if (e.max() - e.min()) * f < p.min_outline_span_px:
-                continue
-            fits.append(_fit_wall(e, t, f) + (e, t))
+        fits = self._outline_fits(eta_o, tan_o, max(lo, a + margin), min(hi, b - margin))
+        if not fits and (lo, hi) != (a, b):
+            # Nothing near the guidance end (out of the image height): use all of it.
+            fits = self._outline_fits(eta_o, tan_o, a + margin, b - margin)
         if not fits:
             return None, 0.0, None
         # The outline most like a wall's decides: a wall must pass the line test, and

@@ -1,0 +1,117 @@
+#!/usr/bin/env python3
+"""Time the camera path on one core: the SITL renderer and the companion's vision pipeline.
+
+    .venv/bin/python scripts/bench_vision.py [--frames N]
+
+Frames: N randomised 640x480 scenes (sitl.vision_eval: 1 to 4 obstacles within the
+detection range, roll within +-45 deg, pitch within +-10 deg, image effects from
+noise-free to noise 3 + blur + exposure changes), rendered once. Figures, each the
+best of several passes over all frames (the machine is shared), per frame:
+
+* render: ``Renderer.render`` of each scene's pose;
+* pipeline: ``VisionPipeline.process`` (grey conversion, Canny, edges -> bearings,
+  tracking) with a fresh tracker per frame;
+* bare Canny: ``cv2.Canny`` with the pipeline's thresholds on the grey frames, and the
+  pipeline / Canny ratio.
+
+Targets (issue "See the obstacles"): pipeline >= 300 fps and at most 3x the bare
+Canny; render >= 300 fps. One core: OpenCV and BLAS single-threaded, the process pinned
+to one CPU.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import time  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from companion import config as cfg  # noqa: E402
+from companion.vision import CameraModel, VisionPipeline  # noqa: E402
+from sitl.camera import CameraPose, Renderer  # noqa: E402
+from sitl.vision_eval import EFFECTS, random_scene  # noqa: E402
+from sitl.world import World  # noqa: E402
+
+PASSES = 5
+
+
+def _one_core() -> str:
+    cv2.setNumThreads(1)
+    if hasattr(os, "sched_setaffinity"):
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+        return f"CPU {cpu}"
+    return "unpinned"
+
+
+def _best_per_frame_s(work, n: int) -> float:
+    best = math.inf
+    for _ in range(PASSES):
+        t0 = time.perf_counter()
+        work()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=200, help="randomised frames (default 200)")
+    args = ap.parse_args()
+    if args.frames < 1:
+        ap.error("--frames must be at least 1")
+    where = _one_core()
+    config = cfg.MissionConfig(scenario="bench_vision", mission={"waypoints_ne_m": [[0.0, 0.0]]})
+    rng = np.random.default_rng(2024)
+    alt = config.vehicle.altitude_m
+    scenes = []
+    for k in range(args.frames):
+        world_cfg, heading = random_scene(rng, config)
+        camera_cfg = config.camera.model_copy(update=EFFECTS[k % len(EFFECTS)])
+        renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), World.from_config(world_cfg, alt))
+        roll = math.radians(float(rng.uniform(-45.0, 45.0)))
+        pitch = math.radians(float(rng.uniform(-10.0, 10.0)))
+        scenes.append((renderer, CameraPose(0.0, 0.0, alt, heading, roll, pitch)))
+    frames = [(r.render(p), p.roll_rad, p.pitch_rad) for r, p in scenes]
+    grays = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f, _, _ in frames]
+    pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))
+    lo, hi = pipeline.detector.params.canny_low, pipeline.detector.params.canny_high
+
+    def render_all():
+        for r, p in scenes:
+            r.render(p)
+
+    def pipeline_all():
+        for f, roll, pitch in frames:
+            pipeline.tracker.reset()
+            pipeline.process(f, 0.0, roll, pitch)
+
+    def canny_all():
+        for g in grays:
+            cv2.Canny(g, lo, hi)
+
+    n = len(frames)
+    t_render = _best_per_frame_s(render_all, n)
+    t_pipe = _best_per_frame_s(pipeline_all, n)
+    t_canny = _best_per_frame_s(canny_all, n)
+    w, h = config.camera.width_px, config.camera.height_px
+    print(f"vision bench: {n} randomised {w}x{h} frames (1-4 obstacles, roll +-45 deg, pitch +-10 deg), "
+          f"one core ({where}), best of {PASSES} passes")
+    print(f"  render            {t_render * 1e6:8.1f} us/frame  {1.0 / t_render:7.0f} fps   (target >= 300 fps)")
+    print(f"  vision pipeline   {t_pipe * 1e6:8.1f} us/frame  {1.0 / t_pipe:7.0f} fps   (target >= 300 fps)")
+    print(f"  bare cv2.Canny    {t_canny * 1e6:8.1f} us/frame  {1.0 / t_canny:7.0f} fps")
+    print(f"  pipeline / Canny  {t_pipe / t_canny:8.2f} x                        (target <= 3 x)")
+    print(f"  render + pipeline {(t_render + t_pipe) * 1e6:8.1f} us/frame: at 30 fps, "
+          f"{1.0 / (30.0 * (t_render + t_pipe)):5.1f} x real time for the camera path alone")
+    ok = 1.0 / t_render >= 300.0 and 1.0 / t_pipe >= 300.0 and t_pipe / t_canny <= 3.0
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,166 @@
+"""The edge detector and vision pipeline on rendered frames (companion.vision).
+
+Frames come from the SITL renderer; every expected bearing is computed here from the
+scene's geometry (eqs (4)-(5) for cylinders, the chord end on the detection circle for
+walls), never from the pipeline.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion import config as cfg
+from companion.messages import ObstacleKind
+from companion.vision import CameraModel, Intrinsics, VisionPipeline
+from sitl.camera import CameraPose, Renderer
+from sitl.world import World
+
+ALT = 50.0
+DEG = math.pi / 180.0
+
+
+def _frame(obstacles, roll_deg=0.0, pitch_deg=0.0, heading_deg=0.0, camera=None, sensor=None):
+    world = World.from_config(cfg.World.model_validate({"obstacles": obstacles}), ALT)
+    renderer = Renderer(cfg.Camera(**(camera or {})), cfg.Sensor(**(sensor or {})), world)
+    return renderer.render(CameraPose(0.0, 0.0, ALT, heading_deg * DEG, roll_deg * DEG, pitch_deg * DEG))
+
+
+def _pipeline() -> VisionPipeline:
+    return VisionPipeline(CameraModel.from_config(cfg.Camera(), cfg.Sensor()))
+
+
+def _measure(obstacles, roll_deg=0.0, pitch_deg=0.0, **kw):
+    img = _frame(obstacles, roll_deg, pitch_deg, **kw)
+    return _pipeline().process(img, 12.5, roll_deg * DEG, pitch_deg * DEG)
+
+
+def _tangents(north, east, radius):
+    rho, eta = math.hypot(north, east), math.atan2(east, north)
+    half = math.asin(radius / rho)
+    return eta - half, eta + half
+
+
+@pytest.mark.parametrize("roll_deg,pitch_deg", [(0, 0), (45, 0), (-45, 10), (30, -10), (-15, 5)])
+def test_cylinder_edges_at_the_tangent_bearings_whatever_the_attitude(roll_deg, pitch_deg):
+    # GIVEN a 6 m cylinder 70 m out at 12 deg right
+    n, e, r = 70 * math.cos(12 * DEG), 70 * math.sin(12 * DEG), 6.0
+    m = _measure([{"type": "cylinder", "center_ne_m": [n, e], "radius_m": r, "height_m": 120}], roll_deg, pitch_deg)
+    # THEN one cylinder, its edges at eta -/+ asin(R/rho) to 0.05 deg, no ranges
+    assert m.time_s == 12.5
+    (ob,) = m.obstacles
+    left, right = _tangents(n, e, r)
+    assert ob.kind is ObstacleKind.CYLINDER
+    assert ob.left_bearing_rad == pytest.approx(left, abs=0.05 * DEG)
+    assert ob.right_bearing_rad == pytest.approx(right, abs=0.05 * DEG)
+    assert not (ob.left_clipped or ob.right_clipped)
+    assert ob.left_range_m is None and ob.right_range_m is None and ob.wall_relative_heading_rad is None
+
+
+@pytest.mark.parametrize("wall_dir_deg,roll_deg", [(60.0, 0.0), (30.0, 25.0), (100.0, -35.0), (150.0, 10.0)])
+def test_wall_end_and_relative_heading(wall_dir_deg, roll_deg):
+    # GIVEN a straight wall whose near end is 70 m out at 15 deg left, running 25 m on
+    # at psi_w (aircraft heading 0), 90 m tall: its top and foot are in view
+    end = np.array([70 * math.cos(-15 * DEG), 70 * math.sin(-15 * DEG)])
+    d = np.array([math.cos(wall_dir_deg * DEG), math.sin(wall_dir_deg * DEG)])
+    far = end + 25.0 * d
+    m = _measure([{"type": "wall", "points_ne_m": [end.tolist(), far.tolist()], "height_m": 90}], roll_deg)
+    (ob,) = m.obstacles
+    # THEN a wall; its ends' bearings; psi - psi_w (mod pi) from the vanishing point
+    bearings = sorted([math.atan2(end[1], end[0]), math.atan2(far[1], far[0])])
+    assert ob.kind is ObstacleKind.WALL
+    assert ob.left_bearing_rad == pytest.approx(bearings[0], abs=0.05 * DEG)
+    assert ob.right_bearing_rad == pytest.approx(bearings[1], abs=0.05 * DEG)
+    expected = math.remainder(-wall_dir_deg * DEG, math.pi)
+    assert math.remainder(ob.wall_relative_heading_rad - expected, math.pi) == pytest.approx(0.0, abs=1.0 * DEG)
+    assert -math.pi / 2 < ob.wall_relative_heading_rad <= math.pi / 2
+
+
+def test_wall_beyond_the_border_is_clipped_and_its_visible_end_is_the_detection_circle():
+    # GIVEN a long 80 m wall parallel to the heading 40 m to the left, detection range 100 m
+    d, r_det = 40.0, 100.0
+    m = _measure([{"type": "wall", "points_ne_m": [[-300, -d], [300, -d]], "height_m": 80}],
+                 sensor={"detection_range_m": r_det})
+    (ob,) = m.obstacles
+    # THEN it runs off the left border (clipped, bearing near -45 deg) and ends where it
+    # leaves the detection circle: -atan2(d, sqrt(r^2 - d^2)) = -23.6 deg
+    assert ob.left_clipped and not ob.right_clipped
+    assert ob.left_bearing_rad < -44.0 * DEG
+    assert ob.right_bearing_rad == pytest.approx(-math.atan2(d, math.sqrt(r_det**2 - d**2)), abs=0.05 * DEG)
+    assert ob.kind is ObstacleKind.WALL
+    assert ob.wall_relative_heading_rad == pytest.approx(0.0, abs=1.0 * DEG)
+
+
+def test_obstacles_are_reported_left_to_right_with_left_le_right():
+    obstacles = [
+        {"type": "cylinder", "center_ne_m": [60, 20], "radius_m": 3},
+        {"type": "cylinder", "center_ne_m": [80, -30], "radius_m": 5},
+    ]
+    m = _measure(obstacles, roll_deg=10.0)
+    assert len(m.obstacles) == 2
+    assert m.obstacles[0].left_bearing_rad < m.obstacles[1].left_bearing_rad
+    assert all(ob.left_bearing_rad <= ob.right_bearing_rad for ob in m.obstacles)
+    assert len({ob.track_id for ob in m.obstacles}) == 2
+
+
+def test_overlapping_obstacles_of_like_shade_give_their_outer_edges():
+    # GIVEN a 1.5 m cylinder 30 m ahead in front of a 15 m one 90 m ahead, both dark:
+    # the occlusion boundary between them has too little contrast for an edge
+    near, far = (30.0, 0.0, 1.5), (90.0, 3.0, 15.0)
+    m = _measure([{"type": "cylinder", "center_ne_m": [n, e], "radius_m": r} for n, e, r in (near, far)])
+    # THEN one extent, bounded by the outer silhouette edges (here the far one's)
+    (ob,) = m.obstacles
+    left, right = _tangents(*far)
+    assert ob.left_bearing_rad == pytest.approx(left, abs=0.05 * DEG)
+    assert ob.right_bearing_rad == pytest.approx(right, abs=0.05 * DEG)
+
+
+def test_obstacle_lower_than_the_aircraft_is_not_reported():
+    # GIVEN a 30 m cylinder (flown over at 50 m) and a collidable one
+    m = _measure([{"type": "cylinder", "center_ne_m": [40, -5], "radius_m": 6, "height_m": 30},
+                  {"type": "cylinder", "center_ne_m": [60, 25], "radius_m": 4, "height_m": 90}])
+    (ob,) = m.obstacles
+    assert ob.left_bearing_rad == pytest.approx(_tangents(60, 25, 4)[0], abs=0.05 * DEG)
+
+
+@pytest.mark.parametrize("roll_deg,pitch_deg,camera", [
+    (0, 0, {}), (40, -8, {"noise_sigma": 3.0}), (-30, 9, {"noise_sigma": 3.0, "blur_px": 0.8}),
+])
+def test_empty_sky_and_ground_give_no_obstacle(roll_deg, pitch_deg, camera):
+    m = _measure([], roll_deg, pitch_deg, camera=camera)
+    assert m is not None and m.obstacles == ()
+
+
+def test_no_horizon_in_view_gives_no_measurement():
+    # GIVEN the nose 60 deg up: the horizon is below the image
+    assert _measure([{"type": "cylinder", "center_ne_m": [60, 0], "radius_m": 4}], pitch_deg=60.0) is None
+
+
+def test_table_path_of_a_distorted_model_agrees_with_the_pinhole():
+    # GIVEN a calibration with negligible distortion: its ray table is the pinhole's
+    img = _frame([{"type": "cylinder", "center_ne_m": [50, -8], "radius_m": 4}], roll_deg=20.0)
+    pinhole = CameraModel.from_fov(640, 480, math.radians(90.0)).intrinsics
+    tabled = Intrinsics(640, 480, pinhole.fx, pinhole.fy, pinhole.cx, pinhole.cy, (1e-12, 0.0, 0.0, 0.0))
+    a = _pipeline().process(img, 0.0, 20 * DEG, 0.0).obstacles[0]
+    b = VisionPipeline(CameraModel(tabled)).process(img, 0.0, 20 * DEG, 0.0).obstacles[0]
+    assert b.left_bearing_rad == pytest.approx(a.left_bearing_rad, abs=1e-3 * DEG)
+    assert b.right_bearing_rad == pytest.approx(a.right_bearing_rad, abs=1e-3 * DEG)
+
+
+@pytest.mark.parametrize("frame,match", [
+    (np.zeros((480, 640, 3), np.float32), "uint8"),
+    (np.zeros((240, 320, 3), np.uint8), "320 x 240"),
+    (np.zeros((480, 640, 4), np.uint8), "BGR"),
+    ([[0]], "numpy image"),
+])
+def test_bad_frames_are_rejected(frame, match):
+    with pytest.raises(ValueError, match=match):
+        _pipeline().process(frame, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("t,roll,pitch", [(math.nan, 0.0, 0.0), (0.0, math.inf, 0.0), (0.0, 0.0, math.nan)])
+def test_non_finite_time_or_attitude_is_rejected(t, roll, pitch):
+    with pytest.raises(ValueError, match="finite"):
+        _pipeline().process(np.zeros((480, 640, 3), np.uint8), t, roll, pitch)
