@@ -1,0 +1,46 @@
+"""Accuracy of the vision sensor on randomised rendered frames (fewer frames and looser
+bounds than scripts/vision_accuracy, which prints the figures over 1000+ frames).
+
+Truth is the geometric sensor without noise (sitl.vision_eval); the bounds are the
+issue's targets, loosened for the smaller sample.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from companion import config as cfg
+from sitl.vision_eval import evaluate
+
+
+@pytest.fixture(scope="module")
+def summary():
+    config = cfg.MissionConfig(scenario="vision_accuracy_test", mission={"waypoints_ne_m": [[0.0, 0.0]]})
+    return evaluate(config, frames=250, empty_frames=100, seed=7).summary()
+
+
+def test_cylinder_edge_bearings_are_sub_pixel(summary):
+    # 0.18 deg per pixel at the image centre: sub-pixel localisation is needed
+    assert summary["cylinder_edges"] >= 300
+    assert summary["cylinder_edge_median_deg"] <= 0.15
+    assert summary["cylinder_edge_p95_deg"] <= 0.5
+
+
+def test_wall_orientation_from_the_vanishing_point(summary):
+    assert summary["walls_with_heading"] >= 30
+    assert summary["wall_heading_p95_deg"] <= 3.0
+
+
+def test_recall_of_visible_obstacles(summary):
+    assert summary["recall_total"] >= 300
+    assert summary["recall"] >= 0.98
+
+
+def test_obstacle_free_frames_stay_empty(summary):
+    assert summary["empty_frames"] == 100
+    assert summary["empty_false_frame_rate"] <= 0.02
+    assert summary["false_obstacle_frame_rate"] <= 0.02
+
+
+def test_decided_kinds_are_right(summary):
+    assert summary["kind_wrong_when_decided"] <= 0.05
