@@ -231,23 +231,33 @@ class CompanionApp:
     # -- control -----------------------------------------------------------------------
 
     async def _control_task(self) -> None:
-        while True:
-            try:
-                await asyncio.wait_for(self._wake.wait(), HEALTH_POLL_S)
-            except TimeoutError:
-                pass
-            self._wake.clear()
-            if self._lockstep:
-                if self._sync_s is None or self._sync_answered.is_set():
-                    continue
-                now_s = self._sync_s
-            else:
-                now_s = self.link.telemetry.time_s
-            await self._control(now_s)
-            if self._lockstep and self._sync_s is not None and not self._sync_answered.is_set():
-                until = self._next_tick_s if self._next_tick_s is not None else now_s + self._period_s
-                await self.camera.grant(max(until, now_s + 1e-6), self.link.targets_sent)
-                self._sync_answered.set()
+        loop = asyncio.get_running_loop()
+
+        def health_poll() -> None:  # look at link health even when nothing arrives
+            self._wake.set()
+            self._health_timer = loop.call_later(HEALTH_POLL_S, health_poll)
+
+        health_poll()
+        try:
+            while True:
+                await self._wake.wait()
+                self._wake.clear()
+                await self._control_once()
+        finally:
+            self._health_timer.cancel()
+
+    async def _control_once(self) -> None:
+        if self._lockstep:
+            if self._sync_s is None or self._sync_answered.is_set():
+                return
+            now_s = self._sync_s
+        else:
+            now_s = self.link.telemetry.time_s
+        await self._control(now_s)
+        if self._lockstep and self._sync_s is not None and not self._sync_answered.is_set():
+            until = self._next_tick_s if self._next_tick_s is not None else now_s + self._period_s
+            await self.camera.grant(max(until, now_s + 1e-6), self.link.targets_sent)
+            self._sync_answered.set()
 
     def _health(self, now_s: float | None) -> str | None:
         """None when healthy, else the reason."""

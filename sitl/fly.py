@@ -5,9 +5,10 @@
 starts two OS processes on loopback, ``sitl serve`` (the simulated autopilot, its
 camera and truth) and ``companion run`` (the app exactly as it would run on the
 aircraft), lets them fly the mission through real UDP MAVLink and the TCP frame stream,
-and waits for the end: the SITL stops itself ``sim.after_mission_s`` after truth has
-every waypoint reached, or at ``sim.duration_s``; a wall-clock ``--timeout`` bounds the
-whole run. Default is lockstep (deterministic, as fast as the two processes go);
+and waits for the end: the SITL ends the run ``sim.after_mission_s`` after truth has
+every waypoint reached, or at ``sim.duration_s``, and writes its records; then the
+companion is stopped (SIGTERM: it hands control back, to a vehicle that still answers)
+and the SITL after it. A wall-clock ``--timeout`` bounds the whole run. Default is lockstep (deterministic, as fast as the two processes go);
 ``--speedup N`` runs free at N x real time instead. The companion always flies on
 camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for
 the in-process ``sitl sim``.
@@ -64,6 +65,8 @@ def add_parsers(sub) -> None:
     s.add_argument("--record", metavar="DIR", help="write truth.csv and sitl.json here at exit")
     s.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (.tlog)")
     s.add_argument("--ready-file", metavar="FILE", help="write the bound addresses as JSON once listening")
+    s.add_argument("--wait-at-end", action="store_true",
+                   help="at the end of the run write the records, then keep answering MAVLink until SIGTERM")
     s.set_defaults(func=_cmd_serve)
 
     f = sub.add_parser("fly", help="fly CONFIG through MAVLink: sitl serve + companion run as two processes")
@@ -153,12 +156,13 @@ def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: f
     out.mkdir(parents=True, exist_ok=True)
     ready_file = out / "sitl.ready.json"
     ready_file.unlink(missing_ok=True)
+    (out / "sitl" / "sitl.json").unlink(missing_ok=True)
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     serve_cmd = [
         sys.executable, "-m", "sitl.cli", "serve", str(config_path),
         "--mavlink", "udpin:127.0.0.1:0", "--camera-port", "0", "--mjpeg-port", "0",
         "--ready-file", str(ready_file), "--record", str(out / "sitl"), "--tlog", str(out / "flight.tlog"),
-        "--stop-after-mission", "--duration", repr(config.sim.duration_s),
+        "--stop-after-mission", "--duration", repr(config.sim.duration_s), "--wait-at-end",
     ]
     serve_cmd += ["--lockstep"] if speedup is None else ["--speedup", repr(speedup)]
     if profile:
@@ -179,7 +183,8 @@ def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: f
             if on_started is not None:
                 on_started(sitl, companion, ready)
             deadline = wall0 + timeout_s
-            while sitl.poll() is None:
+            run_over = out / "sitl" / "sitl.json"
+            while sitl.poll() is None and not run_over.exists():
                 if time.monotonic() > deadline:
                     problems.append(f"timed out after {timeout_s:g} s wall")
                     break
@@ -189,9 +194,9 @@ def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: f
                 time.sleep(0.05)
         except RuntimeError as err:
             problems.append(str(err))
-        finally:
-            sitl_status = _stop(sitl, 20.0)
+        finally:  # the companion first, so that it hands control back to a live vehicle
             companion_status = _stop(companion, COMPANION_STOP_S)
+            sitl_status = _stop(sitl, 20.0)
     wall = time.monotonic() - wall0
     if sitl_status not in (0, None):
         problems.append(f"sitl serve exited with status {sitl_status}")

@@ -262,6 +262,9 @@ class ServeOptions:
     ready_file: Path | None = None
     profile: str | None = None
     """Override the config's autopilot.profile."""
+    wait_at_end: bool = False
+    """At the end of the run, write the records and keep answering MAVLink (clock
+    stopped) until SIGTERM, so the companion can hand control back to a live vehicle."""
 
 
 class VehicleServer:
@@ -304,11 +307,14 @@ class VehicleServer:
         self._lockstep_seen_client = False
         self._targets_in = 0
         self._last_wall_heartbeat = 0.0
+        self._attitude_sent_s: float | None = None
+        """Vehicle time of the last ATTITUDE that went out on every link (lockstep marker)."""
         self._end_s = options.duration_s
         self._stop: str | None = None
         self._tlog = open(options.tlog, "wb") if options.tlog else None
         self._wall_start = time.monotonic()
         self.messages_in = 0
+        self.render_errors = 0
 
     # -- logging -----------------------------------------------------------------------
 
@@ -368,6 +374,7 @@ class VehicleServer:
                 self._send(link, built[msg_id])
                 if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
                     self._last_wall_heartbeat = time.monotonic()
+        self._attitude_sent_s = t if len(self.links) == 1 and MAV.MAVLINK_MSG_ID_ATTITUDE in built else None
 
     def _wall_heartbeat(self) -> None:
         if time.monotonic() - self._last_wall_heartbeat >= WALL_HEARTBEAT_S:
@@ -583,7 +590,14 @@ class VehicleServer:
                                                s.pitch_rad))
 
     def _send_frame(self, t: float, lockstep: bool) -> bool:
-        image = self._render()
+        try:
+            image = self._render()
+        except Exception as err:  # a renderer bug must not bring the vehicle down: the frame is lost
+            self.render_errors += 1
+            if self.render_errors <= 3:
+                self._note(f"camera: frame at t={t:.2f} s not rendered ({type(err).__name__}: {err})")
+            self._frame_seq += 1
+            return False
         sent = False
         if self.frames is not None and self.frames.connected:
             sent = self.frames.send_frame(self._frame_seq, int(round(t * 1e6)), image, lockstep)
@@ -614,7 +628,8 @@ class VehicleServer:
             self._note(f"lockstep: companion connected, paused at t={t:.2f} s until it answers each frame")
             if not frame_sent:
                 self._send_frame(t, lockstep=True)
-        self._broadcast(self.telemetry.build(MAV.MAVLINK_MSG_ID_ATTITUDE, self.autopilot.snapshot()))
+        if self._attitude_sent_s != t:  # the marker: every link's last message stamped t
+            self._broadcast(self.telemetry.build(MAV.MAVLINK_MSG_ID_ATTITUDE, self.autopilot.snapshot()))
         frames.send_sync(int(round(t * 1e6)))
         deadline = time.monotonic() + LOCKSTEP_TIMEOUT_S
         while not frames.grants and frames.connected and self._stop is None:
@@ -635,7 +650,6 @@ class VehicleServer:
         if self._targets_in < targets_sent:
             self._note(f"lockstep: {targets_sent - self._targets_in} announced SET_ATTITUDE_TARGET never arrived")
             self._targets_in = targets_sent
-        self._poll(0.0)
         self._grant_until_s = until_us * 1e-6
 
     # -- the loop ----------------------------------------------------------------------
@@ -720,8 +734,7 @@ class VehicleServer:
             lag_warned = False
             while self._stop is None:
                 if self._lockstep_engaged():
-                    self._tick()
-                    self._poll(0.0)
+                    self._tick()  # its pauses read the links
                     continue
                 wall0, t0 = self._anchor
                 now = time.monotonic()
@@ -738,12 +751,24 @@ class VehicleServer:
                 else:
                     self._poll((t - allowed) / self.options.speedup)
                 self._wall_heartbeat()
+            if self._stop == "end of run" and self.options.wait_at_end:
+                self._hold_at_end()
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
             self._note(f"stopping: {self._stop}")
             self._write_records()
             self.close()
+
+    def _hold_at_end(self) -> None:
+        """The run is over (records written): the clock stays, MAVLink is still answered
+        (a companion can hand control back) until SIGINT/SIGTERM or :meth:`stop`."""
+        self._note("run over: records written; clock stopped, still answering MAVLink until SIGTERM")
+        self._write_records()
+        self._stop = None
+        while self._stop is None:
+            self._poll(0.1)
+            self._wall_heartbeat()
 
     def _write_records(self) -> None:
         wall = time.monotonic() - self._wall_start
@@ -770,6 +795,7 @@ class VehicleServer:
             "speedup": self.options.speedup,
             "frames_sent": self.frames.frames_sent if self.frames else 0,
             "frames_dropped": self.frames.frames_dropped if self.frames else 0,
+            "render_errors": self.render_errors,
             "mavlink_messages_in": self.messages_in,
             "mavlink_bad_bytes": sum(link.bad_bytes for link in self.links),
             "events": [[round(t, 3), text] for t, text in self.events],
@@ -832,7 +858,7 @@ def cmd_serve(args) -> int:
         record_dir=Path(args.record) if args.record else None,
         tlog=Path(args.tlog) if args.tlog else None,
         ready_file=Path(args.ready_file) if args.ready_file else None,
-        profile=args.profile,
+        profile=args.profile, wait_at_end=args.wait_at_end,
     )
     try:
         server = VehicleServer(config, options, log=lambda text: print(text, flush=True))

@@ -1,0 +1,210 @@
+"""The MAVSDK backend of :class:`companion.link.base.VehicleLink`, for PX4 offboard.
+
+mavsdk 4.x on PyPI is the native binding (no mavsdk_server, no gRPC): ``Mavsdk(
+Configuration...)``, ``add_any_connection(url)``, ``first_autopilot()``, and the
+asyncio plugins in ``mavsdk.asyncio.plugins``. MAVSDK then does some of the MAVLink
+work itself: it sends the companion's heartbeat, re-sends the last offboard setpoint at
+about 20 Hz, and sends DO_SET_MODE for ``Offboard.start()`` (PX4 OFFBOARD) and
+``Action.hold()`` / ``return_to_launch()``. Attitude targets go out as
+``Offboard.set_attitude`` (roll, pitch, yaw in degrees and thrust), which MAVSDK encodes
+as SET_ATTITUDE_TARGET type_mask 7.
+
+Only PX4 is flown through this backend: MAVSDK's attitude offboard would force pitch
+and throttle on ArduPlane too (type_mask 7), where the companion should send roll only;
+use the pymavlink backend there.
+
+URLs: MAVSDK's own (``udpin://0.0.0.0:14540``, ``udpout://HOST:PORT``,
+``tcpout://HOST:PORT``, ``serial:///dev/ttyACM0:57600``) or the pymavlink strings the
+other backend takes, translated (``udpin:H:P`` -> ``udpin://H:P``, ``tcp:H:P`` ->
+``tcpout://H:P``, ``/dev/X,B`` -> ``serial:///dev/X:B``).
+
+Health: MAVSDK does not expose heartbeats, only a connection state that it drops after
+missing them; while connected, this backend refreshes the telemetry's heartbeat time.
+The vehicle clock comes from ATTITUDE (``EulerAngle.timestamp_us``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, VehicleLink
+
+HEARTBEAT_REFRESH_S = 0.5
+_MODE_NAMES = {"OFFBOARD": "OFFBOARD", "HOLD": "LOITER", "MISSION": "MISSION", "RETURN_TO_LAUNCH": "RTL"}
+_RATE_SETTERS = {
+    "ATTITUDE": "set_rate_attitude_euler",
+    "LOCAL_POSITION_NED": "set_rate_position_velocity_ned",
+    "VFR_HUD": "set_rate_fixedwing_metrics",
+}
+
+
+def to_mavsdk_url(url: str) -> str:
+    """A pymavlink connection string in MAVSDK's form (MAVSDK URLs pass unchanged)."""
+    if "://" in url:
+        return url
+    kind, _, rest = url.partition(":")
+    if kind in ("udpin", "udp"):
+        return f"udpin://{rest}"
+    if kind == "udpout":
+        return f"udpout://{rest}"
+    if kind in ("tcp", "tcpout"):
+        return f"tcpout://{rest}"
+    if url.startswith("/dev/"):
+        device, _, baud = url.partition(",")
+        return f"serial://{device}:{baud or 57600}"
+    raise LinkError(f"cannot use {url!r} with MAVSDK: give udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                    "a serial device, or a MAVSDK URL (udpin://0.0.0.0:14540)")
+
+
+class MavsdkLink(VehicleLink):
+    """A companion's link through mavsdk 4.x (PX4 offboard)."""
+
+    def __init__(self, url: str):
+        super().__init__()
+        self.url = to_mavsdk_url(url)
+        self._mavsdk = None
+        self._system = None
+        self._ready = asyncio.Event()
+        self._connected = False
+
+    async def wait_vehicle(self, timeout_s: float) -> str:
+        from mavsdk import ComponentType
+        from mavsdk.asyncio import Configuration, Mavsdk, MavsdkConnectionError
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        try:
+            await self._mavsdk.add_any_connection(self.url)
+        except MavsdkConnectionError as err:
+            raise LinkError(f"MAVSDK cannot open {self.url}: {err}") from None
+        system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+        if system is None:
+            raise LinkError(f"no autopilot found by MAVSDK on {self.url} within {timeout_s:g} s")
+        autopilot = int(await system.autopilot_type())
+        if autopilot != 1:  # mavsdk.Autopilot.PX4
+            raise LinkError("the mavsdk backend flies PX4 offboard only; use --backend pymavlink for ArduPilot")
+        self._system = system
+        self._telemetry = TelemetryAsync(system)
+        self._offboard = OffboardAsync(system)
+        self._action = ActionAsync(system)
+        self._param = ParamAsync(system)
+        self._connected = True
+        self.telemetry.autopilot = "px4"
+        self._ready.set()
+        return "px4"
+
+    # -- receive -----------------------------------------------------------------------
+
+    async def run(self) -> None:
+        await self._ready.wait()
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._attitude())
+            tg.create_task(self._rates())
+            tg.create_task(self._position())
+            tg.create_task(self._airspeed())
+            tg.create_task(self._flight_mode())
+            tg.create_task(self._texts())
+            tg.create_task(self._connection())
+            tg.create_task(self._heartbeat_refresh())
+
+    async def _attitude(self) -> None:
+        async for e in self._telemetry.subscribe_attitude_euler():
+            p, q = self._body_rates
+            self.telemetry.on_attitude(AttitudeSample(
+                e.timestamp_us * 1e-6, math.radians(e.roll_deg), math.radians(e.pitch_deg),
+                math.radians(((e.yaw_deg + 180.0) % 360.0) - 180.0), p, q))
+
+    _body_rates = (0.0, 0.0)
+
+    async def _rates(self) -> None:
+        async for w in self._telemetry.subscribe_attitude_angular_velocity_body():
+            self._body_rates = (w.roll_rad_s, w.pitch_rad_s)
+
+    async def _position(self) -> None:
+        async for pv in self._telemetry.subscribe_position_velocity_ned():
+            t = self.telemetry.time_s
+            if t is not None:
+                self.telemetry.on_position(t, pv.position.north_m, pv.position.east_m, -pv.position.down_m)
+
+    async def _airspeed(self) -> None:
+        async for m in self._telemetry.subscribe_fixedwing_metrics():
+            self.telemetry.on_airspeed(m.airspeed_m_s)
+
+    async def _flight_mode(self) -> None:
+        async for mode in self._telemetry.subscribe_flight_mode():
+            self.telemetry.on_heartbeat(_MODE_NAMES.get(mode.name, mode.name))
+
+    async def _texts(self) -> None:
+        async for t in self._telemetry.subscribe_status_text():
+            self.on_text(int(t.type), t.text)
+
+    async def _connection(self) -> None:
+        async for connected in self._system.is_connected_state():
+            self._connected = connected
+
+    async def _heartbeat_refresh(self) -> None:
+        while True:
+            if self._connected and self.telemetry.mode is not None:
+                self.telemetry.on_heartbeat(self.telemetry.mode)
+            await asyncio.sleep(HEARTBEAT_REFRESH_S)
+
+    # -- requests ----------------------------------------------------------------------
+
+    async def send_heartbeat(self) -> None:
+        """MAVSDK sends the companion's heartbeat itself."""
+
+    async def request_rates(self, rates_hz: dict[str, float], timeout_s: float) -> list[str]:
+        from mavsdk import MavsdkError
+
+        refused = []
+        for name, hz in rates_hz.items():
+            setter = _RATE_SETTERS.get(name)
+            if setter is None:
+                refused.append(f"{name}: no MAVSDK rate setter")
+                continue
+            try:
+                await asyncio.wait_for(getattr(self._telemetry, setter)(hz), timeout_s)
+            except (MavsdkError, TimeoutError) as err:
+                refused.append(f"{name} at {hz:g} Hz: {err or 'no answer'}")
+        return refused
+
+    async def read_param(self, name: str, timeout_s: float) -> float | None:
+        from mavsdk import MavsdkError
+
+        try:
+            return float(await asyncio.wait_for(self._param.get_param_float(name), timeout_s))
+        except (MavsdkError, TimeoutError):
+            return None
+
+    async def set_mode(self, mode: str, timeout_s: float) -> tuple[bool, str]:
+        from mavsdk import MavsdkError
+
+        calls = {"OFFBOARD": self._offboard.start, "LOITER": self._action.hold, "RTL": self._action.return_to_launch}
+        if mode not in calls:
+            return False, f"the mavsdk backend cannot switch to {mode!r}"
+        try:
+            await asyncio.wait_for(calls[mode](), timeout_s)
+        except TimeoutError:
+            return False, "no answer"
+        except MavsdkError as err:
+            return False, str(err)
+        self.telemetry.mode = mode
+        return True, ""
+
+    async def send_target(self, target: AttitudeTarget) -> None:
+        from mavsdk.asyncio.plugins.offboard import Attitude
+
+        if target.pitch_rad is None or target.thrust is None:
+            raise ValueError("PX4 offboard attitude needs pitch and thrust with the roll")
+        await self._offboard.set_attitude(Attitude(math.degrees(target.roll_rad), math.degrees(target.pitch_rad),
+                                                   math.degrees(target.yaw_rad), target.thrust))
+        self.targets_sent += 1
+
+    async def close(self) -> None:
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
