@@ -1,6 +1,7 @@
 """``sitl fly``: the product's shape in one command, the CI loop in one function.
 
-    sitl fly CONFIG --out DIR [--speedup N] [--timeout S] [--backend pymavlink|mavsdk]
+    sitl fly CONFIG --out DIR [--no-lockstep] [--speedup N] [--timeout S]
+             [--backend pymavlink|mavsdk] [--profile ardupilot|px4]
 
 starts two OS processes on loopback, ``sitl serve`` (the simulated autopilot, its
 camera and truth) and ``companion run`` (the app exactly as it would run on the
@@ -9,7 +10,8 @@ and waits for the end: the SITL ends the run ``sim.after_mission_s`` after truth
 every waypoint reached, or at ``sim.duration_s``, and writes its records; then the
 companion is stopped (SIGTERM: it hands control back, to a vehicle that still answers)
 and the SITL after it. A wall-clock ``--timeout`` bounds the whole run. Default is lockstep (deterministic, as fast as the two processes go);
-``--speedup N`` runs free at N x real time instead. The companion always flies on
+``--no-lockstep`` runs free at ``--speedup`` N x real time instead (N is also the pace
+of a lockstep SITL whose companion has gone). The companion always flies on
 camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for
 the in-process ``sitl sim``.
 
@@ -72,7 +74,9 @@ def add_parsers(sub) -> None:
     f = sub.add_parser("fly", help="fly CONFIG through MAVLink: sitl serve + companion run as two processes")
     f.add_argument("config", help="YAML mission file")
     f.add_argument("--out", required=True, help="output directory")
-    f.add_argument("--speedup", type=float, help="run free at N x real time instead of lockstep")
+    f.add_argument("--no-lockstep", action="store_true", help="run free at --speedup x real time, not lockstep")
+    f.add_argument("--speedup", type=float, default=1.0,
+                   help="free-running pace, x real time (default 1; in lockstep: once the companion is gone)")
     f.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
                    help=f"give up after this many wall-clock seconds (default {DEFAULT_TIMEOUT_S:g})")
     f.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
@@ -91,13 +95,14 @@ def cmd_fly(args) -> int:
     from companion.config import load_config
 
     config = load_config(args.config, {"autopilot.profile": args.profile} if args.profile else None)
-    if args.speedup is not None and not (math.isfinite(args.speedup) and args.speedup > 0):
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
         print(f"error: --speedup must be a positive number, got {args.speedup}", file=sys.stderr)
         return 2
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         print(f"error: --timeout must be a positive number of seconds, got {args.timeout}", file=sys.stderr)
         return 2
-    result = fly(Path(args.config), Path(args.out), speedup=args.speedup, timeout_s=args.timeout,
+    result = fly(Path(args.config), Path(args.out), lockstep=not args.no_lockstep, speedup=args.speedup,
+                 timeout_s=args.timeout,
                  backend=args.backend, profile=args.profile, config=config)
     s = result["summary"]
     pace = "lockstep" if s["lockstep"] else f"{s['speedup']:g}x"
@@ -141,14 +146,16 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
     return proc.returncode
 
 
-def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: float = DEFAULT_TIMEOUT_S,
-        backend: str = "pymavlink", profile: str | None = None, config=None,
-        on_started=None, companion_args: tuple[str, ...] = ()) -> dict:
+def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
+        timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
+        config=None, on_started=None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
-    ``speedup`` None is lockstep. ``on_started(sitl_proc, companion_proc, ready)`` is
-    called once both run (tests use it to interfere). Returns {"summary": the summary
-    dict, "problems": [what went wrong, as text]}. Processes are always reaped.
+    ``speedup`` is the free-running pace (all of it without ``lockstep``).
+    ``on_started(sitl_proc, companion_proc, ready)`` is called once both run (tests use
+    it to interfere; the companion may then die without that counting as a problem).
+    Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
+    Both processes are always reaped.
     """
     from companion.config import load_config
 
@@ -164,7 +171,7 @@ def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: f
         "--ready-file", str(ready_file), "--record", str(out / "sitl"), "--tlog", str(out / "flight.tlog"),
         "--stop-after-mission", "--duration", repr(config.sim.duration_s), "--wait-at-end",
     ]
-    serve_cmd += ["--lockstep"] if speedup is None else ["--speedup", repr(speedup)]
+    serve_cmd += ["--speedup", repr(speedup)] + (["--lockstep"] if lockstep else [])
     if profile:
         serve_cmd += ["--profile", profile]
     problems: list[str] = []
@@ -177,7 +184,7 @@ def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: f
             companion_cmd = [
                 sys.executable, "-m", "companion.cli", "run", str(config_path),
                 "--connect", "udpout:" + ready["mavlink"][0].split(":", 1)[1], "--camera", ready["camera"],
-                "--log-dir", str(out / "companion"), "--backend", backend, *companion_args,
+                "--log-dir", str(out / "companion"), "--backend", backend,
             ]
             companion = subprocess.Popen(companion_cmd, stdout=comp_log, stderr=subprocess.STDOUT, env=env)
             if on_started is not None:
@@ -202,7 +209,7 @@ def fly(config_path: Path, out: Path, speedup: float | None = None, timeout_s: f
         problems.append(f"sitl serve exited with status {sitl_status}")
     if companion_status not in (0, None) and on_started is None:
         problems.append(f"companion exited with status {companion_status}")
-    summary = write_outputs(config, out, wall, lockstep=speedup is None, speedup=speedup or 1.0,
+    summary = write_outputs(config, out, wall, lockstep=lockstep, speedup=speedup,
                             companion_status=companion_status)
     return {"summary": summary, "problems": problems}
 

@@ -1,0 +1,161 @@
+"""sitl fly end to end: two OS processes, real UDP MAVLink, the TCP frame stream, the
+vision pipeline, in lockstep. Outcomes are scored by the SITL from truth.
+
+These are the slowest tests of the suite (a few seconds of wall time per flight): each
+mission is flown once per module and its outputs checked from several sides.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from companion.config import load_config
+from sitl import sim
+from sitl.fly import fly
+
+ROOT = Path(__file__).resolve().parent.parent
+FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
+WALL = Path(__file__).resolve().parent / "missions" / "wall_crossing.yaml"
+FLIGHT_TIMEOUT_S = 180.0
+
+
+def variant(path: Path, tmp_path: Path, **sections) -> Path:
+    """A copy of a mission file with some sections' keys replaced."""
+    data = yaml.safe_load(path.read_text())
+    for section, values in sections.items():
+        data.setdefault(section, {}).update(values)
+    out = tmp_path / path.name
+    out.write_text(yaml.safe_dump(data))
+    return out
+
+
+def rows(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def fig5(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fig5")
+    return out, fly(FIG5, out, timeout_s=FLIGHT_TIMEOUT_S)
+
+
+def test_fig5_mission_flies_over_mavlink_without_collision_reaching_every_waypoint(fig5):
+    out, result = fig5
+    s = result["summary"]
+    assert result["problems"] == []
+    # GIVEN the paper's fig-5 mission, flown by the companion process through MAVLink on camera frames
+    assert (s["transport"], s["lockstep"], s["sensor"]) == ("mavlink", True, "vision")
+    # THEN no collision, every waypoint reached (truth), and the brain sequenced the whole mission
+    assert not s["collided"]
+    assert s["min_clearance_m"] > 0.0
+    assert s["waypoints_reached"] == s["waypoints_total"] == 3
+    assert s["mission_complete"]
+    # AND it got there by avoiding obstacles, not by luck
+    assert s["time_in_mode_s"]["avoid_cylinder"] > 5.0
+    # AND the companion handed control back when it was stopped, to a vehicle that confirmed it
+    assert s["companion_final_state"] == "handed back"
+    assert "the autopilot flies LOITER" in (out / "companion.log").read_text()
+    # AND the outputs of sitl sim are all there
+    assert json.loads((out / "summary.json").read_text()) == s
+    for name in ("trajectory.png", "states.png", "timeseries.csv", "events.log", "sitl.log", "companion.log"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_fig5_flight_leaves_a_tlog_that_mavlogdump_reads(fig5):
+    out, _ = fig5
+    env = dict(os.environ, MAVLINK20="1")
+    dump = subprocess.run(
+        [sys.executable, str(Path(sys.executable).parent / "mavlogdump.py"), "--types",
+         "HEARTBEAT,SET_ATTITUDE_TARGET", str(out / "flight.tlog")],
+        capture_output=True, text=True, timeout=120, env=env, check=True,
+    ).stdout.splitlines()
+    heartbeats = [line for line in dump if "HEARTBEAT" in line and "autopilot : 3" in line]
+    targets = [line for line in dump if "SET_ATTITUDE_TARGET" in line]
+    # THEN the vehicle's heartbeats show GUIDED (15) and the companion's roll-only targets (198) are there
+    assert any("custom_mode : 15" in line for line in heartbeats)
+    assert len(targets) > 1000
+    assert all("type_mask : 198" in line for line in targets)
+
+
+def test_the_mavlink_flight_reaches_the_in_process_outcome(fig5):
+    # GIVEN the same mission flown in process with the same vision pipeline (sitl sim --sensor vision)
+    _, result = fig5
+    s = result["summary"]
+    in_process = sim.run(load_config(FIG5, {"sensor.kind": "vision"}))
+    # THEN the outcome is the same and the closest approach within a couple of metres:
+    # what CI proves in process is what flies over MAVLink
+    assert (s["collided"], s["waypoints_reached"]) == (in_process.collided, in_process.waypoints_reached)
+    assert s["min_clearance_m"] == pytest.approx(in_process.min_clearance_m, abs=2.0)
+
+
+def test_wall_mission_flies_over_mavlink_following_the_wall(tmp_path):
+    # GIVEN a straight wall across the leg to the only waypoint
+    result = fly(WALL, tmp_path, timeout_s=FLIGHT_TIMEOUT_S)
+    s = result["summary"]
+    assert result["problems"] == []
+    # THEN the wall is followed (law (22)) and passed without collision, and the waypoint reached
+    assert s["time_in_mode_s"]["follow_wall"] > 2.0
+    assert not s["collided"]
+    assert s["waypoints_reached"] == s["waypoints_total"] == 1
+    assert s["mission_complete"]
+
+
+def test_lockstep_flights_are_identical_run_to_run(tmp_path):
+    # GIVEN the first 25 s of fig 5 (through the first avoidance), flown twice in lockstep
+    short = variant(FIG5, tmp_path, sim={"duration_s": 25.0})
+    a = fly(short, tmp_path / "a", timeout_s=FLIGHT_TIMEOUT_S)
+    b = fly(short, tmp_path / "b", timeout_s=FLIGHT_TIMEOUT_S)
+    assert a["problems"] == b["problems"] == []
+    # THEN the true trajectory and every companion command are the same, to the last digit
+    assert (tmp_path / "a" / "sitl" / "truth.csv").read_bytes() == (tmp_path / "b" / "sitl" / "truth.csv").read_bytes()
+    assert (tmp_path / "a" / "companion" / "control.csv").read_bytes() == (
+        tmp_path / "b" / "companion" / "control.csv").read_bytes()
+
+
+def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(tmp_path):
+    # GIVEN fig 5 with GUIDED_TIMEOUT 3 s and a 60 m loiter radius; once the companion is gone the
+    # SITL runs free at 10x
+    mission = variant(FIG5, tmp_path, sim={"duration_s": 75.0}, autopilot={"guided_timeout_s": 3.0,
+                                                                            "loiter_radius_m": 60.0})
+    killed = {}
+
+    def kill_mid_avoidance(sitl_proc, companion, ready):
+        log = tmp_path / "out" / "companion.log"
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and "-> AVOID_CYLINDER" not in log.read_text():
+            time.sleep(0.02)
+        companion.send_signal(signal.SIGKILL)  # a crash: no hand-back
+        killed["at"] = time.monotonic()
+
+    result = fly(mission, tmp_path / "out", speedup=10.0, timeout_s=FLIGHT_TIMEOUT_S, on_started=kill_mid_avoidance)
+    assert "at" in killed
+    record = json.loads((tmp_path / "out" / "sitl" / "sitl.json").read_text())
+    events = record["events"]
+    gone = next(t for t, text in events if "companion gone" in text)
+    loiter = next(t for t, text in events if "loitering at the guided point" in text)
+    # THEN it holds the last target for GUIDED_TIMEOUT and then says it loiters
+    assert loiter - gone == pytest.approx(3.0, abs=0.05)
+    truth = rows(tmp_path / "out" / "sitl" / "truth.csv")
+    held = [float(r["roll_cmd_rad"]) for r in truth if gone + 0.02 < float(r["time_s"]) < loiter - 0.02]
+    assert held and max(held) == min(held)
+    assert abs(held[0]) > math.radians(5.0)  # it was turning: mid-avoidance
+    # AND it never leaves GUIDED (no resume of AUTO), AND it circles the guided point, where the
+    # companion switched to GUIDED: the start, (-100, 0) m
+    assert {r["mode"] for r in truth if float(r["time_s"]) > gone} == {"GUIDED"}
+    late = [math.hypot(float(r["north_m"]) + 100.0, float(r["east_m"])) for r in truth
+            if float(r["time_s"]) > 60.0]
+    assert min(late) == pytest.approx(60.0, rel=0.1)
+    assert max(late) == pytest.approx(60.0, rel=0.1)
+    assert not result["summary"]["collided"]
