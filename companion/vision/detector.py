@@ -172,15 +172,16 @@ class EdgeDetector:
         self._tan_band = math.tan(math.radians(params.edge_band_deg))
         self._sin2_tol = math.sin(math.radians(params.vertical_tolerance_deg)) ** 2
         self._cos2_horizon = math.cos(math.radians(30.0)) ** 2
-        b = params.border_px
-        # The ring of pixels just inside the ignored border, in order round the image,
-        # to find where the horizon enters and leaves the usable image.
-        top = [(u, b) for u in range(b, self._w - b)]
-        right = [(self._w - 1 - b, v) for v in range(b, self._h - b)]
-        bottom = [(u, self._h - 1 - b) for u in range(self._w - 1 - b, b - 1, -1)]
-        left = [(b, v) for v in range(self._h - 1 - b, b - 1, -1)]
-        ring = np.array(top + right + bottom + left, dtype=np.float64)[::_RING_STEP]
-        self._ring_xn, self._ring_yn = camera.normalized(ring[:, 0], ring[:, 1])
+        if k.has_distortion:
+            # The ring of pixels just inside the ignored border, in order round the
+            # image, to find where the horizon enters and leaves the usable image.
+            b = params.border_px
+            top = [(u, b) for u in range(b, self._w - b)]
+            right = [(self._w - 1 - b, v) for v in range(b, self._h - b)]
+            bottom = [(u, self._h - 1 - b) for u in range(self._w - 1 - b, b - 1, -1)]
+            left = [(b, v) for v in range(self._h - 1 - b, b - 1, -1)]
+            ring = np.array(top + right + bottom + left, dtype=np.float64)[::_RING_STEP]
+            self._ring_xn, self._ring_yn = camera.normalized(ring[:, 0], ring[:, 1])
 
     # ------------------------------------------------------------------ frame
 
@@ -199,9 +200,9 @@ class EdgeDetector:
         edges[:, :b] = 0
         edges[:, w - b:] = 0
         nz = cv2.findNonZero(edges)
-        if nz is None:
-            return FrameDetections((), edges, (), horizon)
-        xy = nz.reshape(-1, 2)
+        # No edge at all still means something: the horizon is hidden (an obstacle fills
+        # the view), so carry on with no pixels rather than report a clear view.
+        xy = nz.reshape(-1, 2) if nz is not None else np.empty((0, 2), dtype=np.int32)
         x, y = xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64)
         idx = y * w + x
         g = gray.ravel()
@@ -229,13 +230,12 @@ class EdgeDetector:
             tan_el = -lz / np.sqrt(lx * lx + ly * ly)
         bins = ((tan_eta + self._tan_max) * self._inv_bin).astype(np.int64)
         ahead = (lx > 0.0) & (bins >= 1) & (bins < self._n_bins - 1)
-        if not ahead.any():
-            return FrameDetections((), edges, (), horizon)
         # Work on the bins this frame uses only (its edge pixels and its horizon).
         h_lo, h_hi = (int((math.tan(e) + self._tan_max) * self._inv_bin) for e in horizon)
-        offset = min(int(bins[ahead].min()), h_lo) - 1
+        used = bins[ahead]
+        offset = min(int(used.min()) if len(used) else h_lo, h_lo) - 1
         bins -= offset
-        n_bins = max(int(bins[ahead].max()), h_hi - offset) + 2
+        n_bins = max(int(used.max()) - offset if len(used) else 0, h_hi - offset) + 2
         near_horizon = ahead & (np.abs(tan_el) < self._tan_band)
         vertical = g_dot_t <= self._sin2_tol * g2t2
         band = p.horizon_band_px / self._f
@@ -258,18 +258,45 @@ class EdgeDetector:
     # ------------------------------------------------------------------ parts
 
     def _horizon_span(self, m: np.ndarray) -> tuple[float, float] | None:
-        """Bearings (left, right) where the horizon crosses the usable image border."""
-        xn, yn = self._ring_xn, self._ring_yn
-        lz = m[2, 0] * xn + m[2, 1] * yn + m[2, 2]
-        s = lz > 0.0
-        flips = np.flatnonzero(s != np.roll(s, -1))
-        if len(flips) != 2:
-            return None
+        """Bearings (left, right) where the horizon crosses the usable image border.
+
+        The horizon is where a ray's level-frame z is 0. Undistorted camera: the line
+        lz(u, v) = 0 is straight, met with the rectangle's sides; else the border ring
+        of the ray table is searched for the sign changes of lz.
+        """
+        k = self.camera.intrinsics
+        if k.has_distortion:
+            xn, yn = self._ring_xn, self._ring_yn
+            lz = m[2, 0] * xn + m[2, 1] * yn + m[2, 2]
+            s = lz > 0.0
+            flips = np.flatnonzero(s != np.roll(s, -1))
+            if len(flips) != 2:
+                return None
+            points = []
+            for i in flips:
+                j = (i + 1) % len(xn)
+                t = lz[i] / (lz[i] - lz[j])
+                points.append((xn[i] + t * (xn[j] - xn[i]), yn[i] + t * (yn[j] - yn[i])))
+        else:
+            b = self.params.border_px
+            x0, x1 = (b - k.cx) / k.fx, (self._w - 1 - b - k.cx) / k.fx
+            y0, y1 = (b - k.cy) / k.fy, (self._h - 1 - b - k.cy) / k.fy
+            a_, b_, c_ = m[2, 0], m[2, 1], m[2, 2]  # lz = a x + b y + c
+            points = []
+            if abs(b_) > 1e-12:
+                for x in (x0, x1):
+                    y = -(a_ * x + c_) / b_
+                    if y0 <= y <= y1:
+                        points.append((x, y))
+            if abs(a_) > 1e-12:
+                for y in (y0, y1):
+                    x = -(b_ * y + c_) / a_
+                    if x0 < x < x1:
+                        points.append((x, y))
+            if len(points) != 2:
+                return None
         etas = []
-        for i in flips:
-            j = (i + 1) % len(xn)
-            t = lz[i] / (lz[i] - lz[j])
-            px, py = xn[i] + t * (xn[j] - xn[i]), yn[i] + t * (yn[j] - yn[i])
+        for px, py in points:
             v = m @ np.array([px, py, 1.0])
             etas.append(math.atan2(v[1], v[0]))
         lo, hi = min(etas), max(etas)
