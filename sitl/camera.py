@@ -558,6 +558,8 @@ class CameraVideo:
     """
 
     def __init__(self, path, camera: CameraModel, fps: float):
+        if not (math.isfinite(fps) and fps > 0.0):
+            raise ValueError(f"CameraVideo: fps must be positive, got {fps}")
         self.path = str(path)
         self.camera = camera
         size = (camera.width_px, camera.height_px)

@@ -14,7 +14,7 @@ import pytest
 
 from companion import config as cfg
 from companion.messages import ObstacleKind
-from companion.vision import CameraModel, Intrinsics, VisionPipeline
+from companion.vision import CameraModel, DetectionParams, Intrinsics, VisionPipeline
 from sitl.camera import CameraPose, Renderer
 from sitl.world import World
 
@@ -133,6 +133,15 @@ def test_empty_sky_and_ground_give_no_obstacle(roll_deg, pitch_deg, camera):
     assert m is not None and m.obstacles == ()
 
 
+def test_an_obstacle_filling_the_view_is_clipped_on_both_sides():
+    # GIVEN a long wall across the track 12 m ahead: no horizon, not one edge in view
+    m = _measure([{"type": "wall", "points_ne_m": [[12, -400], [12, 400]], "height_m": 150}])
+    # THEN one obstacle across the whole image, both edges at the border
+    (ob,) = m.obstacles
+    assert ob.left_clipped and ob.right_clipped
+    assert ob.left_bearing_rad < -44.0 * DEG and ob.right_bearing_rad > 44.0 * DEG
+
+
 def test_no_horizon_in_view_gives_no_measurement():
     # GIVEN the nose 60 deg up: the horizon is below the image
     assert _measure([{"type": "cylinder", "center_ne_m": [60, 0], "radius_m": 4}], pitch_deg=60.0) is None
@@ -147,6 +156,19 @@ def test_table_path_of_a_distorted_model_agrees_with_the_pinhole():
     b = VisionPipeline(CameraModel(tabled)).process(img, 0.0, 20 * DEG, 0.0).obstacles[0]
     assert b.left_bearing_rad == pytest.approx(a.left_bearing_rad, abs=1e-3 * DEG)
     assert b.right_bearing_rad == pytest.approx(a.right_bearing_rad, abs=1e-3 * DEG)
+
+
+@pytest.mark.parametrize("params,match", [
+    (dict(canny_low=100.0, canny_high=50.0), "must not exceed"),
+    (dict(bin_px=0.0), "bin_px must be a positive"),
+    (dict(border_px=2), "border_px must be an integer >= 4"),
+    (dict(min_edge_px=0), "min_edge_px must be an integer"),
+    (dict(horizon_cover=1.5), "horizon_cover"),
+    (dict(vertical_tolerance_deg=math.nan), "vertical_tolerance_deg"),
+])
+def test_bad_detection_parameters_are_rejected(params, match):
+    with pytest.raises(ValueError, match=match):
+        DetectionParams(**params)
 
 
 @pytest.mark.parametrize("frame,match", [

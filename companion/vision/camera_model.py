@@ -109,27 +109,27 @@ class Intrinsics:
 
 
 class CameraModel:
-    """Pixel <-> bearing for one camera, with a precomputed ray table.
+    """Pixel <-> bearing for one camera.
 
-    The table holds, for every pixel centre, the undistorted normalised image
-    coordinates (x/z, y/z) of its ray; sub-pixel positions interpolate it bilinearly
-    (exact for an undistorted camera, whose table is linear).
+    An undistorted camera's normalised coordinates are linear in the pixel position and
+    computed exactly. A distorted one has a precomputed ray table: for every pixel
+    centre the undistorted normalised coordinates (x/z, y/z) of its ray (from
+    cv2.undistortPoints), interpolated bilinearly at sub-pixel positions.
     """
 
     def __init__(self, intrinsics: Intrinsics):
         self.intrinsics = intrinsics
-        w, h = intrinsics.width_px, intrinsics.height_px
-        us, vs = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        self.ray_x: np.ndarray | None = None
+        """Distorted cameras: x/z of each pixel centre's ray, row-major (H * W,); else None."""
+        self.ray_y: np.ndarray | None = None
+        """As :attr:`ray_x`, for y/z."""
         if intrinsics.has_distortion:
+            w, h = intrinsics.width_px, intrinsics.height_px
+            us, vs = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
             pts = np.stack([us.ravel(), vs.ravel()], axis=1).reshape(-1, 1, 2)
             und = cv2.undistortPoints(pts, intrinsics.camera_matrix, np.asarray(intrinsics.distortion))
-            self._ray_x = np.ascontiguousarray(und[:, 0, 0].reshape(h, w))
-            self._ray_y = np.ascontiguousarray(und[:, 0, 1].reshape(h, w))
-        else:
-            self._ray_x = (us - intrinsics.cx) / intrinsics.fx
-            self._ray_y = (vs - intrinsics.cy) / intrinsics.fy
-        self._flat_x = self._ray_x.ravel()
-        self._flat_y = self._ray_y.ravel()
+            self.ray_x = np.ascontiguousarray(und[:, 0, 0])
+            self.ray_y = np.ascontiguousarray(und[:, 0, 1])
 
     @classmethod
     def from_fov(cls, width_px: int, height_px: int, hfov_rad: float) -> "CameraModel":
@@ -159,7 +159,7 @@ class CameraModel:
         clamped to the table's pixel-centre grid [0, W-1] x [0, H-1].
         """
         k = self.intrinsics
-        if not k.has_distortion:  # the table is linear: evaluate it exactly
+        if not k.has_distortion:  # linear in the pixel position: exact
             return (np.asarray(u, dtype=np.float64) - k.cx) / k.fx, (np.asarray(v, dtype=np.float64) - k.cy) / k.fy
         w, h = self.width_px, self.height_px
         u = np.clip(np.asarray(u, dtype=np.float64), 0.0, w - 1.0)
@@ -169,7 +169,7 @@ class CameraModel:
         fu, fv = u - u0, v - v0
         i00 = v0 * w + u0
         out = []
-        for flat in (self._flat_x, self._flat_y):
+        for flat in (self.ray_x, self.ray_y):
             a, b = flat[i00], flat[i00 + 1]
             c, d = flat[i00 + w], flat[i00 + w + 1]
             top = a + fu * (b - a)

@@ -116,6 +116,32 @@ class DetectionParams:
     min_model_gap_px: float = 0.3
     """With both edges visible, the better model must win by this much (RMS, px)."""
 
+    def __post_init__(self) -> None:
+        positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
+                    "min_outline_span_px", "max_wall_residual_px")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"DetectionParams.{name} must be a positive number, got {value!r}")
+        if self.canny_low > self.canny_high:
+            raise ValueError(f"DetectionParams: canny_low ({self.canny_low:g}) must not exceed canny_high "
+                             f"({self.canny_high:g})")
+        if not 0.0 < self.vertical_tolerance_deg < 45.0:
+            raise ValueError(f"DetectionParams.vertical_tolerance_deg must be in (0, 45), got {self.vertical_tolerance_deg!r}")
+        if not 0.0 < self.edge_band_deg < 90.0:
+            raise ValueError(f"DetectionParams.edge_band_deg must be in (0, 90), got {self.edge_band_deg!r}")
+        if not 0.0 < self.horizon_cover <= 1.0:
+            raise ValueError(f"DetectionParams.horizon_cover must be in (0, 1], got {self.horizon_cover!r}")
+        for name in ("min_edge_px", "min_outline_px"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"DetectionParams.{name} must be an integer >= 1, got {value!r}")
+        if not (isinstance(self.border_px, int) and self.border_px >= 4):
+            raise ValueError(f"DetectionParams.border_px must be an integer >= 4 (the sub-pixel window reaches "
+                             f"4 px from an edge pixel), got {self.border_px!r}")
+        if self.min_model_gap_px < 0.0:
+            raise ValueError(f"DetectionParams.min_model_gap_px must be >= 0, got {self.min_model_gap_px!r}")
+
 
 @dataclass(frozen=True)
 class Detection:
@@ -210,7 +236,7 @@ class EdgeDetector:
         gy = g[idx + w].astype(np.float64) - g[idx - w]
         k = self.camera.intrinsics
         if k.has_distortion:
-            xn, yn = np.take(self.camera._flat_x, idx), np.take(self.camera._flat_y, idx)
+            xn, yn = np.take(self.camera.ray_x, idx), np.take(self.camera.ray_y, idx)
         else:  # the ray table is linear: compute it (no scattered reads of a large table)
             xn, yn = (x - k.cx) * (1.0 / k.fx), (y - k.cy) * (1.0 / k.fy)
         lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
