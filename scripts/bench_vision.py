@@ -8,7 +8,8 @@ detection range, roll within +-45 deg, pitch within +-10 deg, image effects from
 noise-free to noise 3 + blur + exposure changes), rendered once. Figures, each the
 best of several passes over all frames (the machine is shared), per frame:
 
-* render: ``Renderer.render`` of each scene's pose;
+* render: ``Renderer.render`` of each scene's pose, with the default camera (no image
+  effects, as the paper configs fly) and with the scene's effects (noise, blur);
 * pipeline: ``VisionPipeline.process`` (grey conversion, Canny, edges -> bearings,
   tracking) with a fresh tracker per frame;
 * bare Canny: ``cv2.Canny`` with the pipeline's thresholds on the grey frames, and the
@@ -70,20 +71,27 @@ def main() -> int:
     config = cfg.MissionConfig(scenario="bench_vision", mission={"waypoints_ne_m": [[0.0, 0.0]]})
     rng = np.random.default_rng(2024)
     alt = config.vehicle.altitude_m
-    scenes = []
+    scenes, clean = [], []
     for k in range(args.frames):
         world_cfg, heading = random_scene(rng, config)
+        world = World.from_config(world_cfg, alt)
+        sensor_cfg = config.sensor.model_copy(update={"seed": k})
         camera_cfg = config.camera.model_copy(update=EFFECTS[k % len(EFFECTS)])
-        renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), World.from_config(world_cfg, alt))
         roll = math.radians(float(rng.uniform(-45.0, 45.0)))
         pitch = math.radians(float(rng.uniform(-10.0, 10.0)))
-        scenes.append((renderer, CameraPose(0.0, 0.0, alt, heading, roll, pitch)))
+        pose = CameraPose(0.0, 0.0, alt, heading, roll, pitch)
+        scenes.append((Renderer(camera_cfg, sensor_cfg, world), pose))
+        clean.append((Renderer(config.camera, sensor_cfg, world), pose))
     frames = [(r.render(p), p.roll_rad, p.pitch_rad) for r, p in scenes]
     grays = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f, _, _ in frames]
     pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))
     lo, hi = pipeline.detector.params.canny_low, pipeline.detector.params.canny_high
 
-    def render_all():
+    def render_clean():
+        for r, p in clean:
+            r.render(p)
+
+    def render_effects():
         for r, p in scenes:
             r.render(p)
 
@@ -97,19 +105,22 @@ def main() -> int:
             cv2.Canny(g, lo, hi)
 
     n = len(frames)
-    t_render = _best_per_frame_s(render_all, n)
+    t_render = _best_per_frame_s(render_clean, n)
+    t_effects = _best_per_frame_s(render_effects, n)
     t_pipe = _best_per_frame_s(pipeline_all, n)
     t_canny = _best_per_frame_s(canny_all, n)
     w, h = config.camera.width_px, config.camera.height_px
     print(f"vision bench: {n} randomised {w}x{h} frames (1-4 obstacles, roll +-45 deg, pitch +-10 deg), "
           f"one core ({where}), best of {PASSES} passes")
     print(f"  render            {t_render * 1e6:8.1f} us/frame  {1.0 / t_render:7.0f} fps   (target >= 300 fps)")
+    print(f"  render + effects  {t_effects * 1e6:8.1f} us/frame  {1.0 / t_effects:7.0f} fps   "
+          f"(noise/blur/exposure of {len(EFFECTS) - 1} in {len(EFFECTS)} frames)")
     print(f"  vision pipeline   {t_pipe * 1e6:8.1f} us/frame  {1.0 / t_pipe:7.0f} fps   (target >= 300 fps)")
     print(f"  bare cv2.Canny    {t_canny * 1e6:8.1f} us/frame  {1.0 / t_canny:7.0f} fps")
     print(f"  pipeline / Canny  {t_pipe / t_canny:8.2f} x                        (target <= 3 x)")
     print(f"  render + pipeline {(t_render + t_pipe) * 1e6:8.1f} us/frame: at 30 fps, "
           f"{1.0 / (30.0 * (t_render + t_pipe)):5.1f} x real time for the camera path alone")
-    ok = 1.0 / t_render >= 300.0 and 1.0 / t_pipe >= 300.0 and t_pipe / t_canny <= 3.0
+    ok = 1.0 / t_render >= 300.0 and 1.0 / t_effects >= 300.0 and 1.0 / t_pipe >= 300.0 and t_pipe / t_canny <= 3.0
     return 0 if ok else 1
 
 
