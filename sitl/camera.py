@@ -19,7 +19,8 @@ obstacle. Obstacles are drawn far to near (painter's order; walls in pieces of a
 
 Rendering is OpenCV polygon fills with anti-aliasing and 1/256-pixel vertex precision.
 OpenCV's anti-aliased fill covers the polygon grown by about :data:`AA_GROWTH_PX` on
-every side (measured: 0.60-0.70 px perpendicular to the edge, for any edge direction),
+every side (measured perpendicular to the edge: 0.60-0.70 px for edges up to 60 deg
+from vertical, 0.68-0.96 px for horizontal ones, depending on the sub-pixel offset),
 so every silhouette edge is moved inward by that much before filling: the rendered
 coverage then puts each edge where the geometry says, to ~0.05 px for edges within 60
 deg of vertical (the obstacle edges bearings are measured on); near-horizontal ones
@@ -109,7 +110,7 @@ class CameraPose:
 
 def renderer_intrinsics(camera_cfg: cfg.Camera, sensor_cfg: cfg.Sensor) -> Intrinsics:
     """The pinhole the renderer draws: the configured camera without lens distortion."""
-    return CameraModel.from_config(camera_cfg, sensor_cfg).intrinsics.without_distortion()
+    return Intrinsics.from_config(camera_cfg, sensor_cfg).without_distortion()
 
 
 def _lambert(normal_ned: np.ndarray) -> float:

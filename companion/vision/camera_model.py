@@ -96,6 +96,13 @@ class Intrinsics:
         f = 0.5 * width_px / math.tan(0.5 * hfov_rad)
         return cls(width_px, height_px, f, f, 0.5 * (width_px - 1), 0.5 * (height_px - 1))
 
+    @classmethod
+    def from_config(cls, camera_cfg, sensor_cfg) -> "Intrinsics":
+        """From ``companion.config.Camera`` (+ ``Sensor.fov_deg``); the calibration file wins."""
+        if camera_cfg.calibration_file is not None:
+            return load_calibration(camera_cfg.calibration_file, camera_cfg.width_px, camera_cfg.height_px)
+        return cls.from_fov(camera_cfg.width_px, camera_cfg.height_px, math.radians(sensor_cfg.fov_deg))
+
     @property
     def camera_matrix(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
@@ -138,9 +145,7 @@ class CameraModel:
     @classmethod
     def from_config(cls, camera_cfg, sensor_cfg) -> "CameraModel":
         """From ``companion.config.Camera`` (+ ``Sensor.fov_deg``); the calibration file wins."""
-        if camera_cfg.calibration_file is not None:
-            return cls(load_calibration(camera_cfg.calibration_file, camera_cfg.width_px, camera_cfg.height_px))
-        return cls.from_fov(camera_cfg.width_px, camera_cfg.height_px, math.radians(sensor_cfg.fov_deg))
+        return cls(Intrinsics.from_config(camera_cfg, sensor_cfg))
 
     @property
     def width_px(self) -> int:

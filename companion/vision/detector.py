@@ -6,22 +6,26 @@ virtual obstacle of section 2.2), plus a wall's relative orientation psi - psi_w
 
 Method, per frame (all vectorised over edge pixels; no per-pixel Python):
 
-1. Canny on the grey image; the edge pixels' rays come from the camera model's ray
-   table and are de-rotated into the level frame with the roll and pitch at capture
-   time, giving each pixel a bearing eta and an elevation (tan_el = tan(elevation)).
+1. Canny on the grey image; the edge pixels' rays (exact for a pinhole, from the ray
+   table with distortion) are de-rotated into the level frame with the roll and pitch
+   at capture time, giving each pixel a bearing eta and an elevation (tan_el =
+   tan(elevation)).
 2. Vertical world edges. The image of the world vertical through a pixel has
    direction t = (d_x - x d_z, d_y - y d_z) (d: world down in camera axes, (x, y) the
    pixel's normalised coordinates). A pixel whose intensity gradient is perpendicular to
    t (within ``vertical_tolerance_deg``) lies on a vertical edge, and after
    de-rotation every pixel of one vertical world edge has the same bearing. So the
-   vertical edges are the peaks of a histogram of those pixels' bearings (bins of
-   ``bin_px`` pixels at the image centre) holding at least ``min_edge_px`` pixels.
+   vertical edges are the peaks of a histogram of the bearings of those pixels within
+   ``edge_band_deg`` of the horizon (bins uniform in tan(eta), ``bin_px`` pixels wide:
+   nearly uniform in pixels across the image): runs of occupied bins holding at least
+   ``min_edge_px`` pixels, split where a deep valley separates two peaks (a wall seen
+   nearly end-on fills the bins between its two ends sparsely).
 3. Sub-pixel bearing. Each edge pixel is re-located along its image row (or column,
    for edges nearer horizontal than 45 deg in the image) at the centroid of the
    intensity differences of one sign in a 7-pixel window: for an anti-aliased or
    blurred step, the derivative's centroid is the step position whatever the blur. The
-   edge's bearing is the mean of its re-located pixels' bearings within 0.5 px of
-   their median.
+   edge's bearing is the mean of its re-located pixels' bearings, re-taken over those
+   within 1.5 px and then 0.5 px of it.
 4. Obstacles. A collidable obstacle is taller than the aircraft flies, so it hides the
    horizon (elevation 0, known from the attitude) over its bearings, and its
    silhouette edges cross the horizon. The bearings along the horizon, from where it
@@ -29,7 +33,8 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    an interval over which the horizon's own edge is missing is an obstacle, bounded by
    its two edges (or by the image border: a clipped edge). Obstacles lower than the
    aircraft do not reach the horizon and are flown over: they are not reported, as the
-   geometric sensor does not report them.
+   geometric sensor does not report them. A frame without a single edge has no
+   horizon either: an obstacle fills the view (both edges clipped).
 5. Cylinder or wall, from the obstacle's top and bottom outlines (edge pixels inside
    the interval off the horizon). A wall's top (or foot) is a horizontal line: the
    level-frame points at height z below the camera on the line x sin(a) - y cos(a) = D
@@ -54,7 +59,8 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
 
 Needs the horizon in view (|pitch| below the vertical half field of view): a frame
 without it gives no measurement (None). Occlusion: an obstacle in front of another
-cuts it; each visible part is reported.
+cuts it where their shades differ enough for an edge, and each visible part is
+reported; of like shade, they merge into one extent bounded by the outer edges.
 """
 
 from __future__ import annotations
@@ -74,6 +80,7 @@ _N_BETA = 16
 MAX_BEARING_DEG = 80.0
 """Edge pixels at larger bearings are ignored (beyond any field of view this code serves)."""
 VALLEY_RATIO = 0.3
+"""A histogram valley below this fraction of the lower neighbouring peak splits two edges."""
 _RING_STEP = 4
 """Border pixels sampled to find the horizon (linear interpolation in between)."""
 _DIFF_POS = np.arange(-2.5, 3.0, 1.0)
