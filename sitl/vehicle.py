@@ -71,6 +71,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink
 from pymavlink import mavutil  # noqa: E402
 
 from companion.config import MissionConfig  # noqa: E402
+from companion.link.mavlink import read_messages  # noqa: E402
 from companion.link.quaternion import euler_to_quaternion  # noqa: E402
 from sitl import autopilot as ap  # noqa: E402
 from sitl.world import World  # noqa: E402
@@ -404,17 +405,9 @@ class VehicleServer:
         self._flush_texts()
 
     def _read_link(self, link: Link) -> None:
-        for _ in range(1000):  # bounded: a flood cannot starve the simulation
-            try:
-                msg = link.conn.recv_msg()
-            except Exception as err:  # pymavlink raises assorted errors on hostile input
-                link.bad_bytes += 1
-                self._note(f"MAVLink: unreadable input on {link.url} skipped ({type(err).__name__}: {err})")
-                continue
-            if msg is None:
-                break
+        for msg in read_messages(link.conn, 1000):  # bounded: a flood cannot starve the simulation
             if msg.get_type() == "BAD_DATA":
-                link.bad_bytes += len(msg.get_msgbuf() or b"")
+                link.bad_bytes += len(msg.get_msgbuf() or b"") or 1
                 continue
             self.messages_in += 1
             self._tlog_write(msg.get_msgbuf())

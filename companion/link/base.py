@@ -31,6 +31,11 @@ ATTITUDE_HISTORY_S = 2.0
 """Attitude samples kept for interpolation to a frame's capture time."""
 MAX_EXTRAPOLATION_S = 0.1
 """Beyond the newest attitude sample, extrapolate with its rates this far at most."""
+MAX_TIME_JUMP_S = 5.0
+TIME_JUMP_CONFIRMATIONS = 5
+MAX_POSITION_M = 1.0e6
+"""A local position farther than this from home is not believed (the flat-earth frame
+would be meaningless there anyway)."""
 
 
 class LinkError(Exception):
@@ -83,6 +88,8 @@ class VehicleTelemetry:
         self._position: tuple[float, float, float, float] | None = None
         self.airspeed_m_s: float | None = None
         self.rejected_samples = 0
+        """Samples refused as implausible (NaN, out of range, a clock jump)."""
+        self._jump_candidates: list[float] = []
         self.changed = asyncio.Event()
         self._time_waiters: list[tuple[float, asyncio.Future]] = []
 
@@ -93,8 +100,26 @@ class VehicleTelemetry:
         self.last_heartbeat_monotonic = time.monotonic()
         self.changed.set()
 
-    def on_time(self, time_s: float) -> None:
+    def _plausible_time(self, time_s: float) -> bool:
+        """A vehicle clock does not jump: a time more than MAX_TIME_JUMP_S away from the
+        current one is refused, unless TIME_JUMP_CONFIRMATIONS consecutive samples agree
+        on the new clock (the vehicle rebooted, or this companion started late)."""
         if not math.isfinite(time_s):
+            return False
+        if self.time_s is None or -MAX_TIME_JUMP_S <= time_s - self.time_s <= MAX_TIME_JUMP_S:
+            self._jump_candidates.clear()
+            return True
+        self._jump_candidates.append(time_s)
+        recent = self._jump_candidates[-TIME_JUMP_CONFIRMATIONS:]
+        if len(recent) == TIME_JUMP_CONFIRMATIONS and max(recent) - min(recent) < MAX_TIME_JUMP_S:
+            self._jump_candidates.clear()
+            self.time_s = None  # a new clock: start over
+            self._attitude.clear()
+            return True
+        return False
+
+    def on_time(self, time_s: float) -> None:
+        if not self._plausible_time(time_s):
             self.rejected_samples += 1
             return
         if self.time_s is None or time_s > self.time_s:
@@ -115,7 +140,8 @@ class VehicleTelemetry:
         values = (sample.time_s, sample.roll_rad, sample.pitch_rad, sample.yaw_rad, sample.roll_rate_rad_s,
                   sample.pitch_rate_rad_s)
         if not all(math.isfinite(v) for v in values) or max(abs(sample.roll_rad), abs(sample.pitch_rad),
-                                                           abs(sample.yaw_rad)) > math.pi + 1e-3:
+                                                           abs(sample.yaw_rad)) > math.pi + 1e-3 or (
+                not self._plausible_time(sample.time_s)):
             self.rejected_samples += 1
             return False
         hist = self._attitude
@@ -129,7 +155,8 @@ class VehicleTelemetry:
         return True
 
     def on_position(self, time_s: float, north_m: float, east_m: float, altitude_m: float) -> bool:
-        if not all(math.isfinite(v) for v in (time_s, north_m, east_m, altitude_m)):
+        if not all(math.isfinite(v) for v in (time_s, north_m, east_m, altitude_m)) or (
+                max(abs(north_m), abs(east_m), abs(altitude_m)) > MAX_POSITION_M):
             self.rejected_samples += 1
             return False
         self._position = (time_s, north_m, east_m, altitude_m)

@@ -49,6 +49,46 @@ _NOT_VEHICLES = (MAV.MAV_TYPE_GCS, MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_TYPE
 COMMAND_ATTEMPTS = 3
 
 
+def read_messages(conn, limit: int):
+    """Up to ``limit`` messages waiting on a pymavlink connection (BAD_DATA included).
+
+    Over UDP every datagram carries whole packets, so the bytes a datagram leaves
+    unparsed (a truncated packet) are dropped, as BAD_DATA, before the next datagram:
+    otherwise the parser would glue them to the next packet and lose that one too.
+    Streams (TCP, serial) have no such boundary and are parsed as pymavlink does.
+    Hostile input can make pymavlink raise; that datagram is then dropped as BAD_DATA.
+    """
+    if not isinstance(conn, mavutil.mavudp):
+        for _ in range(limit):
+            try:
+                msg = conn.recv_msg()
+            except Exception as err:  # noqa: BLE001 - pymavlink raises assorted errors on hostile bytes
+                yield MAV.MAVLink_bad_data(b"", f"unparseable input ({type(err).__name__})")
+                continue
+            if msg is None:
+                return
+            yield msg
+        return
+    parser = conn.mav
+    n = 0
+    while n < limit:
+        data = conn.recv()
+        if not data:
+            return
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception as err:  # noqa: BLE001
+            msgs = [MAV.MAVLink_bad_data(bytes(data), f"unparseable datagram ({type(err).__name__})")]
+        if parser.buf_len():
+            leftover = bytes(parser.buf[parser.buf_index:])
+            parser.buf = bytearray()  # pymavlink's parser state: reset as its constructor sets it
+            parser.buf_index = 0
+            parser.expected_length = MAV.HEADER_LEN_V1 + 2
+            msgs.append(MAV.MAVLink_bad_data(leftover, "truncated packet at the end of a datagram"))
+        n += len(msgs)
+        yield from msgs
+
+
 class PymavlinkLink(VehicleLink):
     """A companion's MAVLink link through pymavlink."""
 
@@ -83,19 +123,15 @@ class PymavlinkLink(VehicleLink):
             loop.remove_reader(fd)
 
     def _drain(self) -> None:
-        for _ in range(2000):
-            try:
-                msg = self._conn.recv_msg()
-            except Exception:  # hostile bytes can make pymavlink raise; they are skipped
-                self.bad_bytes += 1
-                continue
-            if msg is None:
-                return
+        count = 0
+        for msg in read_messages(self._conn, 2000):
+            count += 1
             if msg.get_type() == "BAD_DATA":
-                self.bad_bytes += len(msg.get_msgbuf() or b"")
+                self.bad_bytes += len(msg.get_msgbuf() or b"") or 1
                 continue
             self._handle(msg)
-        self._readable.set()  # more left: come back after other tasks ran
+        if count >= 2000:
+            self._readable.set()  # more left: come back after other tasks ran
 
     def _handle(self, msg) -> None:
         kind = msg.get_type()

@@ -1,0 +1,238 @@
+"""Bad input on every wire, to both endpoints, while they fly: nobody crashes, nobody stops flying.
+
+The SITL and the companion run as the two processes ``sitl fly`` starts, but wired by
+hand so the test can reach every input: the companion listens (udpin) and the SITL
+pushes to it, the SITL also listens on a second link for a "ground station", and the
+frame stream goes through a TCP proxy that can inject bytes in both directions and cut
+the connection. Then, mid-flight: random bytes, truncated MAVLink frames, out-of-range
+SET_ATTITUDE_TARGET fields to the SITL, implausible telemetry to the companion,
+garbage and truncated records on the frame stream both ways, and junk HTTP to the
+MJPEG view.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from companion.link import framing
+from companion.link.quaternion import euler_to_quaternion
+from mavlink_support import MAV, free_port, mavutil, recv, statustexts_until
+
+ROOT = Path(__file__).resolve().parent.parent
+FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
+
+
+class Proxy(threading.Thread):
+    """TCP proxy from the companion (down side) to the SITL's frame server (up side),
+    with injections; a new client gets a new upstream connection."""
+
+    def __init__(self, upstream: tuple[str, int]):
+        super().__init__(daemon=True)
+        self.upstream = upstream
+        self.listen = socket.create_server(("127.0.0.1", 0))
+        self.port = self.listen.getsockname()[1]
+        self._lock = threading.Lock()
+        self._down: socket.socket | None = None
+        self._up: socket.socket | None = None
+        self.connections = 0
+        self.stopped = False
+
+    def run(self) -> None:
+        while not self.stopped:
+            socks = [self.listen] + [s for s in (self._down, self._up) if s is not None]
+            readable, _, _ = select.select(socks, [], [], 0.05)
+            for s in readable:
+                if s is self.listen:
+                    conn, _ = self.listen.accept()
+                    with self._lock:
+                        self._close()
+                        self._down, self._up = conn, socket.create_connection(self.upstream)
+                        self.connections += 1
+                    continue
+                with self._lock:
+                    if s not in (self._down, self._up):
+                        continue
+                    other = self._up if s is self._down else self._down
+                    try:
+                        data = s.recv(1 << 20)
+                        if not data:
+                            raise ConnectionError
+                        other.sendall(data)
+                    except OSError:
+                        self._close()
+
+    def _close(self) -> None:
+        for s in (self._down, self._up):
+            if s is not None:
+                s.close()
+        self._down = self._up = None
+
+    def inject(self, data: bytes, to_sitl: bool) -> None:
+        with self._lock:
+            target = self._up if to_sitl else self._down
+            if target is not None:
+                target.sendall(data)
+
+    def cut(self) -> None:
+        with self._lock:
+            self._close()
+
+    def stop(self) -> None:
+        self.stopped = True
+        self.join(2.0)
+        self.listen.close()
+
+
+def wait_for(predicate, timeout_s: float, what: str):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def packed(msg, system: int = 1, component: int = 1) -> bytes:
+    mav = MAV.MAVLink(None, system, component)
+    return msg.pack(mav)
+
+
+def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_path):
+    rng = random.Random(20261213)
+    # a 320 x 240 camera: the proxy thread below copies every frame, in this process
+    mission = tmp_path / "mission.yaml"
+    data = yaml.safe_load(FIG5.read_text())
+    data["camera"] = {"width_px": 320, "height_px": 240}
+    mission.write_text(yaml.safe_dump(data))
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    companion_port = free_port()
+    ready_file = tmp_path / "ready.json"
+    sitl_log, companion_log = tmp_path / "sitl.log", tmp_path / "companion.log"
+    sitl = companion = proxy = None
+    try:
+        with sitl_log.open("w") as out:
+            sitl = subprocess.Popen(
+                [sys.executable, "-m", "sitl.cli", "serve", str(mission), "--mavlink",
+                 f"udpout:127.0.0.1:{companion_port}", "--mavlink", "udpin:127.0.0.1:0", "--camera-port", "0",
+                 "--mjpeg-port", "0", "--speedup", "1.5", "--ready-file", str(ready_file),
+                 "--record", str(tmp_path / "sitl"), "--tlog", str(tmp_path / "flight.tlog")],
+                stdout=out, stderr=subprocess.STDOUT, env=env)
+        ready = json.loads(wait_for(lambda: ready_file.exists() and ready_file.read_text(), 30.0, "sitl ready"))
+        cam_host, cam_port = ready["camera"].removeprefix("tcp://").split(":")
+        proxy = Proxy((cam_host, int(cam_port)))
+        proxy.start()
+        with companion_log.open("w") as out:
+            companion = subprocess.Popen(
+                [sys.executable, "-m", "companion.cli", "run", str(mission), "--connect",
+                 f"udpin:127.0.0.1:{companion_port}", "--camera", f"tcp://127.0.0.1:{proxy.port}"],
+                stdout=out, stderr=subprocess.STDOUT, env=env)
+        wait_for(lambda: "took control in GUIDED" in companion_log.read_text(), 30.0, "the companion in control")
+        gcs = mavutil.mavlink_connection("udpout:" + ready["mavlink"][1].split(":", 1)[1], source_system=200)
+        gcs.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        recv(gcs, "HEARTBEAT")
+        to_sitl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sitl_addr = tuple(ready["mavlink"][1].split(":")[1:])
+        sitl_addr = (sitl_addr[0], int(sitl_addr[1]))
+        to_companion = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        companion_addr = ("127.0.0.1", companion_port)
+
+        # WHEN out-of-range SET_ATTITUDE_TARGET fields reach the SITL, each a different fault
+        bad_targets = [
+            (198, (math.nan, 0.0, 0.0, 0.0), 0.0),
+            (198, (0.5, 0.0, 0.0, 0.0), 0.0),
+            (198, euler_to_quaternion(math.radians(170.0), 0.0, 0.0), 0.0),
+            (7, euler_to_quaternion(0.1, 0.0, 0.0), 5.0),
+            (199, euler_to_quaternion(0.1, 0.0, 0.0), 0.0),
+        ]
+        for mask, q, thrust in bad_targets:
+            gcs.mav.set_attitude_target_send(0, 1, 1, mask, q, math.inf, math.nan, 1e30, thrust)
+        # AND implausible telemetry, as if from the vehicle, reaches the companion, and a target too
+        t_ms = 10_000
+        for msg in (
+            MAV.MAVLink_attitude_message(t_ms, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0),
+            MAV.MAVLink_attitude_message(4_000_000_000, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0),
+            MAV.MAVLink_attitude_message(t_ms, 50.0, -50.0, 99.0, 0.0, 0.0, 0.0),
+            MAV.MAVLink_local_position_ned_message(t_ms, math.inf, 0.0, -50.0, 0.0, 0.0, 0.0),
+            MAV.MAVLink_local_position_ned_message(t_ms, 1e12, 0.0, -50.0, 0.0, 0.0, 0.0),
+            MAV.MAVLink_vfr_hud_message(math.nan, 0.0, 0, 0, 0.0, 0.0),
+            MAV.MAVLink_vfr_hud_message(-3.0, 0.0, 0, 0, 0.0, 0.0),
+            MAV.MAVLink_set_attitude_target_message(0, 1, 191, 7, (math.nan,) * 4, 0, 0, 0, 9.0),
+        ):
+            to_companion.sendto(packed(msg), companion_addr)
+        # AND random bytes and truncated MAVLink frames hit both MAVLink endpoints (after the
+        # targets: a truncated frame can swallow the packet after it, as in any MAVLink parser)
+        whole = packed(MAV.MAVLink_param_request_read_message(1, 1, b"ROLL_LIMIT_DEG", -1), 200, 190)
+        for _ in range(60):
+            garbage = bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 280)))
+            to_sitl.sendto(garbage, sitl_addr)
+            to_companion.sendto(garbage, companion_addr)
+            to_sitl.sendto(whole[: rng.randint(1, len(whole) - 1)], sitl_addr)
+            to_companion.sendto(whole[: rng.randint(1, len(whole) - 1)], companion_addr)
+        # AND the frame stream gets garbage, a truncated frame and a cut, both ways
+        proxy.inject(bytes(rng.getrandbits(8) for _ in range(5000)), to_sitl=False)
+        proxy.inject(b"".join(framing.frame_record(0, 1, 320, 240, framing.Encoding.BGR8, b"\0" * 1000)[:2]),
+                     to_sitl=False)
+        time.sleep(0.3)
+        proxy.inject(framing.pack_header(framing.Kind.FRAME, 0, 0, 10) + b"notagrant!", to_sitl=True)
+        wait_for(lambda: proxy.connections >= 2, 10.0, "the companion to reconnect after the SITL dropped it")
+        time.sleep(0.5)
+        proxy.inject(framing.frame_record(1, 2, 320, 240, framing.Encoding.BGR8, b"\1" * 5000)[0], to_sitl=False)
+        proxy.cut()
+        wait_for(lambda: proxy.connections >= 3, 10.0, "the companion to reconnect after the cut")
+        # AND junk reaches the MJPEG view
+        mjpeg_host, mjpeg_port = ready["mjpeg"].removeprefix("http://").rstrip("/").split(":")
+        with socket.create_connection((mjpeg_host, int(mjpeg_port)), timeout=5.0) as junk:
+            junk.sendall(bytes(rng.getrandbits(8) for _ in range(300)) + b"\r\n\r\n")
+            junk.recv(1024)
+
+        # THEN every rejected target was reported by the SITL
+        texts = " | ".join(statustexts_until(gcs, "selects no", timeout_s=10.0))
+        for reason in ("not finite", "malformed quaternion", "inverted", "outside [0, 1]"):
+            assert reason in texts
+        # AND a few seconds later both are running, and the vehicle (asked by a fresh ground
+        # station, which has no backlog to read) answers, is still in GUIDED and flies
+        time.sleep(2.0)
+        assert sitl.poll() is None and companion.poll() is None
+        checker = mavutil.mavlink_connection("udpout:" + ready["mavlink"][1].split(":", 1)[1], source_system=201)
+        checker.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert recv(checker, "HEARTBEAT", where=lambda m: m.get_srcSystem() == 1).custom_mode == 15
+        checker.mav.param_request_read_send(1, 1, b"ROLL_LIMIT_DEG", -1)
+        assert recv(checker, "PARAM_VALUE", where=lambda m: m.param_id == "ROLL_LIMIT_DEG").param_value == 50.0
+        a = recv(checker, "LOCAL_POSITION_NED")
+        b = recv(checker, "LOCAL_POSITION_NED", where=lambda m: m.time_boot_ms >= a.time_boot_ms + 1000)
+        assert math.hypot(b.x - a.x, b.y - a.y) > 10.0
+        # AND the companion commands again (it is in control, or back in control, and targets flow)
+        log = companion_log.read_text()
+        assert "malformed record skipped" in log
+        last_state = [line for line in log.splitlines() if "] in control" in line or "] paused" in line
+                      or "] healthy again" in line or "] standby" in line][-1]
+        assert "paused" not in last_state and "standby" not in last_state
+        sitl_events = sitl_log.read_text()
+        assert "protocol error" in sitl_events
+        assert "no attitude target for" not in sitl_events  # targets never stopped for GUIDED_TIMEOUT
+        # WHEN both are asked to stop THEN both stop cleanly, without a traceback
+        companion.terminate()
+        assert companion.wait(15.0) == 0
+        sitl.terminate()
+        assert sitl.wait(15.0) == 0
+        assert "Traceback" not in companion_log.read_text() + sitl_log.read_text()
+    finally:
+        for proc in (companion, sitl):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait(5.0)
+        if proxy is not None:
+            proxy.stop()
