@@ -102,12 +102,14 @@ class AppRecord:
 class CompanionApp:
     """One companion run: see the module docstring."""
 
-    def __init__(self, config: MissionConfig, link: VehicleLink, camera, pipeline, log=print):
+    def __init__(self, config: MissionConfig, link: VehicleLink, camera, pipeline, log=print,
+                 vehicle_wait_s: float = VEHICLE_WAIT_S):
         self.config = config
         self.link = link
         self.camera = camera
         self.pipeline = pipeline
         self._log = log
+        self._vehicle_wait_s = vehicle_wait_s
         self.brain = Brain(config)
         self.record = AppRecord()
         self.state = ControlState.WAITING
@@ -161,7 +163,7 @@ class CompanionApp:
         raise _Stop
 
     async def _start(self) -> None:
-        self.autopilot = await self.link.wait_vehicle(VEHICLE_WAIT_S)
+        self.autopilot = await self.link.wait_vehicle(self._vehicle_wait_s)
         self.event(f"vehicle found: {self.autopilot}, mode {self.link.telemetry.mode}")
         rate = self.config.sim.control_rate_hz
         refused = await self.link.request_rates(

@@ -1,7 +1,7 @@
 """The ``companion`` command: fly a mission through a MAVLink autopilot and a camera.
 
     companion run CONFIG --connect URL --camera URL [--backend pymavlink|mavsdk]
-                  [--log-dir DIR] [--source-system N]
+                  [--log-dir DIR] [--source-system N] [--wait-vehicle S]
 
 ``--connect``: a pymavlink connection string (default ``udpout:127.0.0.1:14550``, the
 address ``sitl serve`` listens on; ``udpin:0.0.0.0:14550``, ``tcp:HOST:PORT`` and
@@ -59,7 +59,7 @@ async def _run(args, config, pipeline) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 1
     camera = _open_camera(args.camera, log)
-    app = CompanionApp(config, link, camera, pipeline, log=log)
+    app = CompanionApp(config, link, camera, pipeline, log=log, vehicle_wait_s=args.wait_vehicle)
     status = 0
     try:
         await app.run(stop)
@@ -88,6 +88,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if not (args.wait_vehicle > 0 and args.wait_vehicle < float("inf")):
+        print(f"error: --wait-vehicle must be a positive number of seconds, got {args.wait_vehicle}", file=sys.stderr)
+        return 2
+    if not 1 <= args.source_system <= 255:
+        print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
+        return 2
     try:
         pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))
     except CameraModelError as err:
@@ -108,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink library (mavsdk: PX4 offboard through mavsdk 4.x)")
     r.add_argument("--log-dir", help="write control.csv, events.log and latency.json here at exit")
     r.add_argument("--source-system", type=int, default=1, help="MAVLink system id of the companion (default 1)")
+    r.add_argument("--wait-vehicle", type=float, default=30.0, metavar="S",
+                   help="give up if no autopilot heartbeat comes within S seconds (default 30)")
     r.set_defaults(func=cmd_run)
     return p
 

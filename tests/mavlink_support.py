@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import select
 import socket
 import threading
 import time
@@ -118,3 +119,113 @@ def free_port(kind=socket.SOCK_DGRAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def wait_for(predicate, timeout_s: float, what: str):
+    """Poll ``predicate`` until it returns something true; that value, or AssertionError."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+class TcpProxy(threading.Thread):
+    """TCP proxy from the companion (down side) to the SITL's frame server (up side),
+    with injections, cuts and stalls; a new client gets a new upstream connection."""
+
+    def __init__(self, upstream: tuple[str, int]):
+        super().__init__(daemon=True)
+        self.upstream = upstream
+        self.listen = socket.create_server(("127.0.0.1", 0))
+        self.port = self.listen.getsockname()[1]
+        self._lock = threading.Lock()
+        self._down: socket.socket | None = None
+        self._up: socket.socket | None = None
+        self.connections = 0
+        self.stalled = False
+        """While True, nothing is forwarded (the bytes wait in the sockets)."""
+        self.stopped = False
+
+    def run(self) -> None:
+        while not self.stopped:
+            socks = [self.listen] + [s for s in (self._down, self._up) if s is not None and not self.stalled]
+            readable, _, _ = select.select(socks, [], [], 0.05)
+            for s in readable:
+                if s is self.listen:
+                    conn, _ = self.listen.accept()
+                    with self._lock:
+                        self._close()
+                        self._down, self._up = conn, socket.create_connection(self.upstream)
+                        self.connections += 1
+                    continue
+                with self._lock:
+                    if s not in (self._down, self._up):
+                        continue
+                    other = self._up if s is self._down else self._down
+                    try:
+                        data = s.recv(1 << 20)
+                        if not data:
+                            raise ConnectionError
+                        other.sendall(data)
+                    except OSError:
+                        self._close()
+
+    def _close(self) -> None:
+        for s in (self._down, self._up):
+            if s is not None:
+                s.close()
+        self._down = self._up = None
+
+    def inject(self, data: bytes, to_sitl: bool) -> None:
+        with self._lock:
+            target = self._up if to_sitl else self._down
+            if target is not None:
+                target.sendall(data)
+
+    def cut(self) -> None:
+        with self._lock:
+            self._close()
+
+    def stop(self) -> None:
+        self.stopped = True
+        self.join(2.0)
+        self.listen.close()
+
+
+class UdpProxy(threading.Thread):
+    """UDP relay from a client (the companion, udpout to :attr:`port`) to ``upstream``
+    (the SITL's udpin link) and back; ``blackout`` drops everything both ways."""
+
+    def __init__(self, upstream: tuple[str, int]):
+        super().__init__(daemon=True)
+        self.upstream = upstream
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.port = self.front.getsockname()[1]
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.client = None
+        self.blackout = False
+        self.stopped = False
+
+    def run(self) -> None:
+        while not self.stopped:
+            readable, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for s in readable:
+                data, addr = s.recvfrom(65535)
+                if self.blackout:
+                    continue
+                if s is self.front:
+                    self.client = addr
+                    self.back.sendto(data, self.upstream)
+                elif self.client is not None:
+                    self.front.sendto(data, self.client)
+
+    def stop(self) -> None:
+        self.stopped = True
+        self.join(2.0)
+        self.front.close()
+        self.back.close()

@@ -16,11 +16,9 @@ import json
 import math
 import os
 import random
-import select
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -28,81 +26,10 @@ import yaml
 
 from companion.link import framing
 from companion.link.quaternion import euler_to_quaternion
-from mavlink_support import MAV, free_port, mavutil, recv, statustexts_until
+from mavlink_support import MAV, TcpProxy, free_port, mavutil, recv, statustexts_until, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
-
-
-class Proxy(threading.Thread):
-    """TCP proxy from the companion (down side) to the SITL's frame server (up side),
-    with injections; a new client gets a new upstream connection."""
-
-    def __init__(self, upstream: tuple[str, int]):
-        super().__init__(daemon=True)
-        self.upstream = upstream
-        self.listen = socket.create_server(("127.0.0.1", 0))
-        self.port = self.listen.getsockname()[1]
-        self._lock = threading.Lock()
-        self._down: socket.socket | None = None
-        self._up: socket.socket | None = None
-        self.connections = 0
-        self.stopped = False
-
-    def run(self) -> None:
-        while not self.stopped:
-            socks = [self.listen] + [s for s in (self._down, self._up) if s is not None]
-            readable, _, _ = select.select(socks, [], [], 0.05)
-            for s in readable:
-                if s is self.listen:
-                    conn, _ = self.listen.accept()
-                    with self._lock:
-                        self._close()
-                        self._down, self._up = conn, socket.create_connection(self.upstream)
-                        self.connections += 1
-                    continue
-                with self._lock:
-                    if s not in (self._down, self._up):
-                        continue
-                    other = self._up if s is self._down else self._down
-                    try:
-                        data = s.recv(1 << 20)
-                        if not data:
-                            raise ConnectionError
-                        other.sendall(data)
-                    except OSError:
-                        self._close()
-
-    def _close(self) -> None:
-        for s in (self._down, self._up):
-            if s is not None:
-                s.close()
-        self._down = self._up = None
-
-    def inject(self, data: bytes, to_sitl: bool) -> None:
-        with self._lock:
-            target = self._up if to_sitl else self._down
-            if target is not None:
-                target.sendall(data)
-
-    def cut(self) -> None:
-        with self._lock:
-            self._close()
-
-    def stop(self) -> None:
-        self.stopped = True
-        self.join(2.0)
-        self.listen.close()
-
-
-def wait_for(predicate, timeout_s: float, what: str):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def packed(msg, system: int = 1, component: int = 1) -> bytes:
@@ -132,7 +59,7 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
                 stdout=out, stderr=subprocess.STDOUT, env=env)
         ready = json.loads(wait_for(lambda: ready_file.exists() and ready_file.read_text(), 30.0, "sitl ready"))
         cam_host, cam_port = ready["camera"].removeprefix("tcp://").split(":")
-        proxy = Proxy((cam_host, int(cam_port)))
+        proxy = TcpProxy((cam_host, int(cam_port)))
         proxy.start()
         with companion_log.open("w") as out:
             companion = subprocess.Popen(

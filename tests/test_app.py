@@ -1,0 +1,167 @@
+"""companion run as a user runs it: bad arguments, no vehicle, SIGINT, a lost link, a
+stalled camera, and the end-of-mission hand-back.
+
+The companion is a real subprocess (`python -m companion.cli run`); the vehicle is sitl
+serve, in a thread of the test or as `sitl fly` starts it. Between them, where a test
+needs it, sit relays that can black out the MAVLink link or stall the frame stream.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mavlink_support import (
+    MAV, TcpProxy, UdpProxy, client_for, free_port, recv, running_vehicle, small_config, wait_for,
+)
+from sitl.fly import fly
+
+ROOT = Path(__file__).resolve().parent.parent
+FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
+ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+
+
+def companion(*args: str, log: Path | None = None, **kw):
+    cmd = [sys.executable, "-m", "companion.cli", "run", *args]
+    if log is None:
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=ENV, **kw)
+    return subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=ENV)
+
+
+def stop(proc) -> int:
+    if proc.poll() is None:
+        proc.kill()
+    return proc.wait(10.0)
+
+
+# --------------------------------------------------------------------------- bad arguments
+
+
+def test_a_bad_config_is_one_message_and_exit_status_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    data = yaml.safe_load(FIG5.read_text())
+    data["autopilot"]["roll_limit_deg"] = 200
+    bad.write_text(yaml.safe_dump(data))
+    result = companion(str(bad))
+    assert result.returncode == 2
+    assert "autopilot.roll_limit_deg" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_a_missing_config_and_a_bad_camera_url_are_exit_status_2(tmp_path):
+    missing = companion(str(tmp_path / "nope.yaml"))
+    assert missing.returncode == 2 and "no such file" in missing.stderr
+    camera = companion(str(FIG5), "--camera", "rtsp://camera/stream")
+    assert camera.returncode == 2 and "tcp://HOST:PORT" in camera.stderr
+    assert "Traceback" not in missing.stderr + camera.stderr
+
+
+def test_no_vehicle_is_said_and_exit_status_1():
+    result = companion(str(FIG5), "--connect", f"udpout:127.0.0.1:{free_port()}", "--wait-vehicle", "1")
+    assert result.returncode == 1
+    assert "no autopilot HEARTBEAT" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+# --------------------------------------------------------------------------- a live vehicle
+
+
+def test_sigint_hands_control_back_and_exits_cleanly(tmp_path):
+    log = tmp_path / "companion.log"
+    with running_vehicle(small_config(), speedup=1, camera_port=0) as server:
+        gcs = client_for(server)
+        proc = companion(str(FIG5), "--connect", "udpout:" + server.links[0].address.split(":", 1)[1],
+                         "--camera", f"tcp://127.0.0.1:{server.frames.port}", log=log)
+        try:
+            wait_for(lambda: "took control in GUIDED" in log.read_text(), 30.0, "the companion to take control")
+            assert recv(gcs, "HEARTBEAT", where=lambda m: m.custom_mode == 15)
+            # WHEN the user presses Ctrl-C
+            proc.send_signal(signal.SIGINT)
+            # THEN it exits 0 without a traceback, after handing control back: the vehicle loiters
+            assert proc.wait(15.0) == 0
+            text = log.read_text()
+            assert "handed back: shutdown: the autopilot flies LOITER" in text
+            assert "Traceback" not in text
+            assert recv(gcs, "HEARTBEAT", where=lambda m: m.custom_mode == 12)
+        finally:
+            stop(proc)
+
+
+def test_lost_heartbeat_and_stale_frames_stop_commanding_and_control_resumes(tmp_path):
+    log = tmp_path / "companion.log"
+    cfg = small_config(autopilot={"guided_timeout_s": 3.0})
+    with running_vehicle(cfg, speedup=2, camera_port=0) as server:
+        host, port = server.links[0].address.split(":")[1:]
+        mavlink = UdpProxy((host, int(port)))
+        frames = TcpProxy(("127.0.0.1", server.frames.port))
+        mavlink.start()
+        frames.start()
+        proc = companion(str(FIG5), "--connect", f"udpout:127.0.0.1:{mavlink.port}",
+                         "--camera", f"tcp://127.0.0.1:{frames.port}", log=log)
+        try:
+            wait_for(lambda: "took control in GUIDED" in log.read_text(), 30.0, "the companion to take control")
+            # WHEN the MAVLink link goes dark for longer than the 3 s heartbeat timeout
+            mavlink.blackout = True
+            wait_for(lambda: "stopped commanding: lost the vehicle heartbeat" in log.read_text(), 10.0,
+                     "the companion to notice the lost heartbeat")
+            # THEN the vehicle, without targets, holds for GUIDED_TIMEOUT and loiters
+            wait_for(lambda: any("loitering at the guided point" in t for _, t in server.events), 10.0,
+                     "the vehicle's GUIDED timeout")
+            # WHEN the link comes back THEN the companion says so and commands again; the vehicle follows
+            mavlink.blackout = False
+            wait_for(lambda: "healthy again: commanding" in log.read_text(), 10.0, "the companion to resume")
+            wait_for(lambda: [t for _, t in server.events if "GUIDED:" in t][-1].endswith("following attitude targets"),
+                     10.0, "the vehicle to follow targets again")
+            # WHEN the camera stalls THEN it stops commanding, saying why, and resumes when frames return
+            before = log.read_text().count("healthy again")
+            frames.stalled = True
+            wait_for(lambda: "camera frames stale" in log.read_text(), 10.0, "the companion to notice stale frames")
+            frames.stalled = False
+            wait_for(lambda: log.read_text().count("healthy again") > before, 10.0, "the companion to resume")
+            assert proc.poll() is None
+            assert recv(client_for(server), "HEARTBEAT").custom_mode == 15  # a fresh client: no old heartbeats
+        finally:
+            stop(proc)
+            mavlink.stop()
+            frames.stop()
+
+
+# --------------------------------------------------------------------------- mission end
+
+
+@pytest.mark.parametrize(("end_action", "mode"), [("loiter", "LOITER"), ("rtl", "RTL")])
+def test_mission_end_hands_control_back_as_configured(tmp_path, end_action, mode):
+    # GIVEN one waypoint 400 m ahead, nothing in the way, and an end action
+    mission = tmp_path / "mission.yaml"
+    mission.write_text(yaml.safe_dump({
+        "scenario": f"end_{end_action}",
+        "vehicle": {"initial": {"position_ne_m": [0, 0], "heading_deg": 0}},
+        "mission": {"waypoints_ne_m": [[400, 0]], "end_action": end_action},
+        "sim": {"duration_s": 60, "after_mission_s": 15},
+    }))
+    result = fly(mission, tmp_path / "out", timeout_s=120)
+    assert result["problems"] == []
+    log = (tmp_path / "out" / "companion.log").read_text()
+    # THEN at mission end the companion hands back, and the vehicle flies that mode from then on
+    assert f"handed back: mission complete (end_action {end_action}): the autopilot flies {mode}" in log
+    with (tmp_path / "out" / "sitl" / "truth.csv").open() as f:
+        truth = list(csv.DictReader(f))
+    assert truth[-1]["mode"] == mode
+    first = next(i for i, r in enumerate(truth) if r["mode"] == mode)
+    assert {r["mode"] for r in truth[first:]} == {mode}
+    # AND the autopilot's own navigation flies it: RTL heads for home, LOITER circles where it was
+    home_range = [math.hypot(float(r["north_m"]), float(r["east_m"])) for r in truth[first:]]
+    if mode == "RTL":
+        assert home_range[-1] < home_range[0] - 100.0
+    else:
+        start = (float(truth[first]["north_m"]), float(truth[first]["east_m"]))
+        spread = [math.hypot(float(r["north_m"]) - start[0], float(r["east_m"]) - start[1]) for r in truth[first:]]
+        assert max(spread) < 2.2 * 60.0  # within the loiter circle's diameter (WP_LOITER_RAD 60 m)
