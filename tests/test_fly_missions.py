@@ -159,3 +159,24 @@ def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(tmp_
     assert min(late) == pytest.approx(60.0, rel=0.1)
     assert max(late) == pytest.approx(60.0, rel=0.1)
     assert not result["summary"]["collided"]
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_px4_profile_flies_offboard_with_the_companion_holding_altitude_and_airspeed(tmp_path, backend):
+    # GIVEN the first 25 s of fig 5 against the px4 profile: OFFBOARD attitude + thrust,
+    # no autopilot altitude hold, so the companion holds 50 m and 15 m/s through pitch and thrust
+    short = variant(FIG5, tmp_path, sim={"duration_s": 25.0})
+    result = fly(short, tmp_path / "out", profile="px4", backend=backend, timeout_s=FLIGHT_TIMEOUT_S)
+    assert result["problems"] == []
+    events = json.loads((tmp_path / "out" / "sitl" / "sitl.json").read_text())["events"]
+    assert any("Mode OFFBOARD" in text for _, text in events)
+    truth = rows(tmp_path / "out" / "sitl" / "truth.csv")
+    offboard = [r for r in truth if r["mode"] == "OFFBOARD"]
+    # THEN it flies OFFBOARD from the first second on, through the first avoidance, without collision
+    assert len(offboard) > 0.9 * len(truth)
+    assert "-> AVOID_CYLINDER" in (tmp_path / "out" / "companion.log").read_text()
+    assert not result["summary"]["collided"]
+    # AND altitude and airspeed stay where the companion holds them (50 m, 15 m/s): in OFFBOARD
+    # the autopilot holds neither, so a wrong pitch or thrust from the companion would show here
+    assert max(abs(float(r["altitude_m"]) - 50.0) for r in offboard) < 1.0
+    assert max(abs(float(r["airspeed_m_s"]) - 15.0) for r in offboard) < 0.5
