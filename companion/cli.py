@@ -8,7 +8,9 @@ address ``sitl serve`` listens on; ``udpin:0.0.0.0:14550``, ``tcp:HOST:PORT`` an
 ``/dev/ttyACM0,115200`` work too). With ``--backend mavsdk`` (PX4 offboard through
 mavsdk 4.x) the same strings are accepted, or MAVSDK's own (``udpin://0.0.0.0:14540``).
 ``--camera``: ``tcp://HOST:PORT``, the SITL's frame stream (default
-``tcp://127.0.0.1:5600``).
+``tcp://127.0.0.1:5600``), or anything ``cv2.VideoCapture`` opens (a device index such
+as ``0``, a video file, an ``rtsp://`` or ``http://`` stream), whose frames are stamped
+with the vehicle time at which they were read.
 
 Exit status: 0 after a clean stop (SIGINT/SIGTERM: control is handed back first, no
 traceback), 2 for a bad config or bad arguments (the message names the problem), 1
@@ -26,10 +28,16 @@ from pathlib import Path
 from companion.config import ConfigError, load_config
 
 
-def _open_camera(url: str, log):
-    from companion.link.frame_stream import FrameStreamSource
+def _open_camera(spec: str, clock, log):
+    """The SITL frame stream for tcp://..., else cv2.VideoCapture (device, file, URL).
+    Raises CameraSourceError (user-facing) if it cannot be opened."""
+    from companion.link.frame_stream import FrameStreamSource, ThreadedSource
 
-    return FrameStreamSource(url, log=log)
+    if spec.startswith("tcp://"):
+        return FrameStreamSource(spec, log=log)
+    from companion.vision import VideoCaptureSource
+
+    return ThreadedSource(VideoCaptureSource(spec, clock=clock), spec, log=log)
 
 
 def _open_link(backend: str, url: str, source_system: int):
@@ -42,7 +50,7 @@ def _open_link(backend: str, url: str, source_system: int):
     return PymavlinkLink(url, source_system=source_system)
 
 
-async def _run(args, config, pipeline) -> int:
+async def _run(args, config, pipeline, camera, clock_box) -> int:
     from companion.app import CompanionApp
     from companion.link.base import LinkError
 
@@ -57,8 +65,9 @@ async def _run(args, config, pipeline) -> int:
         link = _open_link(args.backend, args.connect, args.source_system)
     except LinkError as err:
         print(f"error: {err}", file=sys.stderr)
+        await camera.close()
         return 1
-    camera = _open_camera(args.camera, log)
+    clock_box.append(link)
     app = CompanionApp(config, link, camera, pipeline, log=log, vehicle_wait_s=args.wait_vehicle)
     status = 0
     try:
@@ -80,14 +89,15 @@ async def _run(args, config, pipeline) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from companion.link.frame_stream import parse_camera_url
-    from companion.vision import CameraModel, CameraModelError, VisionPipeline
+    from companion.vision import CameraModel, CameraModelError, CameraSourceError, VisionPipeline
 
     config = load_config(args.config)
-    try:
-        parse_camera_url(args.camera)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    if args.camera.startswith("tcp://"):
+        try:
+            parse_camera_url(args.camera)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     if not (args.wait_vehicle > 0 and args.wait_vehicle < float("inf")):
         print(f"error: --wait-vehicle must be a positive number of seconds, got {args.wait_vehicle}", file=sys.stderr)
         return 2
@@ -99,7 +109,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     except CameraModelError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    return asyncio.run(_run(args, config, pipeline))
+    clock_box: list = []  # the link, once open: a live camera's frames are stamped on its vehicle clock
+
+    def vehicle_clock() -> float:
+        return (clock_box[0].telemetry.time_s or 0.0) if clock_box else 0.0
+
+    try:
+        camera = _open_camera(args.camera, vehicle_clock, lambda text: print(text, flush=True))
+    except CameraSourceError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return asyncio.run(_run(args, config, pipeline, camera, clock_box))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,7 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="fly CONFIG's mission: camera in, SET_ATTITUDE_TARGET out")
     r.add_argument("config", help="YAML mission file")
     r.add_argument("--connect", default="udpout:127.0.0.1:14550", help="MAVLink connection (pymavlink string)")
-    r.add_argument("--camera", default="tcp://127.0.0.1:5600", help="camera: tcp://HOST:PORT (SITL frame stream)")
+    r.add_argument("--camera", default="tcp://127.0.0.1:5600",
+                   help="tcp://HOST:PORT (SITL frame stream), or a device index, video file or stream URL")
     r.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="MAVLink library (mavsdk: PX4 offboard through mavsdk 4.x)")
     r.add_argument("--log-dir", help="write control.csv, events.log and latency.json here at exit")

@@ -31,7 +31,7 @@ FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--realtime-s", type=float, default=60.0, help="seconds of real-time flight for the latency")
+    p.add_argument("--realtime-s", type=float, default=30.0, help="seconds of real-time flight for the latency")
     p.add_argument("--out", help="keep the flights' outputs here (default: a temporary directory)")
     args = p.parse_args()
     if not args.realtime_s > 0:

@@ -59,9 +59,11 @@ def test_a_bad_config_is_one_message_and_exit_status_2(tmp_path):
 def test_a_missing_config_and_a_bad_camera_url_are_exit_status_2(tmp_path):
     missing = companion(str(tmp_path / "nope.yaml"))
     assert missing.returncode == 2 and "no such file" in missing.stderr
-    camera = companion(str(FIG5), "--camera", "rtsp://camera/stream")
-    assert camera.returncode == 2 and "tcp://HOST:PORT" in camera.stderr
-    assert "Traceback" not in missing.stderr + camera.stderr
+    camera = companion(str(FIG5), "--camera", str(tmp_path / "no_such_video.mp4"))
+    assert camera.returncode == 2 and "cannot open it" in camera.stderr
+    stream = companion(str(FIG5), "--camera", "tcp://127.0.0.1")
+    assert stream.returncode == 2 and "tcp://HOST:PORT" in stream.stderr
+    assert "Traceback" not in missing.stderr + camera.stderr + stream.stderr
 
 
 def test_no_vehicle_is_said_and_exit_status_1():
@@ -165,3 +167,31 @@ def test_mission_end_hands_control_back_as_configured(tmp_path, end_action, mode
         start = (float(truth[first]["north_m"]), float(truth[first]["east_m"]))
         spread = [math.hypot(float(r["north_m"]) - start[0], float(r["east_m"]) - start[1]) for r in truth[first:]]
         assert max(spread) < 2.2 * 60.0  # within the loiter circle's diameter (WP_LOITER_RAD 60 m)
+
+
+def test_a_video_file_camera_flies_until_it_runs_out_then_commanding_stops(tmp_path):
+    # GIVEN a 2 s video (cv2.VideoWriter, MJPG) of the SITL's camera size: sky over ground
+    import cv2
+    import numpy as np
+
+    video = tmp_path / "camera.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    frame = np.zeros((480, 640, 3), np.uint8)
+    frame[:240] = (230, 200, 160)
+    frame[240:] = (80, 130, 110)
+    for _ in range(60):
+        writer.write(frame)
+    writer.release()
+    log = tmp_path / "companion.log"
+    with running_vehicle(small_config(), speedup=1) as server:
+        proc = companion(str(FIG5), "--connect", "udpout:" + server.links[0].address.split(":", 1)[1],
+                         "--camera", str(video), log=log)
+        try:
+            # THEN the companion takes control on the file's frames (stamped with the vehicle clock)
+            wait_for(lambda: "took control in GUIDED" in log.read_text(), 30.0, "the companion to take control")
+            # AND when the file ends it says so and stops commanding: frames are stale
+            wait_for(lambda: "has no more frames" in log.read_text(), 10.0, "the end of the video")
+            wait_for(lambda: "stopped commanding: camera frames stale" in log.read_text(), 10.0,
+                     "the companion to stop commanding")
+        finally:
+            stop(proc)

@@ -167,3 +167,31 @@ class FrameStreamSource:
     async def close(self) -> None:
         if self._writer is not None:
             self._writer.close()
+
+
+class ThreadedSource:
+    """Any blocking :class:`companion.vision.sources.FrameSource` (a
+    ``VideoCaptureSource``: camera device, video file, RTSP/HTTP stream) with the
+    asynchronous interface of :class:`FrameStreamSource`: ``read()`` runs in a worker
+    thread, one frame at a time. No lockstep (only the SITL stream pauses for answers).
+    When the source ends, :meth:`records` ends: the app then sees stale frames.
+    """
+
+    def __init__(self, source, name: str, log=print):
+        self._source = source
+        self.name = name
+        self._log = log
+
+    async def records(self):
+        while True:
+            frame = await asyncio.to_thread(self._source.read)
+            if frame is None:
+                self._log(f"camera: {self.name} has no more frames")
+                return
+            yield frame
+
+    async def grant(self, until_s: float, targets_sent: int) -> None:
+        """Nothing to grant: a real camera does not wait."""
+
+    async def close(self) -> None:
+        await asyncio.to_thread(self._source.close)
