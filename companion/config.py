@@ -98,9 +98,9 @@ class Guidance(_Model):
         5.0, gt=0.0, le=30.0, description="Boundary-layer half-width epsilon of sat() in eq (17), deg"
     )
     epsilon_wall_deg: Num = Field(
-        10.0, gt=0.0, le=30.0,
+        25.0, gt=0.0, le=45.0,
         description="Boundary-layer half-width epsilon of sat() in eq (22), deg; wider than for cylinders "
-        "because (22)'s gain bound adds the |V_w| term",
+        "because (22)'s gain bound adds the |V_w| term (at 30 Hz, 10 deg chatters +-5 deg in heading)",
     )
     eta_d_cylinder_deg: Num = Field(
         35.0, gt=0.0, lt=90.0, description="|eta_d| for cylinders (sign from the side passed), deg"

@@ -20,7 +20,7 @@ guidance:
   beta0_rad_s: 0.5
   rho_hat_min_m: 5.0          # the closest edge range the guarantee must cover; 1 m (the paper's) makes (17) bang-bang at 30 Hz
   epsilon_cylinder_deg: 5
-  epsilon_wall_deg: 10
+  epsilon_wall_deg: 25
   eta_d_cylinder_deg: 35
   eta_d_wall_deg: 30
 sensor:

@@ -20,7 +20,7 @@ guidance:
   beta0_rad_s: 0.5            # paper: beta0 = 0.5
   rho_hat_min_m: 1.0          # paper: rho_hat_min = 1 m
   epsilon_cylinder_deg: 5      # paper: open. Boundary layer of (17): wide enough that roll lag and sampling don't chatter
-  epsilon_wall_deg: 10         # paper: open. (22)'s gain is about twice (17)'s, so its boundary layer is twice as wide
+  epsilon_wall_deg: 25         # paper: open. (22)'s gain bound is ~2x (17)'s; 25 deg keeps it from chattering down to 30 Hz bearings
   eta_d_cylinder_deg: 35      # paper: open. Orbit 24.4 m; edge 10 deg inside the 45 deg half field of view
   eta_d_wall_deg: 30
 sensor:

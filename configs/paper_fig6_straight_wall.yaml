@@ -19,7 +19,7 @@ guidance:
   beta0_rad_s: 0.5            # paper
   rho_hat_min_m: 1.0          # paper
   epsilon_cylinder_deg: 5      # paper: open. Boundary layer of (17): wide enough that roll lag and sampling don't chatter
-  epsilon_wall_deg: 10         # paper: open. (22)'s gain is about twice (17)'s, so its boundary layer is twice as wide
+  epsilon_wall_deg: 25         # paper: open. (22)'s gain bound is ~2x (17)'s; 25 deg keeps it from chattering down to 30 Hz bearings
   eta_d_cylinder_deg: 35
   eta_d_wall_deg: 30          # paper: open. Standoff r_det sin(30 deg) = half the detection range
 sensor:

@@ -34,8 +34,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
     config = _load(args.config, args.law, args.sensor)
     for w in envelope.check(config):
         print(f"warning: outside the guarantee envelope: {w}", file=sys.stderr)
-    result = sim.run(config)
-    s = report.write_outputs(result, Path(args.out))
+    out = Path(args.out)
+    if config.sensor.kind == "vision":
+        result = _run_vision(config, out)
+    else:
+        result = sim.run(config)
+    s = report.write_outputs(result, out)
     print(
         f"{s['scenario']}: mission_complete={s['mission_complete']} collided={s['collided']} "
         f"min_clearance={s['min_clearance_m']:.1f} m waypoints={s['waypoints_reached']}/{s['waypoints_total']} "
@@ -43,6 +47,27 @@ def cmd_sim(args: argparse.Namespace) -> int:
     )
     print(f"outputs in {args.out}/")
     return 0
+
+
+def _run_vision(config, out: Path):
+    """Fly through the renderer and the OpenCV pipeline, writing camera.mp4 with overlays."""
+    import cv2
+
+    from sitl import sim
+    from sitl.camera import CameraVideo, VisionSensor
+    from sitl.world import World
+
+    cv2.setNumThreads(1)  # one core per simulated aircraft; OpenCV's pool only contends
+    world = World.from_config(config.world, config.vehicle.altitude_m)
+    sensor = VisionSensor(config, world)
+    out.mkdir(parents=True, exist_ok=True)
+    with CameraVideo(out / "camera.mp4", sensor.camera, fps=config.camera.frame_rate_hz) as video:
+
+        def record(t, truth, output):
+            video.add_newest(sensor, mode=output.mode.value, eta_d_rad=output.eta_d_rad,
+                             eta_hat_rad=output.eta_hat_rad, target_id=output.target_id)
+
+        return sim.run(config, sensor=sensor, on_control=record)
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
