@@ -12,22 +12,15 @@ import select
 import socket
 import threading
 import time
-from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
-from companion.config import load_config, parse_config  # noqa: E402
+from companion.config import parse_config  # noqa: E402
 from sitl.vehicle import ServeOptions, VehicleServer  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-CONFIGS = ROOT / "configs"
 MAV = mavutil.mavlink
-
-
-def config(name: str = "paper_fig5_waypoints.yaml", **overrides):
-    return load_config(CONFIGS / name, overrides)
 
 
 def small_config(**sections):

@@ -19,9 +19,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mavlink_support import (
-    MAV, TcpProxy, UdpProxy, client_for, free_port, recv, running_vehicle, small_config, wait_for,
-)
+from mavlink_support import TcpProxy, UdpProxy, client_for, free_port, recv, running_vehicle, small_config, wait_for
 from sitl.fly import fly
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -141,13 +139,13 @@ def test_lost_heartbeat_and_stale_frames_stop_commanding_and_control_resumes(tmp
 
 @pytest.mark.parametrize(("end_action", "mode"), [("loiter", "LOITER"), ("rtl", "RTL")])
 def test_mission_end_hands_control_back_as_configured(tmp_path, end_action, mode):
-    # GIVEN one waypoint 400 m ahead, nothing in the way, and an end action
+    # GIVEN one waypoint 300 m ahead, nothing in the way, and an end action
     mission = tmp_path / "mission.yaml"
     mission.write_text(yaml.safe_dump({
         "scenario": f"end_{end_action}",
         "vehicle": {"initial": {"position_ne_m": [0, 0], "heading_deg": 0}},
-        "mission": {"waypoints_ne_m": [[400, 0]], "end_action": end_action},
-        "sim": {"duration_s": 60, "after_mission_s": 15},
+        "mission": {"waypoints_ne_m": [[300, 0]], "end_action": end_action},
+        "sim": {"duration_s": 50, "after_mission_s": 12},
     }))
     result = fly(mission, tmp_path / "out", timeout_s=120)
     assert result["problems"] == []
@@ -161,8 +159,8 @@ def test_mission_end_hands_control_back_as_configured(tmp_path, end_action, mode
     assert {r["mode"] for r in truth[first:]} == {mode}
     # AND the autopilot's own navigation flies it: RTL heads for home, LOITER circles where it was
     home_range = [math.hypot(float(r["north_m"]), float(r["east_m"])) for r in truth[first:]]
-    if mode == "RTL":
-        assert home_range[-1] < home_range[0] - 100.0
+    if mode == "RTL":  # turned around: in the last 3 s (300 steps) it closes on home at nearly V = 15 m/s
+        assert (home_range[-301] - home_range[-1]) / 3.0 > 0.9 * 15.0
     else:
         start = (float(truth[first]["north_m"]), float(truth[first]["east_m"]))
         spread = [math.hypot(float(r["north_m"]) - start[0], float(r["east_m"]) - start[1]) for r in truth[first:]]

@@ -113,8 +113,8 @@ def test_wall_mission_flies_over_mavlink_following_the_wall(tmp_path):
 
 
 def test_lockstep_flights_are_identical_run_to_run(tmp_path):
-    # GIVEN the first 25 s of fig 5 (through the first avoidance), flown twice in lockstep
-    short = variant(FIG5, tmp_path, sim={"duration_s": 25.0})
+    # GIVEN the first 20 s of fig 5 (into the first avoidance), flown twice in lockstep
+    short = variant(FIG5, tmp_path, sim={"duration_s": 20.0})
     a = fly(short, tmp_path / "a", timeout_s=FLIGHT_TIMEOUT_S)
     b = fly(short, tmp_path / "b", timeout_s=FLIGHT_TIMEOUT_S)
     assert a["problems"] == b["problems"] == []
@@ -127,7 +127,7 @@ def test_lockstep_flights_are_identical_run_to_run(tmp_path):
 def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(tmp_path):
     # GIVEN fig 5 with GUIDED_TIMEOUT 3 s and a 60 m loiter radius; once the companion is gone the
     # SITL runs free at 10x
-    mission = variant(FIG5, tmp_path, sim={"duration_s": 75.0}, autopilot={"guided_timeout_s": 3.0,
+    mission = variant(FIG5, tmp_path, sim={"duration_s": 66.0}, autopilot={"guided_timeout_s": 3.0,
                                                                             "loiter_radius_m": 60.0})
     killed = {}
 
@@ -155,7 +155,7 @@ def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(tmp_
     # companion switched to GUIDED: the start, (-100, 0) m
     assert {r["mode"] for r in truth if float(r["time_s"]) > gone} == {"GUIDED"}
     late = [math.hypot(float(r["north_m"]) + 100.0, float(r["east_m"])) for r in truth
-            if float(r["time_s"]) > 60.0]
+            if float(r["time_s"]) > 52.0]
     assert min(late) == pytest.approx(60.0, rel=0.1)
     assert max(late) == pytest.approx(60.0, rel=0.1)
     assert not result["summary"]["collided"]

@@ -92,8 +92,8 @@ def test_mavsdk_offboard_attitude_flies_the_px4_profile():
             await offboard.set_attitude(Attitude(20.0, 0.0, 0.0, 0.5))
             await offboard.start()
             await first(telemetry.subscribe_flight_mode(), where=lambda m: m == FlightMode.OFFBOARD)
-            # THEN the SITL rolls to 20 deg (first-order lag of 0.3 s: settled after 2 s)
-            await asyncio.sleep(2.0)
+            # THEN the SITL rolls to 20 deg (first-order lag of 0.3 s: within 0.2 deg after 1.5 s)
+            await asyncio.sleep(1.5)
             euler = await first(telemetry.subscribe_attitude_euler())
             # WHEN MAVSDK stops offboard THEN PX4 would hold: the SITL leaves OFFBOARD
             await offboard.stop()

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from mavlink_support import MAV, client_for, command, config, recv, running_vehicle, small_config, statustexts_until
+from mavlink_support import MAV, client_for, command, recv, running_vehicle, small_config, statustexts_until
 from companion.link.quaternion import euler_to_quaternion
 
 ARDUPLANE_MODES = {"AUTO": 10, "RTL": 11, "LOITER": 12, "GUIDED": 15}
@@ -264,7 +264,7 @@ def test_every_rejected_target_is_reported_and_the_last_good_one_kept(target, re
 
 def test_guided_timeout_holds_the_last_roll_then_loiters_about_the_guided_point():
     cfg = small_config(autopilot={"guided_timeout_s": 3.0, "loiter_radius_m": 60.0})
-    with running_vehicle(cfg, speedup=20) as server:
+    with running_vehicle(cfg, speedup=40) as server:
         conn = client_for(server)
         entry = recv(conn, "LOCAL_POSITION_NED")
         set_mode(conn, ARDUPLANE_MODES["GUIDED"])
