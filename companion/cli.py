@@ -13,8 +13,8 @@ as ``0``, a video file, an ``rtsp://`` or ``http://`` stream), whose frames are 
 with the vehicle time at which they were read.
 
 Exit status: 0 after a clean stop (SIGINT/SIGTERM: control is handed back first, no
-traceback), 2 for a bad config or bad arguments (the message names the problem), 1
-when the vehicle cannot be reached.
+traceback), 2 for a bad config or bad arguments, a connection string that cannot be
+opened included (the message names the problem), 1 when the vehicle cannot be reached.
 """
 
 from __future__ import annotations
@@ -63,10 +63,10 @@ async def _run(args, config, pipeline, camera, clock_box) -> int:
         loop.add_signal_handler(sig, stop.set)
     try:
         link = _open_link(args.backend, args.connect, args.source_system)
-    except LinkError as err:
-        print(f"error: {err}", file=sys.stderr)
+    except LinkError as err:  # a connection string that cannot be used: a bad argument
+        print(f"error: --connect: {err}", file=sys.stderr)
         await camera.close()
-        return 1
+        return 2
     clock_box.append(link)
     app = CompanionApp(config, link, camera, pipeline, log=log, vehicle_wait_s=args.wait_vehicle)
     status = 0

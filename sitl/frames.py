@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import http.server
+import math
 import select
 import socket
 import threading
@@ -36,6 +37,10 @@ from companion.link import framing
 DEFAULT_CAMERA_PORT = 5600
 DEFAULT_MJPEG_PORT = 8090
 MJPEG_MAX_FPS = 15.0
+STILL_WAIT_S = 2.0
+"""/frame.jpg waits this long for a frame when none was being rendered."""
+STILL_WATCH_S = 5.0
+"""After a /frame.jpg request, frames are rendered for the view this long."""
 BLOCKING_SEND_TIMEOUT_S = 10.0
 """Lockstep: a client that does not take a frame within this long is dropped."""
 
@@ -207,6 +212,8 @@ class _LatestFrame:
         self._caption = ""
         self._serial = 0
         self.viewers = 0
+        self.last_still_request = -math.inf
+        """time.monotonic() of the last /frame.jpg request (someone looking at stills)."""
 
     def publish(self, image: np.ndarray, caption: str) -> None:
         with self._cond:
@@ -249,7 +256,10 @@ class MjpegServer:
                 if self.path in ("/", "/index.html"):
                     self._send(200, "text/html", _PAGE)
                 elif self.path == "/frame.jpg":
+                    latest.last_still_request = time.monotonic()
                     _, image, caption = latest.wait_newer(-1, 0.0)
+                    if image is None:  # nobody was watching: the SITL renders one now
+                        _, image, caption = latest.wait_newer(latest._serial, STILL_WAIT_S)
                     if image is None:
                         self._send(503, "text/plain", b"no frame yet\n")
                     else:
@@ -301,6 +311,10 @@ class MjpegServer:
     @property
     def viewers(self) -> int:
         return self.latest.viewers
+
+    def watched(self) -> bool:
+        """Someone streams, or asked for a still within the last STILL_WATCH_S."""
+        return self.latest.viewers > 0 or time.monotonic() - self.latest.last_still_request < STILL_WATCH_S
 
     def publish(self, image: np.ndarray, caption: str) -> None:
         self.latest.publish(image, caption)

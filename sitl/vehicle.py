@@ -25,9 +25,10 @@ MAVLink (pymavlink, MAVLink 2, system 1 component 1)
 
     Commands (COMMAND_LONG and COMMAND_INT, answered by COMMAND_ACK): DO_SET_MODE (an
     unknown or unsimulated mode is FAILED; PX4 OFFBOARD without a setpoint stream
-    TEMPORARILY_REJECTED), SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL (answered with
-    MESSAGE_INTERVAL), REQUEST_MESSAGE (any stream plus AUTOPILOT_VERSION and
-    HOME_POSITION; others UNSUPPORTED), REQUEST_AUTOPILOT_CAPABILITIES,
+    TEMPORARILY_REJECTED), SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL and
+    REQUEST_MESSAGE(MESSAGE_INTERVAL, id) (answered with MESSAGE_INTERVAL),
+    REQUEST_MESSAGE (any stream plus AUTOPILOT_VERSION and HOME_POSITION; others
+    UNSUPPORTED), REQUEST_AUTOPILOT_CAPABILITIES,
     NAV_RETURN_TO_LAUNCH, NAV_LOITER_UNLIM, MISSION_START, COMPONENT_ARM_DISARM (arming
     is a no-op, the aircraft starts airborne; disarming in flight is DENIED); anything
     else UNSUPPORTED. Also SET_MODE (acknowledged like ArduPilot does, command 11),
@@ -71,7 +72,8 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink
 from pymavlink import mavutil  # noqa: E402
 
 from companion.config import MissionConfig  # noqa: E402
-from companion.link.mavlink import read_messages  # noqa: E402
+from companion.link.base import LinkError  # noqa: E402
+from companion.link.mavlink import open_connection, read_messages  # noqa: E402
 from companion.link.quaternion import euler_to_quaternion  # noqa: E402
 from sitl import autopilot as ap  # noqa: E402
 from sitl.world import World  # noqa: E402
@@ -209,8 +211,7 @@ class Link:
 
     def __init__(self, url: str, default_rates_hz: dict[int, float]):
         self.url = url
-        self.conn = mavutil.mavlink_connection(url, source_system=SYSTEM_ID, source_component=COMPONENT_ID,
-                                               robust_parsing=True)
+        self.conn = open_connection(url, SYSTEM_ID, COMPONENT_ID)
         self.interval_s: dict[int, float | None] = {
             mid: (1.0 / hz if hz > 0 else None) for mid, hz in default_rates_hz.items()
         }
@@ -492,7 +493,12 @@ class VehicleServer:
                 result = ap.Result.ACCEPTED
         elif cmd == MAV.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(p[0])
-            if msg_id in DEFAULT_RATES_HZ or msg_id in ONE_SHOT:
+            if msg_id == MAV.MAVLINK_MSG_ID_MESSAGE_INTERVAL and int(p[1]) in link.interval_s:
+                interval = link.interval_s[int(p[1])]  # the current way to GET_MESSAGE_INTERVAL
+                after = MAV.MAVLink_message_interval_message(int(p[1]), -1 if interval is None else
+                                                             int(round(interval * 1e6)))
+                result = ap.Result.ACCEPTED
+            elif msg_id in DEFAULT_RATES_HZ or msg_id in ONE_SHOT:
                 after = self.telemetry.build(msg_id, self.autopilot.snapshot())
                 result = ap.Result.ACCEPTED
         elif cmd == MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -569,7 +575,7 @@ class VehicleServer:
     def _camera_wanted(self) -> bool:
         if self.frames is not None and self.frames.connected:
             return True
-        return self.mjpeg is not None and self.mjpeg.viewers > 0 and (
+        return self.mjpeg is not None and self.mjpeg.watched() and (
             time.monotonic() - self._last_mjpeg_wall >= 1.0 / 15.0)
 
     def _render(self):
@@ -594,7 +600,7 @@ class VehicleServer:
         sent = False
         if self.frames is not None and self.frames.connected:
             sent = self.frames.send_frame(self._frame_seq, int(round(t * 1e6)), image, lockstep)
-        if self.mjpeg is not None and self.mjpeg.viewers > 0:
+        if self.mjpeg is not None and self.mjpeg.watched():
             self._last_mjpeg_wall = time.monotonic()
             self.mjpeg.publish(image, f"t={t:7.2f} s  {self.autopilot.mode.name}  #{self._frame_seq}")
         self._frame_seq += 1
@@ -858,8 +864,8 @@ def cmd_serve(args) -> int:
     except OSError as err:
         print(f"error: cannot open the vehicle's sockets or files: {err}", file=sys.stderr)
         return 2
-    except ValueError as err:  # pymavlink: malformed connection string
-        print(f"error: bad --mavlink connection string: {err}", file=sys.stderr)
+    except LinkError as err:
+        print(f"error: --mavlink: {err}", file=sys.stderr)
         return 2
     server.run()
     return 0

@@ -64,6 +64,12 @@ def test_a_missing_config_and_a_bad_camera_url_are_exit_status_2(tmp_path):
     assert "Traceback" not in missing.stderr + camera.stderr + stream.stderr
 
 
+def test_an_unusable_connection_string_is_exit_status_2():
+    result = companion(str(FIG5), "--connect", "udpin:127.0.0.1:99999")
+    assert result.returncode == 2
+    assert "PORT 0..65535" in result.stderr and "Traceback" not in result.stderr
+
+
 def test_no_vehicle_is_said_and_exit_status_1():
     result = companion(str(FIG5), "--connect", f"udpout:127.0.0.1:{free_port()}", "--wait-vehicle", "1")
     assert result.returncode == 1

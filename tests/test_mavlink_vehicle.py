@@ -99,6 +99,11 @@ def test_message_interval_is_honoured_reported_and_measured_on_the_vehicle_clock
                                    0, 0, 0, 0, 0, 0)
         reply = recv(conn, "MESSAGE_INTERVAL", where=lambda m: m.message_id == MAV.MAVLINK_MSG_ID_ATTITUDE)
         assert reply.interval_us == 20000
+        # AND so does REQUEST_MESSAGE(MESSAGE_INTERVAL, ATTITUDE), the current form of the GET
+        ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_MESSAGE_INTERVAL,
+                      MAV.MAVLINK_MSG_ID_ATTITUDE)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        assert recv(conn, "MESSAGE_INTERVAL").interval_us == 20000
         # AND the measured rate over 2 s of vehicle time is 50 Hz
         recv(conn, "ATTITUDE")
         stamps = [recv(conn, "ATTITUDE").time_boot_ms for _ in range(101)]
@@ -353,3 +358,31 @@ def test_px4_altitude_and_airspeed_follow_commanded_pitch_and_thrust():
         hud = recv(conn, "VFR_HUD")
         assert hud.airspeed < v0 - 2.0
         assert abs(hud.climb) < 0.3
+
+
+def test_mjpeg_view_serves_the_camera_to_a_browser():
+    import urllib.error
+    import urllib.request
+
+    import cv2
+    import numpy as np
+
+    # GIVEN the vehicle with its MJPEG view on a free port (640 x 480 camera)
+    with running_vehicle(small_config(camera={"width_px": 640, "height_px": 480}), speedup=1, mjpeg_port=0) as server:
+        base = f"http://127.0.0.1:{server.mjpeg.port}"
+        # THEN the page embeds the stream, a still is a 640 x 480 JPEG, and the stream is multipart JPEG
+        page = urllib.request.urlopen(base + "/", timeout=10).read()
+        assert b"/stream.mjpg" in page
+        still = urllib.request.urlopen(base + "/frame.jpg", timeout=10).read()
+        image = cv2.imdecode(np.frombuffer(still, np.uint8), cv2.IMREAD_COLOR)
+        assert image.shape == (480, 640, 3)
+        with urllib.request.urlopen(base + "/stream.mjpg", timeout=10) as stream:
+            assert "multipart/x-mixed-replace" in stream.headers["Content-Type"]
+            head = stream.read(200)
+        assert b"--frame" in head and b"Content-Type: image/jpeg" in head
+        # AND an unknown path is a 404 that says what exists
+        try:
+            urllib.request.urlopen(base + "/nope", timeout=10)
+            raise AssertionError("expected a 404")
+        except urllib.error.HTTPError as err:
+            assert err.code == 404

@@ -47,6 +47,30 @@ ATTITUDE_THRUST_TYPE_MASK = (
 AUTOPILOTS = {MAV.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV.MAV_AUTOPILOT_PX4: "px4"}
 _NOT_VEHICLES = (MAV.MAV_TYPE_GCS, MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_TYPE_GIMBAL, MAV.MAV_TYPE_CAMERA)
 COMMAND_ATTEMPTS = 3
+_NETWORK_KINDS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+CONNECTION_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial DEVICE[,BAUD]"
+
+
+def open_connection(url: str, source_system: int, source_component: int):
+    """pymavlink's ``mavlink_connection`` with the string checked first, and every
+    failure a :class:`LinkError` that says what is wrong with it."""
+    kind, sep, rest = url.partition(":")
+    if sep and kind in _NETWORK_KINDS:
+        host, _, port = rest.rpartition(":")
+        if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            raise LinkError(f"MAVLink connection {url!r}: expected {kind}:HOST:PORT with PORT 0..65535")
+    elif url.startswith(("/dev/", "COM")) or url.split(",")[0].startswith("/"):
+        try:
+            import serial  # noqa: F401 - pymavlink needs it for serial links
+        except ImportError:
+            raise LinkError(f"MAVLink connection {url!r}: serial links need the pyserial package") from None
+    else:
+        raise LinkError(f"MAVLink connection {url!r}: not understood; use {CONNECTION_FORMS}")
+    try:
+        return mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
+                                          robust_parsing=True)
+    except Exception as err:  # noqa: BLE001 - whatever the transport raises, said in one line
+        raise LinkError(f"cannot open MAVLink connection {url!r}: {err}") from None
 
 
 def read_messages(conn, limit: int):
@@ -95,11 +119,7 @@ class PymavlinkLink(VehicleLink):
     def __init__(self, url: str, source_system: int = 1, source_component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER):
         super().__init__()
         self.url = url
-        try:
-            self._conn = mavutil.mavlink_connection(url, source_system=source_system,
-                                                    source_component=source_component, robust_parsing=True)
-        except Exception as err:  # pymavlink raises whatever the transport raises
-            raise LinkError(f"cannot open MAVLink connection {url!r}: {err}") from None
+        self._conn = open_connection(url, source_system, source_component)
         self._target: tuple[int, int] | None = None
         self._vehicle = asyncio.get_running_loop().create_future()
         self._readable = asyncio.Event()
