@@ -126,7 +126,6 @@ class CompanionApp:
         self._sync_s: float | None = None
         self._sync_answered = asyncio.Event()
         self._stashed: Frame | None = None
-        self._unhealthy_reason: str | None = None
         self._prestream_from_s: float | None = None
         self._retry_after = 0.0
         self._mission_done_logged = False

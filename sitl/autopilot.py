@@ -26,7 +26,8 @@ Two profiles, after the real autopilots' sources and docs (DESIGN.md, MAVLink):
     ignored). Targets are accepted in any mode as the offboard signal, but switching to
     OFFBOARD needs that signal at > 2 Hz (one within the last 0.5 s); in OFFBOARD,
     after COM_OF_LOSS_T without one, the vehicle takes the default COM_OBL_RC_ACT,
-    Position (a fixed wing holds: loiters about where it is). Altitude and airspeed
+    Position (a fixed wing holds: loiters about where it is). COM_OF_LOSS_T starts at
+    the config's ``autopilot.guided_timeout_s`` (PX4's own default is 1 s). Altitude and airspeed
     then follow the commanded pitch and thrust: there is no autopilot altitude hold
     in OFFBOARD attitude mode.
 

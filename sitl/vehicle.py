@@ -50,7 +50,9 @@ Outputs for ``sitl fly`` and tests: ``--ready-file`` (JSON with the bound ports,
 written once everything listens), ``--record DIR`` (truth.csv: the true state every
 step; sitl.json: truth scoring, events, counters), ``--tlog FILE`` (every message sent
 on the first link and every message received, with vehicle-clock timestamps, readable
-by pymavlink's mavlogdump.py).
+by pymavlink's mavlogdump.py), ``--wait-at-end`` (at the end of the run, write the
+records, then keep answering MAVLink with the clock stopped until SIGTERM, so that a
+companion stopped after the run can still hand control back and have it confirmed).
 """
 
 from __future__ import annotations
@@ -63,9 +65,9 @@ import select
 import signal
 import threading
 import time
-from struct import error as struct_error
 from dataclasses import dataclass, field
 from pathlib import Path
+from struct import error as struct_error
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
 
@@ -76,6 +78,7 @@ from companion.link.base import LinkError  # noqa: E402
 from companion.link.mavlink import open_connection, read_messages  # noqa: E402
 from companion.link.quaternion import euler_to_quaternion  # noqa: E402
 from sitl import autopilot as ap  # noqa: E402
+from sitl.sim import WaypointScore  # noqa: E402
 from sitl.world import World  # noqa: E402
 
 MAV = mavutil.mavlink
@@ -283,8 +286,6 @@ class VehicleServer:
         self.telemetry = Telemetry(config, self.profile, self._epoch_us)
         self.links = [Link(url, DEFAULT_RATES_HZ) for url in options.links]
         self.world = World.from_config(config.world, config.vehicle.altitude_m)
-        from sitl.sim import WaypointScore
-
         self.score = WaypointScore(config)
         self.collided = False
         t0 = self.autopilot.truth
