@@ -102,7 +102,7 @@ def cmd_fly(args) -> int:
         print(f"error: --timeout must be a positive number of seconds, got {args.timeout}", file=sys.stderr)
         return 2
     result = fly(Path(args.config), Path(args.out), lockstep=not args.no_lockstep, speedup=args.speedup,
-                 timeout_s=args.timeout,
+                 timeout_s=args.timeout, log=lambda text: print(text, flush=True),
                  backend=args.backend, profile=args.profile, config=config)
     s = result["summary"]
     pace = "lockstep" if s["lockstep"] else f"{s['speedup']:g}x"
@@ -148,12 +148,13 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
 
 def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
-        config=None, on_started=None) -> dict:
+        config=None, on_started=None, log=None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
     ``speedup`` is the free-running pace (all of it without ``lockstep``).
     ``on_started(sitl_proc, companion_proc, ready)`` is called once both run (tests use
-    it to interfere; the companion may then die without that counting as a problem).
+    it to interfere; the companion may then die without that counting as a problem);
+    ``log(text)``, if given, hears where the camera view is.
     Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
     Both processes are always reaped.
     """
@@ -187,6 +188,9 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
                 "--log-dir", str(out / "companion"), "--backend", backend,
             ]
             companion = subprocess.Popen(companion_cmd, stdout=comp_log, stderr=subprocess.STDOUT, env=env)
+            if log is not None:
+                log(f"flying {config.scenario}: sitl serve (pid {sitl.pid}) + companion run (pid {companion.pid}); "
+                    f"camera view at {ready['mjpeg']}")
             if on_started is not None:
                 on_started(sitl, companion, ready)
             deadline = wall0 + timeout_s
