@@ -24,7 +24,7 @@ guidance:
   eta_d_cylinder_deg: 35
   eta_d_wall_deg: 30
 sensor:
-  kind: geometric
+  kind: vision                # the camera and the OpenCV pipeline (sitl fly always uses them)
   fov_deg: 90
   detection_range_m: 90
   rate_hz: 30
