@@ -1,7 +1,8 @@
 """Core benchmark: in-process geometric simulation speed and the cost of one guidance call.
 
-Targets (issue 2): simulation >= 300x real time at 100 Hz dynamics on one core; one
-guidance call < 20 us. Prints figures; the machine's noise is the reader's to judge,
+Targets: geometric simulation >= 300x real time at 100 Hz dynamics on one core and one
+guidance call < 20 us (issue 2); vision simulation >= 20x real time at a 30 fps camera
+(issue 3). Prints figures; the machine's noise is the reader's to judge,
 so each figure is the best of several repeats.
 """
 
@@ -39,6 +40,19 @@ def main() -> int:
         print(f"  {name:34s} {best.sim_time_s:6.0f} s simulated in {best.wall_time_s:6.3f} s  = {factor:7.0f}x real time"
               f"  (bearings {config.measurement_rate_hz:g} Hz, control {config.sim.control_rate_hz:g} Hz)")
     print(f"  slowest: {worst:.0f}x real time (target >= 300x)")
+
+    print("== in-process vision simulation (renderer + OpenCV pipeline at the camera's 30 fps, one core) ==")
+    import cv2
+
+    cv2.setNumThreads(1)
+    worst_vision = math.inf
+    for name in CONFIGS:
+        config = load_config(ROOT / "configs" / name, {"sensor.kind": "vision", "camera.frame_rate_hz": 30})
+        result = sim.run(config)
+        factor = result.sim_time_s / result.wall_time_s
+        worst_vision = min(worst_vision, factor)
+        print(f"  {name:34s} {result.sim_time_s:6.0f} s simulated in {result.wall_time_s:6.3f} s  = {factor:7.1f}x real time")
+    print(f"  slowest: {worst_vision:.1f}x real time (target >= 20x)")
 
     print("== one guidance call ==")
     d = math.radians
