@@ -70,12 +70,14 @@ def test_paper_outcomes_through_the_camera(flights):
                           vis.log.array("east_m")[settled] - cyl.center_ne_m[1])
         expected = cyl.radius_m / math.cos(config.guidance.eta_d_cylinder_rad)
         assert radius.mean() == pytest.approx(expected, rel=0.02)
+        assert np.all(np.abs(radius - expected) <= 0.02 * expected)  # settled, not just on average
     elif name == "paper_fig6_straight_wall":
         (wall,) = config.world.obstacles
         (n0, e0), (n1, e1) = wall.points_ne_m
         psi_w = math.atan2(e1 - e0, n1 - n0)
         heading_error = np.remainder(vis.log.array("heading_rad")[settled] - psi_w + math.pi, 2 * math.pi) - math.pi
         assert abs(math.degrees(heading_error.mean())) < 2.0
+        assert np.all(np.abs(np.degrees(heading_error)) < 2.0)  # no limit cycle around psi_w either
         standoff = config.sensor.detection_range_m * math.sin(config.guidance.eta_d_wall_rad)
         assert vis.log.array("clearance_m")[settled].mean() == pytest.approx(standoff, rel=0.02)
     elif name == "paper_fig5_waypoints":
