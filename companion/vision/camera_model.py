@@ -50,13 +50,19 @@ import cv2
 import numpy as np
 import yaml
 
+from companion.config import ConfigError
+
 _CAMERA_FROM_BODY_AXES = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 """Columns: camera x, y, z expressed in body axes, so ``v_body = P v_cam``."""
 _DISTORTION_LENGTHS = (4, 5, 8, 12, 14)
 
 
-class CameraModelError(Exception):
-    """A camera model could not be built. ``str()`` is the whole user-facing message."""
+class CameraModelError(ConfigError):
+    """A camera model could not be built. ``str()`` is the whole user-facing message.
+
+    A :class:`ConfigError`: the calibration file is part of the mission configuration, so
+    every command reports it the same way (one message, exit status 2).
+    """
 
 
 def body_from_level(roll_rad: float, pitch_rad: float) -> np.ndarray:
