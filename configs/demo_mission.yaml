@@ -39,7 +39,7 @@ world:
     - {type: cylinder, center_ne_m: [700, 240], radius_m: 20, height_m: 60}
     - {type: wall, points_ne_m: [[400, 620], [250, 380]], height_m: 80}
 mission:
-  waypoints_ne_m: [[700, 0], [700, 530], [0, 530]]
+  waypoints_ne_m: [[700, 0], [700, 530], [0, 300]]
   waypoint_radius_m: 30
   end_action: orbit
 sim:
