@@ -68,7 +68,8 @@ class Envelope:
         return self.turn_radius_m + self.airspeed_m_s * self.response_delay_s
 
     def orbit_flyable(self, radius_m: float, eta_d_rad: float) -> bool:
-        return gd.orbit_radius_m(radius_m, eta_d_rad) >= self.turn_radius_m
+        """Is the roll that holds the orbit R / cos(eta_d) within the roll limit?"""
+        return abs(gd.orbit_roll_rad(radius_m, eta_d_rad, self.airspeed_m_s)) <= self.roll_limit_rad
 
 
 def check(config: MissionConfig) -> list[str]:

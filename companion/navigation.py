@@ -257,7 +257,7 @@ class Brain:
             self.waypoint_index += 1
             events.append(f"waypoint {i} reached")
             if self.mission_complete:
-                events.append("mission complete: orbiting the last waypoint")
+                events.append("mission complete: last waypoint reached")
 
     def _desired_course(self, state: VehicleState) -> tuple[float, float]:
         """Commanded course and feed-forward roll of the active path (leg or orbit)."""
