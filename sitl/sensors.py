@@ -57,7 +57,7 @@ import math
 import numpy as np
 
 from companion import config as cfg
-from companion.guidance import wrap_pi
+from companion.guidance import cylinder_edge, wrap_pi
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation
 from sitl.dynamics import AircraftState
 from sitl.world import Polyline, World, capsule_gap_m
@@ -366,12 +366,11 @@ class GeometricSensor:
         if rho <= radius or rho - radius > self._r_det:
             return None
         eta = wrap_pi(_atan2(de, dn) - psi)
-        half = _asin(radius / rho)
-        left, right = eta - half, eta + half
+        left, tangent_m = cylinder_edge(rho, eta, radius, 1)  # eqs (4)-(5), both tangents
+        right, _ = cylinder_edge(rho, eta, radius, -1)
         fov = self._fov_half
         if left > fov or right < -fov:
             return None
-        tangent_m = _sqrt(rho * rho - radius * radius)
         return self._observation(index, ObstacleKind.CYLINDER, left, right, tangent_m, tangent_m, None)
 
     def _see_wall(self, ob: tuple, mn: float, me: float, psi: float) -> ObstacleObservation | None:
