@@ -113,6 +113,11 @@ def orbit_course_rad(north_m: float, east_m: float, center_ne: tuple[float, floa
     return gd.wrap_pi(gamma + math.pi / 2.0 + math.atan(ORBIT_GAIN * (d - radius_m) / radius_m))
 
 
+def course_roll_rad(airspeed_m_s: float, course_gain_per_s: float, course_error_rad: float) -> float:
+    """Course loop: psi_dot = k_chi (chi_c - psi), i.e. tan(phi) = V k_chi (chi_c - psi) / g."""
+    return math.atan(airspeed_m_s * course_gain_per_s * course_error_rad / gd.GRAVITY_M_S2)
+
+
 def passed_half_plane(
     north_m: float, east_m: float, prev_ne: tuple[float, float], wp_ne: tuple[float, float],
     next_ne: tuple[float, float] | None,
@@ -225,7 +230,7 @@ class Brain:
                 eta_hat = target_ob.left_bearing_rad if side > 0 else target_ob.right_bearing_rad
                 roll = self._avoid(state, target_ob, side, eta_hat, eta_d)
         else:
-            roll = math.atan(state.airspeed_m_s * self._k_chi * course_rel / gd.GRAVITY_M_S2) + roll_ff
+            roll = course_roll_rad(state.airspeed_m_s, self._k_chi, course_rel) + roll_ff
         roll = gd.limit_roll(roll, self._roll_limit)
         if not math.isfinite(roll):
             events.append("guidance gave no finite command; holding the last roll")

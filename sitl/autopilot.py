@@ -54,7 +54,7 @@ from companion import guidance as gd
 from companion.config import MissionConfig
 from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
-from companion.navigation import line_course_rad, orbit_course_rad, passed_half_plane
+from companion.navigation import course_roll_rad, line_course_rad, orbit_course_rad, passed_half_plane
 from sitl import dynamics
 
 TEXT_REPEAT_S = 2.0
@@ -541,7 +541,7 @@ class SimAutopilot:
 
     def _course_roll(self, chi_c: float, feedforward_rad: float = 0.0) -> float:
         v = self.longitudinal.airspeed_m_s
-        return math.atan(v * self._k_chi * gd.wrap_pi(chi_c - self.truth.heading_rad) / gd.GRAVITY_M_S2) + feedforward_rad
+        return course_roll_rad(v, self._k_chi, gd.wrap_pi(chi_c - self.truth.heading_rad)) + feedforward_rad
 
     def _orbit_roll(self, center: tuple[float, float]) -> float:
         r = self.params.value(self.profile.loiter_radius_param)
