@@ -141,8 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def run_command(args: argparse.Namespace) -> int:
+    """Run the parsed subcommand. A user error (bad config or calibration, a file that
+    cannot be read or written) is one message on stderr and exit status 2, never a
+    traceback; Ctrl-C is exit status 130. Shared by the ``companion`` and ``sitl`` commands."""
     try:
         return args.func(args)
     except ConfigError as err:
@@ -151,6 +153,12 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 
 from companion import envelope
-from companion.config import ConfigError, load_config
+from companion.cli import run_command
+from companion.config import load_config
 
 
 def _load(path: str, law: str | None, sensor: str | None):
@@ -99,17 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return run_command(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":
