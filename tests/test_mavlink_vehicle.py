@@ -277,6 +277,7 @@ def test_guided_timeout_holds_the_last_roll_then_loiters_about_the_guided_point(
         last = stream_targets(conn, 1.0, roll_deg=10.0)[-1]
         # WHEN targets stop THEN the roll is held for GUIDED_TIMEOUT
         texts = []
+        att = last  # an ATTITUDE-stamped message, in case a STATUSTEXT comes first
         while True:
             msg = recv(conn, ["ATTITUDE", "STATUSTEXT"])
             if msg.get_type() == "STATUSTEXT":

@@ -380,6 +380,5 @@ def test_non_finite_state_is_rejected():
 
 
 def test_bad_constructor_arguments_are_rejected():
-    world = World.from_config(cfg.World())
     with pytest.raises(TypeError, match="world must be a sitl.world.World"):
         GeometricSensor(cfg.Sensor(), cfg.World())
