@@ -186,6 +186,7 @@ class Polyline:
                     continue  # (a frontier leaf comes with the cell's bound only)
                 best_sq = best * best
                 for k in range(node[6], node[7]):
+                    # capsule_gap_m inlined, squared: this loop is the clearance hot path
                     an, ae, dn, de, inv = segments[k]
                     wn = north_m - an
                     we = east_m - ae
