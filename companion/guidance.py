@@ -141,7 +141,13 @@ def curved_wall_bound_m(detection_range_m: float, eta_d_rad: float, min_curvatur
 
 
 def wall_point_speed_m_s(airspeed_m_s: float, rel_heading_rad: float) -> float:
-    """Eq (8): V_w = V cos(psi - psi_w), the speed of the virtual obstacle along the wall."""
+    """Eq (8): V_w = V cos(psi - psi_w), the speed of the virtual obstacle along the wall.
+
+    NaN for a non-finite relative heading (math.cos would raise on inf), so the wall laws
+    then return their documented "no command".
+    """
+    if not _isfinite(rel_heading_rad):
+        return math.nan
     return airspeed_m_s * math.cos(rel_heading_rad)
 
 

@@ -583,3 +583,11 @@ def test_wrap_pi_is_in_range_and_differs_by_whole_turns(angle):
 def test_wrap_pi_of_non_finite_is_nan(angle):
     # GIVEN a heading that is not a number WHEN wrapped THEN NaN, like the laws' "no command"
     assert math.isnan(wrap_pi(angle))
+
+
+@pytest.mark.parametrize("rel", [math.inf, -math.inf, math.nan])
+def test_wall_point_speed_of_a_non_finite_heading_is_no_command(rel):
+    # GIVEN a corrupted relative heading (math.cos(inf) would raise) THEN NaN, and the wall
+    # law fed with it returns its "no command" instead of raising inside the brain
+    assert math.isnan(wall_point_speed_m_s(15.0, rel))
+    assert math.isnan(roll_sliding(0.1, 0.5, 15.0, 1.0, 0.5, 0.2, wall_point_speed_m_s(15.0, rel), rel))

@@ -179,3 +179,39 @@ def test_nan_bearing_gives_a_finite_held_command():
     out = brain.step(state(0.1), Measurement(0.1, (cyl(7, math.nan, 20),)))
     assert math.isfinite(out.setpoint.roll_rad) and out.setpoint.roll_rad == ok.setpoint.roll_rad
     assert any("no finite command" in e for e in out.events)
+
+
+# ----------------------------------------------------------------------------- safety property
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+angles = st.one_of(st.floats(-math.pi, math.pi), st.sampled_from([math.nan, math.inf, -math.inf]))
+observations = st.builds(
+    lambda track, kind, a, b, lc, rc, rel, rng: ObstacleObservation(
+        track, kind, min(a, b) if not (math.isnan(a) or math.isnan(b)) else a, max(a, b) if not (
+            math.isnan(a) or math.isnan(b)) else b, lc, rc, rel if kind is ObstacleKind.WALL else None, rng, rng),
+    st.integers(0, 3), st.sampled_from(list(ObstacleKind)), angles, angles, st.booleans(), st.booleans(),
+    st.one_of(st.none(), angles), st.one_of(st.none(), st.floats(0.0, 500.0)),
+)
+frames = st.one_of(st.none(), st.lists(observations, max_size=4).map(tuple))
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    law=st.sampled_from(["sliding", "lyapunov"]),
+    steps=st.lists(st.tuples(frames, st.floats(-2000, 2000), st.floats(-2000, 2000), angles,
+                             st.one_of(st.floats(5.0, 30.0), st.just(math.nan))), min_size=1, max_size=25),
+)
+def test_every_setpoint_is_finite_and_within_the_roll_limit(law, steps):
+    # GIVEN any sequence of frames (NaN and inf bearings, clipped edges, missing ranges and
+    # wall headings) and vehicle states (NaN/inf heading, NaN airspeed included)
+    brain = Brain(parse_config({"scenario": "t", "guidance": {"law": law},
+                                "mission": {"waypoints_ne_m": [[300, 0], [300, 300]]}}))
+    limit = math.radians(45.0)
+    for i, (obs, n, e, psi, v) in enumerate(steps):
+        t = 0.1 * i
+        out = brain.step(VehicleState(t, n, e, 50.0, psi, v, 0.0), None if obs is None else Measurement(t, obs))
+        # THEN the one output the autopilot gets is always a finite roll inside its limit
+        assert math.isfinite(out.setpoint.roll_rad)
+        assert abs(out.setpoint.roll_rad) <= limit + 1e-12
