@@ -44,7 +44,8 @@ class ObstacleObservation:
     right_bearing_rad: float
     left_clipped: bool = False
     """True when the left edge is the field-of-view border: the real edge is further left
-    and ``left_bearing_rad`` is only a bound."""
+    and ``left_bearing_rad`` is only a bound. (A rolled camera's image border can lie
+    beyond half the nominal horizontal FOV: its corners look further sideways.)"""
     right_clipped: bool = False
     """As ``left_clipped``, for the right edge."""
     wall_relative_heading_rad: float | None = None

@@ -186,3 +186,43 @@ def test_bad_frames_are_rejected(frame, match):
 def test_non_finite_time_or_attitude_is_rejected(t, roll, pitch):
     with pytest.raises(ValueError, match="finite"):
         _pipeline().process(np.zeros((480, 640, 3), np.uint8), t, roll, pitch)
+
+
+def test_arbitrary_frames_keep_the_measurement_contract():
+    # GIVEN frames no renderer makes: noise, random boxes and lines, saturated and black
+    # images, at random attitudes, through one pipeline (the tracker sees them in a row)
+    import cv2
+
+    rng = np.random.default_rng(11)
+    pipeline = _pipeline()
+    # With roll the image's corners look further sideways than the horizontal FOV: the
+    # widest bearing any pixel can have is the half-diagonal's, atan(hypot(W/2, H/2) / fx).
+    fx = 320.0 / math.tan(cfg.Sensor().fov_half_rad)
+    widest = math.atan(math.hypot(320.0, 240.0) / fx)
+    for i in range(60):
+        kind = i % 4
+        if kind == 0:
+            img = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+        elif kind == 1:
+            img = np.full((480, 640, 3), int(rng.integers(0, 256)), np.uint8)
+        else:
+            img = _frame([], roll_deg=float(rng.uniform(-45, 45)))
+            for _ in range(int(rng.integers(1, 8))):
+                p, q = rng.integers(0, [640, 480], 2), rng.integers(0, [640, 480], 2)
+                color = tuple(int(c) for c in rng.integers(0, 256, 3))
+                if kind == 2:
+                    cv2.rectangle(img, tuple(map(int, p)), tuple(map(int, q)), color, -1)
+                else:
+                    cv2.line(img, tuple(map(int, p)), tuple(map(int, q)), color, int(rng.integers(1, 6)))
+        roll, pitch = float(rng.uniform(-0.8, 0.8)), float(rng.uniform(-0.2, 0.2))
+        m = pipeline.process(img, 0.05 * i, roll, pitch)
+        # THEN either no measurement, or observations as companion.messages defines them
+        if m is None:
+            continue
+        assert m.time_s == pytest.approx(0.05 * i)
+        for ob in m.obstacles:
+            assert math.isfinite(ob.left_bearing_rad) and math.isfinite(ob.right_bearing_rad)
+            assert -widest - 1e-9 <= ob.left_bearing_rad <= ob.right_bearing_rad <= widest + 1e-9
+            assert ob.left_range_m is None and ob.right_range_m is None  # a camera measures no range
+            rel = ob.wall_relative_heading_rad
+            assert rel is None or (ob.kind is ObstacleKind.WALL and -math.pi / 2 < rel <= math.pi / 2)
