@@ -120,6 +120,16 @@ class WaypointScore:
                 self.reached += 1
 
 
+def time_in_mode(log: FlightLog, sim_time_s: float) -> dict[str, float]:
+    """Seconds spent in each mode: the mode changes only at control steps, so each row's
+    mode holds until the next row (the last until the end of the flight)."""
+    out = {m.value: 0.0 for m in Mode}
+    i_t, i_mode = LOG_COLUMNS.index("time_s"), LOG_COLUMNS.index("mode")
+    for row, nxt in zip(log.rows, log.rows[1:] + [None]):
+        out[row[i_mode]] += (nxt[i_t] if nxt is not None else sim_time_s) - row[i_t]
+    return {k: round(v, 3) for k, v in out.items()}
+
+
 def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) -> SimResult:
     """Fly ``config`` in process. ``on_control(t, truth, output)`` is called each control
     step (the vision run uses it to record frames)."""
@@ -134,7 +144,6 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
     frame_period, control_period = 1.0 / config.measurement_rate_hz, 1.0 / config.sim.control_rate_hz
     v, alt = config.vehicle.airspeed_m_s, config.vehicle.altitude_m
     step_m = 1.01 * v * dt  # longest distance flown in one step, with margin
-    mode_time = {m.value: 0.0 for m in Mode}
     cylinders = [c for c in world.cylinders if c.collidable]
 
     t, next_frame, next_control = 0.0, 0.0, 0.0
@@ -182,13 +191,12 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
         if clear < min_clear:
             min_clear = clear
         score.update(truth.north_m, truth.east_m)
-        mode_time[mode.value] += dt
     sim_time = t + dt
     return SimResult(
         config=config, world=world, log=log, collided=collided, min_clearance_m=min_clear,
         waypoints_reached=score.reached,
         mission_complete=score.reached == len(config.mission.waypoints_ne_m) and brain.mission_complete,
         sim_time_s=sim_time, wall_time_s=time.perf_counter() - wall_start,
-        time_in_mode_s={k: round(v_, 3) for k, v_ in mode_time.items()},
+        time_in_mode_s=time_in_mode(log, sim_time),
         sensor_kind=config.sensor.kind,
     )
