@@ -275,6 +275,36 @@ class Sim(_Model):
     control_rate_hz: Num = Field(50.0, gt=0.0, le=200.0, description="Brain / setpoint rate, Hz")
 
 
+class Link(_Model):
+    """The companion's timing policy on a real link (DESIGN.md, "Time, links and what a
+    real camera sees"): what it asks of the autopilot and how old data may be before it
+    is not flown on. Ages are in vehicle time."""
+
+    max_telemetry_age_ms: Num = Field(
+        300.0, ge=10.0, le=5000.0,
+        description="Attitude, position or airspeed older than this is stale: the companion stops commanding, ms",
+    )
+    max_frame_age_ms: Num = Field(
+        300.0, ge=10.0, le=5000.0,
+        description="A camera frame is waited for (until telemetry brackets its capture time) at most this long "
+        "after capture, then dropped and counted; frames this old also count as stale, ms",
+    )
+    max_extrapolation_ms: Num = Field(
+        5.0, ge=0.0, le=50.0,
+        description="A frame is de-rotated with attitude propagated past the newest sample by at most this, ms "
+        "(at 90 deg/s, 5 ms is 0.45 deg of roll)",
+    )
+    attitude_rate_hz: Num = Field(
+        50.0, gt=0.0, le=400.0, description="ATTITUDE rate asked of the autopilot (ArduPlane: at most its loop rate), Hz"
+    )
+    position_rate_hz: Num = Field(25.0, gt=0.0, le=400.0, description="LOCAL_POSITION_NED rate asked, Hz")
+    airspeed_rate_hz: Num = Field(10.0, gt=0.0, le=400.0, description="VFR_HUD rate asked, Hz")
+    link_timeout_s: Num = Field(
+        3.0, gt=0.0, le=60.0,
+        description="No message at all from the vehicle for this long (companion clock) is a lost link, s",
+    )
+
+
 class MavlinkHome(_Model):
     lat_deg: Num = Field(40.2469, ge=-90.0, le=90.0)
     lon_deg: Num = Field(-111.6492, ge=-180.0, le=180.0)
@@ -295,6 +325,7 @@ class MissionConfig(_Model):
     world: World = World()
     mission: Mission
     sim: Sim = Sim()
+    link: Link = Link()
     home: MavlinkHome = MavlinkHome()
 
     @property
