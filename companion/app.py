@@ -1,40 +1,45 @@
 """The companion process: camera + MAVLink in, attitude targets out, on asyncio.
 
-Four tasks, one per I/O boundary, under one ``asyncio.TaskGroup``:
+Five tasks, one per I/O boundary, under one ``asyncio.TaskGroup``:
 
 * **mavlink receive** (the link backend's ``run``): telemetry into
   :class:`companion.link.base.VehicleTelemetry`;
-* **camera**: frames -> :class:`companion.vision.VisionPipeline` (attitude interpolated
-  to each frame's capture time) -> the newest Measurement;
-* **control**: the state machine below, and the brain (companion.navigation.Brain, the
-  object the in-process simulator flies) stepped on the vehicle clock: at every
-  control period (``sim.control_rate_hz``) and at once when a frame's measurement is
-  ready (so a frame's answer does not wait for the next tick);
-* **heartbeat**: the companion's HEARTBEAT once a second.
+* **clock** (TIMESYNC at :data:`TIMESYNC_PERIOD_S`, HEARTBEAT once a second): the
+  vehicle-time estimate (companion.link.clock) and the companion's own heartbeat;
+* **rates**: the link is shared (a ground station's REQUEST_DATA_STREAM replaces the
+  rates this companion asked for on ArduPilot): a stream arriving below
+  ``link.min_rate_fraction`` of the accepted rate is asked for again, at most every
+  ``link.rate_retry_s``, and said;
+* **camera**: frames wait, bounded, for the telemetry that brackets their capture time,
+  then go through :class:`companion.vision.VisionPipeline` with the attitude *at that
+  time* (companion.control.frame_verdict; dropped frames are counted by reason);
+* **control**: the control state (companion.control.control_transition) and the brain
+  (companion.navigation.Brain, the object the in-process simulator flies) stepped on
+  the vehicle clock: at every control period (``sim.control_rate_hz``) and at once
+  when a frame's measurement is ready. A measurement is flown with the state at its
+  capture time, so bearings and heading belong together.
 
-Control states::
+*Healthy* means: a message from the vehicle within ``link.link_timeout_s`` (companion
+monotonic clock: any message, not only HEARTBEAT, so packet loss is not a lost link), a
+HEARTBEAT recent enough to know the mode, attitude and position no older than
+``link.max_telemetry_age_ms`` and airspeed no older than ``link.max_airspeed_age_ms``
+at the vehicle time now (ages include the link delay, from TIMESYNC), and a usable
+camera frame within ``link.camera_timeout_ms``. Control states: companion.control.
 
-    WAITING --healthy--> TAKING --mode accepted--> IN_CONTROL --mission end--> HANDED_BACK
-                                                   |     ^       (end_action loiter/rtl)
-                                         unhealthy v     | healthy again
-                                                  PAUSED
-    IN_CONTROL / PAUSED --vehicle left the control mode--> STANDBY (never retakes it)
-
-*Healthy* means: a vehicle HEARTBEAT within :data:`HEARTBEAT_TIMEOUT_S` (companion
-monotonic clock), a complete vehicle state, and a camera frame within the frame
-timeout of vehicle time. Taking control is a mode change to GUIDED (ArduPlane) or,
-after :data:`PX4_PRESTREAM_S` of streaming targets, OFFBOARD (PX4). While PAUSED no
-targets go out: the autopilot then holds for GUIDED_TIMEOUT and loiters (ArduPlane;
-targets resume control when health returns) or fails over to Hold (PX4, which the
-companion then treats as STANDBY). Every change is logged once, with its reason.
+Rates: the companion asks for ATTITUDE, LOCAL_POSITION_NED and VFR_HUD at the
+``link`` section's rates; a refused rate is retried at half the rate, down to the
+least it can fly on (attitude samples at most half ``link.max_attitude_gap_ms`` apart,
+position and airspeed twice per allowed age); below that it does not fly and says so
+(:class:`LinkError`, exit status 1).
 
 Against PX4 the companion holds altitude and airspeed itself (companion.longitudinal)
 and sends pitch and thrust with the roll; against ArduPlane it sends roll only.
 
-Lockstep (the SITL's SYNC records): the camera task handles a frame only when the SITL
-pauses, after the telemetry stamped at that time has arrived, and the control task
-answers every pause with a GRANT up to its next tick. Nothing in the app reads the
-wall clock for control: ticks, frame staleness and the brain all run on vehicle time.
+Lockstep (the SITL's SYNC records): the SITL pauses at each frame and at each control
+tick the companion asks for; the companion waits for the telemetry stamped at the
+pause, handles what frames it can, and answers with a GRANT up to its next tick.
+Nothing in the app reads the wall clock for control: ticks, staleness, retries and the
+brain all run on vehicle time.
 
 Shutdown (SIGINT/SIGTERM, or the caller's ``stop`` event): the tasks are cancelled and,
 if the companion had control, it hands it back (RTL if ``mission.end_action`` is rtl,
@@ -44,117 +49,116 @@ else LOITER) before the link closes.
 from __future__ import annotations
 
 import asyncio
-import csv
-import enum
-import json
-import math
+import collections
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from companion.config import MissionConfig
+from companion.control import COMMANDING, ControlState, FrameVerdict, Health, control_transition, frame_verdict
 from companion.link.base import (
-    CONTROL_MODE, LOITER_MODE, ROLL_LIMIT_PARAM, RTL_MODE, AttitudeTarget, LinkError, VehicleLink,
+    CONTROL_MODE, LOITER_MODE, ROLL_LIMIT_PARAM, RTL_MODE, AttitudeTarget, LinkError, Stale, VehicleLink,
 )
 from companion.link.frame_stream import Frame, Sync
 from companion.longitudinal import HoldGains, hold_pitch_thrust
 from companion.messages import Measurement, VehicleState
 from companion.navigation import Brain, BrainOutput
+from companion.recorder import Recorder
 
-HEARTBEAT_TIMEOUT_S = 3.0
-"""No vehicle HEARTBEAT for this long (monotonic clock) is a lost link."""
 VEHICLE_WAIT_S = 30.0
 COMMAND_TIMEOUT_S = 1.5
 PX4_PRESTREAM_S = 0.5
 """Stream targets this long (vehicle time) before asking PX4 for OFFBOARD (> 2 Hz before)."""
 RETAKE_RETRY_S = 1.0
+"""After a refused mode change, try again this much later (vehicle time)."""
 SYNC_TELEMETRY_WAIT_S = 2.0
 HEALTH_POLL_S = 0.1
 """The control task looks at link health at least this often (wall), even with no news."""
-CONTROL_COLUMNS = (
-    "time_s", "mode", "waypoint_index", "target_id", "eta_hat_rad", "eta_d_rad", "roll_cmd_rad",
-    "pitch_cmd_rad", "thrust", "mission_complete", "measurement",
-)
-"""Columns of control.csv: one row per brain step whose target was sent."""
-
-
-class ControlState(enum.Enum):
-    WAITING = "waiting"
-    TAKING = "taking control"
-    IN_CONTROL = "in control"
-    PAUSED = "paused"
-    STANDBY = "standby"
-    HANDED_BACK = "handed back"
-
-
-@dataclass
-class AppRecord:
-    """What the run leaves behind (written to ``--log-dir``)."""
-
-    rows: list[tuple] = field(default_factory=list)
-    events: list[tuple[float, str]] = field(default_factory=list)
-    latencies_ms: list[float] = field(default_factory=list)
-    """Frame fully read -> the SET_ATTITUDE_TARGET computed from it sent, per frame."""
-    frames: int = 0
-    measurements: int = 0
+TIMESYNC_PERIOD_S = 0.25
+"""TIMESYNC requests this often (companion clock); the heartbeat goes every fourth."""
+RATE_CHECK_S = 0.25
+"""The rates task looks at the measured rates this often (companion clock)."""
+PENDING_FRAMES = 16
+"""Frames waiting for telemetry, at most (the oldest is dropped beyond)."""
+MISSION_MODES = {"ardupilot": "AUTO", "px4": "MISSION"}
+"""The autopilot flying its own mission, blind to obstacles: where standing down loiters."""
 
 
 class CompanionApp:
     """One companion run: see the module docstring."""
 
     def __init__(self, config: MissionConfig, link: VehicleLink, camera, pipeline, log=print,
-                 vehicle_wait_s: float = VEHICLE_WAIT_S):
+                 vehicle_wait_s: float = VEHICLE_WAIT_S, log_dir: Path | None = None):
         self.config = config
         self.link = link
         self.camera = camera
         self.pipeline = pipeline
         self._log = log
         self._vehicle_wait_s = vehicle_wait_s
+        self._lk = config.link
         self.brain = Brain(config)
-        self.record = AppRecord()
+        self.recorder = Recorder(log_dir)
         self.state = ControlState.WAITING
-        self.autopilot: str | None = None
+        self.autopilot: str = "ardupilot"
         self._period_s = 1.0 / config.sim.control_rate_hz
-        self._frame_timeout_s = max(0.5, 5.0 / config.camera.frame_rate_hz)
         self._hold = HoldGains()
         self._wake = link.telemetry.changed
         self._measurement: Measurement | None = None
         self._measurement_arrival: float | None = None
-        self._last_frame_s: float | None = None
+        self._pending: collections.deque[Frame] = collections.deque()
+        self._newest_used_s: float | None = None
+        self._last_good_frame_s: float | None = None
+        self._last_brain_s: float | None = None
         self._next_tick_s: float | None = None
+        self._healthy_at_s: float | None = None
+        self._problem_kind = ""
         self._lockstep = False
         self._sync_s: float | None = None
         self._sync_answered = asyncio.Event()
-        self._stashed: Frame | None = None
         self._prestream_from_s: float | None = None
-        self._retry_after = 0.0
+        self._retry_after_s = -float("inf")
         self._mission_done_logged = False
         self._vision_errors = 0
+        self._rates: dict[str, float] = {}
+        """Message rates the vehicle accepted, Hz."""
+        self._rate_asked_s: dict[str, float] = {}
+        self._health_timer: asyncio.TimerHandle | None = None
 
     # -- logging -----------------------------------------------------------------------
 
     def event(self, text: str) -> None:
         t = self.link.telemetry.time_s or 0.0
-        self.record.events.append((t, text))
+        self.recorder.event(t, text)
         self._log(f"[{t:8.2f}] {text}")
+
+    def _drop(self, frame: Frame, why: str) -> None:
+        self.recorder.dropped[why] += 1
+        n = self.recorder.dropped[why]
+        if n <= 3 or n % 100 == 0:
+            self.event(f"camera: frame {frame.seq} (t={frame.time_s:.3f} s) dropped: {why} ({n} so far)")
 
     # -- the app -----------------------------------------------------------------------
 
     async def run(self, stop: asyncio.Event) -> None:
         """Fly until ``stop`` is set, then hand control back (with the link still read,
         so the mode change is confirmed). Raises :class:`LinkError` (in an
-        ExceptionGroup) if the vehicle cannot be reached."""
+        ExceptionGroup) if the vehicle cannot be reached or cannot stream what the
+        companion needs."""
         self.link.on_text = lambda severity, text: self.event(f"vehicle: {text}")
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self.link.run(), name="mavlink receive")
-                tg.create_task(self._heartbeat_task(), name="heartbeat")
+                tg.create_task(self._clock_task(), name="clock")
                 tg.create_task(self._until(stop), name="stop")
                 await self._start()
+                tg.create_task(self._rates_task(), name="rates")
                 tg.create_task(self._camera_task(), name="camera")
                 tg.create_task(self._control_task(), name="control")
         except* _Stop:
             pass
+
+    def close(self) -> dict:
+        """Finish the records; returns the figures (frames, latency, dropped frames)."""
+        return self.recorder.close(self._lockstep, self.state.value)
 
     async def _until(self, stop: asyncio.Event) -> None:
         await stop.wait()
@@ -164,11 +168,15 @@ class CompanionApp:
     async def _start(self) -> None:
         self.autopilot = await self.link.wait_vehicle(self._vehicle_wait_s)
         self.event(f"vehicle found: {self.autopilot}, mode {self.link.telemetry.mode}")
-        rate = self.config.sim.control_rate_hz
-        refused = await self.link.request_rates(
-            {"ATTITUDE": rate, "LOCAL_POSITION_NED": rate, "VFR_HUD": min(rate, 10.0)}, COMMAND_TIMEOUT_S)
-        for r in refused:
-            self.event(f"warning: the vehicle refused a message rate: {r}")
+        lk = self._lk
+        wanted = {  # name: (asked, least usable)
+            "ATTITUDE": (lk.attitude_rate_hz, 2.0 / lk.max_attitude_gap_s),
+            "LOCAL_POSITION_NED": (lk.position_rate_hz, 2.0 / lk.max_telemetry_age_s),
+            "VFR_HUD": (lk.airspeed_rate_hz, 2.0 / lk.max_airspeed_age_s),
+        }
+        for name, (asked, least) in wanted.items():
+            self._rates[name] = await self._negotiate_rate(name, asked, min(asked, least))
+            self._rate_asked_s[name] = self.link.telemetry.time_s or 0.0
         name = ROLL_LIMIT_PARAM[self.autopilot]
         limit = await self.link.read_param(name, COMMAND_TIMEOUT_S)
         configured = self.config.autopilot.roll_limit_deg
@@ -178,10 +186,51 @@ class CompanionApp:
             self.event(f"warning: vehicle {name} is {limit:g} deg, below the configured {configured:g} deg: "
                        "commands will be clipped and the guarantee envelope shrinks")
 
-    async def _heartbeat_task(self) -> None:
+    async def _negotiate_rate(self, name: str, asked_hz: float, least_hz: float) -> float:
+        """The highest rate from ``asked_hz`` down (halving) that the vehicle accepts;
+        :class:`LinkError` if none down to ``least_hz`` is."""
+        hz, refusals = asked_hz, []
+        while hz >= least_hz - 1e-9:
+            why = await self.link.request_rate(name, hz, COMMAND_TIMEOUT_S)
+            if why is None:
+                if refusals:
+                    self.event(f"link: {name} at {hz:g} Hz accepted after refusals ({'; '.join(refusals)})")
+                return hz
+            refusals.append(f"{hz:g} Hz: {why}")
+            hz /= 2.0
+        raise LinkError(f"the vehicle refused {name} at every rate from {asked_hz:g} down to {least_hz:g} Hz "
+                        f"({'; '.join(refusals)}); the companion cannot fly on less")
+
+    async def _clock_task(self) -> None:
+        n = 0
         while True:
-            await self.link.send_heartbeat()
-            await asyncio.sleep(1.0)
+            if n % 4 == 0:
+                await self.link.send_heartbeat()
+            try:
+                await self.link.send_timesync()
+            except LinkError:
+                pass  # no vehicle yet
+            n += 1
+            await asyncio.sleep(TIMESYNC_PERIOD_S)
+
+    async def _rates_task(self) -> None:
+        tel = self.link.telemetry
+        while True:
+            await asyncio.sleep(RATE_CHECK_S)
+            now = tel.time_s
+            if now is None or tel.link_age_s() is None or tel.link_age_s() > self._lk.link_timeout_s:
+                continue
+            for name, rate in self._rates.items():
+                measured = tel.measured_rate_hz(name)
+                if measured >= self._lk.min_rate_fraction * rate or now - self._rate_asked_s[name] < (
+                        self._lk.rate_retry_s):
+                    continue
+                self._rate_asked_s[name] = now
+                self.event(f"link: {name} arrives at {measured:.0f} Hz, below the {rate:g} Hz the vehicle accepted "
+                           "(another client changed the link's rates, or the vehicle restarted): asking again")
+                why = await self.link.request_rate(name, rate, COMMAND_TIMEOUT_S)
+                if why is not None:
+                    self.event(f"link: {name} at {rate:g} Hz not confirmed ({why}); will ask again")
 
     # -- camera ------------------------------------------------------------------------
 
@@ -190,11 +239,12 @@ class CompanionApp:
             if isinstance(item, Sync):
                 await self._on_sync(item.time_s)
                 continue
-            self.record.frames += 1
-            if self._lockstep:
-                self._stashed = item  # handled at the pause, with the telemetry of its instant
-            else:
-                self._process(item)
+            self.recorder.frames += 1
+            if len(self._pending) >= PENDING_FRAMES:
+                self._drop(self._pending.popleft(), "too many frames waiting for telemetry")
+            self._pending.append(item)
+            if not self._lockstep:  # in lockstep frames are handled at the pause
+                self._drain_frames(self._now())
 
     async def _on_sync(self, time_s: float) -> None:
         if not self._lockstep:
@@ -202,32 +252,53 @@ class CompanionApp:
             self.event(f"lockstep: the SITL waits for this companion (paused at t={time_s:.2f} s)")
         if not await self.link.telemetry.wait_time(time_s, SYNC_TELEMETRY_WAIT_S):
             self.event(f"lockstep: telemetry for t={time_s:.2f} s did not arrive; acting on what there is")
-        if self._stashed is not None:
-            frame, self._stashed = self._stashed, None
-            self._process(frame)
         self._sync_s = time_s
+        self._drain_frames(time_s)
         self._sync_answered.clear()
         self._wake.set()
         await self._sync_answered.wait()
 
-    def _process(self, frame: Frame) -> None:
-        tel = self.link.telemetry
-        self._last_frame_s = frame.time_s if self._last_frame_s is None else max(self._last_frame_s, frame.time_s)
-        attitude = tel.attitude_at(frame.time_s)
-        if attitude is None:
+    def _now(self) -> float | None:
+        """Vehicle time now: the pause in lockstep, else the clock estimate."""
+        if self._lockstep and self._sync_s is not None:
+            return self._sync_s
+        return self.link.telemetry.now_s()
+
+    def _drain_frames(self, now_s: float | None) -> None:
+        """Handle the waiting frames, oldest first, as companion.control.frame_verdict says."""
+        if now_s is None:
             return
+        lk, tel = self._lk, self.link.telemetry
+        while self._pending:
+            frame = self._pending[0]
+            attitude = tel.attitude_at(frame.time_s, lk.max_extrapolation_s, lk.max_attitude_gap_s)
+            verdict = frame_verdict(frame.time_s, now_s, attitude is not None, self._newest_used_s,
+                                    lk.max_frame_age_s, lk.max_frame_age_s)
+            if verdict is FrameVerdict.WAIT:
+                return
+            self._pending.popleft()
+            if verdict is not FrameVerdict.PROCESS or attitude is None:
+                self._drop(frame, verdict.value)
+                continue
+            self._newest_used_s = frame.time_s
+            self._process(frame, attitude.roll_rad, attitude.pitch_rad)
+
+    def _process(self, frame: Frame, roll_rad: float, pitch_rad: float) -> None:
         try:
-            m = self.pipeline.process(frame.image, frame.time_s, *attitude)
+            m = self.pipeline.process(frame.image, frame.time_s, roll_rad, pitch_rad)
         except ValueError as err:
             self._vision_errors += 1
             if self._vision_errors <= 5:
                 self.event(f"vision: frame {frame.seq} skipped: {err}")
             return
-        if m is not None:
-            self.record.measurements += 1
-            self._measurement = m
-            self._measurement_arrival = frame.arrival_monotonic
-            self._wake.set()
+        if m is None:
+            self.recorder.dropped["no measurement (no horizon in view)"] += 1
+            return
+        self.recorder.measurements += 1
+        self._last_good_frame_s = m.time_s
+        self._measurement = m
+        self._measurement_arrival = frame.arrival_monotonic
+        self._wake.set()
 
     # -- control -----------------------------------------------------------------------
 
@@ -245,67 +316,81 @@ class CompanionApp:
                 self._wake.clear()
                 await self._control_once()
         finally:
-            self._health_timer.cancel()
+            if self._health_timer is not None:
+                self._health_timer.cancel()
 
     async def _control_once(self) -> None:
         if self._lockstep:
             if self._sync_s is None or self._sync_answered.is_set():
                 return
-            now_s = self._sync_s
+            now_s: float | None = self._sync_s
         else:
-            now_s = self.link.telemetry.time_s
-        await self._control(now_s)
+            now_s = self._now()
+            self._drain_frames(now_s)
+        if now_s is not None:
+            await self._control(now_s)
         if self._lockstep and self._sync_s is not None and not self._sync_answered.is_set():
-            until = self._next_tick_s if self._next_tick_s is not None else now_s + self._period_s
-            await self.camera.grant(max(until, now_s + 1e-6), self.link.targets_sent)
+            until = self._next_tick_s if self._next_tick_s is not None else self._sync_s + self._period_s
+            await self.camera.grant(max(until, self._sync_s + 1e-6), self.link.targets_sent)
             self._sync_answered.set()
 
-    def _health(self, now_s: float | None) -> str | None:
-        """None when healthy, else the reason."""
-        tel = self.link.telemetry
-        age = tel.heartbeat_age_s()
-        if age is None or age > HEARTBEAT_TIMEOUT_S:
-            return f"lost the vehicle heartbeat ({'never heard' if age is None else f'{age:.1f} s ago'})"
-        if tel.state() is None or now_s is None:
-            return "no complete vehicle state yet"
-        if self._last_frame_s is None:
-            return "no camera frame yet"
-        if now_s - self._last_frame_s > self._frame_timeout_s:
-            return f"camera frames stale (newest {now_s - self._last_frame_s:.2f} s old)"
-        return None
+    def _health(self, now_s: float) -> Health:
+        tel, lk = self.link.telemetry, self._lk
+        link_age = tel.link_age_s()
+        if link_age is None or link_age > lk.link_timeout_s:
+            heard = "never heard" if link_age is None else f"no message for {link_age:.1f} s"
+            return Health(f"lost the vehicle link ({heard})", link_alive=False, kind="link")
+        hb_age = tel.heartbeat_age_s()
+        if hb_age is None or hb_age > 2.0 * lk.link_timeout_s:
+            return Health("no vehicle HEARTBEAT: its mode is unknown", link_alive=True, kind="heartbeat")
+        state = tel.state(now_s, lk.max_telemetry_age_s, lk.max_airspeed_age_s)
+        if isinstance(state, Stale):
+            return Health(state.reason, link_alive=True, kind="telemetry")
+        if self._last_good_frame_s is None:
+            return Health("no usable camera frame yet", link_alive=True, kind="camera")
+        age = now_s - self._last_good_frame_s
+        if age > lk.camera_timeout_s:
+            return Health(f"camera frames stale (newest usable {age:.2f} s old{self._drop_summary()})",
+                          link_alive=True, kind="camera")
+        return Health(None, link_alive=True)
 
-    async def _control(self, now_s: float | None) -> None:
+    def _drop_summary(self) -> str:
+        if not self.recorder.dropped:
+            return ""
+        return "; dropped so far: " + ", ".join(f"{n} {why}" for why, n in self.recorder.dropped.most_common(3))
+
+    async def _control(self, now_s: float) -> None:
         tel = self.link.telemetry
-        why = self._health(now_s)
+        health = self._health(now_s)
+        if health.problem is None or not health.link_alive or self._healthy_at_s is None:
+            self._healthy_at_s = now_s  # a dead link does not count towards standing down: no mode change gets through
         control_mode = CONTROL_MODE[self.autopilot]
-        st = self.state
-        if st in (ControlState.IN_CONTROL, ControlState.PAUSED) and tel.mode != control_mode:
-            self._set_state(ControlState.STANDBY, f"the vehicle left {control_mode} (now {tel.mode}): someone else "
-                                                  "flies it; not commanding")
-            return
-        if st is ControlState.IN_CONTROL and why is not None:
-            self._set_state(ControlState.PAUSED, f"stopped commanding: {why}")
-            return
-        if st is ControlState.PAUSED and why is None:
-            self._set_state(ControlState.IN_CONTROL, "healthy again: commanding")
-        if st is ControlState.WAITING:
-            if why is not None or time.monotonic() < self._retry_after:
+        decision = control_transition(self.state, health, tel.mode, control_mode, now_s - self._healthy_at_s,
+                                      self._lk.stand_down_s, self._problem_kind)
+        self._problem_kind = health.kind
+        if decision.reason is not None:
+            was = self.state
+            self._set_state(decision.state, decision.reason or "")
+            if decision.stand_down:
+                await self._stand_down(was)
                 return
-            await self._take_control(now_s)
+            if decision.state is ControlState.WAITING:
+                self._prestream_from_s = None
+        st = self.state
+        if st in (ControlState.PAUSED, ControlState.STANDBY, ControlState.STOOD_DOWN, ControlState.HANDED_BACK):
+            return
+        if st is ControlState.WAITING:
+            if health.problem is None and now_s >= self._retry_after_s:
+                await self._take_control(now_s)
             return
         if st is ControlState.TAKING:
-            if why is not None:
-                self._set_state(ControlState.WAITING, f"not taking control: {why}")
-                self._prestream_from_s = None
-                return
             await self._step(now_s)
-            if now_s - self._prestream_from_s >= PX4_PRESTREAM_S:
+            if self._prestream_from_s is not None and now_s - self._prestream_from_s >= PX4_PRESTREAM_S:
                 await self._request_control(now_s)
             return
-        if self.state is ControlState.IN_CONTROL:
-            out = await self._step(now_s)
-            if out is not None and out.mission_complete:
-                await self._mission_complete()
+        out = await self._step(now_s)
+        if out is not None and out.mission_complete:
+            await self._mission_complete()
 
     def _set_state(self, state: ControlState, why: str) -> None:
         self.state = state
@@ -325,31 +410,44 @@ class CompanionApp:
         ok, why = await self.link.set_mode(mode, COMMAND_TIMEOUT_S)
         if not ok:
             self._set_state(ControlState.WAITING, f"the vehicle refused {mode} ({why}); retrying")
-            self._retry_after = time.monotonic() + RETAKE_RETRY_S
+            self._retry_after_s = now_s + RETAKE_RETRY_S
+            self._prestream_from_s = None
             return
         self._set_state(ControlState.IN_CONTROL, f"took control in {mode}")
         if self.autopilot != "px4":
             await self._step(now_s)
+
+    def _brain_state(self, now_s: float, measurement: Measurement | None) -> VehicleState | None:
+        """The state to fly: at the measurement's capture time when there is one (the
+        bearings were taken then), else the newest; never older than the last step."""
+        tel, lk = self.link.telemetry, self._lk
+        if measurement is not None and (self._last_brain_s is None or measurement.time_s >= self._last_brain_s):
+            at = tel.state_at(measurement.time_s, lk.max_extrapolation_s, lk.max_telemetry_age_s)
+            if at is not None:
+                return at
+        state = tel.state(now_s, lk.max_telemetry_age_s, lk.max_airspeed_age_s)
+        return None if isinstance(state, Stale) else state
 
     async def _step(self, now_s: float) -> BrainOutput | None:
         """One brain step if a tick is due or a measurement is new; send its target."""
         measurement = self._measurement
         if measurement is None and self._next_tick_s is not None and now_s < self._next_tick_s - 1e-9:
             return None
-        state = self.link.telemetry.state()
+        state = self._brain_state(now_s, measurement)
         if state is None:
             return None
         self._measurement = None
         arrival, self._measurement_arrival = self._measurement_arrival, None
         out = self.brain.step(state, measurement)
+        self._last_brain_s = state.time_s
         for text in out.events:
             self.event(f"brain: {text}")
         target = self._target(state, out)
         await self.link.send_target(target)
         if arrival is not None:
-            self.record.latencies_ms.append((time.perf_counter() - arrival) * 1000.0)
+            self.recorder.latency((time.perf_counter() - arrival) * 1000.0)
         self._next_tick_s = now_s + self._period_s
-        self.record.rows.append((
+        self.recorder.row((
             state.time_s, out.mode.value, out.waypoint_index, out.target_id, out.eta_hat_rad, out.eta_d_rad,
             target.roll_rad, target.pitch_rad, target.thrust, out.mission_complete, measurement is not None,
         ))
@@ -372,54 +470,36 @@ class CompanionApp:
             return
         await self._hand_back(f"mission complete (end_action {action})")
 
-    async def _hand_back(self, why: str) -> None:
-        if self.state not in (ControlState.IN_CONTROL, ControlState.PAUSED, ControlState.TAKING):
+    def _hand_back_mode(self) -> str:
+        return (RTL_MODE if self.config.mission.end_action == "rtl" else LOITER_MODE)[self.autopilot]
+
+    async def _stand_down(self, was: ControlState) -> None:
+        """Give the aircraft to the autopilot's own loiter (or RTL): if the companion had
+        control, or the vehicle flies its mission blind (from WAITING). A pilot flying
+        any other mode is left alone."""
+        if was not in COMMANDING and self.link.telemetry.mode != MISSION_MODES[self.autopilot]:
+            self.event(f"standing down: not commanding; the vehicle stays in {self.link.telemetry.mode}")
             return
-        action = self.config.mission.end_action
-        mode = (RTL_MODE if action == "rtl" else LOITER_MODE)[self.autopilot]
+        await self._set_autopilot_mode("standing down")
+
+    async def _hand_back(self, why: str) -> None:
+        if self.state not in COMMANDING:
+            return
         self.state = ControlState.HANDED_BACK
+        await self._set_autopilot_mode(f"handed back: {why}")
+
+    async def _set_autopilot_mode(self, what: str) -> None:
+        mode = self._hand_back_mode()
         try:
             ok, reason = await self.link.set_mode(mode, COMMAND_TIMEOUT_S)
         except LinkError as err:
             ok, reason = False, str(err)
         if ok:
-            self.event(f"handed back: {why}: the autopilot flies {mode}")
+            self.event(f"{what}: the autopilot flies {mode}")
         else:
-            self.event(f"handed back: {why}: {mode} not confirmed ({reason}); the autopilot's own timeout applies")
-
-    # -- outputs -----------------------------------------------------------------------
-
-    def write_log(self, out_dir: Path) -> dict:
-        """control.csv, events.log and latency.json in ``out_dir``; returns the latency figures."""
-        out_dir.mkdir(parents=True, exist_ok=True)
-        with (out_dir / "control.csv").open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(CONTROL_COLUMNS)
-            for row in self.record.rows:
-                w.writerow(["" if x is None else (f"{x:.6g}" if isinstance(x, float) else x) for x in row])
-        (out_dir / "events.log").write_text("".join(f"{t:9.2f}  {text}\n" for t, text in self.record.events))
-        lat = sorted(self.record.latencies_ms)
-        figures = {
-            "frames": self.record.frames,
-            "measurements": self.record.measurements,
-            "latency_samples": len(lat),
-            "latency_p50_ms": _percentile(lat, 50),
-            "latency_p99_ms": _percentile(lat, 99),
-            "latency_max_ms": lat[-1] if lat else None,
-            "lockstep": self._lockstep,
-            "final_state": self.state.value,
-        }
-        (out_dir / "latency.json").write_text(json.dumps(figures | {"latencies_ms": lat}, indent=1) + "\n")
-        return figures
+            self.event(f"{what}: {mode} not confirmed ({reason}); the autopilot's own timeout applies")
 
 
 class _Stop(Exception):
     """Raised inside the TaskGroup to cancel every task on shutdown."""
 
-
-def _percentile(sorted_values: list[float], q: float) -> float | None:
-    if not sorted_values:
-        return None
-    k = (len(sorted_values) - 1) * q / 100.0
-    lo, hi = math.floor(k), math.ceil(k)
-    return sorted_values[lo] + (sorted_values[hi] - sorted_values[lo]) * (k - lo)

@@ -68,7 +68,8 @@ async def _run(args, config, pipeline, camera, clock_box) -> int:
         await camera.close()
         return 2
     clock_box.append(link)
-    app = CompanionApp(config, link, camera, pipeline, log=log, vehicle_wait_s=args.wait_vehicle)
+    app = CompanionApp(config, link, camera, pipeline, log=log, vehicle_wait_s=args.wait_vehicle,
+                       log_dir=Path(args.log_dir) if args.log_dir else None)
     status = 0
     try:
         await app.run(stop)
@@ -79,11 +80,12 @@ async def _run(args, config, pipeline, camera, clock_box) -> int:
     finally:
         await camera.close()
         await link.close()
-        if args.log_dir:
-            figures = app.write_log(Path(args.log_dir))
-            if figures["latency_samples"]:
-                log(f"companion: frame->target latency p50 {figures['latency_p50_ms']:.2f} ms, "
-                    f"p99 {figures['latency_p99_ms']:.2f} ms over {figures['latency_samples']} frames")
+        figures = app.close()
+        if figures["latency_samples"]:
+            log(f"companion: frame->target latency p50 {figures['latency_p50_ms']:.2f} ms, "
+                f"p99 {figures['latency_p99_ms']:.2f} ms over {figures['latency_samples']} frames")
+        if figures["frames_dropped"]:
+            log("companion: frames not flown on: " + ", ".join(f"{n} {why}" for why, n in figures["frames_dropped"].items()))
     return status
 
 
@@ -112,7 +114,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     clock_box: list = []  # the link, once open: a live camera's frames are stamped on its vehicle clock
 
     def vehicle_clock() -> float:
-        return (clock_box[0].telemetry.time_s or 0.0) if clock_box else 0.0
+        now = clock_box[0].telemetry.now_s() if clock_box else None
+        return now if now is not None else 0.0
 
     try:
         camera = _open_camera(args.camera, vehicle_clock, lambda text: print(text, flush=True))
@@ -133,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="tcp://HOST:PORT (SITL frame stream), or a device index, video file or stream URL")
     r.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="MAVLink library (mavsdk: PX4 offboard through mavsdk 4.x)")
-    r.add_argument("--log-dir", help="write control.csv, events.log and latency.json here at exit")
+    r.add_argument("--log-dir", help="write control.csv and events.log here as it flies, latency.json at exit")
     r.add_argument("--source-system", type=int, default=1, help="MAVLink system id of the companion (default 1)")
     r.add_argument("--wait-vehicle", type=float, default=30.0, metavar="S",
                    help="give up if no autopilot heartbeat comes within S seconds (default 30)")

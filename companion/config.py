@@ -299,10 +299,61 @@ class Link(_Model):
     )
     position_rate_hz: Num = Field(25.0, gt=0.0, le=400.0, description="LOCAL_POSITION_NED rate asked, Hz")
     airspeed_rate_hz: Num = Field(10.0, gt=0.0, le=400.0, description="VFR_HUD rate asked, Hz")
+    max_airspeed_age_ms: Num = Field(
+        1000.0, ge=10.0, le=10000.0,
+        description="Airspeed (VFR_HUD) older than this is stale; it changes slowly and the autopilot holds it, ms",
+    )
+    max_attitude_gap_ms: Num = Field(
+        100.0, ge=5.0, le=1000.0,
+        description="Attitude is interpolated to a frame's capture time only between samples at most this far "
+        "apart (a wider gap can hide a roll reversal); otherwise the frame is dropped, ms",
+    )
+    camera_timeout_ms: Num = Field(
+        500.0, ge=10.0, le=10000.0,
+        description="No usable frame (one that gave a measurement) for this long: the camera is stale, "
+        "no commands, ms",
+    )
     link_timeout_s: Num = Field(
         3.0, gt=0.0, le=60.0,
         description="No message at all from the vehicle for this long (companion clock) is a lost link, s",
     )
+    min_rate_fraction: Num = Field(
+        0.5, gt=0.0, le=1.0,
+        description="A stream arriving below this fraction of the rate the autopilot accepted is asked for again "
+        "(a ground station on the link replaced it, or the autopilot rebooted)",
+    )
+    rate_retry_s: Num = Field(
+        1.0, gt=0.0, le=60.0, description="Ask for a stream's rate again at most this often (vehicle time), s"
+    )
+    stand_down_s: Num = Field(
+        10.0, gt=0.0, le=600.0,
+        description="Unable to fly safely this long while the vehicle still answers: hand control back "
+        "(LOITER, or RTL with end_action rtl) and stand by, s",
+    )
+
+    @property
+    def max_telemetry_age_s(self) -> float:
+        return self.max_telemetry_age_ms / 1000.0
+
+    @property
+    def max_airspeed_age_s(self) -> float:
+        return self.max_airspeed_age_ms / 1000.0
+
+    @property
+    def max_frame_age_s(self) -> float:
+        return self.max_frame_age_ms / 1000.0
+
+    @property
+    def max_extrapolation_s(self) -> float:
+        return self.max_extrapolation_ms / 1000.0
+
+    @property
+    def max_attitude_gap_s(self) -> float:
+        return self.max_attitude_gap_ms / 1000.0
+
+    @property
+    def camera_timeout_s(self) -> float:
+        return self.camera_timeout_ms / 1000.0
 
 
 class MavlinkHome(_Model):

@@ -114,10 +114,10 @@ def test_lost_heartbeat_and_stale_frames_stop_commanding_and_control_resumes(tmp
                          "--camera", f"tcp://127.0.0.1:{frames.port}", log=log)
         try:
             wait_for(lambda: "took control in GUIDED" in log.read_text(), 30.0, "the companion to take control")
-            # WHEN the MAVLink link goes dark for longer than the 3 s heartbeat timeout
+            # WHEN the MAVLink link goes dark for longer than the 3 s link timeout
             mavlink.blackout = True
-            wait_for(lambda: "stopped commanding: lost the vehicle heartbeat" in log.read_text(), 10.0,
-                     "the companion to notice the lost heartbeat")
+            wait_for(lambda: "commanding: lost the vehicle link" in log.read_text(), 10.0,
+                     "the companion to notice the lost link")
             # THEN the vehicle, without targets, holds for GUIDED_TIMEOUT and loiters
             wait_for(lambda: any("loitering at the guided point" in t for _, t in server.events), 10.0,
                      "the vehicle's GUIDED timeout")

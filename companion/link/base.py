@@ -15,11 +15,15 @@ from __future__ import annotations
 
 import abc
 import asyncio
+import bisect
 import collections
 import math
 import time
 from dataclasses import dataclass
 
+from companion.attitude import euler_rates_from_body
+from companion.guidance import wrap_pi
+from companion.link.clock import VehicleClock
 from companion.messages import VehicleState
 
 CONTROL_MODE = {"ardupilot": "GUIDED", "px4": "OFFBOARD"}
@@ -28,9 +32,10 @@ LOITER_MODE = {"ardupilot": "LOITER", "px4": "LOITER"}
 RTL_MODE = {"ardupilot": "RTL", "px4": "RTL"}
 ROLL_LIMIT_PARAM = {"ardupilot": "ROLL_LIMIT_DEG", "px4": "FW_R_LIM"}
 ATTITUDE_HISTORY_S = 2.0
-"""Attitude samples kept for interpolation to a frame's capture time."""
-MAX_EXTRAPOLATION_S = 0.1
-"""Beyond the newest attitude sample, extrapolate with its rates this far at most."""
+"""Attitude and position samples kept for interpolation to a frame's capture time, s."""
+RATE_WINDOW_S = 0.5
+"""Message rates are measured over this much vehicle time, s."""
+MAX_SPEED_M_S = 1000.0
 MAX_TIME_JUMP_S = 5.0
 TIME_JUMP_CONFIRMATIONS = 5
 MAX_POSITION_M = 1.0e6
@@ -63,42 +68,99 @@ class AttitudeTarget:
 
 @dataclass(frozen=True, slots=True)
 class AttitudeSample:
+    """One ATTITUDE: Euler angles and the body rates p, q, r (as MAVLink carries them)."""
+
     time_s: float
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
     roll_rate_rad_s: float
+    """p, body axis (not the Euler rate phi_dot: companion.attitude converts)."""
     pitch_rate_rad_s: float
+    """q, body axis."""
+    yaw_rate_rad_s: float = 0.0
+    """r, body axis."""
+
+
+@dataclass(frozen=True, slots=True)
+class PositionSample:
+    """One LOCAL_POSITION_NED (altitude positive up)."""
+
+    time_s: float
+    north_m: float
+    east_m: float
+    altitude_m: float
+    north_m_s: float = 0.0
+    east_m_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    """Roll, pitch and yaw at one instant (interpolated or briefly propagated)."""
+
+    time_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Stale:
+    """Telemetry that must not be flown on, and why (names the field and its age)."""
+
+    reason: str
 
 
 class VehicleTelemetry:
-    """The latest of what the vehicle reported, kept by the backend's receive task.
+    """What the vehicle reported, kept by the backend's receive task, with its age.
+
+    Attitude and position are kept as short histories (:data:`ATTITUDE_HISTORY_S`), so
+    a frame can be de-rotated with the attitude *at its capture time*: interpolated
+    between the two samples that bracket it, or propagated past the newest one with the
+    Euler rates (from the body rates) by a few milliseconds at most, never further
+    (:meth:`attitude_at`). Every field has an age against the vehicle time now
+    (:meth:`now_s`, from companion.link.clock), and :meth:`state` refuses a state any
+    part of which is older than the caller allows. Airspeed (VFR_HUD has no stamp) is
+    stamped with the newest vehicle time when it arrives.
 
     ``changed`` is set on every update, so tasks can wait for news instead of polling.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.autopilot: str | None = None
         """"ardupilot" or "px4", from the first autopilot HEARTBEAT."""
         self.mode: str | None = None
         self.time_s: float | None = None
         """Newest vehicle time seen in any time-stamped message."""
         self.last_heartbeat_monotonic: float | None = None
+        self.last_message_monotonic: float | None = None
+        """Companion time of the newest message of any kind from the vehicle."""
+        self.clock = VehicleClock()
         self._attitude: collections.deque[AttitudeSample] = collections.deque()
-        self._position: tuple[float, float, float, float] | None = None
-        self.airspeed_m_s: float | None = None
+        self._position: collections.deque[PositionSample] = collections.deque()
+        self._airspeed: tuple[float, float] | None = None
+        self._stamps: dict[str, collections.deque[float]] = {}
         self.rejected_samples = 0
-        """Samples refused as implausible (NaN, out of range, a clock jump)."""
+        """Samples refused as implausible (NaN, out of range, out of order, a clock jump)."""
         self._jump_candidates: list[float] = []
         self.changed = asyncio.Event()
         self._time_waiters: list[tuple[float, asyncio.Future]] = []
 
     # -- updates from the backend --------------------------------------------------
 
+    def on_message(self) -> None:
+        """Any message from the vehicle: the link is alive."""
+        self.last_message_monotonic = time.monotonic()
+
     def on_heartbeat(self, mode: str) -> None:
         self.mode = mode
         self.last_heartbeat_monotonic = time.monotonic()
+        self.on_message()
         self.changed.set()
+
+    def on_timesync(self, sent_monotonic_s: float, received_monotonic_s: float, vehicle_s: float) -> None:
+        if self._plausible_time(vehicle_s):
+            self.clock.on_round_trip(sent_monotonic_s, received_monotonic_s, vehicle_s)
 
     def _plausible_time(self, time_s: float) -> bool:
         """A vehicle clock does not jump: a time more than MAX_TIME_JUMP_S away from the
@@ -115,6 +177,10 @@ class VehicleTelemetry:
             self._jump_candidates.clear()
             self.time_s = None  # a new clock: start over
             self._attitude.clear()
+            self._position.clear()
+            self._airspeed = None
+            self._stamps.clear()
+            self.clock.reset()
             return True
         return False
 
@@ -122,6 +188,8 @@ class VehicleTelemetry:
         if not self._plausible_time(time_s):
             self.rejected_samples += 1
             return
+        self.on_message()
+        self.clock.on_stamp(time.monotonic(), time_s)
         if self.time_s is None or time_s > self.time_s:
             self.time_s = time_s
             if self._time_waiters:
@@ -135,77 +203,171 @@ class VehicleTelemetry:
                 self._time_waiters = still
         self.changed.set()
 
+    def _stamp(self, name: str, time_s: float) -> None:
+        stamps = self._stamps.setdefault(name, collections.deque())
+        stamps.append(time_s)
+        while stamps and stamps[0] < time_s - RATE_WINDOW_S:
+            stamps.popleft()
+
     def on_attitude(self, sample: AttitudeSample) -> bool:
         """Store one attitude sample; False (and counted) if it is not plausible."""
         values = (sample.time_s, sample.roll_rad, sample.pitch_rad, sample.yaw_rad, sample.roll_rate_rad_s,
-                  sample.pitch_rate_rad_s)
+                  sample.pitch_rate_rad_s, sample.yaw_rate_rad_s)
         if not all(math.isfinite(v) for v in values) or max(abs(sample.roll_rad), abs(sample.pitch_rad),
                                                            abs(sample.yaw_rad)) > math.pi + 1e-3 or (
                 not self._plausible_time(sample.time_s)):
             self.rejected_samples += 1
             return False
         hist = self._attitude
-        if hist and sample.time_s < hist[-1].time_s:
+        if hist and sample.time_s <= hist[-1].time_s:
+            self.rejected_samples += 1  # a duplicate or a late, reordered packet
+            return False
+        hist.append(sample)
+        while hist and hist[0].time_s < sample.time_s - ATTITUDE_HISTORY_S:
+            hist.popleft()
+        self._stamp("ATTITUDE", sample.time_s)
+        self.on_time(sample.time_s)
+        return True
+
+    def on_position(self, sample: PositionSample) -> bool:
+        values = (sample.time_s, sample.north_m, sample.east_m, sample.altitude_m, sample.north_m_s, sample.east_m_s)
+        if not all(math.isfinite(v) for v in values) or (
+                max(abs(sample.north_m), abs(sample.east_m), abs(sample.altitude_m)) > MAX_POSITION_M) or (
+                max(abs(sample.north_m_s), abs(sample.east_m_s)) > MAX_SPEED_M_S) or (
+                not self._plausible_time(sample.time_s)):
+            self.rejected_samples += 1
+            return False
+        hist = self._position
+        if hist and sample.time_s <= hist[-1].time_s:
             self.rejected_samples += 1
             return False
         hist.append(sample)
         while hist and hist[0].time_s < sample.time_s - ATTITUDE_HISTORY_S:
             hist.popleft()
+        self._stamp("LOCAL_POSITION_NED", sample.time_s)
         self.on_time(sample.time_s)
         return True
 
-    def on_position(self, time_s: float, north_m: float, east_m: float, altitude_m: float) -> bool:
-        if not all(math.isfinite(v) for v in (time_s, north_m, east_m, altitude_m)) or (
-                max(abs(north_m), abs(east_m), abs(altitude_m)) > MAX_POSITION_M):
-            self.rejected_samples += 1
-            return False
-        self._position = (time_s, north_m, east_m, altitude_m)
-        self.on_time(time_s)
-        return True
-
     def on_airspeed(self, airspeed_m_s: float) -> bool:
-        if not (math.isfinite(airspeed_m_s) and 0.0 <= airspeed_m_s < 1000.0):
+        if not (math.isfinite(airspeed_m_s) and 0.0 <= airspeed_m_s < MAX_SPEED_M_S) or self.time_s is None:
             self.rejected_samples += 1
             return False
-        self.airspeed_m_s = airspeed_m_s
+        self._airspeed = (self.time_s, airspeed_m_s)
+        self._stamp("VFR_HUD", self.time_s)
+        self.on_message()
         self.changed.set()
         return True
 
     # -- what the app reads --------------------------------------------------------
 
     def heartbeat_age_s(self) -> float | None:
+        """Companion seconds since the last HEARTBEAT (the mode's age)."""
         if self.last_heartbeat_monotonic is None:
             return None
         return time.monotonic() - self.last_heartbeat_monotonic
 
-    def state(self) -> VehicleState | None:
-        """The newest complete state (attitude + position + airspeed), or None."""
-        if not self._attitude or self._position is None or self.airspeed_m_s is None:
+    def link_age_s(self) -> float | None:
+        """Companion seconds since the last message of any kind: the link's health."""
+        if self.last_message_monotonic is None:
             return None
-        a = self._attitude[-1]
-        _, north, east, alt = self._position
-        return VehicleState(time_s=a.time_s, north_m=north, east_m=east, altitude_m=alt, heading_rad=a.yaw_rad,
-                            airspeed_m_s=self.airspeed_m_s, roll_rad=a.roll_rad, pitch_rad=a.pitch_rad)
+        return time.monotonic() - self.last_message_monotonic
 
-    def attitude_at(self, time_s: float) -> tuple[float, float] | None:
-        """Roll and pitch at ``time_s``: interpolated between samples, or extrapolated
-        with the newest sample's rates up to MAX_EXTRAPOLATION_S; None without samples."""
-        hist = self._attitude
-        if not hist:
+    def now_s(self) -> float | None:
+        """The vehicle time now (estimated: companion.link.clock); None before any stamp."""
+        return self.clock.now_s(time.monotonic())
+
+    def measured_rate_hz(self, name: str) -> float:
+        """Samples per vehicle second of ATTITUDE, LOCAL_POSITION_NED or VFR_HUD over the
+        last :data:`RATE_WINDOW_S` before the newest one (0 when none)."""
+        stamps = self._stamps.get(name)
+        if not stamps or self.time_s is None:
+            return 0.0
+        return sum(1 for t in stamps if t > self.time_s - RATE_WINDOW_S) / RATE_WINDOW_S
+
+    def ages_s(self, now_s: float) -> dict[str, float | None]:
+        """Age of each part of the state at vehicle time ``now_s`` (None: never received)."""
+        return {
+            "attitude": now_s - self._attitude[-1].time_s if self._attitude else None,
+            "position": now_s - self._position[-1].time_s if self._position else None,
+            "airspeed": now_s - self._airspeed[0] if self._airspeed else None,
+        }
+
+    def state(self, now_s: float, max_age_s: float, max_airspeed_age_s: float | None = None) -> VehicleState | Stale:
+        """The newest state, or :class:`Stale` naming each part older than its limit at
+        vehicle time ``now_s`` (or never received): ``max_age_s`` for attitude and
+        position, ``max_airspeed_age_s`` (default the same) for airspeed. Position is
+        carried to the attitude's time with its velocity."""
+        limits = {"attitude": max_age_s, "position": max_age_s,
+                  "airspeed": max_age_s if max_airspeed_age_s is None else max_airspeed_age_s}
+        problems = []
+        for part, age in self.ages_s(now_s).items():
+            if age is None:
+                problems.append(f"no {part} yet")
+            elif age > limits[part]:
+                problems.append(f"{part} {age * 1000.0:.0f} ms old (limit {limits[part] * 1000.0:.0f} ms)")
+        if problems:
+            return Stale("stale telemetry: " + ", ".join(problems))
+        a = self._attitude[-1]
+        state = self._state(Attitude(a.time_s, a.roll_rad, a.pitch_rad, a.yaw_rad), max_age_s)
+        return state if state is not None else Stale("stale telemetry: no position near the attitude's time")
+
+    def state_at(self, time_s: float, max_extrapolation_s: float, max_age_s: float) -> VehicleState | None:
+        """The state at ``time_s`` (a frame's capture time): attitude as
+        :meth:`attitude_at`, position interpolated (or carried by its velocity at most
+        ``max_age_s``); None when either is not known at that time."""
+        attitude = self.attitude_at(time_s, max_extrapolation_s, max_age_s)
+        return None if attitude is None else self._state(attitude, max_age_s)
+
+    def _state(self, attitude: Attitude, max_age_s: float) -> VehicleState | None:
+        position = self._position_at(attitude.time_s, max_age_s)
+        if position is None or self._airspeed is None:
             return None
-        newest = hist[-1]
-        if time_s >= newest.time_s:
-            dt = min(time_s - newest.time_s, MAX_EXTRAPOLATION_S)
-            return (newest.roll_rad + newest.roll_rate_rad_s * dt, newest.pitch_rad + newest.pitch_rate_rad_s * dt)
-        if time_s <= hist[0].time_s:
-            return hist[0].roll_rad, hist[0].pitch_rad
-        for older, newer in zip(reversed(list(hist)[:-1]), reversed(hist)):
-            if older.time_s <= time_s:
-                span = newer.time_s - older.time_s
-                w = 0.0 if span <= 0 else (time_s - older.time_s) / span
-                return (older.roll_rad + w * (newer.roll_rad - older.roll_rad),
-                        older.pitch_rad + w * (newer.pitch_rad - older.pitch_rad))
-        return hist[0].roll_rad, hist[0].pitch_rad
+        north, east, alt = position
+        return VehicleState(time_s=attitude.time_s, north_m=north, east_m=east, altitude_m=alt,
+                            heading_rad=attitude.yaw_rad, airspeed_m_s=self._airspeed[1], roll_rad=attitude.roll_rad,
+                            pitch_rad=attitude.pitch_rad)
+
+    def _position_at(self, time_s: float, max_age_s: float) -> tuple[float, float, float] | None:
+        hist = self._position
+        if not hist or time_s < hist[0].time_s:
+            return None
+        older, newer = _bracket(hist, time_s)
+        if newer is None:  # past the newest sample: carry it with its velocity
+            dt = time_s - older.time_s
+            if dt > max_age_s:
+                return None
+            return older.north_m + older.north_m_s * dt, older.east_m + older.east_m_s * dt, older.altitude_m
+        w = _weight(older.time_s, newer.time_s, time_s)
+        return (older.north_m + w * (newer.north_m - older.north_m), older.east_m + w * (newer.east_m - older.east_m),
+                older.altitude_m + w * (newer.altitude_m - older.altitude_m))
+
+    def attitude_at(self, time_s: float, max_extrapolation_s: float, max_gap_s: float) -> Attitude | None:
+        """The attitude at ``time_s``: interpolated between the two samples around it
+        when they are at most ``max_gap_s`` apart (a wider gap hides a manoeuvre), or
+        propagated past the newest sample with the Euler rates (converted from the body
+        rates) by at most ``max_extrapolation_s``. None otherwise: the caller waits for
+        newer telemetry or drops the frame; it never guesses further."""
+        hist = self._attitude
+        if not hist or time_s < hist[0].time_s:
+            return None
+        older, newer = _bracket(hist, time_s)
+        if newer is None:
+            dt = time_s - older.time_s
+            if dt > max_extrapolation_s:
+                return None
+            roll_dot, pitch_dot, yaw_dot = euler_rates_from_body(
+                older.roll_rad, older.pitch_rad, older.roll_rate_rad_s, older.pitch_rate_rad_s, older.yaw_rate_rad_s)
+            return Attitude(time_s, older.roll_rad + roll_dot * dt, older.pitch_rad + pitch_dot * dt,
+                            wrap_pi(older.yaw_rad + yaw_dot * dt))
+        if newer.time_s - older.time_s > max_gap_s:
+            return None
+        w = _weight(older.time_s, newer.time_s, time_s)
+        return Attitude(time_s, older.roll_rad + w * (newer.roll_rad - older.roll_rad),
+                        older.pitch_rad + w * (newer.pitch_rad - older.pitch_rad),
+                        wrap_pi(older.yaw_rad + w * wrap_pi(newer.yaw_rad - older.yaw_rad)))
+
+    def newest_attitude_s(self) -> float | None:
+        return self._attitude[-1].time_s if self._attitude else None
 
     async def wait_time(self, time_s: float, timeout_s: float) -> bool:
         """Wait until the vehicle clock reaches ``time_s``; False on timeout."""
@@ -220,6 +382,18 @@ class VehicleTelemetry:
             return False
         finally:
             self._time_waiters = [(t, f) for t, f in self._time_waiters if f is not fut]
+
+
+def _bracket(hist, time_s: float):
+    """(older, newer): the samples at or before and after ``time_s`` (newer None past the
+    newest). ``hist`` is ordered by time and ``time_s`` is not before its first sample."""
+    times = [s.time_s for s in hist]  # short (ATTITUDE_HISTORY_S): a bisect on a copy is cheap
+    i = bisect.bisect_right(times, time_s)
+    return hist[i - 1], (hist[i] if i < len(hist) else None)
+
+
+def _weight(t0: float, t1: float, t: float) -> float:
+    return 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
 
 
 class VehicleLink(abc.ABC):
@@ -246,8 +420,12 @@ class VehicleLink(abc.ABC):
         """The companion's own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER)."""
 
     @abc.abstractmethod
-    async def request_rates(self, rates_hz: dict[str, float], timeout_s: float) -> list[str]:
-        """Ask for message rates (by MAVLink message name); returns the refusals, as text."""
+    async def send_timesync(self) -> None:
+        """A TIMESYNC request; its answer feeds ``telemetry.clock``."""
+
+    @abc.abstractmethod
+    async def request_rate(self, name: str, rate_hz: float, timeout_s: float) -> str | None:
+        """Ask for one message (by MAVLink name) at this rate; None if accepted, else why not."""
 
     @abc.abstractmethod
     async def read_param(self, name: str, timeout_s: float) -> float | None:

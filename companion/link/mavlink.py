@@ -22,12 +22,15 @@ from __future__ import annotations
 
 import asyncio
 import os
+import time
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
 
 from pymavlink import mavutil  # noqa: E402
 
-from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, VehicleLink  # noqa: E402
+from companion.link.base import (  # noqa: E402
+    AttitudeSample, AttitudeTarget, LinkError, PositionSample, VehicleLink,
+)
 from companion.link.quaternion import euler_to_quaternion  # noqa: E402
 
 MAV = mavutil.mavlink
@@ -47,6 +50,8 @@ ATTITUDE_THRUST_TYPE_MASK = (
 AUTOPILOTS = {MAV.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV.MAV_AUTOPILOT_PX4: "px4"}
 _NOT_VEHICLES = (MAV.MAV_TYPE_GCS, MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_TYPE_GIMBAL, MAV.MAV_TYPE_CAMERA)
 COMMAND_ATTEMPTS = 3
+TIMESYNC_FORGET_S = 5.0
+"""A TIMESYNC request unanswered this long is forgotten."""
 _NETWORK_KINDS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
 CONNECTION_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial DEVICE[,BAUD]"
 
@@ -126,6 +131,7 @@ class PymavlinkLink(VehicleLink):
         self._acks: dict[int, list[asyncio.Future]] = {}
         self._params: dict[str, list[asyncio.Future]] = {}
         self._text_parts: dict[int, str] = {}
+        self._timesync_sent: dict[int, float] = {}
         self.bad_bytes = 0
 
     # -- receive -----------------------------------------------------------------------
@@ -172,13 +178,18 @@ class PymavlinkLink(VehicleLink):
         if src != self._target:
             return
         tel = self.telemetry
+        tel.on_message()
         if kind == "HEARTBEAT":
             tel.on_heartbeat(self._mode_name(msg))
-        elif kind == "ATTITUDE":
+        elif kind == "ATTITUDE":  # rollspeed/pitchspeed/yawspeed are the body rates p, q, r
             tel.on_attitude(AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
-                                           msg.pitchspeed))
+                                           msg.pitchspeed, msg.yawspeed))
         elif kind == "LOCAL_POSITION_NED":
-            tel.on_position(msg.time_boot_ms / 1000.0, msg.x, msg.y, -msg.z)
+            tel.on_position(PositionSample(msg.time_boot_ms / 1000.0, msg.x, msg.y, -msg.z, msg.vx, msg.vy))
+        elif kind == "TIMESYNC":
+            sent = self._timesync_sent.pop(msg.ts1, None)
+            if msg.tc1 != 0 and sent is not None:
+                tel.on_timesync(sent, time.monotonic(), msg.tc1 * 1e-9)
         elif kind == "VFR_HUD":
             tel.on_airspeed(msg.airspeed)
         elif kind in ("GLOBAL_POSITION_INT", "SYSTEM_TIME"):
@@ -240,15 +251,20 @@ class PymavlinkLink(VehicleLink):
         self._conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
                                       MAV.MAV_STATE_ACTIVE)
 
-    async def request_rates(self, rates_hz: dict[str, float], timeout_s: float) -> list[str]:
-        refused = []
-        for name, hz in rates_hz.items():
-            msg_id = getattr(MAV, f"MAVLINK_MSG_ID_{name}")
-            result = await self.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, timeout_s=timeout_s)
-            if result != MAV.MAV_RESULT_ACCEPTED:
-                why = "no answer" if result is None else MAV.enums["MAV_RESULT"][result].name
-                refused.append(f"{name} at {hz:g} Hz: {why}")
-        return refused
+    async def send_timesync(self) -> None:
+        self._require_target()
+        now = time.monotonic()
+        ts1 = time.monotonic_ns()
+        self._timesync_sent = {k: v for k, v in self._timesync_sent.items() if now - v < TIMESYNC_FORGET_S}
+        self._timesync_sent[ts1] = now
+        self._conn.mav.timesync_send(0, ts1)
+
+    async def request_rate(self, name: str, rate_hz: float, timeout_s: float) -> str | None:
+        msg_id = getattr(MAV, f"MAVLINK_MSG_ID_{name}")
+        result = await self.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, timeout_s=timeout_s)
+        if result == MAV.MAV_RESULT_ACCEPTED:
+            return None
+        return "no answer" if result is None else MAV.enums["MAV_RESULT"][result].name
 
     async def read_param(self, name: str, timeout_s: float) -> float | None:
         sysid, compid = self._require_target()

@@ -28,7 +28,7 @@ from __future__ import annotations
 import asyncio
 import math
 
-from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, VehicleLink
+from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, PositionSample, VehicleLink
 
 HEARTBEAT_REFRESH_S = 0.5
 _MODE_NAMES = {"OFFBOARD": "OFFBOARD", "HOLD": "LOITER", "MISSION": "MISSION", "RETURN_TO_LAUNCH": "RTL"}
@@ -113,22 +113,24 @@ class MavsdkLink(VehicleLink):
 
     async def _attitude(self) -> None:
         async for e in self._telemetry.subscribe_attitude_euler():
-            p, q = self._body_rates
+            p, q, r = self._body_rates
             self.telemetry.on_attitude(AttitudeSample(
                 e.timestamp_us * 1e-6, math.radians(e.roll_deg), math.radians(e.pitch_deg),
-                math.radians(((e.yaw_deg + 180.0) % 360.0) - 180.0), p, q))
+                math.radians(((e.yaw_deg + 180.0) % 360.0) - 180.0), p, q, r))
 
-    _body_rates = (0.0, 0.0)
+    _body_rates = (0.0, 0.0, 0.0)
 
     async def _rates(self) -> None:
         async for w in self._telemetry.subscribe_attitude_angular_velocity_body():
-            self._body_rates = (w.roll_rad_s, w.pitch_rad_s)
+            self._body_rates = (w.roll_rad_s, w.pitch_rad_s, w.yaw_rad_s)
 
     async def _position(self) -> None:
         async for pv in self._telemetry.subscribe_position_velocity_ned():
-            t = self.telemetry.time_s
+            t = self.telemetry.time_s  # MAVSDK gives no stamp: the newest vehicle time
             if t is not None:
-                self.telemetry.on_position(t, pv.position.north_m, pv.position.east_m, -pv.position.down_m)
+                self.telemetry.on_position(PositionSample(t, pv.position.north_m, pv.position.east_m,
+                                                          -pv.position.down_m, pv.velocity.north_m_s,
+                                                          pv.velocity.east_m_s))
 
     async def _airspeed(self) -> None:
         async for m in self._telemetry.subscribe_fixedwing_metrics():
@@ -157,20 +159,21 @@ class MavsdkLink(VehicleLink):
     async def send_heartbeat(self) -> None:
         """MAVSDK sends the companion's heartbeat itself."""
 
-    async def request_rates(self, rates_hz: dict[str, float], timeout_s: float) -> list[str]:
+    async def send_timesync(self) -> None:
+        """MAVSDK keeps its own TIMESYNC and does not expose it: ages are then relative
+        to the newest stamp (the link delay counts as zero)."""
+
+    async def request_rate(self, name: str, rate_hz: float, timeout_s: float) -> str | None:
         from mavsdk import MavsdkError
 
-        refused = []
-        for name, hz in rates_hz.items():
-            setter = _RATE_SETTERS.get(name)
-            if setter is None:
-                refused.append(f"{name}: no MAVSDK rate setter")
-                continue
-            try:
-                await asyncio.wait_for(getattr(self._telemetry, setter)(hz), timeout_s)
-            except (MavsdkError, TimeoutError) as err:
-                refused.append(f"{name} at {hz:g} Hz: {err or 'no answer'}")
-        return refused
+        setter = _RATE_SETTERS.get(name)
+        if setter is None:
+            return "no MAVSDK rate setter"
+        try:
+            await asyncio.wait_for(getattr(self._telemetry, setter)(rate_hz), timeout_s)
+        except (MavsdkError, TimeoutError) as err:
+            return str(err) or "no answer"
+        return None
 
     async def read_param(self, name: str, timeout_s: float) -> float | None:
         from mavsdk import MavsdkError

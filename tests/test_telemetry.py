@@ -1,0 +1,203 @@
+"""VehicleTelemetry and the vehicle clock without sockets: interpolation at a frame's
+capture time, no extrapolation past a few ms, ages against the vehicle time now,
+staleness, clock jumps; and the pure control-state and frame decisions of the app."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from companion.attitude import body_rates_from_euler
+from companion.control import ControlState, FrameVerdict, Health, control_transition, frame_verdict
+from companion.guidance import GRAVITY_M_S2
+from companion.link.base import AttitudeSample, PositionSample, Stale, VehicleTelemetry
+from companion.link.clock import VehicleClock
+from companion.recorder import escape
+
+V = 15.0
+PHI = math.radians(30.0)
+PSI_DOT = GRAVITY_M_S2 / V * math.tan(PHI)
+
+
+def turning(tel: VehicleTelemetry, t0: float, t1: float, rate_hz: float, roll_rad: float = PHI) -> None:
+    """Feed a steady coordinated right turn: yaw = PSI_DOT t, body rates as a gyro sees them."""
+    p, q, r = body_rates_from_euler(roll_rad, 0.0, 0.0, 0.0, PSI_DOT)
+    n = int(round((t1 - t0) * rate_hz))
+    for i in range(n + 1):
+        t = t0 + i / rate_hz
+        yaw = math.remainder(PSI_DOT * t, 2 * math.pi)
+        tel.on_attitude(AttitudeSample(t, roll_rad, 0.0, yaw, p, q, r))
+        tel.on_position(PositionSample(t, V * t, 0.0, 50.0, V, 0.0))
+    tel.on_airspeed(V)
+
+
+def test_attitude_is_interpolated_between_the_samples_around_a_frame():
+    tel = VehicleTelemetry()
+    tel.on_attitude(AttitudeSample(1.00, 0.10, 0.00, 3.10, 0.0, 0.0, 0.0))
+    tel.on_attitude(AttitudeSample(1.02, 0.14, 0.02, -3.10, 0.0, 0.0, 0.0))  # yaw wraps through pi
+    a = tel.attitude_at(1.005, max_extrapolation_s=0.005, max_gap_s=0.1)
+    assert a is not None
+    assert a.roll_rad == pytest.approx(0.11)
+    assert a.pitch_rad == pytest.approx(0.005)
+    # the short way round: 3.10 -> -3.10 is +0.083 rad, a quarter of it past 3.10
+    assert a.yaw_rad == pytest.approx(math.remainder(3.10 + 0.25 * (2 * math.pi - 6.20), 2 * math.pi))
+
+
+def test_attitude_is_never_extrapolated_beyond_the_bound():
+    # GIVEN samples up to t = 1.00 s in a steady 30 deg turn
+    tel = VehicleTelemetry()
+    turning(tel, 0.0, 1.0, 50.0)
+    # WHEN a frame was captured 4 ms after the newest sample THEN it is propagated with the
+    # Euler rates from the body rates: pitch stays 0 although q = psi_dot sin(phi) != 0
+    a = tel.attitude_at(1.004, max_extrapolation_s=0.005, max_gap_s=0.1)
+    assert a is not None
+    assert a.pitch_rad == pytest.approx(0.0, abs=1e-12)
+    assert a.roll_rad == pytest.approx(PHI)
+    assert a.yaw_rad == pytest.approx(math.remainder(PSI_DOT * 1.004, 2 * math.pi))
+    # AND 40 ms after it there is no attitude: the caller must wait or drop the frame
+    assert tel.attitude_at(1.040, max_extrapolation_s=0.005, max_gap_s=0.1) is None
+    # AND before the history there is none either
+    assert tel.attitude_at(-0.5, 0.005, 0.1) is None
+
+
+def test_a_gap_wider_than_allowed_is_not_interpolated_across():
+    tel = VehicleTelemetry()
+    tel.on_attitude(AttitudeSample(1.00, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    tel.on_attitude(AttitudeSample(1.25, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0))  # 4 Hz: a ground station's rate
+    assert tel.attitude_at(1.1, 0.005, max_gap_s=0.1) is None
+    assert tel.attitude_at(1.1, 0.005, max_gap_s=0.3) is not None
+
+
+def test_state_ages_and_staleness_name_the_part():
+    tel = VehicleTelemetry()
+    turning(tel, 0.0, 2.0, 50.0)
+    fresh = tel.state(now_s=2.1, max_age_s=0.3)
+    assert not isinstance(fresh, Stale)
+    assert fresh.time_s == pytest.approx(2.0) and fresh.north_m == pytest.approx(30.0)
+    # GIVEN attitude keeps coming but the position stopped at t = 2 s (a 12 s old position)
+    p, q, r = body_rates_from_euler(PHI, 0.0, 0.0, 0.0, PSI_DOT)
+    for i in range(1, 601):
+        tel.on_attitude(AttitudeSample(2.0 + i * 0.02, PHI, 0.0, 0.0, p, q, r))
+    tel.on_airspeed(V)
+    # THEN the state is refused, and the reason names the position and its age
+    stale = tel.state(now_s=14.0, max_age_s=0.3)
+    assert isinstance(stale, Stale)
+    assert "position 12000 ms old" in stale.reason and "attitude" not in stale.reason
+
+
+def test_state_at_a_capture_time_carries_position_with_velocity():
+    tel = VehicleTelemetry()
+    turning(tel, 0.0, 1.0, 10.0)  # position every 100 ms
+    s = tel.state_at(0.95, max_extrapolation_s=0.005, max_age_s=0.3)
+    assert s is not None
+    assert s.north_m == pytest.approx(V * 0.95)
+    assert s.heading_rad == pytest.approx(PSI_DOT * 0.95)
+
+
+def test_implausible_out_of_order_and_duplicate_samples_are_counted_not_used():
+    tel = VehicleTelemetry()
+    assert tel.on_attitude(AttitudeSample(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert not tel.on_attitude(AttitudeSample(1.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0))  # duplicate
+    assert not tel.on_attitude(AttitudeSample(0.9, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0))  # reordered
+    assert not tel.on_attitude(AttitudeSample(1.1, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert not tel.on_position(PositionSample(1.1, 1e9, 0.0, 50.0))
+    assert tel.rejected_samples == 4
+
+
+def test_a_vehicle_reboot_is_believed_after_consistent_samples_and_starts_over():
+    tel = VehicleTelemetry()
+    turning(tel, 100.0, 101.0, 10.0)
+    for i in range(5):  # the vehicle came back with a fresh clock
+        tel.on_attitude(AttitudeSample(0.1 * (i + 1), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert tel.time_s == pytest.approx(0.5)
+    assert tel.attitude_at(100.5, 0.005, 0.1) is None  # the old history is gone
+
+
+def test_measured_rate_is_samples_per_vehicle_second():
+    tel = VehicleTelemetry()
+    turning(tel, 0.0, 3.0, 50.0)
+    assert tel.measured_rate_hz("ATTITUDE") == pytest.approx(50.0, abs=1.0)
+    assert tel.measured_rate_hz("MISSING") == 0.0
+
+
+# --------------------------------------------------------------------------- the clock
+
+
+def test_clock_estimates_rate_delay_and_now_from_round_trips():
+    # GIVEN a SITL running 5x real time behind a link that delays each way by 40 ms wall
+    rate, delay_wall = 5.0, 0.040
+    clock = VehicleClock()
+    for k in range(12):
+        sent = 10.0 + 0.25 * k
+        vehicle_at_reply = rate * (sent + delay_wall)  # the vehicle read its clock on arrival
+        clock.on_round_trip(sent, sent + 2 * delay_wall, vehicle_at_reply)
+    # a telemetry stamp read by the vehicle at its time v arrives delay_wall later
+    arrival = 13.5
+    clock.on_stamp(arrival, rate * (arrival - delay_wall))
+    # THEN the rate, the one-way delay in vehicle time and the vehicle time now are known
+    assert clock.rate == pytest.approx(rate, rel=1e-6)
+    assert clock.link_delay_s() == pytest.approx(rate * delay_wall)
+    assert clock.now_s(arrival + 0.01) == pytest.approx(rate * (arrival + 0.01), abs=1e-6)
+
+
+def test_clock_without_round_trips_counts_from_the_newest_stamp():
+    clock = VehicleClock()
+    assert clock.now_s(1.0) is None
+    clock.on_stamp(1.0, 7.0)
+    assert clock.now_s(1.5) == pytest.approx(7.5)
+    assert clock.link_delay_s() is None
+
+
+# --------------------------------------------------------------------------- decisions
+
+
+OK = Health(None, link_alive=True)
+STALE = Health("stale telemetry: attitude 520 ms old", link_alive=True, kind="telemetry")
+DEAD = Health("lost the vehicle link", link_alive=False, kind="link")
+
+
+def test_unhealthy_in_control_pauses_and_recovers():
+    d = control_transition(ControlState.IN_CONTROL, STALE, "GUIDED", "GUIDED", 0.2, 10.0)
+    assert d.state is ControlState.PAUSED and "attitude 520 ms old" in d.reason
+    d = control_transition(ControlState.PAUSED, OK, "GUIDED", "GUIDED", 0.0, 10.0)
+    assert d.state is ControlState.IN_CONTROL
+
+
+def test_long_unhealthy_with_a_live_link_stands_down_but_a_dead_link_only_pauses():
+    d = control_transition(ControlState.PAUSED, STALE, "GUIDED", "GUIDED", 10.0, 10.0, "telemetry")
+    assert d.state is ControlState.STOOD_DOWN and d.stand_down
+    d = control_transition(ControlState.WAITING, STALE, "AUTO", "GUIDED", 12.0, 10.0)
+    assert d.state is ControlState.STOOD_DOWN
+    d = control_transition(ControlState.PAUSED, DEAD, "GUIDED", "GUIDED", 60.0, 10.0, "link")
+    assert d.state is ControlState.PAUSED and not d.stand_down
+
+
+def test_a_pilot_mode_change_always_wins():
+    for state in (ControlState.IN_CONTROL, ControlState.PAUSED):
+        d = control_transition(state, OK, "FBWA", "GUIDED", 0.0, 10.0)
+        assert d.state is ControlState.STANDBY and "FBWA" in d.reason
+    # and the standby is never left
+    assert control_transition(ControlState.STANDBY, OK, "GUIDED", "GUIDED", 0.0, 10.0).state is ControlState.STANDBY
+
+
+def test_a_new_cause_while_paused_is_said_once():
+    d = control_transition(ControlState.PAUSED, DEAD, "GUIDED", "GUIDED", 1.0, 10.0, "telemetry")
+    assert d.state is ControlState.PAUSED and "lost the vehicle link" in d.reason
+    assert control_transition(ControlState.PAUSED, DEAD, "GUIDED", "GUIDED", 1.1, 10.0, "link").reason is None
+
+
+@pytest.mark.parametrize(("frame_t", "aligned", "newest", "verdict"), [
+    (10.00, True, None, FrameVerdict.PROCESS),
+    (10.00, False, None, FrameVerdict.WAIT),          # telemetry for 10.00 s not here yet
+    (9.60, False, None, FrameVerdict.TOO_OLD),        # 0.4 s old, limit 0.3 s
+    (9.60, True, None, FrameVerdict.TOO_OLD),         # aligned, but too late to fly on
+    (1010.0, True, None, FrameVerdict.FUTURE),        # a stamp 1000 s ahead never counts as fresh
+    (9.95, True, 9.97, FrameVerdict.OUT_OF_ORDER),
+])
+def test_frame_verdicts(frame_t, aligned, newest, verdict):
+    assert frame_verdict(frame_t, 10.0, aligned, newest, 0.3, 0.3) is verdict
+
+
+def test_log_lines_escape_what_they_quote():
+    assert escape("GPS glitch\nrestarting\t1") == "GPS glitch\\nrestarting\\t1"
