@@ -281,11 +281,11 @@ class Link(_Model):
     is not flown on. Ages are in vehicle time."""
 
     max_telemetry_age_ms: Num = Field(
-        300.0, ge=10.0, le=5000.0,
+        400.0, ge=10.0, le=5000.0,
         description="Attitude, position or airspeed older than this is stale: the companion stops commanding, ms",
     )
     max_frame_age_ms: Num = Field(
-        300.0, ge=10.0, le=5000.0,
+        400.0, ge=10.0, le=5000.0,
         description="A camera frame is waited for (until telemetry brackets its capture time) at most this long "
         "after capture, then dropped and counted; frames this old also count as stale, ms",
     )
@@ -309,9 +309,9 @@ class Link(_Model):
         "apart (a wider gap can hide a roll reversal); otherwise the frame is dropped, ms",
     )
     camera_timeout_ms: Num = Field(
-        500.0, ge=10.0, le=10000.0,
-        description="No usable frame (one that gave a measurement) for this long: the camera is stale, "
-        "no commands, ms",
+        1000.0, ge=10.0, le=10000.0,
+        description="No usable frame (one that gave a measurement) captured within this long: the camera is "
+        "stale, no commands; more than max_frame_age_ms, since a usable frame may be that old, ms",
     )
     link_timeout_s: Num = Field(
         3.0, gt=0.0, le=60.0,
@@ -330,6 +330,16 @@ class Link(_Model):
         description="Unable to fly safely this long while the vehicle still answers: hand control back "
         "(LOITER, or RTL with end_action rtl) and stand by, s",
     )
+
+    @model_validator(mode="after")
+    def _camera_timeout_beyond_frame_age(self) -> "Link":
+        if self.camera_timeout_ms <= self.max_frame_age_ms:
+            raise ValueError(
+                f"camera_timeout_ms ({self.camera_timeout_ms:g}) must exceed max_frame_age_ms "
+                f"({self.max_frame_age_ms:g}): every usable frame may be that old, so the camera would "
+                "always look stale"
+            )
+        return self
 
     @property
     def max_telemetry_age_s(self) -> float:
