@@ -112,6 +112,10 @@ class CompanionApp:
         self._healthy_at_s: float | None = None
         self._problem_kind = ""
         self._lockstep = False
+        self._camera_known = False
+        """Whether the camera is a lockstep SITL stream is known: a SYNC came (lockstep), or a
+        second frame without one (free-running). Until then frames wait and control is not
+        taken, so a lockstep run is the same every time."""
         self._sync_s: float | None = None
         self._sync_answered = asyncio.Event()
         self._prestream_from_s: float | None = None
@@ -243,10 +247,13 @@ class CompanionApp:
             if len(self._pending) >= PENDING_FRAMES:
                 self._drop(self._pending.popleft(), "too many frames waiting for telemetry")
             self._pending.append(item)
-            if not self._lockstep:  # in lockstep frames are handled at the pause
+            if not self._camera_known and self.recorder.frames >= 2:
+                self._camera_known = True  # a second frame without a SYNC: the camera runs free
+            if self._camera_known and not self._lockstep:  # in lockstep frames are handled at the pause
                 self._drain_frames(self._now())
 
     async def _on_sync(self, time_s: float) -> None:
+        self._camera_known = True
         if not self._lockstep:
             self._lockstep = True
             self.event(f"lockstep: the SITL waits for this companion (paused at t={time_s:.2f} s)")
@@ -326,7 +333,8 @@ class CompanionApp:
             now_s: float | None = self._sync_s
         else:
             now_s = self._now()
-            self._drain_frames(now_s)
+            if self._camera_known:
+                self._drain_frames(now_s)
         if now_s is not None:
             await self._control(now_s)
         if self._lockstep and self._sync_s is not None and not self._sync_answered.is_set():
@@ -380,7 +388,7 @@ class CompanionApp:
         if st in (ControlState.PAUSED, ControlState.STANDBY, ControlState.STOOD_DOWN, ControlState.HANDED_BACK):
             return
         if st is ControlState.WAITING:
-            if health.problem is None and now_s >= self._retry_after_s:
+            if health.problem is None and self._camera_known and now_s >= self._retry_after_s:
                 await self._take_control(now_s)
             return
         if st is ControlState.TAKING:
