@@ -248,6 +248,14 @@ class SineWall(_Model):
     def direction_rad(self) -> float:
         return math.radians(self.direction_deg)
 
+    @property
+    def min_curvature_radius_m(self) -> float:
+        """Tightest radius of curvature of the trace, lambda^2 / (4 pi^2 A) (at the crests,
+        where |y''| = A (2 pi / lambda)^2 and y' = 0); inf for a straight wall (A = 0)."""
+        if self.amplitude_m == 0.0:
+            return math.inf
+        return self.wavelength_m**2 / (4.0 * math.pi**2 * self.amplitude_m)
+
 
 Obstacle = Annotated[Union[Cylinder, Wall, SineWall], Field(discriminator="type")]
 

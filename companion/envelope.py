@@ -101,7 +101,7 @@ def check(config: MissionConfig) -> list[str]:
                 f"parallel to a wall met head-on"
             )
         if isinstance(ob, SineWall) and ob.amplitude_m > 0.0:
-            tightest = ob.wavelength_m**2 / (4.0 * math.pi**2 * ob.amplitude_m)
+            tightest = ob.min_curvature_radius_m
             room = tightest - gd.wall_standoff_m(r_det, eta_d_wall)
             if room < env.turn_radius_m:
                 warnings.append(

@@ -87,6 +87,19 @@ def wrap_pi(angle_rad: float) -> float:
     return a - math.pi
 
 
+def wrap_half_pi(angle_rad: float) -> float:
+    """A direction taken mod pi, in (-pi/2, pi/2]: of the two senses of a line (a wall's
+    direction), the one nearer zero. NaN for a non-finite angle (math.fmod would raise)."""
+    if not _isfinite(angle_rad):
+        return math.nan
+    a = math.fmod(angle_rad, math.pi)
+    if a > 0.5 * math.pi:
+        a -= math.pi
+    elif a <= -0.5 * math.pi:
+        a += math.pi
+    return a
+
+
 def cylinder_edge(rho_m: float, eta_rad: float, radius_m: float, side: int) -> tuple[float, float]:
     """Eqs (4)-(5): bearing and range of the guided edge of a cylinder.
 
@@ -111,8 +124,7 @@ def orbit_radius_m(radius_m: float, eta_d_rad: float) -> float:
 
 def orbit_roll_rad(radius_m: float, eta_d_rad: float, airspeed_m_s: float) -> float:
     """Roll that holds that orbit: tan(phi) = V^2 / (g r), signed like eta_d."""
-    r = orbit_radius_m(radius_m, abs(eta_d_rad))
-    return math.copysign(math.atan(airspeed_m_s**2 / (GRAVITY_M_S2 * r)), eta_d_rad)
+    return math.copysign(turn_roll_rad(airspeed_m_s, orbit_radius_m(radius_m, abs(eta_d_rad))), eta_d_rad)
 
 
 def wall_standoff_m(detection_range_m: float, eta_d_rad: float) -> float:
@@ -218,6 +230,13 @@ def limit_roll(roll_rad: float, roll_limit_rad: float) -> float:
     if roll_rad < -roll_limit_rad:
         return -roll_limit_rad
     return roll_rad
+
+
+def turn_roll_rad(airspeed_m_s: float, radius_m: float) -> float:
+    """Roll of a coordinated turn of this radius, atan(V^2 / (g r)) >= 0 (eq (1) with
+    psi_dot = V / r): the inverse of :func:`turn_radius_m`, and the feed-forward roll of
+    every circle flown (the cylinder orbit, the terminal orbit, the autopilot's loiter)."""
+    return math.atan(airspeed_m_s**2 / (GRAVITY_M_S2 * radius_m))
 
 
 def turn_radius_m(airspeed_m_s: float, roll_rad: float) -> float:

@@ -269,7 +269,7 @@ class Brain:
         if self.mission_complete:
             center = self._waypoints[-1]
             chi = orbit_course_rad(state.north_m, state.east_m, center, self._orbit_r)
-            ff = math.atan(state.airspeed_m_s**2 / (gd.GRAVITY_M_S2 * self._orbit_r))
+            ff = gd.turn_roll_rad(state.airspeed_m_s, self._orbit_r)
             return chi, ff
         i = self.waypoint_index
         start = self._leg_start if i == 0 else self._waypoints[i - 1]

@@ -549,7 +549,7 @@ class SimAutopilot:
         chi = orbit_course_rad(s.north_m, s.east_m, center, r)
         d = math.hypot(s.north_m - center[0], s.east_m - center[1])
         v = self.longitudinal.airspeed_m_s
-        ff = math.atan(v * v / (gd.GRAVITY_M_S2 * r)) if abs(d - r) < ORBIT_FEEDFORWARD_BAND * r else 0.0
+        ff = gd.turn_roll_rad(v, r) if abs(d - r) < ORBIT_FEEDFORWARD_BAND * r else 0.0
         return self._course_roll(chi, ff)
 
     def _mission_roll(self) -> float:

@@ -39,8 +39,8 @@ class Check:
 def sine_wall_bound_m(config) -> float:
     """Documented lower bound on the distance to a sine wall: see guidance.curved_wall_bound_m."""
     wall = next(ob for ob in config.world.obstacles if isinstance(ob, SineWall))
-    radius = math.inf if wall.amplitude_m == 0 else wall.wavelength_m**2 / (4 * math.pi**2 * wall.amplitude_m)
-    return gd.curved_wall_bound_m(config.sensor.detection_range_m, config.guidance.eta_d_wall_rad, radius)
+    return gd.curved_wall_bound_m(config.sensor.detection_range_m, config.guidance.eta_d_wall_rad,
+                                  wall.min_curvature_radius_m)
 
 
 def checks_for(figure: int, law: str, result: sim.SimResult, s: dict) -> list[Check]:

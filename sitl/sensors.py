@@ -57,14 +57,13 @@ import math
 import numpy as np
 
 from companion import config as cfg
-from companion.guidance import cylinder_edge, wrap_pi
+from companion.guidance import cylinder_edge, wrap_half_pi, wrap_pi
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation
 from sitl.dynamics import AircraftState
 from sitl.world import Polyline, World, capsule_gap_m
 
 _TWO_PI = 2.0 * math.pi
 _PI = math.pi
-_HALF_PI = 0.5 * math.pi
 _atan2 = math.atan2
 _asin = math.asin
 _hypot = math.hypot
@@ -75,16 +74,6 @@ _isfinite = math.isfinite
 
 _NOISE_BATCH = 4096
 """Standard normals drawn from the generator at a time (one numpy call, not one per edge)."""
-
-
-def wrap_half_pi(angle_rad: float) -> float:
-    """A direction taken mod pi, in (-pi/2, pi/2]: the wall direction nearer the heading."""
-    a = math.fmod(angle_rad, _PI)
-    if a > _HALF_PI:
-        a -= _PI
-    elif a <= -_HALF_PI:
-        a += _PI
-    return a
 
 
 class _WallWalk:

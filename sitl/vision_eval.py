@@ -34,10 +34,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion import config as cfg
+from companion.guidance import wrap_half_pi
 from companion.vision import CameraModel, VisionPipeline
 from sitl.camera import CameraPose, Renderer
 from sitl.dynamics import AircraftState
-from sitl.sensors import GeometricSensor, wrap_half_pi
+from sitl.sensors import GeometricSensor
 from sitl.world import World
 
 EFFECTS = (

@@ -290,7 +290,7 @@ A (2 pi / lambda)^2, so h = sqrt(8 e / kappa_max) (capped at 5 m)."""
 
 
 def sine_wall_step_m(wall: cfg.SineWall) -> float:
-    kappa = wall.amplitude_m * (2.0 * math.pi / wall.wavelength_m) ** 2
+    kappa = 1.0 / wall.min_curvature_radius_m  # 0 for a straight wall
     return 5.0 if kappa == 0.0 else min(5.0, math.sqrt(8.0 * SINE_WALL_CHORD_ERROR_M / kappa))
 
 

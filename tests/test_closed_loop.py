@@ -117,8 +117,7 @@ def test_fig7_sine_wall_followed_never_closer_than_the_bound(flights, law):
     result = flights("paper_fig7_sine_wall.yaml", law)
     cfg = result.config
     wall = cfg.world.obstacles[0]
-    # tightest radius of curvature of A sin(2 pi s / lambda): lambda^2 / (4 pi^2 A)
-    rc = wall.wavelength_m**2 / (4 * math.pi**2 * wall.amplitude_m)
+    rc = wall.min_curvature_radius_m  # pinned in tests/test_config.py
     r_det, eta_d = cfg.sensor.detection_range_m, cfg.guidance.eta_d_wall_rad
     x = r_det * math.cos(eta_d)
     bound = r_det * math.sin(eta_d) - (rc - math.sqrt(rc**2 - x**2))

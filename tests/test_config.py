@@ -236,3 +236,24 @@ def test_boolean_is_not_a_number(tmp_path, field, yaml_value):
         load_config(path)
     word = {"true": "true", "yes": "true", "off": "false"}[yaml_value]
     assert str(err.value) == f"{path}: {field}: expected a number, got the boolean {word} (got {word.title()})"
+
+
+@pytest.mark.parametrize(("amplitude_m", "wavelength_m"), [(40.0, 400.0), (5.0, 100.0), (100.0, 300.0)])
+def test_sine_wall_tightest_radius_of_curvature_is_that_of_its_crests(amplitude_m, wavelength_m):
+    # GIVEN the trace y(s) = A sin(2 pi s / lambda), sampled finely over one wavelength
+    import numpy as np
+
+    from companion.config import SineWall
+
+    wall = SineWall(type="sine_wall", start_ne_m=(0.0, 0.0), direction_deg=0.0, length_m=wavelength_m,
+                    amplitude_m=amplitude_m, wavelength_m=wavelength_m)
+    s = np.linspace(0.0, wavelength_m, 200001)
+    y = amplitude_m * np.sin(2.0 * np.pi * s / wavelength_m)
+    d1, d2 = np.gradient(y, s), np.gradient(np.gradient(y, s), s)
+    radius = (1.0 + d1**2) ** 1.5 / np.maximum(np.abs(d2), 1e-300)
+    # THEN the smallest radius of curvature of the curve is the property (lambda^2 / (4 pi^2 A))
+    assert wall.min_curvature_radius_m == pytest.approx(radius[1:-1].min(), rel=1e-4)
+    # AND a straight wall (A = 0) has none
+    flat = SineWall(type="sine_wall", start_ne_m=(0.0, 0.0), direction_deg=0.0, length_m=100.0,
+                    amplitude_m=0.0, wavelength_m=100.0)
+    assert flat.min_curvature_radius_m == math.inf

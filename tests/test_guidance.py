@@ -31,8 +31,10 @@ from companion.guidance import (
     roll_sliding,
     sat,
     turn_radius_m,
+    turn_roll_rad,
     wall_point_speed_m_s,
     wall_standoff_m,
+    wrap_half_pi,
     wrap_pi,
 )
 
@@ -185,6 +187,37 @@ def test_orbit_roll_is_the_coordinated_turn_of_that_radius(eta_d):
 
 def test_turn_radius_is_infinite_wings_level():
     assert turn_radius_m(15.0, 0.0) == math.inf
+
+
+def test_turn_roll_is_the_coordinated_turn_of_a_circle_and_inverts_turn_radius():
+    # GIVEN V = 15 m/s on a 60 m circle: psi_dot = V / r = 0.25 rad/s
+    v, r = 15.0, 60.0
+    roll = turn_roll_rad(v, r)
+    # THEN eq (1) psi_dot = g/V tan(phi) gives that turn rate (tan phi = 225 / (g 60) = 0.3824)
+    assert G / v * math.tan(roll) == pytest.approx(v / r, rel=1e-12)
+    assert math.degrees(roll) == pytest.approx(20.93, abs=0.01)
+    # AND turn_radius_m takes it back to the circle; a straight line needs no roll
+    assert turn_radius_m(v, roll) == pytest.approx(r, rel=1e-12)
+    assert turn_roll_rad(v, math.inf) == 0.0
+
+
+@pytest.mark.parametrize(("angle", "expected"), [
+    (0.0, 0.0), (0.25 * math.pi, 0.25 * math.pi), (0.75 * math.pi, -0.25 * math.pi),
+    (-0.75 * math.pi, 0.25 * math.pi), (0.5 * math.pi, 0.5 * math.pi), (-0.5 * math.pi, 0.5 * math.pi),
+    (2.0 * math.pi + 0.1, 0.1), (-3.0 * math.pi - 0.1, -0.1),
+])
+def test_wrap_half_pi_takes_a_line_direction_into_minus_to_plus_half_pi(angle, expected):
+    # GIVEN a direction of an unoriented line (a wall), WHEN wrapped,
+    # THEN it lands in (-pi/2, pi/2], pi/2 itself included and -pi/2 mapped to it
+    assert wrap_half_pi(angle) == pytest.approx(expected, abs=1e-12)
+    # AND it is the same line: a multiple of pi away
+    k = (angle - wrap_half_pi(angle)) / math.pi
+    assert k == pytest.approx(round(k), abs=1e-9)
+
+
+@pytest.mark.parametrize("angle", [math.nan, math.inf, -math.inf])
+def test_wrap_half_pi_of_a_non_finite_angle_is_nan(angle):
+    assert math.isnan(wrap_half_pi(angle))
 
 
 @pytest.mark.parametrize("eta_d", [20 * DEG, -20 * DEG, 60 * DEG])

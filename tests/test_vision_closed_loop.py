@@ -85,7 +85,7 @@ def test_paper_outcomes_through_the_camera(flights):
         assert vis.waypoints_reached == len(config.mission.waypoints_ne_m)
     else:  # the sine wall: followed, never nearer than the curvature bound allows
         (wall,) = config.world.obstacles
-        min_curvature_radius = wall.wavelength_m**2 / (4.0 * math.pi**2 * wall.amplitude_m)
+        min_curvature_radius = wall.min_curvature_radius_m
         bound = curved_wall_bound_m(config.sensor.detection_range_m, config.guidance.eta_d_wall_rad,
                                     min_curvature_radius)
         assert vis.min_clearance_m > bound > 0.0

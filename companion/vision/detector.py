@@ -71,6 +71,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from companion.guidance import wrap_half_pi
 from companion.messages import ObstacleKind
 from companion.vision.camera_model import CameraModel, level_from_camera
 
@@ -177,16 +178,6 @@ class FrameDetections:
     """Sub-pixel bearing of every vertical edge crossing the horizon."""
     horizon_bearings_rad: tuple[float, float]
     """Bearings where the horizon enters and leaves the image."""
-
-
-def wrap_half_pi(angle_rad: float) -> float:
-    """A direction mod pi, in (-pi/2, pi/2]."""
-    a = math.fmod(angle_rad, math.pi)
-    if a > 0.5 * math.pi:
-        a -= math.pi
-    elif a <= -0.5 * math.pi:
-        a += math.pi
-    return a
 
 
 class EdgeDetector:
