@@ -94,6 +94,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from companion.vision import CameraModel, CameraModelError, CameraSourceError, VisionPipeline
 
     config = load_config(args.config)
+    warn_outside_envelope(config)
     if args.camera.startswith("tcp://"):
         try:
             parse_camera_url(args.camera)
@@ -142,6 +143,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="give up if no autopilot heartbeat comes within S seconds (default 30)")
     r.set_defaults(func=cmd_run)
     return p
+
+
+def warn_outside_envelope(config) -> list[str]:
+    """Print each guarantee-envelope warning (companion.envelope.check) on stderr, once,
+    at load: shared by ``companion run``, ``sitl sim`` and ``sitl fly``. Returns them."""
+    from companion import envelope
+
+    warnings = envelope.check(config)
+    for w in warnings:
+        print(f"warning: outside the guarantee envelope: {w}", file=sys.stderr)
+    return warnings
 
 
 def run_command(args: argparse.Namespace) -> int:

@@ -302,6 +302,12 @@ class Link(_Model):
         description="A frame is de-rotated with attitude propagated past the newest sample by at most this, ms "
         "(at 90 deg/s, 5 ms is 0.45 deg of roll)",
     )
+    max_derotation_error_deg: Num = Field(
+        1.0, gt=0.0, le=10.0,
+        description="Roll/pitch error a frame may be de-rotated with before the detector reads phantom "
+        "obstacles (issue 7's target for the detector: none at 1 deg); the envelope turns it into the "
+        "timing bound max_extrapolation_ms must respect, deg",
+    )
     attitude_rate_hz: Num = Field(
         50.0, gt=0.0, le=400.0, description="ATTITUDE rate asked of the autopilot (ArduPlane: at most its loop rate), Hz"
     )
@@ -362,6 +368,10 @@ class Link(_Model):
     @property
     def camera_timeout_s(self) -> float:
         return self.camera_timeout_ms / 1000.0
+
+    @property
+    def max_derotation_error_rad(self) -> float:
+        return math.radians(self.max_derotation_error_deg)
 
 
 class MavlinkHome(_Model):

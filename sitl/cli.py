@@ -15,8 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from companion import envelope
-from companion.cli import run_command
+from companion.cli import run_command, warn_outside_envelope
 from companion.config import load_config
 
 
@@ -33,8 +32,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from sitl import report, sim
 
     config = _load(args.config, args.law, args.sensor)
-    for w in envelope.check(config):
-        print(f"warning: outside the guarantee envelope: {w}", file=sys.stderr)
+    warn_outside_envelope(config)
     out = Path(args.out)
     if config.sensor.kind == "vision":
         result = _run_vision(config, out)

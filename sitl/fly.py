@@ -92,11 +92,13 @@ def _cmd_serve(args) -> int:
 
 
 def cmd_fly(args) -> int:
+    from companion.cli import warn_outside_envelope
     from companion.config import load_config
     from companion.vision import CameraModel
 
     config = load_config(args.config, {"autopilot.profile": args.profile} if args.profile else None)
     CameraModel.from_config(config.camera, config.sensor)  # a bad calibration file: one error now, not two logs
+    warn_outside_envelope(config)  # here once; the companion's copy goes to companion.log
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         print(f"error: --speedup must be a positive number, got {args.speedup}", file=sys.stderr)
         return 2
