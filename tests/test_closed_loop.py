@@ -161,9 +161,14 @@ def test_envelope_minimum_detection_range_from_the_turn_geometry():
 def test_just_inside_the_envelope_the_cylinder_is_avoided():
     needed = envelope.Envelope.from_config(head_on(100)).min_detection_range_cylinder_m(20)
     cfg = head_on(1.05 * needed)
-    assert envelope.check(cfg) == []
+    warnings = envelope.check(cfg)
+    assert not any("detection range" in w for w in warnings)
+    # Only just inside: the margin covers 91 ms of delay, and a capture this close swings the
+    # edge out of view past the target-lost time (tests/test_envelope.py): it is lost, as predicted
+    assert [w.split(":")[0] for w in warnings] == ["guidance (cylinders)", "link"]
     result = sim.run(cfg)
     assert not result.collided and result.min_clearance_m > 0.0
+    assert any(e.endswith("lost") for _, e in result.log.events)
 
 
 def test_well_outside_the_envelope_a_head_on_cylinder_is_hit():
