@@ -81,33 +81,35 @@ commands in every capture and chatter.
 
 (b) The capture transient
 -------------------------
-The edge is captured at the roll the law saturates at, phi_top = min(phi_max,
-atan(V/g G(eta_d))), turning away (sign opposite to eta_d), after a step into the turn
-(so the achieved roll is (1 + kappa) phi_top for an autopilot whose roll overshoots a
-step by the fraction kappa). The command reverses across the switching region |s| <=
-epsilon min(1, tan(phi_top) g / (V G)), linearly and symmetrically about s = 0, which
-for a steady edge rate is a step at s = 0; the bearing it acts on is on average t_s =
-1/(2 f_sensor) + 1/(2 f_control) old (half a frame and half a control period, sampled
-and held), plus any link delay. Past
-eta_d the edge moves as eq (6), e_dot = f - g/V tan(phi), with f = V |sin eta_d| / rho
-at capture, taken at rho = r_det (the edge is captured near where it is first seen: in
-figs 4, 5 and the demo at 86-99 m for r_det = 90-100 m), and the roll follows the
-reversed command as the autopilot loop phi_dot = clamp((phi_c - phi) / tau, +-p_max).
-So the edge overshoots eta_d by
+The edge enters the boundary layer (s = eta_hat - eta_d = -epsilon) with the law
+saturated at phi_top = min(phi_max, atan(V/g G(eta_d))), turning away (sign opposite to
+eta_d), just after the step into that turn (so the achieved roll is (1 + kappa) phi_top
+for an autopilot whose roll overshoots a step by the fraction kappa), the edge moving
+outward at omega_0 = f + g/V tan((1 + kappa) phi_top). From there the model is eq (6),
+e_dot = f - g/V tan(phi) for the excursion e = s, with f = V |sin eta_d| / rho taken at
+the capture range rho = r_det (the edge is captured near where it is first seen: in
+figs 4, 5 and the demo at 86-99 m for r_det = 90-100 m; a nearer capture swings
+further); the law (17) with V_w = 0 acting on the bearing t_s = 1/(2 f_sensor) + 1/(2
+f_control) old (half a frame and half a control period, sampled and held, on average)
+plus any link delay; and the autopilot loop phi_dot = clamp((phi_c - phi) / tau,
++-p_max). It is integrated in 1 ms steps. With a high gain the law is a step at s = 0
+and, while the rate limit binds (phi_c - phi > p_max tau), phi = -phi_0 + p_max t, so
+the overshoot is closed-form:
 
-    e_peak = omega_0 t_s + integral (f - g/V tan(phi)) dt   (until tan(phi) = V f / g)
+    e_peak = omega_0 t_s + [f (phi_0 + phi_f) + g/V ln(cos(phi_f) / cos(phi_0))] / p_max,
+    tan(phi_f) = V f / g   (where the edge stops).
 
-with omega_0 = f + g/V tan((1 + kappa) phi_top). While the rate limit binds (phi_c -
-phi > p_max tau) phi = -phi_0 + p_max t and the integral is closed-form,
-[f (phi_0 + phi) + g/V ln(cos(phi) / cos(phi_0))] / p_max; the lag's exponential tail
-has none, so the model is integrated in 1 ms steps (exact to the closed form where the
-tail is not reached; fig 4: 15.0 deg predicted, 13.9 deg flown with a 178 deg FOV).
-The edge stays in view while e < eta_bar - eta_d (half FOV). The paper configs do not
-keep it in view (fig 4, 5 and the demo: about 14 deg past eta_d against a 10 deg
-margin; 0.7 s out of view): the brain holds the last command, which is the one that
-brings the edge back, for ``TARGET_LOST_S``. The check is therefore that the time
-beyond the half FOV stays below TARGET_LOST_S (else the target is dropped in mid
-avoidance); the overshoot and that time are reported either way (:func:`figures`).
+Flown with a 178 deg FOV so that the edge is never lost: fig 4 13.9 deg past eta_d
+(predicted 13.7), 0.71 s beyond the 90 deg camera's half FOV (0.70 s); the demo 14.4
+deg (14.1), 0.75 s (0.73 s). Walls: conservative (fig 6 8.0 deg flown, 12.7
+predicted), and so are low gains (rho_hat_min 10 m on the steep orbit below: 16.8 deg
+flown, 22.5 predicted). The edge stays in view while e < eta_bar - eta_d (half FOV).
+The paper configs do not keep it in view (figs 4 and 5 and the demo: about 14 deg past
+eta_d against a 10 deg margin, 0.7 s out of view): the brain holds the last command,
+which is the one that brings the edge back, for ``TARGET_LOST_S``. The check is
+therefore that the time beyond the half FOV stays below TARGET_LOST_S (else the target
+is dropped in mid avoidance); the overshoot and that time are reported either way
+(:func:`figures`).
 
 (c) The latency budget
 ----------------------
