@@ -248,6 +248,14 @@ class SineWall(_Model):
     def direction_rad(self) -> float:
         return math.radians(self.direction_deg)
 
+    @property
+    def min_curvature_radius_m(self) -> float:
+        """Tightest radius of curvature of the trace, lambda^2 / (4 pi^2 A) (at the crests,
+        where |y''| = A (2 pi / lambda)^2 and y' = 0); inf for a straight wall (A = 0)."""
+        if self.amplitude_m == 0.0:
+            return math.inf
+        return self.wavelength_m**2 / (4.0 * math.pi**2 * self.amplitude_m)
+
 
 Obstacle = Annotated[Union[Cylinder, Wall, SineWall], Field(discriminator="type")]
 
@@ -293,6 +301,12 @@ class Link(_Model):
         5.0, ge=0.0, le=50.0,
         description="A frame is de-rotated with attitude propagated past the newest sample by at most this, ms "
         "(at 90 deg/s, 5 ms is 0.45 deg of roll)",
+    )
+    max_derotation_error_deg: Num = Field(
+        1.0, gt=0.0, le=10.0,
+        description="Roll/pitch error a frame may be de-rotated with before the detector reads phantom "
+        "obstacles (issue 7's target for the detector: none at 1 deg); the envelope turns it into the "
+        "timing bound max_extrapolation_ms must respect, deg",
     )
     attitude_rate_hz: Num = Field(
         50.0, gt=0.0, le=400.0, description="ATTITUDE rate asked of the autopilot (ArduPlane: at most its loop rate), Hz"
@@ -364,6 +378,10 @@ class Link(_Model):
     @property
     def camera_timeout_s(self) -> float:
         return self.camera_timeout_ms / 1000.0
+
+    @property
+    def max_derotation_error_rad(self) -> float:
+        return math.radians(self.max_derotation_error_deg)
 
 
 class MavlinkHome(_Model):

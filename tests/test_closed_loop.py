@@ -117,8 +117,7 @@ def test_fig7_sine_wall_followed_never_closer_than_the_bound(flights, law):
     result = flights("paper_fig7_sine_wall.yaml", law)
     cfg = result.config
     wall = cfg.world.obstacles[0]
-    # tightest radius of curvature of A sin(2 pi s / lambda): lambda^2 / (4 pi^2 A)
-    rc = wall.wavelength_m**2 / (4 * math.pi**2 * wall.amplitude_m)
+    rc = wall.min_curvature_radius_m  # pinned in tests/test_config.py
     r_det, eta_d = cfg.sensor.detection_range_m, cfg.guidance.eta_d_wall_rad
     x = r_det * math.cos(eta_d)
     bound = r_det * math.sin(eta_d) - (rc - math.sqrt(rc**2 - x**2))
@@ -162,9 +161,14 @@ def test_envelope_minimum_detection_range_from_the_turn_geometry():
 def test_just_inside_the_envelope_the_cylinder_is_avoided():
     needed = envelope.Envelope.from_config(head_on(100)).min_detection_range_cylinder_m(20)
     cfg = head_on(1.05 * needed)
-    assert envelope.check(cfg) == []
+    warnings = envelope.check(cfg)
+    assert not any("detection range" in w for w in warnings)
+    # Only just inside: the margin covers 91 ms of delay, and a capture this close swings the
+    # edge out of view past the target-lost time (tests/test_envelope.py): it is lost, as predicted
+    assert [w.split(":")[0] for w in warnings] == ["guidance (cylinders)", "link"]
     result = sim.run(cfg)
     assert not result.collided and result.min_clearance_m > 0.0
+    assert any(e.endswith("lost") for _, e in result.log.events)
 
 
 def test_well_outside_the_envelope_a_head_on_cylinder_is_hit():
