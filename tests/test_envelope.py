@@ -158,7 +158,7 @@ def test_latency_budget_is_the_detection_range_margin_over_the_airspeed():
     hand_ms = 1000.0 * (100.0 - env.min_detection_range_cylinder_m(20.0)) / 15.0
     figures = envelope.figures(config)
     assert figures["range_delay_budget_ms"] == pytest.approx(hand_ms, abs=0.1)
-    assert figures["accepted_delay_ms"] == 600.0
+    assert figures["accepted_delay_ms"] == config.link.max_telemetry_age_ms + config.link.max_frame_age_ms
     # 1 deg of de-rotation error at the 90 deg/s roll rate limit: 11.1 ms of misalignment
     assert figures["derotation_alignment_budget_ms"] == pytest.approx(1000.0 / 90.0, abs=0.1)
 
@@ -169,8 +169,9 @@ def test_a_companion_that_flies_on_data_older_than_the_range_margin_is_warned():
     needed = envelope.Envelope.from_config(base).min_detection_range_cylinder_m(20.0)
     config = load_config(CONFIGS / "paper_fig4_cylinder.yaml", {"sensor.detection_range_m": needed + 2.0})
     warnings = [w for w in envelope.check(config) if w.startswith("link:")]
-    # THEN the 600 ms the link section accepts is flagged against the 133 ms the margin covers
-    assert len(warnings) == 1 and "600 ms in all" in warnings[0] and "covers only 133 ms" in warnings[0]
+    # THEN what the link section accepts is flagged against the 133 ms the margin covers
+    accepted = config.link.max_telemetry_age_ms + config.link.max_frame_age_ms
+    assert len(warnings) == 1 and f"{accepted:.0f} ms in all" in warnings[0] and "covers only 133 ms" in warnings[0]
     # AND de-rotating with 20 ms of extrapolation (1.8 deg at 90 deg/s) is beyond 1 deg
     config = load_config(CONFIGS / "paper_fig4_cylinder.yaml", {"link.max_extrapolation_ms": 20})
     (w,) = [w for w in envelope.check(config) if w.startswith("link:")]
