@@ -91,7 +91,7 @@ async def _run(args, config, pipeline, camera, clock_box) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from companion.link.frame_stream import parse_camera_url
-    from companion.vision import CameraModel, CameraModelError, CameraSourceError, VisionPipeline
+    from companion.vision import CameraModel, CameraModelError, CameraSourceError, Tracker, VisionPipeline
 
     config = load_config(args.config)
     if args.camera.startswith("tcp://"):
@@ -107,7 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
         return 2
     try:
-        pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))
+        pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor), tracker=Tracker(config.tracker))
     except CameraModelError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -145,6 +145,20 @@ class Navigation(_Model):
         description="Leave avoidance when the waypoint and desired course are clear of the extent by this, deg",
     )
     orbit_radius_m: Num = Field(60.0, gt=0.0, description="Terminal orbit radius about the last waypoint, m")
+    orbit_gain: Num = Field(
+        2.0, gt=0.0, le=20.0,
+        description="k_orbit of the orbit law chi_c = gamma + pi/2 + atan(k_orbit (d - r) / r), dimensionless",
+    )
+    target_lost_s: Num = Field(
+        1.5, gt=0.0, le=10.0,
+        description="An avoidance target unseen this long is dropped; until then the brain keeps it (and its "
+        "side) and steers on its edge bearing dead-reckoned from the heading change, s",
+    )
+    preempt_width_ratio: Num = Field(
+        1.5, ge=1.0, le=10.0,
+        description="A new threat takes over from a visible target only if it looks this many times wider "
+        "(an unseen target yields to any threat), dimensionless",
+    )
 
     @model_validator(mode="after")
     def _hysteresis(self) -> "Navigation":
@@ -186,6 +200,35 @@ class Sensor(_Model):
     @property
     def bearing_noise_rad(self) -> float:
         return math.radians(self.bearing_noise_deg)
+
+
+class TrackerConfig(_Model):
+    """Frame-to-frame association of camera detections (companion.vision.tracker)."""
+
+    gate_deg: Num = Field(
+        5.0, gt=0.0, le=45.0,
+        description="A detection matches a track if its edges are within this of the track's predicted edges, deg",
+    )
+    gate_growth_deg_s: Num = Field(
+        20.0, ge=0.0, le=360.0,
+        description="The gate widens by this per second a track goes unseen (the prediction grows uncertain), deg/s",
+    )
+    max_age_s: Num = Field(
+        2.0, gt=0.0, le=60.0,
+        description="A track unseen this long is dropped; must outlive navigation.target_lost_s, s",
+    )
+    evidence_decay: Num = Field(
+        0.95, gt=0.0, le=1.0,
+        description="Per-frame decay of a track's wall/cylinder outline score (1: never forget), dimensionless",
+    )
+
+    @property
+    def gate_rad(self) -> float:
+        return math.radians(self.gate_deg)
+
+    @property
+    def gate_growth_rad_s(self) -> float:
+        return math.radians(self.gate_growth_deg_s)
 
 
 class Camera(_Model):
@@ -259,7 +302,9 @@ class World(_Model):
 class Mission(_Model):
     waypoints_ne_m: list[NE] = Field(min_length=1, description="Waypoints [north, east], m from home")
     waypoint_radius_m: Num = Field(
-        30.0, gt=0.0, description="Scoring: a waypoint counts as reached when the aircraft passes this close, m"
+        30.0, gt=0.0,
+        description="A waypoint counts as reached only if the aircraft passes this close to it (the brain's "
+        "acceptance radius, and the SITL's score), m",
     )
     end_action: Literal["orbit", "loiter", "rtl"] = Field(
         "orbit",
@@ -383,6 +428,7 @@ class MissionConfig(_Model):
     navigation: Navigation = Navigation()
     sensor: Sensor = Sensor()
     camera: Camera = Camera()
+    tracker: TrackerConfig = TrackerConfig()
     world: World = World()
     mission: Mission
     sim: Sim = Sim()
@@ -412,6 +458,12 @@ class MissionConfig(_Model):
                     f"than guidance.{name} ({value:g}): with the edge held at eta_d the nose would still "
                     "count as threatened and avoidance could never end"
                 )
+        if self.tracker.max_age_s <= self.navigation.target_lost_s:
+            raise ValueError(
+                f"tracker.max_age_s ({self.tracker.max_age_s:g}) must exceed navigation.target_lost_s "
+                f"({self.navigation.target_lost_s:g}), or a target that returns to view is a new track "
+                "before the brain gives it up"
+            )
         if self.guidance.law == "lyapunov" and self.sensor.kind != "geometric":
             raise ValueError(
                 "guidance.law 'lyapunov' needs the range to the obstacle edge, which only the geometric "

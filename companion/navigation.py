@@ -3,11 +3,22 @@
 Path following (Beard & McLain, *Small Unmanned Aircraft*, ch. 10): along the straight
 leg from w_{i-1} to w_i with course chi_q and cross-track error e (positive right of
 the path), the commanded course is chi_c = chi_q - chi_inf (2/pi) atan(k_path e).
-Waypoints switch when the aircraft crosses the half-plane through w_i whose normal
-bisects the two legs. The terminal orbit about the last waypoint uses the same book's
-orbit law chi_c = gamma + pi/2 + atan(k_orbit (d - r) / r) (clockwise). A course loop
-turns chi_c into roll: psi_dot = k_chi (chi_c - psi), i.e. tan(phi) = V k_chi (chi_c -
-psi) / g, plus the orbit's feed-forward roll.
+The terminal orbit about the last waypoint uses the same book's orbit law chi_c = gamma
++ pi/2 + atan(k_orbit (d - r) / r) (clockwise). A course loop turns chi_c into roll:
+psi_dot = k_chi (chi_c - psi), i.e. tan(phi) = V k_chi (chi_c - psi) / g, plus the
+orbit's feed-forward roll.
+
+Waypoint sequencing (:func:`sequence_waypoints`, also the SITL's AUTO mission): waypoint
+i is passed when the aircraft crosses the half-plane through w_i whose normal bisects
+the legs into and out of it. Passing it counts as *reached* only if the aircraft came
+within the acceptance radius (``mission.waypoint_radius_m``) on the way; otherwise the
+brain reports it *missed* (passed N m from it) and flies on to the next. The brain
+sequences only in WAYPOINT mode, so an avoidance that sweeps across a half-plane does
+not skip a waypoint. A waypoint inside an obstacle (or so near it that its direction
+never clears the obstacle's extent by ``avoid_exit_margin``) would hold the brain in
+avoidance forever, orbiting the obstacle: when the waypoint's direction has stayed
+inside the target's extent while the heading turned through a full circle, the brain
+reports it *unreachable* (never "reached") and flies on to the next waypoint.
 
 The mode manager (:func:`transition`) chooses between WAYPOINT, AVOID_CYLINDER,
 FOLLOW_WALL and the terminal ORBIT, from bearings alone:
@@ -15,23 +26,31 @@ FOLLOW_WALL and the terminal ORBIT, from bearings alone:
 * Threat (entry): an obstacle threatens when the nose or the desired course lies inside
   its angular extent widened by ``avoid_enter_margin``.
 * Priority: the current target is kept until it exits; among new threats the one that
-  looks widest is taken (angular width is the only proxy of nearness without range),
-  and a threat that looks more than ``PREEMPT_WIDTH_RATIO`` times wider than the
-  current target takes over.
+  looks widest is taken (angular width is the only proxy of nearness without range).
+  A threat that looks more than ``preempt_width_ratio`` times wider than the visible
+  current target takes over; while the current target is unseen, any threat does (a
+  threat in view outranks an obstacle out of it).
 * Side: a cylinder is passed on the side of its edge nearer the nose (DESIGN.md): an
   obstacle to the right (side +1) is guided on its left edge with eta_d > 0. A wall is
   followed in its direction nearer the heading (psi_w with |psi - psi_w| <= 90 deg);
   it lies on the left when its visible chord is left of that direction's vanishing
   bearing -(psi - psi_w) (side -1: guided on the chord's right end, eta_d < 0).
+* Continuity: a target out of view (the roll reversal of the sliding law can carry
+  the guided edge past the border) is kept, with its side, for ``target_lost_s``; the
+  tracker re-associates it by the bearing predicted from the heading change
+  (companion.vision.tracker). Meanwhile the law steers on the edge bearing
+  dead-reckoned the same way: a static point's bearing moves by -(psi - psi_seen)
+  (parallax neglected), so the command reverses as the edge is brought back.
 * Exit: when the direction to the waypoint and the desired course are both clear of
   the target's extent by ``avoid_exit_margin`` on the passing side (an edge clipped by
-  the field of view never counts as clear), or when the target has not been seen for
-  ``TARGET_LOST_S``. The exit margin exceeds the entry margin: hysteresis.
-* Waypoints are sequenced only in WAYPOINT mode, so an avoidance that sweeps across a
-  waypoint's half-plane does not skip it.
+  the field of view never counts as clear) and the nose no longer threatens, or when
+  the target has not been seen for ``target_lost_s``. The exit margin exceeds the entry
+  margin: hysteresis; and the nose test keeps a target just left from re-entering at
+  once (which chattered between the modes every step).
 
 Guidance in the avoidance modes is companion.guidance: eq (17)/(22) (bearing only) or
 (14)/(19) (range and bearing, geometric sensor only), then the autopilot's roll limit.
+Tuning: :class:`companion.config.Navigation`.
 """
 
 from __future__ import annotations
@@ -39,17 +58,11 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from companion import guidance as gd
-from companion.config import MissionConfig
+from companion.config import MissionConfig, Navigation
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation, RollSetpoint, VehicleState
-
-TARGET_LOST_S = 1.0
-"""An avoidance target unseen this long is dropped (the last command is held meanwhile)."""
-PREEMPT_WIDTH_RATIO = 1.5
-"""A new threat must look this many times wider than the current target to take over."""
-ORBIT_GAIN = 2.0
-"""k_orbit of the terminal orbit law (dimensionless)."""
 
 
 class Mode(enum.Enum):
@@ -73,6 +86,26 @@ class Target:
     last_seen_s: float
 
 
+class Transition(NamedTuple):
+    """What :func:`transition` decided."""
+
+    mode: Mode
+    target: Target | None
+    observation: ObstacleObservation | None
+    """The target's observation in this frame; None when unseen (or no target)."""
+    events: tuple[str, ...]
+
+
+class WaypointPassed(NamedTuple):
+    """A waypoint whose half-plane the aircraft crossed (:func:`sequence_waypoints`)."""
+
+    index: int
+    closest_m: float
+    """Closest approach to the waypoint on the way to it, m."""
+    reached: bool
+    """closest_m <= the acceptance radius; False: passed but missed."""
+
+
 @dataclass(frozen=True, slots=True)
 class BrainOutput:
     """One brain step: the setpoint plus what the caller logs and plots."""
@@ -82,12 +115,14 @@ class BrainOutput:
     events: tuple[str, ...]
     """Human-readable transitions of this step (mode changes, waypoints, lost targets)."""
     mission_complete: bool
+    """Every waypoint sequenced (reached, missed or unreachable: the events say which)."""
     waypoint_index: int
     """Index of the waypoint being flown to (== number of waypoints once complete)."""
     desired_course_rad: float
     target_id: int | None = None
     eta_hat_rad: float | None = None
-    """Bearing of the guided edge, in an avoidance mode; None otherwise."""
+    """Measured bearing of the guided edge, in an avoidance mode with the target in this
+    frame; None otherwise."""
     eta_d_rad: float | None = None
     """Desired edge bearing (signed), in an avoidance mode; None otherwise."""
 
@@ -105,12 +140,14 @@ def line_course_rad(
     return gd.wrap_pi(chi_q - approach_angle_rad * (2.0 / math.pi) * math.atan(path_gain_per_m * e_py))
 
 
-def orbit_course_rad(north_m: float, east_m: float, center_ne: tuple[float, float], radius_m: float) -> float:
-    """Clockwise orbit law: chi_c = gamma + pi/2 + atan(k_orbit (d - r) / r)."""
+def orbit_course_rad(
+    north_m: float, east_m: float, center_ne: tuple[float, float], radius_m: float, gain: float,
+) -> float:
+    """Clockwise orbit law: chi_c = gamma + pi/2 + atan(k_orbit (d - r) / r), k_orbit = ``gain``."""
     dn, de = north_m - center_ne[0], east_m - center_ne[1]
     gamma = math.atan2(de, dn)
     d = math.hypot(dn, de)
-    return gd.wrap_pi(gamma + math.pi / 2.0 + math.atan(ORBIT_GAIN * (d - radius_m) / radius_m))
+    return gd.wrap_pi(gamma + math.pi / 2.0 + math.atan(gain * (d - radius_m) / radius_m))
 
 
 def course_roll_rad(airspeed_m_s: float, course_gain_per_s: float, course_error_rad: float) -> float:
@@ -132,6 +169,32 @@ def passed_half_plane(
         if r > 0.0:
             nn, ne = nn + rn / r, ne + re / r
     return (north_m - wp_ne[0]) * nn + (east_m - wp_ne[1]) * ne >= 0.0
+
+
+def sequence_waypoints(
+    index: int, north_m: float, east_m: float, leg_start_ne: tuple[float, float],
+    waypoints: list[tuple[float, float]], closest_m: float = math.inf,
+    acceptance_radius_m: float = math.inf,
+) -> tuple[int, tuple[WaypointPassed, ...]]:
+    """Half-plane waypoint switching from waypoint ``index`` at this position.
+
+    ``leg_start_ne`` is where the leg to waypoint 0 began; ``closest_m`` the closest
+    approach to waypoint ``index`` before this position. Returns the new index and the
+    waypoints passed now (several if the position is past more than one half-plane),
+    each reached if the aircraft came within ``acceptance_radius_m`` of it (the default,
+    inf: every waypoint passed is reached, as an autopilot's AUTO mission counts them).
+    """
+    passed = []
+    while index < len(waypoints):
+        prev = leg_start_ne if index == 0 else waypoints[index - 1]
+        nxt = waypoints[index + 1] if index + 1 < len(waypoints) else None
+        if not passed_half_plane(north_m, east_m, prev, waypoints[index], nxt):
+            break
+        d = min(closest_m, math.hypot(north_m - waypoints[index][0], east_m - waypoints[index][1]))
+        passed.append(WaypointPassed(index, d, d <= acceptance_radius_m))
+        index += 1
+        closest_m = math.inf
+    return index, tuple(passed)
 
 
 def width_rad(ob: ObstacleObservation) -> float:
@@ -168,70 +231,78 @@ class Brain:
 
     One synchronous object, driven by the in-process simulator and by the asyncio app
     alike. Call :meth:`step` at the control rate with the frame that arrived since the
-    last step, or None when none did (the avoidance command is then held: it depends on
-    bearings only, which have not changed).
+    last step, or None when none did. While the target is not in the newest frame the
+    law steers on its edge bearing dead-reckoned from the heading (module docstring).
     """
 
     def __init__(self, config: MissionConfig):
-        g, nav, ap = config.guidance, config.navigation, config.autopilot
+        self.config = config
         self._waypoints = [tuple(map(float, w)) for w in config.mission.waypoints_ne_m]
-        self._use_range = g.law == "lyapunov"
-        self._k = g.k_per_s
-        self._beta0 = g.beta0_rad_s
-        self._rho_min = g.rho_hat_min_m
-        self._eps_cyl = g.epsilon_cylinder_rad
-        self._eps_wall = g.epsilon_wall_rad
-        self._eta_d_cyl = g.eta_d_cylinder_rad
-        self._eta_d_wall = g.eta_d_wall_rad
-        self._k_path = nav.path_gain_per_m
-        self._chi_inf = nav.approach_angle_rad
-        self._k_chi = nav.course_gain_per_s
-        self._enter = nav.avoid_enter_margin_rad
-        self._exit = nav.avoid_exit_margin_rad
-        self._orbit_r = nav.orbit_radius_m
-        self._roll_limit = ap.roll_limit_rad
         self.mode = Mode.WAYPOINT
         self.waypoint_index = 0
         self.target: Target | None = None
         self._leg_start: tuple[float, float] | None = None
+        self._closest_m = math.inf
+        """Closest approach to the current waypoint so far."""
         self._last_roll = 0.0
+        self._seen: tuple[ObstacleObservation, float] | None = None
+        """The target's newest observation and the heading then (for dead reckoning)."""
+        self._wp_hidden = False
+        """Was the waypoint's direction inside the target's extent in its newest observation?"""
+        self._hidden_turn_rad = 0.0
+        """Heading turned while the waypoint's direction stayed inside the target's extent."""
+        self._prev_heading_rad: float | None = None
 
     @property
     def mission_complete(self) -> bool:
         return self.waypoint_index >= len(self._waypoints)
 
     def step(self, state: VehicleState, measurement: Measurement | None) -> BrainOutput:
+        nav = self.config.navigation
         events: list[str] = []
         if self._leg_start is None:
             self._leg_start = (state.north_m, state.east_m)
         self._sequence_waypoints(state, events)
         chi_c, roll_ff = self._desired_course(state)
         course_rel = gd.wrap_pi(chi_c - state.heading_rad)
-        directions = (0.0, course_rel)
         wp_rel = None
         if not self.mission_complete:
             wn, we = self._waypoints[self.waypoint_index]
             wp_rel = gd.wrap_pi(math.atan2(we - state.east_m, wn - state.north_m) - state.heading_rad)
 
         obstacles = measurement.obstacles if measurement is not None else ()
-        self.mode, self.target, target_ob = transition(
-            self.mode, self.target, obstacles, state.time_s, directions,
-            (course_rel,) if wp_rel is None else (course_rel, wp_rel),
-            self._enter, self._exit, self.mission_complete, events,
+        old_target = self.target
+        self.mode, self.target, target_ob, mode_events = transition(
+            self.mode, self.target, obstacles, state.time_s, (0.0, course_rel),
+            (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav,
         )
+        events.extend(mode_events)
+        if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
+            self._seen, self._wp_hidden, self._hidden_turn_rad = None, False, 0.0
 
         eta_hat = eta_d = None
+        roll = math.nan
         if self.mode in AVOID_MODES:
+            g = self.config.guidance
             side = self.target.side
-            eta_d = side * (self._eta_d_wall if self.target.kind is ObstacleKind.WALL else self._eta_d_cyl)
-            if target_ob is None:  # no new frame of the target: hold the last command
-                roll = self._last_roll
-            else:
+            eta_d = side * (g.eta_d_wall_rad if self.target.kind is ObstacleKind.WALL else g.eta_d_cylinder_rad)
+            if target_ob is not None:
                 eta_hat = target_ob.left_bearing_rad if side > 0 else target_ob.right_bearing_rad
-                roll = self._avoid(state, target_ob, side, eta_hat, eta_d)
+                roll = self._avoid(state, target_ob, side, eta_d, 0.0)
+                if math.isfinite(roll):
+                    self._seen = (target_ob, state.heading_rad)
+                if wp_rel is not None:
+                    self._wp_hidden = not clear_of(target_ob, side, (wp_rel,), nav.avoid_exit_margin_rad)
+            elif self._seen is not None:  # out of view: dead-reckon the edge with the heading change
+                ob, heading_seen = self._seen
+                roll = self._avoid(state, ob, side, eta_d, gd.wrap_pi(state.heading_rad - heading_seen))
+            else:
+                roll = self._last_roll
+            self._check_unreachable(state, events)
         else:
-            roll = course_roll_rad(state.airspeed_m_s, self._k_chi, course_rel) + roll_ff
-        roll = gd.limit_roll(roll, self._roll_limit)
+            roll = course_roll_rad(state.airspeed_m_s, nav.course_gain_per_s, course_rel) + roll_ff
+        self._prev_heading_rad = state.heading_rad
+        roll = gd.limit_roll(roll, self.config.autopilot.roll_limit_rad)
         if not math.isfinite(roll):
             events.append("guidance gave no finite command; holding the last roll")
             roll = self._last_roll
@@ -251,41 +322,78 @@ class Brain:
     # -- internals -------------------------------------------------------------------
 
     def _sequence_waypoints(self, state: VehicleState, events: list[str]) -> None:
+        if self.mission_complete:
+            return
+        wn, we = self._waypoints[self.waypoint_index]
+        d = math.hypot(state.north_m - wn, state.east_m - we)
+        if d < self._closest_m:
+            self._closest_m = d
         if self.mode is not Mode.WAYPOINT:
             return
-        while not self.mission_complete:
-            i = self.waypoint_index
-            prev = self._leg_start if i == 0 else self._waypoints[i - 1]
-            nxt = self._waypoints[i + 1] if i + 1 < len(self._waypoints) else None
-            if not passed_half_plane(state.north_m, state.east_m, prev, self._waypoints[i], nxt):
-                return
-            self.waypoint_index += 1
-            events.append(f"waypoint {i} reached")
-            if self.mission_complete:
-                events.append("mission complete: last waypoint reached")
+        radius = self.config.mission.waypoint_radius_m
+        self.waypoint_index, passed = sequence_waypoints(
+            self.waypoint_index, state.north_m, state.east_m, self._leg_start, self._waypoints,
+            self._closest_m, radius,
+        )
+        for p in passed:
+            self._closest_m = math.inf
+            if p.reached:
+                events.append(f"waypoint {p.index} reached")
+            else:
+                events.append(f"waypoint {p.index} missed: passed {p.closest_m:.1f} m from it "
+                              f"(acceptance radius {radius:g} m); not reached")
+        if passed and self.mission_complete:
+            events.append(f"mission complete: last waypoint {'reached' if passed[-1].reached else 'missed'}")
+
+    def _check_unreachable(self, state: VehicleState, events: list[str]) -> None:
+        """A waypoint whose direction stays inside the target's extent through a full
+        turn about it is inside (or hugging) the obstacle: unreachable, go on."""
+        prev = self._prev_heading_rad
+        if not self._wp_hidden or self.mission_complete:
+            self._hidden_turn_rad = 0.0
+            return
+        if prev is not None and math.isfinite(prev) and math.isfinite(state.heading_rad):
+            self._hidden_turn_rad += gd.wrap_pi(state.heading_rad - prev)
+        if abs(self._hidden_turn_rad) < 2.0 * math.pi:
+            return
+        i = self.waypoint_index
+        events.append(
+            f"waypoint {i} unreachable: its direction stayed inside obstacle {self.target.track_id}'s extent "
+            "through a full turn about it (inside or against the obstacle); not reached, going on"
+        )
+        self.waypoint_index += 1
+        self._closest_m = math.inf
+        self._wp_hidden, self._hidden_turn_rad = False, 0.0
+        if self.mission_complete:
+            events.append("mission complete: last waypoint unreachable")
 
     def _desired_course(self, state: VehicleState) -> tuple[float, float]:
         """Commanded course and feed-forward roll of the active path (leg or orbit)."""
+        nav = self.config.navigation
         if self.mission_complete:
             center = self._waypoints[-1]
-            chi = orbit_course_rad(state.north_m, state.east_m, center, self._orbit_r)
-            ff = math.atan(state.airspeed_m_s**2 / (gd.GRAVITY_M_S2 * self._orbit_r))
+            chi = orbit_course_rad(state.north_m, state.east_m, center, nav.orbit_radius_m, nav.orbit_gain)
+            ff = math.atan(state.airspeed_m_s**2 / (gd.GRAVITY_M_S2 * nav.orbit_radius_m))
             return chi, ff
         i = self.waypoint_index
         start = self._leg_start if i == 0 else self._waypoints[i - 1]
-        return line_course_rad(state.north_m, state.east_m, start, self._waypoints[i], self._k_path, self._chi_inf), 0.0
+        return line_course_rad(state.north_m, state.east_m, start, self._waypoints[i], nav.path_gain_per_m,
+                               nav.approach_angle_rad), 0.0
 
-    def _avoid(self, state: VehicleState, ob: ObstacleObservation, side: int, eta_hat: float, eta_d: float) -> float:
-        """The paper's roll command for the target's guided edge."""
+    def _avoid(self, state: VehicleState, ob: ObstacleObservation, side: int, eta_d: float, turn_rad: float) -> float:
+        """The paper's roll command for the target's guided edge, the bearings of ``ob``
+        shifted by a heading change ``turn_rad`` since it was seen (0: seen now)."""
+        g = self.config.guidance
+        eta_hat = (ob.left_bearing_rad if side > 0 else ob.right_bearing_rad) - turn_rad
         rho_hat = ob.left_range_m if side > 0 else ob.right_range_m
         v = state.airspeed_m_s
-        rel, v_w, eps = 0.0, 0.0, self._eps_cyl
+        rel, v_w, eps = 0.0, 0.0, g.epsilon_cylinder_rad
         if ob.kind is ObstacleKind.WALL:
-            rel = ob.wall_relative_heading_rad or 0.0
-            v_w, eps = gd.wall_point_speed_m_s(v, rel), self._eps_wall
-        if self._use_range and rho_hat is not None:
-            return gd.roll_lyapunov(eta_hat, eta_d, rho_hat, v, self._k, v_w, rel)
-        return gd.roll_sliding(eta_hat, eta_d, v, self._rho_min, self._beta0, eps, v_w, rel)
+            rel = (ob.wall_relative_heading_rad or 0.0) + turn_rad
+            v_w, eps = gd.wall_point_speed_m_s(v, rel), g.epsilon_wall_rad
+        if g.law == "lyapunov" and rho_hat is not None:
+            return gd.roll_lyapunov(eta_hat, eta_d, rho_hat, v, g.k_per_s, v_w, rel)
+        return gd.roll_sliding(eta_hat, eta_d, v, g.rho_hat_min_m, g.beta0_rad_s, eps, v_w, rel)
 
 
 def transition(
@@ -295,45 +403,42 @@ def transition(
     time_s: float,
     threat_directions: tuple[float, ...],
     clear_directions: tuple[float, ...],
-    enter_margin_rad: float,
-    exit_margin_rad: float,
     mission_complete: bool,
-    events: list[str],
-) -> tuple[Mode, Target | None, ObstacleObservation | None]:
-    """The mode manager's one transition function.
-
-    Returns the new mode, the new target and the target's observation in this frame
-    (None when unseen); appends what happened to ``events``.
-    """
+    nav: Navigation,
+) -> Transition:
+    """The mode manager's one transition function (module docstring): the new mode, the
+    new target, the target's observation in this frame and what happened."""
+    events: list[str] = []
     path_mode = Mode.ORBIT if mission_complete else Mode.WAYPOINT
     current = None
     if target is not None:
         current = next((ob for ob in obstacles if ob.track_id == target.track_id), None)
         if current is not None:
             target = Target(target.track_id, target.kind, target.side, time_s)
-            if clear_of(current, target.side, clear_directions, exit_margin_rad):
+            if (clear_of(current, target.side, clear_directions, nav.avoid_exit_margin_rad)
+                    and not threatens(current, threat_directions, nav.avoid_enter_margin_rad)):
                 events.append(f"{mode.name} -> {path_mode.name}: way clear of obstacle {target.track_id}")
                 target, current = None, None
-        elif time_s - target.last_seen_s > TARGET_LOST_S:
+        elif time_s - target.last_seen_s > nav.target_lost_s:
             events.append(f"{mode.name} -> {path_mode.name}: obstacle {target.track_id} lost")
             target = None
 
-    threats = [ob for ob in obstacles if threatens(ob, threat_directions, enter_margin_rad)]
+    threats = [ob for ob in obstacles if threatens(ob, threat_directions, nav.avoid_enter_margin_rad)]
     if threats:
         widest = max(threats, key=width_rad)
-        if target is None or (
-            current is not None and widest.track_id != target.track_id
-            and width_rad(widest) > PREEMPT_WIDTH_RATIO * width_rad(current)
+        if target is None or current is None or (
+            widest.track_id != target.track_id and width_rad(widest) > nav.preempt_width_ratio * width_rad(current)
         ):
             side = choose_side(widest)
             new_mode = Mode.FOLLOW_WALL if widest.kind is ObstacleKind.WALL else Mode.AVOID_CYLINDER
+            unseen = " (unseen)" if target is not None and current is None else ""
             events.append(
-                f"{mode.name if target is None else 'obstacle ' + str(target.track_id)} -> {new_mode.name}: "
-                f"obstacle {widest.track_id} ({widest.kind.value}) threatens, keeping it on the "
+                f"{mode.name if target is None else 'obstacle ' + str(target.track_id) + unseen} -> "
+                f"{new_mode.name}: obstacle {widest.track_id} ({widest.kind.value}) threatens, keeping it on the "
                 f"{'right' if side > 0 else 'left'}"
             )
-            return new_mode, Target(widest.track_id, widest.kind, side, time_s), widest
+            return Transition(new_mode, Target(widest.track_id, widest.kind, side, time_s), widest, tuple(events))
     if target is None:
-        return path_mode, None, None
+        return Transition(path_mode, None, None, tuple(events))
     new_mode = Mode.FOLLOW_WALL if target.kind is ObstacleKind.WALL else Mode.AVOID_CYLINDER
-    return new_mode, target, current
+    return Transition(new_mode, target, current, tuple(events))

@@ -54,7 +54,7 @@ from companion import guidance as gd
 from companion.config import MissionConfig
 from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
-from companion.navigation import course_roll_rad, line_course_rad, orbit_course_rad, passed_half_plane
+from companion.navigation import course_roll_rad, line_course_rad, orbit_course_rad, sequence_waypoints
 from sitl import dynamics
 
 TEXT_REPEAT_S = 2.0
@@ -546,7 +546,7 @@ class SimAutopilot:
     def _orbit_roll(self, center: tuple[float, float]) -> float:
         r = self.params.value(self.profile.loiter_radius_param)
         s = self.truth
-        chi = orbit_course_rad(s.north_m, s.east_m, center, r)
+        chi = orbit_course_rad(s.north_m, s.east_m, center, r, self.config.navigation.orbit_gain)
         d = math.hypot(s.north_m - center[0], s.east_m - center[1])
         v = self.longitudinal.airspeed_m_s
         ff = math.atan(v * v / (gd.GRAVITY_M_S2 * r)) if abs(d - r) < ORBIT_FEEDFORWARD_BAND * r else 0.0
@@ -554,14 +554,10 @@ class SimAutopilot:
 
     def _mission_roll(self) -> float:
         s = self.truth
-        while self.mission_index < len(self._waypoints):
-            i = self.mission_index
-            prev = self._leg_start if i == 0 else self._waypoints[i - 1]
-            nxt = self._waypoints[i + 1] if i + 1 < len(self._waypoints) else None
-            if not passed_half_plane(s.north_m, s.east_m, prev, self._waypoints[i], nxt):
-                break
-            self.mission_index += 1
-            self.say(Severity.INFO, f"Reached waypoint #{i + 1}")
+        self.mission_index, passed = sequence_waypoints(
+            self.mission_index, s.north_m, s.east_m, self._leg_start, self._waypoints)
+        for p in passed:
+            self.say(Severity.INFO, f"Reached waypoint #{p.index + 1}")
         if self.mission_index >= len(self._waypoints):
             if self.profile is ARDUPILOT:
                 self.say(Severity.INFO, "Mission complete, changing mode to RTL")

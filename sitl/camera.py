@@ -52,6 +52,7 @@ from companion.messages import Measurement
 from companion.vision.camera_model import CameraModel, Intrinsics, body_from_level
 from companion.vision.overlay import draw_overlay
 from companion.vision.pipeline import FrameOverlay, VisionPipeline
+from companion.vision.tracker import Tracker
 
 AA_GROWTH_PX = 0.65
 """How far OpenCV's LINE_AA polygon fill reaches beyond the true edge, px (see docstring)."""
@@ -528,7 +529,7 @@ class VisionSensor:
     def __init__(self, config: cfg.MissionConfig, world):
         self.renderer = Renderer(config.camera, config.sensor, world)
         self.camera = CameraModel(self.renderer.intrinsics)
-        self.pipeline = VisionPipeline(self.camera)
+        self.pipeline = VisionPipeline(self.camera, tracker=Tracker(config.tracker))
         self._altitude_m = config.vehicle.altitude_m
         self._p_drop = config.sensor.dropout_probability
         self._drop_rng = np.random.default_rng(np.random.SeedSequence(config.sensor.seed).spawn(1)[0])
@@ -547,7 +548,7 @@ class VisionSensor:
             return None
         pose = CameraPose(state.north_m, state.east_m, self._altitude_m, state.heading_rad, state.roll_rad, 0.0)
         self.last_frame = self.renderer.render(pose)
-        return self.pipeline.process(self.last_frame, time_s, pose.roll_rad, pose.pitch_rad)
+        return self.pipeline.process(self.last_frame, time_s, pose.roll_rad, pose.pitch_rad, state.heading_rad)
 
 
 class CameraVideo:

@@ -10,7 +10,6 @@ import pytest
 from companion.config import parse_config
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation, VehicleState
 from companion.navigation import (
-    TARGET_LOST_S,
     Brain,
     Mode,
     choose_side,
@@ -63,9 +62,9 @@ def test_left_of_the_line_steers_right():
 
 def test_orbit_course_on_the_circle_is_tangent_clockwise():
     # GIVEN an aircraft due north of the centre on the circle; clockwise tangent is east
-    assert orbit_course_rad(60.0, 0.0, (0.0, 0.0), 60.0) == pytest.approx(D(90))
+    assert orbit_course_rad(60.0, 0.0, (0.0, 0.0), 60.0, 2.0) == pytest.approx(D(90))
     # half the radius inside: atan(k_orbit (30 - 60) / 60) = -45 deg, turned outward
-    assert orbit_course_rad(30.0, 0.0, (0.0, 0.0), 60.0) == pytest.approx(D(45))
+    assert orbit_course_rad(30.0, 0.0, (0.0, 0.0), 60.0, 2.0) == pytest.approx(D(45))
 
 
 def test_half_plane_switching_uses_the_bisector():
@@ -134,7 +133,8 @@ def test_brain_holds_the_command_between_frames_and_drops_a_lost_target():
     held = brain.step(state(0.5), None)
     assert held.mode is Mode.AVOID_CYLINDER and held.setpoint.roll_rad == first.setpoint.roll_rad
     assert held.eta_hat_rad is None and held.eta_d_rad == first.eta_d_rad
-    lost = brain.step(state(TARGET_LOST_S + 0.1), Measurement(TARGET_LOST_S + 0.1))
+    lost_s = brain.config.navigation.target_lost_s + 0.1
+    lost = brain.step(state(lost_s), Measurement(lost_s))
     assert lost.mode is Mode.WAYPOINT and any("lost" in e for e in lost.events)
 
 

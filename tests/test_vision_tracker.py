@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from companion.config import TrackerConfig
 from companion.messages import ObstacleKind
 from companion.vision import Detection, Tracker
 
@@ -37,7 +38,7 @@ def test_two_obstacles_keep_their_ids_whatever_the_detection_order():
 
 
 def test_a_new_obstacle_gets_a_new_id_and_ids_are_never_reused():
-    tr = Tracker(max_age_s=0.5)
+    tr = Tracker(TrackerConfig(max_age_s=0.5))
     a = tr.update(0.0, (_det(-5, 5),))[0].track_id
     b = tr.update(0.1, (_det(-5, 5), _det(30, 35)))
     assert {o.track_id for o in b} == {a, a + 1}
@@ -65,7 +66,7 @@ def test_a_jump_beyond_the_gate_is_another_obstacle():
 
 
 def test_kind_needs_sustained_evidence_to_change():
-    tr = Tracker(evidence_decay=0.95)
+    tr = Tracker(TrackerConfig(evidence_decay=0.95))
     # GIVEN a track established as a wall by clear outline evidence
     for k in range(10):
         ob = tr.update(k / 30, (_det(-10, 20, ObstacleKind.WALL, 2.0, rel_deg=15.0),))[0]
@@ -99,9 +100,12 @@ def test_time_going_back_starts_afresh():
 def test_non_finite_time_and_bad_parameters_are_rejected():
     with pytest.raises(ValueError, match="finite"):
         Tracker().update(math.nan, ())
-    with pytest.raises(ValueError, match="gate_rad"):
-        Tracker(gate_rad=0.0)
+    with pytest.raises(ValueError, match="finite"):
+        Tracker().update(0.0, (), heading_rad=math.inf)
+    # the settings are validated where they are parsed (companion.config)
+    with pytest.raises(ValueError, match="gate_deg"):
+        TrackerConfig(gate_deg=0.0)
     with pytest.raises(ValueError, match="max_age_s"):
-        Tracker(max_age_s=-1.0)
+        TrackerConfig(max_age_s=-1.0)
     with pytest.raises(ValueError, match="evidence_decay"):
-        Tracker(evidence_decay=1.5)
+        TrackerConfig(evidence_decay=1.5)

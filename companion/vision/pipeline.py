@@ -45,9 +45,12 @@ class VisionPipeline:
         self.tracker = tracker if tracker is not None else Tracker()
         self.last_overlay: FrameOverlay | None = None
 
-    def process(self, frame: np.ndarray, time_s: float, roll_rad: float, pitch_rad: float) -> Measurement | None:
+    def process(self, frame: np.ndarray, time_s: float, roll_rad: float, pitch_rad: float,
+                heading_rad: float | None = None) -> Measurement | None:
         """Measure one frame (BGR (H, W, 3) or grey (H, W), uint8) taken at ``time_s``
-        with this roll and pitch. None when the horizon is not in view.
+        with this roll and pitch. None when the horizon is not in view. ``heading_rad``
+        (psi at capture, None if unknown) lets the tracker predict where a static
+        obstacle's bearings move as the aircraft turns (companion.vision.tracker).
 
         Raises ValueError for a frame of the wrong size or type, or a non-finite time
         or attitude.
@@ -60,7 +63,7 @@ class VisionPipeline:
         found = self.detector.detect(gray, roll_rad, pitch_rad)
         measurement = None
         if found is not None:
-            measurement = Measurement(time_s, self.tracker.update(time_s, found.detections))
+            measurement = Measurement(time_s, self.tracker.update(time_s, found.detections, heading_rad))
         self.last_overlay = FrameOverlay(time_s, roll_rad, pitch_rad, found, measurement)
         return measurement
 

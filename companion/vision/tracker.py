@@ -1,17 +1,26 @@
 """Frame-to-frame tracking: an obstacle keeps its ``track_id`` and its kind.
 
-Each track remembers its last extent, the bearing rate of each unclipped edge and a
-kind score. A new frame's detections are matched to the tracks' predicted extents
-(last extent + rate x elapsed time, the rate applied over at most
-:data:`PREDICT_HORIZON_S`) greedily by cost, the cost being the mean bearing
-difference of the edges unclipped in both (or of the centres when no edge is). A
-match needs the cost, and the gap between the two extents, within a gate that widens
+Each track remembers its last extent, the aircraft heading then, the bearing rate of
+each unclipped edge and a kind score. A new frame's detections are matched to the
+tracks' predicted extents greedily by cost, the cost being the mean bearing difference
+of the edges unclipped in both (or of the centres when no edge is).
+
+Prediction. The obstacles are static, so a bearing changes for two reasons: the
+aircraft turns (the bearing shifts by -(psi_now - psi_then), exactly) and it flies on
+(parallax, slow: at most V / rho). With the heading given, an edge is predicted as
+``last - (psi_now - psi_then) + parallax rate x elapsed``, the parallax rate being what
+is left of the measured edge rate once the turn is taken out; without it, as ``last +
+edge rate x elapsed``. The rate is applied over at most :data:`PREDICT_HORIZON_S` (the
+turn term over the whole gap). So an obstacle that leaves the image across a border
+while the aircraft turns, and comes back after the bank reverses, is found where the
+heading says it must be, and keeps its id.
+
+A match needs the cost, and the gap between the two extents, within a gate that widens
 the longer the track has gone unseen (``gate_rad`` + ``gate_growth_rad_s`` x unseen
-time): an obstacle that leaves the image across a border while the aircraft turns,
-and comes back across it, keeps its id. Unmatched detections start new tracks (ids
-count up from 1 and are never reused); a track unseen for ``max_age_s`` is dropped.
-The default age outlives the brain's target-lost time (companion.navigation), so a
-target that briefly leaves the view is recognised when it returns.
+time). Unmatched detections start new tracks (ids count up from 1 and are never
+reused); a track unseen for ``max_age_s`` is dropped. The age outlives the brain's
+target-lost time (checked at config load), so a target that briefly leaves the view is
+recognised when it returns.
 
 Kind: a detection's outline evidence (px, companion.vision.detector) adds to the
 score, + for a wall and - for a cylinder, after the old score decays by
@@ -20,6 +29,8 @@ single unclear frame cannot flip a kind that many frames established, an obstacl
 first seen too close to show its outline is a cylinder (score 0: passed by its edge,
 the conservative reaction) until its outline says otherwise, and a wall's orientation
 is reported only while it is a wall.
+
+Settings: :class:`companion.config.TrackerConfig` (the mission file's ``tracker:``).
 """
 
 from __future__ import annotations
@@ -27,6 +38,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.config import TrackerConfig
+from companion.guidance import wrap_pi
 from companion.messages import ObstacleKind, ObstacleObservation
 from companion.vision.detector import Detection
 
@@ -41,33 +54,30 @@ class _Track:
     track_id: int
     detection: Detection
     time_s: float
+    heading_rad: float | None
     left_rate_rad_s: float = 0.0
     right_rate_rad_s: float = 0.0
     kind_score: float = 0.0
 
-    def predicted(self, time_s: float) -> tuple[float, float]:
+    def turn_rad(self, heading_rad: float | None) -> float:
+        """Heading change since the track was last seen; 0 when either heading is unknown."""
+        if heading_rad is None or self.heading_rad is None:
+            return 0.0
+        return wrap_pi(heading_rad - self.heading_rad)
+
+    def predicted(self, time_s: float, heading_rad: float | None) -> tuple[float, float]:
         dt = min(time_s - self.time_s, PREDICT_HORIZON_S)
+        turn = self.turn_rad(heading_rad)
         d = self.detection
-        return d.left_bearing_rad + self.left_rate_rad_s * dt, d.right_bearing_rad + self.right_rate_rad_s * dt
+        return (d.left_bearing_rad + self.left_rate_rad_s * dt - turn,
+                d.right_bearing_rad + self.right_rate_rad_s * dt - turn)
 
 
 class Tracker:
     """Assigns track ids and kinds to per-frame detections (module docstring)."""
 
-    def __init__(self, gate_rad: float = math.radians(5.0), max_age_s: float = 2.0, evidence_decay: float = 0.95,
-                 gate_growth_rad_s: float = math.radians(20.0)):
-        if not gate_rad > 0.0:
-            raise ValueError(f"gate_rad must be positive, got {gate_rad}")
-        if not gate_growth_rad_s >= 0.0:
-            raise ValueError(f"gate_growth_rad_s must be >= 0, got {gate_growth_rad_s}")
-        if not max_age_s > 0.0:
-            raise ValueError(f"max_age_s must be positive, got {max_age_s}")
-        if not 0.0 < evidence_decay <= 1.0:
-            raise ValueError(f"evidence_decay must be in (0, 1], got {evidence_decay}")
-        self.gate_rad = gate_rad
-        self.max_age_s = max_age_s
-        self.evidence_decay = evidence_decay
-        self.gate_growth_rad_s = gate_growth_rad_s
+    def __init__(self, config: TrackerConfig = TrackerConfig()):
+        self.config = config
         self._tracks: list[_Track] = []
         self._next_id = 1
         self._last_time_s: float | None = None
@@ -76,18 +86,26 @@ class Tracker:
         self._tracks.clear()
         self._last_time_s = None
 
-    def update(self, time_s: float, detections: tuple[Detection, ...]) -> tuple[ObstacleObservation, ...]:
-        """Match, update and report; observations are ordered left to right."""
+    def update(self, time_s: float, detections: tuple[Detection, ...],
+               heading_rad: float | None = None) -> tuple[ObstacleObservation, ...]:
+        """Match, update and report; observations are ordered left to right.
+
+        ``heading_rad`` is the aircraft heading psi at the frame's capture time (None if
+        unknown: the prediction then uses the measured edge rates only).
+        """
         if not math.isfinite(time_s):
             raise ValueError(f"tracker: time must be finite, got {time_s}")
+        if heading_rad is not None and not math.isfinite(heading_rad):
+            raise ValueError(f"tracker: the heading must be finite or None, got {heading_rad}")
         if self._last_time_s is not None and time_s < self._last_time_s:
             self.reset()  # the clock went back (a new run or a replayed file): start afresh
         self._last_time_s = time_s
-        self._tracks = [t for t in self._tracks if time_s - t.time_s <= self.max_age_s]
+        cfg = self.config
+        self._tracks = [t for t in self._tracks if time_s - t.time_s <= cfg.max_age_s]
         pairs = []
         for ti, track in enumerate(self._tracks):
-            pl, pr = track.predicted(time_s)
-            gate = self.gate_rad + self.gate_growth_rad_s * (time_s - track.time_s)
+            pl, pr = track.predicted(time_s, heading_rad)
+            gate = cfg.gate_rad + cfg.gate_growth_rad_s * (time_s - track.time_s)
             for di, det in enumerate(detections):
                 cost = _match_cost(track.detection, pl, pr, det, gate)
                 if cost <= gate:
@@ -104,12 +122,12 @@ class Tracker:
         for di, det in enumerate(detections):
             track = track_of.get(di)
             if track is None:
-                track = _Track(self._next_id, det, time_s)
+                track = _Track(self._next_id, det, time_s, heading_rad)
                 self._next_id += 1
                 self._tracks.append(track)
             else:
-                self._advance(track, det, time_s)
-            track.kind_score = _score(track.kind_score, det, self.evidence_decay)
+                _advance(track, det, time_s, heading_rad)
+            track.kind_score = _score(track.kind_score, det, cfg.evidence_decay)
             kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
             out.append(ObstacleObservation(
                 track_id=track.track_id,
@@ -123,19 +141,23 @@ class Tracker:
         out.sort(key=lambda ob: ob.left_bearing_rad)
         return tuple(out)
 
-    @staticmethod
-    def _advance(track: _Track, det: Detection, time_s: float) -> None:
-        dt = time_s - track.time_s
-        old = track.detection
-        if dt > 0.0:
-            if not (old.left_clipped or det.left_clipped):
-                track.left_rate_rad_s = 0.5 * (track.left_rate_rad_s + (det.left_bearing_rad - old.left_bearing_rad) / dt)
-            if not (old.right_clipped or det.right_clipped):
-                track.right_rate_rad_s = 0.5 * (
-                    track.right_rate_rad_s + (det.right_bearing_rad - old.right_bearing_rad) / dt
-                )
-        track.detection = det
-        track.time_s = time_s
+
+def _advance(track: _Track, det: Detection, time_s: float, heading_rad: float | None) -> None:
+    """Update a matched track; its edge rates are the bearing rates less the turn rate
+    (the parallax) when the headings are known."""
+    dt = time_s - track.time_s
+    old = track.detection
+    turn = track.turn_rad(heading_rad)
+    if dt > 0.0:
+        if not (old.left_clipped or det.left_clipped):
+            rate = (det.left_bearing_rad - old.left_bearing_rad + turn) / dt
+            track.left_rate_rad_s = 0.5 * (track.left_rate_rad_s + rate)
+        if not (old.right_clipped or det.right_clipped):
+            rate = (det.right_bearing_rad - old.right_bearing_rad + turn) / dt
+            track.right_rate_rad_s = 0.5 * (track.right_rate_rad_s + rate)
+    track.detection = det
+    track.time_s = time_s
+    track.heading_rad = heading_rad
 
 
 def _match_cost(old: Detection, pred_left: float, pred_right: float, det: Detection, gate: float) -> float:
