@@ -17,6 +17,7 @@ from companion.navigation import (
     line_course_rad,
     orbit_course_rad,
     passed_half_plane,
+    sequence_waypoints,
     threatens,
 )
 
@@ -164,6 +165,103 @@ def test_mission_complete_switches_to_the_terminal_orbit():
     out = brain.step(state(1.0, n=101.0), None)
     assert out.mission_complete and out.mode is Mode.ORBIT
     assert "waypoint 0 reached" in out.events
+
+
+# ----------------------------------------------------------------------------- waypoint sequencing
+
+
+LEGS = [(100.0, 0.0), (100.0, 100.0), (200.0, 100.0)]
+
+
+def test_sequencing_before_the_half_plane_passes_nothing():
+    assert sequence_waypoints(0, 90.0, 0.0, (0.0, 0.0), LEGS) == (0, ())
+
+
+def test_sequencing_counts_a_pass_as_reached_only_within_the_acceptance_radius():
+    # GIVEN the aircraft crosses waypoint 0's bisector half-plane 7.8 m from it
+    index, passed = sequence_waypoints(0, 95.0, 6.0, (0.0, 0.0), LEGS, acceptance_radius_m=30.0)
+    assert index == 1 and passed[0].index == 0 and passed[0].reached
+    assert passed[0].closest_m == pytest.approx(math.hypot(5.0, 6.0))
+    # WHEN it crosses 58 m from it instead, having never been closer than 45 m: missed
+    index, passed = sequence_waypoints(0, 150.0, -30.0, (0.0, 0.0), LEGS, closest_m=45.0, acceptance_radius_m=30.0)
+    assert index == 1 and not passed[0].reached and passed[0].closest_m == 45.0
+    # AND without an acceptance radius (an AUTO mission) every pass is reached
+    assert sequence_waypoints(0, 150.0, -30.0, (0.0, 0.0), LEGS)[1][0].reached
+
+
+def test_sequencing_passes_several_waypoints_in_one_step_and_ends_at_the_last():
+    # GIVEN a position past the half-planes of waypoints 0, 1 and 2 at once
+    index, passed = sequence_waypoints(0, 300.0, 300.0, (0.0, 0.0), LEGS)
+    assert index == 3 and [p.index for p in passed] == [0, 1, 2]
+    # AND once complete there is nothing more to pass; NaN positions pass nothing
+    assert sequence_waypoints(3, 300.0, 300.0, (0.0, 0.0), LEGS) == (3, ())
+    assert sequence_waypoints(0, math.nan, 0.0, (0.0, 0.0), LEGS) == (0, ())
+
+
+def test_the_brain_reports_a_waypoint_passed_far_away_as_missed_not_reached():
+    # GIVEN waypoint 0 at (100, 0) with the default 30 m acceptance radius, and the
+    # aircraft next seen past its half-plane at (140, 60), 72 m from it, never nearer
+    brain = Brain(config(waypoints_ne_m=[[100, 0], [100, 500]]))
+    brain.step(state(0.0), None)
+    out = brain.step(state(1.0, n=140.0, e=60.0), None)
+    assert out.waypoint_index == 1
+    assert not any("reached" in e and "not reached" not in e for e in out.events)
+    assert any(e.startswith("waypoint 0 missed: passed 72.1 m from it") for e in out.events)
+
+
+# ----------------------------------------------------------------------------- target continuity
+
+
+def test_a_target_out_of_view_for_1_s_is_kept_with_its_side():
+    # GIVEN avoidance of cylinder 7, on the right (side +1, eta_d > 0), at 30 frames/s
+    brain = Brain(config())
+    first = brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    assert first.target_id == 7 and first.eta_d_rad > 0.0
+    # WHEN it is out of view for 1 s (frames arrive, without it)
+    for k in range(1, 31):
+        out = brain.step(state(k / 30.0), Measurement(k / 30.0))
+        # THEN the brain keeps it, with its side
+        assert out.mode is Mode.AVOID_CYLINDER and out.target_id == 7 and out.eta_d_rad == first.eta_d_rad
+    # AND when it comes back with its id the avoidance goes on against it, same side
+    back = brain.step(state(31 / 30.0), Measurement(31 / 30.0, (cyl(7, 5, 40),)))
+    assert back.target_id == 7 and back.eta_d_rad == first.eta_d_rad and back.eta_hat_rad == pytest.approx(D(5))
+
+
+def test_an_unseen_target_is_steered_on_its_dead_reckoned_edge():
+    # GIVEN cylinder 7's left edge at -5 deg, eta_d = +35 deg: the law turns hard left
+    brain = Brain(config())
+    first = brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    assert first.setpoint.roll_rad == pytest.approx(-D(45))
+    # WHEN it is out of view and the heading has since turned 50 deg left
+    out = brain.step(state(0.5, psi=D(-50)), Measurement(0.5))
+    # THEN the edge, a static point, is at -5 + 50 = 45 deg, beyond eta_d + epsilon (40):
+    # the command reverses to the right (saturated), before the edge is seen again
+    assert out.target_id == 7 and out.setpoint.roll_rad == pytest.approx(D(45))
+
+
+def test_a_new_threat_takes_over_while_the_target_is_unseen():
+    # GIVEN avoidance of cylinder 7, then a frame without it but with cylinder 9 on the
+    # nose (a narrower one, which would not preempt a visible target)
+    brain = Brain(config())
+    brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    out = brain.step(state(0.2), Measurement(0.2, (cyl(9, -4, 4),)))
+    # THEN cylinder 9 is the target
+    assert out.mode is Mode.AVOID_CYLINDER and out.target_id == 9
+    # WHILE with cylinder 7 in view the same threat does not take over
+    brain = Brain(config())
+    brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    out = brain.step(state(0.2), Measurement(0.2, (cyl(7, -5, 20), cyl(9, -4, 4))))
+    assert out.target_id == 7
+
+
+def test_no_exit_while_the_nose_still_points_into_the_target():
+    # GIVEN avoidance of cylinder 7 on the right, its left edge 5 deg right of the nose
+    # (nose inside the 10 deg entry margin) and the waypoint direction 40 deg clear of it
+    brain = Brain(config())
+    brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20),)))
+    out = brain.step(state(0.1, psi=D(45)), Measurement(0.1, (cyl(7, 5, 30),)))
+    # THEN it stays in avoidance (exiting would re-enter on the next frame: chatter)
+    assert out.mode is Mode.AVOID_CYLINDER and not out.events
 
 
 def test_a_much_wider_threat_preempts_the_current_target():
