@@ -18,7 +18,10 @@ not skip a waypoint. A waypoint inside an obstacle (or so near it that its direc
 never clears the obstacle's extent by ``avoid_exit_margin``) would hold the brain in
 avoidance forever, orbiting the obstacle: when the waypoint's direction has stayed
 inside the target's extent while the heading turned through a full circle, the brain
-reports it *unreachable* (never "reached") and flies on to the next waypoint.
+reports it *unreachable* (never "reached") and flies on to the next waypoint; the last
+one is reported once and the brain keeps orbiting the obstacle at R / cos(eta_d), which
+stands in for the terminal orbit (the mission is then not complete: paper fig 4 is
+this case, its waypoint at the cylinder's centre).
 
 The mode manager (:func:`transition`) chooses between WAYPOINT, AVOID_CYLINDER,
 FOLLOW_WALL and the terminal ORBIT, from bearings alone:
@@ -252,6 +255,8 @@ class Brain:
         self._hidden_turn_rad = 0.0
         """Heading turned while the waypoint's direction stayed inside the target's extent."""
         self._prev_heading_rad: float | None = None
+        self._unreachable_said = False
+        """The last waypoint was reported unreachable (said once; the obstacle is orbited)."""
 
     @property
     def mission_complete(self) -> bool:
@@ -357,15 +362,20 @@ class Brain:
         if abs(self._hidden_turn_rad) < 2.0 * math.pi:
             return
         i = self.waypoint_index
+        last = i == len(self._waypoints) - 1
+        if last and self._unreachable_said:
+            return
         events.append(
             f"waypoint {i} unreachable: its direction stayed inside obstacle {self.target.track_id}'s extent "
-            "through a full turn about it (inside or against the obstacle); not reached, going on"
+            "through a full turn about it (inside or against the obstacle); not reached, "
+            + ("orbiting the obstacle instead of the last waypoint" if last else "going on to the next")
         )
+        if last:  # the avoidance orbit about the obstacle stands in for the terminal orbit
+            self._unreachable_said = True
+            return
         self.waypoint_index += 1
         self._closest_m = math.inf
         self._wp_hidden, self._hidden_turn_rad = False, 0.0
-        if self.mission_complete:
-            events.append("mission complete: last waypoint unreachable")
 
     def _desired_course(self, state: VehicleState) -> tuple[float, float]:
         """Commanded course and feed-forward roll of the active path (leg or orbit)."""
