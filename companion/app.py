@@ -288,11 +288,11 @@ class CompanionApp:
                 self._drop(frame, verdict.value)
                 continue
             self._newest_used_s = frame.time_s
-            self._process(frame, attitude.roll_rad, attitude.pitch_rad)
+            self._process(frame, attitude.roll_rad, attitude.pitch_rad, attitude.yaw_rad)
 
-    def _process(self, frame: Frame, roll_rad: float, pitch_rad: float) -> None:
+    def _process(self, frame: Frame, roll_rad: float, pitch_rad: float, yaw_rad: float) -> None:
         try:
-            m = self.pipeline.process(frame.image, frame.time_s, roll_rad, pitch_rad)
+            m = self.pipeline.process(frame.image, frame.time_s, roll_rad, pitch_rad, heading_rad=yaw_rad)
         except ValueError as err:
             self._vision_errors += 1
             if self._vision_errors <= 5:

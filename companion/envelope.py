@@ -106,8 +106,8 @@ predicted), and so are low gains (rho_hat_min 10 m on the steep orbit below: 16.
 flown, 22.5 predicted). The edge stays in view while e < eta_bar - eta_d (half FOV).
 The paper configs do not keep it in view (figs 4 and 5 and the demo: about 14 deg past
 eta_d against a 10 deg margin, 0.7 s out of view): the brain holds the last command,
-which is the one that brings the edge back, for ``TARGET_LOST_S``. The check is
-therefore that the time beyond the half FOV stays below TARGET_LOST_S (else the target
+which is the one that brings the edge back, for ``navigation.target_lost_s``. The check is
+therefore that the time beyond the half FOV stays below navigation.target_lost_s (else the target
 is dropped in mid avoidance); the overshoot and that time are reported either way
 (:func:`figures`).
 
@@ -119,7 +119,7 @@ detection-range margin must cover, d <= (r_det - r_det_min) / V for every obstac
 the companion flies on telemetry up to link.max_telemetry_age_ms and frames up to
 link.max_frame_age_ms old, so their sum must be inside that. The same delay adds
 omega_0 d to the capture overshoot; the delay at which the edge is out of view for
-TARGET_LOST_S is reported as the transient's budget (far below the range margin).
+navigation.target_lost_s is reported as the transient's budget (far below the range margin).
 De-rotation: a frame de-rotated with an attitude t away from its capture time is off by
 up to p_max t of roll; the detector tolerates link.max_derotation_error_deg, so the
 alignment bound link.max_extrapolation_ms must be within that error / p_max.
@@ -133,7 +133,6 @@ from dataclasses import dataclass
 
 from companion import guidance as gd
 from companion.config import Cylinder, MissionConfig, SineWall
-from companion.navigation import TARGET_LOST_S
 from companion.vision.camera_model import Intrinsics
 from companion.vision.detector import DetectionParams
 
@@ -361,15 +360,16 @@ def transient_for(config: MissionConfig, wall: bool, extra_delay_s: float = 0.0)
 
 
 def transient_delay_budget_s(config: MissionConfig, wall: bool) -> float:
-    """(c): the extra delay at which the capture keeps the edge out of view TARGET_LOST_S."""
-    if transient_for(config, wall).out_of_view_s >= TARGET_LOST_S:
+    """(c): the extra delay at which the capture keeps the edge out of view navigation.target_lost_s."""
+    lost_s = config.navigation.target_lost_s
+    if transient_for(config, wall).out_of_view_s >= lost_s:
         return 0.0
     lo, hi = 0.0, 2.0
-    if transient_for(config, wall, hi).out_of_view_s < TARGET_LOST_S:
+    if transient_for(config, wall, hi).out_of_view_s < lost_s:
         return hi
     for _ in range(20):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if transient_for(config, wall, mid).out_of_view_s < TARGET_LOST_S else (lo, mid)
+        lo, hi = (mid, hi) if transient_for(config, wall, mid).out_of_view_s < lost_s else (lo, mid)
     return lo
 
 
@@ -517,12 +517,12 @@ def _camera_warnings(config: MissionConfig, env: Envelope) -> list[str]:
                 f"but the roll limit is {math.degrees(env.roll_limit_rad):g} deg and the law commands it")
         tr = transient_for(config, wall)
         margin = config.sensor.fov_half_rad - law.eta_d_rad
-        if tr.out_of_view_s >= TARGET_LOST_S:
+        if tr.out_of_view_s >= config.navigation.target_lost_s:
             out.append(
                 f"guidance ({kind}s): capturing the edge, it swings {math.degrees(tr.overshoot_rad):.1f} deg past "
                 f"eta_d (roll lag, rate limit and the law's gain), beyond the {math.degrees(margin):.1f} deg to the "
-                f"edge of the field of view for {tr.out_of_view_s:.2f} s: longer than the {TARGET_LOST_S:g} s after "
-                "which the target is dropped")
+                f"edge of the field of view for {tr.out_of_view_s:.2f} s: longer than the {config.navigation.target_lost_s:g} s after "
+                "which an unseen target is dropped (the brain dead-reckons the edge meanwhile, so this is conservative)")
     return out
 
 

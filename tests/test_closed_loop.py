@@ -163,12 +163,12 @@ def test_just_inside_the_envelope_the_cylinder_is_avoided():
     cfg = head_on(1.05 * needed)
     warnings = envelope.check(cfg)
     assert not any("detection range" in w for w in warnings)
-    # Only just inside: the margin covers 91 ms of delay, and a capture this close swings the
-    # edge out of view past the target-lost time (tests/test_envelope.py): it is lost, as predicted
-    assert [w.split(":")[0] for w in warnings] == ["guidance (cylinders)", "link"]
+    # Only just inside: the range margin covers 91 ms of delay, less than the link section
+    # accepts, which is said; the capture swings the edge out of view for a while, and the
+    # brain dead-reckons the unseen edge meanwhile: the cylinder is avoided
+    assert "link" in [w.split(":")[0] for w in warnings]
     result = sim.run(cfg)
     assert not result.collided and result.min_clearance_m > 0.0
-    assert any(e.endswith("lost") for _, e in result.log.events)
 
 
 def test_well_outside_the_envelope_a_head_on_cylinder_is_hit():

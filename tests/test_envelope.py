@@ -18,7 +18,6 @@ from companion import cli as companion_cli
 from companion import envelope
 from companion.config import load_config, parse_config
 from companion.guidance import GRAVITY_M_S2 as G
-from companion.navigation import TARGET_LOST_S
 from companion.vision.camera_model import Intrinsics
 from companion.vision.detector import DetectionParams
 from sitl import cli as sitl_cli
@@ -215,23 +214,31 @@ def test_flown_through_the_camera_the_edge_beyond_the_horizon_is_lost():
     # ...at the bearing (H1) predicts, with the orbit's roll past 62.9 deg
     held = envelope.SlidingLaw.from_config(steep(10.0), wall=False).held_bearing_rad(ORBIT_ROLL)
     eta_hat = geometric.log.array("eta_hat_rad")[geometric.log.array("time_s") > 15.0]
-    assert abs(np.nanmean(eta_hat) - held) < math.radians(0.5)
+    # (within 1 deg: between 30 Hz frames the brain steers on the edge dead-reckoned from
+    # the heading at 50 Hz, which the continuous-time prediction does not model)
+    assert abs(np.nanmean(eta_hat) - held) < math.radians(1.0)
     # AND through the camera the same orbit loses the target: the horizon left the image
     assert _lost(vision), "the vision flight kept a target whose edge is beyond the horizon"
     assert vision.time_in_mode_s["avoid_cylinder"] < 0.7 * geometric.time_in_mode_s["avoid_cylinder"]
 
 
-def test_flown_the_capture_transient_carries_the_edge_out_of_view_and_the_target_is_dropped():
+def test_flown_the_capture_transient_is_survived_by_dead_reckoning_so_check_b_is_conservative():
     # GIVEN the paper-gain steep orbit, which (b) rejects: at 70 deg of bank the capture
-    # swings the edge 32 deg past eta_d, out of the 90 deg view for longer than 1 s
+    # swings the edge 32 deg past eta_d, out of the 90 deg view for longer than the
+    # brain's target-lost time
     config = steep(1.0, "geometric")
     predicted = envelope.transient_for(config, wall=False)
-    assert predicted.out_of_view_s > TARGET_LOST_S
+    assert predicted.out_of_view_s > config.navigation.target_lost_s
+    assert any("capturing the edge" in w for w in envelope.check(config))
     result = sim.run(config)
-    # THEN the target is dropped within a few seconds of the first capture
+    # THEN flown, the brain keeps the target through the whole predicted window: while the
+    # edge is out of view it steers on the edge dead-reckoned from the heading change
+    # (companion.navigation), which brings it back. Check (b) is therefore conservative
+    # for cylinders: it warns of a loss the brain no longer suffers, and nothing collides.
     entered = next(t for t, e in result.log.events if "AVOID_CYLINDER" in e.split("->")[-1])
-    lost = _lost(result)
-    assert lost and entered < lost[0] < entered + 2.0 + TARGET_LOST_S + predicted.out_of_view_s
+    window_end = entered + 2.0 + config.navigation.target_lost_s + predicted.out_of_view_s
+    assert not [t for t in _lost(result) if t < window_end]
+    assert not result.collided
     # AND the same config with a 50 deg roll limit (the orbit then not flyable, so a wider
     # cylinder) and the capture margin inside 1 s is not: the loss is the transient's
     calm = steep(1.0, "geometric", autopilot__roll_limit_deg=50)
