@@ -209,6 +209,69 @@ class Camera(_Model):
         0.0, ge=0.0, le=0.5,
         description="Per-frame random exposure change: the gain varies uniformly by +-this fraction",
     )
+    mount_pitch_deg: Num = Field(
+        0.0, ge=-45.0, le=45.0,
+        description="Camera tilt relative to the body x axis, positive up (nose-up mount), deg. The renderer "
+                    "draws with it and the companion's camera model de-rotates by roll, pitch and this",
+    )
+    # What the SITL renderer draws (sitl.camera, sitl.scenery); a real camera ignores these.
+    scene: Literal["flat", "textured"] = Field(
+        "flat",
+        description="flat: uniform sky and ground, one shade per surface, obstacles drawn only within "
+                    "sensor.detection_range_m and walls cut where they leave it (the paper's measurement model). "
+                    "textured: every obstacle in view at any range, walls whole, haze, textured ground, sky with "
+                    "clouds, textured surfaces. The default stays flat until the detector is proven on textured "
+                    "frames",
+    )
+    visibility_m: Num = Field(
+        5000.0, ge=100.0, le=100000.0,
+        description="Meteorological visibility (textured scene): contrast falls as exp(-3.912 d / visibility), "
+                    "to 2 % at this range, m",
+    )
+    cloud_cover: Num = Field(0.3, ge=0.0, le=1.0, description="Fraction of the sky covered by clouds (textured scene)")
+    horizon: Literal["none", "treeline", "hills"] = Field(
+        "none", description="Distant terrain on the horizon (textured scene): none, a treeline or hills"
+    )
+    horizon_distance_m: Num = Field(
+        1500.0, ge=200.0, le=20000.0, description="Distance of the horizon treeline or hills (textured scene), m"
+    )
+    horizon_height_m: Num = Field(
+        30.0, gt=0.0, le=1000.0,
+        description="Mean height above the ground of the treeline or hill ridge (textured scene); above the "
+                    "flight altitude it hides the true horizon, m",
+    )
+    scenery_seed: Int = Field(
+        0, ge=0, description="Seed of the procedurally generated ground, sky and surface textures (textured scene)"
+    )
+    sun_azimuth_deg: Num = Field(135.0, ge=-360.0, le=360.0, description="Sun azimuth, clockwise from north, deg")
+    sun_elevation_deg: Num = Field(50.0, ge=0.0, le=90.0, description="Sun elevation above the horizon, deg")
+    # The in-process vision sensor (sitl.camera.VisionSensor): the attitude it gives the
+    # pipeline with each frame, as a companion would have it, not the truth.
+    attitude_delay_ms: Num = Field(
+        0.0, ge=0.0, le=500.0,
+        description="In-process vision: the attitude paired with a frame is the true one this long before "
+                    "capture (a residual time-alignment error), ms",
+    )
+    attitude_noise_deg: Num = Field(
+        0.0, ge=0.0, le=10.0,
+        description="In-process vision: 1-sigma error added to the roll and to the pitch paired with a frame, deg",
+    )
+
+    @property
+    def mount_pitch_rad(self) -> float:
+        return math.radians(self.mount_pitch_deg)
+
+    @property
+    def sun_azimuth_rad(self) -> float:
+        return math.radians(self.sun_azimuth_deg)
+
+    @property
+    def sun_elevation_rad(self) -> float:
+        return math.radians(self.sun_elevation_deg)
+
+    @property
+    def attitude_noise_rad(self) -> float:
+        return math.radians(self.attitude_noise_deg)
 
 
 class Cylinder(_Model):

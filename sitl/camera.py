@@ -49,9 +49,10 @@ import numpy as np
 from companion import config as cfg
 from companion.link.frame_stream import Frame
 from companion.messages import Measurement
-from companion.vision.camera_model import CameraModel, Intrinsics, body_from_level
+from companion.vision.camera_model import CameraModel, Intrinsics, mount_from_level
 from companion.vision.overlay import draw_overlay
 from companion.vision.pipeline import FrameOverlay, VisionPipeline
+from sitl import scenery
 
 AA_GROWTH_PX = 0.65
 """How far OpenCV's LINE_AA polygon fill reaches beyond the true edge, px (see docstring)."""
@@ -80,16 +81,22 @@ CYLINDER_BGR = (50.0, 62.0, 80.0)
 WALL_BGR = (48.0, 60.0, 95.0)
 ALBEDO_VARIATION = (1.0, 0.82, 1.12, 0.9, 1.06)
 """Brightness factors cycled over obstacles (by config index), so neighbours differ."""
-SUN_AZIMUTH_RAD = math.radians(135.0)
-SUN_ELEVATION_RAD = math.radians(50.0)
 AMBIENT = 0.6
 DIFFUSE = 0.25
-
-_SUN_NED = np.array([
-    math.cos(SUN_ELEVATION_RAD) * math.cos(SUN_AZIMUTH_RAD),
-    math.cos(SUN_ELEVATION_RAD) * math.sin(SUN_AZIMUTH_RAD),
-    -math.sin(SUN_ELEVATION_RAD),
-])
+TEXTURED_AMBIENT = 0.55
+TEXTURED_DIFFUSE = 0.6
+"""Lighting of textured surfaces (the textures carry their own albedo)."""
+TEXTURED_STRIP_PX = 30.0
+"""Textured scene: a cylinder is drawn in facets about this wide (5 to 12 of them), each
+its own Lambert shade and a planar texture warp."""
+TEXTURED_PIECE_GROWTH = 0.3
+"""Textured scene (walls drawn whole, to any range): a wall piece may be this fraction of
+its distance long (at least WALL_PIECE_M)."""
+MAX_TEXTURED_SEGMENTS = 6
+"""Textured scene: a wall piece of more segments than this (a curved wall) is drawn in
+its flat colour only (one texture warp per segment would cost too much)."""
+TEXTURE_NEAR_M = 1.0
+"""Texture warps are drawn only on the part of a surface at least this far in front."""
 _CAMERA_FROM_BODY = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Rows: camera x, y, z in body axes (camera x = body y, y = body z, z = body x)."""
 
@@ -113,8 +120,9 @@ def renderer_intrinsics(camera_cfg: cfg.Camera, sensor_cfg: cfg.Sensor) -> Intri
     return Intrinsics.from_config(camera_cfg, sensor_cfg).without_distortion()
 
 
-def _lambert(normal_ned: np.ndarray) -> float:
-    return AMBIENT + DIFFUSE * max(0.0, float(normal_ned @ _SUN_NED))
+def _sun_ned(camera_cfg: cfg.Camera) -> np.ndarray:
+    az, el = camera_cfg.sun_azimuth_rad, camera_cfg.sun_elevation_rad
+    return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), -math.sin(el)])
 
 
 def _offset_polygons(pts: np.ndarray, inward_px: np.ndarray, starts: np.ndarray) -> np.ndarray:
@@ -152,6 +160,33 @@ def _offset_polygons(pts: np.ndarray, inward_px: np.ndarray, starts: np.ndarray)
     out = pts + n * inward_px[:, None]
     out[ok, 0] = x[ok]
     out[ok, 1] = y[ok]
+    return out
+
+
+def _inner_quad(uv: list, inward_px: list) -> list | None:
+    """A quadrilateral with edge i (vertex i to i+1) moved inward by inward_px[i]: the
+    intersections of consecutive moved edges (plain floats: four vertices are cheaper
+    without numpy). None if it is degenerate."""
+    area2 = sum(uv[i][0] * uv[(i + 1) % 4][1] - uv[(i + 1) % 4][0] * uv[i][1] for i in range(4))
+    if abs(area2) < 1e-9:
+        return None
+    sign = 1.0 if area2 > 0.0 else -1.0
+    lines = []
+    for i in range(4):
+        (x0, y0), (x1, y1) = uv[i], uv[(i + 1) % 4]
+        dx, dy = x1 - x0, y1 - y0
+        length = math.hypot(dx, dy)
+        if length < 1e-9:
+            return None
+        nx, ny = -dy * sign / length, dx * sign / length
+        lines.append((nx, ny, nx * x0 + ny * y0 + inward_px[i]))
+    out = []
+    for i in range(4):
+        (n0x, n0y, c0), (n1x, n1y, c1) = lines[i - 1], lines[i]
+        det = n0x * n1y - n0y * n1x
+        if abs(det) < 1e-9:
+            return None
+        out.append(((c0 * n1y - c1 * n0y) / det, (n0x * c1 - n1x * c0) / det))
     return out
 
 
@@ -202,6 +237,7 @@ class _WallChunks:
 
     a: np.ndarray  # (M, 2) segment starts
     b: np.ndarray  # (M, 2) segment ends
+    s0_m: np.ndarray  # (M,) distance along the wall of each segment start
     chunk_center: np.ndarray  # (K, 2)
     chunk_radius: np.ndarray  # (K,)
     chunk: int
@@ -227,20 +263,44 @@ def _wall_chunks(wall) -> _WallChunks:
     if not np.any(axis):
         axis = pts[1] - pts[0]
     axis = axis / np.hypot(*axis)
-    return _WallChunks(a, b, np.array(centers), np.array(radii), _WALL_CHUNK, wall.height_m, wall.index,
+    s0 = np.concatenate([[0.0], np.cumsum(np.hypot(*(b - a).T))[:-1]])
+    return _WallChunks(a, b, s0, np.array(centers), np.array(radii), _WALL_CHUNK, wall.height_m, wall.index,
                        np.array([-axis[1], axis[0]]))
 
 
+@dataclass(frozen=True, eq=False)
+class _Surface:
+    """A planar textured quad drawn after its polygon's flat fill (textured scene)."""
+
+    texture: scenery.SurfaceTexture
+    corners_cam: np.ndarray  # (4, 3): bottom at s0, bottom at s1, top at s1, top at s0
+    s0_m: float
+    s1_m: float
+    height_m: float
+    silhouette: np.ndarray  # (4,) bool: bottom, s1 side, top, s0 side
+    shade: tuple[float, float]  # (brightness factor, haze transmittance)
+
+
 class Renderer:
-    """Draws (H, W, 3) uint8 BGR frames of ``world`` from a :class:`CameraPose`."""
+    """Draws (H, W, 3) uint8 BGR frames of ``world`` from a :class:`CameraPose`.
+
+    ``camera.scene`` selects the look: ``flat`` (module docstring) or ``textured``
+    (sitl.scenery: haze, textured ground, sky and clouds, horizon terrain, textured
+    surfaces; every obstacle drawn up to where haze hides it, walls whole).
+    """
 
     def __init__(self, camera_cfg: cfg.Camera, sensor_cfg: cfg.Sensor, world):
         self.intrinsics = renderer_intrinsics(camera_cfg, sensor_cfg)
         k = self.intrinsics
         self.width_px, self.height_px = k.width_px, k.height_px
-        self._range_m = sensor_cfg.detection_range_m
+        self.mount_pitch_rad = camera_cfg.mount_pitch_rad
+        self.textured = camera_cfg.scene == "textured"
+        self._background = scenery.Background(camera_cfg, k) if self.textured else None
+        self._range_m = self._background.ground_limit_m if self.textured else sensor_cfg.detection_range_m
+        self._sun = _sun_ned(camera_cfg)
         self._cylinders = tuple(world.cylinders)
         self._walls = tuple(_wall_chunks(w) for w in world.walls)
+        self._seed = camera_cfg.scenery_seed
         self._gain = camera_cfg.exposure_gain
         self._jitter = camera_cfg.exposure_jitter
         self._blur_px = camera_cfg.blur_px
@@ -258,10 +318,10 @@ class Renderer:
     # ------------------------------------------------------------------ frame
 
     def camera_from_ned(self, pose: CameraPose) -> np.ndarray:
-        """3x3 rotation taking an NED vector to camera axes at this pose."""
+        """3x3 rotation taking an NED vector to camera axes at this pose (with the mount pitch)."""
         c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
         r_z = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-        return _CAMERA_FROM_BODY @ body_from_level(pose.roll_rad, pose.pitch_rad) @ r_z
+        return _CAMERA_FROM_BODY @ mount_from_level(pose.roll_rad, pose.pitch_rad, self.mount_pitch_rad) @ r_z
 
     def render(self, pose: CameraPose, rng: np.random.Generator | None = None) -> np.ndarray:
         """One frame at ``pose``. Returns a new array (the renderer keeps no reference).
@@ -278,23 +338,35 @@ class Renderer:
         img = self._image
         rot = self.camera_from_ned(pose)
         origin = np.array([pose.north_m, pose.east_m, -pose.altitude_m])
+        # Flat: the exposure gain scales every colour; textured: the finished frame.
+        colour_gain = 1.0 if self.textured else gain
 
-        self._row[:] = _colour(SKY_BGR, gain)
-        np.copyto(img, self._row)
-        self._draw_ground(img, rot, _colour(GROUND_BGR, gain))
+        if self.textured:
+            self._background.draw(img, rot, pose.north_m, pose.east_m, pose.altitude_m)
+        else:
+            self._row[:] = _colour(SKY_BGR, gain)
+            np.copyto(img, self._row)
+            self._draw_ground(img, rot, _colour(GROUND_BGR, gain))
 
         inside = self._inside_cylinder(pose)
         if inside is not None:
-            img[:] = _colour(CYLINDER_BGR, gain * ALBEDO_VARIATION[inside.index % len(ALBEDO_VARIATION)] * AMBIENT)
+            shade = ALBEDO_VARIATION[inside.index % len(ALBEDO_VARIATION)]
+            if self.textured:
+                base = self._surface(inside).mean_bgr
+                img[:] = tuple(float(min(255.0, c * shade * TEXTURED_AMBIENT)) for c in base)
+            else:
+                img[:] = _colour(CYLINDER_BGR, colour_gain * shade * AMBIENT)
         else:
             items: list[tuple[float, list]] = []
             for cyl in self._cylinders:
-                self._cylinder_items(cyl, pose, rot, origin, gain, items)
+                self._cylinder_items(cyl, pose, rot, origin, colour_gain, items)
             for wall in self._walls:
-                self._wall_items(wall, pose, rot, origin, gain, items)
+                self._wall_items(wall, pose, rot, origin, colour_gain, items)
             items.sort(key=lambda it: -it[0])
             self._fill_all(img, [p for _, polys in items for p in polys])
 
+        if self.textured and gain != 1.0:
+            cv2.convertScaleAbs(img, dst=img, alpha=gain)
         if self._blur_px > 0.0:
             cv2.GaussianBlur(img, (0, 0), self._blur_px, dst=img)
         if self._noise is not None:
@@ -313,6 +385,25 @@ class Renderer:
                     pose.altitude_m <= cyl.height_m:
                 return cyl
         return None
+
+    def _surface(self, obstacle, wall: bool = False):
+        kind = "wall" if wall else "cylinder"
+        material = scenery.surface_material(kind, 0.0 if wall else obstacle.radius_m)
+        return scenery.surface_texture(material, float(obstacle.height_m), self._seed)
+
+    def _lambert(self, normal_ned: np.ndarray) -> float:
+        if self.textured:
+            return TEXTURED_AMBIENT + TEXTURED_DIFFUSE * max(0.0, float(normal_ned @ self._sun))
+        return AMBIENT + DIFFUSE * max(0.0, float(normal_ned @ self._sun))
+
+    def _shade(self, flat_bgr, texture, factor: float, distance_m: float):
+        """Colour of a surface patch and, textured, its (brightness factor, haze transmittance)."""
+        if not self.textured:
+            return _colour(flat_bgr, factor), None
+        atm = self._background.atmosphere
+        t = math.exp(-atm.sigma_per_m * max(distance_m, 0.0))
+        colour = t * factor * texture.mean_bgr + (1.0 - t) * atm.airlight_bgr
+        return tuple(float(min(255.0, c)) for c in colour), (factor, t)
 
     def _draw_ground(self, img: np.ndarray, rot: np.ndarray, colour: tuple) -> None:
         """Fill the half-plane of pixels whose ray points below the horizontal."""
@@ -340,16 +431,18 @@ class Renderer:
         if len(poly) >= 3:
             cv2.fillConvexPoly(img, np.rint(np.array(poly) * _SCALE).astype(np.int32), colour, cv2.LINE_AA, _SHIFT)
 
-    def _fill_all(self, img: np.ndarray, polys: list[tuple[np.ndarray, np.ndarray, tuple]]) -> None:
+    def _fill_all(self, img: np.ndarray, polys: list[tuple[np.ndarray, np.ndarray, tuple, tuple]]) -> None:
         """Clip to the near plane, project, move silhouette edges in (AA_GROWTH_PX),
         clip to just outside the image (OpenCV's fill time grows with the polygon's
-        extent, even off-image) and fill, in order."""
+        extent, even off-image) and fill, in order; a textured polygon's texture is
+        warped inside its fill straight after it (each item: camera-frame vertices,
+        silhouette flag of each edge, colour, and the surfaces to texture, maybe none)."""
         if not polys:
             return
         k = self.intrinsics
-        pts = np.concatenate([p for p, _, _ in polys])
-        flags = np.concatenate([f for _, f, _ in polys])
-        poly = np.repeat(np.arange(len(polys)), [len(p) for p, _, _ in polys])
+        pts = np.concatenate([p[0] for p in polys])
+        flags = np.concatenate([p[1] for p in polys])
+        poly = np.repeat(np.arange(len(polys)), [len(p[0]) for p in polys])
         if pts[:, 2].min() < NEAR_PLANE_M:
             pts, flags, poly = _clip_polygons(pts, flags, poly, pts[:, 2] - NEAR_PLANE_M)
         pts, flags, poly = _drop_degenerate(pts, flags, poly)
@@ -372,7 +465,93 @@ class Renderer:
         fixed = np.rint(uv * _SCALE).astype(np.int32)
         starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
         for s0, s1 in zip(starts, np.append(starts[1:], len(fixed))):
-            cv2.fillPoly(img, [fixed[s0:s1]], polys[poly[s0]][2], cv2.LINE_AA, _SHIFT)
+            item = polys[poly[s0]]
+            cv2.fillPoly(img, [fixed[s0:s1]], item[2], cv2.LINE_AA, _SHIFT)
+            for surf in item[3]:
+                self._draw_surface(img, surf)
+
+    def _surface_quad(self, pyramid, bottom0, bottom1, top1, top0, s0_m: float, s1_m: float, height_m: float,
+                      silhouette: tuple[bool, bool, bool, bool], shade) -> _Surface | None:
+        """The textured quad of a planar patch, cut to its part TEXTURE_NEAR_M or more in
+        front of the camera (depth is linear along the patch); None if nothing is left."""
+        lo, hi = 0.0, 1.0
+        for za, zb in ((bottom0[2], bottom1[2]), (top0[2], top1[2])):
+            if za < TEXTURE_NEAR_M and zb < TEXTURE_NEAR_M:
+                return None
+            if za < TEXTURE_NEAR_M:
+                lo = max(lo, (TEXTURE_NEAR_M - za) / (zb - za))
+            elif zb < TEXTURE_NEAR_M:
+                hi = min(hi, (TEXTURE_NEAR_M - za) / (zb - za))
+        if hi - lo < 1e-6:
+            return None
+        sil = np.array(silhouette, dtype=bool)
+        if lo > 0.0 or hi < 1.0:
+            b0, b1 = bottom0 + lo * (bottom1 - bottom0), bottom0 + hi * (bottom1 - bottom0)
+            t0, t1 = top0 + lo * (top1 - top0), top0 + hi * (top1 - top0)
+            s_a, s_b = s0_m + lo * (s1_m - s0_m), s0_m + hi * (s1_m - s0_m)
+            sil[3] &= lo == 0.0
+            sil[1] &= hi == 1.0
+            bottom0, bottom1, top1, top0, s0_m, s1_m = b0, b1, t1, t0, s_a, s_b
+        return _Surface(pyramid, np.array([bottom0, bottom1, top1, top0]), s0_m, s1_m, height_m, sil, shade)
+
+    def _draw_surface(self, img: np.ndarray, surf: _Surface) -> None:
+        """Warp a surface texture onto its quad (sitl.scenery: the texture's columns run
+        along the surface from s0 to s1 metres, its rows up to the height). Silhouette
+        edges keep scenery.TEXTURE_MARGIN_PX of the flat fill (its exact anti-aliased
+        coverage); shared edges overlap by a pixel."""
+        k = self.intrinsics
+        c = surf.corners_cam
+        z = c[:, 2]
+        uv = np.stack([k.fx * c[:, 0] / z + k.cx, k.fy * c[:, 1] / z + k.cy], axis=1)
+        lo_uv, hi_uv = uv.min(axis=0), uv.max(axis=0)
+        if (hi_uv - lo_uv).min() < scenery.TEXTURE_MIN_PX or hi_uv[0] < 0 or hi_uv[1] < 0 or \
+                lo_uv[0] > self.width_px or lo_uv[1] > self.height_px:
+            return
+        level = int(math.floor(math.log2(max(float(z.min()) / k.fx / scenery.SURFACE_TEXEL_M, 1e-9)) + 0.5))
+        if level >= scenery.SURFACE_LEVELS:
+            return
+        level = max(level, 0)
+        tex = surf.texture.levels[level]
+        texel = scenery.SURFACE_TEXEL_M * 2 ** level
+        c0 = (surf.s0_m % scenery.SURFACE_PERIOD_M) / texel
+        c1 = c0 + (surf.s1_m - surf.s0_m) / texel
+        while c1 > tex.shape[1] - 1 and level + 1 < scenery.SURFACE_LEVELS:  # a long piece: coarser
+            level += 1
+            tex = surf.texture.levels[level]
+            texel *= 2.0
+            c0, c1 = 0.5 * c0, 0.5 * c1
+        if c1 > tex.shape[1] - 1:
+            return
+        rz = surf.height_m / texel
+        src = np.array([[c0, 0.0], [c1, 0.0], [c1, rz], [c0, rz]], np.float32)
+        hom = cv2.getPerspectiveTransform(src, uv.astype(np.float32)).astype(np.float64)
+        inv = np.linalg.inv(hom)
+        # The quad with silhouette edges moved in and shared ones out, back in texture
+        # coordinates: the texture rectangle inside it.
+        inner = _inner_quad(uv.tolist(), [scenery.TEXTURE_MARGIN_PX if f else -1.0 for f in surf.silhouette])
+        if inner is None:
+            return
+        back = np.column_stack([np.array(inner), np.ones(4)]) @ inv.T
+        back = back[:, :2] / back[:, 2:3]
+        j0 = max(0, math.ceil(max(back[0, 0], back[3, 0])))
+        j1 = min(tex.shape[1] - 1, math.floor(min(back[1, 0], back[2, 0])))
+        i0 = max(0, math.ceil(max(back[0, 1], back[1, 1])))
+        i1 = min(tex.shape[0] - 1, math.floor(min(back[2, 1], back[3, 1])))
+        if j1 - j0 < 2 or i1 - i0 < 2:
+            return
+        factor, t = surf.shade
+        lut = scenery.surface_lut(factor * t, (1.0 - t) * self._background.atmosphere.airlight_bgr)
+        crop = cv2.LUT(tex[i0:i1 + 1, j0:j1 + 1], lut)
+        bx0, by0 = max(0, int(math.floor(lo_uv[0]))), max(0, int(math.floor(lo_uv[1])))
+        bx1 = min(self.width_px, int(math.ceil(hi_uv[0])) + 1)
+        by1 = min(self.height_px, int(math.ceil(hi_uv[1])) + 1)
+        if bx1 - bx0 < 2 or by1 - by0 < 2:
+            return
+        # ROI pixel -> image pixel -> texture -> crop pixel.
+        m = np.array([[1.0, 0.0, -j0], [0.0, 1.0, -i0], [0.0, 0.0, 1.0]]) @ inv @ \
+            np.array([[1.0, 0.0, bx0], [0.0, 1.0, by0], [0.0, 0.0, 1.0]])
+        cv2.warpPerspective(crop, m, (bx1 - bx0, by1 - by0), dst=img[by0:by1, bx0:bx1],
+                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_TRANSPARENT)
 
     def _cylinder_items(self, cyl, pose: CameraPose, rot, origin, gain: float, items: list) -> None:
         dn, de = cyl.north_m - pose.north_m, cyl.east_m - pose.east_m
@@ -397,14 +576,22 @@ class Renderer:
         cam_bottom = (np.stack([near_n, near_e, np.zeros_like(near_n)], axis=1) - origin) @ rot.T
         cam_top = cam_bottom + rot[:, 2] * (-h)
         above_top = pose.altitude_m > h
-        n_strips = 1 if width_px < MIN_STRIPED_PX else CYLINDER_STRIPS
+        if width_px < MIN_STRIPED_PX:
+            n_strips = 1
+        elif self.textured:
+            n_strips = int(min(12, max(CYLINDER_STRIPS, round(width_px / TEXTURED_STRIP_PX))))
+        else:
+            n_strips = CYLINDER_STRIPS
         bounds = np.linspace(0, n_arc, n_strips + 1).round().astype(int)
+        pyramid = self._surface(cyl) if self.textured else None
+        if self.textured:  # distance round the surface, increasing left to right in the image
+            s_arc = -r * np.unwrap(np.arctan2(near_e - cyl.east_m, near_n - cyl.north_m))
         polys = []
         for s in range(n_strips):
             i0, i1 = bounds[s], bounds[s + 1]
             m = n_arc // 2 if n_strips == 1 else (i0 + i1) // 2
             normal = np.array([near_n[m] - cyl.north_m, near_e[m] - cyl.east_m, 0.0]) / r
-            colour = _colour(CYLINDER_BGR, albedo * _lambert(normal))
+            colour, shade = self._shade(CYLINDER_BGR, pyramid, albedo * self._lambert(normal), float(d[m]))
             bottom = cam_bottom[i0:i1 + 1]
             top = cam_top[i0:i1 + 1][::-1]
             pts = np.concatenate([bottom, top])
@@ -414,12 +601,19 @@ class Renderer:
             flags[nb - 1] = _SILHOUETTE if s == n_strips - 1 else _SHARED  # side at the arc's end
             flags[nb: len(pts) - 1] = not above_top  # top arc; under the top face if seen from above
             flags[len(pts) - 1] = _SILHOUETTE if s == 0 else _SHARED  # side at the arc's start
-            polys.append((pts, flags, colour))
+            surf = None
+            if shade is not None:
+                surf = self._surface_quad(pyramid, cam_bottom[i0], cam_bottom[i1], cam_top[i1], cam_top[i0],
+                                          float(s_arc[i0]), float(s_arc[i1]), h,
+                                          (True, s == n_strips - 1, not above_top, s == 0), shade)
+            polys.append((pts, flags, colour, () if surf is None else (surf,)))
         if above_top:
             th = np.linspace(0.0, math.tau, 49)[:-1]
             disk = np.stack([cyl.north_m + r * np.cos(th), cyl.east_m + r * np.sin(th), np.full_like(th, -h)], axis=1)
-            colour = _colour(CYLINDER_BGR, albedo * _lambert(np.array([0.0, 0.0, -1.0])))
-            polys.append(((disk - origin) @ rot.T, np.ones(len(th), dtype=bool), colour))
+            top_pyramid = scenery.surface_texture("concrete", float(h), self._seed) if self.textured else None
+            colour, _ = self._shade(CYLINDER_BGR, top_pyramid, albedo * self._lambert(np.array([0.0, 0.0, -1.0])),
+                                    math.hypot(rho, pose.altitude_m - h))
+            polys.append(((disk - origin) @ rot.T, np.ones(len(th), dtype=bool), colour, ()))
         items.append((rho - r, polys))
 
     def _wall_items(self, wall: _WallChunks, pose: CameraPose, rot, origin, gain: float, items: list) -> None:
@@ -451,6 +645,7 @@ class Renderer:
         albedo = gain * ALBEDO_VARIATION[wall.index % len(ALBEDO_VARIATION)]
         forward = np.array([math.cos(pose.heading_rad), math.sin(pose.heading_rad)])
         up = rot[:, 2] * (-wall.height_m)  # the wall's height as a camera-frame vector
+        pyramid = self._surface(wall, wall=True) if self.textured else None
         for s0, s1 in zip(starts, ends):
             run = seg[s0:s1]
             pts = np.concatenate([
@@ -461,28 +656,44 @@ class Renderer:
             if len(pts) > 2:
                 pts = cv2.approxPolyDP(pts.astype(np.float32).reshape(-1, 1, 2), WALL_SIMPLIFY_M, False)
                 pts = pts.reshape(-1, 2).astype(np.float64)
-            pts, bounds, cut = _wall_pieces(pts)
+            pts, bounds, cut = _wall_pieces(pts, TEXTURED_PIECE_GROWTH if self.textured else 0.0)
             ahead = pts @ forward > 0.0
             bottom = (np.column_stack([pts + cam, np.zeros(len(pts))]) - origin) @ rot.T
             top = bottom + up
+            if self.textured:  # distance along the wall of each vertex
+                run_s0 = wall.s0_m[idx[run[0]]] + t_lo[run[0]] * math.sqrt(qa[run[0]])
+                s_along = run_s0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
             for (i0, i1), start_cut, end_cut in zip(bounds, cut[:-1], cut[1:]):
                 if not ahead[i0:i1 + 1].any():
                     continue  # wholly behind the aircraft: outside any field of view < 180 deg
                 mid = pts[(i0 + i1) // 2] if i1 - i0 > 1 else 0.5 * (pts[i0] + pts[i1])
                 normal = wall.normal_ne if float(wall.normal_ne @ -mid) > 0.0 else -wall.normal_ne
-                colour = _colour(WALL_BGR, albedo * _lambert(np.array([normal[0], normal[1], 0.0])))
+                dist = math.hypot(mid[0], mid[1])
+                colour, shade = self._shade(WALL_BGR, pyramid, albedo * self._lambert(np.array([normal[0], normal[1], 0.0])),
+                                          dist)
                 m = i1 - i0 + 1
                 # Outline: top edge along the piece, down its end, bottom edge back, up its start.
                 outline = np.concatenate([top[i0:i1 + 1], bottom[i0:i1 + 1][::-1]])
                 flags = np.ones(2 * m, dtype=bool)
                 flags[m - 1] = not end_cut
                 flags[2 * m - 1] = not start_cut
-                items.append((math.hypot(mid[0], mid[1]), [(outline, flags, colour)]))
+                surfs = []
+                if shade is not None and i1 - i0 <= MAX_TEXTURED_SEGMENTS:
+                    for j in range(i0, i1):
+                        surf = self._surface_quad(pyramid, bottom[j], bottom[j + 1], top[j + 1], top[j],
+                                                  float(s_along[j]), float(s_along[j + 1]), wall.height_m,
+                                                  (True, j + 1 == i1 and not end_cut, True, j == i0 and not start_cut),
+                                                  shade)
+                        if surf is not None:
+                            surfs.append(surf)
+                items.append((dist, [(outline, flags, colour, tuple(surfs))]))
 
 
-def _wall_pieces(pts: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]], list[bool]]:
+def _wall_pieces(pts: np.ndarray, growth: float = 0.0) -> tuple[np.ndarray, list[tuple[int, int]], list[bool]]:
     """Cut a camera-relative polyline into pieces: where its bearing reverses (so each
-    piece's outline is a simple polygon) and so that none is longer than WALL_PIECE_M.
+    piece's outline is a simple polygon) and so that none is longer than WALL_PIECE_M,
+    or, with ``growth`` > 0, than max(WALL_PIECE_M, growth x its distance from the camera)
+    (far pieces need less painter's-order resolution).
 
     Returns the polyline with the cut points inserted, each piece's first and last
     vertex index, and for each piece boundary (len(pieces) + 1 of them) whether it is a
@@ -493,8 +704,18 @@ def _wall_pieces(pts: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]], li
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     cross = pts[:-1, 0] * pts[1:, 1] - pts[:-1, 1] * pts[1:, 0]
     turn_s = s[np.flatnonzero(np.sign(cross[1:]) * np.sign(cross[:-1]) < 0) + 1]
-    n_cut = int(math.ceil(s[-1] / WALL_PIECE_M))
-    cut_s = np.linspace(0.0, s[-1], n_cut + 1)[1:-1] if n_cut > 1 else np.empty(0)
+    if growth > 0.0:
+        dist = np.hypot(pts[:, 0], pts[:, 1])
+        cuts, at = [], 0.0
+        while True:
+            at += max(WALL_PIECE_M, growth * float(np.interp(at, s, dist)))
+            if at >= s[-1] - 1e-9:
+                break
+            cuts.append(at)
+        cut_s = np.array(cuts)
+    else:
+        n_cut = int(math.ceil(s[-1] / WALL_PIECE_M))
+        cut_s = np.linspace(0.0, s[-1], n_cut + 1)[1:-1] if n_cut > 1 else np.empty(0)
     new_s = np.union1d(s, cut_s)
     out = np.column_stack([np.interp(new_s, s, pts[:, 0]), np.interp(new_s, s, pts[:, 1])])
     marks = np.union1d(np.union1d(turn_s, cut_s), [0.0, s[-1]])

@@ -14,10 +14,16 @@ Frames (DESIGN.md; written once here for the vision code):
   ``u = fx X/Z + cx, v = fy Y/Z + cy``; pixel centres are at integer ``(u, v)``, so a
   W-pixel-wide image spans u in [-0.5, W - 0.5].
 
+* Mount: the camera may be tilted up from body x by a fixed mount pitch ``mu``
+  (``camera.mount_pitch_deg``): its axes are the body axes turned by ``R_y(mu)``
+  (positive up, like the aircraft's pitch), ``v_cam = P^T R_y(mu) v_body``.
+
 De-rotation: a pixel's ray in camera coordinates is turned into the level frame with
-the roll and pitch at the frame's capture time, ``v_level = (R_x(phi) R_y(theta))^T P
-v_cam``. A vertical world line then has one bearing whatever the attitude: every point
-(x, y, z) of it has the same atan2(y, x).
+the roll and pitch at the frame's capture time and the mount pitch, ``v_level =
+(R_y(mu) R_x(phi) R_y(theta))^T P v_cam``. A vertical world line then has one bearing
+whatever the attitude: every point (x, y, z) of it has the same atan2(y, x). With roll,
+the mount pitch is not simply added to the aircraft's pitch: it turns about the
+(rolled) body y axis.
 
 Intrinsics come either from the horizontal field of view and the resolution (square
 pixels, principal point at the image centre, no distortion: ``fx = (W/2) / tan(fov/2)``,
@@ -65,18 +71,30 @@ class CameraModelError(ConfigError):
     """
 
 
+def _r_y(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+
+
 def body_from_level(roll_rad: float, pitch_rad: float) -> np.ndarray:
     """R_x(phi) R_y(theta): level-frame vector -> body-frame vector (3-2-1, yaw removed)."""
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     r_x = np.array([[1.0, 0.0, 0.0], [0.0, cr, sr], [0.0, -sr, cr]])
-    r_y = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])
-    return r_x @ r_y
+    return r_x @ _r_y(pitch_rad)
 
 
-def level_from_camera(roll_rad: float, pitch_rad: float) -> np.ndarray:
-    """Rotation taking a camera-frame ray to the level frame at this roll and pitch."""
-    return body_from_level(roll_rad, pitch_rad).T @ _CAMERA_FROM_BODY_AXES
+def mount_from_level(roll_rad: float, pitch_rad: float, mount_pitch_rad: float = 0.0) -> np.ndarray:
+    """R_y(mu) R_x(phi) R_y(theta): level-frame vector -> the mounted camera's body-like
+    axes (x along the optical axis, y right, z down); module docstring."""
+    m = body_from_level(roll_rad, pitch_rad)
+    return _r_y(mount_pitch_rad) @ m if mount_pitch_rad != 0.0 else m
+
+
+def level_from_camera(roll_rad: float, pitch_rad: float, mount_pitch_rad: float = 0.0) -> np.ndarray:
+    """Rotation taking a camera-frame ray to the level frame at this roll and pitch, for a
+    camera tilted up by ``mount_pitch_rad`` (prefer :meth:`CameraModel.level_from_camera`,
+    which knows the camera's mount)."""
+    return mount_from_level(roll_rad, pitch_rad, mount_pitch_rad).T @ _CAMERA_FROM_BODY_AXES
 
 
 @dataclass(frozen=True)
@@ -130,8 +148,12 @@ class CameraModel:
     cv2.undistortPoints), interpolated bilinearly at sub-pixel positions.
     """
 
-    def __init__(self, intrinsics: Intrinsics):
+    def __init__(self, intrinsics: Intrinsics, mount_pitch_rad: float = 0.0):
+        if not (math.isfinite(mount_pitch_rad) and abs(mount_pitch_rad) < 0.5 * math.pi):
+            raise CameraModelError(f"camera mount pitch must be finite and within +-90 deg, got {mount_pitch_rad!r} rad")
         self.intrinsics = intrinsics
+        self.mount_pitch_rad = float(mount_pitch_rad)
+        """Tilt of the optical axis above body x (module docstring), rad."""
         self.ray_x: np.ndarray | None = None
         """Distorted cameras: x/z of each pixel centre's ray, row-major (H * W,); else None."""
         self.ray_y: np.ndarray | None = None
@@ -145,13 +167,14 @@ class CameraModel:
             self.ray_y = np.ascontiguousarray(und[:, 0, 1])
 
     @classmethod
-    def from_fov(cls, width_px: int, height_px: int, hfov_rad: float) -> "CameraModel":
-        return cls(Intrinsics.from_fov(width_px, height_px, hfov_rad))
+    def from_fov(cls, width_px: int, height_px: int, hfov_rad: float, mount_pitch_rad: float = 0.0) -> "CameraModel":
+        return cls(Intrinsics.from_fov(width_px, height_px, hfov_rad), mount_pitch_rad)
 
     @classmethod
     def from_config(cls, camera_cfg, sensor_cfg) -> "CameraModel":
-        """From ``companion.config.Camera`` (+ ``Sensor.fov_deg``); the calibration file wins."""
-        return cls(Intrinsics.from_config(camera_cfg, sensor_cfg))
+        """From ``companion.config.Camera`` (+ ``Sensor.fov_deg``); the calibration file wins.
+        The mount pitch is ``camera.mount_pitch_deg``."""
+        return cls(Intrinsics.from_config(camera_cfg, sensor_cfg), camera_cfg.mount_pitch_rad)
 
     @property
     def width_px(self) -> int:
@@ -187,9 +210,14 @@ class CameraModel:
             out.append(top + fv * (c + fu * (d - c) - top))
         return out[0], out[1]
 
+    def level_from_camera(self, roll_rad: float, pitch_rad: float) -> np.ndarray:
+        """Rotation taking this camera's rays to the level frame at the aircraft's roll and
+        pitch (the mount pitch included)."""
+        return level_from_camera(roll_rad, pitch_rad, self.mount_pitch_rad)
+
     def level_rays(self, x_n: np.ndarray, y_n: np.ndarray, roll_rad: float, pitch_rad: float) -> np.ndarray:
         """(N, 3) level-frame rays (not unit) of normalised image points."""
-        m = level_from_camera(roll_rad, pitch_rad)
+        m = self.level_from_camera(roll_rad, pitch_rad)
         return np.stack([m[i, 0] * x_n + m[i, 1] * y_n + m[i, 2] for i in range(3)], axis=-1)
 
     def pixel_to_bearing(self, u, v, roll_rad: float, pitch_rad: float) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +233,7 @@ class CameraModel:
         el = np.asarray(elevation_rad, dtype=np.float64)
         ce = np.cos(el)
         level = np.stack([ce * np.cos(eta), ce * np.sin(eta), -np.sin(el)], axis=-1)
-        cam = level @ level_from_camera(roll_rad, pitch_rad)  # row vectors: (M^T v)^T
+        cam = level @ self.level_from_camera(roll_rad, pitch_rad)  # row vectors: (M^T v)^T
         return self.project_camera_points(cam)
 
     def project_camera_points(self, cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
