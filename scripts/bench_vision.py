@@ -9,15 +9,19 @@ noise-free to noise 3 + blur + exposure changes), rendered once. Figures, each t
 best of several passes over all frames (the machine is shared), per frame:
 
 * render: ``Renderer.render`` of each scene's pose, with the default camera (no image
-  effects, as the paper configs fly) and with the scene's effects (noise, blur);
+  effects, as the paper configs fly) and with the scene's effects (noise, blur), in the
+  ``flat`` scene; then the ``textured`` scene (camera.scene: haze, textured ground, sky
+  and clouds, textured surfaces, every obstacle to any range), without and with a
+  treeline on the horizon, and its ratio to flat;
 * pipeline: ``VisionPipeline.process`` (grey conversion, Canny, edges -> bearings,
   tracking) with a fresh tracker per frame;
 * bare Canny: ``cv2.Canny`` with the pipeline's thresholds on the grey frames, and the
   pipeline / Canny ratio.
 
 Targets (issue "See the obstacles"): pipeline >= 300 fps and at most 3x the bare
-Canny; render >= 300 fps. One core: OpenCV and BLAS single-threaded, the process pinned
-to one CPU.
+Canny; render >= 300 fps (flat); issue 8: textured render >= 200 fps. One core: OpenCV
+and BLAS single-threaded, the process pinned to one CPU. Figures are wall-clock (the
+best pass); on a shared machine also compare the CPU time printed beside them.
 """
 
 from __future__ import annotations
@@ -52,13 +56,15 @@ def _one_core() -> str:
     return "unpinned"
 
 
-def _best_per_frame_s(work, n: int) -> float:
-    best = math.inf
+def _best_per_frame_s(work, n: int) -> tuple[float, float]:
+    """Best wall-clock and best CPU (this thread's) time per frame over PASSES passes."""
+    best, best_cpu = math.inf, math.inf
     for _ in range(PASSES):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         work()
         best = min(best, (time.perf_counter() - t0) / n)
-    return best
+        best_cpu = min(best_cpu, (time.thread_time() - c0) / n)
+    return best, best_cpu
 
 
 def main() -> int:
@@ -71,7 +77,9 @@ def main() -> int:
     config = cfg.MissionConfig(scenario="bench_vision", mission={"waypoints_ne_m": [[0.0, 0.0]]})
     rng = np.random.default_rng(2024)
     alt = config.vehicle.altitude_m
-    scenes, clean = [], []
+    scenes, clean, textured, treeline = [], [], [], []
+    cam_textured = config.camera.model_copy(update={"scene": "textured"})
+    cam_treeline = cam_textured.model_copy(update={"horizon": "treeline"})
     for k in range(args.frames):
         world_cfg, heading = random_scene(rng, config)
         world = World.from_config(world_cfg, alt)
@@ -82,45 +90,63 @@ def main() -> int:
         pose = CameraPose(0.0, 0.0, alt, heading, roll, pitch)
         scenes.append((Renderer(camera_cfg, sensor_cfg, world), pose))
         clean.append((Renderer(config.camera, sensor_cfg, world), pose))
+        textured.append((Renderer(cam_textured, sensor_cfg, world), pose))
+        treeline.append((Renderer(cam_treeline, sensor_cfg, world), pose))
     frames = [(r.render(p), p.roll_rad, p.pitch_rad) for r, p in scenes]
     grays = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f, _, _ in frames]
+    frames_tex = [(r.render(p), p.roll_rad, p.pitch_rad) for r, p in textured]
+    grays_tex = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f, _, _ in frames_tex]
     pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))
     lo, hi = pipeline.detector.params.canny_low, pipeline.detector.params.canny_high
 
-    def render_clean():
-        for r, p in clean:
-            r.render(p)
+    def renders(pairs):
+        def work():
+            for r, p in pairs:
+                r.render(p)
+        return work
 
-    def render_effects():
-        for r, p in scenes:
-            r.render(p)
+    def pipeline_on(frame_list):
+        def work():
+            for f, roll, pitch in frame_list:
+                pipeline.tracker.reset()
+                pipeline.process(f, 0.0, roll, pitch)
+        return work
 
-    def pipeline_all():
-        for f, roll, pitch in frames:
-            pipeline.tracker.reset()
-            pipeline.process(f, 0.0, roll, pitch)
-
-    def canny_all():
-        for g in grays:
-            cv2.Canny(g, lo, hi)
+    def canny_on(gray_list):
+        def work():
+            for g in gray_list:
+                cv2.Canny(g, lo, hi)
+        return work
 
     n = len(frames)
-    t_render = _best_per_frame_s(render_clean, n)
-    t_effects = _best_per_frame_s(render_effects, n)
-    t_pipe = _best_per_frame_s(pipeline_all, n)
-    t_canny = _best_per_frame_s(canny_all, n)
+    t_render, c_render = _best_per_frame_s(renders(clean), n)
+    t_effects, c_effects = _best_per_frame_s(renders(scenes), n)
+    t_tex, c_tex = _best_per_frame_s(renders(textured), n)
+    t_tree, c_tree = _best_per_frame_s(renders(treeline), n)
+    t_pipe, c_pipe = _best_per_frame_s(pipeline_on(frames), n)
+    t_canny, c_canny = _best_per_frame_s(canny_on(grays), n)
+    t_pipe_tex, c_pipe_tex = _best_per_frame_s(pipeline_on(frames_tex), n)
+    t_canny_tex, c_canny_tex = _best_per_frame_s(canny_on(grays_tex), n)
     w, h = config.camera.width_px, config.camera.height_px
     print(f"vision bench: {n} randomised {w}x{h} frames (1-4 obstacles, roll +-45 deg, pitch +-10 deg), "
           f"one core ({where}), best of {PASSES} passes")
-    print(f"  render            {t_render * 1e6:8.1f} us/frame  {1.0 / t_render:7.0f} fps   (target >= 300 fps)")
-    print(f"  render + effects  {t_effects * 1e6:8.1f} us/frame  {1.0 / t_effects:7.0f} fps   "
-          f"(noise/blur/exposure of {len(EFFECTS) - 1} in {len(EFFECTS)} frames)")
-    print(f"  vision pipeline   {t_pipe * 1e6:8.1f} us/frame  {1.0 / t_pipe:7.0f} fps   (target >= 300 fps)")
-    print(f"  bare cv2.Canny    {t_canny * 1e6:8.1f} us/frame  {1.0 / t_canny:7.0f} fps")
+    def line(name, t, c, note=""):
+        print(f"  {name:18s}{t * 1e6:8.1f} us/frame  {1.0 / t:7.0f} fps  (cpu {c * 1e6:7.1f} us, {1.0 / c:5.0f} fps)  {note}")
+
+    line("render flat", t_render, c_render, "(target >= 300 fps)")
+    line("render + effects", t_effects, c_effects,
+         f"(noise/blur/exposure of {len(EFFECTS) - 1} in {len(EFFECTS)} frames)")
+    line("render textured", t_tex, c_tex, f"(target >= 200 fps; {t_tex / t_render:.1f} x the flat render)")
+    line("  + treeline", t_tree, c_tree)
+    line("vision pipeline", t_pipe, c_pipe, "(target >= 300 fps)")
+    line("bare cv2.Canny", t_canny, c_canny)
     print(f"  pipeline / Canny  {t_pipe / t_canny:8.2f} x                        (target <= 3 x)")
+    line("pipeline textured", t_pipe_tex, c_pipe_tex, "(issue 8 target >= 300 fps)")
+    line("Canny textured", t_canny_tex, c_canny_tex, f"(pipeline / Canny {t_pipe_tex / t_canny_tex:.2f} x)")
     print(f"  render + pipeline {(t_render + t_pipe) * 1e6:8.1f} us/frame: at 30 fps, "
           f"{1.0 / (30.0 * (t_render + t_pipe)):5.1f} x real time for the camera path alone")
-    ok = 1.0 / t_render >= 300.0 and 1.0 / t_effects >= 300.0 and 1.0 / t_pipe >= 300.0 and t_pipe / t_canny <= 3.0
+    ok = (1.0 / t_render >= 300.0 and 1.0 / t_effects >= 300.0 and 1.0 / t_pipe >= 300.0 and t_pipe / t_canny <= 3.0
+          and 1.0 / t_tex >= 200.0)
     return 0 if ok else 1
 
 

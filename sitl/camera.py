@@ -190,6 +190,26 @@ def _inner_quad(uv: list, inward_px: list) -> list | None:
     return out
 
 
+def _clip_to_rect(poly: list, x0: float, y0: float, x1: float, y1: float) -> list:
+    """Sutherland-Hodgman clip of a small convex polygon (plain floats) to a rectangle."""
+    for axis, bound, keep_above in ((0, x0, True), (0, x1, False), (1, y0, True), (1, y1, False)):
+        out = []
+        n = len(poly)
+        for i in range(n):
+            p, q = poly[i], poly[(i + 1) % n]
+            dp = (p[axis] - bound) if keep_above else (bound - p[axis])
+            dq = (q[axis] - bound) if keep_above else (bound - q[axis])
+            if dp >= 0.0:
+                out.append(p)
+            if (dp >= 0.0) != (dq >= 0.0):
+                t = dp / (dp - dq)
+                out.append((p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])))
+        poly = out
+        if not poly:
+            return poly
+    return poly
+
+
 def _drop_degenerate(pts: np.ndarray, flags: np.ndarray, poly: np.ndarray):
     """Remove polygons left with fewer than 3 vertices by clipping."""
     if not len(pts):
@@ -389,7 +409,7 @@ class Renderer:
     def _surface(self, obstacle, wall: bool = False):
         kind = "wall" if wall else "cylinder"
         material = scenery.surface_material(kind, 0.0 if wall else obstacle.radius_m)
-        return scenery.surface_texture(material, float(obstacle.height_m), self._seed)
+        return scenery.surface_texture(material, self._seed)
 
     def _lambert(self, normal_ned: np.ndarray) -> float:
         if self.textured:
@@ -522,29 +542,34 @@ class Renderer:
             c0, c1 = 0.5 * c0, 0.5 * c1
         if c1 > tex.shape[1] - 1:
             return
-        rz = surf.height_m / texel
+        rz = surf.height_m / texel  # may pass the texture's top: the crop below stops there
         src = np.array([[c0, 0.0], [c1, 0.0], [c1, rz], [c0, rz]], np.float32)
         hom = cv2.getPerspectiveTransform(src, uv.astype(np.float32)).astype(np.float64)
         inv = np.linalg.inv(hom)
         # The quad with silhouette edges moved in and shared ones out, back in texture
-        # coordinates: the texture rectangle inside it.
-        inner = _inner_quad(uv.tolist(), [scenery.TEXTURE_MARGIN_PX if f else -1.0 for f in surf.silhouette])
-        if inner is None:
+        # coordinates: the texture rectangle inside it; and of that only what the image
+        # shows (the quad clipped to the image, back in texture coordinates).
+        quad = uv.tolist()
+        inner = _inner_quad(quad, [scenery.TEXTURE_MARGIN_PX if f else -1.0 for f in surf.silhouette])
+        seen = _clip_to_rect(quad, -1.0, -1.0, float(self.width_px), float(self.height_px))
+        if inner is None or len(seen) < 3:
             return
-        back = np.column_stack([np.array(inner), np.ones(4)]) @ inv.T
+        back = np.column_stack([np.array(inner + seen), np.ones(4 + len(seen))]) @ inv.T
         back = back[:, :2] / back[:, 2:3]
-        j0 = max(0, math.ceil(max(back[0, 0], back[3, 0])))
-        j1 = min(tex.shape[1] - 1, math.floor(min(back[1, 0], back[2, 0])))
-        i0 = max(0, math.ceil(max(back[0, 1], back[1, 1])))
-        i1 = min(tex.shape[0] - 1, math.floor(min(back[2, 1], back[3, 1])))
+        vis_lo, vis_hi = back[4:].min(axis=0), back[4:].max(axis=0)
+        j0 = max(0, math.ceil(max(back[0, 0], back[3, 0], vis_lo[0] - 1.0)))
+        j1 = min(tex.shape[1] - 1, math.floor(min(back[1, 0], back[2, 0], vis_hi[0] + 1.0)))
+        i0 = max(0, math.ceil(max(back[0, 1], back[1, 1], vis_lo[1] - 1.0)))
+        i1 = min(tex.shape[0] - 1, math.floor(min(back[2, 1], back[3, 1], vis_hi[1] + 1.0)))
         if j1 - j0 < 2 or i1 - i0 < 2:
             return
         factor, t = surf.shade
         lut = scenery.surface_lut(factor * t, (1.0 - t) * self._background.atmosphere.airlight_bgr)
         crop = cv2.LUT(tex[i0:i1 + 1, j0:j1 + 1], lut)
-        bx0, by0 = max(0, int(math.floor(lo_uv[0]))), max(0, int(math.floor(lo_uv[1])))
-        bx1 = min(self.width_px, int(math.ceil(hi_uv[0])) + 1)
-        by1 = min(self.height_px, int(math.ceil(hi_uv[1])) + 1)
+        xs, ys = [p[0] for p in seen], [p[1] for p in seen]
+        bx0, by0 = max(0, int(math.floor(min(xs)))), max(0, int(math.floor(min(ys))))
+        bx1 = min(self.width_px, int(math.ceil(max(xs))) + 1)
+        by1 = min(self.height_px, int(math.ceil(max(ys))) + 1)
         if bx1 - bx0 < 2 or by1 - by0 < 2:
             return
         # ROI pixel -> image pixel -> texture -> crop pixel.
@@ -610,7 +635,7 @@ class Renderer:
         if above_top:
             th = np.linspace(0.0, math.tau, 49)[:-1]
             disk = np.stack([cyl.north_m + r * np.cos(th), cyl.east_m + r * np.sin(th), np.full_like(th, -h)], axis=1)
-            top_pyramid = scenery.surface_texture("concrete", float(h), self._seed) if self.textured else None
+            top_pyramid = scenery.surface_texture("concrete", self._seed) if self.textured else None
             colour, _ = self._shade(CYLINDER_BGR, top_pyramid, albedo * self._lambert(np.array([0.0, 0.0, -1.0])),
                                     math.hypot(rho, pose.altitude_m - h))
             polys.append(((disk - origin) @ rot.T, np.ones(len(th), dtype=bool), colour, ()))
@@ -737,22 +762,43 @@ class VisionSensor:
     """The in-process vision sensor: renders the true pose, runs the companion's
     vision pipeline, returns its Measurement (same call as sitl.sensors.GeometricSensor).
 
-    The camera is at ``vehicle.altitude_m`` with the aircraft's heading and roll and
-    pitch 0 (the autopilot holds altitude). The pipeline is told the renderer's pinhole
-    (a calibration file's fx, fy, cx, cy without distortion: the rendered frames are
-    undistorted). Frames are lost with ``sensor.dropout_probability`` (no frame is
-    rendered then); the dropout stream is seeded from ``sensor.seed`` apart from the
-    image noise. :attr:`last_frame` and :attr:`last_overlay` hold the newest frame and
-    what the pipeline saw in it, for camera.mp4 (:class:`CameraVideo`).
+    The camera is where the aircraft is, with its heading, roll and pitch: ``state`` is
+    any aircraft state with ``north_m, east_m, heading_rad, roll_rad``; its
+    ``pitch_rad`` and ``altitude_m`` are used when it has them (sitl.dynamics'
+    in-process AircraftState has neither: the autopilot holds the altitude,
+    ``vehicle.altitude_m``, and the aircraft flies level, pitch 0). The camera's mount
+    pitch is ``camera.mount_pitch_deg`` in the renderer and in the pipeline's camera
+    model alike.
+
+    The attitude handed to the pipeline with a frame is the one a companion would have,
+    not the truth: the true roll and pitch ``camera.attitude_delay_ms`` before capture
+    (interpolated between the states seen at earlier frames: a residual time-alignment
+    error), plus Gaussian errors of ``camera.attitude_noise_deg`` (1 sigma, independent
+    per frame and per angle). Both 0 by default: the exact attitude.
+
+    The pipeline is told the renderer's pinhole (a calibration file's fx, fy, cx, cy
+    without distortion: the rendered frames are undistorted). Frames are lost with
+    ``sensor.dropout_probability`` (no frame is rendered then); the dropout and the
+    attitude-error streams are seeded from ``sensor.seed`` apart from the image noise.
+    :attr:`last_frame` and :attr:`last_overlay` hold the newest frame and what the
+    pipeline saw in it, for camera.mp4 (:class:`CameraVideo`).
     """
+
+    HISTORY_S = 1.0
+    """How much attitude history is kept for the delay model, s (attitude_delay_ms <= 500)."""
 
     def __init__(self, config: cfg.MissionConfig, world):
         self.renderer = Renderer(config.camera, config.sensor, world)
-        self.camera = CameraModel(self.renderer.intrinsics)
+        self.camera = CameraModel(self.renderer.intrinsics, config.camera.mount_pitch_rad)
         self.pipeline = VisionPipeline(self.camera)
         self._altitude_m = config.vehicle.altitude_m
         self._p_drop = config.sensor.dropout_probability
-        self._drop_rng = np.random.default_rng(np.random.SeedSequence(config.sensor.seed).spawn(1)[0])
+        drop_seq, att_seq = np.random.SeedSequence(config.sensor.seed).spawn(2)
+        self._drop_rng = np.random.default_rng(drop_seq)
+        self._att_rng = np.random.default_rng(att_seq)
+        self._delay_s = config.camera.attitude_delay_ms / 1000.0
+        self._att_sigma_rad = config.camera.attitude_noise_rad
+        self._history: list[tuple[float, float, float]] = []  # (time, roll, pitch), oldest first
         self.last_frame: np.ndarray | None = None
 
     @property
@@ -761,14 +807,46 @@ class VisionSensor:
 
     def measure(self, time_s: float, state) -> Measurement | None:
         """Render and measure one frame at ``time_s``; None for a lost frame or no horizon."""
+        pitch = getattr(state, "pitch_rad", 0.0)
+        altitude = getattr(state, "altitude_m", self._altitude_m)
         if not (math.isfinite(time_s) and math.isfinite(state.north_m) and math.isfinite(state.east_m)
-                and math.isfinite(state.heading_rad) and math.isfinite(state.roll_rad)):
+                and math.isfinite(state.heading_rad) and math.isfinite(state.roll_rad) and math.isfinite(pitch)
+                and math.isfinite(altitude)):
             raise ValueError(f"measure: time and aircraft state must be finite, got t={time_s}, state={state}")
+        self._remember(time_s, state.roll_rad, pitch)
         if self._p_drop > 0.0 and self._drop_rng.random() < self._p_drop:
             return None
-        pose = CameraPose(state.north_m, state.east_m, self._altitude_m, state.heading_rad, state.roll_rad, 0.0)
+        pose = CameraPose(state.north_m, state.east_m, altitude, state.heading_rad, state.roll_rad, pitch)
         self.last_frame = self.renderer.render(pose)
-        return self.pipeline.process(self.last_frame, time_s, pose.roll_rad, pose.pitch_rad)
+        roll_c, pitch_c = self.companion_attitude(time_s)
+        return self.pipeline.process(self.last_frame, time_s, roll_c, pitch_c)
+
+    def _remember(self, time_s: float, roll_rad: float, pitch_rad: float) -> None:
+        hist = self._history
+        if hist and time_s <= hist[-1][0]:
+            hist.clear()  # time went back: a new flight
+        hist.append((time_s, roll_rad, pitch_rad))
+        while len(hist) > 2 and hist[1][0] < time_s - self.HISTORY_S:
+            hist.pop(0)
+
+    def companion_attitude(self, time_s: float) -> tuple[float, float]:
+        """(roll, pitch) paired with the frame captured at ``time_s`` (class docstring)."""
+        hist = self._history
+        roll, pitch = hist[-1][1], hist[-1][2]
+        if self._delay_s > 0.0:
+            t = time_s - self._delay_s
+            if t <= hist[0][0]:
+                roll, pitch = hist[0][1], hist[0][2]
+            else:
+                for (t0, r0, p0), (t1, r1, p1) in zip(hist[-2::-1], hist[:0:-1]):
+                    if t0 <= t:
+                        w = (t - t0) / (t1 - t0)
+                        roll, pitch = r0 + w * (r1 - r0), p0 + w * (p1 - p0)
+                        break
+        if self._att_sigma_rad > 0.0:
+            e_roll, e_pitch = self._att_rng.normal(0.0, self._att_sigma_rad, 2)
+            roll, pitch = roll + float(e_roll), pitch + float(e_pitch)
+        return roll, pitch
 
 
 class CameraVideo:

@@ -55,7 +55,7 @@ GROUND_PAD_TEXELS = (768, 512)
 """Ground pyramid level 0 is stored wrap-padded by 768 texels, the others by 512, so a
 band's footprint can be read without BORDER_WRAP (2x slower in OpenCV); larger
 footprints are split."""
-CANVAS_SCALE = 0.7
+CANVAS_SCALE = 0.6
 """The canvas (sky, ground, terrain) is drawn at this fraction of the frame's focal
 length and magnified by the final warp: half the pixels to texture and haze; the
 obstacles, drawn afterwards at full resolution, keep their exact edges."""
@@ -74,6 +74,8 @@ SURFACE_PERIOD_M = 24.0
 """Obstacle textures repeat along the surface with this period (a multiple of the
 coarsest texel, so every pyramid level tiles exactly)."""
 SURFACE_LEVELS = 5
+SURFACE_HEIGHT_M = 204.8
+"""Textures reach this high up a surface; above it a surface shows its mean colour."""
 SURFACE_SPAN_M = 26.0
 """Longest piece of surface one texture warp can cover at level 0 (sitl.camera.WALL_PIECE_M
 + 1); level k covers 2^k times as much (farther pieces are longer)."""
@@ -251,16 +253,16 @@ class SurfaceTexture:
     """Mean colour: what the surface looks like where it is too small to texture."""
 
 
-@lru_cache(maxsize=16)
-def surface_texture(material: str, height_m: float, seed: int) -> SurfaceTexture:
+@lru_cache(maxsize=8)
+def surface_texture(material: str, seed: int) -> SurfaceTexture:
     """An obstacle surface's texture: row i at height (i + 0.5) * texel above the ground,
     column j at (j + 0.5) * texel along the surface; SURFACE_PERIOD_M + SURFACE_SPAN_M wide
     at level 0 (so any piece up to SURFACE_SPAN_M starts inside one period), the same
     number of texels more at each coarser level. Mean brightness 1 times
     the material's colour; shading and haze are applied when drawn."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 3, MATERIALS.index(material)]))
-    quantum = SURFACE_TEXEL_M * 2 ** (SURFACE_LEVELS - 1)
-    h = int(round(math.ceil(height_m / quantum) * quantum / SURFACE_TEXEL_M))
+    height_m = SURFACE_HEIGHT_M
+    h = int(round(height_m / SURFACE_TEXEL_M))
     p = int(round(SURFACE_PERIOD_M / SURFACE_TEXEL_M))
     z = (np.arange(h, dtype=np.float32) + 0.5) * SURFACE_TEXEL_M
     s = (np.arange(p, dtype=np.float32) + 0.5) * SURFACE_TEXEL_M
@@ -286,7 +288,7 @@ def surface_texture(material: str, height_m: float, seed: int) -> SurfaceTexture
         frame_z = in_z & ((np.mod(z, floor_z) < sill_z + 0.1) | (np.mod(z, floor_z) >= sill_z + win_h - 0.1))
         frame_s = in_s & ((s_in < 0.5 * (pitch - win_w) + 0.1) | (s_in >= 0.5 * (pitch + win_w) - 0.1))
         window = in_z[:, None] & in_s[None, :]
-        glass = np.array([70.0, 58.0, 52.0], np.float32) / colour
+        glass = np.array([92.0, 80.0, 72.0], np.float32) / colour
         shade = rng.uniform(0.75, 1.3, (int(math.ceil(height_m / floor_z)) + 1, int(SURFACE_PERIOD_M / pitch)))
         gz = (z // floor_z).astype(int)
         gs = (s // pitch).astype(int)
@@ -370,12 +372,7 @@ class Background:
         self.profile = horizon_profile(self.horizon, camera_cfg.scenery_seed) if self.horizon != "none" else None
         w, h = intrinsics.width_px, intrinsics.height_px
         self._max_w, self._max_h = 4 * w, 4 * h
-        self._canvas = np.empty((self._max_h, self._max_w, 3), np.uint8)
-        self._tmp = np.empty((self._max_h, self._max_w, 3), np.uint8)
-        self._tmp2 = np.empty((self._max_h, self._max_w, 3), np.uint8)
-        self._air = np.empty((self._max_h, self._max_w, 3), np.uint8)
-        self._air[:] = _to_u8(AIRLIGHT_BGR)
-        self._out = np.empty((h, w, 3), np.uint8)
+        self._shape = (0, 0)
         kf = intrinsics.camera_matrix
         self._kf_inv = np.linalg.inv(kf)
 
@@ -405,6 +402,7 @@ class Background:
         cw = min(self._max_w, math.ceil(cc[:, 0].max()) + 2 - x0)
         ch = min(self._max_h, math.ceil(cc[:, 1].max()) + 2 - y0)
         cx_c, cy_c = -float(x0), -float(y0)
+        self._scratch(ch, cw)
         canvas = self._canvas[:ch, :cw]
         k_c_inv = np.array([[1.0 / f, 0.0, -cx_c / f], [0.0, 1.0 / f, -cy_c / f], [0.0, 0.0, 1.0]])
         ned_from_pix = rc.T @ k_c_inv  # canvas pixel -> NED ray
@@ -424,6 +422,16 @@ class Background:
         a = a / a[2, 2]
         cv2.warpAffine(canvas, a[:2], (w, h), dst=img, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                        borderMode=cv2.BORDER_REPLICATE)
+
+    def _scratch(self, ch: int, cw: int) -> None:
+        """Canvas-sized work images, grown when a frame needs a larger canvas."""
+        if ch <= self._shape[0] and cw <= self._shape[1]:
+            return
+        shape = (max(ch, self._shape[0]), max(cw, self._shape[1]), 3)
+        self._canvas, self._tmp, self._tmp2 = (np.empty(shape, np.uint8) for _ in range(3))
+        self._air = np.empty(shape, np.uint8)
+        self._air[:] = _to_u8(AIRLIGHT_BGR)
+        self._shape = shape[:2]
 
     # ------------------------------------------------------------------ sky
 
@@ -460,7 +468,7 @@ class Background:
             -ned_from_pix[2],
         ])
         self._plane_bands(self.clouds, CLOUD_TEXEL_M, CLOUD_TILE_TEXELS, CLOUD_TILE_TEXELS // 2, hom,
-                          0, vb, cw, down, rise, self._tmp)
+                          0, vb, cw, down, rise, self._tmp, cv2.INTER_NEAREST)  # soft: nearest is enough
         tmp, rows = self._tmp[:vb, :cw], self._tmp2[:vb, :cw]
         cv2.resize(delta[:, None, :], (cw, vb), dst=rows, interpolation=cv2.INTER_NEAREST)
         cv2.multiply(tmp, rows, dst=tmp, scale=1.0 / 255.0)
@@ -510,7 +518,8 @@ class Background:
         rows = canvas[va:]
         cv2.blendLinear(rows, self._air[:ch - va, :cw], t_map, one_minus, dst=rows)
 
-    def _plane_bands(self, pyramid, texel_m, tile, pad, hom, v_start, v_end, cw, down, height_m, dst_img) -> None:
+    def _plane_bands(self, pyramid, texel_m, tile, pad, hom, v_start, v_end, cw, down, height_m, dst_img,
+                     interpolation=cv2.INTER_LINEAR) -> None:
         """Warp a horizontal plane's texture into canvas rows [v_start, v_end) in bands of
         pyramid level. ``hom`` maps a canvas pixel to plane (north, east) metres
         (homogeneous); ``height_m`` is the camera's height above/below the plane."""
@@ -538,9 +547,9 @@ class Background:
             scale = 1.0 / (texel_m * 2 ** lv)
             pad_lv = pad[min(lv, len(pad) - 1)] if isinstance(pad, tuple) else pad
             self._warp_band(pyramid[lv], tile >> lv, pad_lv, hom, scale, int(rows[s0]), int(rows[s1 - 1]) + 1,
-                            0, cw, dst_img)
+                            0, cw, dst_img, interpolation)
 
-    def _warp_band(self, tex, tile, pad, hom, scale, r0, r1, c0, c1, dst_img, depth=0) -> None:
+    def _warp_band(self, tex, tile, pad, hom, scale, r0, r1, c0, c1, dst_img, interpolation, depth=0) -> None:
         # Texel coordinates (x = east, y = north) of the band's corners.
         corners = np.array([[c0, r0, 1.0], [c1 - 1, r0, 1.0], [c0, r1 - 1, 1.0], [c1 - 1, r1 - 1, 1.0]])
         g = corners @ hom.T
@@ -553,13 +562,13 @@ class Background:
         if not fits and depth < 8:
             if c1 - c0 >= r1 - r0 and c1 - c0 > 8:
                 mid = (c0 + c1) // 2
-                self._warp_band(tex, tile, pad, hom, scale, r0, r1, c0, mid, dst_img, depth + 1)
-                self._warp_band(tex, tile, pad, hom, scale, r0, r1, mid, c1, dst_img, depth + 1)
+                self._warp_band(tex, tile, pad, hom, scale, r0, r1, c0, mid, dst_img, interpolation, depth + 1)
+                self._warp_band(tex, tile, pad, hom, scale, r0, r1, mid, c1, dst_img, interpolation, depth + 1)
                 return
             if r1 - r0 > 1:
                 mid = (r0 + r1) // 2
-                self._warp_band(tex, tile, pad, hom, scale, r0, mid, c0, c1, dst_img, depth + 1)
-                self._warp_band(tex, tile, pad, hom, scale, mid, r1, c0, c1, dst_img, depth + 1)
+                self._warp_band(tex, tile, pad, hom, scale, r0, mid, c0, c1, dst_img, interpolation, depth + 1)
+                self._warp_band(tex, tile, pad, hom, scale, mid, r1, c0, c1, dst_img, interpolation, depth + 1)
                 return
         # dst pixel (x, y) -> canvas pixel (x + c0, y + r0) -> plane -> texel (col, row).
         shift = np.array([[1.0, 0.0, c0], [0.0, 1.0, r0], [0.0, 0.0, 1.0]])
@@ -567,7 +576,7 @@ class Background:
         # hom rows give (north, east, w); texel column = east * scale - sx, row = north * scale - sy.
         m = to_tex @ hom @ shift
         cv2.warpPerspective(tex, m, (c1 - c0, r1 - r0), dst=dst_img[r0:r1, c0:c1],
-                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+                            flags=interpolation | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
     # ------------------------------------------------------------------ terrain
 
