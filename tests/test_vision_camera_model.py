@@ -189,3 +189,55 @@ def test_calibration_for_another_resolution_is_rejected_via_the_config(tmp_path)
     camera = cfg.Camera(calibration_file=path)
     with pytest.raises(CameraModelError, match="calibrated for 1280 x 960"):
         CameraModel.from_config(camera, cfg.Sensor())
+
+
+# ------------------------------------------------------------------ mount pitch
+
+
+def _level_to_pixel_mounted(level_pts, roll, pitch, mount, fx, fy, cx, cy):
+    """As _level_to_pixel, the camera tilted up from body x by ``mount`` about body y:
+    camera-body axes R_y(mount) R_x(roll) R_y(pitch) l."""
+    body = level_pts @ (_ry(mount) @ _rx(roll) @ _ry(pitch)).T
+    x, y, z = body[:, 1], body[:, 2], body[:, 0]
+    return fx * x / z + cx, fy * y / z + cy
+
+
+@pytest.mark.parametrize("roll_deg,pitch_deg,mount_deg", [(0, 0, 10), (0, 5, -20), (30, 0, 15), (-40, 8, 25)])
+def test_a_pixel_on_the_true_horizon_is_at_elevation_0_with_a_mount_pitch(roll_deg, pitch_deg, mount_deg):
+    # GIVEN a camera tilted up by the mount pitch, the aircraft rolled and pitched
+    roll, pitch, mount = (math.radians(a) for a in (roll_deg, pitch_deg, mount_deg))
+    cam = CameraModel.from_fov(W, H, math.radians(90.0), mount_pitch_rad=mount)
+    k = cam.intrinsics
+    # AND the true horizon in the image: level directions at elevation 0, projected by
+    # the mounted strapdown camera (written out independently above)
+    etas = np.radians(np.array([-30.0, -10.0, 0.0, 12.0, 35.0]))
+    level = np.stack([np.cos(etas), np.sin(etas), np.zeros_like(etas)], axis=1)
+    u, v = _level_to_pixel_mounted(level, roll, pitch, mount, k.fx, k.fy, k.cx, k.cy)
+    # WHEN those pixels are de-rotated with the attitude (the model knows its mount)
+    eta, el = cam.pixel_to_bearing(u, v, roll, pitch)
+    # THEN each is at elevation 0 and at its bearing
+    assert el == pytest.approx(np.zeros_like(etas), abs=1e-9)
+    assert eta == pytest.approx(etas, abs=1e-9)
+    # AND without the mount the same pixels would be read off the horizon (the mount matters)
+    _, el_unmounted = CameraModel.from_fov(W, H, math.radians(90.0)).pixel_to_bearing(u, v, roll, pitch)
+    assert np.abs(el_unmounted).max() > math.radians(abs(mount_deg)) * 0.5
+    # AND bearing_to_pixel is the inverse
+    u2, v2 = cam.bearing_to_pixel(etas, np.zeros_like(etas), roll, pitch)
+    assert u2 == pytest.approx(u, abs=1e-6) and v2 == pytest.approx(v, abs=1e-6)
+
+
+def test_level_camera_with_a_mount_pitch_puts_the_horizon_at_cy_plus_fy_tan_mount():
+    # GIVEN wings level, pitch 0, a camera mounted 12 deg nose-up
+    mount = math.radians(12.0)
+    cam = CameraModel.from_config(cfg.Camera(mount_pitch_deg=12.0), cfg.Sensor())
+    assert cam.mount_pitch_rad == pytest.approx(mount)
+    k = cam.intrinsics
+    # THEN the horizon row at the centre column is cy + fy tan(mount) (below the centre)
+    _, el = cam.pixel_to_bearing(np.array([k.cx]), np.array([k.cy + k.fy * math.tan(mount)]), 0.0, 0.0)
+    assert el[0] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.radians(95.0)])
+def test_an_impossible_mount_pitch_is_a_clear_error(bad):
+    with pytest.raises(CameraModelError, match="mount pitch"):
+        CameraModel.from_fov(W, H, math.radians(90.0), mount_pitch_rad=bad)

@@ -4,8 +4,10 @@ the same call and the same Measurement as the geometric sensor."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
+import numpy as np
 import pytest
 
 from companion import config as cfg
@@ -98,3 +100,73 @@ def test_camera_video_in_a_missing_directory_is_a_clear_error(tmp_path):
     sensor = VisionSensor(config, _world(config))
     with pytest.raises(OSError, match="cannot open"):
         CameraVideo(tmp_path / "no" / "such" / "camera.mp4", sensor.camera, fps=30.0)
+
+
+# ------------------------------------------------------------------ attitude as flown and as the companion has it
+
+
+@dataclass(frozen=True)
+class _PitchedState:
+    """An aircraft state that carries pitch and altitude (as the MAVLink vehicle's does)."""
+
+    north_m: float
+    east_m: float
+    heading_rad: float
+    roll_rad: float
+    pitch_rad: float
+    altitude_m: float
+
+
+def test_vision_sensor_renders_the_states_pitch_and_measures_through_it():
+    # GIVEN the aircraft nose-up 8 deg at 60 m (the state carries pitch and altitude)
+    config = _config()
+    world = _world(config)
+    pitched = VisionSensor(config, world)
+    m = pitched.measure(1.0, _PitchedState(0.0, 0.0, 3.0 * DEG, 10.0 * DEG, 8.0 * DEG, 60.0))
+    level = VisionSensor(config, world)
+    m_level = level.measure(1.0, AircraftState(0.0, 0.0, 3.0 * DEG, 10.0 * DEG))
+    # THEN the frame shows the horizon lower (nose up) than the level one does
+    cam = pitched.camera
+    _, v_pitched = cam.bearing_to_pixel([0.0], [0.0], 10.0 * DEG, 8.0 * DEG)
+    _, v_level = cam.bearing_to_pixel([0.0], [0.0], 10.0 * DEG, 0.0)
+    assert v_pitched[0] > v_level[0] + 40.0
+    grey = lambda img, v: float(img[int(v), cam.width_px // 2 + 30].mean())  # noqa: E731
+    assert grey(pitched.last_frame, v_level[0] + 20) > grey(level.last_frame, v_level[0] + 20) + 20  # sky there
+    # AND the de-rotated bearings agree with the level flight's (the pipeline got the pitch)
+    assert len(m.obstacles) == len(m_level.obstacles) == 2
+    for a, b in zip(m.obstacles, m_level.obstacles):
+        assert a.left_bearing_rad == pytest.approx(b.left_bearing_rad, abs=0.3 * DEG)
+        assert a.right_bearing_rad == pytest.approx(b.right_bearing_rad, abs=0.3 * DEG)
+
+
+def test_attitude_delay_gives_the_pipeline_the_attitude_from_before_capture():
+    # GIVEN a 50 ms attitude delay and a roll ramp of 60 deg/s sampled at 30 fps
+    config = _config().model_copy(update={"camera": cfg.Camera(attitude_delay_ms=50.0)})
+    sensor = VisionSensor(config, _world(config))
+    rate = 60.0 * DEG
+    for k in range(6):
+        sensor.measure(k / 30.0, AircraftState(0.0, 0.0, 0.0, rate * k / 30.0))
+    # THEN the attitude paired with the newest frame is the roll 50 ms earlier
+    roll, pitch = sensor.companion_attitude(5 / 30.0)
+    assert roll == pytest.approx(rate * (5 / 30.0 - 0.050), abs=1e-9)
+    assert pitch == 0.0
+    # AND before the history reaches back that far, the oldest attitude
+    fresh = VisionSensor(config, _world(config))
+    fresh.measure(0.0, AircraftState(0.0, 0.0, 0.0, 0.2))
+    assert fresh.companion_attitude(0.0) == (0.2, 0.0)
+
+
+def test_attitude_noise_has_the_configured_sigma_and_is_seeded():
+    # GIVEN 1 deg attitude noise, a steady attitude
+    config = _config().model_copy(update={"camera": cfg.Camera(attitude_noise_deg=1.0)})
+    sensor = VisionSensor(config, _world(config))
+    sensor._remember(0.0, 0.1, 0.02)
+    draws = np.array([sensor.companion_attitude(0.0) for _ in range(4000)])
+    # THEN roll and pitch errors are zero-mean with a 1 deg sigma
+    errors = draws - np.array([0.1, 0.02])
+    assert errors.std(axis=0) == pytest.approx([DEG, DEG], rel=0.05)
+    assert np.abs(errors.mean(axis=0)).max() < 0.1 * DEG
+    # AND the same seed draws the same errors
+    again = VisionSensor(config, _world(config))
+    again._remember(0.0, 0.1, 0.02)
+    assert again.companion_attitude(0.0) == tuple(draws[0])
