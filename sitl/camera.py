@@ -86,9 +86,6 @@ DIFFUSE = 0.25
 TEXTURED_AMBIENT = 0.55
 TEXTURED_DIFFUSE = 0.6
 """Lighting of textured surfaces (the textures carry their own albedo)."""
-TEXTURED_STRIP_PX = 30.0
-"""Textured scene: a cylinder is drawn in facets about this wide (5 to 12 of them), each
-its own Lambert shade and a planar texture warp."""
 TEXTURED_PIECE_GROWTH = 0.3
 """Textured scene (walls drawn whole, to any range): a wall piece may be this fraction of
 its distance long (at least WALL_PIECE_M)."""
@@ -601,12 +598,7 @@ class Renderer:
         cam_bottom = (np.stack([near_n, near_e, np.zeros_like(near_n)], axis=1) - origin) @ rot.T
         cam_top = cam_bottom + rot[:, 2] * (-h)
         above_top = pose.altitude_m > h
-        if width_px < MIN_STRIPED_PX:
-            n_strips = 1
-        elif self.textured:
-            n_strips = int(min(12, max(CYLINDER_STRIPS, round(width_px / TEXTURED_STRIP_PX))))
-        else:
-            n_strips = CYLINDER_STRIPS
+        n_strips = 1 if width_px < MIN_STRIPED_PX else CYLINDER_STRIPS
         bounds = np.linspace(0, n_arc, n_strips + 1).round().astype(int)
         pyramid = self._surface(cyl) if self.textured else None
         if self.textured:  # distance round the surface, increasing left to right in the image

@@ -275,7 +275,7 @@ def surface_texture(material: str, seed: int) -> SurfaceTexture:
         colour = np.array([150.0, 152.0, 150.0], np.float32)
         mod = 1.0 + 0.16 * (_periodic_noise(rng, h, p, cells_z, 8) - 0.5)
         mod += 0.08 * (_periodic_noise(rng, h, p, max(1, int(height_m / 0.5)), 48) - 0.5)
-        mod[(np.mod(z, 3.0) < SURFACE_TEXEL_M)[:, None] | (np.mod(s, 6.0) < SURFACE_TEXEL_M)[None, :]] *= 0.82
+        mod[(np.mod(z, 3.0) < SURFACE_TEXEL_M)[:, None] | (np.mod(s, 6.0) < SURFACE_TEXEL_M)[None, :]] *= 0.9
     else:  # brick with windows
         colour = np.array([58.0, 74.0, 132.0], np.float32)
         mod = 1.0 + 0.12 * (_periodic_noise(rng, h, p, cells_z, 8) - 0.5)
@@ -421,7 +421,7 @@ class Background:
         a = np.array([[1.0, 0.0, cx_c], [0.0, 1.0, cy_c], [0.0, 0.0, 1.0]]) @ a
         a = a / a[2, 2]
         cv2.warpAffine(canvas, a[:2], (w, h), dst=img, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                       borderMode=cv2.BORDER_REPLICATE)
+                       borderMode=cv2.BORDER_CONSTANT)  # the canvas covers the frame: no border is read
 
     def _scratch(self, ch: int, cw: int) -> None:
         """Canvas-sized work images, grown when a frame needs a larger canvas."""
@@ -571,12 +571,14 @@ class Background:
                 self._warp_band(tex, tile, pad, hom, scale, mid, r1, c0, c1, dst_img, interpolation, depth + 1)
                 return
         # dst pixel (x, y) -> canvas pixel (x + c0, y + r0) -> plane -> texel (col, row).
+        # The footprint lies inside the padded texture, so no border is read (and OpenCV's
+        # BORDER_CONSTANT keeps its fast path; REPLICATE and WRAP are 2x slower).
         shift = np.array([[1.0, 0.0, c0], [0.0, 1.0, r0], [0.0, 0.0, 1.0]])
         to_tex = np.array([[0.0, scale, -sx], [scale, 0.0, -sy], [0.0, 0.0, 1.0]])
         # hom rows give (north, east, w); texel column = east * scale - sx, row = north * scale - sy.
         m = to_tex @ hom @ shift
         cv2.warpPerspective(tex, m, (c1 - c0, r1 - r0), dst=dst_img[r0:r1, c0:c1],
-                            flags=interpolation | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+                            flags=interpolation | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)
 
     # ------------------------------------------------------------------ terrain
 
