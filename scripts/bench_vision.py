@@ -131,7 +131,8 @@ def main() -> int:
     print(f"vision bench: {n} randomised {w}x{h} frames (1-4 obstacles, roll +-45 deg, pitch +-10 deg), "
           f"one core ({where}), best of {PASSES} passes")
     def line(name, t, c, note=""):
-        print(f"  {name:18s}{t * 1e6:8.1f} us/frame  {1.0 / t:7.0f} fps  (cpu {c * 1e6:7.1f} us, {1.0 / c:5.0f} fps)  {note}")
+        print(f"  {name:18s}{t * 1e6:8.1f} us/frame  {1.0 / t:7.0f} fps  "
+              f"(cpu {c * 1e6:7.1f} us, {1.0 / c:5.0f} fps)  {note}")
 
     line("render flat", t_render, c_render, "(target >= 300 fps)")
     line("render + effects", t_effects, c_effects,

@@ -8,7 +8,8 @@ and resolution, or a calibration file's fx, fy, cx, cy: the renderer draws strai
 lines, so it ignores a calibration's distortion, and the vision sensor below is told
 so).
 
-Scene: sky above and an infinite flat ground below the horizon; vertical cylinders of
+Scene (``camera.scene: flat``, the default; ``textured`` is sitl.scenery's, below): sky
+above and an infinite flat ground below the horizon; vertical cylinders of
 finite height, Lambert-shaded in vertical strips, with a lit top face when seen from
 above; walls as vertical planes of finite height, one flat shade per wall. Visibility
 follows the geometric sensor: a cylinder is drawn iff its nearest surface point lies
@@ -16,6 +17,14 @@ within ``sensor.detection_range_m``; a wall only for its part inside the detecti
 circle, so its visible end, where it leaves the circle, is the paper's virtual
 obstacle. Obstacles are drawn far to near (painter's order; walls in pieces of at most
 :data:`WALL_PIECE_M` so that a wall and a cylinder in front of it are ordered locally).
+
+Textured scene: sky, clouds, ground, horizon terrain and haze come from
+:class:`sitl.scenery.Background`; obstacles are drawn as above, to the range where haze
+hides them (walls whole), each polygon's colour hazed by its distance, and then a texture
+(bark, concrete, brick with windows) is warped onto each planar facet inside its
+silhouette, stopping :data:`sitl.scenery.TEXTURE_MARGIN_PX` short of silhouette edges so
+their anti-aliased coverage, and so the bearings measured on them, stay as exact as in
+the flat scene. The exposure gain then scales the finished frame.
 
 Rendering is OpenCV polygon fills with anti-aliasing and 1/256-pixel vertex precision.
 OpenCV's anti-aliased fill covers the polygon grown by about :data:`AA_GROWTH_PX` on
@@ -686,8 +695,8 @@ class Renderer:
                 mid = pts[(i0 + i1) // 2] if i1 - i0 > 1 else 0.5 * (pts[i0] + pts[i1])
                 normal = wall.normal_ne if float(wall.normal_ne @ -mid) > 0.0 else -wall.normal_ne
                 dist = math.hypot(mid[0], mid[1])
-                colour, shade = self._shade(WALL_BGR, pyramid, albedo * self._lambert(np.array([normal[0], normal[1], 0.0])),
-                                          dist)
+                lit = albedo * self._lambert(np.array([normal[0], normal[1], 0.0]))
+                colour, shade = self._shade(WALL_BGR, pyramid, lit, dist)
                 m = i1 - i0 + 1
                 # Outline: top edge along the piece, down its end, bottom edge back, up its start.
                 outline = np.concatenate([top[i0:i1 + 1], bottom[i0:i1 + 1][::-1]])

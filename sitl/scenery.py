@@ -106,10 +106,6 @@ def invisible_range_m(visibility_m: float) -> float:
     return math.log(2.0 * 255.0) / extinction_per_m(visibility_m)
 
 
-def transmittance(distance_m, visibility_m: float):
-    return np.exp(-extinction_per_m(visibility_m) * np.asarray(distance_m, dtype=np.float64))
-
-
 # ----------------------------------------------------------------------- textures
 
 

@@ -150,7 +150,8 @@ class CameraModel:
 
     def __init__(self, intrinsics: Intrinsics, mount_pitch_rad: float = 0.0):
         if not (math.isfinite(mount_pitch_rad) and abs(mount_pitch_rad) < 0.5 * math.pi):
-            raise CameraModelError(f"camera mount pitch must be finite and within +-90 deg, got {mount_pitch_rad!r} rad")
+            raise CameraModelError(
+                f"camera mount pitch must be finite and within +-90 deg, got {mount_pitch_rad!r} rad")
         self.intrinsics = intrinsics
         self.mount_pitch_rad = float(mount_pitch_rad)
         """Tilt of the optical axis above body x (module docstring), rad."""
