@@ -128,8 +128,10 @@ def test_lost_heartbeat_and_stale_frames_stop_commanding_and_control_resumes(tmp
                      10.0, "the vehicle to follow targets again")
             # WHEN the camera stalls THEN it stops commanding, saying why, and resumes when frames return
             before = log.read_text().count("healthy again")
+            stale_before = log.read_text().count("stopped commanding: camera frames stale")
             frames.stalled = True
-            wait_for(lambda: "camera frames stale" in log.read_text(), 10.0, "the companion to notice stale frames")
+            wait_for(lambda: log.read_text().count("stopped commanding: camera frames stale") > stale_before, 10.0,
+                     "the companion to notice stale frames")
             frames.stalled = False
             wait_for(lambda: log.read_text().count("healthy again") > before, 10.0, "the companion to resume")
             assert proc.poll() is None
