@@ -91,7 +91,7 @@ async def _run(args, config, pipeline, camera, clock_box) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from companion.link.frame_stream import parse_camera_url
-    from companion.vision import CameraModel, CameraModelError, CameraSourceError, VisionPipeline
+    from companion.vision import CameraModel, CameraSourceError, VisionPipeline
 
     config = load_config(args.config)
     warn_outside_envelope(config)
@@ -107,11 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not 1 <= args.source_system <= 255:
         print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
         return 2
-    try:
-        pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))
-    except CameraModelError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor))  # CameraModelError: run_command
     clock_box: list = []  # the link, once open: a live camera's frames are stamped on its vehicle clock
 
     def vehicle_clock() -> float:
@@ -157,15 +153,14 @@ def warn_outside_envelope(config) -> list[str]:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Run the parsed subcommand. A user error (bad config or calibration, a file that
-    cannot be read or written) is one message on stderr and exit status 2, never a
-    traceback; Ctrl-C is exit status 130. Shared by the ``companion`` and ``sitl`` commands."""
+    """Run the parsed subcommand: the one error boundary of the ``companion`` and ``sitl``
+    commands. A user error, a bad mission or calibration file (:class:`ConfigError`, whose
+    text names the file) or a file or socket the OS refuses (:class:`OSError`), is one
+    message on stderr and exit status 2, never a traceback; Ctrl-C is exit status 130.
+    Anything else is a programming error and keeps its traceback."""
     try:
         return args.func(args)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
+    except (ConfigError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -4,14 +4,24 @@ Units: every physical quantity carries its unit in its name. Angles are degrees 
 YAML (``*_deg``) and this module is the one place they become radians (the ``*_rad``
 properties). Positions are ``[north_m, east_m]`` pairs relative to home (``*_ne_m``).
 
+Bounds: every physical field has one, from what the product supports: positions and
+horizontal lengths within :data:`MAX_DISTANCE_M` of home (the flat-earth frame), heights
+within :data:`MAX_HEIGHT_M`, seeds 32-bit. So any file that loads can be flown.
+
 Unknown keys are rejected. :func:`load_config` turns every problem (missing file, YAML
 syntax, wrong type, out-of-range value, inconsistent values) into one
-:class:`ConfigError` whose message names the file, the field path and the problem.
+:class:`ConfigError` whose message names the file, the field path and the problem. The
+reader refuses what no mission file needs and Python cannot take (:func:`read_yaml`): a
+file over :data:`MAX_FILE_BYTES`, nesting deeper than :data:`MAX_NESTING`, an integer of
+more than :data:`MAX_INT_CHARS` characters, aliases that expand past
+:data:`MAX_VALUES` values. The calibration loader (companion.vision.camera_model)
+reads its files with the same function.
 """
 
 from __future__ import annotations
 
 import math
+import reprlib
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
@@ -29,8 +39,23 @@ Num = Annotated[float, BeforeValidator(_not_bool)]
 """A float field that refuses YAML booleans."""
 Int = Annotated[int, BeforeValidator(_not_bool)]
 """An int field that refuses YAML booleans."""
-NE = tuple[Num, Num]
-"""A horizontal position [north_m, east_m] relative to home."""
+
+MAX_DISTANCE_M = 100_000.0
+"""Largest |north| or |east| of a position, and largest horizontal length or radius, in a
+mission file: 100 km. Positions are a flat-earth frame about home, and the companion
+stops believing local positions 1000 km from home (``companion.link.base.MAX_POSITION_M``,
+where that frame means nothing); a micro air vehicle's mission spans a few km. 100 km
+keeps every position, plus any radius or length flown about it, ten times inside the
+frame, and GLOBAL_POSITION_INT's latitude/longitude (int32, 1e-7 deg) in range."""
+MAX_HEIGHT_M = 10_000.0
+"""Tallest obstacle: above any terrain or structure (the aircraft flies at most 1 km up)."""
+MAX_DURATION_S = 36_000.0
+"""Longest simulated time, s (10 h)."""
+
+Distance = Annotated[Num, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
+"""A north or east coordinate relative to home, m, within the flat-earth frame."""
+NE = tuple[Distance, Distance]
+"""A horizontal position [north_m, east_m] relative to home, each within +-MAX_DISTANCE_M."""
 
 
 class ConfigError(Exception):
@@ -73,7 +98,9 @@ class Autopilot(_Model):
     guided_timeout_s: Num = Field(
         3.0, gt=0.0, le=120.0, description="Hold the last target this long after targets stop (GUIDED_TIMEOUT), s"
     )
-    loiter_radius_m: Num = Field(60.0, gt=0.0, description="Autopilot's own loiter radius, m")
+    loiter_radius_m: Num = Field(
+        60.0, gt=0.0, le=32767.0, description="Autopilot's own loiter radius, m (ArduPlane WP_LOITER_RAD, an int16)"
+    )
 
     @property
     def roll_limit_rad(self) -> float:
@@ -93,7 +120,9 @@ class Guidance(_Model):
     )
     k_per_s: Num = Field(0.5, gt=0.0, le=20.0, description="Gain k of eqs (14)/(19), 1/s")
     beta0_rad_s: Num = Field(0.5, gt=0.0, le=20.0, description="beta0 of eqs (17)/(22), rad/s")
-    rho_hat_min_m: Num = Field(1.0, gt=0.0, description="rho_hat_min, lower bound on edge range, m")
+    rho_hat_min_m: Num = Field(
+        1.0, gt=0.0, le=MAX_DISTANCE_M, description="rho_hat_min, lower bound on edge range, m"
+    )
     epsilon_cylinder_deg: Num = Field(
         5.0, gt=0.0, le=30.0, description="Boundary-layer half-width epsilon of sat() in eq (17), deg"
     )
@@ -144,7 +173,9 @@ class Navigation(_Model):
         20.0, ge=0.0, le=120.0,
         description="Leave avoidance when the waypoint and desired course are clear of the extent by this, deg",
     )
-    orbit_radius_m: Num = Field(60.0, gt=0.0, description="Terminal orbit radius about the last waypoint, m")
+    orbit_radius_m: Num = Field(
+        60.0, gt=0.0, le=MAX_DISTANCE_M, description="Terminal orbit radius about the last waypoint, m"
+    )
 
     @model_validator(mode="after")
     def _hysteresis(self) -> "Navigation":
@@ -173,11 +204,15 @@ class Sensor(_Model):
 
     kind: Literal["geometric", "vision"] = Field("geometric", description="Where bearings come from")
     fov_deg: Num = Field(90.0, gt=0.0, lt=180.0, description="Horizontal field of view, full angle, deg")
-    detection_range_m: Num = Field(100.0, gt=0.0, description="Obstacles farther than this are not seen, m")
+    detection_range_m: Num = Field(
+        100.0, gt=0.0, le=10_000.0,
+        description="Obstacles farther than this are not seen, m (at most 10 km: a 20 m obstacle there spans "
+        "0.6 px of a 640 px, 90 deg camera)",
+    )
     rate_hz: Num = Field(30.0, gt=0.0, le=200.0, description="Geometric sensor measurement rate, Hz")
     bearing_noise_deg: Num = Field(0.0, ge=0.0, le=10.0, description="1-sigma bearing noise (geometric), deg")
     dropout_probability: Num = Field(0.0, ge=0.0, lt=1.0, description="Chance a frame is lost")
-    seed: Int = Field(0, ge=0, description="Random seed for noise and dropouts")
+    seed: Int = Field(0, ge=0, le=2**32 - 1, description="Random seed for noise and dropouts, 32-bit unsigned")
 
     @property
     def fov_half_rad(self) -> float:
@@ -214,8 +249,8 @@ class Camera(_Model):
 class Cylinder(_Model):
     type: Literal["cylinder"]
     center_ne_m: NE
-    radius_m: Num = Field(gt=0.0)
-    height_m: Num = Field(100.0, gt=0.0)
+    radius_m: Num = Field(gt=0.0, le=MAX_DISTANCE_M, description="Radius R, m")
+    height_m: Num = Field(100.0, gt=0.0, le=MAX_HEIGHT_M, description="Height above the ground, m")
 
 
 class Wall(_Model):
@@ -223,7 +258,7 @@ class Wall(_Model):
 
     type: Literal["wall"]
     points_ne_m: list[NE] = Field(min_length=2)
-    height_m: Num = Field(100.0, gt=0.0)
+    height_m: Num = Field(100.0, gt=0.0, le=MAX_HEIGHT_M, description="Height above the ground, m")
 
     @model_validator(mode="after")
     def _no_zero_segments(self) -> "Wall":
@@ -233,16 +268,33 @@ class Wall(_Model):
         return self
 
 
+MIN_WALL_BEND_RADIUS_M = 1.0
+"""A sine wall's tightest bend, lambda^2 / (4 pi^2 A), must be at least this: a wall
+crinkled tighter is a texture, not a course to follow or a silhouette a camera resolves
+(and the SITL's polyline of it would need billions of vertices)."""
+
+
 class SineWall(_Model):
     """A wall whose trace is start + s*d + A sin(2 pi s / lambda)*n, s in [0, length]."""
 
     type: Literal["sine_wall"]
     start_ne_m: NE
     direction_deg: Num = Field(ge=-360.0, le=360.0, description="Direction d of the wall's axis, deg from north")
-    length_m: Num = Field(gt=0.0)
-    amplitude_m: Num = Field(ge=0.0)
-    wavelength_m: Num = Field(gt=0.0)
-    height_m: Num = Field(100.0, gt=0.0)
+    length_m: Num = Field(gt=0.0, le=MAX_DISTANCE_M, description="Length along the axis, m")
+    amplitude_m: Num = Field(ge=0.0, le=MAX_DISTANCE_M, description="Amplitude A, m")
+    wavelength_m: Num = Field(gt=0.0, le=MAX_DISTANCE_M, description="Wavelength lambda, m")
+    height_m: Num = Field(100.0, gt=0.0, le=MAX_HEIGHT_M, description="Height above the ground, m")
+
+    @model_validator(mode="after")
+    def _not_crinkled(self) -> "SineWall":
+        if self.amplitude_m > 0.0:
+            radius_m = self.wavelength_m**2 / (4.0 * math.pi**2 * self.amplitude_m)
+            if radius_m < MIN_WALL_BEND_RADIUS_M:
+                raise ValueError(
+                    f"the wall bends at a radius of {radius_m:.3g} m (wavelength_m^2 / (4 pi^2 amplitude_m)); "
+                    f"it must be at least {MIN_WALL_BEND_RADIUS_M:g} m"
+                )
+        return self
 
     @property
     def direction_rad(self) -> float:
@@ -267,7 +319,7 @@ class World(_Model):
 class Mission(_Model):
     waypoints_ne_m: list[NE] = Field(min_length=1, description="Waypoints [north, east], m from home")
     waypoint_radius_m: Num = Field(
-        30.0, gt=0.0, description="Scoring: a waypoint counts as reached when the aircraft passes this close, m"
+        30.0, gt=0.0, le=MAX_DISTANCE_M, description="Scoring: a waypoint counts as reached when the aircraft passes this close, m"
     )
     end_action: Literal["orbit", "loiter", "rtl"] = Field(
         "orbit",
@@ -278,8 +330,10 @@ class Mission(_Model):
 
 class Sim(_Model):
     dt_s: Num = Field(0.01, gt=0.0, le=0.1, description="Dynamics step (fixed-step RK4), s")
-    duration_s: Num = Field(300.0, gt=0.0, le=36000.0, description="Longest simulated time, s")
-    after_mission_s: Num = Field(10.0, ge=0.0, description="Keep flying this long after mission end, s")
+    duration_s: Num = Field(300.0, gt=0.0, le=MAX_DURATION_S, description="Longest simulated time, s")
+    after_mission_s: Num = Field(
+        10.0, ge=0.0, le=MAX_DURATION_S, description="Keep flying this long after mission end, s"
+    )
     control_rate_hz: Num = Field(50.0, gt=0.0, le=200.0, description="Brain / setpoint rate, Hz")
 
 
@@ -385,15 +439,24 @@ class Link(_Model):
 
 
 class MavlinkHome(_Model):
-    lat_deg: Num = Field(40.2469, ge=-90.0, le=90.0)
-    lon_deg: Num = Field(-111.6492, ge=-180.0, le=180.0)
-    alt_amsl_m: Num = Field(1400.0)
+    """Where home is on the Earth (the SITL's GLOBAL_POSITION_INT is flat earth about it)."""
+
+    lat_deg: Num = Field(
+        40.2469, ge=-85.0, le=85.0,
+        description="Home latitude, deg; within 85 deg of the equator, where the flat-earth frame's "
+        "MAX_DISTANCE_M is at most 10 deg of longitude",
+    )
+    lon_deg: Num = Field(-111.6492, ge=-180.0, le=180.0, description="Home longitude, deg")
+    alt_amsl_m: Num = Field(
+        1400.0, ge=-1000.0, le=10_000.0,
+        description="Home altitude above mean sea level, m (the Dead Sea shore is at -430 m, Everest 8849 m)",
+    )
 
 
 class MissionConfig(_Model):
     """A whole mission file."""
 
-    scenario: str = Field(min_length=1)
+    scenario: str = Field(min_length=1, max_length=200, description="The run's name, in outputs and plots")
     description: str = ""
     vehicle: Vehicle = Vehicle()
     autopilot: Autopilot = Autopilot()
@@ -438,26 +501,170 @@ class MissionConfig(_Model):
         return self
 
 
+# --------------------------------------------------------------------- reading YAML
+
+MAX_FILE_BYTES = 1 << 20
+"""A mission or calibration file longer than this (1 MiB) is refused unread; the shipped
+ones are a few kB, and a waypoint list of thousands fits."""
+MAX_NESTING = 16
+"""Deepest nesting of mappings and lists (aliases followed). The schema needs 6
+(``world.obstacles[i].points_ne_m[j]``); PyYAML composes nodes recursively and would
+overflow Python's stack at a few hundred."""
+MAX_VALUES = 200_000
+"""Most values a file may expand to through YAML aliases (a 1 MiB file holds fewer
+without them; nine levels of eight aliases each would be 134 million)."""
+MAX_INT_CHARS = 30
+"""Longest integer literal: far beyond any field's bound, and short of Python's
+4300-digit limit on converting text to int."""
+MAX_PROBLEMS_SHOWN = 10
+"""A file with more validation problems lists the first ones and counts the rest."""
+
+_short_repr = reprlib.Repr()
+_short_repr.maxstring = _short_repr.maxother = 60
+_short_repr.maxlong = 40
+_short_repr.maxlist = _short_repr.maxtuple = 6
+_short_repr.maxlevel = 2
+_shown = _short_repr.repr
+"""repr of a value quoted in a message: short, and one line (control characters escaped)."""
+
+
+class BoundedLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses nesting deeper than :data:`MAX_NESTING` (before it
+    recurses), integer literals longer than :data:`MAX_INT_CHARS`, and documents whose
+    aliases expand past :data:`MAX_VALUES` values or :data:`MAX_NESTING` levels (the
+    "billion laughs"), each as a YAML error at the place in the file."""
+
+    def __init__(self, stream) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent, index):
+        if not self.check_event(yaml.SequenceStartEvent, yaml.MappingStartEvent):
+            return super().compose_node(parent, index)
+        if self._depth >= MAX_NESTING:
+            raise yaml.composer.ComposerError(
+                None, None, f"nested deeper than {MAX_NESTING} levels", self.peek_event().start_mark
+            )
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def get_single_data(self):
+        node = self.get_single_node()
+        if node is None:
+            return None
+        _check_expansion(node)
+        return self.construct_document(node)
+
+    def construct_yaml_int(self, node):
+        if len(node.value) > MAX_INT_CHARS:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"an integer of {len(node.value)} characters (at most {MAX_INT_CHARS})", node.start_mark
+            )
+        return super().construct_yaml_int(node)
+
+
+BoundedLoader.add_constructor("tag:yaml.org,2002:int", BoundedLoader.construct_yaml_int)
+
+
+def _check_expansion(root: yaml.Node) -> None:
+    """Raise a ComposerError if the node graph, aliases followed, holds more than
+    MAX_VALUES values or nests deeper than MAX_NESTING (linear time: each node's size and
+    height are computed once)."""
+    known: dict[int, tuple[int, int]] = {}  # id(node) -> (values, height)
+
+    def walk(node: yaml.Node, depth: int) -> tuple[int, int]:
+        done = known.get(id(node))
+        if done is None:
+            children: list[yaml.Node] = []
+            if isinstance(node, yaml.SequenceNode):
+                children = node.value
+            elif isinstance(node, yaml.MappingNode):
+                children = [part for pair in node.value for part in pair]
+            if children and depth >= MAX_NESTING:
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested deeper than {MAX_NESTING} levels (through aliases)", node.start_mark
+                )
+            values, height = 1, 0
+            for child in children:
+                n, h = walk(child, depth + 1)
+                values += n
+                height = max(height, h + 1)
+                if values > MAX_VALUES:
+                    raise yaml.composer.ComposerError(
+                        None, None, f"the document expands to more than {MAX_VALUES} values (through aliases)",
+                        node.start_mark,
+                    )
+            done = known[id(node)] = (values, height)
+        if done[1] and depth + done[1] > MAX_NESTING:
+            raise yaml.composer.ComposerError(
+                None, None, f"nested deeper than {MAX_NESTING} levels (through aliases)", node.start_mark
+            )
+        return done
+
+    walk(root, 0)
+
+
+def read_text(path: Path, what: str = "file", error: type[ConfigError] = ConfigError) -> str:
+    """The text of a configuration file of at most :data:`MAX_FILE_BYTES`, or ``error``
+    naming the file (``what`` says which kind, e.g. "calibration file")."""
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except OSError as err:
+        raise error(f"{path}: cannot read the {what}: {err.strerror or err}") from None
+    except ValueError as err:  # a NUL byte in the name
+        raise error(f"{_shown(str(path))}: not a usable file name ({err})") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise error(f"{path}: the {what} is larger than {MAX_FILE_BYTES >> 20} MiB; refused unread")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise error(f"{path}: cannot read the {what}: not UTF-8 text (byte {err.start})") from None
+
+
+def parse_yaml(path: Path, text: str, loader: type[BoundedLoader] = BoundedLoader,
+               error: type[ConfigError] = ConfigError) -> object:
+    """Parse ``text`` (read from ``path``) with ``loader``; a YAML problem is one
+    ``error`` naming the file, the line and the column."""
+    try:
+        return yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(err, "problem", None) or str(err)
+        raise error(f"{path}: {where}invalid YAML: {problem}") from None
+
+
+# --------------------------------------------------------------------- validation errors
+
+
 def _format_location(loc: tuple[int | str, ...]) -> str:
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += f".{part}" if out else str(part)
+            part = part if part.isprintable() and len(part) <= 60 else _shown(part)
+            out += f".{part}" if out else part
     return out
 
 
 def _format_validation(path: Path, err: ValidationError) -> str:
     lines = []
-    for e in err.errors(include_url=False):
+    problems = err.errors(include_url=False)
+    for e in problems[:MAX_PROBLEMS_SHOWN]:
         # Discriminated unions add the tag to the location ('cylinder'): keep it, it
         # tells the user which obstacle type the field belongs to.
         loc = _format_location(tuple(e["loc"]))
         msg = e["msg"].removeprefix("Value error, ")
         got = ""
         if e["type"] not in ("missing", "extra_forbidden") and "input" in e and not isinstance(e["input"], dict):
-            got = f" (got {e['input']!r})"
+            got = f" (got {_shown(e['input'])})"
         if e["type"] == "extra_forbidden":
             msg = "unknown key (check spelling; see configs/ for the schema)"
         if e["type"] in ("union_tag_invalid", "union_tag_not_found"):
@@ -465,7 +672,7 @@ def _format_validation(path: Path, err: ValidationError) -> str:
             key = e["ctx"]["discriminator"].strip("'")
             loc = f"{loc}.{key}"
             if e["type"] == "union_tag_invalid":
-                msg = f"unknown value {e['input'][key]!r}; expected one of {e['ctx']['expected_tags']}"
+                msg = f"unknown value {_shown(e['input'][key])}; expected one of {e['ctx']['expected_tags']}"
             else:
                 msg = "Field required"
         if e["type"] in ("model_type", "model_attributes_type"):
@@ -473,6 +680,8 @@ def _format_validation(path: Path, err: ValidationError) -> str:
             msg = "Input should be a mapping of keys to values"
         where = f"{loc}: " if loc else ""
         lines.append(f"{path}: {where}{msg}{got}")
+    if len(problems) > MAX_PROBLEMS_SHOWN:
+        lines.append(f"{path}: ... and {len(problems) - MAX_PROBLEMS_SHOWN} more problems")
     return "\n".join(lines)
 
 
@@ -511,18 +720,6 @@ def load_config(path: Path | str, overrides: dict[str, object] | None = None) ->
     makes the file inconsistent is reported like a bad file.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{path}: cannot read: {err}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(err, "problem", None) or str(err)
-        raise ConfigError(f"{path}: {where}invalid YAML: {problem}") from None
+    data = parse_yaml(path, read_text(path))
     _apply_overrides(data, overrides or {})
     return parse_config(data, path)

@@ -218,7 +218,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     if companion_status not in (0, None) and on_started is None:
         problems.append(f"companion exited with status {companion_status}")
     summary = write_outputs(config, out, wall, lockstep=lockstep, speedup=speedup,
-                            companion_status=companion_status)
+                            companion_status=companion_status, problems=problems)
     return {"summary": summary, "problems": problems}
 
 
@@ -236,9 +236,34 @@ def _num(text: str):
     return None if text == "" else float(text)
 
 
+def _read_events(path: Path) -> list[tuple[float, str]]:
+    """The companion's events.log: ``time_s  text`` lines, the text escaped by
+    companion.recorder. A line without a time in front (a raw newline in a vehicle's
+    STATUSTEXT, from a companion that did not escape it) continues the event before it
+    (sitl.report escapes what it writes)."""
+    events: list[tuple[float, str]] = []
+    if not path.exists():
+        return events
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        stamp, _, text = line.strip().partition("  ")
+        try:
+            t = float(stamp)
+        except ValueError:
+            t = math.nan
+        if math.isfinite(t):
+            events.append((t, "companion: " + text.strip()))
+        elif events:
+            events[-1] = (events[-1][0], events[-1][1] + "\n" + line)
+        else:
+            events.append((0.0, "companion: " + line))
+    return events
+
+
 def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup: float,
-                  companion_status: int | None) -> dict:
-    """Join the two processes' records into sitl.report's outputs; returns the summary."""
+                  companion_status: int | None, problems: list[str] | None = None) -> dict:
+    """Join the two processes' records into sitl.report's outputs; returns the summary.
+    A control row that does not parse (a companion killed mid-write) is left out and
+    counted in ``problems``."""
     from companion.navigation import Mode
     from sitl import report
     from sitl.sim import FlightLog, SimResult, nearest_cylinder
@@ -256,25 +281,31 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
     log = FlightLog()
     mode_time = {m.value: 0.0 for m in Mode}
     brain_complete = False
-    for i, row in enumerate(control):
-        t = float(row["time_s"])
+    parsed = []
+    for row in control:
+        try:
+            parsed.append((float(row["time_s"]), float(row["roll_cmd_rad"]), Mode(row["mode"]).value,
+                           int(row["waypoint_index"]), _num(row.get("target_id") or ""), _num(row["eta_hat_rad"]),
+                           _num(row["eta_d_rad"]), row["mission_complete"] == "True"))
+        except (KeyError, TypeError, ValueError):
+            pass
+    if len(parsed) < len(control) and problems is not None:
+        problems.append(f"{len(control) - len(parsed)} of {len(control)} rows of companion/control.csv "
+                        "did not parse and were left out")
+    for i, (t, roll_cmd, mode, wp_index, target_id, eta_hat, eta_d, complete) in enumerate(parsed):
         k = min(len(truth) - 1, max(0, int(round(t / dt)) - 1)) if truth else None
         tr = truth[k] if k is not None else None
         n, e = (float(tr["north_m"]), float(tr["east_m"])) if tr else (math.nan, math.nan)
         near_id, near_range = nearest_cylinder(cylinders, n, e) if tr else (None, None)
         log.rows.append((
             t, n, e, float(tr["heading_rad"]) if tr else math.nan, float(tr["roll_rad"]) if tr else math.nan,
-            float(row["roll_cmd_rad"]), row["mode"], int(row["waypoint_index"]), _num(row.get("target_id", "")),
-            _num(row["eta_hat_rad"]), _num(row["eta_d_rad"]), float(tr["clearance_m"]) if tr else math.nan,
+            roll_cmd, mode, wp_index, target_id, eta_hat, eta_d, float(tr["clearance_m"]) if tr else math.nan,
             near_id, near_range,
         ))
-        if i + 1 < len(control):
-            mode_time[row["mode"]] += float(control[i + 1]["time_s"]) - t
-        brain_complete = brain_complete or row["mission_complete"] == "True"
-    for line in (out / "companion" / "events.log").read_text().splitlines() if (
-            out / "companion" / "events.log").exists() else []:
-        t, _, text = line.strip().partition("  ")
-        log.events.append((float(t), "companion: " + text.strip()))
+        if i + 1 < len(parsed):
+            mode_time[mode] += parsed[i + 1][0] - t
+        brain_complete = brain_complete or complete
+    log.events += _read_events(out / "companion" / "events.log")
     log.events += [(float(t), "sitl: " + text) for t, text in record.get("events", [])]
     log.events.sort(key=lambda ev: ev[0])
     total = len(config.mission.waypoints_ne_m)

@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 from companion import envelope  # noqa: E402
 from companion import guidance as gd  # noqa: E402
 from companion.navigation import Mode  # noqa: E402
+from companion.recorder import escape  # noqa: E402
 from sitl.sim import LOG_COLUMNS, SimResult  # noqa: E402
 
 STEADY_WINDOW_S = 20.0
@@ -198,7 +199,7 @@ def write_outputs(result: SimResult, out_dir: Path) -> dict:
     s = summary(result)
     (out_dir / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     write_timeseries(result, out_dir / "timeseries.csv")
-    (out_dir / "events.log").write_text("".join(f"{t:9.2f}  {ev}\n" for t, ev in result.log.events))
+    (out_dir / "events.log").write_text("".join(f"{t:9.2f}  {escape(ev)}\n" for t, ev in result.log.events))
     label = f"{result.config.guidance.law} / {result.sensor_kind}"
     plot_trajectory([result], [label], out_dir / "trajectory.png", result.config.scenario)
     plot_states([result], [label], out_dir / "states.png", result.config.scenario)

@@ -77,6 +77,7 @@ from companion.config import MissionConfig  # noqa: E402
 from companion.link.base import LinkError  # noqa: E402
 from companion.link.mavlink import open_connection, read_messages  # noqa: E402
 from companion.link.quaternion import euler_to_quaternion  # noqa: E402
+from companion.recorder import escape  # noqa: E402
 from sitl import autopilot as ap  # noqa: E402
 from sitl.sim import WaypointScore  # noqa: E402
 from sitl.world import World  # noqa: E402
@@ -324,7 +325,7 @@ class VehicleServer:
     def _note(self, text: str) -> None:
         t = self.autopilot.time_s
         self.events.append((t, text))
-        self._log(f"[{t:8.2f}] {text}")
+        self._log(f"[{t:8.2f}] {escape(text)}")  # one line per note, whatever it quotes
 
     def _tlog_write(self, buf: bytes) -> None:
         if self._tlog is not None:

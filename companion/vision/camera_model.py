@@ -35,8 +35,10 @@ YAML or JSON, e.g. ``opencv/samples/cpp/calibration.cpp``) and ROS ``camera_cali
 
 The ``!!opencv-matrix`` tag, the ``dt`` key and a leading ``%YAML:1.0`` line are
 accepted; distortion has 4, 5, 8, 12 or 14 coefficients (OpenCV's model); the
-distortion entry may be omitted (no distortion). Every problem is a
-:class:`CameraModelError` naming the file and the field.
+distortion entry may be omitted (no distortion). The file is read and its YAML parsed
+as a mission file is (``companion.config.read_text``, ``parse_yaml``: the same size,
+nesting and error messages). Every problem is a :class:`CameraModelError` naming the file
+and the field.
 """
 
 from __future__ import annotations
@@ -48,9 +50,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
-from companion.config import ConfigError
+from companion.config import BoundedLoader, ConfigError, parse_yaml, read_text
 
 _CAMERA_FROM_BODY_AXES = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 """Columns: camera x, y, z expressed in body axes, so ``v_body = P v_cam``."""
@@ -241,8 +242,8 @@ def _distort(x: np.ndarray, y: np.ndarray, coeffs: tuple[float, ...]) -> tuple[n
 # --------------------------------------------------------------------- calibration
 
 
-class _CalibrationLoader(yaml.SafeLoader):
-    """SafeLoader that also reads OpenCV's ``!!opencv-matrix`` maps as plain mappings."""
+class _CalibrationLoader(BoundedLoader):
+    """The mission files' loader that also reads OpenCV's ``!!opencv-matrix`` maps as plain mappings."""
 
 
 _CalibrationLoader.add_constructor(
@@ -276,16 +277,15 @@ def _parse_calibration_text(path: Path, text: str) -> object:
             return json.loads(text)
         except json.JSONDecodeError as err:
             raise CameraModelError(f"{path}: line {err.lineno}, column {err.colno}: invalid JSON: {err.msg}") from None
+        except RecursionError:  # json's decoder recurses once per nesting level
+            raise CameraModelError(f"{path}: invalid JSON: nested too deeply") from None
+        except ValueError:  # an integer beyond Python's 4300-digit limit
+            raise CameraModelError(f"{path}: invalid JSON: an integer too long to be a number here") from None
     lines = text.splitlines()
     if lines and lines[0].startswith("%YAML"):
-        text = "\n".join(lines[1:])  # OpenCV writes "%YAML:1.0", which is not YAML syntax
-    try:
-        return yaml.load(text, Loader=_CalibrationLoader)  # noqa: S506 - SafeLoader subclass
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(err, "problem", None) or str(err)
-        raise CameraModelError(f"{path}: {where}invalid YAML: {problem}") from None
+        # OpenCV writes "%YAML:1.0", which is not YAML syntax; a comment in its place keeps line numbers true
+        text = "\n".join(["#"] + lines[1:])
+    return parse_yaml(path, text, _CalibrationLoader, CameraModelError)
 
 
 def load_calibration(path: Path | str, width_px: int | None = None, height_px: int | None = None) -> Intrinsics:
@@ -295,13 +295,7 @@ def load_calibration(path: Path | str, width_px: int | None = None, height_px: i
     calibration is only valid at the resolution it was made at.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CameraModelError(f"{path}: no such calibration file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise CameraModelError(f"{path}: cannot read the calibration file: {err}") from None
-    data = _parse_calibration_text(path, text)
+    data = _parse_calibration_text(path, read_text(path, "calibration file", CameraModelError))
     if not isinstance(data, dict):
         raise CameraModelError(f"{path}: the calibration file must be a mapping with camera_matrix, got {type(data).__name__}")
     for key in ("image_width", "image_height", "camera_matrix"):
