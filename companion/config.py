@@ -269,7 +269,7 @@ class Wall(_Model):
 
 
 MIN_WALL_BEND_RADIUS_M = 1.0
-"""A sine wall's tightest bend, lambda^2 / (4 pi^2 A), must be at least this: a wall
+"""A sine wall's tightest bend (:attr:`SineWall.min_curvature_radius_m`) must be at least this: a wall
 crinkled tighter is a texture, not a course to follow or a silhouette a camera resolves
 (and the SITL's polyline of it would need billions of vertices)."""
 
@@ -287,13 +287,11 @@ class SineWall(_Model):
 
     @model_validator(mode="after")
     def _not_crinkled(self) -> "SineWall":
-        if self.amplitude_m > 0.0:
-            radius_m = self.wavelength_m**2 / (4.0 * math.pi**2 * self.amplitude_m)
-            if radius_m < MIN_WALL_BEND_RADIUS_M:
-                raise ValueError(
-                    f"the wall bends at a radius of {radius_m:.3g} m (wavelength_m^2 / (4 pi^2 amplitude_m)); "
-                    f"it must be at least {MIN_WALL_BEND_RADIUS_M:g} m"
-                )
+        if self.min_curvature_radius_m < MIN_WALL_BEND_RADIUS_M:
+            raise ValueError(
+                f"the wall bends at a radius of {self.min_curvature_radius_m:.3g} m "
+                f"(wavelength_m^2 / (4 pi^2 amplitude_m)); it must be at least {MIN_WALL_BEND_RADIUS_M:g} m"
+            )
         return self
 
     @property

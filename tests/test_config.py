@@ -12,7 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from companion.config import ConfigError, load_config
+from companion.config import (
+    MAX_DISTANCE_M, MAX_FILE_BYTES, MAX_NESTING, MAX_PROBLEMS_SHOWN, ConfigError, load_config,
+)
 
 MINIMAL = "scenario: demo\nmission:\n  waypoints_ne_m: [[0, 0], [200, 0]]\n"
 REPO_CONFIGS = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.yaml"))
@@ -257,3 +259,113 @@ def test_sine_wall_tightest_radius_of_curvature_is_that_of_its_crests(amplitude_
     flat = SineWall(type="sine_wall", start_ne_m=(0.0, 0.0), direction_deg=0.0, length_m=100.0,
                     amplitude_m=0.0, wavelength_m=100.0)
     assert flat.min_curvature_radius_m == math.inf
+
+
+# --- what no mission file needs: refused by the reader, with the place in the file ------
+
+
+def test_nesting_deeper_than_the_limit_is_refused_before_it_overflows_the_stack(tmp_path):
+    # GIVEN a description nested 1000 deep (PyYAML composes recursively: a RecursionError before)
+    path = write(tmp_path, MINIMAL + "description: " + "[" * 1000 + "]" * 1000 + "\n")
+    # THEN the 16th "[" (the top-level mapping is the first level) is where it is refused
+    assert load_error(path) == f"{path}: line 4, column {13 + MAX_NESTING}: invalid YAML: nested deeper than 16 levels"
+
+
+def test_aliases_that_nest_deeper_than_the_limit_are_refused(tmp_path):
+    # GIVEN anchors each nesting the previous one 3 deeper: 5 x 3 = 15 levels under the file's own 2
+    anchors = "x: [&a0 [[[1]]]" + "".join(f", &a{i} [[[*a{i - 1}]]]" for i in range(1, 5)) + "]\n"
+    path = write(tmp_path, anchors + MINIMAL + "description: *a4\n")
+    # THEN refused at the anchored node whose use goes past 16 levels: a3 (12 levels) inside a4,
+    # itself 2 deep, under 3 levels of its own
+    column = anchors.index("&a3") + 1
+    assert load_error(path) == (
+        f"{path}: line 1, column {column}: invalid YAML: nested deeper than 16 levels (through aliases)"
+    )
+
+
+def test_aliases_that_expand_past_the_limit_are_refused(tmp_path):
+    # GIVEN the "billion laughs": each anchor is 8 of the previous one, 8^8 = 16.8 million values
+    anchors = "x: [&a0 [1, 1, 1, 1, 1, 1, 1, 1]" + "".join(
+        f", &a{i} [{', '.join([f'*a{i - 1}'] * 8)}]" for i in range(1, 8)) + "]\n"
+    path = write(tmp_path, anchors + MINIMAL)
+    # THEN refused at the first anchored node whose expansion passes 200000 values: a5 (8^6 = 262144)
+    column = anchors.index("&a5") + 1
+    assert load_error(path) == (
+        f"{path}: line 1, column {column}: invalid YAML: the document expands to more than 200000 values "
+        "(through aliases)"
+    )
+
+
+def test_an_integer_of_thousands_of_digits_is_refused_where_it_stands(tmp_path):
+    # GIVEN a 5000-digit seed (Python refuses to convert over 4300 digits: a ValueError before)
+    path = write(tmp_path, MINIMAL + "sensor: {seed: " + "7" * 5000 + "}\n")
+    assert load_error(path) == f"{path}: line 4, column 16: invalid YAML: an integer of 5000 characters (at most 30)"
+
+
+def test_a_file_over_the_size_limit_is_refused_unread(tmp_path):
+    path = write(tmp_path, MINIMAL + "#" * MAX_FILE_BYTES + "\n")
+    assert load_error(path) == f"{path}: the file is larger than 1 MiB; refused unread"
+
+
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("vehicle: {initial: {position_ne_m: [1.0e+308, 0]}}\n",
+         "vehicle.initial.position_ne_m[0]: Input should be less than or equal to 100000 (got 1e+308)"),
+        ("world: {obstacles: [{type: sine_wall, start_ne_m: [0, 0], direction_deg: 0, length_m: 1.0e+308,"
+         " amplitude_m: 20, wavelength_m: 300}]}\n",
+         "world.obstacles[0].sine_wall.length_m: Input should be less than or equal to 100000 (got 1e+308)"),
+        ("sensor: {seed: 4294967296}\n", "sensor.seed: Input should be less than or equal to 4294967295 (got 4294967296)"),
+        ("home: {lat_deg: 90}\n", "home.lat_deg: Input should be less than or equal to 85 (got 90)"),
+    ],
+    ids=["start-position", "sine-wall-length", "seed", "home-at-the-pole"],
+)
+def test_physical_fields_have_physical_bounds(tmp_path, text, problem):
+    path = write(tmp_path, MINIMAL + text)
+    assert load_error(path) == f"{path}: {problem}"
+
+
+def test_a_bound_is_inclusive_at_the_edge_of_the_frame(tmp_path):
+    # GIVEN a waypoint exactly MAX_DISTANCE_M north THEN it loads (the bound itself is allowed)
+    config = load_config(write(tmp_path, f"scenario: edge\nmission: {{waypoints_ne_m: [[{MAX_DISTANCE_M}, 0]]}}\n"))
+    assert config.mission.waypoints_ne_m == [(MAX_DISTANCE_M, 0.0)]
+
+
+def test_a_sine_wall_bending_tighter_than_a_metre_is_refused(tmp_path):
+    # GIVEN A = 10 m, lambda = 6 m: the tightest bend lambda^2 / (4 pi^2 A) = 0.0912 m
+    path = write(tmp_path, MINIMAL + "world: {obstacles: [{type: sine_wall, start_ne_m: [0, 0], direction_deg: 0,"
+                 " length_m: 100, amplitude_m: 10, wavelength_m: 6}]}\n")
+    assert load_error(path) == (
+        f"{path}: world.obstacles[0].sine_wall: the wall bends at a radius of 0.0912 m "
+        "(wavelength_m^2 / (4 pi^2 amplitude_m)); it must be at least 1 m"
+    )
+
+
+def test_many_problems_list_the_first_ones_and_count_the_rest(tmp_path):
+    # GIVEN 25 waypoints that are all strings
+    path = write(tmp_path, "scenario: demo\nmission: {waypoints_ne_m: [" + ", ".join(["x"] * 25) + "]}\n")
+    lines = load_error(path).splitlines()
+    assert len(lines) == MAX_PROBLEMS_SHOWN + 1
+    assert lines[0] == f"{path}: mission.waypoints_ne_m[0]: Input should be a valid tuple (got 'x')"
+    assert lines[-1] == f"{path}: ... and 15 more problems"
+
+
+def test_a_huge_value_is_quoted_short(tmp_path):
+    # GIVEN a 100 kB string where a number belongs THEN the message quotes 60 characters of it
+    path = write(tmp_path, MINIMAL + "vehicle: {airspeed_m_s: '" + "z" * 100_000 + "'}\n")
+    message = load_error(path)
+    assert len(message) < len(str(path)) + 200 and "..." in message
+
+
+def test_the_calibration_loader_reports_yaml_problems_as_the_mission_loader_does(tmp_path):
+    # GIVEN the same over-deep YAML as a mission file and as a calibration file
+    from companion.vision.camera_model import CameraModelError, load_calibration
+
+    text = "image_width: 640\nimage_height: " + "[" * 40 + "]" * 40 + "\n"
+    mission, calibration = tmp_path / "m.yaml", tmp_path / "c.yaml"
+    mission.write_text(text)
+    calibration.write_text(text)
+    with pytest.raises(CameraModelError) as err:
+        load_calibration(calibration)
+    # THEN one function formats both: the same message but for the file name
+    assert str(err.value) == load_error(mission).replace(str(mission), str(calibration))
