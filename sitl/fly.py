@@ -273,7 +273,7 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
     cylinders = [c for c in world.cylinders if c.collidable]
     record_path = out / "sitl" / "sitl.json"
     record = json.loads(record_path.read_text()) if record_path.exists() else {}
-    truth = _read_csv(out / "sitl" / "truth.csv")
+    truth = [r for r in _read_csv(out / "sitl" / "truth.csv") if None not in r.values()]  # not a cut last row
     control = _read_csv(out / "companion" / "control.csv")
     latency_path = out / "companion" / "latency.json"
     latency = json.loads(latency_path.read_text()) if latency_path.exists() else {}
@@ -288,7 +288,9 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
                            int(row["waypoint_index"]), _num(row.get("target_id") or ""), _num(row["eta_hat_rad"]),
                            _num(row["eta_d_rad"]), row["mission_complete"] == "True"))
         except (KeyError, TypeError, ValueError):
-            pass
+            continue
+        if not math.isfinite(parsed[-1][0]):
+            parsed.pop()
     if len(parsed) < len(control) and problems is not None:
         problems.append(f"{len(control) - len(parsed)} of {len(control)} rows of companion/control.csv "
                         "did not parse and were left out")

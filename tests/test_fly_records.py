@@ -7,6 +7,7 @@ line per event.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -34,14 +35,16 @@ def _control_row(time_s: float) -> str:
 def test_a_raw_newline_and_a_cut_row_in_the_records_still_give_a_summary(tmp_path):
     # GIVEN the records of a run: an events.log an older companion wrote with the STATUSTEXT's
     # newline raw (its second half on a line of its own, no time in front), a sitl event with a
-    # newline (sitl.json keeps it, JSON-escaped), and a control.csv whose last row was cut short
+    # newline (sitl.json keeps it, JSON-escaped), and a control.csv with a row stamped nan and a
+    # last row cut short
     config = load_config(FIG5)
     (tmp_path / "companion").mkdir()
     (tmp_path / "sitl").mkdir()
     (tmp_path / "companion" / "events.log").write_text(
         f"     1.00  state: flying\n     2.00  vehicle: {TEXT}\n     3.00  brain: waypoint 1\n")
     (tmp_path / "companion" / "control.csv").write_text(
-        ",".join(CONTROL_COLUMNS) + "\n" + _control_row(1.0) + _control_row(1.02) + "1.04,waypo")
+        ",".join(CONTROL_COLUMNS) + "\n" + _control_row(1.0) + _control_row(1.02) + _control_row(math.nan)
+        + "1.04,waypo")
     (tmp_path / "sitl" / "sitl.json").write_text(json.dumps(
         {"events": [[2.5, "camera: frame not rendered (error:\n  details)"]], "sim_time_s": 3.0,
          "min_clearance_m": 12.0, "waypoints_reached": 0}))
@@ -49,11 +52,11 @@ def test_a_raw_newline_and_a_cut_row_in_the_records_still_give_a_summary(tmp_pat
     # WHEN sitl fly joins them
     summary = write_outputs(config, tmp_path, 1.0, lockstep=True, speedup=1.0, companion_status=0,
                             problems=problems)
-    # THEN summary.json is written, from the two rows that parse, and the cut row is reported
+    # THEN summary.json is written, from the two rows that parse, and the other two are reported
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
     assert summary["sim_time_s"] == 3.0
     assert summary["time_in_mode_s"]["waypoint"] == pytest.approx(0.02)
-    assert problems == ["1 of 3 rows of companion/control.csv did not parse and were left out"]
+    assert problems == ["2 of 4 rows of companion/control.csv did not parse and were left out"]
     # AND events.log has one line per event, in time order, the newlines escaped
     assert (tmp_path / "events.log").read_text().splitlines() == [
         "     1.00  companion: state: flying",
