@@ -62,7 +62,7 @@ from companion.link.frame_stream import Frame, Sync
 from companion.longitudinal import HoldGains, hold_pitch_thrust
 from companion.messages import Measurement, VehicleState
 from companion.navigation import Brain, BrainOutput
-from companion.recorder import Recorder
+from companion.recorder import Recorder, escape
 
 VEHICLE_WAIT_S = 30.0
 COMMAND_TIMEOUT_S = 1.5
@@ -132,7 +132,7 @@ class CompanionApp:
     def event(self, text: str) -> None:
         t = self.link.telemetry.time_s or 0.0
         self.recorder.event(t, text)
-        self._log(f"[{t:8.2f}] {text}")
+        self._log(f"[{t:8.2f}] {escape(text)}")
 
     def _drop(self, frame: Frame, why: str) -> None:
         self.recorder.dropped[why] += 1
