@@ -2,12 +2,21 @@
 """Accuracy of the vision sensor on randomised rendered frames, against the geometric truth.
 
     scripts/vision_accuracy [--frames 1000] [--empty 300] [--seed 1]
+                            [--error-frames 300] [--error-empty 150]
 
 Scenes and scoring: sitl.vision_eval (1 to 4 obstacles within the detection range,
 roll within +-45 deg, pitch within +-10 deg, image effects from none to noise 3 +
 blur + exposure changes; obstacle-free scenes of sky, ground, horizon and noise). Every
-figure is single-frame (a fresh tracker per frame). Exit status 0 when every target
-of the issue "See the obstacles" is met.
+figure is single-frame (a fresh tracker per frame).
+
+Then the tolerance of attitude error: the same kind of scenes (fewer), each rendered at
+the true attitude and measured with roll or pitch off by 0, 0.5, 1 and 2 deg (random
+sign per frame; the horizon is in view in every frame at these attitudes): phantom
+obstacles per frame on obstacle-free and on obstacle frames, edge-bearing error, recall,
+and the frames the pipeline gave no measurement for, by its status.
+
+Exit status 0 when every target is met (those of the issue "See the obstacles", and
+issue 7's "no phantom obstacle at 1 deg of attitude error").
 """
 
 from __future__ import annotations
@@ -44,14 +53,47 @@ INFO = (
 )
 
 
+ERRORS_DEG = (0.5, 1.0, 2.0)
+PHANTOM_TARGET_AT_DEG = 1.0
+
+
+def attitude_error_table(config: cfg.MissionConfig, frames: int, empty: int, seed: int) -> bool:
+    """Print the attitude-error table; True when no phantom appears at PHANTOM_TARGET_AT_DEG."""
+    print(f"attitude error: {frames} obstacle frames + {empty} obstacle-free per row, rendered at the true "
+          f"attitude, measured at true + error (random sign)")
+    print(f"  {'error':>13s} {'phantoms/frame':>15s} {'phantoms/frame':>15s} {'edge median':>12s} "
+          f"{'edge p95':>9s} {'recall':>8s}  no measurement (status)")
+    print(f"  {'':>13s} {'(obstacle-free)':>15s} {'(obstacles)':>15s} {'deg':>12s} {'deg':>9s}")
+    rows = [("none", 0.0, 0.0)] + [(axis, e if axis == "roll" else 0.0, e if axis == "pitch" else 0.0)
+                                   for axis in ("roll", "pitch") for e in ERRORS_DEG]
+    ok = True
+    for axis, roll_e, pitch_e in rows:
+        s = evaluate(config, frames, empty, seed=seed, roll_error_deg=roll_e, pitch_error_deg=pitch_e).summary()
+        err = max(roll_e, pitch_e)
+        label = "0" if axis == "none" else f"{axis} {err:g} deg"
+        statuses = ", ".join(f"{k} {v}" for k, v in sorted(s["statuses"].items()) if k != "OK")
+        print(f"  {label:>13s} {s['empty_phantoms_per_frame']:15.3f} {s['obstacle_phantoms_per_frame']:15.3f} "
+              f"{s['cylinder_edge_median_deg']:12.4f} {s['cylinder_edge_p95_deg']:9.4f} "
+              f"{100 * s['recall']:7.2f}%  {s['no_measurement_frames']}" + (f" ({statuses})" if statuses else ""))
+        if err <= PHANTOM_TARGET_AT_DEG:
+            ok &= s["phantoms_per_frame"] == 0.0
+    print(f"  target: no phantom obstacle up to {PHANTOM_TARGET_AT_DEG:g} deg of roll or pitch error "
+          f"{'ok' if ok else 'MISSED'}")
+    return ok
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000, help="obstacle scenes (default 1000)")
     ap.add_argument("--empty", type=int, default=300, help="obstacle-free scenes (default 300)")
     ap.add_argument("--seed", type=int, default=1, help="scene generator seed (default 1)")
+    ap.add_argument("--error-frames", type=int, default=300, help="obstacle scenes per attitude-error row "
+                    "(default 300; 0 skips the table)")
+    ap.add_argument("--error-empty", type=int, default=150, help="obstacle-free scenes per attitude-error row "
+                    "(default 150)")
     args = ap.parse_args()
-    if args.frames < 1 or args.empty < 0:
-        ap.error("--frames must be >= 1 and --empty >= 0")
+    if args.frames < 1 or args.empty < 0 or args.error_frames < 0 or args.error_empty < 0:
+        ap.error("--frames must be >= 1 and --empty, --error-frames, --error-empty >= 0")
     cv2.setNumThreads(1)
     config = cfg.MissionConfig(scenario="vision_accuracy", mission={"waypoints_ne_m": [[0.0, 0.0]]})
     t0 = time.perf_counter()
@@ -78,6 +120,8 @@ def main() -> int:
         else:
             shown = f"{100 * value:.2f} %"
         print(f"  {label:48s} {shown:>14s}")
+    if args.error_frames or args.error_empty:
+        ok &= attitude_error_table(config, args.error_frames, args.error_empty, args.seed)
     return 0 if ok else 1
 
 

@@ -73,7 +73,10 @@ class AccuracyResult:
     false_obstacles: int = 0
     empty_frames: int = 0
     empty_false_frames: int = 0
+    empty_false_obstacles: int = 0
     no_measurement_frames: int = 0
+    statuses: dict[str, int] = field(default_factory=dict)
+    """Frames by the pipeline's status (companion.vision.pipeline), when it reports one."""
 
     def summary(self) -> dict[str, float]:
         e = np.degrees(np.abs(self.edge_errors_rad)) if self.edge_errors_rad else np.array([np.nan])
@@ -101,6 +104,10 @@ class AccuracyResult:
             "empty_frames": self.empty_frames,
             "empty_false_frame_rate": self.empty_false_frames / max(1, self.empty_frames),
             "no_measurement_frames": self.no_measurement_frames,
+            "phantoms_per_frame": self.false_obstacles / max(1, self.frames + self.empty_frames),
+            "empty_phantoms_per_frame": self.empty_false_obstacles / max(1, self.empty_frames),
+            "obstacle_phantoms_per_frame": (self.false_obstacles - self.empty_false_obstacles) / max(1, self.frames),
+            "statuses": dict(self.statuses),
         }
 
 
@@ -189,9 +196,18 @@ def _visible_width_px(camera: CameraModel, left: float, right: float, roll: floa
 
 
 def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: int = 1,
-             max_roll_deg: float = 45.0, max_pitch_deg: float = 10.0) -> AccuracyResult:
-    """Render, measure and score ``frames`` obstacle scenes and ``empty_frames`` empty ones."""
+             max_roll_deg: float = 45.0, max_pitch_deg: float = 10.0, roll_error_deg: float = 0.0,
+             pitch_error_deg: float = 0.0) -> AccuracyResult:
+    """Render, measure and score ``frames`` obstacle scenes and ``empty_frames`` empty ones.
+
+    Attitude error: each frame is rendered at the true attitude and measured with the
+    roll and pitch given to the pipeline off by ``roll_error_deg`` and
+    ``pitch_error_deg``, each with a random sign per frame (drawn apart from the scenes,
+    so every error sees the same scenes). Truth is scored at the true attitude.
+    """
     rng = np.random.default_rng(seed)
+    sign_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    roll_error, pitch_error = math.radians(roll_error_deg), math.radians(pitch_error_deg)
     camera = CameraModel.from_config(config.camera, config.sensor)
     pipeline = VisionPipeline(camera)
     truth_sensor_cfg = truth_sensor_config(config)
@@ -212,9 +228,14 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         image = renderer.render(CameraPose(0.0, 0.0, alt, heading, roll, pitch))
         truth = GeometricSensor(truth_sensor_cfg, world).measure(0.0, AircraftState(0.0, 0.0, heading, roll))
         pipeline.tracker.reset()
-        seen = pipeline.process(image, 0.0, roll, pitch)
+        signs = sign_rng.choice((-1.0, 1.0), size=2)
+        seen = pipeline.process(image, 0.0, roll + signs[0] * roll_error, pitch + signs[1] * pitch_error)
         res.frames += not empty
         res.empty_frames += empty
+        status = getattr(pipeline, "last_status", None)
+        if status is not None:
+            key = status.kind.name
+            res.statuses[key] = res.statuses.get(key, 0) + 1
         if seen is None:
             res.no_measurement_frames += 1
             continue
@@ -267,5 +288,6 @@ def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, p
     res.false_obstacles += false
     if empty:
         res.empty_false_frames += false > 0
+        res.empty_false_obstacles += false
     else:
         res.false_frames += false > 0
