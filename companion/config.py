@@ -254,6 +254,50 @@ class Camera(_Model):
     )
 
 
+class Vision(_Model):
+    """What the vision pipeline trusts in a frame (companion.vision.pipeline): the
+    attitude it is given, checked against the horizon in the image, and the camera's
+    health. A frame failing a check gives no measurement, and the pipeline says why."""
+
+    attitude_mismatch_max_deg: Num = Field(
+        2.5, gt=0.0, le=10.0,
+        description="Roll or pitch given with a frame farther than this from the horizon found in the image: "
+        "trust neither, no measurement (ATTITUDE_MISMATCH); nearer, the frame is de-rotated with the image's "
+        "roll and pitch, deg",
+    )
+    horizon_search_deg: Num = Field(
+        8.0, gt=0.0, le=30.0,
+        description="The image's horizon is looked for within this elevation of where the given attitude puts it; "
+        "more than attitude_mismatch_max_deg, so that a larger error is seen and refused, deg",
+    )
+    min_edge_px: Int = Field(
+        20, ge=1, le=100000,
+        description="A frame with fewer edge pixels is unhealthy: a capped lens or a blank image, not a view, px",
+    )
+    max_saturated_fraction: Num = Field(
+        0.5, gt=0.0, le=1.0,
+        description="A frame with more than this fraction of its pixels at full white (or full black) is unhealthy: "
+        "saturated exposure",
+    )
+
+    @property
+    def attitude_mismatch_max_rad(self) -> float:
+        return math.radians(self.attitude_mismatch_max_deg)
+
+    @property
+    def horizon_search_rad(self) -> float:
+        return math.radians(self.horizon_search_deg)
+
+    @model_validator(mode="after")
+    def _search_beyond_the_bound(self) -> "Vision":
+        if self.horizon_search_deg <= self.attitude_mismatch_max_deg:
+            raise ValueError(
+                f"horizon_search_deg ({self.horizon_search_deg:g}) must exceed attitude_mismatch_max_deg "
+                f"({self.attitude_mismatch_max_deg:g}): a horizon beyond the bound must be found to be refused"
+            )
+        return self
+
+
 class Cylinder(_Model):
     type: Literal["cylinder"]
     center_ne_m: NE
@@ -447,6 +491,7 @@ class MissionConfig(_Model):
     sensor: Sensor = Sensor()
     camera: Camera = Camera()
     tracker: TrackerConfig = TrackerConfig()
+    vision: Vision = Vision()
     world: World = World()
     mission: Mission
     sim: Sim = Sim()

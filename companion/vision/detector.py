@@ -123,10 +123,19 @@ class DetectionParams:
     """A straight-line outline fits a wall at least this well (RMS, px)."""
     min_model_gap_px: float = 0.3
     """With both edges visible, the better model must win by this much (RMS, px)."""
+    horizon_fit_tol_px: float = 1.0
+    """The image's horizon line: edge pixels within this of a candidate line support it."""
+    horizon_fit_min_px: int = 40
+    """Pixels the image's horizon line needs (else the frame's attitude goes unchecked)."""
+    horizon_fit_min_span_px: float = 80.0
+    """Length along the line its supporting pixels must span, px (the roll from a shorter
+    piece is too uncertain: 0.3 px of noise over 80 px is 0.2 deg)."""
+    horizon_offset_min_px: int = 8
+    """Pixels a horizon piece too short for a line needs to give the pitch alone."""
 
     def __post_init__(self) -> None:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
-                    "min_outline_span_px", "max_wall_residual_px")
+                    "min_outline_span_px", "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -140,7 +149,7 @@ class DetectionParams:
             raise ValueError(f"DetectionParams.edge_band_deg must be in (0, 90), got {self.edge_band_deg!r}")
         if not 0.0 < self.horizon_cover <= 1.0:
             raise ValueError(f"DetectionParams.horizon_cover must be in (0, 1], got {self.horizon_cover!r}")
-        for name in ("min_edge_px", "min_outline_px"):
+        for name in ("min_edge_px", "min_outline_px", "horizon_fit_min_px", "horizon_offset_min_px"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"DetectionParams.{name} must be an integer >= 1, got {value!r}")
@@ -180,6 +189,44 @@ class FrameDetections:
     """Bearings where the horizon enters and leaves the image."""
 
 
+@dataclass(frozen=True, eq=False)
+class FrameEdges:
+    """The Canny edge pixels of one grey frame, before any attitude is applied."""
+
+    gray: np.ndarray
+    edges: np.ndarray
+    """The Canny edge image (uint8, 255 on edges; the ignored border cleared)."""
+    x: np.ndarray
+    y: np.ndarray
+    gx: np.ndarray
+    """Central-difference intensity gradient at each edge pixel (x, y: column, row)."""
+    gy: np.ndarray
+    xn: np.ndarray
+    """Normalised (undistorted) coordinates x/z, y/z of each edge pixel's ray."""
+    yn: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.x)
+
+
+@dataclass(frozen=True)
+class HorizonFit:
+    """The horizon line found in the image, as the roll and pitch that put it there."""
+
+    roll_rad: float
+    pitch_rad: float
+    pixels: int
+    """Edge pixels on the line."""
+    span_px: float
+    """Length of the line they cover."""
+    rms_px: float
+    """Their RMS distance from the line."""
+    roll_checked: bool = True
+    """False when the visible horizon was too short for its slope: only the pitch was
+    fitted (the line's offset), the roll is the one given."""
+
+
 class EdgeDetector:
     """Canny + vertical-edge histogram + horizon occlusion (module docstring)."""
 
@@ -209,23 +256,17 @@ class EdgeDetector:
 
     # ------------------------------------------------------------------ frame
 
-    def detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float) -> FrameDetections | None:
-        """Obstacles in a grey frame taken at this roll and pitch; None without a horizon."""
+    def edge_pixels(self, gray: np.ndarray) -> FrameEdges:
+        """Canny edges of a grey frame, their gradients and their rays (camera frame)."""
         p = self.params
         w, h = self._w, self._h
-        m = level_from_camera(roll_rad, pitch_rad)
-        horizon = self._horizon_span(m)
         edges = cv2.Canny(gray, p.canny_low, p.canny_high)
-        if horizon is None:
-            return None
         b = p.border_px
         edges[:b] = 0
         edges[h - b:] = 0
         edges[:, :b] = 0
         edges[:, w - b:] = 0
         nz = cv2.findNonZero(edges)
-        # No edge at all still means something: the horizon is hidden (an obstacle fills
-        # the view), so carry on with no pixels rather than report a clear view.
         xy = nz.reshape(-1, 2) if nz is not None else np.empty((0, 2), dtype=np.int32)
         x, y = xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64)
         idx = y * w + x
@@ -237,6 +278,125 @@ class EdgeDetector:
             xn, yn = np.take(self.camera.ray_x, idx), np.take(self.camera.ray_y, idx)
         else:  # the ray table is linear: compute it (no scattered reads of a large table)
             xn, yn = (x - k.cx) * (1.0 / k.fx), (y - k.cy) * (1.0 / k.fy)
+        return FrameEdges(gray, edges, x, y, gx, gy, xn, yn)
+
+    def horizon_in_view(self, roll_rad: float, pitch_rad: float) -> bool:
+        """Whether this roll and pitch put the horizon across the usable image."""
+        return self._horizon_span(level_from_camera(roll_rad, pitch_rad)) is not None
+
+    def fit_horizon(self, frame: FrameEdges, roll_rad: float, pitch_rad: float,
+                    search_rad: float) -> HorizonFit | None:
+        """The horizon line in the image, looked for within ``search_rad`` of elevation of
+        where this roll and pitch put it; None when too little of it shows.
+
+        The horizon is the image of the level plane's directions, the line
+        d . (x_n, y_n, 1) = 0 with d the world down in camera axes,
+        d = (sin(phi) cos(theta), cos(phi) cos(theta), -sin(theta)): a line fitted
+        through its pixels gives roll and pitch. Candidates are edge pixels whose
+        gradient lies within 30 deg of the image vertical, re-located to sub-pixel
+        along their row or column; a RANSAC over pairs far apart along the predicted
+        line (deterministic: evenly spaced pairs at three separations) keeps the line
+        with most pixels within ``horizon_fit_tol_px``, refined by total least squares
+        on them, then on those within half of it. Obstacle tops and feet and low
+        obstacles' outlines near the horizon are outliers to it. A horizon shorter than
+        ``horizon_fit_min_span_px`` (obstacles across most of the view) gives its offset
+        only: the pitch, with the roll as given (``roll_checked`` False).
+        """
+        p = self.params
+        m = level_from_camera(roll_rad, pitch_rad)
+        xn, yn, gx, gy = frame.xn, frame.yn, frame.gx, frame.gy
+        d0, d1, d2 = m[2]
+        lz = d0 * xn + d1 * yn + d2
+        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
+        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
+        tx, ty = d0 - xn * d2, d1 - yn * d2
+        g_dot_t = gx * tx + gy * ty
+        near = (lx > 0.0) & (np.abs(lz) < math.tan(search_rad) * np.sqrt(lx * lx + ly * ly))
+        near &= g_dot_t * g_dot_t >= self._cos2_horizon * (gx * gx + gy * gy) * (tx * tx + ty * ty)
+        if np.count_nonzero(near) < p.horizon_offset_min_px:
+            return None
+        u, v = self._subpixel_position(frame.gray, frame.x[near], frame.y[near], gx[near], gy[near])
+        px, py = self.camera.normalized(u, v)
+        tol = p.horizon_fit_tol_px / self._f
+        line = self._fit_line(px, py, d0, d1, tol) if len(px) >= p.horizon_fit_min_px else None
+        if line is not None:
+            a, b_, c_, inliers = line
+            along = px[inliers] * -b_ + py[inliers] * a
+            span_px = float(along.max() - along.min()) * self._f
+            if span_px >= p.horizon_fit_min_span_px:
+                rms_px = float(np.sqrt(np.mean((a * px[inliers] + b_ * py[inliers] + c_) ** 2))) * self._f
+                if a * d0 + b_ * d1 + c_ * d2 < 0.0:  # the line's normal has either sign: take the down side
+                    a, b_, c_ = -a, -b_, -c_
+                return HorizonFit(math.atan2(a, b_), math.atan2(-c_, math.hypot(a, b_)),
+                                  int(np.count_nonzero(inliers)), span_px, rms_px)
+        # Too little horizon for its slope: its offset from the predicted line (the
+        # densest 1-px band of distances) gives the pitch, the roll kept as given.
+        hd = math.hypot(d0, d1)
+        dist = (d0 * px + d1 * py + d2) / hd
+        lo = float(dist.min())
+        counts = np.bincount(((dist - lo) / tol).astype(np.int64))
+        pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
+        k = int(np.argmax(pair))
+        sel = (dist >= lo + k * tol) & (dist < lo + (k + 2) * tol)
+        for t in (tol, 0.5 * tol):
+            offset = float(np.median(dist[sel]))
+            sel = np.abs(dist - offset) < t
+            if np.count_nonzero(sel) < p.horizon_offset_min_px:
+                return None
+        offset = float(dist[sel].mean())
+        along = (px[sel] * -d1 + py[sel] * d0) / hd
+        rms_px = float(np.sqrt(np.mean((dist[sel] - offset) ** 2))) * self._f
+        c_ = d2 - offset * hd  # the predicted line moved by the offset: d0 x + d1 y + c_ = 0
+        return HorizonFit(roll_rad, math.atan2(-c_, hd), int(np.count_nonzero(sel)),
+                          float(along.max() - along.min()) * self._f, rms_px, roll_checked=False)
+
+    def _fit_line(self, px, py, d0, d1, tol):
+        """RANSAC + total least squares line (a, b, c, inliers) through the candidates, or
+        None with fewer than ``horizon_fit_min_px`` on it (:meth:`fit_horizon`)."""
+        p = self.params
+        # Pairs far apart along the predicted line: its direction in the image is (-d1, d0).
+        order = np.argsort(px * -d1 + py * d0)
+        px, py = px[order], py[order]
+        n = len(px)
+        i_list, j_list = [], []
+        for sep in (n // 2, n // 4, n // 8):
+            if sep >= 1:
+                i = np.linspace(0, n - 1 - sep, 16).astype(np.int64)
+                i_list.append(i)
+                j_list.append(i + sep)
+        i, j = np.concatenate(i_list), np.concatenate(j_list)
+        nx, ny = -(py[j] - py[i]), px[j] - px[i]
+        length = np.hypot(nx, ny)
+        ok = length > 0.0
+        if not ok.any():
+            return None
+        nx, ny = nx[ok] / length[ok], ny[ok] / length[ok]
+        c = -(nx * px[i[ok]] + ny * py[i[ok]])
+        res = np.abs(nx[:, None] * px[None, :] + ny[:, None] * py[None, :] + c[:, None])
+        best = int(np.argmax(np.count_nonzero(res < tol, axis=1)))
+        inliers = res[best] < tol
+        line = None
+        for t in (tol, 0.5 * tol):
+            if line is not None:
+                inliers = np.abs(line[0] * px + line[1] * py + line[2]) < t
+            if np.count_nonzero(inliers) < max(p.horizon_fit_min_px, 2):
+                return None
+            line = _total_least_squares_line(px[inliers], py[inliers])
+        inliers_in_order = np.empty(n, dtype=bool)
+        inliers_in_order[order] = inliers
+        return line + (inliers_in_order,)
+
+    def detect(self, frame: FrameEdges, roll_rad: float, pitch_rad: float) -> FrameDetections | None:
+        """Obstacles in a frame's edges, de-rotated with this roll and pitch; None without a
+        horizon in view."""
+        p = self.params
+        m = level_from_camera(roll_rad, pitch_rad)
+        horizon = self._horizon_span(m)
+        if horizon is None:
+            return None
+        # Few or no edges still mean something here (the horizon hidden: an obstacle fills
+        # the view); telling that from a blind camera is the pipeline's health check.
+        gray, x, y, gx, gy, xn, yn = frame.gray, frame.x, frame.y, frame.gx, frame.gy, frame.xn, frame.yn
         lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
         ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
         lz = m[2, 0] * xn + m[2, 1] * yn + m[2, 2]
@@ -272,7 +432,7 @@ class EdgeDetector:
         outline = ahead & ~vertical & ~on_horizon
         eta_o = np.arctan(tan_eta[outline])
         detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline])
-        return FrameDetections(tuple(detections), edges, tuple(e[0] for e in edge_list), horizon)
+        return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
     def _bin_of(self, eta_rad: float, offset: int, n_bins: int) -> int:
         """The (offset) bin of a bearing, clamped to the frame's bins."""
@@ -371,6 +531,15 @@ class EdgeDetector:
 
     def _subpixel_bearing(self, gray, x, y, gx, gy, m) -> np.ndarray:
         """Bearing of each edge pixel re-located to sub-pixel precision (docstring, 3)."""
+        u, v = self._subpixel_position(gray, x, y, gx, gy)
+        xn, yn = self.camera.normalized(u, v)
+        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
+        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
+        return np.arctan2(ly, lx)
+
+    def _subpixel_position(self, gray, x, y, gx, gy) -> tuple[np.ndarray, np.ndarray]:
+        """Edge pixels re-located along their row (or column, for edges nearer horizontal)
+        at the centroid of the intensity differences of the gradient's sign (docstring, 3)."""
         w = self._w
         g = gray.ravel()
         along_row = np.abs(gx) >= np.abs(gy)
@@ -383,12 +552,7 @@ class EdgeDetector:
         np.maximum(diffs, 0, out=diffs)
         weights = diffs.astype(np.float64)
         offset = (weights @ _DIFF_POS) / np.maximum(weights @ _ONES, 1.0)
-        u = x + np.where(along_row, offset, 0.0)
-        v = y + np.where(along_row, 0.0, offset)
-        xn, yn = self.camera.normalized(u, v)
-        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
-        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
-        return np.arctan2(ly, lx)
+        return x + np.where(along_row, offset, 0.0), y + np.where(along_row, 0.0, offset)
 
     def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o) -> list[Detection]:
         """Cut the horizon at the edges; intervals without horizon are obstacles."""
@@ -398,6 +562,8 @@ class EdgeDetector:
         found = []
         for i in range(len(bearings) - 1):
             a, b = bearings[i], bearings[i + 1]
+            if (i == 0 or i == len(bearings) - 2) and len(bearings) > 2 and b - a < margin:
+                continue  # a sliver between an edge and the image border: too narrow to show its horizon
             n = len(cover)
             ia, ib = self._bin_of(a + margin, offset, n), self._bin_of(b - margin, offset, n)
             if ib <= ia:
@@ -518,6 +684,17 @@ def _split_runs(counts: np.ndarray, starts: np.ndarray, ends: np.ndarray, min_px
         out_s.append(cut)
         out_e.append(s1)
     return np.array(out_s, dtype=np.int64), np.array(out_e, dtype=np.int64)
+
+
+def _total_least_squares_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """The line a x + b y + c = 0 (a^2 + b^2 = 1) nearest the points (orthogonal distances)."""
+    mx, my = float(x.mean()), float(y.mean())
+    dx, dy = x - mx, y - my
+    sxx, sxy, syy = float(dx @ dx), float(dx @ dy), float(dy @ dy)
+    # The normal is the direction of least spread: the minor axis of the scatter.
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy) + 0.5 * math.pi
+    a, b = math.cos(angle), math.sin(angle)
+    return a, b, -(a * mx + b * my)
 
 
 def _fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, float]:

@@ -5,22 +5,90 @@ tracker (companion.vision.tracker) and produces the same
 :class:`companion.messages.Measurement` the geometric sensor does: edge bearings
 left <= right, clipped flags at the image border, ``wall_relative_heading_rad`` for
 walls, and no ranges (a camera has none). The roll and pitch must be the attitude at
-the frame's capture time (telemetry interpolated to ``time_s``): the de-rotation is
-only as good as that attitude.
+the frame's capture time (telemetry interpolated to ``time_s``).
+
+Every frame is checked before it is measured, and :attr:`VisionPipeline.last_status`
+says what came of it (:class:`VisionStatus`):
+
+1. **Camera health** (``UNHEALTHY``). More than ``vision.max_saturated_fraction`` of the
+   pixels at full white (>= 254) or full black (<= 1): saturated exposure. Fewer than
+   ``vision.min_edge_px`` edge pixels: a capped lens or a blank image. Neither is a
+   view of the world, so neither is read as "an obstacle fills the view".
+2. **Horizon in view** (``NO_HORIZON``): the detector needs the horizon across the
+   image (|pitch| below the vertical half field of view, roll not too steep for it).
+3. **Attitude against the horizon** (``ATTITUDE_MISMATCH``). The obstacle cue is the
+   horizon's own edge missing over an interval, so the horizon the attitude predicts
+   must lie on the image's horizon to the pixel: 1 deg of pitch is 5.6 px at 640 px and
+   90 deg, and turns an empty frame into a wall. The detector fits the horizon line in
+   the image near the predicted one (:meth:`EdgeDetector.fit_horizon`, within
+   ``vision.horizon_search_deg``); the line gives a roll and a pitch. Where either
+   differs from the given one by more than ``vision.attitude_mismatch_max_deg``, the
+   frame trusts neither and gives no measurement. Within the bound the frame is
+   de-rotated with the image's roll and pitch: the cue is defined by the horizon the
+   image shows, so aligning with it is exact for the cue, and a line fitted through
+   hundreds of sub-pixel horizon pixels is good to ~0.05 deg, better than telemetry
+   interpolated across a link. What the image's horizon is not: the true level. On a
+   real earth the visible horizon lies below the level by the dip, acos(R/(R+h)) (0.23
+   deg at 50 m, 0.35 deg at 120 m), and a treeline or hills raise it; the corrected
+   pitch carries that offset, which moves edge bearings only through tan(elevation)
+   away from the horizon (nothing at it). When the horizon is too hidden to fit
+   (``horizon_fit_min_px``/``horizon_fit_min_span_px``: an obstacle across most of the
+   view) the given attitude is used unchecked (status OK with no disagreement), so a
+   wall filling the view is still a wall.
+
+A frame that fails a check does not reach the tracker (its tracks age as for a lost
+frame).
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from companion import config as cfg
 from companion.messages import Measurement
 from companion.vision.camera_model import CameraModel
 from companion.vision.detector import DetectionParams, EdgeDetector, FrameDetections
 from companion.vision.tracker import Tracker
+
+_SATURATED_WHITE, _SATURATED_BLACK = 254, 1
+_SATURATION_STRIDE = 4
+"""The saturated fraction is counted on every 4th pixel of every 4th row."""
+
+
+class VisionStatusKind(enum.Enum):
+    OK = "ok"
+    """A measurement was given."""
+    NO_HORIZON = "no_horizon"
+    """The given attitude puts the horizon outside the image: nothing can be measured."""
+    ATTITUDE_MISMATCH = "attitude_mismatch"
+    """The image's horizon and the given roll or pitch disagree beyond the bound."""
+    UNHEALTHY = "unhealthy"
+    """The frame is not a view of the world (no edges, saturated): the camera is unhealthy."""
+
+
+@dataclass(frozen=True)
+class VisionStatus:
+    """What came of one frame (module docstring). ``reason`` is one human-readable line.
+
+    ``roll_disagreement_rad`` / ``pitch_disagreement_rad``: the image's horizon's roll
+    and pitch minus the given ones, when the horizon was fitted (OK: the correction
+    applied; ATTITUDE_MISMATCH: the disagreement that refused the frame); None when it
+    was not (OK with the horizon too hidden to check, and the other kinds).
+    """
+
+    kind: VisionStatusKind
+    reason: str = ""
+    roll_disagreement_rad: float | None = None
+    pitch_disagreement_rad: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.kind is VisionStatusKind.OK
 
 
 @dataclass(frozen=True)
@@ -29,28 +97,34 @@ class FrameOverlay:
 
     time_s: float
     roll_rad: float
+    """The roll and pitch the frame was de-rotated with (the image's, when corrected)."""
     pitch_rad: float
     detections: FrameDetections | None
-    """None when the frame had no horizon in view (no measurement)."""
+    """None when the frame gave no measurement (see ``status``)."""
     measurement: Measurement | None
+    status: VisionStatus | None = None
 
 
 class VisionPipeline:
     """Camera frames -> tracked obstacle bearings (module docstring)."""
 
     def __init__(self, camera: CameraModel, params: DetectionParams = DetectionParams(),
-                 tracker: Tracker | None = None):
+                 tracker: Tracker | None = None, checks: cfg.Vision = cfg.Vision()):
         self.camera = camera
         self.detector = EdgeDetector(camera, params)
         self.tracker = tracker if tracker is not None else Tracker()
+        self.checks = checks
         self.last_overlay: FrameOverlay | None = None
+        self.last_status: VisionStatus | None = None
+        """What came of the newest frame given to :meth:`process`; None before the first."""
 
     def process(self, frame: np.ndarray, time_s: float, roll_rad: float, pitch_rad: float,
                 heading_rad: float | None = None) -> Measurement | None:
         """Measure one frame (BGR (H, W, 3) or grey (H, W), uint8) taken at ``time_s``
-        with this roll and pitch. None when the horizon is not in view. ``heading_rad``
-        (psi at capture, None if unknown) lets the tracker predict where a static
-        obstacle's bearings move as the aircraft turns (companion.vision.tracker).
+        with this roll and pitch. None when the frame fails a check; :attr:`last_status`
+        says which (module docstring). ``heading_rad`` (psi at capture, None if unknown)
+        lets the tracker predict where a static obstacle's bearings move as the aircraft
+        turns (companion.vision.tracker).
 
         Raises ValueError for a frame of the wrong size or type, or a non-finite time
         or attitude.
@@ -60,12 +134,59 @@ class VisionPipeline:
             raise ValueError(
                 f"vision: time and attitude must be finite, got t={time_s}, roll={roll_rad}, pitch={pitch_rad}"
             )
-        found = self.detector.detect(gray, roll_rad, pitch_rad)
+        status, found, roll_rad, pitch_rad = self._check_and_detect(gray, roll_rad, pitch_rad)
         measurement = None
         if found is not None:
             measurement = Measurement(time_s, self.tracker.update(time_s, found.detections, heading_rad))
-        self.last_overlay = FrameOverlay(time_s, roll_rad, pitch_rad, found, measurement)
+        self.last_status = status
+        self.last_overlay = FrameOverlay(time_s, roll_rad, pitch_rad, found, measurement, status)
         return measurement
+
+    def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float):
+        """(status, detections or None, roll and pitch used) of one grey frame."""
+        checks = self.checks
+        sample = gray[::_SATURATION_STRIDE, ::_SATURATION_STRIDE]
+        n = sample.size
+        white = np.count_nonzero(sample >= _SATURATED_WHITE) / n
+        black = np.count_nonzero(sample <= _SATURATED_BLACK) / n
+        if max(white, black) > checks.max_saturated_fraction:
+            which = "white" if white >= black else "black"
+            reason = (f"saturated exposure: {100 * max(white, black):.0f} % of the pixels at full {which} "
+                      f"(vision.max_saturated_fraction {checks.max_saturated_fraction:g})")
+            return VisionStatus(VisionStatusKind.UNHEALTHY, reason), None, roll_rad, pitch_rad
+        edges = self.detector.edge_pixels(gray)
+        if edges.count < checks.min_edge_px:
+            reason = (f"no edges: {edges.count} edge pixels (vision.min_edge_px {checks.min_edge_px}): "
+                      "a capped lens or a blank image")
+            return VisionStatus(VisionStatusKind.UNHEALTHY, reason), None, roll_rad, pitch_rad
+        if not self.detector.horizon_in_view(roll_rad, pitch_rad):
+            reason = (f"the attitude (roll {math.degrees(roll_rad):+.1f} deg, pitch {math.degrees(pitch_rad):+.1f} "
+                      "deg) puts the horizon outside the image")
+            return VisionStatus(VisionStatusKind.NO_HORIZON, reason), None, roll_rad, pitch_rad
+        fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, checks.horizon_search_rad)
+        d_roll = d_pitch = None
+        if fit is not None:
+            d_roll = fit.roll_rad - roll_rad if fit.roll_checked else None
+            d_pitch = fit.pitch_rad - pitch_rad
+            if max(abs(d_roll or 0.0), abs(d_pitch)) > checks.attitude_mismatch_max_rad:
+                roll_text = f"roll {math.degrees(d_roll):+.2f} deg, " if d_roll is not None else ""
+                reason = (f"the horizon in the image says {roll_text}pitch "
+                          f"{math.degrees(d_pitch):+.2f} deg from the given attitude "
+                          f"(vision.attitude_mismatch_max_deg {checks.attitude_mismatch_max_deg:g})")
+                return VisionStatus(VisionStatusKind.ATTITUDE_MISMATCH, reason, d_roll, d_pitch), None, \
+                    roll_rad, pitch_rad
+            roll_rad, pitch_rad = fit.roll_rad, fit.pitch_rad
+        found = self.detector.detect(edges, roll_rad, pitch_rad)
+        if found is None:  # the corrected attitude puts the horizon just outside the image
+            reason = "the horizon found in the image lies outside its usable part"
+            return VisionStatus(VisionStatusKind.NO_HORIZON, reason, d_roll, d_pitch), None, roll_rad, pitch_rad
+        if fit is None:
+            reason = "horizon too hidden to check the attitude: used as given"
+        elif fit.roll_checked:
+            reason = "roll and pitch checked against the horizon"
+        else:
+            reason = "pitch checked against a short piece of horizon, roll used as given"
+        return VisionStatus(VisionStatusKind.OK, reason, d_roll, d_pitch), found, roll_rad, pitch_rad
 
     def _gray(self, frame: np.ndarray) -> np.ndarray:
         w, h = self.camera.width_px, self.camera.height_px
