@@ -562,8 +562,8 @@ class EdgeDetector:
         found = []
         for i in range(len(bearings) - 1):
             a, b = bearings[i], bearings[i + 1]
-            if (i == 0 or i == len(bearings) - 2) and len(bearings) > 2 and b - a < margin:
-                continue  # a sliver between an edge and the image border: too narrow to show its horizon
+            if (i == 0 or i == len(bearings) - 2) and len(bearings) > 2 and math.tan(b) - math.tan(a) < margin:
+                continue  # a sliver (px ~ f tan) between an edge and the image border: too narrow to show its horizon
             n = len(cover)
             ia, ib = self._bin_of(a + margin, offset, n), self._bin_of(b - margin, offset, n)
             if ib <= ia:
