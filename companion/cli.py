@@ -108,7 +108,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
         return 2
     try:
-        pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor), tracker=Tracker(config.tracker))
+        pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor),
+                                  tracker=Tracker(config.tracker), checks=config.vision)
     except CameraModelError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -49,7 +49,7 @@ INFO = (
     ("kind_wrong_when_decided", "kind wrong when the outline decided", ""),
     ("recall_total", "obstacles counted for recall", ""),
     ("false_obstacle_frame_rate", "obstacle frames with a false obstacle", ""),
-    ("no_measurement_frames", "frames without a horizon (no measurement)", ""),
+    ("no_measurement_frames", "frames without a measurement", ""),
 )
 
 
@@ -120,6 +120,9 @@ def main() -> int:
         else:
             shown = f"{100 * value:.2f} %"
         print(f"  {label:48s} {shown:>14s}")
+    refused = ", ".join(f"{k} {v}" for k, v in sorted(s["statuses"].items()) if k != "OK")
+    if refused:
+        print(f"  {'  of which, by pipeline status':48s} {refused:>14s}")
     if args.error_frames or args.error_empty:
         ok &= attitude_error_table(config, args.error_frames, args.error_empty, args.seed)
     return 0 if ok else 1

@@ -44,3 +44,17 @@ def test_obstacle_free_frames_stay_empty(summary):
 
 def test_decided_kinds_are_right(summary):
     assert summary["kind_wrong_when_decided"] <= 0.05
+
+
+@pytest.mark.parametrize("roll_error_deg,pitch_error_deg", [(1.0, 0.0), (0.0, 1.0)])
+def test_no_phantom_obstacle_at_1_deg_of_attitude_error(roll_error_deg, pitch_error_deg):
+    # GIVEN randomised frames rendered at the true attitude, measured 1 deg off (random
+    # sign): on main, 1 deg of pitch gave a phantom in every obstacle-free frame
+    config = cfg.MissionConfig(scenario="vision_attitude_test", mission={"waypoints_ne_m": [[0.0, 0.0]]})
+    s = evaluate(config, frames=60, empty_frames=40, seed=11, roll_error_deg=roll_error_deg,
+                 pitch_error_deg=pitch_error_deg).summary()
+    # THEN no phantom, every frame measured, edges as accurate as at the true attitude
+    assert s["phantoms_per_frame"] == 0.0
+    assert s["no_measurement_frames"] == 0 and s["statuses"] == {"OK": 100}
+    assert s["recall"] >= 0.98
+    assert s["cylinder_edge_p95_deg"] <= 0.1

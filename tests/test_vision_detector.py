@@ -134,8 +134,9 @@ def test_empty_sky_and_ground_give_no_obstacle(roll_deg, pitch_deg, camera):
 
 
 def test_an_obstacle_filling_the_view_is_clipped_on_both_sides():
-    # GIVEN a long wall across the track 12 m ahead: no horizon, not one edge in view
-    m = _measure([{"type": "wall", "points_ne_m": [[12, -400], [12, 400]], "height_m": 150}])
+    # GIVEN a long wall across the track 30 m ahead, 65 m tall (flown at 50 m): it hides
+    # the whole horizon, its top in view at atan(15 / 30) = 27 deg above it
+    m = _measure([{"type": "wall", "points_ne_m": [[30, -400], [30, 400]], "height_m": 65}])
     # THEN one obstacle across the whole image, both edges at the border
     (ob,) = m.obstacles
     assert ob.left_clipped and ob.right_clipped

@@ -20,8 +20,11 @@ says what came of it (:class:`VisionStatus`):
    horizon's own edge missing over an interval, so the horizon the attitude predicts
    must lie on the image's horizon to the pixel: 1 deg of pitch is 5.6 px at 640 px and
    90 deg, and turns an empty frame into a wall. The detector fits the horizon line in
-   the image near the predicted one (:meth:`EdgeDetector.fit_horizon`, within
-   ``vision.horizon_search_deg``); the line gives a roll and a pitch. Where either
+   the image near the predicted one (:meth:`EdgeDetector.fit_horizon`: first within
+   ``vision.attitude_mismatch_max_deg`` + 1 deg of elevation, so that a long line
+   farther off, such as a wall's top, cannot outvote a horizon the attitude is right
+   about; then, if none, within ``vision.horizon_search_deg``); the line gives a roll
+   and a pitch. Where either
    differs from the given one by more than ``vision.attitude_mismatch_max_deg``, the
    frame trusts neither and gives no measurement. Within the bound the frame is
    de-rotated with the image's roll and pitch: the cue is defined by the horizon the
@@ -57,6 +60,8 @@ from companion.vision.tracker import Tracker
 
 _SATURATED_WHITE, _SATURATED_BLACK = 254, 1
 _SATURATION_STRIDE = 4
+_NEAR_MARGIN_RAD = math.radians(1.0)
+"""The horizon is looked for first within the mismatch bound + this of the predicted one."""
 """The saturated fraction is counted on every 4th pixel of every 4th row."""
 
 
@@ -163,7 +168,12 @@ class VisionPipeline:
             reason = (f"the attitude (roll {math.degrees(roll_rad):+.1f} deg, pitch {math.degrees(pitch_rad):+.1f} "
                       "deg) puts the horizon outside the image")
             return VisionStatus(VisionStatusKind.NO_HORIZON, reason), None, roll_rad, pitch_rad
-        fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, checks.horizon_search_rad)
+        # Near the predicted horizon first, so that a long line farther off (a wall's top)
+        # does not outvote a horizon the attitude is right about; farther only if none.
+        near_rad = min(checks.attitude_mismatch_max_rad + _NEAR_MARGIN_RAD, checks.horizon_search_rad)
+        fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, near_rad)
+        if fit is None:
+            fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, checks.horizon_search_rad)
         d_roll = d_pitch = None
         if fit is not None:
             d_roll = fit.roll_rad - roll_rad if fit.roll_checked else None
