@@ -10,7 +10,7 @@ blur + exposure changes; obstacle-free scenes of sky, ground, horizon and noise)
 figure is single-frame (a fresh tracker per frame).
 
 Then the tolerance of attitude error: the same kind of scenes (fewer), each rendered at
-the true attitude and measured with roll or pitch off by 0, 0.5, 1 and 2 deg (random
+the true attitude and measured with roll or pitch off by 0, 0.5, 1, 2 and 5 deg (random
 sign per frame; the horizon is in view in every frame at these attitudes): phantom
 obstacles per frame on obstacle-free and on obstacle frames, edge-bearing error, recall,
 and the frames the pipeline gave no measurement for, by its status.
@@ -53,7 +53,8 @@ INFO = (
 )
 
 
-ERRORS_DEG = (0.5, 1.0, 2.0)
+ERRORS_DEG = (0.5, 1.0, 2.0, 5.0)
+"""Injected errors, deg; 5 deg lies beyond vision.attitude_mismatch_max_deg (2.5): refused."""
 PHANTOM_TARGET_AT_DEG = 1.0
 
 
@@ -72,9 +73,10 @@ def attitude_error_table(config: cfg.MissionConfig, frames: int, empty: int, see
         err = max(roll_e, pitch_e)
         label = "0" if axis == "none" else f"{axis} {err:g} deg"
         statuses = ", ".join(f"{k} {v}" for k, v in sorted(s["statuses"].items()) if k != "OK")
+        recall = f"{100 * s['recall']:7.2f}%" if s["recall_total"] else "-"
         print(f"  {label:>13s} {s['empty_phantoms_per_frame']:15.3f} {s['obstacle_phantoms_per_frame']:15.3f} "
               f"{s['cylinder_edge_median_deg']:12.4f} {s['cylinder_edge_p95_deg']:9.4f} "
-              f"{100 * s['recall']:7.2f}%  {s['no_measurement_frames']}" + (f" ({statuses})" if statuses else ""))
+              f"{recall:>8s}  {s['no_measurement_frames']}" + (f" ({statuses})" if statuses else ""))
         if err <= PHANTOM_TARGET_AT_DEG:
             ok &= s["phantoms_per_frame"] == 0.0
     print(f"  target: no phantom obstacle up to {PHANTOM_TARGET_AT_DEG:g} deg of roll or pitch error "
