@@ -132,6 +132,9 @@ class DetectionParams:
     piece is too uncertain: 0.3 px of noise over 80 px is 0.2 deg)."""
     horizon_offset_min_px: int = 8
     """Pixels a horizon piece too short for a line needs to give the pitch alone."""
+    horizon_fit_max_px: int = 320
+    """At most this many candidate pixels (every k-th) are re-located and fitted: the cost
+    bound of the horizon fit; pixel counts are scaled back by k."""
 
     def __post_init__(self) -> None:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
@@ -149,7 +152,8 @@ class DetectionParams:
             raise ValueError(f"DetectionParams.edge_band_deg must be in (0, 90), got {self.edge_band_deg!r}")
         if not 0.0 < self.horizon_cover <= 1.0:
             raise ValueError(f"DetectionParams.horizon_cover must be in (0, 1], got {self.horizon_cover!r}")
-        for name in ("min_edge_px", "min_outline_px", "horizon_fit_min_px", "horizon_offset_min_px"):
+        for name in ("min_edge_px", "min_outline_px", "horizon_fit_min_px", "horizon_offset_min_px",
+                     "horizon_fit_max_px"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"DetectionParams.{name} must be an integer >= 1, got {value!r}")
@@ -313,12 +317,15 @@ class EdgeDetector:
         g_dot_t = gx * tx + gy * ty
         near = (lx > 0.0) & (np.abs(lz) < math.tan(search_rad) * np.sqrt(lx * lx + ly * ly))
         near &= g_dot_t * g_dot_t >= self._cos2_horizon * (gx * gx + gy * gy) * (tx * tx + ty * ty)
-        if np.count_nonzero(near) < p.horizon_offset_min_px:
+        sel = np.flatnonzero(near)
+        if len(sel) < p.horizon_offset_min_px:
             return None
-        u, v = self._subpixel_position(frame.gray, frame.x[near], frame.y[near], gx[near], gy[near])
+        stride = -(-len(sel) // p.horizon_fit_max_px)
+        sel = sel[::stride]
+        u, v = self._subpixel_position(frame.gray, frame.x[sel], frame.y[sel], gx[sel], gy[sel])
         px, py = self.camera.normalized(u, v)
         tol = p.horizon_fit_tol_px / self._f
-        line = self._fit_line(px, py, d0, d1, tol) if len(px) >= p.horizon_fit_min_px else None
+        line = self._fit_line(px, py, d0, d1, tol, stride) if len(px) * stride >= p.horizon_fit_min_px else None
         if line is not None:
             a, b_, c_, inliers = line
             along = px[inliers] * -b_ + py[inliers] * a
@@ -328,7 +335,7 @@ class EdgeDetector:
                 if a * d0 + b_ * d1 + c_ * d2 < 0.0:  # the line's normal has either sign: take the down side
                     a, b_, c_ = -a, -b_, -c_
                 return HorizonFit(math.atan2(a, b_), math.atan2(-c_, math.hypot(a, b_)),
-                                  int(np.count_nonzero(inliers)), span_px, rms_px)
+                                  int(np.count_nonzero(inliers)) * stride, span_px, rms_px)
         # Too little horizon for its slope: its offset from the predicted line (the
         # densest 1-px band of distances) gives the pitch, the roll kept as given.
         hd = math.hypot(d0, d1)
@@ -341,16 +348,16 @@ class EdgeDetector:
         for t in (tol, 0.5 * tol):
             offset = float(np.median(dist[sel]))
             sel = np.abs(dist - offset) < t
-            if np.count_nonzero(sel) < p.horizon_offset_min_px:
+            if np.count_nonzero(sel) * stride < p.horizon_offset_min_px:
                 return None
         offset = float(dist[sel].mean())
         along = (px[sel] * -d1 + py[sel] * d0) / hd
         rms_px = float(np.sqrt(np.mean((dist[sel] - offset) ** 2))) * self._f
         c_ = d2 - offset * hd  # the predicted line moved by the offset: d0 x + d1 y + c_ = 0
-        return HorizonFit(roll_rad, math.atan2(-c_, hd), int(np.count_nonzero(sel)),
+        return HorizonFit(roll_rad, math.atan2(-c_, hd), int(np.count_nonzero(sel)) * stride,
                           float(along.max() - along.min()) * self._f, rms_px, roll_checked=False)
 
-    def _fit_line(self, px, py, d0, d1, tol):
+    def _fit_line(self, px, py, d0, d1, tol, stride):
         """RANSAC + total least squares line (a, b, c, inliers) through the candidates, or
         None with fewer than ``horizon_fit_min_px`` on it (:meth:`fit_horizon`)."""
         p = self.params
@@ -379,7 +386,7 @@ class EdgeDetector:
         for t in (tol, 0.5 * tol):
             if line is not None:
                 inliers = np.abs(line[0] * px + line[1] * py + line[2]) < t
-            if np.count_nonzero(inliers) < max(p.horizon_fit_min_px, 2):
+            if np.count_nonzero(inliers) * stride < p.horizon_fit_min_px or np.count_nonzero(inliers) < 2:
                 return None
             line = _total_least_squares_line(px[inliers], py[inliers])
         inliers_in_order = np.empty(n, dtype=bool)
