@@ -132,7 +132,7 @@ class DetectionParams:
     piece is too uncertain: 0.3 px of noise over 80 px is 0.2 deg)."""
     horizon_offset_min_px: int = 8
     """Pixels a horizon piece too short for a line needs to give the pitch alone."""
-    horizon_fit_max_px: int = 320
+    horizon_fit_max_px: int = 160
     """At most this many candidate pixels (every k-th) are re-located and fitted: the cost
     bound of the horizon fit; pixel counts are scaled back by k."""
 
