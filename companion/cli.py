@@ -108,7 +108,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
         return 2
     # a CameraModelError (bad calibration file) is a ConfigError: run_command reports it
-    pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor), tracker=Tracker(config.tracker))
+    pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor),
+                              tracker=Tracker(config.tracker), checks=config.vision)
     clock_box: list = []  # the link, once open: a live camera's frames are stamped on its vehicle clock
 
     def vehicle_clock() -> float:

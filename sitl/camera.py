@@ -792,7 +792,7 @@ class VisionSensor:
     def __init__(self, config: cfg.MissionConfig, world):
         self.renderer = Renderer(config.camera, config.sensor, world)
         self.camera = CameraModel(self.renderer.intrinsics, config.camera.mount_pitch_rad)
-        self.pipeline = VisionPipeline(self.camera, tracker=Tracker(config.tracker))
+        self.pipeline = VisionPipeline(self.camera, tracker=Tracker(config.tracker), checks=config.vision)
         self._altitude_m = config.vehicle.altitude_m
         self._p_drop = config.sensor.dropout_probability
         drop_seq, att_seq = np.random.SeedSequence(config.sensor.seed).spawn(2)

@@ -212,6 +212,11 @@ class CameraModel:
             out.append(top + fv * (c + fu * (d - c) - top))
         return out[0], out[1]
 
+    @property
+    def body_from_mount(self) -> np.ndarray:
+        """Rotation from the mounted camera's body-like axes back to the body axes."""
+        return _r_y(self.mount_pitch_rad).T
+
     def level_from_camera(self, roll_rad: float, pitch_rad: float) -> np.ndarray:
         """Rotation taking this camera's rays to the level frame at the aircraft's roll and
         pitch (the mount pitch included)."""
