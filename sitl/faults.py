@@ -184,7 +184,10 @@ class Faults:
 
 def check(faults: Faults, lockstep: bool) -> None:
     """Raise :class:`FaultError` naming every bad value (and link faults in lockstep)."""
-    problems = faults.telemetry.problems("telemetry") + faults.commands.problems("commands")
+    if faults.telemetry == faults.commands:
+        problems = faults.telemetry.problems("link")
+    else:
+        problems = faults.telemetry.problems("telemetry") + faults.commands.problems("commands")
     problems += faults.camera.problems()
     if faults.link_active and lockstep:
         problems.append("link faults (loss, latency, jitter, duplication, reordering) need a free-running SITL: "

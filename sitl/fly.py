@@ -2,6 +2,10 @@
 
     sitl fly CONFIG --out DIR [--no-lockstep] [--speedup N] [--timeout S]
              [--backend pymavlink|mavsdk] [--profile ardupilot|px4]
+             [--link-loss P] [--link-latency-ms MS] [--link-jitter-ms MS] [--link-duplicate P]
+             [--link-reorder P] [--link-direction both|telemetry|commands]
+             [--camera-drop P] [--camera-freeze-s S] [--camera-freeze-at-s T]
+             [--camera-bad-stamp-at-s T] [--camera-bad-stamp-offset-s S] [--ground-station] [--fault-seed N]
 
 starts two OS processes on loopback, ``sitl serve`` (the simulated autopilot, its
 camera and truth) and ``companion run`` (the app exactly as it would run on the
@@ -14,6 +18,16 @@ and the SITL after it. A wall-clock ``--timeout`` bounds the whole run. Default 
 of a lockstep SITL whose companion has gone). The companion always flies on
 camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for
 the in-process ``sitl sim``.
+
+Faults (sitl.faults): ``--link-*`` put a UDP proxy between the companion and the
+vehicle (loss, one-way latency and jitter in vehicle time, duplication, reordering; on
+both directions or, with ``--link-direction``, on the telemetry or the commands only);
+a link fault makes the run free-running (at ``--speedup``), since lockstep cannot delay
+a packet on the clock that waits for it. ``--camera-*`` put a proxy on the frame
+stream (drops, one stall, one mis-stamped frame). ``--ground-station`` joins a
+simulated MAVProxy to the companion's MAVLink port. Without any of them nothing sits
+between the two processes. summary.json's ``faults`` holds what was applied and what
+the proxies counted (None without faults).
 
 DIR receives what ``sitl sim`` writes (summary.json with the same keys, timeseries.csv,
 events.log, trajectory.png, states.png; written by sitl.report) plus ``flight.tlog``
@@ -82,7 +96,42 @@ def add_parsers(sub) -> None:
     f.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="the companion's MAVLink library")
     f.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
+    g = f.add_argument_group("faults (sitl.faults; vehicle time)")
+    g.add_argument("--link-loss", type=float, default=0.0, metavar="P", help="MAVLink datagram loss probability")
+    g.add_argument("--link-latency-ms", type=float, default=0.0, metavar="MS", help="one-way MAVLink latency")
+    g.add_argument("--link-jitter-ms", type=float, default=0.0, metavar="MS",
+                   help="extra one-way delay, uniform in [0, MS] (order kept)")
+    g.add_argument("--link-duplicate", type=float, default=0.0, metavar="P", help="datagram duplication probability")
+    g.add_argument("--link-reorder", type=float, default=0.0, metavar="P",
+                   help="probability a datagram arrives after the next one")
+    g.add_argument("--link-direction", choices=("both", "telemetry", "commands"), default="both",
+                   help="where the --link-* faults apply: telemetry = vehicle to companion (default both)")
+    g.add_argument("--camera-drop", type=float, default=0.0, metavar="P", help="camera frame loss probability")
+    g.add_argument("--camera-freeze-s", type=float, default=0.0, metavar="S", help="one camera stall this long")
+    g.add_argument("--camera-freeze-at-s", type=float, default=30.0, metavar="T",
+                   help="vehicle time the stall starts (default 30)")
+    g.add_argument("--camera-bad-stamp-at-s", type=float, metavar="T",
+                   help="mis-stamp the first frame captured at or after T")
+    g.add_argument("--camera-bad-stamp-offset-s", type=float, default=1000.0, metavar="S",
+                   help="by this much (default 1000: in the future)")
+    g.add_argument("--ground-station", action="store_true",
+                   help="a simulated MAVProxy on the companion's MAVLink port (REQUEST_DATA_STREAM all at 4 Hz)")
+    g.add_argument("--fault-seed", type=int, default=1, help="seed of the fault draws (default 1)")
     f.set_defaults(func=cmd_fly)
+
+
+def faults_from_args(args):
+    """The :class:`sitl.faults.Faults` the ``sitl fly`` options ask for."""
+    from sitl.faults import CameraFaults, Faults, LinkFaults
+
+    link = LinkFaults(loss=args.link_loss, latency_ms=args.link_latency_ms, jitter_ms=args.link_jitter_ms,
+                      duplicate=args.link_duplicate, reorder=args.link_reorder)
+    none = LinkFaults()
+    camera = CameraFaults(drop=args.camera_drop, freeze_s=args.camera_freeze_s, freeze_at_s=args.camera_freeze_at_s,
+                          bad_stamp_at_s=args.camera_bad_stamp_at_s, bad_stamp_offset_s=args.camera_bad_stamp_offset_s)
+    return Faults(telemetry=link if args.link_direction in ("both", "telemetry") else none,
+                  commands=link if args.link_direction in ("both", "commands") else none,
+                  camera=camera, ground_station=args.ground_station, seed=args.fault_seed)
 
 
 def _cmd_serve(args) -> int:
@@ -105,9 +154,22 @@ def cmd_fly(args) -> int:
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         print(f"error: --timeout must be a positive number of seconds, got {args.timeout}", file=sys.stderr)
         return 2
-    result = fly(Path(args.config), Path(args.out), lockstep=not args.no_lockstep, speedup=args.speedup,
+    from sitl.faults import FaultError, check
+
+    faults = faults_from_args(args)
+    lockstep = not args.no_lockstep and not faults.link_active
+    try:
+        check(faults, lockstep)
+    except FaultError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if faults.link_active and not args.no_lockstep:
+        print(f"link faults: running free at {args.speedup:g}x real time (lockstep would stall on a held packet "
+              "instead of delaying it; see sitl/faults.py)", flush=True)
+    result = fly(Path(args.config), Path(args.out), lockstep=lockstep, speedup=args.speedup,
                  timeout_s=args.timeout, log=lambda text: print(text, flush=True),
-                 backend=args.backend, profile=args.profile, config=config)
+                 backend=args.backend, profile=args.profile, config=config,
+                 faults=faults if faults.active else None)
     s = result["summary"]
     pace = "lockstep" if s["lockstep"] else f"{s['speedup']:g}x"
     print(
@@ -152,19 +214,25 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
 
 def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
-        config=None, on_started=None, log=None) -> dict:
+        config=None, on_started=None, log=None, faults=None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
     ``speedup`` is the free-running pace (all of it without ``lockstep``).
     ``on_started(sitl_proc, companion_proc, ready)`` is called once both run (tests use
     it to interfere; the companion may then die without that counting as a problem);
-    ``log(text)``, if given, hears where the camera view is.
+    ``log(text)``, if given, hears where the camera view is. ``faults`` (a
+    :class:`sitl.faults.Faults`) puts the fault proxies and the ground station in
+    place; link faults in lockstep raise :class:`sitl.faults.FaultError`.
     Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
     Both processes are always reaped.
     """
     from companion.config import load_config
 
     config = config or load_config(config_path, {"autopilot.profile": profile} if profile else None)
+    if faults is not None:
+        from sitl.faults import check
+
+        check(faults, lockstep)
     out.mkdir(parents=True, exist_ok=True)
     ready_file = out / "sitl.ready.json"
     ready_file.unlink(missing_ok=True)
@@ -181,17 +249,25 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
         serve_cmd += ["--profile", profile]
     problems: list[str] = []
     sitl = companion = None
+    injectors: dict = {}
     wall0 = time.monotonic()
     with (out / "sitl.log").open("w") as sitl_log, (out / "companion.log").open("w") as comp_log:
         try:
             sitl = subprocess.Popen(serve_cmd, stdout=sitl_log, stderr=subprocess.STDOUT, env=env)
             ready = _wait_file(ready_file, sitl, READY_TIMEOUT_S)
+            connect, camera = "udpout:" + ready["mavlink"][0].split(":", 1)[1], ready["camera"]
+            if faults is not None:
+                connect, camera = _start_injectors(faults, ready, speedup, injectors)
             companion_cmd = [
                 sys.executable, "-m", "companion.cli", "run", str(config_path),
-                "--connect", "udpout:" + ready["mavlink"][0].split(":", 1)[1], "--camera", ready["camera"],
+                "--connect", connect, "--camera", camera,
                 "--log-dir", str(out / "companion"), "--backend", backend,
             ]
             companion = subprocess.Popen(companion_cmd, stdout=comp_log, stderr=subprocess.STDOUT, env=env)
+            if faults is not None and faults.ground_station:
+                from sitl.faults import GroundStation
+
+                injectors["ground_station"] = GroundStation(_host_port(ready["mavlink"][0])).start()
             if log is not None:
                 log(f"flying {config.scenario}: sitl serve (pid {sitl.pid}) + companion run (pid {companion.pid}); "
                     f"camera view at {ready['mjpeg']}")
@@ -211,15 +287,45 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
             problems.append(str(err))
         finally:  # the companion first, so that it hands control back to a live vehicle
             companion_status = _stop(companion, COMPANION_STOP_S)
+            measured = {}
+            for name, injector in injectors.items():  # after the companion's hand-back went through them
+                injector.stop()
+                measured[name] = injector.stats()
             sitl_status = _stop(sitl, 20.0)
     wall = time.monotonic() - wall0
     if sitl_status not in (0, None):
         problems.append(f"sitl serve exited with status {sitl_status}")
     if companion_status not in (0, None) and on_started is None:
         problems.append(f"companion exited with status {companion_status}")
+    record = None if faults is None else faults.as_dict() | {"measured": measured}
     summary = write_outputs(config, out, wall, lockstep=lockstep, speedup=speedup,
-                            companion_status=companion_status)
+                            companion_status=companion_status, faults=record)
     return {"summary": summary, "problems": problems}
+
+
+def _host_port(url: str) -> tuple[str, int]:
+    """``udpin:HOST:PORT`` / ``tcp://HOST:PORT`` -> (HOST, PORT)."""
+    address = url.split("//", 1)[1] if "//" in url else url.split(":", 1)[1]
+    host, _, port = address.rpartition(":")
+    return host, int(port)
+
+
+def _start_injectors(faults, ready: dict, speedup: float, injectors: dict) -> tuple[str, str]:
+    """Start the proxies ``faults`` needs (into ``injectors``); the companion's
+    --connect and --camera."""
+    from sitl.faults import FrameStreamFaultProxy, MavlinkFaultProxy
+
+    connect, camera = "udpout:" + ready["mavlink"][0].split(":", 1)[1], ready["camera"]  # as without faults
+    if faults.link_active:
+        proxy = MavlinkFaultProxy(_host_port(ready["mavlink"][0]), faults.telemetry, faults.commands,
+                                  seed=faults.seed, speedup=speedup)
+        injectors["link"] = proxy.start()
+        connect = f"udpout:127.0.0.1:{proxy.port}"
+    if faults.camera.active:
+        proxy = FrameStreamFaultProxy(_host_port(ready["camera"]), faults.camera, seed=faults.seed)
+        injectors["camera"] = proxy.start()
+        camera = f"tcp://127.0.0.1:{proxy.port}"
+    return connect, camera
 
 
 # --------------------------------------------------------------------------- outputs
@@ -237,7 +343,7 @@ def _num(text: str):
 
 
 def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup: float,
-                  companion_status: int | None) -> dict:
+                  companion_status: int | None, faults: dict | None = None) -> dict:
     """Join the two processes' records into sitl.report's outputs; returns the summary."""
     from companion.navigation import Mode
     from sitl import report
@@ -303,6 +409,7 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
         "frames_dropped": record.get("frames_dropped"),
         "latency_p50_ms": latency.get("latency_p50_ms"),
         "latency_p99_ms": latency.get("latency_p99_ms"),
+        "faults": faults,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

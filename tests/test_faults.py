@@ -1,0 +1,380 @@
+"""The fault harness (sitl.faults): measured on real UDP/TCP sockets on 127.0.0.1
+against the configured values, the `sitl fly` options' errors, and the two closed-loop
+cells issue 7 requires (expected to fail until the companion is fixed).
+
+Statistical bounds: a count of k successes in n independent draws of probability p is
+Binomial(n, p); the tests allow Z = 5 standard deviations, sqrt(n p (1 - p)), a false
+alarm about once in 1.7 million runs, while a wrong probability (e.g. 0.2 for 0.3 at
+n = 2000) is 10 sigma away.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import socket
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+from companion.link import framing  # noqa: E402
+from sitl import cli  # noqa: E402
+from sitl.faults import (  # noqa: E402
+    CameraFaults,
+    Faults,
+    FaultError,
+    FrameStreamFaultProxy,
+    GroundStation,
+    LinkFaults,
+    REORDER_HOLD_MAX_S,
+    MavlinkFaultProxy,
+    _Direction,
+    attitude_time_s,
+)
+from sitl.fly import fly  # noqa: E402
+from tests.mavlink_support import running_vehicle, small_config  # noqa: E402
+
+MAV = mavutil.mavlink
+ROOT = Path(__file__).resolve().parent.parent
+FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
+Z = 5.0
+
+
+def binomial_bounds(n: int, p: float) -> tuple[float, float]:
+    sd = math.sqrt(n * p * (1.0 - p))
+    return n * p - Z * sd, n * p + Z * sd
+
+
+class Bench:
+    """A fake companion and a fake vehicle around one MavlinkFaultProxy."""
+
+    def __init__(self, telemetry=LinkFaults(), commands=LinkFaults(), speedup=1.0, seed=3):
+        self.vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.vehicle.bind(("127.0.0.1", 0))
+        self.companion = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.companion.bind(("127.0.0.1", 0))
+        self.proxy = MavlinkFaultProxy(self.vehicle.getsockname(), telemetry, commands, seed=seed,
+                                       speedup=speedup).start()
+        self.proxy_addr = ("127.0.0.1", self.proxy.port)
+        self.proxy_vehicle_side: tuple | None = None
+
+    def close(self):
+        self.proxy.stop()
+        self.vehicle.close()
+        self.companion.close()
+
+    def commands(self, n: int, batch: int = 50, final_quiet_s: float = 0.1) -> list[int]:
+        """Send n numbered datagrams companion -> vehicle in batches (socket buffers stay
+        far from full); the numbers that arrive, in order."""
+        got: list[int] = []
+        for start in range(0, n, batch):
+            for i in range(start, min(n, start + batch)):
+                self.companion.sendto(b"cmd %d" % i, self.proxy_addr)
+            got += self._drain(self.vehicle)
+        return got + self._drain(self.vehicle, final_quiet_s)
+
+    def _drain(self, sock, quiet_s: float = 0.1) -> list[int]:
+        out = []
+        while select.select([sock], [], [], quiet_s)[0]:
+            data, addr = sock.recvfrom(65535)
+            if sock is self.vehicle:
+                self.proxy_vehicle_side = addr
+            out.append(int(data.split()[1]))
+        return out
+
+
+@pytest.fixture
+def bench():
+    made = []
+
+    def make(**kw):
+        b = Bench(**kw)
+        made.append(b)
+        return b
+
+    yield make
+    for b in made:
+        b.close()
+
+
+def attitude_packet(mav, time_ms: int) -> bytes:
+    return mav.attitude_encode(time_ms, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav)
+
+
+# --------------------------------------------------------------------------- the UDP proxy
+
+
+def test_loss_rate_on_the_wire_matches_the_configured_probability(bench):
+    # GIVEN a proxy losing 30 % of the commands
+    b = bench(commands=LinkFaults(loss=0.3))
+    n = 2000
+    # WHEN 2000 numbered datagrams are sent through it
+    got = b.commands(n)
+    # THEN the number lost is Binomial(2000, 0.3) within 5 sigma, each datagram arrives at most once, in order
+    lo, hi = binomial_bounds(n, 0.3)
+    assert lo <= n - len(got) <= hi
+    assert got == sorted(set(got))
+    assert b.proxy.stats()["commands"] == {"received": n, "lost": n - len(got), "duplicated": 0, "reordered": 0,
+                                           "delivered": len(got)}
+
+
+def test_duplication_rate_matches_and_copies_come_back_to_back(bench):
+    b = bench(commands=LinkFaults(duplicate=0.2))
+    n = 1000
+    got = b.commands(n)
+    lo, hi = binomial_bounds(n, 0.2)
+    assert lo <= len(got) - n <= hi
+    # every datagram arrives, a duplicate right after its original
+    assert sorted(set(got)) == list(range(n))
+    assert all(got[i] <= got[i + 1] for i in range(len(got) - 1))
+
+
+def test_reordering_swaps_a_datagram_with_its_successor_at_the_configured_rate(bench):
+    b = bench(commands=LinkFaults(reorder=0.2))
+    n = 2000
+    got = b.commands(n, final_quiet_s=REORDER_HOLD_MAX_S + 0.5)  # the last one may be held, then sent alone
+    # THEN nothing is lost, and each reordered datagram arrives right after the next one
+    assert sorted(got) == list(range(n))
+    swaps = sum(1 for i in range(len(got) - 1) if got[i] > got[i + 1])
+    assert swaps == b.proxy.stats()["commands"]["reordered"]
+    # a datagram is drawn for holding only while none is held: n - swaps draws of p = 0.2
+    lo, hi = binomial_bounds(n - swaps, 0.2)
+    assert lo <= swaps <= hi
+
+
+def test_latency_is_vehicle_time_divided_by_the_speedup_without_stamps(bench):
+    # GIVEN 200 ms of one-way latency on commands, a SITL running free at 4x (so 50 ms wall)
+    b = bench(commands=LinkFaults(latency_ms=200.0), speedup=4.0)
+    delays = []
+    for i in range(10):
+        t0 = time.monotonic()
+        b.companion.sendto(b"cmd %d" % i, b.proxy_addr)
+        assert select.select([b.vehicle], [], [], 2.0)[0], "datagram never arrived"
+        b.vehicle.recvfrom(100)
+        delays.append(time.monotonic() - t0)
+    # THEN no datagram is early, and the median is within 25 ms of scheduling slack
+    assert min(delays) >= 0.050 - 0.002
+    assert sorted(delays)[5] <= 0.050 + 0.025
+
+
+def test_telemetry_latency_is_measured_on_the_vehicle_clock_from_the_stamps(bench):
+    # GIVEN a vehicle streaming ATTITUDE every 10 ms of vehicle time, at 4x (2.5 ms wall apart),
+    # and 200 ms of latency (plus 0-40 ms jitter) on the telemetry
+    b = bench(telemetry=LinkFaults(latency_ms=200.0, jitter_ms=40.0), speedup=4.0)
+    mav = MAV.MAVLink(None, 1, 1)
+    b.companion.sendto(b"cmd 0", b.proxy_addr)  # the companion makes itself known
+    assert select.select([b.vehicle], [], [], 2.0)[0]
+    _, proxy_side = b.vehicle.recvfrom(100)
+    lags_ms, stamps = [], []
+    sent_ms = 0
+    for k in range(200):
+        sent_ms = 10 * k
+        b.vehicle.sendto(attitude_packet(mav, sent_ms), proxy_side)
+        deadline = time.monotonic() + 0.0025
+        while (left := deadline - time.monotonic()) > 0:
+            if select.select([b.companion], [], [], left)[0]:
+                data, _ = b.companion.recvfrom(1000)
+                stamp_ms = attitude_time_s(data) * 1e3
+                stamps.append(stamp_ms)
+                lags_ms.append(sent_ms - stamp_ms)  # how far the vehicle clock is past the delivered sample
+    # THEN every sample arrives between 200 and 240 ms of vehicle time late (one 10 ms step of resolution,
+    # plus the slack of a loaded scheduler), in order
+    steady = lags_ms[5:]
+    assert len(steady) > 100
+    assert min(steady) >= 200.0 - 10.0
+    assert max(steady) <= 240.0 + 30.0
+    assert stamps == sorted(stamps)
+    age = b.proxy.stats()["telemetry_age_ms"]
+    assert 200.0 <= age["p50"] <= 240.0 + 10.0
+
+
+def test_the_fault_draws_are_determined_by_the_seed_and_the_arrival_order():
+    def losses(seed):
+        d = _Direction("telemetry", LinkFaults(loss=0.3, duplicate=0.1, reorder=0.1, jitter_ms=5.0), seed)
+        return [d.admit(b"%d" % i, i * 0.01) for i in range(500)]
+
+    assert losses(7) == losses(7)
+    assert losses(7) != losses(8)
+
+
+def test_attitude_stamps_are_read_from_mavlink_2_packets_including_a_zero_stamp():
+    mav = MAV.MAVLink(None, 1, 1)
+    assert attitude_time_s(attitude_packet(mav, 123456)) == pytest.approx(123.456)
+    assert attitude_time_s(mav.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(mav)) == 0.0  # payload trimmed to 1 byte
+    assert attitude_time_s(mav.heartbeat_encode(1, 3, 0, 0, 4).pack(mav)) is None
+    assert attitude_time_s(b"\xfd\x01") is None
+
+
+# --------------------------------------------------------------------------- the camera proxy
+
+
+def test_camera_proxy_drops_freezes_and_misstamps_frames_as_configured():
+    # GIVEN a fake frame server sending 300 tiny frames 10 ms of vehicle time apart, then a SYNC
+    server = socket.create_server(("127.0.0.1", 0))
+    faults = CameraFaults(drop=0.2, freeze_s=0.5, freeze_at_s=1.0, bad_stamp_at_s=2.0, bad_stamp_offset_s=1000.0)
+    image = bytes(4 * 4 * 3)
+    with FrameStreamFaultProxy(server.getsockname(), faults, seed=5) as proxy:
+        client = socket.create_connection(("127.0.0.1", proxy.port), timeout=5.0)
+        sitl_side, _ = server.accept()
+        for k in range(300):
+            sitl_side.sendall(b"".join(bytes(p) for p in framing.frame_record(k, k * 10_000, 4, 4,
+                                                                                framing.Encoding.BGR8, image)))
+        sitl_side.sendall(framing.sync_record(3_000_000))
+        records, buf = [], b""
+        while not records or records[-1].kind is not framing.Kind.SYNC:
+            chunk = client.recv(1 << 16)
+            assert chunk, "stream closed early"
+            buf += chunk
+            while len(buf) >= framing.HEADER.size:
+                h = framing.unpack_header(buf[:framing.HEADER.size])
+                if len(buf) < framing.HEADER.size + h.length:
+                    break
+                records.append(h)
+                buf = buf[framing.HEADER.size + h.length:]
+        # AND a GRANT goes the other way untouched
+        client.sendall(framing.grant_record(3_010_000, 7))
+        grant = sitl_side.recv(100)
+        client.close()
+        sitl_side.close()
+    server.close()
+    frames = [r for r in records if r.kind is framing.Kind.FRAME]
+    seqs = [f.seq for f in frames]
+    # THEN no frame captured in the stall [1.0, 1.5) s arrives (50 frames), the others are lost at 20 %
+    assert not any(100 <= s < 150 for s in seqs)
+    lo, hi = binomial_bounds(250, 0.2)
+    assert lo <= 250 - len(frames) <= hi
+    assert proxy.stats()["frozen"] == 50
+    # AND the first frame delivered at or after 2.0 s is stamped 1000 s in the future, only that one
+    first_late = next(f for f in frames if f.seq >= 200)
+    assert first_late.time_us == first_late.seq * 10_000 + 1_000_000_000
+    assert all(f.time_us == f.seq * 10_000 for f in frames if f is not first_late)
+    assert records[-1] == framing.Header(framing.Kind.SYNC, 0, 3_000_000, 0)
+    assert grant == framing.grant_record(3_010_000, 7)
+
+
+# --------------------------------------------------------------------------- the ground station
+
+
+def attitude_rate_hz(conn, vehicle_s: float, timeout_s: float = 20.0) -> float:
+    """ATTITUDE messages per second of vehicle time over the next ``vehicle_s`` seconds of it."""
+    stamps = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and (len(stamps) < 2 or stamps[-1] - stamps[0] < vehicle_s):
+        msg = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
+        if msg is not None:
+            stamps.append(msg.time_boot_ms * 1e-3)
+    assert len(stamps) >= 2, "no ATTITUDE stream"
+    return (len(stamps) - 1) / (stamps[-1] - stamps[0])
+
+
+def test_a_ground_station_on_the_same_port_replaces_the_companions_rates(bench):
+    # GIVEN a SITL at 5x and a client asking for ATTITUDE at 50 Hz on its udpin port
+    with running_vehicle(small_config(), speedup=5.0) as server:
+        host_port = server.links[0].address.split(":", 1)[1]
+        conn = mavutil.mavlink_connection("udpout:" + host_port, source_system=254, source_component=191)
+        conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert conn.wait_heartbeat(timeout=5.0) is not None
+        conn.mav.command_long_send(1, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
+                                   20_000, 0, 0, 0, 0, 0)
+        assert attitude_rate_hz(conn, 2.0) == pytest.approx(50.0, rel=0.1)
+        # WHEN a ground station joins the same port, as mavproxy.py --master udpout:... does
+        host, port = host_port.rsplit(":", 1)
+        with GroundStation((host, int(port))) as gcs:
+            rate = attitude_rate_hz(conn, 4.0)  # includes the switch; then measure the steady rate
+            rate = attitude_rate_hz(conn, 4.0)
+            stats = gcs.stats()
+        conn.close()
+    # THEN the client's ATTITUDE falls to the ground station's 4 Hz: rates are per link, as in ArduPilot
+    assert rate == pytest.approx(4.0, rel=0.15)
+    assert stats["stream_requests_sent"] >= 1 and stats["heartbeats_sent"] >= 4
+    assert stats["messages_in"] > 0
+
+
+# --------------------------------------------------------------------------- sitl fly
+
+
+@pytest.mark.parametrize("option, value, says", [
+    ("--link-loss", "1.5", "link loss must be a probability"),
+    ("--link-loss", "nan", "link loss must be a probability"),
+    ("--link-latency-ms", "-5", "link latency_ms must be 0..60000"),
+    ("--link-jitter-ms", "inf", "link jitter_ms must be 0..60000"),
+    ("--link-duplicate", "-0.1", "link duplicate must be a probability"),
+    ("--link-reorder", "2", "link reorder must be a probability"),
+    ("--camera-drop", "1.1", "camera drop must be a probability"),
+    ("--camera-freeze-s", "-1", "camera freeze_s must be a non-negative"),
+    ("--camera-bad-stamp-offset-s", "0", "camera bad_stamp_offset_s must be a finite, non-zero"),
+])
+def test_bad_fault_values_are_one_line_errors_with_exit_status_2(tmp_path, capsys, option, value, says):
+    status = cli.main(["fly", str(FIG5), "--out", str(tmp_path / "out"), "--no-lockstep", option, value])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.startswith("error: ") and says in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()  # nothing was started
+
+
+def test_one_direction_is_named_when_only_it_is_faulty(tmp_path, capsys):
+    status = cli.main(["fly", str(FIG5), "--out", str(tmp_path / "o"), "--link-direction", "telemetry",
+                       "--link-latency-ms", "-1"])
+    assert status == 2
+    assert "telemetry latency_ms" in capsys.readouterr().err
+
+
+def test_link_faults_in_lockstep_are_refused_by_fly(tmp_path):
+    with pytest.raises(FaultError, match="need a free-running SITL"):
+        fly(FIG5, tmp_path, lockstep=True, faults=Faults(telemetry=LinkFaults(latency_ms=50.0)))
+
+
+# --------------------------------------------------------------------------- closed loop (issue 7)
+
+
+def short_fig5(tmp_path: Path) -> Path:
+    """Fig 5's first leg: the cylinder on the path at 250 m and the one at 700 m, then the
+    waypoint at [900, 0] (the first two of fig 5's obstacles, the ones the issue's runs hit)."""
+    data = yaml.safe_load(FIG5.read_text())
+    data["world"]["obstacles"] = data["world"]["obstacles"][:2]
+    data["mission"]["waypoints_ne_m"] = [[900, 0]]
+    data["sim"]["duration_s"] = 90
+    data["sim"]["after_mission_s"] = 2
+    path = tmp_path / "short_fig5.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+CLOSED_LOOP_SPEEDUP = 4.0
+
+
+@pytest.mark.xfail(strict=True, reason="issue 7: companion time alignment / link ownership not landed yet")
+def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_waypoint(tmp_path):
+    # GIVEN fig 5's first leg over a link with 200 ms one-way latency (vehicle time) and 10 % loss
+    faults = Faults(telemetry=LinkFaults(loss=0.1, latency_ms=200.0), commands=LinkFaults(loss=0.1, latency_ms=200.0))
+    result = fly(short_fig5(tmp_path), tmp_path / "out", lockstep=False, speedup=CLOSED_LOOP_SPEEDUP,
+                 timeout_s=120.0, faults=faults)
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    # THEN the faults were applied as asked (the measured telemetry age is the latency)
+    assert s["faults"]["telemetry"]["latency_ms"] == 200.0
+    assert s["faults"]["measured"]["link"]["telemetry"]["lost"] > 0
+    # AND no collision, every waypoint
+    assert result["problems"] == []
+    assert not s["collided"]
+    assert s["waypoints_reached"] == s["waypoints_total"]
+
+
+@pytest.mark.xfail(strict=True, reason="issue 7: companion time alignment / link ownership not landed yet")
+def test_fig5_with_a_ground_station_on_the_companions_port_avoids_and_reaches_every_waypoint(tmp_path):
+    # GIVEN fig 5's first leg with a MAVProxy-like ground station re-requesting all streams at 4 Hz
+    result = fly(short_fig5(tmp_path), tmp_path / "out", lockstep=False, speedup=CLOSED_LOOP_SPEEDUP,
+                 timeout_s=120.0, faults=Faults(ground_station=True))
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["faults"]["measured"]["ground_station"]["stream_requests_sent"] >= 1
+    # THEN no collision, every waypoint
+    assert result["problems"] == []
+    assert not s["collided"]
+    assert s["waypoints_reached"] == s["waypoints_total"]
