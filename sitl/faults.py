@@ -26,7 +26,8 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
   Free-running at N x real time a 200 ms latency is then a 200/N ms wall delay, and
   it stays 200 ms of vehicle time when the SITL falls behind N x or is stopped. The
   vehicle-time age of every ATTITUDE at delivery is measured (``telemetry_age_ms`` in
-  :meth:`MavlinkFaultProxy.stats`), so a run can show the latency it really had.
+  :meth:`MavlinkFaultProxy.stats`), so a run can show the latency it really had. The
+  clock's resolution is the ATTITUDE period (10-20 ms at the rates the companion asks).
 
   **Not in lockstep.** In lockstep the vehicle clock moves only when the companion
   answers: the SITL waits (up to 1 s of wall time, each time) for every
@@ -71,8 +72,10 @@ from companion.link import framing
 
 REORDER_HOLD_MAX_S = 1.0
 """A datagram held for reordering goes out alone after this much vehicle time."""
-CLOCK_EXTRAPOLATION_MAX_S = 1.0
-"""The proxy's vehicle clock runs on at most this far past the newest stamp seen."""
+CLOCK_EXTRAPOLATION_MAX_S = 0.02
+"""The proxy's vehicle clock runs on at most this far past the newest stamp seen (one
+control period at 50 Hz): a vehicle that falls behind or stops cannot let held
+packets out early by more than this."""
 MAVLINK_ID_ATTITUDE = 30
 GCS_HEARTBEAT_PERIOD_S = 1.0
 GCS_STREAM_RATE_HZ = 4

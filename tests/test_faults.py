@@ -34,6 +34,7 @@ from sitl.faults import (  # noqa: E402
     FrameStreamFaultProxy,
     GroundStation,
     LinkFaults,
+    CLOCK_EXTRAPOLATION_MAX_S,
     REORDER_HOLD_MAX_S,
     MavlinkFaultProxy,
     _Direction,
@@ -185,12 +186,13 @@ def test_telemetry_latency_is_measured_on_the_vehicle_clock_from_the_stamps(benc
                 stamp_ms = attitude_time_s(data) * 1e3
                 stamps.append(stamp_ms)
                 lags_ms.append(sent_ms - stamp_ms)  # how far the vehicle clock is past the delivered sample
-    # THEN every sample arrives between 200 and 240 ms of vehicle time late (one 10 ms step of resolution,
-    # plus the slack of a loaded scheduler), in order
+    # THEN every sample arrives 200-240 ms of vehicle time late, give or take the 10 ms between stamps,
+    # the proxy clock's bounded run past the newest stamp (if this test's sender stalls) and 30 ms of
+    # scheduling slack; in order
     steady = lags_ms[5:]
     assert len(steady) > 100
-    assert min(steady) >= 200.0 - 10.0
-    assert max(steady) <= 240.0 + 30.0
+    assert min(steady) >= 200.0 - 10.0 - CLOCK_EXTRAPOLATION_MAX_S * 1e3
+    assert max(steady) <= 240.0 + 10.0 + 30.0
     assert stamps == sorted(stamps)
     age = b.proxy.stats()["telemetry_age_ms"]
     assert 200.0 <= age["p50"] <= 240.0 + 10.0
@@ -341,7 +343,7 @@ def short_fig5(tmp_path: Path) -> Path:
     data = yaml.safe_load(FIG5.read_text())
     data["world"]["obstacles"] = data["world"]["obstacles"][:2]
     data["mission"]["waypoints_ne_m"] = [[900, 0]]
-    data["sim"]["duration_s"] = 90
+    data["sim"]["duration_s"] = 130  # the leg takes about 100 s with both detours (measured: 787 m by 90 s)
     data["sim"]["after_mission_s"] = 2
     path = tmp_path / "short_fig5.yaml"
     path.write_text(yaml.safe_dump(data))
