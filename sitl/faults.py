@@ -413,6 +413,7 @@ class FrameStreamFaultProxy:
         self.port = self._listen.getsockname()[1]
         self._stop = threading.Event()
         self._bad_stamp_done = False
+        self._active: tuple[socket.socket, ...] = ()
         self.frames_in = self.frames_dropped = self.frames_frozen = self.frames_restamped = 0
         self._thread = threading.Thread(target=self._accept_loop, name="camera fault proxy", daemon=True)
 
@@ -422,6 +423,8 @@ class FrameStreamFaultProxy:
 
     def stop(self) -> None:
         self._stop.set()
+        for sock in self._active:
+            _shutdown(sock)
         self._thread.join(5.0)
         self._listen.close()
 
@@ -450,25 +453,25 @@ class FrameStreamFaultProxy:
                 continue
             for s in (client, sitl):
                 s.settimeout(None)
+            self._active = (client, sitl)
             up = threading.Thread(target=self._pipe, args=(client, sitl), name="camera proxy up", daemon=True)
             up.start()
             self._down(sitl, client)
-            for s in (client, sitl):
-                try:
-                    s.shutdown(socket.SHUT_RDWR)
-                except OSError:
-                    pass
+            for s in self._active:
+                _shutdown(s)
+            self._active = ()
             up.join(5.0)
             client.close()
             sitl.close()
 
     def _pipe(self, src: socket.socket, dst: socket.socket) -> None:
-        """Companion -> SITL (GRANTs), untouched."""
+        """Companion -> SITL (GRANTs), untouched; the companion leaving ends both ways."""
         try:
             while data := src.recv(1 << 16):
                 dst.sendall(data)
         except OSError:
             pass
+        _shutdown(dst)
 
     def _keep(self, header: framing.Header) -> tuple[bool, int]:
         """(forward it?, the stamp to forward) for one FRAME."""
@@ -518,6 +521,13 @@ class FrameStreamFaultProxy:
                     dst.sendall(payload)
         except (OSError, framing.FramingError):
             return
+
+
+def _shutdown(sock: socket.socket) -> None:
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
 
 
 # --------------------------------------------------------------------------- ground station
