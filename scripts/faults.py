@@ -9,7 +9,9 @@ faults cannot run in lockstep: sitl/faults.py), with the loss and the one-way la
 with a simulated ground station (MAVProxy-like, REQUEST_DATA_STREAM all at 4 Hz) on
 the companion's MAVLink port and no link fault. A cell reads "waypoints reached/total,
 closest clearance, COLLIDED or ok, the companion's final state"; a cell whose SITL
-could not hold the pace (it re-anchored its clock) is marked "(slow)", and the measured
+could not hold the pace (it re-anchored its clock) or dropped more than 5 % of its
+frames because the companion did not read them in time is marked "(starved)": its
+outcome says more about the machine's load than about the faults. The measured
 vehicle-time age of the telemetry at delivery (median) is printed under each table.
 Runs go ``--jobs`` at a time; each run's outputs stay in OUT/<mission>/<cell>/.
 """
@@ -19,7 +21,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -62,19 +66,36 @@ def cell_faults(loss_pct: float | None, latency_ms: float | None) -> Faults:
     return Faults(telemetry=link, commands=link)
 
 
+STARVED_FRAME_DROP = 0.05
+"""A cell whose SITL dropped more than this fraction of its frames (the companion did
+not read them in time) was starved of CPU, like one whose SITL fell behind its pace."""
+
+
+def starved(s: dict) -> bool:
+    sent, dropped = s.get("frames_sent") or 0, s.get("frames_dropped") or 0
+    return (any("running slower" in text for _, text in s.get("_events", []))
+            or dropped > STARVED_FRAME_DROP * max(1, sent + dropped))
+
+
 def cell_text(s: dict) -> str:
-    slow = any("running slower" in text for _, text in s.get("_events", []))
+    slow = starved(s)
     return (f"{s['waypoints_reached']}/{s['waypoints_total']}, {s['min_clearance_m']:.1f} m, "
             f"{'**COLLIDED**' if s['collided'] else 'ok'}, {s.get('companion_final_state')}"
-            + (" (slow)" if slow else ""))
+            + (" (starved)" if slow else ""))
+
+
+CANCEL = threading.Event()
+"""Set on SIGINT/SIGTERM: the flights under way stop their processes and end."""
 
 
 def run_cell(mission: str, loss_pct, latency_ms, speedup: float, out: Path, timeout_s: float) -> dict:
     name = "ground_station" if loss_pct is None else f"loss{loss_pct:g}_lat{latency_ms:g}"
     cell_out = out / mission / name
     faults = cell_faults(loss_pct, latency_ms)
+    if CANCEL.is_set():
+        raise KeyboardInterrupt
     result = fly(MISSIONS[mission], cell_out, lockstep=False, speedup=speedup, timeout_s=timeout_s,
-                 faults=faults if faults.active else None)
+                 faults=faults if faults.active else None, cancel=CANCEL)
     s = dict(result["summary"])
     record = cell_out / "sitl" / "sitl.json"
     s["_events"] = json.loads(record.read_text()).get("events", []) if record.exists() else []
@@ -111,11 +132,23 @@ def main(argv=None) -> int:
     print(f"{len(cells)} flights, free-running at {args.speedup:g}x real time, {args.jobs} at a time; "
           f"loss and latency on both directions; outputs in {out}/", flush=True)
     wall0 = time.monotonic()
+
+    def on_signal(signum, _frame):
+        CANCEL.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         futures = {c: pool.submit(run_cell, *c, args.speedup, out, args.timeout) for c in cells}
         results = {}
         for c, f in futures.items():
-            results[c] = f.result()
+            try:
+                results[c] = f.result()
+            except KeyboardInterrupt:
+                print("interrupted: the flights under way stop their processes", file=sys.stderr)
+                CANCEL.set()
+                return 130
             s = results[c]
             label = GROUND_STATION if c[1] is None else f"loss {c[1]:g} %, latency {c[2]:g} ms"
             print(f"  {c[0]}, {label}: {cell_text(s)}" + (f"  [{'; '.join(s['_problems'])}]" if s["_problems"]

@@ -214,7 +214,7 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
 
 def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
-        config=None, on_started=None, log=None, faults=None) -> dict:
+        config=None, on_started=None, log=None, faults=None, cancel=None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
     ``speedup`` is the free-running pace (all of it without ``lockstep``).
@@ -222,7 +222,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     it to interfere; the companion may then die without that counting as a problem);
     ``log(text)``, if given, hears where the camera view is. ``faults`` (a
     :class:`sitl.faults.Faults`) puts the fault proxies and the ground station in
-    place; link faults in lockstep raise :class:`sitl.faults.FaultError`.
+    place; link faults in lockstep raise :class:`sitl.faults.FaultError`. ``cancel``
+    (a threading.Event), once set, ends the run early (both processes stopped).
     Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
     Both processes are always reaped.
     """
@@ -278,6 +279,9 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
             while sitl.poll() is None and not run_over.exists():
                 if time.monotonic() > deadline:
                     problems.append(f"timed out after {timeout_s:g} s wall")
+                    break
+                if cancel is not None and cancel.is_set():
+                    problems.append("cancelled")
                     break
                 if companion.poll() is not None and on_started is None:
                     problems.append(f"companion exited early with status {companion.returncode}")

@@ -277,7 +277,7 @@ def attitude_rate_hz(conn, vehicle_s: float, timeout_s: float = 20.0) -> float:
     return (len(stamps) - 1) / (stamps[-1] - stamps[0])
 
 
-def test_a_ground_station_on_the_same_port_replaces_the_companions_rates(bench):
+def test_a_ground_station_on_the_same_port_replaces_the_companions_rates():
     # GIVEN a SITL at 5x and a client asking for ATTITUDE at 50 Hz on its udpin port
     with running_vehicle(small_config(), speedup=5.0) as server:
         host_port = server.links[0].address.split(":", 1)[1]
