@@ -36,8 +36,9 @@ from sitl.fly import fly  # noqa: E402
 
 MISSIONS = {"fig5": ROOT / "configs" / "paper_fig5_waypoints.yaml", "demo": ROOT / "configs" / "demo_mission.yaml"}
 DEFAULT_SPEEDUP = 4.0
-"""What this project's 2-core CI machine holds with two flights at a time (about 0.7
-core each at 4x; the issue's 5x fell behind)."""
+"""What a quiet 2-core machine holds with two flights at a time: one fig 5 flight at 4x
+used 0.67 core (22 s user + 8 s system in 45 s) and kept 3.9x with 3 of 4982 frames
+dropped. A loaded machine starves at less (see "(starved)")."""
 GROUND_STATION = "ground station"
 
 
@@ -130,7 +131,8 @@ def main(argv=None) -> int:
     if not args.no_ground_station:
         cells += [(m, None, None) for m in args.missions]
     print(f"{len(cells)} flights, free-running at {args.speedup:g}x real time, {args.jobs} at a time; "
-          f"loss and latency on both directions; outputs in {out}/", flush=True)
+          f"loss and latency on both directions; outputs in {out}/; {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f} before", flush=True)
     wall0 = time.monotonic()
 
     def on_signal(signum, _frame):
@@ -175,9 +177,9 @@ def main(argv=None) -> int:
             print("\nmeasured telemetry age at delivery (median, vehicle time): " + ", ".join(ages))
         print()
     speeds = [s["speed_x_real_time"] for s in results.values() if s.get("speed_x_real_time")]
-    print(f"total wall time {wall:.0f} s for {len(cells)} flights ({args.jobs} at a time); achieved pace "
-          f"{min(speeds):.1f}-{max(speeds):.1f}x real time (start-up included)" if speeds else
-          f"total wall time {wall:.0f} s")
+    pace = f"; achieved pace {min(speeds):.1f}-{max(speeds):.1f}x real time (start-up included)" if speeds else ""
+    print(f"total wall time {wall:.0f} s for {len(cells)} flights ({args.jobs} at a time){pace}; "
+          f"{sum(starved(s) for s in results.values())} cells starved; load average {os.getloadavg()[0]:.1f} after")
     return 0
 
 

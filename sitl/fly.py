@@ -258,7 +258,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
             ready = _wait_file(ready_file, sitl, READY_TIMEOUT_S)
             connect, camera = "udpout:" + ready["mavlink"][0].split(":", 1)[1], ready["camera"]
             if faults is not None:
-                connect, camera = _start_injectors(faults, ready, speedup, injectors)
+                connect, camera = _start_injectors(faults, ready, speedup, injectors, connect, camera)
             companion_cmd = [
                 sys.executable, "-m", "companion.cli", "run", str(config_path),
                 "--connect", connect, "--camera", camera,
@@ -314,12 +314,12 @@ def _host_port(url: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def _start_injectors(faults, ready: dict, speedup: float, injectors: dict) -> tuple[str, str]:
+def _start_injectors(faults, ready: dict, speedup: float, injectors: dict, connect: str,
+                     camera: str) -> tuple[str, str]:
     """Start the proxies ``faults`` needs (into ``injectors``); the companion's
-    --connect and --camera."""
+    --connect and --camera (``connect``, ``camera`` where no proxy sits)."""
     from sitl.faults import FrameStreamFaultProxy, MavlinkFaultProxy
 
-    connect, camera = "udpout:" + ready["mavlink"][0].split(":", 1)[1], ready["camera"]  # as without faults
     if faults.link_active:
         proxy = MavlinkFaultProxy(_host_port(ready["mavlink"][0]), faults.telemetry, faults.commands,
                                   seed=faults.seed, speedup=speedup)

@@ -334,6 +334,25 @@ def test_link_faults_in_lockstep_are_refused_by_fly(tmp_path):
         fly(FIG5, tmp_path, lockstep=True, faults=Faults(telemetry=LinkFaults(latency_ms=50.0)))
 
 
+def test_a_camera_stall_through_sitl_fly_in_lockstep_pauses_the_companion_and_is_counted(tmp_path):
+    # GIVEN the first 14 s of fig 5 in lockstep, with the camera stalled for 2 s from t = 8 s
+    data = yaml.safe_load(FIG5.read_text())
+    data["sim"]["duration_s"] = 14
+    path = tmp_path / "fig5_14s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    faults = Faults(camera=CameraFaults(freeze_s=2.0, freeze_at_s=8.0))
+    result = fly(path, tmp_path / "out", lockstep=True, timeout_s=120.0, faults=faults)
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    # THEN the proxy withheld the 2 s x 30 fps frames of the stall (one either way at its edges)
+    assert result["problems"] == []
+    assert s["faults"]["measured"]["camera"]["frozen"] == pytest.approx(2.0 * 30, abs=1)
+    # AND the companion said it stopped commanding on stale frames inside the stall, and resumed
+    events = (tmp_path / "out" / "companion" / "events.log").read_text().splitlines()
+    stale = [float(e.split()[0]) for e in events if "camera frames stale" in e]
+    assert stale and 8.0 < stale[0] < 10.0
+    assert any("healthy again" in e and float(e.split()[0]) >= 10.0 for e in events)
+
+
 # --------------------------------------------------------------------------- closed loop (issue 7)
 
 
