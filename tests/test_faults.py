@@ -372,6 +372,15 @@ def short_fig5(tmp_path: Path) -> Path:
 CLOSED_LOOP_SPEEDUP = 4.0
 
 
+def assert_not_starved(s: dict) -> None:
+    """A free-running flight is a measurement of the companion only if it kept up: the
+    SITL drops a frame the companion has not read yet (scripts/faults: "starved")."""
+    sent, dropped = s["frames_sent"], s["frames_dropped"]
+    assert dropped <= 0.05 * (sent + dropped), (
+        f"starved of CPU: the SITL dropped {dropped} of {sent + dropped} frames; the outcome would say more "
+        "about the machine's load than about the link")
+
+
 @pytest.mark.xfail(strict=True, reason="issue 7: companion time alignment / link ownership not landed yet")
 def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_waypoint(tmp_path):
     # GIVEN fig 5's first leg over a link with 200 ms one-way latency (vehicle time) and 10 % loss
@@ -384,6 +393,7 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
     assert s["faults"]["measured"]["link"]["telemetry"]["lost"] > 0
     # AND no collision, every waypoint
     assert result["problems"] == []
+    assert_not_starved(s)
     assert not s["collided"]
     assert s["waypoints_reached"] == s["waypoints_total"]
 
@@ -397,5 +407,6 @@ def test_fig5_with_a_ground_station_on_the_companions_port_avoids_and_reaches_ev
     assert s["faults"]["measured"]["ground_station"]["stream_requests_sent"] >= 1
     # THEN no collision, every waypoint
     assert result["problems"] == []
+    assert_not_starved(s)
     assert not s["collided"]
     assert s["waypoints_reached"] == s["waypoints_total"]
