@@ -1,6 +1,7 @@
 """The fault harness (sitl.faults): measured on real UDP/TCP sockets on 127.0.0.1
 against the configured values, the `sitl fly` options' errors, and the two closed-loop
-cells issue 7 requires (expected to fail until the companion is fixed).
+cells issue 7 requires (they failed before the companion's time alignment and link
+ownership landed: collision with the ground station, no waypoint at 200 ms / 10 %).
 
 Statistical bounds: a count of k successes in n independent draws of probability p is
 Binomial(n, p); the tests allow Z = 5 standard deviations, sqrt(n p (1 - p)), a false
@@ -369,7 +370,9 @@ def short_fig5(tmp_path: Path) -> Path:
     return path
 
 
-CLOSED_LOOP_SPEEDUP = 4.0
+CLOSED_LOOP_SPEEDUP = 2.0
+"""Free-running pace of the closed-loop cells: at 4x, with other work on a 2-core
+machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %."""
 
 
 def assert_not_starved(s: dict) -> None:
@@ -381,7 +384,6 @@ def assert_not_starved(s: dict) -> None:
         "about the machine's load than about the link")
 
 
-@pytest.mark.xfail(strict=True, reason="issue 7: companion time alignment / link ownership not landed yet")
 def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_waypoint(tmp_path):
     # GIVEN fig 5's first leg over a link with 200 ms one-way latency (vehicle time) and 10 % loss
     faults = Faults(telemetry=LinkFaults(loss=0.1, latency_ms=200.0), commands=LinkFaults(loss=0.1, latency_ms=200.0))
@@ -398,7 +400,6 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
     assert s["waypoints_reached"] == s["waypoints_total"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 7: companion time alignment / link ownership not landed yet")
 def test_fig5_with_a_ground_station_on_the_companions_port_avoids_and_reaches_every_waypoint(tmp_path):
     # GIVEN fig 5's first leg with a MAVProxy-like ground station re-requesting all streams at 4 Hz
     result = fly(short_fig5(tmp_path), tmp_path / "out", lockstep=False, speedup=CLOSED_LOOP_SPEEDUP,
