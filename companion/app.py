@@ -24,7 +24,9 @@ monotonic clock: any message, not only HEARTBEAT, so packet loss is not a lost l
 HEARTBEAT recent enough to know the mode, attitude and position no older than
 ``link.max_telemetry_age_ms`` and airspeed no older than ``link.max_airspeed_age_ms``
 at the vehicle time now (ages include the link delay, from TIMESYNC), and a usable
-camera frame within ``link.camera_timeout_ms``. Control states: companion.control.
+camera frame within ``link.camera_timeout_ms`` (frames that arrive but show no
+horizon, no edges or a saturated exposure make the camera *unhealthy*, said as such,
+never an obstacle filling the view). Control states: companion.control.
 
 Rates: the companion asks for ATTITUDE, LOCAL_POSITION_NED and VFR_HUD at the
 ``link`` section's rates; a refused rate is retried at half the rate, down to the
@@ -122,6 +124,8 @@ class CompanionApp:
         self._retry_after_s = -float("inf")
         self._mission_done_logged = False
         self._vision_errors = 0
+        self._vision_problem: str | None = None
+        """Why the newest processed frame gave no measurement (pipeline.last_status), if it did not."""
         self._rates: dict[str, float] = {}
         """Message rates the vehicle accepted, Hz."""
         self._rate_asked_s: dict[str, float] = {}
@@ -299,8 +303,11 @@ class CompanionApp:
                 self.event(f"vision: frame {frame.seq} skipped: {err}")
             return
         if m is None:
-            self.recorder.dropped["no measurement (no horizon in view)"] += 1
+            status = self.pipeline.last_status
+            self._vision_problem = status.reason if status is not None else "no measurement"
+            self.recorder.dropped[status.kind.value if status is not None else "no measurement"] += 1
             return
+        self._vision_problem = None
         self.recorder.measurements += 1
         self._last_good_frame_s = m.time_s
         self._measurement = m
@@ -354,9 +361,12 @@ class CompanionApp:
         state = tel.state(now_s, lk.max_telemetry_age_s, lk.max_airspeed_age_s)
         if isinstance(state, Stale):
             return Health(state.reason, link_alive=True, kind="telemetry")
-        if self._last_good_frame_s is None:
+        age = None if self._last_good_frame_s is None else now_s - self._last_good_frame_s
+        if (age is None or age > lk.camera_timeout_s) and self._vision_problem is not None:
+            # frames arrive but say nothing of the world
+            return Health(f"camera unhealthy: {self._vision_problem}", link_alive=True, kind="camera")
+        if age is None:
             return Health("no usable camera frame yet", link_alive=True, kind="camera")
-        age = now_s - self._last_good_frame_s
         if age > lk.camera_timeout_s:
             return Health(f"camera frames stale (newest usable {age:.2f} s old{self._drop_summary()})",
                           link_alive=True, kind="camera")

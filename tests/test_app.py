@@ -201,3 +201,34 @@ def test_a_video_file_camera_flies_until_it_runs_out_then_commanding_stops(tmp_p
                      "the companion to stop commanding")
         finally:
             stop(proc)
+
+
+def test_a_capped_lens_is_a_sick_camera_not_an_obstacle_and_the_companion_stands_down(tmp_path):
+    # GIVEN a camera that sees nothing (a capped lens: black frames) and a vehicle flying AUTO
+    import cv2
+    import numpy as np
+
+    video = tmp_path / "capped.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    for _ in range(30):
+        writer.write(np.zeros((480, 640, 3), np.uint8))
+    writer.release()
+    config = tmp_path / "mission.yaml"
+    data = yaml.safe_load(FIG5.read_text())
+    data["link"] = {"stand_down_s": 2.0}
+    config.write_text(yaml.safe_dump(data))
+    log = tmp_path / "companion.log"
+    with running_vehicle(small_config(), speedup=1) as server:
+        gcs = client_for(server)
+        proc = companion(str(config), "--connect", "udpout:" + server.links[0].address.split(":", 1)[1],
+                         "--camera", str(video), log=log)
+        try:
+            # THEN it never takes control, says the camera is unhealthy, and after
+            # link.stand_down_s hands the blind AUTO mission to LOITER
+            wait_for(lambda: "stood down: cannot fly safely" in log.read_text(), 30.0, "the companion to stand down")
+            text = log.read_text()
+            assert "camera unhealthy: " in text and "took control" not in text
+            wait_for(lambda: "standing down: the autopilot flies LOITER" in log.read_text(), 10.0, "LOITER")
+            assert recv(gcs, "HEARTBEAT", where=lambda m: m.custom_mode == 12)
+        finally:
+            stop(proc)
