@@ -95,6 +95,28 @@ class Autopilot(_Model):
         0.3, gt=0.0, le=5.0, description="First-order lag of achieved roll behind commanded roll, s"
     )
     roll_rate_limit_deg_s: Num = Field(90.0, gt=0.0, le=720.0, description="Roll rate limit, deg/s")
+    roll_response: Literal["first_order", "second_order"] = Field(
+        "first_order",
+        description="How achieved roll follows the command: first_order (lag roll_time_constant_s, no "
+        "overshoot) or second_order (roll_natural_frequency_rad_s, roll_damping_ratio: lag and overshoot, "
+        "as a real airframe under its roll controller); rate and roll limits apply to both",
+    )
+    roll_natural_frequency_rad_s: Num = Field(
+        1.85, gt=0.0, le=50.0,
+        description="omega_n of the second-order roll response, rad/s. Default with roll_damping_ratio 0.6: "
+        "like ArduPlane in issue 7 (2 zeta / omega_n = 0.65 s effective lag, 9.5 % overshoot)",
+    )
+    roll_damping_ratio: Num = Field(
+        0.6, ge=0.1, le=2.0,
+        description="zeta of the second-order roll response, dimensionless (< 1 overshoots a step by "
+        "exp(-pi zeta / sqrt(1 - zeta^2)))",
+    )
+    loop_rate_hz: Num = Field(
+        50.0, ge=50.0, le=400.0,
+        description="ArduPilot SCHED_LOOP_RATE, Hz (ArduPlane's default 50; range 50-400). ArduPilot refuses a "
+        "SET_MESSAGE_INTERVAL faster than 0.8 x this, in whole ms (at 50 Hz: faster than 40 Hz; at 400: 250 Hz). "
+        "PX4 has no such limit",
+    )
     guided_timeout_s: Num = Field(
         3.0, gt=0.0, le=120.0, description="Hold the last target this long after targets stop (GUIDED_TIMEOUT), s"
     )
@@ -109,6 +131,23 @@ class Autopilot(_Model):
     @property
     def roll_rate_limit_rad_s(self) -> float:
         return math.radians(self.roll_rate_limit_deg_s)
+
+    @property
+    def roll_effective_lag_s(self) -> float:
+        """How late achieved roll follows a commanded ramp, whatever the response model:
+        tau for the first order, 2 zeta / omega_n (its first-order equivalent) for the second."""
+        if self.roll_response == "second_order":
+            return 2.0 * self.roll_damping_ratio / self.roll_natural_frequency_rad_s
+        return self.roll_time_constant_s
+
+    @property
+    def roll_overshoot_fraction(self) -> float:
+        """Peak overshoot of a roll step (below the rate and roll limits), as a fraction of the
+        step: 0 for the first order, exp(-pi zeta / sqrt(1 - zeta^2)) for an underdamped second."""
+        zeta = self.roll_damping_ratio
+        if self.roll_response == "first_order" or zeta >= 1.0:
+            return 0.0
+        return math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
 
 
 class Guidance(_Model):

@@ -51,6 +51,7 @@ import math
 from dataclasses import dataclass
 
 from companion import guidance as gd
+from companion.attitude import body_rates_from_euler
 from companion.config import MissionConfig
 from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
@@ -205,6 +206,8 @@ class Param:
     max_value: float
     unit: str
     description: str
+    reboot_required: bool = False
+    """A new value is stored (and reported) but takes effect only after a reboot."""
 
 
 class Parameters:
@@ -257,6 +260,13 @@ def make_parameters(profile: Profile, config: MissionConfig) -> Parameters:
         Param("ROLL_TCONST_S", ap.roll_time_constant_s, 0.01, 5.0, "s", "Roll response time constant (SITL)"),
         Param("ROLL_RATE_MAX", ap.roll_rate_limit_deg_s, 5.0, 720.0, "deg/s", "Roll rate limit (SITL)"),
         Param("TRIM_THROTTLE", hold.trim_throttle * 100.0, 0.0, 100.0, "%", "Throttle of level flight at trim"),
+        Param("ROLL_NATFREQ", ap.roll_natural_frequency_rad_s, 0.1, 50.0, "rad/s",
+              "Second-order roll response natural frequency (SITL; used when autopilot.roll_response is second_order)"),
+        Param("ROLL_DAMPING", ap.roll_damping_ratio, 0.1, 2.0, "",
+              "Second-order roll response damping ratio (SITL; used when autopilot.roll_response is second_order)"),
+        *([Param("SCHED_LOOP_RATE", ap.loop_rate_hz, 50.0, 400.0, "Hz",
+                 "Main loop rate; message rates above 0.8 x this are refused", reboot_required=True)]
+          if profile is ARDUPILOT else []),
     ])
 
 
@@ -373,9 +383,12 @@ class Snapshot:
     roll_rad: float
     pitch_rad: float
     airspeed_m_s: float
-    roll_rate_rad_s: float
-    pitch_rate_rad_s: float
-    yaw_rate_rad_s: float
+    p_rad_s: float
+    """Body roll rate p (about body x), as a gyro and MAVLink ATTITUDE.rollspeed report it."""
+    q_rad_s: float
+    """Body pitch rate q (about body y): psi_dot sin(phi) in a level turn."""
+    r_rad_s: float
+    """Body yaw rate r (about body z): psi_dot cos(phi) in a level turn."""
     throttle: float
     mode: str
     custom_mode: int
@@ -427,7 +440,8 @@ class SimAutopilot:
         self.roll_cmd_rad = 0.0
         self.pitch_cmd_rad = 0.0
         self.throttle_cmd = self.airframe.trim_throttle
-        self._rates = (0.0, 0.0, 0.0)
+        self.loop_rate_hz = config.autopilot.loop_rate_hz
+        """ArduPilot's SCHED_LOOP_RATE in force (latched at boot, as ArduPilot does)."""
         self.targets_received = 0
         self._enter(self.mode)
 
@@ -494,10 +508,14 @@ class SimAutopilot:
             self._throttle = _Forced(command.throttle, t)
 
     def set_param(self, name: str, value: float) -> str | None:
-        """PARAM_SET; returns None or why it was refused. Limits take effect at once."""
+        """PARAM_SET; returns None or why it was refused. Limits take effect at once; a
+        reboot-required parameter (SCHED_LOOP_RATE) is stored and said to wait for a
+        reboot, which this SITL never does (set it in the config instead)."""
         err = self.params.set(name, value)
         if err is not None:
             self.say(Severity.WARNING, f"PARAM_SET refused: {err}")
+        elif self.params.get(name).reboot_required:
+            self.say(Severity.INFO, f"{name} takes effect after a reboot (SITL: set it in the config)")
         return err
 
     # -- modes -------------------------------------------------------------------------
@@ -537,6 +555,9 @@ class SimAutopilot:
             roll_limit_rad=math.radians(self.params.value(self.profile.roll_limit_param)),
             roll_time_constant_s=self.params.value("ROLL_TCONST_S"),
             roll_rate_limit_rad_s=math.radians(self.params.value("ROLL_RATE_MAX")),
+            second_order=self.config.autopilot.roll_response == "second_order",
+            natural_frequency_rad_s=self.params.value("ROLL_NATFREQ"),
+            damping_ratio=self.params.value("ROLL_DAMPING"),
         )
 
     def _course_roll(self, chi_c: float, feedforward_rad: float = 0.0) -> float:
@@ -625,23 +646,22 @@ class SimAutopilot:
         loop = self.roll_loop()
         self.roll_cmd_rad = gd.limit_roll(roll, loop.roll_limit_rad)
         self.pitch_cmd_rad, self.throttle_cmd = pitch, throttle
-        before, before_lon = self.truth, self.longitudinal
         self.truth = dynamics.step(self.truth, self.roll_cmd_rad, loop, dt_s)
         self.longitudinal = dynamics.step_longitudinal(self.longitudinal, pitch, throttle, self.airframe, dt_s)
-        self._rates = (
-            (self.truth.roll_rad - before.roll_rad) / dt_s,
-            (self.longitudinal.pitch_rad - before_lon.pitch_rad) / dt_s,
-            gd.wrap_pi(self.truth.heading_rad - before.heading_rad) / dt_s,
-        )
         self._steps += 1
         self.time_s = self._steps * dt_s
 
     def snapshot(self) -> Snapshot:
+        """The state now; the rates are the body rates p, q, r (what the real autopilots put
+        in ATTITUDE), from the Euler rates of the model at this instant."""
         s, lon = self.truth, self.longitudinal
+        p, q, r = body_rates_from_euler(
+            s.roll_rad, lon.pitch_rad, s.roll_rate_rad_s, lon.pitch_rate_rad_s,
+            dynamics.turn_rate_rad_s(lon.airspeed_m_s, s.roll_rad),
+        )
         return Snapshot(
             time_s=self.time_s, north_m=s.north_m, east_m=s.east_m, altitude_m=lon.altitude_m,
             heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=lon.pitch_rad,
-            airspeed_m_s=lon.airspeed_m_s, roll_rate_rad_s=self._rates[0], pitch_rate_rad_s=self._rates[1],
-            yaw_rate_rad_s=self._rates[2], throttle=self.throttle_cmd, mode=self.mode.name,
-            custom_mode=self.mode.custom_mode, base_flags=self.mode.base_flags,
+            airspeed_m_s=lon.airspeed_m_s, p_rad_s=p, q_rad_s=q, r_rad_s=r, throttle=self.throttle_cmd,
+            mode=self.mode.name, custom_mode=self.mode.custom_mode, base_flags=self.mode.base_flags,
         )

@@ -76,6 +76,9 @@ def roll_loop(config: MissionConfig) -> dynamics.RollLoop:
         roll_limit_rad=ap.roll_limit_rad,
         roll_time_constant_s=ap.roll_time_constant_s,
         roll_rate_limit_rad_s=ap.roll_rate_limit_rad_s,
+        second_order=ap.roll_response == "second_order",
+        natural_frequency_rad_s=ap.roll_natural_frequency_rad_s,
+        damping_ratio=ap.roll_damping_ratio,
     )
 
 

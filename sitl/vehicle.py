@@ -166,11 +166,11 @@ class Telemetry:
             return m.heartbeat_encode(MAV.MAV_TYPE_FIXED_WING, self._profile.mav_autopilot, base, s.custom_mode,
                                       MAV.MAV_STATE_ACTIVE)
         if msg_id == MAV.MAVLINK_MSG_ID_ATTITUDE:
-            return m.attitude_encode(t_ms, s.roll_rad, s.pitch_rad, s.heading_rad,
-                                     s.roll_rate_rad_s, s.pitch_rate_rad_s, s.yaw_rate_rad_s)
+            # rollspeed, pitchspeed, yawspeed are body rates p, q, r, as ArduPilot and PX4 fill them
+            return m.attitude_encode(t_ms, s.roll_rad, s.pitch_rad, s.heading_rad, s.p_rad_s, s.q_rad_s, s.r_rad_s)
         if msg_id == MAV.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             q = euler_to_quaternion(s.roll_rad, s.pitch_rad, s.heading_rad)
-            return m.attitude_quaternion_encode(t_ms, *q, s.roll_rate_rad_s, s.pitch_rate_rad_s, s.yaw_rate_rad_s)
+            return m.attitude_quaternion_encode(t_ms, *q, s.p_rad_s, s.q_rad_s, s.r_rad_s)
         vn, ve, vd = s.velocity_ned_m_s
         if msg_id == MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return m.local_position_ned_encode(t_ms, s.north_m, s.east_m, -s.altitude_m, vn, ve, vd)

@@ -230,9 +230,21 @@ def test_roll_only_target_flies_in_guided_with_the_autopilot_holding_altitude_an
         # GIVEN GUIDED WHEN 30 deg roll-only targets stream for 3 s (10 time constants)
         set_mode(conn, ARDUPLANE_MODES["GUIDED"])
         seen = stream_targets(conn, 3.0, roll_deg=30.0)
-        # THEN roll settles at 30 deg and yaw turns at g/V tan(30 deg)
+        # THEN roll settles at 30 deg
         assert math.degrees(seen[-1].roll) == pytest.approx(30.0, abs=0.2)
-        assert seen[-1].yawspeed == pytest.approx(9.80665 / 15.0 * math.tan(math.radians(30.0)), rel=0.02)
+        # AND the heading turns at g/V tan(30 deg) (eq 1), measured from the yaw angles themselves
+        a, b = seen[-26], seen[-1]
+        psi_dot = 9.80665 / 15.0 * math.tan(math.radians(30.0))
+        measured = math.remainder(b.yaw - a.yaw, math.tau) / ((b.time_boot_ms - a.time_boot_ms) / 1000.0)
+        assert measured == pytest.approx(psi_dot, rel=0.01)
+        # AND rollspeed/pitchspeed/yawspeed are the body rates a gyro reads in a level turn,
+        # as on ArduPilot and PX4: p = 0, q = psi_dot sin(phi), r = psi_dot cos(phi) (not the
+        # Euler rates 0, 0, psi_dot), though the pitch angle does not change
+        phi = b.roll
+        assert b.rollspeed == pytest.approx(0.0, abs=1e-3)
+        assert b.pitchspeed == pytest.approx(psi_dot * math.sin(phi), rel=0.01)
+        assert b.yawspeed == pytest.approx(psi_dot * math.cos(phi), rel=0.01)
+        assert b.pitch == pytest.approx(a.pitch, abs=1e-4)
         # AND the autopilot's own hold keeps 50 m and 15 m/s
         hud = recv(conn, "VFR_HUD")
         glob = recv(conn, "GLOBAL_POSITION_INT")
