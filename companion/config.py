@@ -114,7 +114,7 @@ class Autopilot(_Model):
     loop_rate_hz: Num = Field(
         50.0, ge=50.0, le=400.0,
         description="ArduPilot SCHED_LOOP_RATE, Hz (ArduPlane's default 50; range 50-400). ArduPilot refuses a "
-        "SET_MESSAGE_INTERVAL faster than 0.8 x this, in whole ms (at 50 Hz: faster than 40 Hz; at 400: 250 Hz). "
+        "SET_MESSAGE_INTERVAL faster than 0.8 x this, in whole ms (at 50 Hz: faster than 40 Hz; at 400: 333 Hz). "
         "PX4 has no such limit",
     )
     guided_timeout_s: Num = Field(

@@ -134,6 +134,8 @@ class Profile:
     timeout_param: str
     loiter_radius_param: str
     airspeed_param: str
+    legacy_streams: bool
+    """REQUEST_DATA_STREAM sets stream-group rates (ArduPilot); PX4 ignores it."""
 
     def mode(self, name: str) -> ModeSpec:
         return next(m for m in self.modes if m.name == name)
@@ -166,6 +168,7 @@ ARDUPILOT = Profile(
     timeout_param="GUIDED_TIMEOUT",
     loiter_radius_param="WP_LOITER_RAD",
     airspeed_param="AIRSPEED_CRUISE",
+    legacy_streams=True,
 )
 
 PX4 = Profile(
@@ -190,9 +193,90 @@ PX4 = Profile(
     timeout_param="COM_OF_LOSS_T",
     loiter_radius_param="NAV_LOITER_RAD",
     airspeed_param="FW_AIRSPD_TRIM",
+    legacy_streams=False,
 )
 
 PROFILES = {p.name: p for p in (ARDUPILOT, PX4)}
+
+
+# --------------------------------------------------------------------------- message rates
+#
+# What each autopilot answers to SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM, from their
+# sources: ArduPilot GCS_MAVLINK::set_message_interval, cap_message_interval and
+# handle_request_data_stream (libraries/GCS_MAVLink/GCS_Common.cpp); PX4
+# MavlinkReceiver::set_message_interval (src/modules/mavlink/mavlink_receiver.cpp).
+
+
+@dataclass(frozen=True, slots=True)
+class IntervalAnswer:
+    """The answer to one SET_MESSAGE_INTERVAL."""
+
+    result: Result
+    interval_s: float | None = None
+    """If ACCEPTED: the interval now in force; None stops the stream (unless ``default``)."""
+    default: bool = False
+    """If ACCEPTED: back to the message's default rate (interval 0 was asked)."""
+    text: str | None = None
+    """The STATUSTEXT the autopilot sends with the answer, if any."""
+    severity: Severity = Severity.WARNING
+    """Of that STATUSTEXT."""
+
+
+def ardupilot_min_interval_ms(loop_rate_hz: float) -> int:
+    """ArduPilot's floor on a message interval, whole ms: cap_message_interval raises an
+    interval with interval_ms * 800 < loop period (us) to int(loop period / 800), "no
+    faster than 0.8 x SCHED_LOOP_RATE" (50 Hz loop: 25 ms, 40 Hz; 400 Hz: 3 ms, 333 Hz)."""
+    return (1_000_000 // int(loop_rate_hz)) // 800
+
+
+def message_interval(profile: Profile, msg_id: int, interval_us: float, loop_rate_hz: float) -> IntervalAnswer:
+    """SET_MESSAGE_INTERVAL(msg_id, interval_us) for a message the vehicle streams.
+
+    ArduPilot: 0 = default, -1 = stop, other negatives DENIED; the interval is counted
+    in whole milliseconds (int(us) // 1000, at least 1, at most 60 s), and an interval
+    under :func:`ardupilot_min_interval_ms` is DENIED with "Requested rate for message
+    ID n too fast. Increase SCHED_LOOP_RATE" and the rate in force is left as it was.
+    At ArduPlane's default SCHED_LOOP_RATE of 50 Hz the fastest accepted rate is 40 Hz.
+
+    PX4: any negative stops the stream, 0 is the default, any positive interval is
+    ACCEPTED as asked (the MAVLink module sends as fast as its loop and the link allow;
+    there is no refusal); HEARTBEAT's rate cannot be set (FAILED).
+
+    A non-finite interval is DENIED with a reason by both (the SITL's strictness: PX4
+    would read NaN as "default", ArduPilot's cast is undefined).
+    """
+    if not math.isfinite(interval_us):
+        return IntervalAnswer(Result.DENIED, text=f"SET_MESSAGE_INTERVAL: interval {interval_us} us is not a number")
+    if profile is PX4:
+        if msg_id == 0:  # MAVLINK_MSG_ID_HEARTBEAT
+            return IntervalAnswer(Result.FAILED, text="SET_MESSAGE_INTERVAL: the HEARTBEAT rate cannot be changed")
+        if interval_us < -0.00001:
+            return IntervalAnswer(Result.ACCEPTED, None)
+        if interval_us > 0.00001:
+            return IntervalAnswer(Result.ACCEPTED, interval_us * 1e-6)
+        return IntervalAnswer(Result.ACCEPTED, default=True)
+    if interval_us == 0:
+        return IntervalAnswer(Result.ACCEPTED, default=True)
+    if interval_us == -1:
+        return IntervalAnswer(Result.ACCEPTED, None)
+    if interval_us < 0:
+        return IntervalAnswer(Result.DENIED, text=f"SET_MESSAGE_INTERVAL: interval {interval_us:g} us "
+                                                  "(use -1 off, 0 default, >0 us)")
+    interval_ms = 1 if interval_us < 1000 else (60000 if interval_us > 60e6 else int(interval_us) // 1000)
+    if interval_ms < ardupilot_min_interval_ms(loop_rate_hz):
+        return IntervalAnswer(Result.DENIED, text=f"Requested rate for message ID {msg_id} too fast. "
+                                                  "Increase SCHED_LOOP_RATE", severity=Severity.INFO)
+    return IntervalAnswer(Result.ACCEPTED, interval_ms * 1e-3)
+
+
+def stream_group_interval_s(rate_hz: int, loop_rate_hz: float) -> float | None:
+    """ArduPilot's REQUEST_DATA_STREAM: a group rate in Hz (0 stops it) becomes
+    1000 // rate ms (at most 60 s), silently raised to the loop's floor (no refusal,
+    no text: cap_message_interval). None: the group is stopped."""
+    if rate_hz <= 0:
+        return None
+    interval_ms = max(min(1000 // rate_hz, 60000), ardupilot_min_interval_ms(loop_rate_hz))
+    return interval_ms * 1e-3
 
 
 # --------------------------------------------------------------------------- parameters

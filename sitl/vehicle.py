@@ -18,10 +18,23 @@ MAVLink (pymavlink, MAVLink 2, system 1 component 1)
     once per wall-clock second, so a paused or slow simulation still looks alive),
     ATTITUDE 25 Hz, GLOBAL_POSITION_INT and LOCAL_POSITION_NED 10 Hz, VFR_HUD 4 Hz,
     GPS_RAW_INT 2 Hz, SYS_STATUS, SYSTEM_TIME, EXTENDED_SYS_STATE 1 Hz, HOME_POSITION
-    0.5 Hz; ATTITUDE_QUATERNION on request. Positions are NED from home = the config's
-    ``home`` lat/lon (flat earth, metres to degrees on the WGS-84 equatorial radius).
-    Rates are honoured to the simulation step (``sim.dt_s``); faster requests are
-    clamped and a STATUSTEXT says so.
+    0.5 Hz; ATTITUDE_QUATERNION on request. ATTITUDE's rollspeed/pitchspeed/yawspeed
+    are the body rates p, q, r (as on ArduPilot and PX4), not Euler angle rates.
+    Positions are NED from home = the config's ``home`` lat/lon (flat earth, metres to
+    degrees on the WGS-84 equatorial radius).
+
+    Message rates follow the profile (sitl.autopilot.message_interval): ArduPilot
+    refuses (DENIED, and the STATUSTEXT "Requested rate for message ID n too fast.
+    Increase SCHED_LOOP_RATE") an interval under 0.8 x SCHED_LOOP_RATE in whole ms, and
+    keeps the rate it had; at ArduPlane's default loop of 50 Hz the fastest is 40 Hz.
+    PX4 accepts any rate. Either way the SITL sends at most once per simulation step
+    (``sim.dt_s``): a faster accepted rate is clamped to it and a STATUSTEXT says so.
+    A link is one connection string: every UDP client of one ``udpin`` port shares it
+    (one set of rates, every message to all of them), as an ArduPilot serial/UDP port
+    shared through a router does. REQUEST_DATA_STREAM (ArduPilot) sets the rate of each
+    message of a stream group on that link, replacing what SET_MESSAGE_INTERVAL asked
+    there (a ground station joining the companion's port changes the companion's
+    rates); it is capped at the loop's floor without refusal. PX4 ignores it.
 
     Commands (COMMAND_LONG and COMMAND_INT, answered by COMMAND_ACK): DO_SET_MODE (an
     unknown or unsimulated mode is FAILED; PX4 OFFBOARD without a setpoint stream
@@ -222,6 +235,7 @@ class Link:
         self.next_due: dict[int, float] = {mid: 0.0 for mid in default_rates_hz}
         self.bad_bytes = 0
         self.known_clients = 0
+        self.legacy_ignored_said = False
 
     @property
     def address(self) -> str:
@@ -523,35 +537,49 @@ class VehicleServer:
             self._send(link, after)
 
     def _set_interval(self, link: Link, msg_id: int, interval_us: float) -> ap.Result:
+        """SET_MESSAGE_INTERVAL on one link, answered by the profile's rule
+        (sitl.autopilot.message_interval); the SITL then sends at most once per step."""
         if msg_id not in link.interval_s:
-            self._statustext(MAV.MAV_SEVERITY_WARNING, f"SET_MESSAGE_INTERVAL: message {msg_id} is not streamed")
+            self.autopilot.say(ap.Severity.WARNING, f"SET_MESSAGE_INTERVAL: message {msg_id} is not streamed")
             return ap.Result.UNSUPPORTED
-        if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
-            self._statustext(MAV.MAV_SEVERITY_WARNING,
-                             f"SET_MESSAGE_INTERVAL: interval {interval_us} us (use -1 off, 0 default, >0 us)")
-            return ap.Result.DENIED
-        if interval_us == -1:
-            link.interval_s[msg_id] = None
-        elif interval_us == 0:
+        answer = ap.message_interval(self.profile, msg_id, interval_us, self.autopilot.loop_rate_hz)
+        if answer.text is not None:  # queued, so it follows the COMMAND_ACK as ArduPilot's does
+            self.autopilot.say(answer.severity, answer.text)
+        if answer.result != ap.Result.ACCEPTED:
+            return answer.result
+        if answer.default:
             hz = DEFAULT_RATES_HZ[msg_id]
-            link.interval_s[msg_id] = 1.0 / hz if hz > 0 else None
+            self._set_stream(link, msg_id, 1.0 / hz if hz > 0 else None)
         else:
-            interval = interval_us * 1e-6
-            if interval < self.dt_s - 1e-12:
-                self._statustext(MAV.MAV_SEVERITY_INFO,
-                                 f"Message {msg_id} interval clamped to {self.dt_s * 1e3:g} ms (the simulation step)")
-                interval = self.dt_s
-            link.interval_s[msg_id] = interval
-        link.next_due[msg_id] = self.autopilot.time_s
+            self._set_stream(link, msg_id, answer.interval_s, say_clamped=True)
         return ap.Result.ACCEPTED
 
+    def _set_stream(self, link: Link, msg_id: int, interval_s: float | None, say_clamped: bool = False) -> None:
+        if interval_s is not None and interval_s < self.dt_s - 1e-12:
+            if say_clamped:
+                self.autopilot.say(ap.Severity.INFO, f"Message {msg_id} interval clamped to "
+                                                     f"{self.dt_s * 1e3:g} ms (the simulation step)")
+            interval_s = self.dt_s
+        link.interval_s[msg_id] = interval_s
+        link.next_due[msg_id] = self.autopilot.time_s
+
     def _legacy_stream(self, link: Link, msg) -> None:
+        """REQUEST_DATA_STREAM: ArduPilot sets the rate of each message of the group on
+        this link, replacing what SET_MESSAGE_INTERVAL asked there; PX4 ignores it."""
+        if not self.profile.legacy_streams:
+            if not link.legacy_ignored_said:
+                link.legacy_ignored_said = True
+                self.autopilot.say(ap.Severity.INFO, "REQUEST_DATA_STREAM ignored (PX4 does): use SET_MESSAGE_INTERVAL")
+            return
+        if msg.start_stop not in (0, 1):
+            return
+        rate = msg.req_message_rate if msg.start_stop == 1 else 0
+        interval = ap.stream_group_interval_s(rate, self.autopilot.loop_rate_hz)
         groups = LEGACY_STREAMS.values() if msg.req_stream_id == MAV.MAV_DATA_STREAM_ALL else (
             LEGACY_STREAMS.get(msg.req_stream_id, ()),)
         for group in groups:
             for msg_id in group:
-                rate = msg.req_message_rate if msg.start_stop else 0
-                self._set_interval(link, msg_id, 1e6 / rate if rate > 0 else -1)
+                self._set_stream(link, msg_id, interval)
 
     def _param_value(self, link: Link, index: int) -> None:
         p = self.autopilot.params.by_index(index)

@@ -56,9 +56,10 @@ def running_vehicle(cfg, extra_links=(), **options):
         assert not thread.is_alive(), "the vehicle did not stop"
 
 
-def client_for(server, source_system: int = 255):
-    """A pymavlink client of the server's first link; it announces itself with a heartbeat."""
-    host_port = server.links[0].address.split(":", 1)[1]
+def client_for(server, source_system: int = 255, link: int = 0):
+    """A pymavlink client of the server's first (or ``link``-th) link; it announces itself
+    with a heartbeat."""
+    host_port = server.links[link].address.split(":", 1)[1]
     conn = mavutil.mavlink_connection("udpout:" + host_port, source_system=source_system, source_component=190)
     conn.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     assert conn.wait_heartbeat(timeout=5.0) is not None, "no heartbeat from the vehicle"

@@ -14,7 +14,16 @@ import time
 
 import pytest
 
-from mavlink_support import MAV, client_for, command, recv, running_vehicle, small_config, statustexts_until
+from mavlink_support import (
+    MAV,
+    client_for,
+    command,
+    recv,
+    running_vehicle,
+    small_config,
+    statustexts_until,
+    wait_for,
+)
 from companion.link.quaternion import euler_to_quaternion
 
 ARDUPLANE_MODES = {"AUTO": 10, "RTL": 11, "LOITER": 12, "GUIDED": 15}
@@ -88,32 +97,33 @@ def test_do_set_mode_shows_in_the_next_heartbeat_and_impossible_modes_fail():
 # --------------------------------------------------------------------------- streams and requests
 
 
+def get_interval_us(conn, msg_id: int) -> int:
+    conn.mav.command_long_send(1, 1, MAV.MAV_CMD_GET_MESSAGE_INTERVAL, 0, msg_id, 0, 0, 0, 0, 0, 0)
+    return recv(conn, "MESSAGE_INTERVAL", where=lambda m: m.message_id == msg_id).interval_us
+
+
+def measured_rate_hz(conn, kind: str = "ATTITUDE", n: int = 41) -> float:
+    """Rate of ``kind`` over ``n`` messages, on the vehicle clock (time_boot_ms)."""
+    stamps = [recv(conn, kind).time_boot_ms for _ in range(n)]
+    return (n - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
+
+
 def test_message_interval_is_honoured_reported_and_measured_on_the_vehicle_clock():
     with running_vehicle(small_config(), speedup=10) as server:
         conn = client_for(server)
-        # WHEN ATTITUDE is set to 20 000 us (50 Hz)
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 20000)
+        # WHEN ATTITUDE is set to 25 000 us (40 Hz, the fastest ArduPlane's default 50 Hz loop gives)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 25000)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
         # THEN GET_MESSAGE_INTERVAL reports it
-        conn.mav.command_long_send(1, 1, MAV.MAV_CMD_GET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
-                                   0, 0, 0, 0, 0, 0)
-        reply = recv(conn, "MESSAGE_INTERVAL", where=lambda m: m.message_id == MAV.MAVLINK_MSG_ID_ATTITUDE)
-        assert reply.interval_us == 20000
+        assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 25000
         # AND so does REQUEST_MESSAGE(MESSAGE_INTERVAL, ATTITUDE), the current form of the GET
         ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_MESSAGE_INTERVAL,
                       MAV.MAVLINK_MSG_ID_ATTITUDE)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
-        assert recv(conn, "MESSAGE_INTERVAL").interval_us == 20000
-        # AND the measured rate over 2 s of vehicle time is 50 Hz
+        assert recv(conn, "MESSAGE_INTERVAL").interval_us == 25000
+        # AND the measured rate over 2.5 s of vehicle time is 40 Hz
         recv(conn, "ATTITUDE")
-        stamps = [recv(conn, "ATTITUDE").time_boot_ms for _ in range(101)]
-        rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
-        assert rate == pytest.approx(50.0, rel=0.02)
-        # WHEN faster than the 10 ms simulation step is asked THEN it is clamped, and GET says so
-        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1000)
-        conn.mav.command_long_send(1, 1, MAV.MAV_CMD_GET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
-                                   0, 0, 0, 0, 0, 0)
-        assert recv(conn, "MESSAGE_INTERVAL").interval_us == 10000
+        assert measured_rate_hz(conn, n=101) == pytest.approx(40.0, rel=0.02)
         # WHEN ATTITUDE is disabled (-1) THEN none arrives over 1 s of vehicle time
         command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, -1)
         start = recv(conn, "LOCAL_POSITION_NED").time_boot_ms
@@ -125,9 +135,109 @@ def test_message_interval_is_honoured_reported_and_measured_on_the_vehicle_clock
             elif msg.time_boot_ms - start >= 1000:
                 break
         assert count == 0
+        # WHEN 0 is asked THEN the default 25 Hz is back
+        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 0)
+        assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 40000
         # WHEN a message the vehicle does not stream is asked for THEN UNSUPPORTED
         ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_RAW_IMU, 100000)
         assert ack.result == MAV.MAV_RESULT_UNSUPPORTED
+
+
+def test_ardupilot_refuses_message_rates_above_its_loop_rate_as_arduplane_does():
+    # GIVEN the ardupilot profile at ArduPlane's default SCHED_LOOP_RATE (50 Hz), streaming
+    # ATTITUDE at its default 25 Hz. ArduPilot's rule (GCS_Common.cpp cap_message_interval):
+    # no message faster than 0.8 x the loop rate, i.e. an interval of at least
+    # 1e6 / 50 / 800 = 25 ms.
+    with running_vehicle(small_config(), speedup=10) as server:
+        conn = client_for(server)
+        conn.mav.param_request_read_send(1, 1, b"SCHED_LOOP_RATE", -1)
+        assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == "SCHED_LOOP_RATE").param_value == 50.0
+        for hz in (100.0, 50.0, 41.0):
+            # WHEN a faster rate is asked THEN DENIED, with ArduPlane's own words
+            ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1e6 / hz)
+            assert ack.result == MAV.MAV_RESULT_DENIED, hz
+            assert statustexts_until(conn, "too fast")[-1] == (
+                "Requested rate for message ID 30 too fast. Increase SCHED_LOOP_RATE")
+            # AND the rate in force is left as it was: 25 Hz, reported and measured
+            assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 40000
+        assert measured_rate_hz(conn) == pytest.approx(25.0, rel=0.02)
+        # WHEN SCHED_LOOP_RATE is raised by PARAM_SET THEN it is stored but waits for a reboot
+        conn.mav.param_set_send(1, 1, b"SCHED_LOOP_RATE", 400.0, MAV.MAV_PARAM_TYPE_REAL32)
+        assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == "SCHED_LOOP_RATE").param_value == 400.0
+        assert "after a reboot" in statustexts_until(conn, "after a reboot")[-1]
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1e6 / 100.0)
+        assert ack.result == MAV.MAV_RESULT_DENIED
+
+
+def test_a_faster_loop_rate_allows_faster_messages_down_to_the_simulation_step():
+    # GIVEN SCHED_LOOP_RATE 400 (floor int(2500 us / 800) = 3 ms, 333 Hz) and a 10 ms step
+    with running_vehicle(small_config(autopilot={"loop_rate_hz": 400}), speedup=10) as server:
+        conn = client_for(server)
+        # WHEN 100 Hz is asked THEN ACCEPTED and measured
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 10000)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        recv(conn, "ATTITUDE")
+        assert measured_rate_hz(conn, n=101) == pytest.approx(100.0, rel=0.02)
+        # WHEN 2 ms is asked THEN DENIED (below the 3 ms floor); 3 ms is ACCEPTED by the
+        # autopilot's rule, and the SITL, which cannot send faster than its step, says so
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 2000)
+        assert ack.result == MAV.MAV_RESULT_DENIED
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 3000)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        assert "clamped to 10 ms" in statustexts_until(conn, "clamped")[-1]
+        assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 10000
+
+
+def test_px4_accepts_any_message_rate_and_ignores_request_data_stream():
+    # GIVEN the px4 profile (MavlinkReceiver::set_message_interval has no loop-rate refusal)
+    with running_vehicle(small_config(autopilot={"profile": "px4"}), speedup=10) as server:
+        conn = client_for(server)
+        # WHEN 100 Hz is asked THEN ACCEPTED and measured at 100 Hz
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 10000)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        recv(conn, "ATTITUDE")
+        assert measured_rate_hz(conn, n=101) == pytest.approx(100.0, rel=0.02)
+        # WHEN a legacy REQUEST_DATA_STREAM asks for everything at 4 Hz THEN nothing changes
+        conn.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_ALL, 4, 1)
+        assert "REQUEST_DATA_STREAM ignored" in statustexts_until(conn, "REQUEST_DATA_STREAM")[-1]
+        assert measured_rate_hz(conn, n=101) == pytest.approx(100.0, rel=0.02)
+        # WHEN 1 kHz is asked THEN ACCEPTED too, and the SITL sends once per 10 ms step and says so
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1000)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        assert "clamped to 10 ms" in statustexts_until(conn, "clamped")[-1]
+        # AND the HEARTBEAT rate cannot be set (PX4 answers FAILED)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_HEARTBEAT, 100000)
+        assert ack.result == MAV.MAV_RESULT_FAILED
+
+
+def test_a_ground_station_on_the_companions_port_replaces_its_rates_on_that_link_only():
+    # GIVEN two clients of the same udpin port (a companion and a ground station joining
+    # it, as the README suggests) and a third client on a second port of the vehicle
+    with running_vehicle(small_config(), extra_links=["udpin:127.0.0.1:0"], speedup=10) as server:
+        companion = client_for(server, source_system=1)
+        gcs = client_for(server, source_system=255)
+        other = client_for(server, source_system=254, link=1)
+        # WHEN the companion asks ATTITUDE at 40 Hz THEN it gets 40 Hz, and so does the ground station
+        ack = command(companion, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 25000)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        recv(companion, "ATTITUDE")
+        assert measured_rate_hz(companion) == pytest.approx(40.0, rel=0.03)
+        # WHEN the ground station re-requests all streams at 4 Hz, as MAVProxy does
+        gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_ALL, 4, 1)
+        # THEN the companion's ATTITUDE falls to 4 Hz (ArduPilot's rates are per link)
+        wait_for(lambda: measured_rate_hz(companion, n=2) < 10.0, 10.0, "ATTITUDE at 4 Hz")
+        assert measured_rate_hz(companion, n=9) == pytest.approx(4.0, rel=0.02)
+        assert get_interval_us(companion, MAV.MAVLINK_MSG_ID_ATTITUDE) == 250000
+        # AND the client of the other port keeps its default 25 Hz
+        other.recv_match(type="ATTITUDE", blocking=False)
+        assert measured_rate_hz(other) == pytest.approx(25.0, rel=0.03)
+        # WHEN a stream group is asked faster than the loop allows THEN it is capped at the
+        # loop's floor (25 ms), not refused (ArduPilot's stream rates are silently capped)
+        gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_EXTRA1, 100, 1)
+        wait_for(lambda: get_interval_us(companion, MAV.MAVLINK_MSG_ID_ATTITUDE) == 25000, 10.0, "capped")
+        # AND a stopped group stops
+        gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_EXTRA1, 0, 0)
+        wait_for(lambda: get_interval_us(companion, MAV.MAVLINK_MSG_ID_ATTITUDE) == -1, 10.0, "stopped")
 
 
 def test_request_message_answers_autopilot_version_and_home_position():
