@@ -14,6 +14,11 @@ autopilot:
   roll_time_constant_s: 0.3
   roll_rate_limit_deg_s: 90
   guided_timeout_s: 3
+  # To fly the roll response measured on ArduPlane in issue 7 (about 0.65 s late, 9.5 %
+  # overshoot) instead of the 0.3 s first-order lag:
+  # roll_response: second_order
+  # roll_natural_frequency_rad_s: 1.85
+  # roll_damping_ratio: 0.6
 guidance:
   law: sliding
   k_per_s: 0.5

@@ -117,11 +117,13 @@ def step(state: AircraftState, roll_cmd_rad: float, loop: RollLoop, dt_s: float)
         p3 = _first_order_rate(loop, phi + 0.5 * h * p2, cmd)
         p4 = _first_order_rate(loop, phi + h * p3, cmd)
         rate = 0.0  # set below, at the new roll
-    # eq (1): psi_dot depends on the roll only, north/east on the heading
-    r1 = turn_rate_rad_s(v, phi)
-    r2 = turn_rate_rad_s(v, phi + 0.5 * h * p1)
-    r3 = turn_rate_rad_s(v, phi + 0.5 * h * p2)
-    r4 = turn_rate_rad_s(v, phi + h * p3)
+    # eq (1) (turn_rate_rad_s, inlined in this hot loop): psi_dot depends on the roll
+    # only, north/east on the heading
+    g_v = GRAVITY_M_S2 / v
+    r1 = g_v * math.tan(phi)
+    r2 = g_v * math.tan(phi + 0.5 * h * p1)
+    r3 = g_v * math.tan(phi + 0.5 * h * p2)
+    r4 = g_v * math.tan(phi + h * p3)
     psi2, psi3, psi4 = psi + 0.5 * h * r1, psi + 0.5 * h * r2, psi + h * r3
     s = h / 6.0
     roll = phi + s * (p1 + 2.0 * p2 + 2.0 * p3 + p4)

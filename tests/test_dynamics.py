@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from companion.config import parse_config
+from companion.config import ConfigError, parse_config
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
 from sitl import dynamics, sim
@@ -150,3 +150,15 @@ def test_the_simulated_autopilot_flies_the_configured_second_order_response():
     # THEN the roll overshoots by the config's fraction and settles on 20 deg
     assert peak / (20 * DEG) - 1.0 == pytest.approx(cfg.autopilot.roll_overshoot_fraction, abs=0.003)
     assert pilot.truth.roll_rad == pytest.approx(20 * DEG, abs=0.05 * DEG)
+
+
+@pytest.mark.parametrize(("autopilot", "message"), [
+    ({"roll_response": "third_order"}, "autopilot.roll_response: Input should be 'first_order' or 'second_order'"),
+    ({"roll_damping_ratio": 0.0}, "autopilot.roll_damping_ratio: Input should be greater than or equal to 0.1"),
+    ({"roll_natural_frequency_rad_s": -1.0}, "autopilot.roll_natural_frequency_rad_s: Input should be greater than 0"),
+    ({"loop_rate_hz": 25}, "autopilot.loop_rate_hz: Input should be greater than or equal to 50"),
+])
+def test_bad_roll_response_and_loop_rate_values_are_one_clear_config_error(autopilot, message):
+    with pytest.raises(ConfigError) as err:
+        config(**autopilot)
+    assert message in str(err.value)
