@@ -156,7 +156,7 @@ class Envelope:
     def from_config(cls, config: MissionConfig) -> "Envelope":
         ap, v = config.autopilot, config.vehicle.airspeed_m_s
         delay = (
-            ap.roll_time_constant_s
+            ap.roll_effective_lag_s
             + ap.roll_limit_rad / ap.roll_rate_limit_rad_s
             + 1.0 / config.measurement_rate_hz
             + 1.0 / config.sim.control_rate_hz
@@ -311,7 +311,7 @@ class Transient:
 def roll_response(config: MissionConfig) -> tuple[float, float]:
     """(lag tau, overshoot fraction kappa) of the autopilot's roll loop, for (b)."""
     ap = config.autopilot
-    return ap.roll_time_constant_s, 0.0  # -> ap.roll_effective_lag_s, ap.roll_overshoot_fraction
+    return ap.roll_effective_lag_s, ap.roll_overshoot_fraction
 
 
 def capture_transient(law: SlidingLaw, roll_limit_rad: float, lag_s: float, overshoot_fraction: float,
