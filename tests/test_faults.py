@@ -279,15 +279,16 @@ def attitude_rate_hz(conn, vehicle_s: float, timeout_s: float = 20.0) -> float:
 
 
 def test_a_ground_station_on_the_same_port_replaces_the_companions_rates():
-    # GIVEN a SITL at 5x and a client asking for ATTITUDE at 50 Hz on its udpin port
+    # GIVEN a SITL at 5x and a client asking for ATTITUDE at 40 Hz on its udpin port (the fastest
+    # ArduPlane's default SCHED_LOOP_RATE of 50 Hz accepts: 0.8 x the loop rate)
     with running_vehicle(small_config(), speedup=5.0) as server:
         host_port = server.links[0].address.split(":", 1)[1]
         conn = mavutil.mavlink_connection("udpout:" + host_port, source_system=254, source_component=191)
         conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         assert conn.wait_heartbeat(timeout=5.0) is not None
         conn.mav.command_long_send(1, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
-                                   20_000, 0, 0, 0, 0, 0)
-        assert attitude_rate_hz(conn, 2.0) == pytest.approx(50.0, rel=0.1)
+                                   25_000, 0, 0, 0, 0, 0)
+        assert attitude_rate_hz(conn, 2.0) == pytest.approx(40.0, rel=0.1)
         # WHEN a ground station joins the same port, as mavproxy.py --master udpout:... does
         host, port = host_port.rsplit(":", 1)
         with GroundStation((host, int(port))) as gcs:
