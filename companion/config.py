@@ -552,7 +552,9 @@ class Link(_Model):
         "timing bound max_extrapolation_ms must respect, deg",
     )
     attitude_rate_hz: Num = Field(
-        50.0, gt=0.0, le=400.0, description="ATTITUDE rate asked of the autopilot (ArduPlane: at most its loop rate), Hz"
+        40.0, gt=0.0, le=400.0,
+        description="ATTITUDE rate asked of the autopilot, Hz. ArduPlane refuses intervals shorter than "
+        "1 / (0.8 SCHED_LOOP_RATE): 40 Hz at its default 50 Hz loop (a refused rate is retried at half)",
     )
     position_rate_hz: Num = Field(25.0, gt=0.0, le=400.0, description="LOCAL_POSITION_NED rate asked, Hz")
     airspeed_rate_hz: Num = Field(10.0, gt=0.0, le=400.0, description="VFR_HUD rate asked, Hz")
