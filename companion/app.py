@@ -296,7 +296,11 @@ class CompanionApp:
 
     def _process(self, frame: Frame, roll_rad: float, pitch_rad: float, yaw_rad: float) -> None:
         try:
-            m = self.pipeline.process(frame.image, frame.time_s, roll_rad, pitch_rad, heading_rad=yaw_rad)
+            state = self.link.telemetry.state_at(frame.time_s, self._lk.max_extrapolation_s,
+                                                 self._lk.max_telemetry_age_s)
+            height_m = state.altitude_m if state is not None and state.altitude_m > 0.0 else None  # above home
+            m = self.pipeline.process(frame.image, frame.time_s, roll_rad, pitch_rad, heading_rad=yaw_rad,
+                                      height_m=height_m)
         except ValueError as err:
             self._vision_errors += 1
             if self._vision_errors <= 5:

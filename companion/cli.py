@@ -109,7 +109,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 2
     # a CameraModelError (bad calibration file) is a ConfigError: run_command reports it
     pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor),
-                              tracker=Tracker(config.tracker), checks=config.vision)
+                              tracker=Tracker(config.tracker), checks=config.vision,
+                              detection_range_m=config.sensor.detection_range_m)
     clock_box: list = []  # the link, once open: a live camera's frames are stamped on its vehicle clock
 
     def vehicle_clock() -> float:

@@ -256,6 +256,11 @@ class TrackerConfig(_Model):
         0.95, gt=0.0, le=1.0,
         description="Per-frame decay of a track's wall/cylinder outline score (1: never forget), dimensionless",
     )
+    range_accel_m_s2: Num = Field(
+        5.0, gt=0.0, le=100.0,
+        description="Process noise of a track's range filter (range and range rate from the foot): the range "
+        "acceleration a turning aircraft gives a static obstacle, about V x turn rate, m/s^2",
+    )
 
     @property
     def gate_rad(self) -> float:
@@ -376,6 +381,12 @@ class Vision(_Model):
         0.5, gt=0.0, le=1.0,
         description="A frame with more than this fraction of its pixels at full white (or full black) is unhealthy: "
         "saturated exposure",
+    )
+    range_gate_sigma: Num = Field(
+        2.0, ge=0.0, le=10.0,
+        description="An obstacle whose ranged foot is farther than sensor.detection_range_m by this many of its "
+        "1-sigma is tracked but not reported (not a threat), and a wall's foot line is cut at the detection range "
+        "only where its end is that clearly beyond it, sigmas",
     )
 
     @property

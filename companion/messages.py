@@ -16,6 +16,7 @@ Read these like message definitions. Conventions (DESIGN.md, written once here):
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 
@@ -24,6 +25,32 @@ class ObstacleKind(enum.Enum):
 
     CYLINDER = "cylinder"
     WALL = "wall"
+
+
+@dataclass(frozen=True, slots=True)
+class Foot:
+    """Where an obstacle meets flat ground, from the foot's depression below the horizon at
+    a known height: range = h / tan(depression) (companion.vision.detector, 7). Bearings
+    in the level frame, from the nose."""
+
+    range_m: float
+    """Horizontal range to the nearest point of the foot in the obstacle's extent: a
+    cylinder's nearest surface point (rho - R), a wall's nearest foot point."""
+    range_sigma_m: float
+    """1-sigma of ``range_m``, from the fit's residuals and a floor (the detector's ``foot_floor_px``)."""
+    line_normal_bearing_rad: float | None = None
+    """A wall's foot line (walls only, else None): the bearing of its nearest point
+    (the foot of the perpendicular from the aircraft)..."""
+    line_distance_m: float | None = None
+    """... and its distance; the foot point at bearing eta is at range D / cos(eta - eta_n)."""
+
+    def range_at(self, bearing_rad: float) -> float | None:
+        """Range of the wall's foot line at this bearing; None for a cylinder or a bearing
+        at which the line is not in front (|eta - eta_n| >= 90 deg)."""
+        if self.line_normal_bearing_rad is None or self.line_distance_m is None:
+            return None
+        c = math.cos(bearing_rad - self.line_normal_bearing_rad)
+        return self.line_distance_m / c if c > 1e-9 else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,6 +86,15 @@ class ObstacleObservation:
     that the paper compares against. None from a camera."""
     right_range_m: float | None = None
     """As ``left_range_m``, for the right edge."""
+    range_m: float | None = None
+    """Range to the obstacle's nearest point, measured from the camera over flat ground
+    (its foot's depression at the known height, tracked; :class:`Foot`). None when the
+    foot is out of view, the height unknown, or from the geometric sensor (which gives the
+    edge ranges above instead). The brain treats None as near."""
+    range_sigma_m: float | None = None
+    """1-sigma of ``range_m`` (None with it)."""
+    foot: Foot | None = None
+    """This frame's foot measurement (a wall's foot line with it), None as ``range_m``."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -792,7 +792,8 @@ class VisionSensor:
     def __init__(self, config: cfg.MissionConfig, world):
         self.renderer = Renderer(config.camera, config.sensor, world)
         self.camera = CameraModel(self.renderer.intrinsics, config.camera.mount_pitch_rad)
-        self.pipeline = VisionPipeline(self.camera, tracker=Tracker(config.tracker), checks=config.vision)
+        self.pipeline = VisionPipeline(self.camera, tracker=Tracker(config.tracker), checks=config.vision,
+                                       detection_range_m=config.sensor.detection_range_m)
         self._altitude_m = config.vehicle.altitude_m
         self._p_drop = config.sensor.dropout_probability
         drop_seq, att_seq = np.random.SeedSequence(config.sensor.seed).spawn(2)
@@ -821,7 +822,7 @@ class VisionSensor:
         pose = CameraPose(state.north_m, state.east_m, altitude, state.heading_rad, state.roll_rad, pitch)
         self.last_frame = self.renderer.render(pose)
         roll_c, pitch_c = self.companion_attitude(time_s)
-        return self.pipeline.process(self.last_frame, time_s, roll_c, pitch_c, state.heading_rad)
+        return self.pipeline.process(self.last_frame, time_s, roll_c, pitch_c, state.heading_rad, altitude)
 
     def _remember(self, time_s: float, roll_rad: float, pitch_rad: float) -> None:
         hist = self._history

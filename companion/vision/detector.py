@@ -57,6 +57,25 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    information, and ``wall_relative_heading_rad`` = psi - psi_w = -a, taken into
    (-pi/2, pi/2].
 
+7. Range from the foot (when the camera's height h above flat ground is given). The
+   foot of an obstacle seen at depression delta below the horizon is at horizontal
+   range h / tan(delta) (DESIGN.md). The foot is an outline below the horizon, but so
+   are a textured wall's rows of windows (above it in the image) and the ground's own
+   lines in front (below it): the outline pixels inside the interval are binned by the
+   elevation each gives at a reference bearing under the obstacle's model (a wall's
+   line with the vanishing bearing of 6, so every line of the wall, foot or window row,
+   is one bin; a cylinder's base arc from its two edges), and the foot is the lowest
+   bin pair holding ``min_outline_px`` pixels over ``foot_min_span`` of the obstacle's
+   width (a wall's rows are above it; ground lines seldom follow the model that far).
+   It is refitted by least squares on the pixels within ``horizon_fit_tol_px``: a
+   cylinder's k in tan_el = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)], k =
+   -h / rho, nearest surface point at rho (1 - sin beta); a wall's line (A, B), its
+   nearest point D = h / sqrt(A^2 + B^2) at the bearing of the line's normal, the foot
+   at bearing eta at range D / cos(eta - eta_n) (:class:`companion.messages.Foot`).
+   1-sigma: the fit's RMS over sqrt(n) with a floor ``foot_floor_px``, through
+   d(range) = range^2 / h (1 + tan^2 delta) d(delta). A cylinder with one edge clipped
+   (half-width unknown) or a foot below the image gives no range.
+
 Needs the horizon in view (|pitch| below the vertical half field of view): a frame
 without it gives no measurement (None). Occlusion: an obstacle in front of another
 cuts it where their shades differ enough for an edge, and each visible part is
@@ -72,7 +91,7 @@ import cv2
 import numpy as np
 
 from companion.guidance import wrap_half_pi
-from companion.messages import ObstacleKind
+from companion.messages import Foot, ObstacleKind
 from companion.vision.camera_model import _CAMERA_FROM_BODY_AXES as _CAMERA_AXES_IN_BODY
 from companion.vision.camera_model import CameraModel
 
@@ -136,10 +155,19 @@ class DetectionParams:
     horizon_fit_max_px: int = 160
     """At most this many candidate pixels (every k-th) are re-located and fitted: the cost
     bound of the horizon fit; pixel counts are scaled back by k."""
+    foot_bin_px: float = 1.0
+    """Foot search: outline pixels are binned by the depression they give at the obstacle's
+    reference bearing, in bins this wide, px."""
+    foot_min_span: float = 0.4
+    """A foot candidate's pixels must span this fraction of the obstacle's measured width."""
+    foot_floor_px: float = 0.3
+    """Error of a fitted foot that more pixels do not reduce (anti-aliasing of near-horizontal
+    edges, the horizon fit's pitch), px: the floor of the foot's 1-sigma."""
 
     def __post_init__(self) -> None:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
-                    "min_outline_span_px", "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px")
+                    "min_outline_span_px", "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
+                    "foot_bin_px", "foot_floor_px")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -161,6 +189,8 @@ class DetectionParams:
         if not (isinstance(self.border_px, int) and self.border_px >= 4):
             raise ValueError(f"DetectionParams.border_px must be an integer >= 4 (the sub-pixel window reaches "
                              f"4 px from an edge pixel), got {self.border_px!r}")
+        if not 0.0 < self.foot_min_span <= 1.0:
+            raise ValueError(f"DetectionParams.foot_min_span must be in (0, 1], got {self.foot_min_span!r}")
         if self.min_model_gap_px < 0.0:
             raise ValueError(f"DetectionParams.min_model_gap_px must be >= 0, got {self.min_model_gap_px!r}")
 
@@ -179,6 +209,9 @@ class Detection:
     """How clearly: the residual gap between the models (or to the wall threshold), px."""
     wall_relative_heading_rad: float | None
     """psi - psi_w if the outline fits a wall, in (-pi/2, pi/2], else None."""
+    foot: Foot | None = None
+    """The obstacle's foot measured over flat ground (docstring, 7); None when the height
+    is unknown or the foot is out of view."""
 
 
 @dataclass(frozen=True)
@@ -402,9 +435,11 @@ class EdgeDetector:
         inliers_in_order[order] = inliers
         return line + (inliers_in_order,)
 
-    def detect(self, frame: FrameEdges, roll_rad: float, pitch_rad: float) -> FrameDetections | None:
+    def detect(self, frame: FrameEdges, roll_rad: float, pitch_rad: float,
+               height_m: float | None = None) -> FrameDetections | None:
         """Obstacles in a frame's edges, de-rotated with this roll and pitch; None without a
-        horizon in view."""
+        horizon in view. ``height_m``: the camera's height above flat ground, for ranging
+        the obstacles' feet (docstring, 7); None: no ranges."""
         p = self.params
         m = self.camera.level_from_camera(roll_rad, pitch_rad)
         horizon = self._horizon_span(m)
@@ -447,7 +482,7 @@ class EdgeDetector:
         edge_list = self._vertical_edges(gray, x[v], y[v], gx[v], gy[v], bins[v], n_bins, tan_el[v], m, band)
         outline = ahead & ~vertical & ~on_horizon
         eta_o = np.arctan(tan_eta[outline])
-        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline])
+        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
     def _bin_of(self, eta_rad: float, offset: int, n_bins: int) -> int:
@@ -570,7 +605,7 @@ class EdgeDetector:
         offset = (weights @ _DIFF_POS) / np.maximum(weights @ _ONES, 1.0)
         return x + np.where(along_row, offset, 0.0), y + np.where(along_row, 0.0, offset)
 
-    def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o) -> list[Detection]:
+    def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None) -> list[Detection]:
         """Cut the horizon at the edges; intervals without horizon are obstacles."""
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
@@ -592,8 +627,103 @@ class EdgeDetector:
         out = []
         for a, b, left_clipped, right_clipped in found:
             kind, evidence, rel = self._classify(a, b, left_clipped, right_clipped, eta_o, tan_o)
-            out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel))
+            foot = None
+            if height_m is not None:
+                foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+            out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot))
         return out
+
+    def _foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
+              rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float) -> Foot | None:
+        """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7)."""
+        p = self.params
+        f = self._f
+        margin = p.end_margin_px / f
+        sel = (eta_o > a + margin) & (eta_o < b - margin) & (tan_o < 0.0)
+        if np.count_nonzero(sel) < p.min_outline_px:
+            return None
+        eta, t = eta_o[sel], tan_o[sel]
+        wall = kind is ObstacleKind.WALL or (left_clipped and right_clipped)
+        if wall:
+            if rel is not None:
+                a_dir = -rel
+            else:
+                coef = _line_coefficients(eta, t)
+                if coef is None:
+                    return None
+                a_dir = math.atan2(coef[0], -coef[1])
+            shape = np.sin(a_dir - eta)
+            steady = np.abs(shape) > 0.05  # far from the vanishing point, where the scale is defined
+            eta, t, shape = eta[steady], t[steady], shape[steady]
+            if len(eta) < p.min_outline_px:
+                return None
+            ref = float(np.sin(a_dir - float(np.mean(eta))))
+            t_ref = t / shape * ref
+        elif left_clipped or right_clipped:
+            return None  # a cylinder's half-width is unknown with one edge: no foot model
+        else:
+            beta, centre = 0.5 * (b - a), 0.5 * (a + b)
+            shape = _cylinder_shape(eta - centre, math.sin(beta))
+            t_ref = t * shape / (1.0 - math.sin(beta))  # tan elevation at the centre bearing
+        peak = self._lowest_line(eta, np.arctan(t_ref), (b - a - 2.0 * margin) * p.foot_min_span)
+        if peak is None:
+            return None
+        eta, t, shape = eta[peak], t[peak], shape[peak]
+        tol = p.horizon_fit_tol_px / f
+        fit = _foot_fit(eta, t, shape, wall, f)
+        for _ in range(2):  # refit on the pixels within tolerance of the fit
+            if fit is None:
+                return None
+            close = np.abs(fit[1]) <= tol * f
+            if np.count_nonzero(close) < p.min_outline_px or close.all():
+                break
+            eta, t, shape = eta[close], t[close], shape[close]
+            fit = _foot_fit(eta, t, shape, wall, f)
+        if fit is None:
+            return None
+        coef, residual_px = fit
+        rms_px = float(np.sqrt(np.mean(residual_px ** 2)))
+        sigma_px = math.sqrt(rms_px * rms_px / len(t) + p.foot_floor_px ** 2)
+        if wall:
+            c = math.hypot(coef[0], coef[1])
+            if c <= 1e-9:
+                return None
+            eta_n = math.atan2(coef[1], coef[0]) + math.pi  # A cos + B sin = -C cos(eta - eta_n)
+            eta_n = math.atan2(math.sin(eta_n), math.cos(eta_n))
+            distance = height_m / c
+            nearest = distance if a <= eta_n <= b else min(
+                (distance / math.cos(e - eta_n) for e in (a, b) if math.cos(e - eta_n) > 1e-6), default=math.inf)
+            foot_kind: tuple[float | None, float | None] = (eta_n, distance)
+        else:
+            k = coef[0]
+            if k >= 0.0:
+                return None  # not below the horizon: no foot
+            nearest = -height_m / k * (1.0 - math.sin(beta))
+            foot_kind = (None, None)
+        if not (math.isfinite(nearest) and nearest > 0.0):
+            return None
+        t_near = height_m / nearest
+        sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
+        return Foot(nearest, sigma, *foot_kind)
+
+    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, min_span_rad: float) -> np.ndarray | None:
+        """Mask of the pixels of the lowest outline that spans enough bearing: the pixels
+        binned by the elevation they give at the reference bearing (a line of the model
+        is one bin), the lowest pair of bins holding ``min_outline_px`` pixels over
+        ``min_span_rad`` and ``min_outline_span_px`` of bearing."""
+        p = self.params
+        width = p.foot_bin_px / self._f
+        lo = float(el_ref.min())
+        idx = ((el_ref - lo) / width).astype(np.int64)
+        counts = np.bincount(idx)
+        pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
+        min_span = max(min_span_rad, p.min_outline_span_px / self._f)
+        for k in np.flatnonzero(pair >= p.min_outline_px).tolist():
+            mask = (idx >= k) & (idx <= k + 1)
+            e = eta[mask]
+            if float(e.max() - e.min()) >= min_span:
+                return mask
+        return None
 
     def _outline_fits(self, eta_o, tan_o, lo, hi) -> list[tuple]:
         """Wall-line fits of the top (tan_el > 0) and foot outlines between bearings lo
@@ -720,14 +850,11 @@ def _fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, f
     Returns (RMS residual px, vanishing-point bearing a = psi_w - psi, Fisher
     information of a up to the noise variance).
     """
-    c, s = np.cos(eta), np.sin(eta)
-    scc, scs, sss = float(c @ c), float(c @ s), float(s @ s)
-    stc, sts = float(t @ c), float(t @ s)
-    det = scc * sss - scs * scs
-    if det <= 1e-18:
+    coef = _line_coefficients(eta, t)
+    if coef is None:
         return math.inf, 0.0, 0.0
-    coef_a = (stc * sss - sts * scs) / det
-    coef_b = (sts * scc - stc * scs) / det
+    coef_a, coef_b = coef
+    c, s = np.cos(eta), np.sin(eta)
     to_px = f / (1.0 + t * t)  # d(elevation) = d(tan) / (1 + tan^2)
     r_wall = float(np.sqrt(np.mean(((t - coef_a * c - coef_b * s) * to_px) ** 2)))
     # t = scale * sin(a - eta): coef_a = scale sin(a), coef_b = -scale cos(a).
@@ -735,6 +862,40 @@ def _fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, f
     scale2 = coef_a * coef_a + coef_b * coef_b
     info = scale2 * float(np.sum((np.cos(a_dir - eta) * to_px) ** 2))
     return r_wall, a_dir, info
+
+
+def _line_coefficients(eta: np.ndarray, t: np.ndarray) -> tuple[float, float] | None:
+    """Least-squares (A, B) of t = A cos(eta) + B sin(eta), a wall's top or foot line."""
+    c, s = np.cos(eta), np.sin(eta)
+    scc, scs, sss = float(c @ c), float(c @ s), float(s @ s)
+    stc, sts = float(t @ c), float(t @ s)
+    det = scc * sss - scs * scs
+    if det <= 1e-18:
+        return None
+    return (stc * sss - sts * scs) / det, (sts * scc - stc * scs) / det
+
+
+def _cylinder_shape(delta: np.ndarray, sin_beta) -> np.ndarray:
+    """cos(delta) - sqrt(sin^2 beta - sin^2 delta): a cylinder's near outline, as the
+    distance to it over the centre's range (module docstring, 5); ``sin_beta`` a number
+    or an array broadcasting against ``delta``."""
+    return np.cos(delta) - np.sqrt(np.maximum(sin_beta * sin_beta - np.sin(delta) ** 2, 0.0))
+
+
+def _foot_fit(eta: np.ndarray, t: np.ndarray, shape: np.ndarray, wall: bool,
+              f: float) -> tuple[tuple[float, ...], np.ndarray] | None:
+    """Least-squares foot through outline pixels: a wall's line (A, B) or a cylinder's
+    base arc (k,), t = k / shape; with each pixel's residual in px."""
+    if wall:
+        coef = _line_coefficients(eta, t)
+        if coef is None:
+            return None
+        model = coef[0] * np.cos(eta) + coef[1] * np.sin(eta)
+    else:
+        inv = 1.0 / shape
+        coef = (float(inv @ t) / float(inv @ inv),)
+        model = coef[0] * inv
+    return coef, (t - model) * f / (1.0 + t * t)
 
 
 def _fit_cylinder(eta: np.ndarray, t: np.ndarray, f: float, a: float, b: float, left_clipped: bool,
@@ -751,10 +912,7 @@ def _fit_cylinder(eta: np.ndarray, t: np.ndarray, f: float, a: float, b: float, 
     else:
         beta = np.array([0.5 * (b - a)])
         centre = np.array([0.5 * (a + b)])
-    delta = eta[None, :] - centre[:, None]
-    sb = np.sin(beta)[:, None]
-    g = np.cos(delta) - np.sqrt(np.maximum(sb * sb - np.sin(delta) ** 2, 0.0))
-    inv = 1.0 / g
+    inv = 1.0 / _cylinder_shape(eta[None, :] - centre[:, None], np.sin(beta)[:, None])
     k = (inv @ t) / np.einsum("ij,ij->i", inv, inv)
     to_px = f / (1.0 + t * t)
     return float(np.sqrt(np.min(np.mean(((t[None, :] - k[:, None] * inv) * to_px[None, :]) ** 2, axis=1))))

@@ -41,19 +41,36 @@ says what came of it (:class:`VisionStatus`):
 
 A frame that fails a check does not reach the tracker (its tracks age as for a lost
 frame).
+
+Range and the detection range as policy. Given the camera's height above flat ground
+(``height_m``: telemetry's altitude above home), the detector ranges each obstacle's
+foot (companion.vision.detector, 7) and the tracker filters it (``range_m``,
+``range_sigma_m``). The paper's detection range r_det (``detection_range_m``) is then
+the companion's own policy, not a property of the picture (DESIGN.md):
+
+* An obstacle whose ranged nearest point is beyond r_det by ``vision.range_gate_sigma``
+  of its 1-sigma is tracked but not reported: not a threat yet. A distant treeline or
+  hill is such an obstacle. One without a range (foot out of view or not found) is
+  reported: a foot below the image is near.
+* A wall's measured foot line gives the paper's virtual obstacle: the point of the
+  line at range r_det, bearing eta_n +- acos(D / r_det). An edge of the wall (a real
+  end, or the image border) whose foot is beyond r_det by the same margin is moved to
+  that point and is no longer clipped; an end nearer than r_det stays: a real end. So
+  the wall law holds on frames that show walls whole, and on frames cut at r_det (the
+  flat scene) nothing moves.
 """
 
 from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
 from companion import config as cfg
-from companion.messages import Measurement
+from companion.messages import Measurement, ObstacleKind, ObstacleObservation
 from companion.vision.camera_model import CameraModel
 from companion.vision.detector import DetectionParams, EdgeDetector, FrameDetections
 from companion.vision.tracker import Tracker
@@ -114,7 +131,13 @@ class VisionPipeline:
     """Camera frames -> tracked obstacle bearings (module docstring)."""
 
     def __init__(self, camera: CameraModel, params: DetectionParams = DetectionParams(),
-                 tracker: Tracker | None = None, checks: cfg.Vision = cfg.Vision()):
+                 tracker: Tracker | None = None, checks: cfg.Vision = cfg.Vision(),
+                 detection_range_m: float | None = None):
+        """``detection_range_m``: the policy range r_det (module docstring); None reports
+        every obstacle, ranged or not, with its whole extent."""
+        if detection_range_m is not None and not (math.isfinite(detection_range_m) and detection_range_m > 0.0):
+            raise ValueError(f"vision: the detection range must be a positive number of metres, got {detection_range_m}")
+        self.detection_range_m = detection_range_m
         self.camera = camera
         self.detector = EdgeDetector(camera, params)
         self.tracker = tracker if tracker is not None else Tracker()
@@ -124,30 +147,52 @@ class VisionPipeline:
         """What came of the newest frame given to :meth:`process`; None before the first."""
 
     def process(self, frame: np.ndarray, time_s: float, roll_rad: float, pitch_rad: float,
-                heading_rad: float | None = None) -> Measurement | None:
+                heading_rad: float | None = None, height_m: float | None = None) -> Measurement | None:
         """Measure one frame (BGR (H, W, 3) or grey (H, W), uint8) taken at ``time_s``
         with this roll and pitch. None when the frame fails a check; :attr:`last_status`
         says which (module docstring). ``heading_rad`` (psi at capture, None if unknown)
         lets the tracker predict where a static obstacle's bearings move as the aircraft
-        turns (companion.vision.tracker).
+        turns (companion.vision.tracker). ``height_m`` (the camera's height above flat
+        ground, None if unknown) lets it range the obstacles (module docstring).
 
-        Raises ValueError for a frame of the wrong size or type, or a non-finite time
-        or attitude.
+        Raises ValueError for a frame of the wrong size or type, or a non-finite time,
+        attitude or height, or a height not above the ground.
         """
         gray = self._gray(frame)
         if not (math.isfinite(time_s) and math.isfinite(roll_rad) and math.isfinite(pitch_rad)):
             raise ValueError(
                 f"vision: time and attitude must be finite, got t={time_s}, roll={roll_rad}, pitch={pitch_rad}"
             )
-        status, found, roll_rad, pitch_rad = self._check_and_detect(gray, roll_rad, pitch_rad)
+        if height_m is not None and not (math.isfinite(height_m) and height_m > 0.0):
+            raise ValueError(f"vision: the height above the ground must be a positive number of metres, got {height_m}")
+        status, found, roll_rad, pitch_rad = self._check_and_detect(gray, roll_rad, pitch_rad, height_m)
         measurement = None
         if found is not None:
-            measurement = Measurement(time_s, self.tracker.update(time_s, found.detections, heading_rad))
+            tracked = self.tracker.update(time_s, found.detections, heading_rad)
+            measurement = Measurement(time_s, self._within_detection_range(tracked))
         self.last_status = status
         self.last_overlay = FrameOverlay(time_s, roll_rad, pitch_rad, found, measurement, status)
         return measurement
 
-    def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float):
+    def _within_detection_range(self, tracked: tuple[ObstacleObservation, ...]) -> tuple[ObstacleObservation, ...]:
+        """The detection-range policy on tracked obstacles (module docstring)."""
+        r_det = self.detection_range_m
+        if r_det is None:
+            return tracked
+        gate = self.checks.range_gate_sigma
+        out = []
+        for ob in tracked:
+            if ob.range_m is not None and ob.range_sigma_m is not None and ob.range_m - gate * ob.range_sigma_m > r_det:
+                continue  # tracked, not reported: beyond the detection range
+            if ob.kind is ObstacleKind.WALL and ob.foot is not None and ob.foot.line_distance_m is not None:
+                cut = _cut_wall(ob, r_det, gate)
+                if cut is None:
+                    continue
+                ob = cut
+            out.append(ob)
+        return tuple(out)
+
+    def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, height_m: float | None):
         """(status, detections or None, roll and pitch used) of one grey frame."""
         checks = self.checks
         sample = gray[::_SATURATION_STRIDE, ::_SATURATION_STRIDE]
@@ -186,7 +231,7 @@ class VisionPipeline:
                 return VisionStatus(VisionStatusKind.ATTITUDE_MISMATCH, reason, d_roll, d_pitch), None, \
                     roll_rad, pitch_rad
             roll_rad, pitch_rad = fit.roll_rad, fit.pitch_rad
-        found = self.detector.detect(edges, roll_rad, pitch_rad)
+        found = self.detector.detect(edges, roll_rad, pitch_rad, height_m)
         if found is None:  # the corrected attitude puts the horizon just outside the image
             reason = "the horizon found in the image lies outside its usable part"
             return VisionStatus(VisionStatusKind.NO_HORIZON, reason, d_roll, d_pitch), None, roll_rad, pitch_rad
@@ -215,3 +260,36 @@ class VisionPipeline:
                 "(camera.width_px/height_px or the calibration file)"
             )
         return gray
+
+
+def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float) -> ObstacleObservation | None:
+    """The wall's extent within the detection range along its measured foot line: each
+    edge whose foot lies clearly beyond r_det moved to the line's point at r_det (the
+    virtual obstacle); None when no part of it is within r_det (module docstring)."""
+    foot = ob.foot
+    assert foot is not None and foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
+    distance, eta_n = foot.line_distance_m, foot.line_normal_bearing_rad
+    if distance >= r_det:
+        return None
+    half = math.acos(distance / r_det)
+    lo, hi = eta_n - half, eta_n + half  # the line's bearings within r_det
+
+    def beyond(bearing_rad: float) -> bool:
+        r = foot.range_at(bearing_rad)
+        if r is None:
+            return True  # the line is not in front at this bearing: far
+        sigma = foot.range_sigma_m * (r / foot.range_m) ** 2  # the foot's error grows as range^2
+        return r - gate * sigma > r_det
+
+    left, right = ob.left_bearing_rad, ob.right_bearing_rad
+    left_clipped, right_clipped = ob.left_clipped, ob.right_clipped
+    if left < lo and beyond(left):
+        left, left_clipped = lo, False
+    if right > hi and beyond(right):
+        right, right_clipped = hi, False
+    if left > right:
+        return None
+    if (left, right) == (ob.left_bearing_rad, ob.right_bearing_rad):
+        return ob
+    return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
+                   right_clipped=right_clipped)

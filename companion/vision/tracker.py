@@ -30,6 +30,12 @@ first seen too close to show its outline is a cylinder (score 0: passed by its e
 the conservative reaction) until its outline says otherwise, and a wall's orientation
 is reported only while it is a wall.
 
+Range: a detection's foot range (companion.vision.detector, 7) is filtered per track by a
+constant-velocity Kalman filter on (range, range rate) with white acceleration of
+``range_accel_m_s2``; the observation reports the filtered range and its 1-sigma. A
+detection without a foot leaves the filter to predict (its 1-sigma grows) for up to
+:data:`RANGE_COAST_S`; after that the track has no range until the foot is seen again.
+
 Settings: :class:`companion.config.TrackerConfig` (the mission file's ``tracker:``).
 """
 
@@ -47,6 +53,46 @@ PREDICT_HORIZON_S = 0.2
 """Edge rates extrapolate a track's extent over at most this long."""
 EVIDENCE_CAP_PX = 20.0
 """Upper bound of the kind score's magnitude, px: keeps a kind revisable."""
+RANGE_COAST_S = 1.0
+"""A track's range is predicted without a foot for at most this long, s."""
+
+
+@dataclass
+class _RangeFilter:
+    """Constant-velocity Kalman filter of one track's range (module docstring)."""
+
+    range_m: float
+    rate_m_s: float
+    p_rr: float
+    p_rv: float
+    p_vv: float
+    time_s: float
+    """Time of the newest foot."""
+
+    @classmethod
+    def start(cls, range_m: float, sigma_m: float, time_s: float) -> "_RangeFilter":
+        return cls(range_m, 0.0, sigma_m * sigma_m, 0.0, 400.0, time_s)  # rate unknown: 20 m/s 1-sigma
+
+    def propagated(self, dt: float, accel_m_s2: float) -> tuple[float, float, float, float]:
+        """(range, range variance, covariance, rate variance) ``dt`` after the newest foot."""
+        q = accel_m_s2 * accel_m_s2
+        return (self.range_m + self.rate_m_s * dt,
+                self.p_rr + dt * (2.0 * self.p_rv + dt * self.p_vv) + q * dt ** 4 / 4.0,
+                self.p_rv + dt * self.p_vv + q * dt ** 3 / 2.0,
+                self.p_vv + q * dt * dt)
+
+    def predict(self, dt: float, accel_m_s2: float) -> None:
+        self.range_m, self.p_rr, self.p_rv, self.p_vv = self.propagated(dt, accel_m_s2)
+
+    def correct(self, range_m: float, sigma_m: float, time_s: float) -> None:
+        s = self.p_rr + sigma_m * sigma_m
+        k_r, k_v = self.p_rr / s, self.p_rv / s
+        innovation = range_m - self.range_m
+        self.range_m += k_r * innovation
+        self.rate_m_s += k_v * innovation
+        self.p_rr, self.p_rv, self.p_vv = ((1.0 - k_r) * self.p_rr, (1.0 - k_r) * self.p_rv,
+                                           self.p_vv - k_v * self.p_rv)
+        self.time_s = time_s
 
 
 @dataclass
@@ -58,6 +104,7 @@ class _Track:
     left_rate_rad_s: float = 0.0
     right_rate_rad_s: float = 0.0
     kind_score: float = 0.0
+    range_filter: _RangeFilter | None = None
 
     def turn_rad(self, heading_rad: float | None) -> float:
         """Heading change since the track was last seen; 0 when either heading is unknown."""
@@ -129,6 +176,7 @@ class Tracker:
                 _advance(track, det, time_s, heading_rad)
             track.kind_score = _score(track.kind_score, det, cfg.evidence_decay)
             kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
+            range_m, range_sigma_m = _range(track, det, time_s, cfg.range_accel_m_s2)
             out.append(ObstacleObservation(
                 track_id=track.track_id,
                 kind=kind,
@@ -137,9 +185,32 @@ class Tracker:
                 left_clipped=det.left_clipped,
                 right_clipped=det.right_clipped,
                 wall_relative_heading_rad=det.wall_relative_heading_rad if kind is ObstacleKind.WALL else None,
+                range_m=range_m,
+                range_sigma_m=range_sigma_m,
+                foot=det.foot,
             ))
         out.sort(key=lambda ob: ob.left_bearing_rad)
         return tuple(out)
+
+
+def _range(track: _Track, det: Detection, time_s: float, accel_m_s2: float) -> tuple[float | None, float | None]:
+    """Filter the track's range with this detection's foot (module docstring): the range
+    and its 1-sigma, or (None, None)."""
+    rf, foot = track.range_filter, det.foot
+    if rf is not None and time_s - rf.time_s > RANGE_COAST_S:
+        rf = track.range_filter = None
+    if foot is not None:
+        if rf is None:
+            rf = track.range_filter = _RangeFilter.start(foot.range_m, foot.range_sigma_m, time_s)
+        else:
+            rf.predict(time_s - rf.time_s, accel_m_s2)
+            rf.correct(foot.range_m, foot.range_sigma_m, time_s)
+        return rf.range_m, math.sqrt(max(rf.p_rr, 0.0))
+    if rf is None:
+        return None, None
+    # No foot in this frame: report the prediction from the newest foot (the filter keeps its state).
+    range_m, p_rr, _, _ = rf.propagated(time_s - rf.time_s, accel_m_s2)
+    return range_m, math.sqrt(max(p_rr, 0.0))
 
 
 def _advance(track: _Track, det: Detection, time_s: float, heading_rad: float | None) -> None:

@@ -1,0 +1,145 @@
+"""Accuracy of ranging from pixels (the foot over flat ground) against truth.
+
+A scene: the aircraft at the origin at ``altitude_m``, heading 0, roll uniform in
++-``max_roll_deg``, pitch in +-``max_pitch_deg``; one obstacle, a cylinder (radius
+2-15 m) or a straight wall (20-150 m long, any orientation), taller than the flight,
+its nearest point at a range uniform in [``min_range_m``, ``max_range_m``] and at a
+bearing within +-35 deg; image effects from :data:`sitl.vision_eval.EFFECTS`. The frame
+goes through the companion's pipeline (a fresh tracker each frame: single-frame
+figures) with the true height and no detection-range policy.
+
+Scored: the obstacle the pipeline reports over the truth's centre bearing, its
+``range_m`` against the true nearest range (cylinder: rho - R; wall: the nearest point
+of the wall inside the pipeline's extent, which is where its foot is measured). A frame
+whose foot the geometry puts outside the image (below its usable part) is counted as
+"foot out of view", apart from the frames where it is in view and no range was given
+("missed").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion import config as cfg
+from companion.vision import CameraModel, VisionPipeline
+from sitl.camera import CameraPose, Renderer
+from sitl.vision_eval import EFFECTS
+from sitl.world import World
+
+
+@dataclass
+class RangeResult:
+    frames: int = 0
+    foot_out_of_view: int = 0
+    no_measurement: int = 0
+    missed: int = 0
+    relative_errors: list[float] = field(default_factory=list)
+    normalised_errors: list[float] = field(default_factory=list)
+    """(measured - truth) / sigma."""
+
+    def summary(self) -> dict[str, float]:
+        e = np.abs(self.relative_errors) if self.relative_errors else np.array([np.nan])
+        z = np.abs(self.normalised_errors) if self.normalised_errors else np.array([np.nan])
+        in_view = self.frames - self.foot_out_of_view
+        return {
+            "frames": self.frames,
+            "foot_in_view": in_view,
+            "ranged": len(self.relative_errors),
+            "ranged_fraction_in_view": len(self.relative_errors) / max(1, in_view),
+            "no_measurement": self.no_measurement,
+            "relative_error_median": float(np.median(e)),
+            "relative_error_p95": float(np.percentile(e, 95)),
+            "within_2_sigma": float(np.mean(z <= 2.0)),
+        }
+
+
+def _nearest_on_segment(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    t = float(np.clip(-(a @ d) / (d @ d), 0.0, 1.0))
+    return a + t * d
+
+
+def _foot_in_view(camera: CameraModel, point_ne: np.ndarray, alt: float, roll: float, pitch: float,
+                  margin_px: float) -> bool:
+    eta = math.atan2(point_ne[1], point_ne[0])
+    el = -math.atan2(alt, float(np.hypot(*point_ne)))
+    u, v = camera.bearing_to_pixel(np.array([eta]), np.array([el]), roll, pitch)
+    return bool(margin_px <= u[0] <= camera.width_px - 1 - margin_px and
+                margin_px <= v[0] <= camera.height_px - 1 - margin_px)
+
+
+def evaluate_ranges(config: cfg.MissionConfig, frames: int, seed: int = 1, altitude_m: float = 50.0,
+                    min_range_m: float = 20.0, max_range_m: float = 150.0, max_roll_deg: float = 30.0,
+                    max_pitch_deg: float = 10.0, detector_only: bool = False) -> RangeResult:
+    """Render and score ``frames`` scenes (module docstring). ``detector_only``: measure
+    with the detector at the true attitude, without the pipeline's horizon check and
+    tracker (isolates the ranging from the attitude check, which refuses many textured
+    frames)."""
+    rng = np.random.default_rng(seed)
+    camera = CameraModel.from_config(config.camera, config.sensor)
+    pipeline = VisionPipeline(camera, checks=config.vision)
+    sensor_cfg = config.sensor.model_copy(update={"detection_range_m": 2.0 * max_range_m + 200.0})
+    res = RangeResult()
+    for k in range(frames):
+        bearing = float(rng.uniform(-math.radians(35.0), math.radians(35.0)))
+        near = float(rng.uniform(min_range_m, max_range_m))
+        height = float(rng.uniform(altitude_m + 20.0, altitude_m + 100.0))
+        u = np.array([math.cos(bearing), math.sin(bearing)])
+        if rng.random() < 0.6:
+            radius = float(rng.uniform(2.0, 15.0))
+            centre = u * (near + radius)
+            obstacle = {"type": "cylinder", "center_ne_m": centre.tolist(), "radius_m": radius, "height_m": height}
+            wall = None
+        else:  # a wall whose nearest point (the foot of the perpendicular, or an end) is at `near`
+            direction = float(rng.uniform(0.0, math.pi))
+            d = np.array([math.cos(direction), math.sin(direction)])
+            length = float(rng.uniform(20.0, 150.0))
+            s0 = float(rng.uniform(-length, 0.0))
+            p = u * near
+            wall = (p + s0 * d, p + (s0 + length) * d)
+            obstacle = {"type": "wall", "points_ne_m": [wall[0].tolist(), wall[1].tolist()], "height_m": height}
+        roll = math.radians(float(rng.uniform(-max_roll_deg, max_roll_deg)))
+        pitch = math.radians(float(rng.uniform(-max_pitch_deg, max_pitch_deg)))
+        effects = EFFECTS[int(rng.integers(len(EFFECTS)))]
+        world = World.from_config(cfg.World(obstacles=[obstacle]), altitude_m)
+        renderer = Renderer(config.camera.model_copy(update=effects), sensor_cfg.model_copy(update={"seed": k}), world)
+        image = renderer.render(CameraPose(0.0, 0.0, altitude_m, 0.0, roll, pitch))
+        res.frames += 1
+        truth_point = u * near if wall is None else _nearest_on_segment(*wall)
+        if not _foot_in_view(camera, truth_point, altitude_m, roll, pitch, 8.0):
+            res.foot_out_of_view += 1
+            continue
+        if detector_only:
+            found = pipeline.detector.detect(pipeline.detector.edge_pixels(pipeline._gray(image)), roll, pitch,
+                                             altitude_m)
+            obstacles = [] if found is None else [
+                (d.left_bearing_rad, d.right_bearing_rad, d.foot.range_m if d.foot else None,
+                 d.foot.range_sigma_m if d.foot else None) for d in found.detections]
+        else:
+            pipeline.tracker.reset()
+            seen = pipeline.process(image, 0.0, roll, pitch, 0.0, altitude_m)
+            found = seen
+            obstacles = [] if seen is None else [(o.left_bearing_rad, o.right_bearing_rad, o.range_m, o.range_sigma_m)
+                                                 for o in seen.obstacles]
+        if found is None:
+            res.no_measurement += 1
+            continue
+        ob = next((o for o in obstacles if o[0] <= bearing <= o[1]), None)
+        if ob is None or ob[2] is None or ob[3] is None:
+            res.missed += 1
+            continue
+        left, right, range_m, sigma_m = ob
+        truth = near
+        if wall is not None:  # the nearest point of the wall inside the measured extent
+            ts = np.linspace(0.0, 1.0, 2001)
+            pts = wall[0][None, :] + ts[:, None] * (wall[1] - wall[0])[None, :]
+            etas = np.arctan2(pts[:, 1], pts[:, 0])
+            inside = (etas >= left) & (etas <= right)
+            if inside.any():
+                truth = float(np.hypot(pts[inside, 0], pts[inside, 1]).min())
+        res.relative_errors.append((range_m - truth) / truth)
+        res.normalised_errors.append((range_m - truth) / sigma_m)
+    return res
