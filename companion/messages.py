@@ -90,7 +90,8 @@ class ObstacleObservation:
     """Range to the obstacle's nearest point, measured from the camera over flat ground
     (its foot's depression at the known height, tracked; :class:`Foot`). None when the
     foot is out of view, the height unknown, or from the geometric sensor (which gives the
-    edge ranges above instead). The brain treats None as near."""
+    edge ranges above instead). The pipeline's detection-range policy treats None as near
+    (companion.vision.pipeline); the brain does not read it."""
     range_sigma_m: float | None = None
     """1-sigma of ``range_m`` (None with it)."""
     foot: Foot | None = None
