@@ -1,0 +1,217 @@
+"""The companion app against a scripted vehicle, in process: no sockets, no SITL.
+
+A fake link plays a vehicle whose clock runs RATE times faster than the companion's
+(as a SITL at a speed-up) and whose telemetry can stop part by part; a fake camera
+sends frames stamped on that clock; a fake pipeline records which frames it was given.
+What the app does with them is the time-alignment contract of companion.app."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from companion.app import CompanionApp
+from companion.config import load_config
+from companion.control import ControlState
+from companion.link.base import AttitudeSample, AttitudeTarget, PositionSample, VehicleLink
+from companion.link.frame_stream import Frame
+from companion.messages import Measurement
+
+FIG5 = Path(__file__).resolve().parent.parent / "configs" / "paper_fig5_waypoints.yaml"
+RATE = 10.0
+"""Vehicle seconds per companion second."""
+
+
+class ScriptedVehicle(VehicleLink):
+    """A vehicle flying straight north at 15 m/s; ``attitude_until_s`` /
+    ``position_until_s`` stop those streams at that vehicle time."""
+
+    def __init__(self, attitude_until_s: float = math.inf, position_until_s: float = math.inf):
+        super().__init__()
+        self.t0 = time.monotonic()
+        self.attitude_until_s = attitude_until_s
+        self.position_until_s = position_until_s
+        self.targets: list[AttitudeTarget] = []
+
+    def vehicle_s(self) -> float:
+        return RATE * (time.monotonic() - self.t0)
+
+    async def run(self) -> None:
+        tel, k = self.telemetry, 0
+        while True:
+            t = self.vehicle_s()
+            if t <= self.attitude_until_s:
+                tel.on_attitude(AttitudeSample(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            if t <= self.position_until_s:
+                tel.on_position(PositionSample(t, 15.0 * t, 0.0, 50.0, 15.0, 0.0))
+            tel.on_time(t)
+            tel.on_airspeed(15.0)
+            if k % 10 == 0:
+                tel.on_heartbeat(tel.mode or "AUTO")
+            k += 1
+            await asyncio.sleep(0.02 / RATE)  # 50 Hz of vehicle time
+
+    async def wait_vehicle(self, timeout_s: float) -> str:
+        self.telemetry.autopilot = "ardupilot"
+        return "ardupilot"
+
+    async def send_heartbeat(self) -> None:
+        pass
+
+    async def send_timesync(self) -> None:
+        now = time.monotonic()
+        self.telemetry.on_timesync(now, now, self.vehicle_s())
+
+    async def request_rate(self, name: str, rate_hz: float, timeout_s: float) -> str | None:
+        return None
+
+    async def read_param(self, name: str, timeout_s: float) -> float | None:
+        return 45.0
+
+    async def set_mode(self, mode: str, timeout_s: float) -> tuple[bool, str]:
+        self.telemetry.mode = mode
+        return True, ""
+
+    async def send_target(self, target: AttitudeTarget) -> None:
+        self.targets.append(target)
+        self.targets_sent += 1
+
+    async def close(self) -> None:
+        pass
+
+
+class Camera:
+    """Frames at 30 Hz of the vehicle's time, stamped with it."""
+
+    def __init__(self, vehicle: ScriptedVehicle):
+        self.vehicle = vehicle
+
+    async def records(self):
+        seq = 0
+        while True:
+            yield Frame(np.zeros((4, 4, 3), np.uint8), self.vehicle.vehicle_s(), seq, time.perf_counter())
+            seq += 1
+            await asyncio.sleep(1.0 / 30.0 / RATE)
+
+    async def grant(self, until_s: float, targets_sent: int) -> None:
+        pass
+
+    async def close(self) -> None:
+        pass
+
+
+class Pipeline:
+    """Records the (capture time, roll) of every frame it is given; sees nothing."""
+
+    last_status = None
+
+    def __init__(self):
+        self.given: list[float] = []
+
+    def process(self, image, time_s, roll_rad, pitch_rad, heading_rad=None, height_m=None):
+        self.given.append(time_s)
+        return Measurement(time_s, ())
+
+
+def fly(vehicle: ScriptedVehicle, until_vehicle_s: float) -> tuple[CompanionApp, Pipeline]:
+    pipeline = Pipeline()
+    app = CompanionApp(load_config(FIG5), vehicle, Camera(vehicle), pipeline, log=lambda text: None)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        task = asyncio.create_task(app.run(stop))
+        while vehicle.vehicle_s() < until_vehicle_s:
+            await asyncio.sleep(0.01)
+        stop.set()
+        await asyncio.wait_for(task, 10.0)
+
+    asyncio.run(main())
+    return app, pipeline
+
+
+def test_a_frame_whose_attitude_never_arrives_is_dropped_not_flown():
+    # GIVEN a vehicle whose ATTITUDE stops at t = 3 s while frames keep coming
+    vehicle = ScriptedVehicle(attitude_until_s=3.0)
+    app, pipeline = fly(vehicle, until_vehicle_s=6.0)
+    # THEN no frame captured after the last attitude sample (plus the 5 ms it may be
+    # propagated) was given to the vision pipeline: each was dropped and counted
+    newest = app.link.telemetry.newest_attitude_s()
+    assert newest is not None and newest <= 3.0 + 1e-9
+    assert pipeline.given and max(pipeline.given) <= newest + app.config.link.max_extrapolation_s + 1e-9
+    # every frame is accounted for: given to vision, dropped with a reason, or still waiting
+    dropped = sum(app.recorder.dropped.values())
+    assert app.recorder.frames == len(pipeline.given) + dropped + len(app._pending)
+    assert app.recorder.dropped["older than link.max_frame_age_ms (late frame, or telemetry never caught up)"] > 0
+    # AND the app stopped commanding on the stale attitude (then handed back at shutdown)
+    assert app.state is ControlState.HANDED_BACK
+    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= 3.0 + 1e-9
+
+
+def test_a_stale_position_makes_the_app_stop_commanding_and_say_which():
+    # GIVEN a vehicle whose LOCAL_POSITION_NED stops at t = 1 s; attitude goes on
+    vehicle = ScriptedVehicle(position_until_s=1.0)
+    texts: list[str] = []
+    config = load_config(FIG5)
+    pipeline = Pipeline()
+    app = CompanionApp(config, vehicle, Camera(vehicle), pipeline, log=texts.append)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        task = asyncio.create_task(app.run(stop))
+        while vehicle.vehicle_s() < 13.0:  # the position is then 12 s old
+            await asyncio.sleep(0.01)
+        stop.set()
+        await asyncio.wait_for(task, 10.0)
+
+    asyncio.run(main())
+    # THEN it took control, stopped commanding once the position was older than the
+    # limit, and named the position as the reason
+    paused = [t for t in texts if "stopped commanding" in t]
+    assert any("took control" in t for t in texts)
+    assert paused and "position" in paused[0] and "attitude" not in paused[0]
+    limit_s = config.link.max_telemetry_age_s
+    # AND no target went out computed from a state after the position went stale
+    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= 1.0 + limit_s + 0.1
+    # AND after link.stand_down_s of it, the vehicle still answering, it stood down
+    assert config.link.stand_down_s < 12.0
+    assert any("stood down: cannot fly safely" in t and "position" in t for t in texts)
+    assert any("standing down: the autopilot flies LOITER" in t for t in texts)
+
+
+def test_a_frame_stamped_in_the_future_is_dropped_and_does_not_freeze_the_staleness_check():
+    # GIVEN a camera that stamps one frame 1000 s ahead, then stalls (frames stop)
+    vehicle = ScriptedVehicle()
+    pipeline = Pipeline()
+    config = load_config(FIG5)
+
+    class BadCamera(Camera):
+        async def records(self):
+            seq = 0
+            while self.vehicle.vehicle_s() < 4.0:
+                stamp = self.vehicle.vehicle_s() + (1000.0 if seq == 60 else 0.0)
+                yield Frame(np.zeros((4, 4, 3), np.uint8), stamp, seq, time.perf_counter())
+                seq += 1
+                await asyncio.sleep(1.0 / 30.0 / RATE)
+            await asyncio.Event().wait()  # the camera stalls
+
+    texts: list[str] = []
+    app = CompanionApp(config, vehicle, BadCamera(vehicle), pipeline, log=texts.append)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        task = asyncio.create_task(app.run(stop))
+        while vehicle.vehicle_s() < 7.0:
+            await asyncio.sleep(0.01)
+        stop.set()
+        await asyncio.wait_for(task, 10.0)
+
+    asyncio.run(main())
+    # THEN the future frame was dropped, never given to vision
+    assert app.recorder.dropped["stamped in the future of the vehicle clock"] == 1
+    assert max(pipeline.given) < 4.0 + 0.1
+    # AND the later stall was noticed: camera frames stale
+    assert any("camera frames stale" in t for t in texts)
