@@ -4,6 +4,8 @@
     sitl paper --out DIR
     sitl serve CONFIG [--mavlink URL] [--speedup N | --lockstep] ...   (sitl.vehicle)
     sitl fly CONFIG --out DIR [--lockstep | --speedup N] ...           (sitl.fly)
+    sitl sweep SPEC --out DIR [--scheduler URL] [--workers N] [--resume] (sitl.sweep)
+    sitl sweep replay DIR ROW_ID --out DIR2
 
 Every user error (bad config, unwritable output) is one message on stderr and exit
 status 2; no tracebacks.
@@ -94,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     from sitl import fly  # the MAVLink subcommands: sitl serve, sitl fly
 
     fly.add_parsers(sub)
+    from sitl import sweep  # Monte Carlo encounter sweeps on Dask
+
+    sweep.add_parser(sub)
     return p
 
 
