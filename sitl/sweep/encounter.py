@@ -213,8 +213,10 @@ def fly(spec: SweepSpec, base: dict, row_id: int) -> dict:
     row: dict = {"row_id": row_id, "outcome": "error", "error": None}
     t0 = time.perf_counter()
     try:
+        enc, params, _ = draw(spec, row_id)
+        row |= enc | params  # as drawn, so that an error row says what it was drawn with
         params, data = build(spec, base, row_id)
-        row |= params
+        row |= params  # as flown
         config = cfg.parse_config(data, f"encounter {row_id}")
         row["sensor_seed"] = config.sensor.seed
         world = sim.World.from_config(config.world, config.vehicle.altitude_m)

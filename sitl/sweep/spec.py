@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Annotated, Union, get_args, get_origin
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from companion import config as cfg
 
@@ -124,25 +124,32 @@ class Fixed(_Strict):
         return [self.value]
 
 
+KINDS = {"uniform": Uniform, "log_uniform": LogUniform, "int_uniform": IntUniform, "choice": Choice, "value": Fixed}
+
+
 def _as_distribution(value: object) -> object:
-    return value if isinstance(value, dict) else {"value": value}
+    """A bare value or a one-key mapping, as its distribution; one clear message if neither."""
+    if isinstance(value, (Uniform, LogUniform, IntUniform, Choice, Fixed)):
+        return value
+    if not isinstance(value, dict):
+        value = {"value": value}
+    if len(value) != 1 or next(iter(value)) not in KINDS:
+        raise ValueError(f"not a distribution: {cfg._shown(value)}; expected a value, {{uniform: [lo, hi]}}, "
+                         "{log_uniform: [lo, hi]}, {int_uniform: [lo, hi]} or {choice: [a, b, ...]}")
+    try:
+        return KINDS[next(iter(value))].model_validate(value)
+    except ValidationError as err:
+        e = err.errors(include_url=False)[0]
+        got = f" (got {cfg._shown(e['input'])})" if "input" in e and not isinstance(e["input"], dict) else ""
+        where = cfg._format_location(tuple(e["loc"]))
+        raise ValueError(f"{where + ': ' if where else ''}{e['msg'].removeprefix('Value error, ')}{got}") from None
 
 
-Distribution = Annotated[Union[Uniform, LogUniform, IntUniform, Choice, Fixed],
-                         Field(union_mode="left_to_right")]
+Distribution = Annotated[Union[Uniform, LogUniform, IntUniform, Choice, Fixed], BeforeValidator(_as_distribution)]
 
 
 def _dist(default: object):
-    return Field(default_factory=lambda: _parse_dist(default))
-
-
-def _parse_dist(value: object):
-    for kind in (Uniform, LogUniform, IntUniform, Choice, Fixed):
-        try:
-            return kind.model_validate(_as_distribution(value))
-        except ValidationError:
-            continue
-    raise ValueError(f"not a distribution: {value!r}")
+    return Field(default_factory=lambda: _as_distribution(default))
 
 
 class Encounter(_Strict):
@@ -289,13 +296,6 @@ def parse_spec(data: object, path: Path) -> SweepSpec:
         raise cfg.ConfigError(f"{path}: the file is empty")
     if not isinstance(data, dict):
         raise cfg.ConfigError(f"{path}: the top level must be a mapping, not {type(data).__name__}")
-    data = dict(data)
-    enc = data.get("encounter")
-    if isinstance(enc, dict):
-        data["encounter"] = {k: _as_distribution(v) if k in ENCOUNTER_COLUMNS else v for k, v in enc.items()}
-    params = data.get("parameters")
-    if isinstance(params, dict):
-        data["parameters"] = {k: _as_distribution(v) for k, v in params.items()}
     try:
         return SweepSpec.model_validate(data)
     except ValidationError as err:
