@@ -325,5 +325,15 @@ def test_warning_kinds_name_each_check():
     data["sensor"]["detection_range_m"] = 5.0  # below the cylinder minimum
     data["world"]["obstacles"][0]["radius_m"] = 3.0  # the orbit too tight at the roll limit
     kinds = {encounter.warning_kind(w) for w in envelope.check(parse_config(data))}
-    # THEN each is told apart: range, orbit, the capture transient, and the link budget
-    assert {"range", "orbit", "link"} <= kinds
+    # AND a detection range 5 m above the minimum: inside, but its margin is less than the
+    # 800 ms of delay the link section accepts at 15 m/s
+    near = yaml.safe_load(BASE.read_text())
+    config = parse_config(near)
+    near["sensor"]["detection_range_m"] = 5.0 + envelope.Envelope.from_config(config).min_detection_range_cylinder_m(20.0)
+    near_kinds = [encounter.warning_kind(w) for w in envelope.check(parse_config(near))]
+    # THEN each is told apart: range, orbit, the capture transient; and the link budget,
+    # which an in-process flight (no link) does not count
+    assert kinds == {"range", "orbit", "transient"}
+    assert near_kinds == ["link"]
+    verdict = encounter.verdict(parse_config(near), envelope.check(parse_config(near)))
+    assert verdict["envelope_inside"] and verdict["range_margin_m"] == pytest.approx(5.0)
