@@ -42,7 +42,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     head = results.write(spec, table.to_pylist(), out, figures)
     if figures["flown"]:
         print(f"sweep: flew {figures['flown']} encounters on {figures['workers']} workers in {figures['wall_s']:.1f} s "
-              f"({figures['flown'] / figures['wall_s']:.1f} encounters/s)")
+              f"({figures['flown'] / figures['wall_s']:.1f} encounters/s; "
+              f"{figures['flown'] / figures['fly_s']:.1f} once the workers were up)")
     print(f"sweep: {head['avoided']}/{head['flown']} avoided, {head['errors']} errors, {head['timeouts']} timeouts; "
           f"inside the envelope {head['inside_collided']} collisions in {head['inside']} "
           f"(95 % upper bound on the failure rate {100.0 * head['inside_failure_upper95']:.3g} %)")

@@ -134,7 +134,8 @@ def run(spec: SweepSpec, base: dict, out: Path, scheduler: str | None = None, wo
     ok = sum(1 for o in done.column("outcome").to_pylist() if o == "avoided")
     if have:
         log(f"sweep: {len(have)} encounters already in {out}; flying the other {len(todo)}")
-    figures = {"flown": 0, "skipped": len(have), "wall_s": 0.0, "workers": 0}
+    figures = {"flown": 0, "skipped": len(have), "wall_s": 0.0, "fly_s": 0.0, "workers": 0}
+    """wall_s: the whole run, cluster start included; fly_s: from the workers' being ready to the last row."""
     if not todo:
         return figures
     chunks = [todo[i:i + spec.chunk_size] for i in range(0, len(todo), spec.chunk_size)]
@@ -143,13 +144,14 @@ def run(spec: SweepSpec, base: dict, out: Path, scheduler: str | None = None, wo
     if scheduler is None:
         n = workers or os.cpu_count() or 1
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=40)
+                               silence_logs=50)  # CRITICAL: not the workers' shutdown chatter
     try:
         with Client(cluster if cluster is not None else scheduler, timeout="30s") as client:
             if scheduler is not None and workers:
                 client.wait_for_workers(workers, timeout=120)
             figures["workers"] = len(client.scheduler_info(n_workers=-1)["workers"])
             spec_f, base_f = client.scatter([spec, base], broadcast=True)
+            t_fly = time.perf_counter()
             futures = {client.submit(encounter.fly_chunk, spec_f, base_f, c, pure=False, retries=0): c
                        for c in chunks}
             flown = avoided = 0
@@ -168,6 +170,7 @@ def run(spec: SweepSpec, base: dict, out: Path, scheduler: str | None = None, wo
                     bar.update(len(rows))
                     bar.set_postfix_str(f"success {100.0 * (ok + avoided) / total:.1f} %")
             figures["flown"] = flown
+            figures["fly_s"] = time.perf_counter() - t_fly
     finally:
         if cluster is not None:
             cluster.close()

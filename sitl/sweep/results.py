@@ -168,6 +168,9 @@ def _cell_table(spec: SweepSpec, flown: list[dict]) -> list[str]:
 
 def _ratio_groups(spec: SweepSpec, flown: list[dict]):
     edges = _edges(flown, "detection_range_ratio", spec.report.bins)
+    if edges[0] < 1.0 < edges[-1]:  # a bin edge at the envelope's minimum, so no bin straddles it
+        edges = np.concatenate([np.linspace(edges[0], 1.0, max(2, int(np.sum(edges < 1.0))) + 1)[:-1],
+                                np.linspace(1.0, edges[-1], max(2, int(np.sum(edges > 1.0))) + 1)])
     by_law: dict[str, list[list[dict]]] = defaultdict(lambda: [[] for _ in range(len(edges) - 1)])
     for r in flown:
         i = min(max(int(np.searchsorted(edges, r["detection_range_ratio"], side="right")) - 1, 0), len(edges) - 2)
