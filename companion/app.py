@@ -58,7 +58,14 @@ from pathlib import Path
 from companion.config import MissionConfig
 from companion.control import COMMANDING, ControlState, FrameVerdict, Health, control_transition, frame_verdict
 from companion.link.base import (
-    CONTROL_MODE, LOITER_MODE, ROLL_LIMIT_PARAM, RTL_MODE, AttitudeTarget, LinkError, Stale, VehicleLink,
+    CONTROL_MODE,
+    LOITER_MODE,
+    ROLL_LIMIT_PARAM,
+    RTL_MODE,
+    AttitudeTarget,
+    LinkError,
+    Stale,
+    VehicleLink,
 )
 from companion.link.frame_stream import Frame, Sync
 from companion.longitudinal import HoldGains, hold_pitch_thrust

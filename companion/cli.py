@@ -85,7 +85,8 @@ async def _run(args, config, pipeline, camera, clock_box) -> int:
             log(f"companion: frame->target latency p50 {figures['latency_p50_ms']:.2f} ms, "
                 f"p99 {figures['latency_p99_ms']:.2f} ms over {figures['latency_samples']} frames")
         if figures["frames_dropped"]:
-            log("companion: frames not flown on: " + ", ".join(f"{n} {why}" for why, n in figures["frames_dropped"].items()))
+            dropped = ", ".join(f"{n} {why}" for why, n in figures["frames_dropped"].items())
+            log(f"companion: frames not flown on: {dropped}")
     return status
 
 

@@ -22,11 +22,13 @@ from __future__ import annotations
 
 import math
 import reprlib
+from itertools import pairwise
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+
 
 def _not_bool(value: object) -> object:
     # YAML reads true/yes/on as booleans and pydantic would take them as 1 / 0.
@@ -231,7 +233,7 @@ class Navigation(_Model):
     )
 
     @model_validator(mode="after")
-    def _hysteresis(self) -> "Navigation":
+    def _hysteresis(self) -> Navigation:
         if self.avoid_exit_margin_deg < self.avoid_enter_margin_deg:
             raise ValueError(
                 f"avoid_exit_margin_deg ({self.avoid_exit_margin_deg:g}) must be at least "
@@ -437,7 +439,7 @@ class Vision(_Model):
         return math.radians(self.horizon_search_deg)
 
     @model_validator(mode="after")
-    def _search_beyond_the_bound(self) -> "Vision":
+    def _search_beyond_the_bound(self) -> Vision:
         if self.horizon_search_deg <= self.attitude_mismatch_max_deg:
             raise ValueError(
                 f"horizon_search_deg ({self.horizon_search_deg:g}) must exceed attitude_mismatch_max_deg "
@@ -461,8 +463,8 @@ class Wall(_Model):
     height_m: Num = Field(100.0, gt=0.0, le=MAX_HEIGHT_M, description="Height above the ground, m")
 
     @model_validator(mode="after")
-    def _no_zero_segments(self) -> "Wall":
-        for i, (a, b) in enumerate(zip(self.points_ne_m, self.points_ne_m[1:])):
+    def _no_zero_segments(self) -> Wall:
+        for i, (a, b) in enumerate(pairwise(self.points_ne_m)):
             if a == b:
                 raise ValueError(f"points_ne_m[{i}] and points_ne_m[{i + 1}] are the same point")
         return self
@@ -486,7 +488,7 @@ class SineWall(_Model):
     height_m: Num = Field(100.0, gt=0.0, le=MAX_HEIGHT_M, description="Height above the ground, m")
 
     @model_validator(mode="after")
-    def _not_crinkled(self) -> "SineWall":
+    def _not_crinkled(self) -> SineWall:
         if self.min_curvature_radius_m < MIN_WALL_BEND_RADIUS_M:
             raise ValueError(
                 f"the wall bends at a radius of {self.min_curvature_radius_m:.3g} m "
@@ -507,7 +509,7 @@ class SineWall(_Model):
         return self.wavelength_m**2 / (4.0 * math.pi**2 * self.amplitude_m)
 
 
-Obstacle = Annotated[Union[Cylinder, Wall, SineWall], Field(discriminator="type")]
+Obstacle = Annotated[Cylinder | Wall | SineWall, Field(discriminator="type")]
 
 
 class World(_Model):
@@ -602,7 +604,7 @@ class Link(_Model):
     )
 
     @model_validator(mode="after")
-    def _camera_timeout_beyond_frame_age(self) -> "Link":
+    def _camera_timeout_beyond_frame_age(self) -> Link:
         if self.camera_timeout_ms <= self.max_frame_age_ms:
             raise ValueError(
                 f"camera_timeout_ms ({self.camera_timeout_ms:g}) must exceed max_frame_age_ms "
@@ -680,7 +682,7 @@ class MissionConfig(_Model):
         return self.camera.frame_rate_hz if self.sensor.kind == "vision" else self.sensor.rate_hz
 
     @model_validator(mode="after")
-    def _edges_stay_in_view(self) -> "MissionConfig":
+    def _edges_stay_in_view(self) -> MissionConfig:
         half = self.sensor.fov_deg / 2.0
         for name in ("eta_d_cylinder_deg", "eta_d_wall_deg"):
             value = getattr(self.guidance, name)

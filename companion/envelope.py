@@ -153,7 +153,7 @@ class Envelope:
     roll_limit_rad: float
 
     @classmethod
-    def from_config(cls, config: MissionConfig) -> "Envelope":
+    def from_config(cls, config: MissionConfig) -> Envelope:
         ap, v = config.autopilot, config.vehicle.airspeed_m_s
         delay = (
             ap.roll_effective_lag_s
@@ -192,7 +192,7 @@ class SlidingLaw:
     """Following a wall (V_w = V, psi = psi_w) rather than holding a cylinder (V_w = 0)."""
 
     @classmethod
-    def from_config(cls, config: MissionConfig, wall: bool) -> "SlidingLaw":
+    def from_config(cls, config: MissionConfig, wall: bool) -> SlidingLaw:
         g = config.guidance
         return cls(config.vehicle.airspeed_m_s, g.eta_d_wall_rad if wall else g.eta_d_cylinder_rad,
                    g.epsilon_wall_rad if wall else g.epsilon_cylinder_rad, g.rho_hat_min_m, g.beta0_rad_s, wall)
@@ -521,8 +521,9 @@ def _camera_warnings(config: MissionConfig, env: Envelope) -> list[str]:
             out.append(
                 f"guidance ({kind}s): capturing the edge, it swings {math.degrees(tr.overshoot_rad):.1f} deg past "
                 f"eta_d (roll lag, rate limit and the law's gain), beyond the {math.degrees(margin):.1f} deg to the "
-                f"edge of the field of view for {tr.out_of_view_s:.2f} s: longer than the {config.navigation.target_lost_s:g} s after "
-                "which an unseen target is dropped (the brain dead-reckons the edge meanwhile, so this is conservative)")
+                f"edge of the field of view for {tr.out_of_view_s:.2f} s: longer than the "
+                f"{config.navigation.target_lost_s:g} s after which an unseen target is dropped "
+                "(the brain dead-reckons the edge meanwhile, so this is conservative)")
     return out
 
 
@@ -538,8 +539,8 @@ def _latency_warnings(config: MissionConfig, margins_s: list[float]) -> list[str
     align_ms = 1000.0 * link.max_derotation_error_rad / config.autopilot.roll_rate_limit_rad_s
     if link.max_extrapolation_ms > align_ms:
         out.append(
-            f"link: max_extrapolation_ms {link.max_extrapolation_ms:g} ms at the {config.autopilot.roll_rate_limit_deg_s:g} "
-            f"deg/s roll rate limit de-rotates frames with up to "
+            f"link: max_extrapolation_ms {link.max_extrapolation_ms:g} ms at the "
+            f"{config.autopilot.roll_rate_limit_deg_s:g} deg/s roll rate limit de-rotates frames with up to "
             f"{link.max_extrapolation_ms / 1000.0 * config.autopilot.roll_rate_limit_deg_s:.2f} deg of roll error, "
             f"beyond the {link.max_derotation_error_deg:g} deg the detector tolerates ({align_ms:.1f} ms)")
     return out

@@ -37,7 +37,8 @@ def main() -> int:
         best = min(runs, key=lambda r: r.wall_time_s)
         factor = best.sim_time_s / best.wall_time_s
         worst = min(worst, factor)
-        print(f"  {name:34s} {best.sim_time_s:6.0f} s simulated in {best.wall_time_s:6.3f} s  = {factor:7.0f}x real time"
+        print(f"  {name:34s} {best.sim_time_s:6.0f} s simulated in {best.wall_time_s:6.3f} s  "
+              f"= {factor:7.0f}x real time"
               f"  (bearings {config.measurement_rate_hz:g} Hz, control {config.sim.control_rate_hz:g} Hz)")
     print(f"  slowest: {worst:.0f}x real time (target >= 300x)")
 
@@ -51,7 +52,8 @@ def main() -> int:
         result = sim.run(config)
         factor = result.sim_time_s / result.wall_time_s
         worst_vision = min(worst_vision, factor)
-        print(f"  {name:34s} {result.sim_time_s:6.0f} s simulated in {result.wall_time_s:6.3f} s  = {factor:7.1f}x real time")
+        print(f"  {name:34s} {result.sim_time_s:6.0f} s simulated in {result.wall_time_s:6.3f} s  "
+              f"= {factor:7.1f}x real time")
     print(f"  slowest: {worst_vision:.1f}x real time (target >= 20x)")
 
     print("== one guidance call ==")

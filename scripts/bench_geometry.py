@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from itertools import pairwise
 
 from companion import config as cfg
 from sitl.dynamics import AircraftState
@@ -33,7 +34,8 @@ def _world(obstacles: list[dict]) -> World:
 def scenes() -> dict[str, tuple[list[dict], float]]:
     """name -> (obstacles, east of the flight line)."""
     cylinders = [{"type": "cylinder", "center_ne_m": [100 + 40 * i, 20 * (-1) ** i], "radius_m": 10} for i in range(5)]
-    straight = [{"type": "wall", "points_ne_m": [[0, 80], [400, 80]]}, {"type": "wall", "points_ne_m": [[0, -80], [400, -90]]}]
+    straight = [{"type": "wall", "points_ne_m": [[0, 80], [400, 80]]},
+                {"type": "wall", "points_ne_m": [[0, -80], [400, -90]]}]
     sine_500 = {"type": "sine_wall", "start_ne_m": [0, -100], "direction_deg": 0, "length_m": 500,
                 "amplitude_m": 20, "wavelength_m": 100}
     fig7 = {"type": "sine_wall", "start_ne_m": [-100, -60], "direction_deg": 0, "length_m": 2200,
@@ -68,33 +70,37 @@ def main() -> None:
     sensor_cfg = cfg.Sensor(fov_deg=90, detection_range_m=100, bearing_noise_deg=0.5)
     print(f"{'scene':38s} {'':5s} {'clearance':>9s} {'collided':>8s} {'both':>6s} {'measure':>8s}  (us per call)")
     for name, (obstacles, east_m) in scenes().items():
-        states = path(east_m)
-        pts = [(s.north_m, s.east_m) for s in states]
-        steps = list(zip(pts, pts[1:]))
-        warm_world = _world(obstacles)
-        warm_sensor = GeometricSensor(sensor_cfg, warm_world)
+        _bench_scene(name, obstacles, east_m, sensor_cfg)
 
-        def clearance(world: World) -> None:
-            for p in pts[1:]:
-                world.clearance_m(*p)
 
-        def collided(world: World) -> None:
-            for p0, p1 in steps:
-                world.collided(p0, p1)
+def _bench_scene(name: str, obstacles: list[dict], east_m: float, sensor_cfg: cfg.Sensor) -> None:
+    """One scene's row: cold (tree built in the timing) and warm."""
+    states = path(east_m)
+    pts = [(s.north_m, s.east_m) for s in states]
+    steps = list(pairwise(pts))
+    warm_world = _world(obstacles)
+    warm_sensor = GeometricSensor(sensor_cfg, warm_world)
 
-        def measure(sensor: GeometricSensor) -> None:
-            for s in states:
-                sensor.measure(0.0, s)
+    def clearance(world: World) -> None:
+        for p in pts[1:]:
+            world.clearance_m(*p)
 
-        for label, new_world, new_sensor in (
-            ("cold", lambda: _world(obstacles), lambda: GeometricSensor(sensor_cfg, _world(obstacles))),
-            ("warm", lambda: warm_world, lambda: warm_sensor),
-        ):
-            c = best_us(new_world, clearance, len(steps))
-            k = best_us(new_world, collided, len(steps))
-            m = best_us(new_sensor, measure, len(states))
-            print(f"{name if label == 'cold' else '':38s} {label:5s} {c:9.2f} {k:8.2f} {c + k:6.2f} {m:8.1f}")
+    def collided(world: World) -> None:
+        for p0, p1 in steps:
+            world.collided(p0, p1)
 
+    def measure(sensor: GeometricSensor) -> None:
+        for s in states:
+            sensor.measure(0.0, s)
+
+    for label, new_world, new_sensor in (
+        ("cold", lambda: _world(obstacles), lambda: GeometricSensor(sensor_cfg, _world(obstacles))),
+        ("warm", lambda: warm_world, lambda: warm_sensor),
+    ):
+        c = best_us(new_world, clearance, len(steps))
+        k = best_us(new_world, collided, len(steps))
+        m = best_us(new_sensor, measure, len(states))
+        print(f"{name if label == 'cold' else '':38s} {label:5s} {c:9.2f} {k:8.2f} {c + k:6.2f} {m:8.1f}")
 
 if __name__ == "__main__":
     main()

@@ -186,7 +186,7 @@ def run_forked(argv: list[str], log: Path) -> tuple[int | None, str]:
                 status = main(argv[1:])
             except SystemExit as exc:
                 status = exc.code if isinstance(exc.code, int) else 1
-            except BaseException:
+            except BaseException:  # noqa: BLE001 - the fuzz counts every traceback, whatever it is
                 traceback.print_exc()
                 status = 1
             sys.stdout.flush()

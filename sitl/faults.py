@@ -442,7 +442,7 @@ class FrameStreamFaultProxy:
         while not self._stop.is_set():
             try:
                 client, _ = self._listen.accept()
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 return

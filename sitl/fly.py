@@ -13,7 +13,8 @@ aircraft), lets them fly the mission through real UDP MAVLink and the TCP frame 
 and waits for the end: the SITL ends the run ``sim.after_mission_s`` after truth has
 every waypoint reached, or at ``sim.duration_s``, and writes its records; then the
 companion is stopped (SIGTERM: it hands control back, to a vehicle that still answers)
-and the SITL after it. A wall-clock ``--timeout`` bounds the whole run. Default is lockstep (deterministic, as fast as the two processes go);
+and the SITL after it. A wall-clock ``--timeout`` bounds the whole run. Default is lockstep
+(deterministic, as fast as the two processes go);
 ``--no-lockstep`` runs free at ``--speedup`` N x real time instead (N is also the pace
 of a lockstep SITL whose companion has gone). The companion always flies on
 camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for

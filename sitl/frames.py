@@ -249,7 +249,7 @@ class MjpegServer:
         latest = self.latest
 
         class Handler(http.server.BaseHTTPRequestHandler):
-            def log_message(self, format, *args):  # noqa: A002 - the base class's name
+            def log_message(self, format, *args):
                 pass
 
             def do_GET(self):

@@ -17,14 +17,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from companion import envelope  # noqa: E402
-from companion import guidance as gd  # noqa: E402
-from companion.navigation import Mode  # noqa: E402
-from companion.recorder import escape  # noqa: E402
-from sitl.sim import LOG_COLUMNS, SimResult  # noqa: E402
+from companion import envelope
+from companion import guidance as gd
+from companion.navigation import Mode
+from companion.recorder import escape
+from sitl.sim import LOG_COLUMNS, SimResult
 
 STEADY_WINDOW_S = 20.0
 """The settled figures are taken over the last this-many seconds of the run."""
@@ -147,7 +147,7 @@ def plot_trajectory(results: list[SimResult], labels: list[str], path: Path, tit
     fig, ax = plt.subplots(figsize=(8, 8))
     _draw_world(ax, results[0])
     styles = ["-", "--", ":", "-."]
-    for i, (res, label) in enumerate(zip(results, labels)):
+    for i, (res, label) in enumerate(zip(results, labels, strict=True)):
         e, n, modes = res.log.array("east_m"), res.log.array("north_m"), res.log.array("mode")
         start = 0
         for j in range(1, len(modes) + 1):
@@ -171,7 +171,7 @@ def plot_trajectory(results: list[SimResult], labels: list[str], path: Path, tit
 def plot_states(results: list[SimResult], labels: list[str], path: Path, title: str) -> None:
     """psi, eta_hat (with eta_d), rho and R_min against time, as the paper's figs 4b/6b/7b."""
     fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
-    for res, label in zip(results, labels):
+    for res, label in zip(results, labels, strict=True):
         t = res.log.array("time_s")
         axes[0].plot(t, np.degrees(np.unwrap(res.log.array("heading_rad"))), label=label)
         axes[1].plot(t, np.degrees(res.log.array("eta_hat_rad")), label=f"{label} eta_hat")
@@ -182,7 +182,8 @@ def plot_states(results: list[SimResult], labels: list[str], path: Path, title: 
         axes[2].text(0.5, 0.5, "no cylinder avoided: for a wall the virtual obstacle sits at the\n"
                      "detection range, so rho = r_det by construction", ha="center", va="center",
                      transform=axes[2].transAxes, fontsize=9)
-    for ax, name in zip(axes, ("psi (deg)", "eta_hat, eta_d (deg)", "rho to cylinder centre (m)", "R_min clearance (m)")):
+    names = ("psi (deg)", "eta_hat, eta_d (deg)", "rho to cylinder centre (m)", "R_min clearance (m)")
+    for ax, name in zip(axes, names, strict=True):
         ax.set_ylabel(name, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)

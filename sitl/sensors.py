@@ -139,7 +139,8 @@ class _WallWalk:
         stack = self.deferred
         while stack:
             node, u0, raw0, rho0, u1, raw1, rho1, blo, bhi = stack.pop()
-            if not ((blo < self.lo and self._hits_fov(blo, self.lo)) or (bhi > self.hi and self._hits_fov(self.hi, bhi))):
+            if not ((blo < self.lo and self._hits_fov(blo, self.lo))
+                    or (bhi > self.hi and self._hits_fov(self.hi, bhi))):
                 continue
             left = node[8]
             if left is None:

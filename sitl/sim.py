@@ -128,7 +128,7 @@ def time_in_mode(log: FlightLog, sim_time_s: float) -> dict[str, float]:
     mode holds until the next row (the last until the end of the flight)."""
     out = {m.value: 0.0 for m in Mode}
     i_t, i_mode = LOG_COLUMNS.index("time_s"), LOG_COLUMNS.index("mode")
-    for row, nxt in zip(log.rows, log.rows[1:] + [None]):
+    for row, nxt in zip(log.rows, log.rows[1:] + [None], strict=False):
         out[row[i_mode]] += (nxt[i_t] if nxt is not None else sim_time_s) - row[i_t]
     return {k: round(v, 3) for k, v in out.items()}
 

@@ -84,16 +84,16 @@ from struct import error as struct_error
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from companion.config import MissionConfig  # noqa: E402
-from companion.link.base import LinkError  # noqa: E402
-from companion.link.mavlink import open_connection, read_messages  # noqa: E402
-from companion.link.quaternion import euler_to_quaternion  # noqa: E402
-from companion.recorder import escape  # noqa: E402
-from sitl import autopilot as ap  # noqa: E402
-from sitl.sim import WaypointScore  # noqa: E402
-from sitl.world import World  # noqa: E402
+from companion.config import MissionConfig
+from companion.link.base import LinkError
+from companion.link.mavlink import open_connection, read_messages
+from companion.link.quaternion import euler_to_quaternion
+from companion.recorder import escape
+from sitl import autopilot as ap
+from sitl.sim import WaypointScore
+from sitl.world import World
 
 MAV = mavutil.mavlink
 if MAV.WIRE_PROTOCOL_VERSION != "2.0":
@@ -232,7 +232,7 @@ class Link:
         self.interval_s: dict[int, float | None] = {
             mid: (1.0 / hz if hz > 0 else None) for mid, hz in default_rates_hz.items()
         }
-        self.next_due: dict[int, float] = {mid: 0.0 for mid in default_rates_hz}
+        self.next_due: dict[int, float] = dict.fromkeys(default_rates_hz, 0.0)
         self.bad_bytes = 0
         self.known_clients = 0
         self.legacy_ignored_said = False
@@ -621,7 +621,7 @@ class VehicleServer:
     def _send_frame(self, t: float, lockstep: bool) -> bool:
         try:
             image = self._render()
-        except Exception as err:  # a renderer bug must not bring the vehicle down: the frame is lost
+        except Exception as err:  # noqa: BLE001 - a renderer bug must not bring the vehicle down: the frame is lost
             self.render_errors += 1
             if self.render_errors <= 3:
                 self._note(f"camera: frame at t={t:.2f} s not rendered ({type(err).__name__}: {err})")

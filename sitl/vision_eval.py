@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -170,7 +171,7 @@ def random_scene(rng: np.random.Generator, config: cfg.MissionConfig, p_low: flo
         ext = sorted(_extents(config, world_cfg, heading), key=lambda o: o.left_bearing_rad)
         if len(ext) != len(obs):
             continue  # one is wholly behind: draw again
-        if all(b.left_bearing_rad - a.right_bearing_rad >= sep for a, b in zip(ext, ext[1:])):
+        if all(b.left_bearing_rad - a.right_bearing_rad >= sep for a, b in pairwise(ext)):
             return world_cfg, heading
     raise RuntimeError("could not place separated obstacles in 200 tries")
 

@@ -29,8 +29,8 @@ the cache only prune. ``scripts/bench_geometry.py`` prints the timings.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -81,7 +81,8 @@ def _build_node(north: np.ndarray, east: np.ndarray, i0: int, i1: int) -> tuple:
     if i1 - i0 <= _LEAF_SEGMENTS:
         return (an, ae, dn, de, inv, inflation, i0, i1, None, None)
     mid = (i0 + i1) // 2
-    return (an, ae, dn, de, inv, inflation, i0, i1, _build_node(north, east, i0, mid), _build_node(north, east, mid, i1))
+    return (an, ae, dn, de, inv, inflation, i0, i1,
+            _build_node(north, east, i0, mid), _build_node(north, east, mid, i1))
 
 
 FRONTIER_CELL_M = 4.0
@@ -271,7 +272,8 @@ class WallObstacle:
     def __post_init__(self) -> None:
         pts = np.array(self.points_ne_m, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
-            raise ValueError(f"wall {self.index}: points_ne_m must be an (N, 2) array with N >= 2, got shape {pts.shape}")
+            raise ValueError(
+                f"wall {self.index}: points_ne_m must be an (N, 2) array with N >= 2, got shape {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise ValueError(f"wall {self.index}: points_ne_m must be finite")
         seg_len = np.hypot(*np.diff(pts, axis=0).T)
@@ -320,7 +322,7 @@ class World:
         object.__setattr__(self, "_polylines", tuple(w.polyline for w in self.walls if w.collidable))
 
     @classmethod
-    def from_config(cls, world: cfg.World, flight_altitude_m: float | None = None) -> "World":
+    def from_config(cls, world: cfg.World, flight_altitude_m: float | None = None) -> World:
         """Build the world; obstacles lower than ``flight_altitude_m`` are kept but not
         collidable (module docstring). None: every obstacle is collidable."""
         if flight_altitude_m is not None:
@@ -337,10 +339,12 @@ class World:
         for i, ob in enumerate(world.obstacles):
             if isinstance(ob, cfg.Cylinder):
                 cylinders.append(
-                    CylinderObstacle(i, ob.center_ne_m[0], ob.center_ne_m[1], ob.radius_m, ob.height_m, collidable(ob.height_m))
+                    CylinderObstacle(i, ob.center_ne_m[0], ob.center_ne_m[1], ob.radius_m, ob.height_m,
+                                     collidable(ob.height_m))
                 )
             elif isinstance(ob, cfg.Wall):
-                walls.append(WallObstacle(i, np.asarray(ob.points_ne_m, dtype=float), ob.height_m, collidable(ob.height_m)))
+                points = np.asarray(ob.points_ne_m, dtype=float)
+                walls.append(WallObstacle(i, points, ob.height_m, collidable(ob.height_m)))
             else:
                 walls.append(WallObstacle(i, sine_wall_points(ob), ob.height_m, collidable(ob.height_m)))
         return cls(tuple(cylinders), tuple(walls))

@@ -15,10 +15,10 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from companion.config import parse_config  # noqa: E402
-from sitl.vehicle import ServeOptions, VehicleServer  # noqa: E402
+from companion.config import parse_config
+from sitl.vehicle import ServeOptions, VehicleServer
 
 MAV = mavutil.mavlink
 

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from mavlink_support import TcpProxy, UdpProxy, client_for, free_port, recv, running_vehicle, small_config, wait_for
+
 from sitl.fly import fly
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -57,7 +57,8 @@ def _column(eta_rad: float) -> float:
 def test_cylinder_silhouette_columns_match_the_tangent_bearings():
     # GIVEN a thin cylinder 60 m ahead, 1.3 m to the right (a sub-pixel offset)
     rho_n, rho_e, r = 60.0, 1.3, 2.0
-    img = _gray(_renderer([{"type": "cylinder", "center_ne_m": [rho_n, rho_e], "radius_m": r, "height_m": 120}]).render(_pose()))
+    cylinder = {"type": "cylinder", "center_ne_m": [rho_n, rho_e], "radius_m": r, "height_m": 120}
+    img = _gray(_renderer([cylinder]).render(_pose()))
     # THEN on a row just above the horizon, its edges lie at the tangent bearings
     # eta -/+ asin(R/rho) (eqs 4-5), to a tenth of a pixel
     rho = math.hypot(rho_n, rho_e)
@@ -130,8 +131,10 @@ def test_detection_range_limits_visibility_like_the_geometric_sensor():
     # GIVEN cylinders whose nearest surface point is just outside / inside the range
     empty = _renderer([]).render(_pose())
     r_det, radius = 100.0, 5.0
-    beyond = _renderer([{"type": "cylinder", "center_ne_m": [r_det + radius + 0.5, 0], "radius_m": radius}]).render(_pose())
-    inside = _renderer([{"type": "cylinder", "center_ne_m": [r_det + radius - 0.5, 0], "radius_m": radius}]).render(_pose())
+    def at(north_m):
+        return _renderer([{"type": "cylinder", "center_ne_m": [north_m, 0], "radius_m": radius}]).render(_pose())
+
+    beyond, inside = at(r_det + radius + 0.5), at(r_det + radius - 0.5)
     # THEN the one beyond is not drawn and the one within is
     assert np.array_equal(beyond, empty)
     assert not np.array_equal(inside, empty)
@@ -165,7 +168,8 @@ def test_inside_a_cylinder_the_whole_frame_is_the_obstacle():
 
 def test_low_cylinder_seen_from_above_shows_its_top_below_the_horizon():
     # GIVEN a cylinder lower than the aircraft flies
-    img = _gray(_renderer([{"type": "cylinder", "center_ne_m": [40, 0], "radius_m": 6, "height_m": 30}]).render(_pose()))
+    cylinder = {"type": "cylinder", "center_ne_m": [40, 0], "radius_m": 6, "height_m": 30}
+    img = _gray(_renderer([cylinder]).render(_pose()))
     # THEN it is drawn entirely below the horizon: its top at depression atan(20/34..46)
     dark = np.flatnonzero(img[:, W // 2] < 90)
     top_row = CY + FX * (ALT - 30) / (40 + 6)  # far rim of the top face, nearest the horizon
@@ -182,8 +186,8 @@ def test_same_seed_same_frames_other_seed_other_noise():
     a = [_renderer(obstacles, cam, {"seed": 4}).render(p) for p in poses]
     b = [_renderer(obstacles, cam, {"seed": 4}).render(p) for p in poses]
     c = [_renderer(obstacles, cam, {"seed": 5}).render(p) for p in poses]
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
-    assert not any(np.array_equal(x, y) for x, y in zip(a, c))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not any(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
 
 
 def test_noise_has_the_configured_sigma():

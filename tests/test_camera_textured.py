@@ -48,8 +48,8 @@ def test_textured_frames_are_deterministic_for_a_seed_and_differ_between_seeds()
     a = [_renderer(obstacles, cam, {"seed": 3}).render(p) for p in poses]
     b = [_renderer(obstacles, cam, {"seed": 3}).render(p) for p in poses]
     other = [_renderer(obstacles, {**cam, "scenery_seed": 1}, {"seed": 3}).render(p) for p in poses]
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
-    assert not any(np.array_equal(x, y) for x, y in zip(a, other))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not any(np.array_equal(x, y) for x, y in zip(a, other, strict=True))
 
 
 def test_textured_ground_has_texture_and_flat_ground_has_none():

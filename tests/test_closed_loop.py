@@ -81,7 +81,8 @@ def test_fig5_every_waypoint_no_collision_and_rejoins_after_each_obstacle(flight
     assert avoided == {0, 1, 2, 3}
     # AND after each avoidance the aircraft comes back within 3 m of its leg before the
     # next avoidance starts or the mission ends
-    wps = [tuple(result.config.vehicle.initial.position_ne_m)] + [tuple(w) for w in result.config.mission.waypoints_ne_m]
+    wps = [tuple(result.config.vehicle.initial.position_ne_m),
+           *(tuple(w) for w in result.config.mission.waypoints_ne_m)]
     north, east, wp_index = log.array("north_m"), log.array("east_m"), log.array("waypoint_index")
     for k, (_, end) in enumerate(episodes):
         stop = episodes[k + 1][0] if k + 1 < len(episodes) else len(t)

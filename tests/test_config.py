@@ -13,7 +13,12 @@ from pathlib import Path
 import pytest
 
 from companion.config import (
-    MAX_DISTANCE_M, MAX_FILE_BYTES, MAX_NESTING, MAX_PROBLEMS_SHOWN, ConfigError, load_config,
+    MAX_DISTANCE_M,
+    MAX_FILE_BYTES,
+    MAX_NESTING,
+    MAX_PROBLEMS_SHOWN,
+    ConfigError,
+    load_config,
 )
 
 MINIMAL = "scenario: demo\nmission:\n  waypoints_ne_m: [[0, 0], [200, 0]]\n"
@@ -116,7 +121,8 @@ def test_wrong_type_names_field_and_value(tmp_path):
     "text, problem",
     [
         (MINIMAL + "vehicle: {airspeed_m_s: -3}\n", "vehicle.airspeed_m_s: Input should be greater than 0 (got -3)"),
-        (MINIMAL + "autopilot: {roll_limit_deg: 95}\n", "autopilot.roll_limit_deg: Input should be less than 89 (got 95)"),
+        (MINIMAL + "autopilot: {roll_limit_deg: 95}\n",
+         "autopilot.roll_limit_deg: Input should be less than 89 (got 95)"),
         (MINIMAL + "world: {obstacles: [{type: cylinder, center_ne_m: [100, 0], radius_m: 0}]}\n",
          "world.obstacles[0].cylinder.radius_m: Input should be greater than 0 (got 0)"),
     ],
@@ -160,7 +166,8 @@ def test_obstacle_without_type(tmp_path):
 
 
 def test_wall_with_a_repeated_point(tmp_path):
-    path = write(tmp_path, MINIMAL + "world: {obstacles: [{type: wall, points_ne_m: [[0, 50], [100, 50], [100, 50]]}]}\n")
+    path = write(tmp_path,
+                 MINIMAL + "world: {obstacles: [{type: wall, points_ne_m: [[0, 50], [100, 50], [100, 50]]}]}\n")
     assert load_error(path) == f"{path}: world.obstacles[0].wall: points_ne_m[1] and points_ne_m[2] are the same point"
 
 
@@ -189,7 +196,8 @@ def test_exit_margin_below_enter_margin(tmp_path):
 def test_all_problems_of_a_file_come_in_one_error(tmp_path):
     path = write(tmp_path, MINIMAL + "vehicle: {airspeed_m_s: fast, altitude_m: -1}\n")
     assert load_error(path).splitlines() == [
-        f"{path}: vehicle.airspeed_m_s: Input should be a valid number, unable to parse string as a number (got 'fast')",
+        f"{path}: vehicle.airspeed_m_s: Input should be a valid number, "
+        "unable to parse string as a number (got 'fast')",
         f"{path}: vehicle.altitude_m: Input should be greater than 0 (got -1)",
     ]
 
@@ -315,7 +323,8 @@ def test_a_file_over_the_size_limit_is_refused_unread(tmp_path):
         ("world: {obstacles: [{type: sine_wall, start_ne_m: [0, 0], direction_deg: 0, length_m: 1.0e+308,"
          " amplitude_m: 20, wavelength_m: 300}]}\n",
          "world.obstacles[0].sine_wall.length_m: Input should be less than or equal to 100000 (got 1e+308)"),
-        ("sensor: {seed: 4294967296}\n", "sensor.seed: Input should be less than or equal to 4294967295 (got 4294967296)"),
+        ("sensor: {seed: 4294967296}\n",
+         "sensor.seed: Input should be less than or equal to 4294967295 (got 4294967296)"),
         ("home: {lat_deg: 90}\n", "home.lat_deg: Input should be less than or equal to 85 (got 90)"),
     ],
     ids=["start-position", "sine-wall-length", "seed", "home-at-the-pole"],

@@ -26,7 +26,13 @@ from hypothesis import strategies as st
 
 from companion import cli as companion_cli
 from companion.config import (
-    MAX_DISTANCE_M, MAX_FILE_BYTES, MAX_NESTING, MAX_PROBLEMS_SHOWN, ConfigError, MissionConfig, load_config,
+    MAX_DISTANCE_M,
+    MAX_FILE_BYTES,
+    MAX_NESTING,
+    MAX_PROBLEMS_SHOWN,
+    ConfigError,
+    MissionConfig,
+    load_config,
 )
 from sitl import cli as sitl_cli
 

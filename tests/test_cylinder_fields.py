@@ -40,7 +40,7 @@ def cylinder_field(seed: int, n: int = 6, band_m: float = 40.0) -> dict:
     ``band_m`` of a leg, next to an earlier one at 0-40 m beyond the minimum gap), none
     within two orbit radii of the start or a waypoint."""
     rng = np.random.default_rng(seed)
-    legs = list(zip([START] + WAYPOINTS[:-1], WAYPOINTS))
+    legs = list(zip([START] + WAYPOINTS[:-1], WAYPOINTS, strict=True))
     cos_d = math.cos(math.radians(ETA_D_DEG))
     cyls: list[tuple[float, float, float]] = []
     while len(cyls) < n:

@@ -24,25 +24,25 @@ import yaml
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from companion.link import framing  # noqa: E402
-from sitl import cli  # noqa: E402
-from sitl.faults import (  # noqa: E402
+from companion.link import framing
+from sitl import cli
+from sitl.faults import (
+    CLOCK_EXTRAPOLATION_MAX_S,
+    REORDER_HOLD_MAX_S,
     CameraFaults,
-    Faults,
     FaultError,
+    Faults,
     FrameStreamFaultProxy,
     GroundStation,
     LinkFaults,
-    CLOCK_EXTRAPOLATION_MAX_S,
-    REORDER_HOLD_MAX_S,
     MavlinkFaultProxy,
     _Direction,
     attitude_time_s,
 )
-from sitl.fly import fly  # noqa: E402
-from tests.mavlink_support import running_vehicle, small_config  # noqa: E402
+from sitl.fly import fly
+from tests.mavlink_support import running_vehicle, small_config
 
 MAV = mavutil.mavlink
 ROOT = Path(__file__).resolve().parent.parent

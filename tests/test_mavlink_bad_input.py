@@ -23,10 +23,10 @@ import time
 from pathlib import Path
 
 import yaml
+from mavlink_support import MAV, TcpProxy, free_port, mavutil, recv, statustexts_until, wait_for
 
 from companion.link import framing
 from companion.link.quaternion import euler_to_quaternion
-from mavlink_support import MAV, TcpProxy, free_port, mavutil, recv, statustexts_until, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"

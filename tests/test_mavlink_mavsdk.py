@@ -12,12 +12,11 @@ import asyncio
 import math
 
 import pytest
+from mavlink_support import MAV, client_for, command, free_port, running_vehicle, small_config
 from mavsdk import ComponentType
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
-
-from mavlink_support import MAV, client_for, command, free_port, running_vehicle, small_config
 
 TIMEOUT_S = 10.0
 EARTH_RADIUS_M = 6378137.0

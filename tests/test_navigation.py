@@ -37,7 +37,8 @@ def cyl(track, left_deg, right_deg, **kw):
 
 
 def wall(track, left_deg, right_deg, rel_deg, **kw):
-    return ObstacleObservation(track, ObstacleKind.WALL, D(left_deg), D(right_deg), wall_relative_heading_rad=D(rel_deg), **kw)
+    return ObstacleObservation(track, ObstacleKind.WALL, D(left_deg), D(right_deg),
+                               wall_relative_heading_rad=D(rel_deg), **kw)
 
 
 # ----------------------------------------------------------------------------- path laws

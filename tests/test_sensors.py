@@ -85,7 +85,7 @@ def test_heading_change_shifts_every_bearing_by_minus_that_change():
         turned = seen(s, at(heading_deg=dpsi_deg))
         dpsi = math.radians(dpsi_deg)
         # THEN every unclipped bearing moves left by exactly dpsi
-        for a, b in zip(base, turned):
+        for a, b in zip(base, turned, strict=True):
             if not (a.left_clipped or b.left_clipped):
                 assert b.left_bearing_rad == pytest.approx(a.left_bearing_rad - dpsi, abs=1e-12)
             if not (a.right_clipped or b.right_clipped):
@@ -263,7 +263,7 @@ def _brute_force_wall_extent(points: np.ndarray, state: AircraftState, fov: floa
     inside = np.hypot(rel[:, 0], rel[:, 1]) <= r_det
     edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
     best, best_nose = None, math.inf
-    for start, stop in zip(edges[::2], edges[1::2]):
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
         u = np.unwrap(np.arctan2(rel[start:stop, 1], rel[start:stop, 0])) - state.heading_rad
         lo, hi = float(u.min()), float(u.max())
         for k in range(math.ceil((lo - fov) / (2 * math.pi)), math.floor((hi + fov) / (2 * math.pi)) + 1):

@@ -114,7 +114,8 @@ def test_a_5_deg_attitude_error_is_refused_with_the_disagreement(roll_err_deg, p
     assert status.kind is VisionStatusKind.ATTITUDE_MISMATCH and not status.ok
     assert status.roll_disagreement_rad == pytest.approx(-roll_err_deg * DEG, abs=0.1 * DEG)
     assert status.pitch_disagreement_rad == pytest.approx(-pitch_err_deg * DEG, abs=0.1 * DEG)
-    assert re.search(re.escape(f"{axis} {-(roll_err_deg + pitch_err_deg):+.0f}.") + r"\d\d deg", status.reason) is not None
+    expected = re.escape(f"{axis} {-(roll_err_deg + pitch_err_deg):+.0f}.") + r"\d\d deg"
+    assert re.search(expected, status.reason) is not None
     assert "attitude_mismatch_max_deg 2.5" in status.reason
     assert pipeline.tracker is tracks_before and pipeline.last_overlay.detections is None
 

@@ -156,7 +156,8 @@ def test_distorted_camera_round_trips_and_matches_opencv(tmp_path):
     ("image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [1, 0, 0]}\n", "has 3 values"),
     ("image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [-5, 0, 320, 0, 5, 240, 0, 0, 1]}\n",
      "fx and fy must be positive"),
-    ("image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [5, 0, 320, 0, 5, 240, 0, 0, .nan]}\n",
+    ("image_width: 640\nimage_height: 480\n"
+     "camera_matrix: {rows: 3, cols: 3, data: [5, 0, 320, 0, 5, 240, 0, 0, .nan]}\n",
      "finite"),
     ("image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [5, 0, 900, 0, 5, 240, 0, 0, 1]}\n",
      "principal point"),

@@ -48,7 +48,7 @@ def test_vision_and_geometric_sensors_report_alike(roll_deg):
     # THEN the same obstacles, kinds and edges (to 0.1 deg); the camera gives no ranges
     assert vision.time_s == truth.time_s == 2.0
     assert len(vision.obstacles) == len(truth.obstacles) == 2
-    for v, t in zip(vision.obstacles, sorted(truth.obstacles, key=lambda o: o.left_bearing_rad)):
+    for v, t in zip(vision.obstacles, sorted(truth.obstacles, key=lambda o: o.left_bearing_rad), strict=True):
         assert v.kind is t.kind is ObstacleKind.CYLINDER
         assert v.left_bearing_rad == pytest.approx(t.left_bearing_rad, abs=0.1 * DEG)
         assert v.right_bearing_rad == pytest.approx(t.right_bearing_rad, abs=0.1 * DEG)
@@ -134,7 +134,7 @@ def test_vision_sensor_renders_the_states_pitch_and_measures_through_it():
     assert grey(pitched.last_frame, v_level[0] + 20) > grey(level.last_frame, v_level[0] + 20) + 20  # sky there
     # AND the de-rotated bearings agree with the level flight's (the pipeline got the pitch)
     assert len(m.obstacles) == len(m_level.obstacles) == 2
-    for a, b in zip(m.obstacles, m_level.obstacles):
+    for a, b in zip(m.obstacles, m_level.obstacles, strict=True):
         assert a.left_bearing_rad == pytest.approx(b.left_bearing_rad, abs=0.3 * DEG)
         assert a.right_bearing_rad == pytest.approx(b.right_bearing_rad, abs=0.3 * DEG)
 

@@ -51,7 +51,7 @@ def test_video_file_written_from_the_renderer_reads_back_through_videocapture(tm
     assert [f.seq for f in frames] == list(range(10))
     assert [f.time_s for f in frames] == pytest.approx([k / 30.0 for k in range(10)], abs=1e-6)
     # AND the compressed frames still give the tangent bearings (to 0.2 deg)
-    for frame, (_, pose) in zip(frames, poses):
+    for frame, (_, pose) in zip(frames, poses, strict=True):
         (ob,) = pipeline.process(frame.image, frame.time_s, pose.roll_rad, pose.pitch_rad).obstacles
         assert ob.left_bearing_rad == pytest.approx(eta - half, abs=0.2 * DEG)
         assert ob.right_bearing_rad == pytest.approx(eta + half, abs=0.2 * DEG)

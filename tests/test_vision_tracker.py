@@ -30,7 +30,9 @@ def test_two_obstacles_keep_their_ids_whatever_the_detection_order():
     tr = Tracker()
     first = tr.update(0.0, (_det(-20, -15), _det(10, 14)))
     second = tr.update(1 / 30, (_det(10.3, 14.2), _det(-19.8, -14.9)))
-    by_side = lambda obs: {("left" if o.left_bearing_rad < 0 else "right"): o.track_id for o in obs}
+    def by_side(obs):
+        return {("left" if o.left_bearing_rad < 0 else "right"): o.track_id for o in obs}
+
     assert by_side(first) == by_side(second)
     assert first[0].track_id != first[1].track_id
     # AND observations come out ordered left to right

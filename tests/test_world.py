@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from companion import config as cfg
-from sitl.world import CylinderObstacle, World, WallObstacle
+from sitl.world import CylinderObstacle, WallObstacle, World
 
 
 def world(*obstacles: dict, flight_altitude_m: float | None = None) -> World:
@@ -167,7 +167,7 @@ def test_steps_across_a_sine_wall_collide_and_steps_beside_it_do_not():
     w = world(SINE)
     s = np.linspace(0.3, 499.7, 400)
     pts, tangent, normal = sine_curve(s)
-    for p, t, n in zip(pts, tangent, normal):
+    for p, t, n in zip(pts, tangent, normal, strict=True):
         # THEN a step across the wall collides
         assert w.collided(tuple(p - 0.07 * n), tuple(p + 0.08 * n))
         # AND a step along the wall 0.3 m to one side does not

@@ -103,6 +103,6 @@ class VehicleClock:
         sxx = sum((m - m0) ** 2 for m in ms)
         if sxx < 0.25:  # trips spread over well under a second: too short for a slope
             return
-        rate = sum((m - m0) * (v - v0) for m, v in zip(ms, vs)) / sxx
+        rate = sum((m - m0) * (v - v0) for m, v in zip(ms, vs, strict=True)) / sxx
         if math.isfinite(rate) and rate > 0.0:
             self._rate = rate

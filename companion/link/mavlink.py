@@ -26,12 +26,16 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from companion.link.base import (  # noqa: E402
-    AttitudeSample, AttitudeTarget, LinkError, PositionSample, VehicleLink,
+from companion.link.base import (
+    AttitudeSample,
+    AttitudeTarget,
+    LinkError,
+    PositionSample,
+    VehicleLink,
 )
-from companion.link.quaternion import euler_to_quaternion  # noqa: E402
+from companion.link.quaternion import euler_to_quaternion
 
 MAV = mavutil.mavlink
 if MAV.WIRE_PROTOCOL_VERSION != "2.0":
