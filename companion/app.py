@@ -204,7 +204,8 @@ class CompanionApp:
     async def _negotiate_rate(self, name: str, asked_hz: float, least_hz: float) -> float:
         """The highest rate from ``asked_hz`` down (halving) that the vehicle accepts;
         :class:`LinkError` if none down to ``least_hz`` is."""
-        hz, refusals = asked_hz, []
+        hz = asked_hz
+        refusals: list[str] = []
         while hz >= least_hz - 1e-9:
             why = await self.link.request_rate(name, hz, COMMAND_TIMEOUT_S)
             if why is None:

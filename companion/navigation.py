@@ -102,7 +102,7 @@ class Transition(NamedTuple):
 class WaypointPassed(NamedTuple):
     """A waypoint whose half-plane the aircraft crossed (:func:`sequence_waypoints`)."""
 
-    index: int
+    waypoint_index: int
     closest_m: float
     """Closest approach to the waypoint on the way to it, m."""
     reached: bool
@@ -240,7 +240,7 @@ class Brain:
 
     def __init__(self, config: MissionConfig):
         self.config = config
-        self._waypoints = [tuple(map(float, w)) for w in config.mission.waypoints_ne_m]
+        self._waypoints = [(float(n), float(e)) for n, e in config.mission.waypoints_ne_m]
         self.mode = Mode.WAYPOINT
         self.waypoint_index = 0
         self.target: Target | None = None
@@ -267,8 +267,9 @@ class Brain:
         events: list[str] = []
         if self._leg_start is None:
             self._leg_start = (state.north_m, state.east_m)
-        self._sequence_waypoints(state, events)
-        chi_c, roll_ff = self._desired_course(state)
+        leg_start = self._leg_start
+        self._sequence_waypoints(state, leg_start, events)
+        chi_c, roll_ff = self._desired_course(state, leg_start)
         course_rel = gd.wrap_pi(chi_c - state.heading_rad)
         wp_rel = None
         if not self.mission_complete:
@@ -288,6 +289,7 @@ class Brain:
         eta_hat = eta_d = None
         roll = math.nan
         if self.mode in AVOID_MODES:
+            assert self.target is not None, "transition() gives every avoidance mode a target"
             g = self.config.guidance
             side = self.target.side
             eta_d = side * (g.eta_d_wall_rad if self.target.kind is ObstacleKind.WALL else g.eta_d_cylinder_rad)
@@ -326,7 +328,7 @@ class Brain:
 
     # -- internals -------------------------------------------------------------------
 
-    def _sequence_waypoints(self, state: VehicleState, events: list[str]) -> None:
+    def _sequence_waypoints(self, state: VehicleState, leg_start: tuple[float, float], events: list[str]) -> None:
         if self.mission_complete:
             return
         wn, we = self._waypoints[self.waypoint_index]
@@ -337,15 +339,15 @@ class Brain:
             return
         radius = self.config.mission.waypoint_radius_m
         self.waypoint_index, passed = sequence_waypoints(
-            self.waypoint_index, state.north_m, state.east_m, self._leg_start, self._waypoints,
+            self.waypoint_index, state.north_m, state.east_m, leg_start, self._waypoints,
             self._closest_m, radius,
         )
         for p in passed:
             self._closest_m = math.inf
             if p.reached:
-                events.append(f"waypoint {p.index} reached")
+                events.append(f"waypoint {p.waypoint_index} reached")
             else:
-                events.append(f"waypoint {p.index} missed: passed {p.closest_m:.1f} m from it "
+                events.append(f"waypoint {p.waypoint_index} missed: passed {p.closest_m:.1f} m from it "
                               f"(acceptance radius {radius:g} m); not reached")
         if passed and self.mission_complete:
             events.append(f"mission complete: last waypoint {'reached' if passed[-1].reached else 'missed'}")
@@ -354,7 +356,7 @@ class Brain:
         """A waypoint whose direction stays inside the target's extent through a full
         turn about it is inside (or hugging) the obstacle: unreachable, go on."""
         prev = self._prev_heading_rad
-        if not self._wp_hidden or self.mission_complete:
+        if not self._wp_hidden or self.mission_complete or self.target is None:
             self._hidden_turn_rad = 0.0
             return
         if prev is not None and math.isfinite(prev) and math.isfinite(state.heading_rad):
@@ -377,7 +379,7 @@ class Brain:
         self._closest_m = math.inf
         self._wp_hidden, self._hidden_turn_rad = False, 0.0
 
-    def _desired_course(self, state: VehicleState) -> tuple[float, float]:
+    def _desired_course(self, state: VehicleState, leg_start: tuple[float, float]) -> tuple[float, float]:
         """Commanded course and feed-forward roll of the active path (leg or orbit)."""
         nav = self.config.navigation
         if self.mission_complete:
@@ -386,7 +388,7 @@ class Brain:
             ff = gd.turn_roll_rad(state.airspeed_m_s, nav.orbit_radius_m)
             return chi, ff
         i = self.waypoint_index
-        start = self._leg_start if i == 0 else self._waypoints[i - 1]
+        start = leg_start if i == 0 else self._waypoints[i - 1]
         return line_course_rad(state.north_m, state.east_m, start, self._waypoints[i], nav.path_gain_per_m,
                                nav.approach_angle_rad), 0.0
 

@@ -61,7 +61,8 @@ def _missions(text: str) -> list[str]:
 
 
 def cell_faults(loss_pct: float | None, latency_ms: float | None) -> Faults:
-    if loss_pct is None:
+    """The faults of one cell; no loss and latency given: the ground-station cell."""
+    if loss_pct is None or latency_ms is None:
         return Faults(ground_station=True)
     link = LinkFaults(loss=loss_pct / 100.0, latency_ms=latency_ms)
     return Faults(telemetry=link, commands=link)
@@ -169,8 +170,8 @@ def main(argv=None) -> int:
         ages = []
         for loss in args.loss:
             for lat in args.latency:
-                f = results[(m, loss, lat)].get("faults") or {}
-                age = f.get("measured", {}).get("link", {}).get("telemetry_age_ms", {}).get("p50")
+                cell_faults_seen = results[(m, loss, lat)].get("faults") or {}
+                age = cell_faults_seen.get("measured", {}).get("link", {}).get("telemetry_age_ms", {}).get("p50")
                 if age is not None:
                     ages.append(f"{loss:g} %/{lat:g} ms: {age:g} ms")
         if ages:

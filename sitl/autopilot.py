@@ -424,7 +424,8 @@ def decode_attitude_target(
         norm = math.sqrt(sum(c * c for c in q))
         if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
             return Rejection("quaternion", f"malformed quaternion {_fmt_q(q)}: norm {norm:.3g}, expected 1")
-        r, p, _ = quaternion_to_euler(tuple(c / norm for c in q))
+        w, x, y, z = (c / norm for c in q)
+        r, p, _ = quaternion_to_euler((w, x, y, z))
         if use_roll:
             if abs(r) >= math.pi / 2:
                 return Rejection("roll", f"roll {math.degrees(r):.0f} deg is inverted flight")
@@ -504,7 +505,7 @@ class SimAutopilot:
         self.longitudinal = dynamics.LongitudinalState(config.vehicle.altitude_m, config.vehicle.airspeed_m_s, 0.0)
         self.airframe = dynamics.Airframe(trim_airspeed_m_s=config.vehicle.airspeed_m_s)
         self.altitude_ref_m = config.vehicle.altitude_m
-        self._waypoints = [tuple(map(float, w)) for w in config.mission.waypoints_ne_m]
+        self._waypoints = [(float(n), float(e)) for n, e in config.mission.waypoints_ne_m]
         self._k_chi = config.navigation.course_gain_per_s
         self._k_path = config.navigation.path_gain_per_m
         self._chi_inf = config.navigation.approach_angle_rad
@@ -610,7 +611,7 @@ class SimAutopilot:
         self.mode = spec
         self._roll = self._pitch = self._throttle = None
         self._targets_were_fresh = False
-        if spec.name == "OFFBOARD" and self._last_command is not None:
+        if spec.name == "OFFBOARD" and self._last_command is not None and self._last_target_s is not None:
             self._force(self._last_command, self._last_target_s)  # PX4 flies the latest setpoint of the stream
             self._targets_were_fresh = True
         if spec.nav is Nav.MISSION:
@@ -627,9 +628,10 @@ class SimAutopilot:
     def _offboard_signal_ok(self) -> bool:
         return self._last_target_s is not None and self.time_s - self._last_target_s <= OFFBOARD_SIGNAL_S
 
-    def _fresh(self, forced: _Forced | None) -> bool:
+    def _fresh(self, forced: _Forced | None) -> float | None:
+        """The forced value while it is younger than the timeout; None: not forced (any more)."""
         timeout = self.params.value(self.profile.timeout_param)
-        return forced is not None and self.time_s - forced.time_s < timeout
+        return forced.value if forced is not None and self.time_s - forced.time_s < timeout else None
 
     # -- the step ----------------------------------------------------------------------
 
@@ -662,7 +664,7 @@ class SimAutopilot:
         self.mission_index, passed = sequence_waypoints(
             self.mission_index, s.north_m, s.east_m, self._leg_start, self._waypoints)
         for p in passed:
-            self.say(Severity.INFO, f"Reached waypoint #{p.index + 1}")
+            self.say(Severity.INFO, f"Reached waypoint #{p.waypoint_index + 1}")
         if self.mission_index >= len(self._waypoints):
             if self.profile is ARDUPILOT:
                 self.say(Severity.INFO, "Mission complete, changing mode to RTL")
@@ -679,7 +681,8 @@ class SimAutopilot:
 
     def _companion_commands(self) -> float:
         """Roll in the control mode, and the timeout / signal-loss handling."""
-        fresh = self._fresh(self._roll) or self._fresh(self._pitch) or self._fresh(self._throttle)
+        roll = self._fresh(self._roll)
+        fresh = roll is not None or self._fresh(self._pitch) is not None or self._fresh(self._throttle) is not None
         timeout = self.params.value(self.profile.timeout_param)
         if self.profile is PX4 and not fresh:
             self.say(Severity.CRITICAL, f"Failsafe: offboard signal lost for {timeout:g} s, holding (loiter)")
@@ -690,8 +693,8 @@ class SimAutopilot:
         elif fresh and not self._targets_were_fresh and self._last_target_s is not None:
             self.say(Severity.INFO, f"{self.mode.name}: following attitude targets")
         self._targets_were_fresh = fresh
-        if self._fresh(self._roll):
-            return self._roll.value
+        if roll is not None:
+            return roll
         return self._orbit_roll(self.orbit_center)
 
     def _longitudinal_commands(self, in_control: bool) -> tuple[float, float]:
@@ -699,11 +702,9 @@ class SimAutopilot:
             self.longitudinal.altitude_m, self.longitudinal.airspeed_m_s, self.altitude_ref_m,
             self.params.value(self.profile.airspeed_param), self._hold_gains(),
         )
-        pitch, throttle = hold.pitch_rad, hold.throttle
-        if in_control and self._fresh(self._pitch):
-            pitch = self._pitch.value
-        if in_control and self._fresh(self._throttle):
-            throttle = self._throttle.value
+        forced_pitch, forced_throttle = self._fresh(self._pitch), self._fresh(self._throttle)
+        pitch = forced_pitch if in_control and forced_pitch is not None else hold.pitch_rad
+        throttle = forced_throttle if in_control and forced_throttle is not None else hold.throttle
         return pitch, throttle
 
     def _hold_gains(self) -> HoldGains:

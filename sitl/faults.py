@@ -594,7 +594,7 @@ class GroundStation:
             t = self.vehicle_time_s
             if t is None:
                 continue
-            if next_heartbeat_s is None:
+            if next_heartbeat_s is None or next_request_s is None:
                 next_heartbeat_s, next_request_s = t + GCS_HEARTBEAT_PERIOD_S, t + GCS_STREAM_REQUEST_PERIOD_S
             if t >= next_heartbeat_s:
                 self._heartbeat()

@@ -10,8 +10,9 @@
 starts two OS processes on loopback, ``sitl serve`` (the simulated autopilot, its
 camera and truth) and ``companion run`` (the app exactly as it would run on the
 aircraft), lets them fly the mission through real UDP MAVLink and the TCP frame stream,
-and waits for the end: the SITL ends the run ``sim.after_mission_s`` after truth has
-every waypoint reached, or at ``sim.duration_s``, and writes its records; then the
+and waits for the end: the SITL ends the run ``sim.after_mission_s`` after the
+companion's brain has sequenced the last waypoint (its events.log says so), or at
+``sim.duration_s``, and writes its records; then the
 companion is stopped (SIGTERM: it hands control back, to a vehicle that still answers)
 and the SITL after it. A wall-clock ``--timeout`` bounds the whole run. Default is lockstep
 (deterministic, as fast as the two processes go);
@@ -35,11 +36,13 @@ events.log, trajectory.png, states.png; written by sitl.report) plus ``flight.tl
 (the vehicle's MAVLink log, for mavlogdump.py or a ground station), ``sitl.log`` and
 ``companion.log`` (both processes' output), and their records in ``sitl/`` and
 ``companion/``. Scoring is the SITL's, from truth: collision and clearance on every
-simulation step, waypoints by truth distance. ``mission_complete`` needs both truth
-(every waypoint reached) and the companion's brain (mission sequenced to its end), as
-in ``sitl sim``. The rows of timeseries.csv are the companion's control steps joined
-with the truth at that vehicle time; their ``target_id`` is the truth obstacle nearest
-the aircraft while the brain was avoiding (the brain's own ids are camera track ids).
+simulation step, waypoints by truth distance (sitl.sim.TruthScore, as in ``sitl sim``).
+``mission_complete`` and ``time_in_mode_s`` are sitl.sim's functions: every waypoint
+reached (truth), the brain's mission sequenced to its end and no collision; each control
+row's mode until the next row, the last until the end of the run. The rows of
+timeseries.csv are the companion's control steps joined with the truth at that
+vehicle time; their ``target_id`` is the truth obstacle nearest the aircraft while
+the brain was avoiding (the brain's own ids are camera track ids).
 """
 
 from __future__ import annotations
@@ -77,8 +80,9 @@ def add_parsers(sub) -> None:
                    help="advance only as the companion answers each frame (deterministic, as fast as both go)")
     s.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
     s.add_argument("--duration", type=float, help="stop at this vehicle time, s (default: run until interrupted)")
-    s.add_argument("--stop-after-mission", action="store_true",
-                   help="stop sim.after_mission_s after every waypoint was reached (truth)")
+    s.add_argument("--stop-after-mission", metavar="EVENTS_LOG",
+                   help="stop sim.after_mission_s after the companion's brain logs the mission complete in this "
+                        "events.log (its --log-dir; sitl fly passes it)")
     s.add_argument("--record", metavar="DIR", help="write truth.csv and sitl.json here at exit")
     s.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (.tlog)")
     s.add_argument("--ready-file", metavar="FILE", help="write the bound addresses as JSON once listening")
@@ -239,12 +243,14 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     ready_file = out / "sitl.ready.json"
     ready_file.unlink(missing_ok=True)
     (out / "sitl" / "sitl.json").unlink(missing_ok=True)
+    (out / "companion" / "events.log").unlink(missing_ok=True)  # an older run's end is not this one's
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     serve_cmd = [
         sys.executable, "-m", "sitl.cli", "serve", str(config_path),
         "--mavlink", "udpin:127.0.0.1:0", "--camera-port", "0", "--mjpeg-port", "0",
         "--ready-file", str(ready_file), "--record", str(out / "sitl"), "--tlog", str(out / "flight.tlog"),
-        "--stop-after-mission", "--duration", repr(config.sim.duration_s), "--wait-at-end",
+        "--stop-after-mission", str(out / "companion" / "events.log"),
+        "--duration", repr(config.sim.duration_s), "--wait-at-end",
     ]
     serve_cmd += ["--speedup", repr(speedup)] + (["--lockstep"] if lockstep else [])
     if profile:
@@ -322,14 +328,14 @@ def _start_injectors(faults, ready: dict, speedup: float, injectors: dict, conne
     from sitl.faults import FrameStreamFaultProxy, MavlinkFaultProxy
 
     if faults.link_active:
-        proxy = MavlinkFaultProxy(_host_port(ready["mavlink"][0]), faults.telemetry, faults.commands,
-                                  seed=faults.seed, speedup=speedup)
-        injectors["link"] = proxy.start()
-        connect = f"udpout:127.0.0.1:{proxy.port}"
+        link_proxy = MavlinkFaultProxy(_host_port(ready["mavlink"][0]), faults.telemetry, faults.commands,
+                                       seed=faults.seed, speedup=speedup)
+        injectors["link"] = link_proxy.start()
+        connect = f"udpout:127.0.0.1:{link_proxy.port}"
     if faults.camera.active:
-        proxy = FrameStreamFaultProxy(_host_port(ready["camera"]), faults.camera, seed=faults.seed)
-        injectors["camera"] = proxy.start()
-        camera = f"tcp://127.0.0.1:{proxy.port}"
+        camera_proxy = FrameStreamFaultProxy(_host_port(ready["camera"]), faults.camera, seed=faults.seed)
+        injectors["camera"] = camera_proxy.start()
+        camera = f"tcp://127.0.0.1:{camera_proxy.port}"
     return connect, camera
 
 
@@ -341,6 +347,25 @@ def _read_csv(path: Path) -> list[dict]:
         return []
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
+
+
+def _truth_at(path: Path, dt_s: float):
+    """A generator: send it vehicle times in increasing order, it yields the truth row
+    (a dict) of the last simulation step at or before each (None before the first),
+    reading truth.csv once, as a stream (a flight of hours is not held in memory)."""
+    if not path.exists():
+        t = yield None
+        while True:
+            t = yield None
+    with path.open(newline="") as f:
+        rows = (r for r in csv.DictReader(f) if None not in r.values())  # not a cut last row
+        current, ahead = None, next(rows, None)
+        t = yield None
+        while True:
+            k = max(0, int(round(t / dt_s)) - 1)  # truth row k is the state after step k
+            while ahead is not None and int(round(float(ahead["time_s"]) / dt_s)) - 1 <= k:
+                current, ahead = ahead, next(rows, None)
+            t = yield current if current is not None else ahead
 
 
 def _num(text: str):
@@ -379,20 +404,19 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
     summary as is."""
     from companion.navigation import Mode
     from sitl import report
-    from sitl.sim import FlightLog, SimResult, nearest_cylinder
+    from sitl.sim import FlightLog, SimResult, log_modes, mission_complete, nearest_cylinder, time_in_mode
     from sitl.world import World
 
     world = World.from_config(config.world, config.vehicle.altitude_m)
     cylinders = [c for c in world.cylinders if c.collidable]
     record_path = out / "sitl" / "sitl.json"
     record = json.loads(record_path.read_text()) if record_path.exists() else {}
-    truth = [r for r in _read_csv(out / "sitl" / "truth.csv") if None not in r.values()]  # not a cut last row
+    truth = _truth_at(out / "sitl" / "truth.csv", config.sim.dt_s)
+    next(truth)
     control = _read_csv(out / "companion" / "control.csv")
     latency_path = out / "companion" / "latency.json"
     latency = json.loads(latency_path.read_text()) if latency_path.exists() else {}
-    dt = config.sim.dt_s
     log = FlightLog()
-    mode_time = {m.value: 0.0 for m in Mode}
     brain_complete = False
     parsed = []
     for row in control:
@@ -407,9 +431,9 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
     if len(parsed) < len(control) and problems is not None:
         problems.append(f"{len(control) - len(parsed)} of {len(control)} rows of companion/control.csv "
                         "did not parse and were left out")
-    for i, (t, roll_cmd, mode, wp_index, target_id, eta_hat, eta_d, complete) in enumerate(parsed):
-        k = min(len(truth) - 1, max(0, int(round(t / dt)) - 1)) if truth else None
-        tr = truth[k] if k is not None else None
+    parsed.sort(key=lambda p: p[0])
+    for t, roll_cmd, mode, wp_index, target_id, eta_hat, eta_d, complete in parsed:
+        tr = truth.send(t)
         n, e = (float(tr["north_m"]), float(tr["east_m"])) if tr else (math.nan, math.nan)
         near_id, near_range = nearest_cylinder(cylinders, n, e) if tr else (None, None)
         log.rows.append((
@@ -417,19 +441,19 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
             roll_cmd, mode, wp_index, target_id, eta_hat, eta_d, float(tr["clearance_m"]) if tr else math.nan,
             near_id, near_range,
         ))
-        if i + 1 < len(parsed):
-            mode_time[mode] += parsed[i + 1][0] - t
         brain_complete = brain_complete or complete
     log.events += _read_events(out / "companion" / "events.log")
     log.events += [(float(t), "sitl: " + text) for t, text in record.get("events", [])]
     log.events.sort(key=lambda ev: ev[0])
     total = len(config.mission.waypoints_ne_m)
     reached = int(record.get("waypoints_reached", 0))
+    collided = bool(record.get("collided", False))
+    sim_time_s = float(record.get("sim_time_s", 0.0))
     result = SimResult(
-        config=config, world=world, log=log, collided=bool(record.get("collided", False)),
+        config=config, world=world, log=log, collided=collided,
         min_clearance_m=float(record.get("min_clearance_m", math.nan)), waypoints_reached=reached,
-        mission_complete=reached == total and brain_complete, sim_time_s=float(record.get("sim_time_s", 0.0)),
-        wall_time_s=wall_time_s, time_in_mode_s={k: round(v, 3) for k, v in mode_time.items()},
+        mission_complete=mission_complete(collided, reached, total, brain_complete), sim_time_s=sim_time_s,
+        wall_time_s=wall_time_s, time_in_mode_s=time_in_mode(log_modes(log), sim_time_s),
         sensor_kind="vision",
     )
     if log.rows:

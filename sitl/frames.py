@@ -80,7 +80,7 @@ class FrameServer:
         if sock is self._listen:
             self._accept()
         elif sock is self._client:
-            self._receive()
+            self._receive(sock)
 
     def handle_writable(self) -> None:
         self._flush()
@@ -115,9 +115,9 @@ class FrameServer:
             self._in.clear()
             self.grants.clear()
 
-    def _receive(self) -> None:
+    def _receive(self, client: socket.socket) -> None:
         try:
-            data = self._client.recv(65536)
+            data = client.recv(65536)
         except (BlockingIOError, InterruptedError):
             return
         except OSError as err:
@@ -161,7 +161,7 @@ class FrameServer:
             else:
                 self._out[0] = chunk[n:]
 
-    def _queue(self, pieces: list[bytes]) -> None:
+    def _queue(self, pieces: list[bytes | memoryview]) -> None:
         for p in pieces:
             if len(p):
                 self._out.append(memoryview(p))
@@ -206,7 +206,7 @@ class FrameServer:
 class _LatestFrame:
     """The newest frame for the MJPEG threads (shared between threads under a lock)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._cond = threading.Condition()
         self._image: np.ndarray | None = None
         self._caption = ""
@@ -304,7 +304,8 @@ class MjpegServer:
 
         self._httpd = http.server.ThreadingHTTPServer((host, port), Handler)
         self._httpd.daemon_threads = True
-        self.host, self.port = self._httpd.server_address[:2]
+        bound_host, self.port = self._httpd.server_address[:2]
+        self.host = bound_host if isinstance(bound_host, str) else bytes(bound_host).decode()
         self._thread = threading.Thread(target=self._httpd.serve_forever, name="mjpeg", daemon=True)
         self._thread.start()
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -112,7 +113,7 @@ class WaypointScore:
     ``mission.waypoint_radius_m`` of it after waypoint i-1 was reached."""
 
     def __init__(self, config: MissionConfig):
-        self._wps = [tuple(w) for w in config.mission.waypoints_ne_m]
+        self._wps = [(float(n), float(e)) for n, e in config.mission.waypoints_ne_m]
         self._r2 = config.mission.waypoint_radius_m**2
         self.reached = 0
 
@@ -123,14 +124,68 @@ class WaypointScore:
                 self.reached += 1
 
 
-def time_in_mode(log: FlightLog, sim_time_s: float) -> dict[str, float]:
-    """Seconds spent in each mode: the mode changes only at control steps, so each row's
-    mode holds until the next row (the last until the end of the flight)."""
+class TruthScore:
+    """The scoring of a flight from truth, the one used by ``sitl sim`` and ``sitl serve``:
+    call :meth:`step` after every simulation step.
+
+    Collision: the whole step is tested against the world (a thin wall cannot be jumped
+    through), skipped only when the step is shorter than the clearance at its start (it
+    cannot reach any obstacle then). Clearance: at every step's end. Waypoints:
+    :class:`WaypointScore`.
+    """
+
+    def __init__(self, config: MissionConfig, world: World, north_m: float, east_m: float):
+        self.world = world
+        self.waypoints = WaypointScore(config)
+        self.collided = False
+        self.clearance_m = world.clearance_m(north_m, east_m)
+        """At the end of the last step."""
+        self.min_clearance_m = self.clearance_m
+
+    def step(self, north0_m: float, east0_m: float, north1_m: float, east1_m: float) -> list[str]:
+        """Score the step from (north0, east0) to (north1, east1); returns the events it gave."""
+        events = []
+        if (self.clearance_m <= math.hypot(north1_m - north0_m, east1_m - east0_m)
+                and self.world.collided((north0_m, east0_m), (north1_m, east1_m))):
+            if not self.collided:
+                events.append("COLLISION")
+            self.collided = True
+        self.clearance_m = self.world.clearance_m(north1_m, east1_m)
+        if self.clearance_m < self.min_clearance_m:
+            self.min_clearance_m = self.clearance_m
+        before = self.waypoints.reached
+        self.waypoints.update(north1_m, east1_m)
+        if self.waypoints.reached != before:
+            events.append(f"truth: waypoint {before} reached")
+        return events
+
+
+def mission_complete(collided: bool, waypoints_reached: int, waypoints_total: int, brain_complete: bool) -> bool:
+    """summary.json's ``mission_complete``, in ``sitl sim`` and ``sitl fly`` alike: truth
+    reached every waypoint, the brain sequenced its mission to the end, and the aircraft
+    never collided."""
+    return not collided and waypoints_reached == waypoints_total and brain_complete
+
+
+def time_in_mode(rows: Iterable[tuple[float, str]], end_s: float) -> dict[str, float]:
+    """Seconds spent in each mode from (time_s, mode) control rows in time order: the mode
+    changes only at control steps, so each row's mode holds until the next row, the last
+    until the end of the flight ``end_s`` (``sitl sim`` and ``sitl fly`` alike)."""
     out = {m.value: 0.0 for m in Mode}
-    i_t, i_mode = LOG_COLUMNS.index("time_s"), LOG_COLUMNS.index("mode")
-    for row, nxt in zip(log.rows, log.rows[1:] + [None], strict=False):
-        out[row[i_mode]] += (nxt[i_t] if nxt is not None else sim_time_s) - row[i_t]
+    prev: tuple[float, str] | None = None
+    for row in rows:
+        if prev is not None:
+            out[prev[1]] += row[0] - prev[0]
+        prev = row
+    if prev is not None:
+        out[prev[1]] += max(0.0, end_s - prev[0])
     return {k: round(v, 3) for k, v in out.items()}
+
+
+def log_modes(log: FlightLog) -> Iterator[tuple[float, str]]:
+    """The (time_s, mode) pairs of a flight log's rows."""
+    i_t, i_mode = LOG_COLUMNS.index("time_s"), LOG_COLUMNS.index("mode")
+    return ((row[i_t], row[i_mode]) for row in log.rows)
 
 
 def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) -> SimResult:
@@ -141,18 +196,15 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
     brain = Brain(config)
     loop = roll_loop(config)
     truth = initial_state(config)
-    score = WaypointScore(config)
+    score = TruthScore(config, world, truth.north_m, truth.east_m)
     log = FlightLog()
     dt = config.sim.dt_s
     frame_period, control_period = 1.0 / config.measurement_rate_hz, 1.0 / config.sim.control_rate_hz
     v, alt = config.vehicle.airspeed_m_s, config.vehicle.altitude_m
-    step_m = 1.01 * v * dt  # longest distance flown in one step, with margin
     cylinders = [c for c in world.cylinders if c.collidable]
 
     t, next_frame, next_control = 0.0, 0.0, 0.0
     roll_cmd, frame, mode = 0.0, None, Mode.WAYPOINT
-    collided = False
-    clear = min_clear = world.clearance_m(truth.north_m, truth.east_m)
     end_time = config.sim.duration_s
     wall_start = time.perf_counter()
     n_steps = int(round(config.sim.duration_s / dt))
@@ -177,29 +229,24 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
             log.rows.append((
                 t, truth.north_m, truth.east_m, truth.heading_rad, truth.roll_rad, roll_cmd, mode.value,
                 out.waypoint_index, out.target_id, out.eta_hat_rad, out.eta_d_rad,
-                clear, near_id, near_range,
+                score.clearance_m, near_id, near_range,
             ))
             if on_control is not None:
                 on_control(t, truth, out)
             if out.mission_complete and end_time == config.sim.duration_s:
                 end_time = min(end_time, t + config.sim.after_mission_s)
         new = dynamics.step(truth, roll_cmd, loop, dt)  # autopilot inner loop + eq (1)
-        # A step can only reach an obstacle if it is longer than the clearance at its start.
-        if clear <= step_m and world.collided((truth.north_m, truth.east_m), (new.north_m, new.east_m)):
-            if not collided:
-                log.events.append((t + dt, "COLLISION"))
-            collided = True
+        for ev in score.step(truth.north_m, truth.east_m, new.north_m, new.east_m):
+            log.events.append((t + dt, ev))
         truth = new
-        clear = world.clearance_m(truth.north_m, truth.east_m)
-        if clear < min_clear:
-            min_clear = clear
-        score.update(truth.north_m, truth.east_m)
     sim_time = t + dt
+    reached = score.waypoints.reached
     return SimResult(
-        config=config, world=world, log=log, collided=collided, min_clearance_m=min_clear,
-        waypoints_reached=score.reached,
-        mission_complete=score.reached == len(config.mission.waypoints_ne_m) and brain.mission_complete,
+        config=config, world=world, log=log, collided=score.collided, min_clearance_m=score.min_clearance_m,
+        waypoints_reached=reached,
+        mission_complete=mission_complete(score.collided, reached, len(config.mission.waypoints_ne_m),
+                                          brain.mission_complete),
         sim_time_s=sim_time, wall_time_s=time.perf_counter() - wall_start,
-        time_in_mode_s=time_in_mode(log, sim_time),
+        time_in_mode_s=time_in_mode(log_modes(log), sim_time),
         sensor_kind=config.sensor.kind,
     )

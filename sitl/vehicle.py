@@ -70,7 +70,6 @@ companion stopped after the run can still hand control back and have it confirme
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -81,6 +80,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from struct import error as struct_error
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
 
@@ -92,8 +92,12 @@ from companion.link.mavlink import open_connection, read_messages
 from companion.link.quaternion import euler_to_quaternion
 from companion.recorder import escape
 from sitl import autopilot as ap
-from sitl.sim import WaypointScore
+from sitl.truth import TruthRecorder
 from sitl.world import World
+
+if TYPE_CHECKING:
+    from sitl.camera import Renderer
+    from sitl.frames import FrameServer, MjpegServer
 
 MAV = mavutil.mavlink
 if MAV.WIRE_PROTOCOL_VERSION != "2.0":
@@ -242,7 +246,7 @@ class Link:
         """The URL with the port actually bound (udpin/tcpin with port 0)."""
         kind = self.url.split(":", 1)[0]
         port = getattr(self.conn, "port", None)
-        if kind in ("udpin", "udp", "tcpin") and hasattr(port, "getsockname"):
+        if kind in ("udpin", "udp", "tcpin") and port is not None and hasattr(port, "getsockname"):
             host, bound = port.getsockname()[:2]
             return f"{kind}:{host}:{bound}"
         return self.url
@@ -275,8 +279,9 @@ class ServeOptions:
     lockstep: bool = False
     duration_s: float | None = None
     """Stop at this vehicle time (None: run until interrupted)."""
-    stop_after_mission: bool = False
-    """Stop ``sim.after_mission_s`` after truth has every waypoint reached."""
+    stop_after_mission: Path | None = None
+    """The companion's events.log: stop ``sim.after_mission_s`` (vehicle time) after its
+    brain logs the mission complete there (None: no such stop)."""
     record_dir: Path | None = None
     tlog: Path | None = None
     ready_file: Path | None = None
@@ -301,15 +306,13 @@ class VehicleServer:
         self.telemetry = Telemetry(config, self.profile, self._epoch_us)
         self.links = [Link(url, DEFAULT_RATES_HZ) for url in options.links]
         self.world = World.from_config(config.world, config.vehicle.altitude_m)
-        self.score = WaypointScore(config)
-        self.collided = False
         t0 = self.autopilot.truth
-        self.min_clearance_m = self.world.clearance_m(t0.north_m, t0.east_m)
-        self.events: list[tuple[float, str]] = []
-        self.truth_rows: list[tuple] = []
-        self.frames = None
-        self.mjpeg = None
-        self.renderer = None
+        self.truth = TruthRecorder(config, self.world, t0.north_m, t0.east_m, options.record_dir)
+        self._companion_events = CompanionMissionWatch(options.stop_after_mission)
+        self.frames: FrameServer | None = None
+        self.mjpeg: MjpegServer | None = None
+        self.renderer: Renderer | None = None
+        self._text_id = 0
         if options.camera_port is not None or options.mjpeg_port is not None:
             from sitl import frames
 
@@ -338,7 +341,7 @@ class VehicleServer:
 
     def _note(self, text: str) -> None:
         t = self.autopilot.time_s
-        self.events.append((t, text))
+        self.truth.event(t, text)
         self._log(f"[{t:8.2f}] {escape(text)}")  # one line per note, whatever it quotes
 
     def _tlog_write(self, buf: bytes) -> None:
@@ -364,7 +367,7 @@ class VehicleServer:
         chunks = [data[i:i + 50] for i in range(0, len(data), 50)] or [b""]
         text_id = 0
         if len(chunks) > 1:
-            self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+            self._text_id = self._text_id % 65535 + 1
             text_id = self._text_id
         for i, chunk in enumerate(chunks):
             self._broadcast(MAV.MAVLink_statustext_message(severity, chunk, text_id, i))
@@ -395,6 +398,13 @@ class VehicleServer:
         self._attitude_sent_s = t if len(self.links) == 1 and MAV.MAVLINK_MSG_ID_ATTITUDE in built else None
 
     def _wall_heartbeat(self) -> None:
+        if self._end_s is None or self._end_s > self.autopilot.time_s:
+            done_s = self._companion_events.mission_complete_s()
+            if done_s is not None:
+                self._note(f"companion: mission complete at t={done_s:.2f} s: the run ends "
+                           f"{self.config.sim.after_mission_s:g} s after it")
+                end = done_s + self.config.sim.after_mission_s
+                self._end_s = end if self._end_s is None else min(self._end_s, end)
         if time.monotonic() - self._last_wall_heartbeat >= WALL_HEARTBEAT_S:
             self._broadcast(self.telemetry.build(MAV.MAVLINK_MSG_ID_HEARTBEAT, self.autopilot.snapshot()))
             self._last_wall_heartbeat = time.monotonic()
@@ -415,9 +425,9 @@ class VehicleServer:
         for obj in readable:
             if isinstance(obj, Link):
                 self._read_link(obj)
-            else:
+            elif self.frames is not None:
                 self.frames.handle_readable(obj)
-        if writable:
+        if writable and self.frames is not None:
             self.frames.handle_writable()
         self._flush_texts()
 
@@ -583,6 +593,8 @@ class VehicleServer:
 
     def _param_value(self, link: Link, index: int) -> None:
         p = self.autopilot.params.by_index(index)
+        if p is None:
+            return
         self._send(link, MAV.MAVLink_param_value_message(p.name.encode(), p.value, MAV.MAV_PARAM_TYPE_REAL32,
                                                           len(self.autopilot.params), index))
 
@@ -609,13 +621,12 @@ class VehicleServer:
             time.monotonic() - self._last_mjpeg_wall >= 1.0 / 15.0)
 
     def _render(self):
-        if self.renderer is None:
-            from sitl.camera import CameraPose, Renderer
+        from sitl.camera import CameraPose, Renderer  # OpenCV only once a frame is wanted
 
-            self._pose = CameraPose
+        if self.renderer is None:
             self.renderer = Renderer(self.config.camera, self.config.sensor, self.world)
         s = self.autopilot.snapshot()
-        return self.renderer.render(self._pose(s.north_m, s.east_m, s.altitude_m, s.heading_rad, s.roll_rad,
+        return self.renderer.render(CameraPose(s.north_m, s.east_m, s.altitude_m, s.heading_rad, s.roll_rad,
                                                s.pitch_rad))
 
     def _send_frame(self, t: float, lockstep: bool) -> bool:
@@ -643,9 +654,8 @@ class VehicleServer:
             return False
         return self.frames.connected or not self._lockstep_seen_client
 
-    def _pause(self, t: float, frame_sent: bool) -> None:
+    def _pause(self, t: float, frame_sent: bool, frames: FrameServer) -> None:
         """Lockstep: stay at vehicle time t until the companion's GRANT."""
-        frames = self.frames
         connections = frames.connections
         while not frames.connected and self._stop is None:
             self._poll(0.05)
@@ -685,24 +695,11 @@ class VehicleServer:
 
     def _score(self, before) -> None:
         s = self.autopilot.truth
-        if self.world.collided((before.north_m, before.east_m), (s.north_m, s.east_m)):
-            if not self.collided:
-                self._note("COLLISION")
-            self.collided = True
-        clear = self.world.clearance_m(s.north_m, s.east_m)
-        self.min_clearance_m = min(self.min_clearance_m, clear)
-        reached = self.score.reached
-        self.score.update(s.north_m, s.east_m)
-        if self.score.reached != reached:
-            self._note(f"truth: waypoint {reached} reached")
-            if (self.options.stop_after_mission and self.score.reached == len(self.config.mission.waypoints_ne_m)):
-                end = self.autopilot.time_s + self.config.sim.after_mission_s
-                self._end_s = end if self._end_s is None else min(self._end_s, end)
         lon = self.autopilot.longitudinal
-        self.truth_rows.append((
-            self.autopilot.time_s, s.north_m, s.east_m, lon.altitude_m, s.heading_rad, s.roll_rad, lon.pitch_rad,
-            lon.airspeed_m_s, self.autopilot.roll_cmd_rad, self.autopilot.mode.name, clear,
-        ))
+        row = (self.autopilot.time_s, s.north_m, s.east_m, lon.altitude_m, s.heading_rad, s.roll_rad,
+               lon.pitch_rad, lon.airspeed_m_s, self.autopilot.roll_cmd_rad, self.autopilot.mode.name)
+        for ev in self.truth.step(before.north_m, before.east_m, row):
+            self._note(ev)
 
     def _tick(self) -> None:
         """Everything at vehicle time t, then one step to t + dt."""
@@ -717,8 +714,9 @@ class VehicleServer:
             self._next_frame_s += self._frame_period_s
             if self._camera_wanted():
                 frame_sent = self._send_frame(t, lockstep)
-        if lockstep and (frame_sent or t >= self._grant_until_s - 1e-9 or not self.frames.connected):
-            self._pause(t, frame_sent)
+        if lockstep and self.frames is not None and (
+                frame_sent or t >= self._grant_until_s - 1e-9 or not self.frames.connected):
+            self._pause(t, frame_sent, self.frames)
             if self._stop is not None:
                 return
         before = self.autopilot.truth
@@ -801,21 +799,9 @@ class VehicleServer:
 
     def _write_records(self) -> None:
         wall = time.monotonic() - self._wall_start
-        if self.options.record_dir is None:
-            return
-        out = self.options.record_dir
-        out.mkdir(parents=True, exist_ok=True)
-        with (out / "truth.csv").open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(TRUTH_COLUMNS)
-            for row in self.truth_rows:
-                w.writerow([f"{x:.6f}" if isinstance(x, float) else x for x in row])
-        record = {
+        self.truth.write({
             "scenario": self.config.scenario,
             "profile": self.profile.name,
-            "collided": self.collided,
-            "min_clearance_m": self.min_clearance_m,
-            "waypoints_reached": self.score.reached,
             "waypoints_total": len(self.config.mission.waypoints_ne_m),
             "sim_time_s": round(self.autopilot.time_s, 6),
             "wall_time_s": round(wall, 3),
@@ -827,11 +813,10 @@ class VehicleServer:
             "render_errors": self.render_errors,
             "mavlink_messages_in": self.messages_in,
             "mavlink_bad_bytes": sum(link.bad_bytes for link in self.links),
-            "events": [[round(t, 3), text] for t, text in self.events],
-        }
-        (out / "sitl.json").write_text(json.dumps(record, indent=2) + "\n")
+        })
 
     def close(self) -> None:
+        self.truth.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
@@ -843,9 +828,41 @@ class VehicleServer:
             self.mjpeg.close()
 
 
-TRUTH_COLUMNS = ("time_s", "north_m", "east_m", "altitude_m", "heading_rad", "roll_rad", "pitch_rad",
-                 "airspeed_m_s", "roll_cmd_rad", "mode", "clearance_m")
-"""Columns of truth.csv, one row per simulation step (after the step)."""
+class CompanionMissionWatch:
+    """Reads a companion's events.log as it grows (``sitl fly``: the two processes share
+    a disk) for its brain's "mission complete" event, so that the run ends only after the
+    brain, not only truth, has sequenced the last waypoint."""
+
+    EVENT = "brain: mission complete"
+    """How companion.app logs the brain's event (companion.navigation says the rest)."""
+
+    def __init__(self, path: Path | None):
+        self._path = path
+        self._offset = 0
+        self._partial = ""
+        self._done_s: float | None = None
+
+    def mission_complete_s(self) -> float | None:
+        """The vehicle time of the event once it is in the file; None until then."""
+        if self._done_s is not None or self._path is None:
+            return self._done_s
+        try:
+            with self._path.open("rb") as f:
+                f.seek(self._offset)
+                data = f.read(1 << 20)
+        except OSError:
+            return None
+        self._offset += len(data)
+        *lines, self._partial = (self._partial + data.decode("utf-8", "replace")).split("\n")
+        for line in lines:
+            stamp, _, text = line.strip().partition("  ")
+            if text.startswith(self.EVENT):
+                try:
+                    self._done_s = float(stamp)
+                except ValueError:
+                    continue
+                break
+        return self._done_s
 
 
 def _param_name(raw) -> str:
@@ -883,7 +900,7 @@ def cmd_serve(args) -> int:
         camera_port=None if args.no_camera else args.camera_port,
         mjpeg_port=None if args.no_mjpeg else args.mjpeg_port,
         speedup=args.speedup, lockstep=args.lockstep, duration_s=args.duration,
-        stop_after_mission=args.stop_after_mission,
+        stop_after_mission=Path(args.stop_after_mission) if args.stop_after_mission else None,
         record_dir=Path(args.record) if args.record else None,
         tlog=Path(args.tlog) if args.tlog else None,
         ready_file=Path(args.ready_file) if args.ready_file else None,

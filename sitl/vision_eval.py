@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ from sitl.dynamics import AircraftState
 from sitl.sensors import GeometricSensor
 from sitl.world import World
 
-EFFECTS = (
+EFFECTS: tuple[dict[str, float], ...] = (
     {},
     {"noise_sigma": 2.0, "exposure_gain": 0.8},
     {"noise_sigma": 3.0, "blur_px": 0.7, "exposure_gain": 1.2, "exposure_jitter": 0.1},
@@ -79,7 +80,7 @@ class AccuracyResult:
     statuses: dict[str, int] = field(default_factory=dict)
     """Frames by the pipeline's status (companion.vision.pipeline), when it reports one."""
 
-    def summary(self) -> dict[str, float]:
+    def summary(self) -> dict[str, Any]:
         e = np.degrees(np.abs(self.edge_errors_rad)) if self.edge_errors_rad else np.array([np.nan])
         we = np.degrees(np.abs(self.wall_edge_errors_rad)) if self.wall_edge_errors_rad else np.array([np.nan])
         wh = np.degrees(np.abs(self.wall_heading_errors_rad)) if self.wall_heading_errors_rad else np.array([np.nan])
@@ -153,7 +154,9 @@ def _extents(config: cfg.MissionConfig, world_cfg: cfg.World, heading: float):
     """Truth observations of every obstacle, collidable or not (the low ones too)."""
     everything = World.from_config(world_cfg, None)
     sensor = GeometricSensor(truth_sensor_config(config), everything)
-    return sensor.measure(0.0, AircraftState(0.0, 0.0, heading, 0.0)).obstacles
+    m = sensor.measure(0.0, AircraftState(0.0, 0.0, heading, 0.0))
+    assert m is not None, "the truth sensor has no dropout"
+    return m.obstacles
 
 
 def random_scene(rng: np.random.Generator, config: cfg.MissionConfig, p_low: float = 0.2,
@@ -167,7 +170,7 @@ def random_scene(rng: np.random.Generator, config: cfg.MissionConfig, p_low: flo
         if n_obstacles is None and rng.random() < p_low:
             obs.append(_random_obstacle(rng, r_det, alt, True))
         heading = 0.0
-        world_cfg = cfg.World(obstacles=obs)
+        world_cfg = cfg.World.model_validate({"obstacles": obs})
         ext = sorted(_extents(config, world_cfg, heading), key=lambda o: o.left_bearing_rad)
         if len(ext) != len(obs):
             continue  # one is wholly behind: draw again
@@ -228,6 +231,7 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), world)
         image = renderer.render(CameraPose(0.0, 0.0, alt, heading, roll, pitch))
         truth = GeometricSensor(truth_sensor_cfg, world).measure(0.0, AircraftState(0.0, 0.0, heading, roll))
+        assert truth is not None, "the truth sensor has no dropout"
         pipeline.tracker.reset()
         signs = sign_rng.choice((-1.0, 1.0), size=2)
         seen = pipeline.process(image, 0.0, roll + signs[0] * roll_error, pitch + signs[1] * pitch_error)
@@ -240,8 +244,9 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         if seen is None:
             res.no_measurement_frames += 1
             continue
-        evidence = {(d.left_bearing_rad, d.right_bearing_rad): d.kind_evidence
-                    for d in pipeline.last_overlay.detections.detections}
+        overlay = pipeline.last_overlay
+        assert overlay is not None and overlay.detections is not None, "a measurement comes with its detections"
+        evidence = {(d.left_bearing_rad, d.right_bearing_rad): d.kind_evidence for d in overlay.detections.detections}
         _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty, evidence)
     return res
 
@@ -263,7 +268,7 @@ def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, p
         if _visible_width_px(camera, t.left_bearing_rad, t.right_bearing_rad, roll, pitch) > MIN_WIDTH_PX:
             res.recall_total += 1
             res.recall_found += found
-        if not found:
+        if best is None or not found:
             continue
         res.kind_total += 1
         res.kind_correct += best.kind is t.kind
@@ -281,7 +286,8 @@ def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, p
                 errors.append(eta_v - eta_t)
         if t.kind is ObstacleKind.WALL:
             res.walls_matched += 1
-            if best.kind is ObstacleKind.WALL and best.wall_relative_heading_rad is not None:
+            if (best.kind is ObstacleKind.WALL and best.wall_relative_heading_rad is not None
+                    and t.wall_relative_heading_rad is not None):
                 res.walls_with_heading += 1
                 res.wall_heading_errors_rad.append(
                     wrap_half_pi(best.wall_relative_heading_rad - t.wall_relative_heading_rad))

@@ -55,7 +55,8 @@ def test_a_raw_newline_and_a_cut_row_in_the_records_still_give_a_summary(tmp_pat
     # THEN summary.json is written, from the two rows that parse, and the other two are reported
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
     assert summary["sim_time_s"] == 3.0
-    assert summary["time_in_mode_s"]["waypoint"] == pytest.approx(0.02)
+    # (each parsed row's mode until the next, the last until the end of the run: 3.0 - 1.0 s)
+    assert summary["time_in_mode_s"]["waypoint"] == pytest.approx(2.0)
     assert problems == ["2 of 4 rows of companion/control.csv did not parse and were left out"]
     # AND events.log has one line per event, in time order, the newlines escaped
     assert (tmp_path / "events.log").read_text().splitlines() == [

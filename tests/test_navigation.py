@@ -181,7 +181,7 @@ def test_sequencing_before_the_half_plane_passes_nothing():
 def test_sequencing_counts_a_pass_as_reached_only_within_the_acceptance_radius():
     # GIVEN the aircraft crosses waypoint 0's bisector half-plane 7.8 m from it
     index, passed = sequence_waypoints(0, 95.0, 6.0, (0.0, 0.0), LEGS, acceptance_radius_m=30.0)
-    assert index == 1 and passed[0].index == 0 and passed[0].reached
+    assert index == 1 and passed[0].waypoint_index == 0 and passed[0].reached
     assert passed[0].closest_m == pytest.approx(math.hypot(5.0, 6.0))
     # WHEN it crosses 58 m from it instead, having never been closer than 45 m: missed
     index, passed = sequence_waypoints(0, 150.0, -30.0, (0.0, 0.0), LEGS, closest_m=45.0, acceptance_radius_m=30.0)

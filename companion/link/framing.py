@@ -94,7 +94,9 @@ def unpack_header(data: bytes) -> Header:
     return Header(k, seq, time_us, length)
 
 
-def frame_record(seq: int, time_us: int, width: int, height: int, encoding: Encoding, image: bytes) -> list[bytes]:
+def frame_record(
+    seq: int, time_us: int, width: int, height: int, encoding: Encoding, image: bytes | memoryview,
+) -> list[bytes | memoryview]:
     """The pieces of one FRAME record (header, meta, image), ready for sendmsg/writelines."""
     meta = FRAME_META.pack(width, height, int(encoding))
     return [pack_header(Kind.FRAME, seq, time_us, len(meta) + len(image)), meta, image]

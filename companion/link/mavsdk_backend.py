@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from typing import Any
 
 from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, PositionSample, VehicleLink
 
@@ -63,8 +64,9 @@ class MavsdkLink(VehicleLink):
     def __init__(self, url: str):
         super().__init__()
         self.url = to_mavsdk_url(url)
-        self._mavsdk = None
-        self._system = None
+        self._mavsdk: Any = None
+        """mavsdk.asyncio.Mavsdk once wait_vehicle has run (MAVSDK ships no type information)."""
+        self._system: Any = None
         self._ready = asyncio.Event()
         self._connected = False
 
