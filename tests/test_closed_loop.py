@@ -180,3 +180,8 @@ def test_well_outside_the_envelope_a_head_on_cylinder_is_hit():
     assert any("below" in w for w in envelope.check(cfg))
     result = sim.run(cfg)
     assert result.collided
+    # AND, having flown on through it to the waypoint, which truth and the brain both count,
+    # the mission is not complete: a mission that hit an obstacle was not accomplished
+    events = [text for _, text in result.log.events]
+    assert result.waypoints_reached == 1 and "mission complete: last waypoint reached" in events
+    assert not result.mission_complete

@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from companion.config import load_config
-from sitl import sim
+from sitl import report, sim
 from sitl.fly import fly
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -89,15 +89,52 @@ def test_fig5_flight_leaves_a_tlog_that_mavlogdump_reads(fig5):
     assert all("type_mask : 198" in line for line in targets)
 
 
-def test_the_mavlink_flight_reaches_the_in_process_outcome(fig5):
+@pytest.fixture(scope="module")
+def fig5_in_process():
+    """The same mission flown in process with the same vision pipeline (sitl sim --sensor vision)."""
+    return sim.run(load_config(FIG5, {"sensor.kind": "vision"}))
+
+
+def test_the_mavlink_flight_reaches_the_in_process_outcome(fig5, fig5_in_process):
     # GIVEN the same mission flown in process with the same vision pipeline (sitl sim --sensor vision)
     _, result = fig5
     s = result["summary"]
-    in_process = sim.run(load_config(FIG5, {"sensor.kind": "vision"}))
+    in_process = fig5_in_process
     # THEN the outcome is the same and the closest approach within a couple of metres:
     # what CI proves in process is what flies over MAVLink
     assert (s["collided"], s["waypoints_reached"]) == (in_process.collided, in_process.waypoints_reached)
     assert s["min_clearance_m"] == pytest.approx(in_process.min_clearance_m, abs=2.0)
+
+
+def test_sitl_sim_and_sitl_fly_summaries_mean_the_same(fig5, fig5_in_process, tmp_path):
+    # GIVEN fig 5 flown both ways: over MAVLink (sitl fly) and in process (sitl sim, vision)
+    out, result = fig5
+    fly_s = result["summary"]
+    report.write_outputs(fig5_in_process, tmp_path)
+    sim_s = json.loads((tmp_path / "summary.json").read_text())
+    config = load_config(FIG5)
+    # THEN sitl fly's summary has every key of sitl sim's, and the outcome fields agree
+    assert set(sim_s) <= set(fly_s)
+    for key in ("mission_complete", "collided", "waypoints_reached", "waypoints_total"):
+        assert fly_s[key] == sim_s[key], key
+    assert fly_s["mission_complete"]
+    # AND both runs end sim.after_mission_s after the brain sequenced the last waypoint (its event,
+    # stamped to 10 ms), not after truth alone entered the waypoint's radius
+    for summary, events in ((fly_s, (out / "events.log").read_text()),
+                            (sim_s, (tmp_path / "events.log").read_text())):
+        done = [float(line.split()[0]) for line in events.splitlines() if "mission complete: last waypoint" in line]
+        assert len(done) == 1
+        assert summary["sim_time_s"] == pytest.approx(done[0] + config.sim.after_mission_s, abs=0.03)
+    # AND the two flights end within a second of each other (MAVLink delays the brain a little)
+    assert fly_s["sim_time_s"] == pytest.approx(sim_s["sim_time_s"], abs=1.0)
+    # AND time_in_mode_s means the same: each control row's mode until the next, the last until
+    # the end of the run, so the modes add up to the run from the first control row on
+    for summary, series in ((fly_s, out / "timeseries.csv"), (sim_s, tmp_path / "timeseries.csv")):
+        first_row_s = float(rows(series)[0]["time_s"])
+        assert sum(summary["time_in_mode_s"].values()) == pytest.approx(summary["sim_time_s"] - first_row_s,
+                                                                        abs=0.01)
+    for mode, seconds in sim_s["time_in_mode_s"].items():
+        assert fly_s["time_in_mode_s"][mode] == pytest.approx(seconds, abs=3.0), mode
 
 
 def test_wall_mission_flies_over_mavlink_following_the_wall(tmp_path):
