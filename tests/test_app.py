@@ -119,13 +119,13 @@ def test_lost_heartbeat_and_stale_frames_stop_commanding_and_control_resumes(tmp
             wait_for(lambda: "commanding: lost the vehicle link" in log.read_text(), 10.0,
                      "the companion to notice the lost link")
             # THEN the vehicle, without targets, holds for GUIDED_TIMEOUT and loiters
-            wait_for(lambda: any("loitering at the guided point" in t for _, t in server.events), 10.0,
+            wait_for(lambda: any("loitering at the guided point" in t for _, t in server.truth.events), 10.0,
                      "the vehicle's GUIDED timeout")
             # WHEN the link comes back THEN the companion says so and commands again; the vehicle follows
             mavlink.blackout = False
             wait_for(lambda: "healthy again: commanding" in log.read_text(), 10.0, "the companion to resume")
-            wait_for(lambda: [t for _, t in server.events if "GUIDED:" in t][-1].endswith("following attitude targets"),
-                     10.0, "the vehicle to follow targets again")
+            wait_for(lambda: [t for _, t in server.truth.events if "GUIDED:" in t][-1]
+                     .endswith("following attitude targets"), 10.0, "the vehicle to follow targets again")
             # WHEN the camera stalls THEN it stops commanding, saying why, and resumes when frames return
             before = log.read_text().count("healthy again")
             stale_before = log.read_text().count("stopped commanding: camera frames stale")
