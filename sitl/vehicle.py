@@ -399,7 +399,7 @@ class VehicleServer:
 
     def _wall_heartbeat(self) -> None:
         if self._end_s is None or self._end_s > self.autopilot.time_s:
-            done_s = self._companion_events.mission_complete_s()
+            done_s = self._companion_events.poll()
             if done_s is not None:
                 self._note(f"companion: mission complete at t={done_s:.2f} s: the run ends "
                            f"{self.config.sim.after_mission_s:g} s after it")
@@ -842,10 +842,11 @@ class CompanionMissionWatch:
         self._partial = ""
         self._done_s: float | None = None
 
-    def mission_complete_s(self) -> float | None:
-        """The vehicle time of the event once it is in the file; None until then."""
+    def poll(self) -> float | None:
+        """The vehicle time of the event, returned once: by the first call that finds it
+        in the file; None before and after."""
         if self._done_s is not None or self._path is None:
-            return self._done_s
+            return None
         try:
             with self._path.open("rb") as f:
                 f.seek(self._offset)

@@ -125,6 +125,8 @@ def test_sitl_sim_and_sitl_fly_summaries_mean_the_same(fig5, fig5_in_process, tm
         done = [float(line.split()[0]) for line in events.splitlines() if "mission complete: last waypoint" in line]
         assert len(done) == 1
         assert summary["sim_time_s"] == pytest.approx(done[0] + config.sim.after_mission_s, abs=0.03)
+    # AND the SITL heard the companion's mission complete once, and said when the run would end
+    assert (out / "events.log").read_text().count("sitl: companion: mission complete at t=") == 1
     # AND the two flights end within a second of each other (MAVLink delays the brain a little)
     assert fly_s["sim_time_s"] == pytest.approx(sim_s["sim_time_s"], abs=1.0)
     # AND time_in_mode_s means the same: each control row's mode until the next, the last until
