@@ -835,9 +835,12 @@ class CompanionMissionWatch:
 
     EVENT = "brain: mission complete"
     """How companion.app logs the brain's event (companion.navigation says the rest)."""
+    PERIOD_S = 0.1
+    """Wall-clock time between reads of the file (the run loop asks far more often)."""
 
     def __init__(self, path: Path | None):
         self._path = path
+        self._next_read = 0.0
         self._offset = 0
         self._partial = ""
         self._done_s: float | None = None
@@ -845,8 +848,9 @@ class CompanionMissionWatch:
     def poll(self) -> float | None:
         """The vehicle time of the event, returned once: by the first call that finds it
         in the file; None before and after."""
-        if self._done_s is not None or self._path is None:
+        if self._done_s is not None or self._path is None or time.monotonic() < self._next_read:
             return None
+        self._next_read = time.monotonic() + self.PERIOD_S
         try:
             with self._path.open("rb") as f:
                 f.seek(self._offset)
