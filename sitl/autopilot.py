@@ -597,9 +597,10 @@ class SimAutopilot:
         reboot-required parameter (SCHED_LOOP_RATE) is stored and said to wait for a
         reboot, which this SITL never does (set it in the config instead)."""
         err = self.params.set(name, value)
+        param = self.params.get(name)
         if err is not None:
             self.say(Severity.WARNING, f"PARAM_SET refused: {err}")
-        elif self.params.get(name).reboot_required:
+        elif param is not None and param.reboot_required:
             self.say(Severity.INFO, f"{name} takes effect after a reboot (SITL: set it in the config)")
         return err
 

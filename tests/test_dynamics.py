@@ -8,6 +8,7 @@ roll_overshoot_fraction must say the same, whichever model is chosen.
 """
 
 import math
+from itertools import pairwise
 
 import pytest
 
@@ -113,7 +114,7 @@ def test_rate_and_roll_limits_hold_for_both_models(response):
     # WHEN the command reverses from -45 to +45 deg (the bang-bang of the sliding law) and beyond
     start = dynamics.AircraftState(0.0, 0.0, 0.0, -45 * DEG)
     states = fly(loop, lambda t: 80 * DEG, 3.0, state=start)
-    rates = [(b.roll_rad - a.roll_rad) / DT for a, b in zip([start, *states], states)]
+    rates = [(b.roll_rad - a.roll_rad) / DT for a, b in pairwise([start, *states])]
     # THEN the roll never turns faster than 90 deg/s (and does reach it), never passes 45 deg
     assert max(rates) <= 90 * DEG * (1 + 1e-9)
     assert max(rates) == pytest.approx(90 * DEG, rel=1e-6)

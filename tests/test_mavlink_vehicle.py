@@ -13,7 +13,6 @@ import math
 import time
 
 import pytest
-
 from mavlink_support import (
     MAV,
     client_for,
@@ -24,6 +23,7 @@ from mavlink_support import (
     statustexts_until,
     wait_for,
 )
+
 from companion.link.quaternion import euler_to_quaternion
 
 ARDUPLANE_MODES = {"AUTO": 10, "RTL": 11, "LOITER": 12, "GUIDED": 15}
