@@ -193,7 +193,7 @@ def test_sequencing_counts_a_pass_as_reached_only_within_the_acceptance_radius()
 def test_sequencing_passes_several_waypoints_in_one_step_and_ends_at_the_last():
     # GIVEN a position past the half-planes of waypoints 0, 1 and 2 at once
     index, passed = sequence_waypoints(0, 300.0, 300.0, (0.0, 0.0), LEGS)
-    assert index == 3 and [p.index for p in passed] == [0, 1, 2]
+    assert index == 3 and [p.waypoint_index for p in passed] == [0, 1, 2]
     # AND once complete there is nothing more to pass; NaN positions pass nothing
     assert sequence_waypoints(3, 300.0, 300.0, (0.0, 0.0), LEGS) == (3, ())
     assert sequence_waypoints(0, math.nan, 0.0, (0.0, 0.0), LEGS) == (0, ())
