@@ -100,7 +100,9 @@ def verdict(samples: list[tuple[float, dict[str, float | None]]], warmup_s: floa
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=7200.0, help="simulated seconds (default 7200)")
-    ap.add_argument("--speedup", type=float, default=20.0, help="free-running pace, x real time (default 20)")
+    ap.add_argument("--speedup", type=float, default=8.0,
+                    help="free-running pace, x real time (default 8: at 10-20x a shared 2-core machine starved "
+                         "the companion of frames and fig 5 collided)")
     ap.add_argument("--every", type=float, default=300.0, help="sample every this many simulated s (default 300)")
     ap.add_argument("--warmup", type=float, default=600.0,
                     help="judge flatness after this many simulated s (default 600)")
