@@ -20,8 +20,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--scenes", default="flat,textured", help="comma-separated camera.scene values")
     args = ap.parse_args()
-    print("| scene | measured by | frames | foot in view | ranged (of in view) | no measurement | rel. error median | p95 "
-          "| within 2 sigma |")
+    print("| scene | measured by | frames | foot in view | ranged (of in view) | no measurement "
+          "| rel. error median | p95 | within 2 sigma |")
     print("|---|---|---|---|---|---|---|---|---|")
     for scene in args.scenes.split(","):
         for detector_only in (False, True):

@@ -151,7 +151,8 @@ def test_small_sweep_on_a_local_cluster_of_two_workers(tmp_path):
     # AND the envelope's verdict follows the detection range: 3x the minimum is inside
     # and avoided (the guarantee), 0.3x is outside on the range check
     flown = [r for r in table if r["outcome"] != "error"]
-    assert any(r["detection_range_ratio"] == 3.0 for r in flown) and any(r["detection_range_ratio"] == 0.3 for r in flown)
+    ratios = {r["detection_range_ratio"] for r in flown}
+    assert 3.0 in ratios and 0.3 in ratios
     for r in flown:
         if r["detection_range_ratio"] == 3.0:
             assert r["envelope_inside"] and not r["collided"] and r["range_margin_m"] > 0
@@ -329,7 +330,8 @@ def test_warning_kinds_name_each_check():
     # 800 ms of delay the link section accepts at 15 m/s
     near = yaml.safe_load(BASE.read_text())
     config = parse_config(near)
-    near["sensor"]["detection_range_m"] = 5.0 + envelope.Envelope.from_config(config).min_detection_range_cylinder_m(20.0)
+    minimum_m = envelope.Envelope.from_config(config).min_detection_range_cylinder_m(20.0)
+    near["sensor"]["detection_range_m"] = 5.0 + minimum_m
     near_kinds = [encounter.warning_kind(w) for w in envelope.check(parse_config(near))]
     # THEN each is told apart: range, orbit, the capture transient; and the link budget,
     # which an in-process flight (no link) does not count

@@ -237,7 +237,7 @@ def fly(spec: SweepSpec, base: dict, row_id: int) -> dict:
         row |= {"outcome": "timeout", "error": str(err)}
     except cfg.ConfigError as err:
         row["error"] = f"ConfigError: {err}"
-    except Exception as err:  # any failure of one encounter is its row, never a lost sweep
+    except Exception as err:  # noqa: BLE001 - any failure of one encounter is its row, never a lost sweep
         row["error"] = f"{type(err).__name__}: {err}\n" + "".join(traceback.format_exc(limit=-3))
     row["wall_time_s"] = time.perf_counter() - t0
     return row

@@ -161,7 +161,7 @@ def run(spec: SweepSpec, base: dict, out: Path, scheduler: str | None = None, wo
                     ids = futures.pop(fut)
                     try:
                         rows = fut.result()
-                    except Exception as err:  # the task as a whole failed (e.g. its worker died)
+                    except Exception as err:  # noqa: BLE001 - the task as a whole failed (e.g. its worker died)
                         rows = _error_rows(ids, f"{type(err).__name__}: {err}")
                     _write_part(out, rows, sch)
                     flown += len(rows)

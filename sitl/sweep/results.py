@@ -16,11 +16,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from sitl.sweep.spec import SweepSpec  # noqa: E402
-from sitl.sweep.stats import clopper_pearson_upper, wilson  # noqa: E402
+from sitl.sweep.spec import SweepSpec
+from sitl.sweep.stats import clopper_pearson_upper, wilson
 
 PLOTS = ("success_vs_detection_ratio.png", "min_clearance_hist.png", "heatmap.png", "envelope_vs_outcome.png")
 
@@ -105,7 +105,8 @@ def write(spec: SweepSpec, rows: list[dict], out: Path, figures: dict | None = N
               f"| outside | {len(outside_ok)} | {len(outside) - len(outside_ok)} | "
               f"{_pct(len(outside_ok), len(outside))} |", "",
               f"Inside the envelope: {len(inside_hit)} collisions in {len(inside)} encounters; the 95 % upper bound "
-              f"on the failure rate (Clopper-Pearson, one-sided) is **{100.0 * head['inside_failure_upper95']:.3g} %**.",
+              "on the failure rate (Clopper-Pearson, one-sided) is "
+              f"**{100.0 * head['inside_failure_upper95']:.3g} %**.",
               "The verdict is `companion.envelope.check` less the link check (no link in process) and, for the "
               "geometric sensor, the camera's horizon checks.", ""]
     kinds: dict[str, list[dict]] = defaultdict(list)
@@ -200,7 +201,7 @@ def _plot_ratio(spec: SweepSpec, flown: list[dict], path: Path) -> None:
         mids = 0.5 * (edges[:-1] + edges[1:])
         for law, groups in sorted(by_law.items()):
             rate, lo, hi, x = [], [], [], []
-            for m, rs in zip(mids, groups):
+            for m, rs in zip(mids, groups, strict=True):
                 if not rs:
                     continue
                 k = sum(1 for r in rs if not r["collided"])
@@ -282,7 +283,7 @@ def _plot_verdict(inside: list[dict], outside: list[dict], path: Path) -> None:
     x = np.arange(2)
     ax.bar(x - 0.2, [c[0] for c in counts], 0.4, label="avoided", color="tab:green")
     ax.bar(x + 0.2, [c[1] for c in counts], 0.4, label="collided", color="tab:red")
-    for xi, c in zip(x, counts):
+    for xi, c in zip(x, counts, strict=True):
         ax.text(xi - 0.2, c[0], str(c[0]), ha="center", va="bottom")
         ax.text(xi + 0.2, c[1], str(c[1]), ha="center", va="bottom")
     ax.set_xticks(x, ["envelope: inside", "envelope: outside"])

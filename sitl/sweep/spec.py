@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Union, get_args, get_origin
+from typing import Annotated, get_args, get_origin
 
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
@@ -46,7 +46,7 @@ GEOMETRIES = ("head_on", "offset", "field", "wall")
 field: field_count cylinders scattered ahead; wall: a straight wall crossing the path
 at wall_angle_deg, its near end wall_end_m past the path (negative: short of it)."""
 
-Scalar = Union[float, int, str, bool]
+Scalar = float | int | str | bool
 
 
 class _Strict(BaseModel):
@@ -99,7 +99,8 @@ class IntUniform(_Strict):
     @model_validator(mode="after")
     def _ordered(self):
         if self.int_uniform[0] > self.int_uniform[1]:
-            raise ValueError(f"int_uniform: the low end {self.int_uniform[0]} is above the high end {self.int_uniform[1]}")
+            raise ValueError(
+                f"int_uniform: the low end {self.int_uniform[0]} is above the high end {self.int_uniform[1]}")
         return self
 
 
@@ -145,7 +146,7 @@ def _as_distribution(value: object) -> object:
         raise ValueError(f"{where + ': ' if where else ''}{e['msg'].removeprefix('Value error, ')}{got}") from None
 
 
-Distribution = Annotated[Union[Uniform, LogUniform, IntUniform, Choice, Fixed], BeforeValidator(_as_distribution)]
+Distribution = Annotated[Uniform | LogUniform | IntUniform | Choice | Fixed, BeforeValidator(_as_distribution)]
 
 
 def _dist(default: object):

@@ -33,7 +33,7 @@ def binomial_cdf(k: int, n: int, p: float) -> float:
         return 1.0 if k >= n else 0.0
     lp, lq = math.log(p), math.log1p(-p)
     total = 0.0
-    for i in range(0, min(k, n) + 1):
+    for i in range(min(k, n) + 1):
         total += math.exp(math.lgamma(n + 1) - math.lgamma(i + 1) - math.lgamma(n - i + 1) + i * lp + (n - i) * lq)
     return min(total, 1.0)
 
