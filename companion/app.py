@@ -183,6 +183,7 @@ class CompanionApp:
     async def _start(self) -> None:
         self.autopilot = await self.link.wait_vehicle(self._vehicle_wait_s)
         self.event(f"vehicle found: {self.autopilot}, mode {self.link.telemetry.mode}")
+        self._healthy_at_s = self.link.telemetry.now_s()  # standing down counts from here
         lk = self._lk
         wanted = {  # name: (asked, least usable)
             "ATTITUDE": (lk.attitude_rate_hz, 2.0 / lk.max_attitude_gap_s),

@@ -598,9 +598,10 @@ class Link(_Model):
         1.0, gt=0.0, le=60.0, description="Ask for a stream's rate again at most this often (vehicle time), s"
     )
     stand_down_s: Num = Field(
-        10.0, gt=0.0, le=600.0,
-        description="Unable to fly safely this long while the vehicle still answers: hand control back "
-        "(LOITER, or RTL with end_action rtl) and stand by, s",
+        5.0, gt=0.0, le=600.0,
+        description="Unable to fly safely this long (counted from when the vehicle was found) while it "
+        "still answers: hand control back (LOITER, or RTL with end_action rtl) and stand by; from AUTO, a "
+        "mission flown blind, it loiters too, s",
     )
 
     @model_validator(mode="after")
