@@ -9,6 +9,7 @@ Usage: python scripts/bench_sweep.py [ENCOUNTERS] (default 400).
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import tempfile
@@ -21,7 +22,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def main() -> int:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 400
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("encounters", nargs="?", type=int, default=400, help="encounters per run (default 400)")
+    n = p.parse_args().encounters
+    if n < 1:
+        p.error("encounters must be at least 1")
     spec, base = load_spec(ROOT / "configs" / "sweeps" / "single_cylinder.yaml")
     spec = spec.model_copy(update={"encounters": n})
     rates = {}
