@@ -239,8 +239,8 @@ class CompanionApp:
                 continue
             for name, rate in self._rates.items():
                 measured = tel.measured_rate_hz(name)
-                if measured >= self._lk.min_rate_fraction * rate or now - self._rate_asked_s[name] < (
-                        self._lk.rate_retry_s):
+                since = now - self._rate_asked_s[name]  # negative after a vehicle reboot: due at once
+                if measured >= self._lk.min_rate_fraction * rate or 0.0 <= since < self._lk.rate_retry_s:
                     continue
                 self._rate_asked_s[name] = now
                 self.event(f"link: {name} arrives at {measured:.0f} Hz, below the {rate:g} Hz the vehicle accepted "
