@@ -8,11 +8,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from mavlink_support import wait_for
 
 from companion import envelope
 from companion.config import ConfigError, parse_config
@@ -167,16 +167,6 @@ def test_small_sweep_on_a_local_cluster_of_two_workers(tmp_path):
     assert cli.main(["sweep", str(spec_path), "--out", str(out), "--no-progress"]) == 2
 
 
-def _wait_for(predicate, timeout_s: float, what: str):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def test_sweep_on_a_scheduler_and_worker_started_with_the_dask_command(tmp_path):
     dask = Path(sys.executable).parent / "dask"
     sched_file = tmp_path / "scheduler.json"
@@ -186,10 +176,10 @@ def test_sweep_on_a_scheduler_and_worker_started_with_the_dask_command(tmp_path)
         procs.append(subprocess.Popen(
             [str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
              "--scheduler-file", str(sched_file)], env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        _wait_for(lambda: sched_file.exists() and sched_file.stat().st_size > 0, 60, "the scheduler file")
+        wait_for(lambda: sched_file.exists() and sched_file.stat().st_size > 0, 60, "the scheduler file")
         import json
 
-        address = _wait_for(lambda: json.loads(sched_file.read_text()).get("address"), 30, "the scheduler address")
+        address = wait_for(lambda: json.loads(sched_file.read_text()).get("address"), 30, "the scheduler address")
         assert address.startswith("tcp://127.0.0.1:")
         procs.append(subprocess.Popen(
             [str(dask), "worker", address, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
@@ -226,7 +216,7 @@ def test_resume_after_an_interruption(tmp_path):
                              "--workers", "1", "--no-progress"], env=_env(), cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        _wait_for(lambda: len(list((out / "parts").glob("*.parquet"))) >= 2 if (out / "parts").is_dir() else False,
+        wait_for(lambda: len(list((out / "parts").glob("*.parquet"))) >= 2 if (out / "parts").is_dir() else False,
                   120, "the first parts")
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
