@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import abc
 import asyncio
-import bisect
 import collections
 import math
 import time
@@ -386,10 +385,15 @@ class VehicleTelemetry:
 
 def _bracket(hist, time_s: float):
     """(older, newer): the samples at or before and after ``time_s`` (newer None past the
-    newest). ``hist`` is ordered by time and ``time_s`` is not before its first sample."""
-    times = [s.time_s for s in hist]  # short (ATTITUDE_HISTORY_S): a bisect on a copy is cheap
-    i = bisect.bisect_right(times, time_s)
-    return hist[i - 1], (hist[i] if i < len(hist) else None)
+    newest). ``hist`` is ordered by time and ``time_s`` is not before its first sample.
+    Searched from the newest end: a frame's capture time is nearly always within the last
+    few samples."""
+    newer = None
+    for sample in reversed(hist):
+        if sample.time_s <= time_s:
+            return sample, newer
+        newer = sample
+    return hist[0], newer
 
 
 def _weight(t0: float, t1: float, t: float) -> float:
