@@ -68,7 +68,7 @@ from companion.link.base import (
     VehicleLink,
 )
 from companion.link.frame_stream import Frame, Sync
-from companion.longitudinal import HoldGains, hold_pitch_thrust
+from companion.longitudinal import hold_pitch_thrust
 from companion.messages import Measurement, VehicleState
 from companion.navigation import Brain, BrainOutput
 from companion.recorder import Recorder, escape
@@ -109,7 +109,7 @@ class CompanionApp:
         self.state = ControlState.WAITING
         self.autopilot: str = "ardupilot"
         self._period_s = 1.0 / config.sim.control_rate_hz
-        self._hold = HoldGains()
+        self._hold = config.altitude_hold.gains()
         self._wake = link.telemetry.changed
         self._measurement: Measurement | None = None
         self._measurement_arrival: float | None = None

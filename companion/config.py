@@ -29,6 +29,8 @@ from typing import Annotated, Literal
 import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
+from companion.longitudinal import HoldGains
+
 
 def _not_bool(value: object) -> object:
     # YAML reads true/yes/on as booleans and pydantic would take them as 1 / 0.
@@ -150,6 +152,37 @@ class Autopilot(_Model):
         if self.roll_response == "first_order" or zeta >= 1.0:
             return 0.0
         return math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
+
+
+class AltitudeHold(_Model):
+    """The companion's own altitude and airspeed hold through pitch and thrust
+    (companion.longitudinal), flown only against PX4, whose OFFBOARD attitude mode holds
+    neither; ArduPlane holds both itself and this section is unused there."""
+
+    altitude_gain_per_s: Num = Field(
+        0.3, gt=0.0, le=5.0, description="k_h: climb-rate demand per metre of altitude error, 1/s"
+    )
+    max_climb_rate_m_s: Num = Field(3.0, gt=0.0, le=30.0, description="Largest climb or sink rate demanded, m/s")
+    pitch_limit_deg: Num = Field(20.0, gt=0.0, le=45.0, description="Pitch limit, applied symmetrically, deg")
+    airspeed_gain_s_per_m: Num = Field(
+        0.15, ge=0.0, le=5.0, description="k_V: throttle per m/s of airspeed error, s/m"
+    )
+    trim_throttle: Num = Field(
+        0.5, ge=0.0, le=1.0, description="Throttle of level flight at the trim airspeed, in [0, 1] (PX4 FW_THR_TRIM)"
+    )
+    full_throttle_accel_m_s2: Num = Field(
+        4.0, gt=0.0, le=50.0, description="a_T: acceleration along the path from full throttle, m/s^2"
+    )
+
+    def gains(self) -> HoldGains:
+        return HoldGains(
+            altitude_gain_per_s=self.altitude_gain_per_s,
+            max_climb_rate_m_s=self.max_climb_rate_m_s,
+            pitch_limit_rad=math.radians(self.pitch_limit_deg),
+            airspeed_gain_s_per_m=self.airspeed_gain_s_per_m,
+            trim_throttle=self.trim_throttle,
+            full_throttle_accel_m_s2=self.full_throttle_accel_m_s2,
+        )
 
 
 class Guidance(_Model):
@@ -665,6 +698,7 @@ class MissionConfig(_Model):
     description: str = ""
     vehicle: Vehicle = Vehicle()
     autopilot: Autopilot = Autopilot()
+    altitude_hold: AltitudeHold = AltitudeHold()
     guidance: Guidance = Guidance()
     navigation: Navigation = Navigation()
     sensor: Sensor = Sensor()

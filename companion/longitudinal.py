@@ -33,7 +33,9 @@ from companion.guidance import GRAVITY_M_S2
 
 @dataclass(frozen=True, slots=True)
 class HoldGains:
-    """Gains and limits of the hold (see the module docstring for the symbols)."""
+    """Gains and limits of the hold (see the module docstring for the symbols). The
+    companion's come from the config's ``altitude_hold`` section; these defaults are the
+    simulated autopilot's own hold (sitl.autopilot)."""
 
     altitude_gain_per_s: float = 0.3
     """k_h: climb-rate demand per metre of altitude error, 1/s."""
