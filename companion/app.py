@@ -15,7 +15,7 @@ Five tasks, one per I/O boundary, under one ``asyncio.TaskGroup``:
   time* (companion.control.frame_verdict; dropped frames are counted by reason);
 * **control**: the control state (companion.control.control_transition) and the brain
   (companion.navigation.Brain, the object the in-process simulator flies) stepped on
-  the vehicle clock: at every control period (``sim.control_rate_hz``) and at once
+  the vehicle clock: at every control period (``guidance.control_rate_hz``) and at once
   when a frame's measurement is ready. A measurement is flown with the state at its
   capture time, so bearings and heading belong together.
 
@@ -108,7 +108,7 @@ class CompanionApp:
         self.recorder = Recorder(log_dir)
         self.state = ControlState.WAITING
         self.autopilot: str = "ardupilot"
-        self._period_s = 1.0 / config.sim.control_rate_hz
+        self._period_s = 1.0 / config.guidance.control_rate_hz
         self._hold = config.altitude_hold.gains()
         self._wake = link.telemetry.changed
         self._measurement: Measurement | None = None

@@ -211,6 +211,11 @@ class Guidance(_Model):
     eta_d_wall_deg: Num = Field(
         35.0, gt=0.0, lt=90.0, description="|eta_d| for walls (sign from the side followed), deg"
     )
+    control_rate_hz: Num = Field(
+        50.0, gt=0.0, le=200.0,
+        description="Rate the brain runs and sends its attitude target, Hz (vehicle time; the sliding laws' "
+        "boundary layer wants it at least the bearing rate)",
+    )
 
     @property
     def epsilon_cylinder_rad(self) -> float:
@@ -569,7 +574,14 @@ class Sim(_Model):
     after_mission_s: Num = Field(
         10.0, ge=0.0, le=MAX_DURATION_S, description="Keep flying this long after mission end, s"
     )
-    control_rate_hz: Num = Field(50.0, gt=0.0, le=200.0, description="Brain / setpoint rate, Hz")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _moved_fields(cls, data: object) -> object:
+        if isinstance(data, dict) and "control_rate_hz" in data:
+            raise ValueError("control_rate_hz has moved to guidance.control_rate_hz (the companion's setpoint "
+                             "rate is flight configuration, not the simulator's)")
+        return data
 
 
 class Link(_Model):

@@ -159,7 +159,7 @@ class Envelope:
             ap.roll_effective_lag_s
             + ap.roll_limit_rad / ap.roll_rate_limit_rad_s
             + 1.0 / config.measurement_rate_hz
-            + 1.0 / config.sim.control_rate_hz
+            + 1.0 / config.guidance.control_rate_hz
         )
         return cls(gd.turn_radius_m(v, ap.roll_limit_rad), delay, v, ap.roll_limit_rad)
 
@@ -354,7 +354,7 @@ def transient_for(config: MissionConfig, wall: bool, extra_delay_s: float = 0.0)
     ap = config.autopilot
     lag, kappa = roll_response(config)
     law = SlidingLaw.from_config(config, wall)
-    delay = 0.5 / config.measurement_rate_hz + 0.5 / config.sim.control_rate_hz + extra_delay_s
+    delay = 0.5 / config.measurement_rate_hz + 0.5 / config.guidance.control_rate_hz + extra_delay_s
     return capture_transient(law, ap.roll_limit_rad, lag, kappa, ap.roll_rate_limit_rad_s, delay,
                              config.sensor.detection_range_m, config.sensor.fov_half_rad - law.eta_d_rad)
 

@@ -20,6 +20,7 @@ autopilot:
   # roll_natural_frequency_rad_s: 1.85
   # roll_damping_ratio: 0.6
 guidance:
+  control_rate_hz: 50
   law: sliding
   k_per_s: 0.5
   beta0_rad_s: 0.5
@@ -49,4 +50,3 @@ mission:
   end_action: orbit
 sim:
   duration_s: 260
-  control_rate_hz: 50

@@ -15,6 +15,7 @@ autopilot:
   roll_time_constant_s: 0.3   # paper: open (roll commanded directly). Typical small-airframe roll response
   roll_rate_limit_deg_s: 90   # paper: open. Typical small fixed wing
 guidance:
+  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   law: sliding                # `sitl sim --law lyapunov` flies eq (14) instead
   k_per_s: 0.5                # paper: k = 0.5
   beta0_rad_s: 0.5            # paper: beta0 = 0.5
@@ -35,5 +36,4 @@ mission:
   waypoints_ne_m: [[0, 10]]
   waypoint_radius_m: 5        # the waypoint is inside the obstacle: never "reached"
 sim:
-  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   duration_s: 120

@@ -12,6 +12,7 @@ autopilot:
   roll_time_constant_s: 0.3   # paper: open (roll commanded directly). Typical small-airframe roll response
   roll_rate_limit_deg_s: 90   # paper: open. Typical small fixed wing
 guidance:
+  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   law: sliding                # the paper flew fig 5 with the sliding-mode law
   k_per_s: 0.5                # paper
   beta0_rad_s: 0.5            # paper
@@ -35,5 +36,4 @@ mission:
   waypoints_ne_m: [[900, 0], [900, 600], [1600, 600]]
   waypoint_radius_m: 30
 sim:
-  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   duration_s: 300

@@ -12,6 +12,7 @@ autopilot:
   roll_time_constant_s: 0.3   # paper: open (roll commanded directly). Typical small-airframe roll response
   roll_rate_limit_deg_s: 90   # paper: open. Typical small fixed wing
 guidance:
+  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   law: sliding
   k_per_s: 0.5                # paper
   beta0_rad_s: 0.5            # paper
@@ -32,5 +33,4 @@ world:
 mission:
   waypoints_ne_m: [[2000, -300]]
 sim:
-  control_rate_hz: 100        # guidance at the bearing rate (the sliding law's boundary layer needs K T << epsilon)
   duration_s: 120

@@ -39,7 +39,7 @@ def main() -> int:
         worst = min(worst, factor)
         print(f"  {name:34s} {best.sim_time_s:6.0f} s simulated in {best.wall_time_s:6.3f} s  "
               f"= {factor:7.0f}x real time"
-              f"  (bearings {config.measurement_rate_hz:g} Hz, control {config.sim.control_rate_hz:g} Hz)")
+              f"  (bearings {config.measurement_rate_hz:g} Hz, control {config.guidance.control_rate_hz:g} Hz)")
     print(f"  slowest: {worst:.0f}x real time (target >= 300x)")
 
     print("== in-process vision simulation (renderer + OpenCV pipeline at the camera's 30 fps, one core) ==")

@@ -199,7 +199,7 @@ def run(config: MissionConfig, sensor: Sensor | None = None, on_control=None) ->
     score = TruthScore(config, world, truth.north_m, truth.east_m)
     log = FlightLog()
     dt = config.sim.dt_s
-    frame_period, control_period = 1.0 / config.measurement_rate_hz, 1.0 / config.sim.control_rate_hz
+    frame_period, control_period = 1.0 / config.measurement_rate_hz, 1.0 / config.guidance.control_rate_hz
     v, alt = config.vehicle.airspeed_m_s, config.vehicle.altitude_m
     cylinders = [c for c in world.cylinders if c.collidable]
 

@@ -142,10 +142,11 @@ def head_on(detection_range_m):
         "scenario": "envelope",
         "vehicle": {"airspeed_m_s": 15, "initial": {"position_ne_m": [-400, 0], "heading_deg": 0}},
         "autopilot": {"roll_limit_deg": 50, "roll_time_constant_s": 0.3, "roll_rate_limit_deg_s": 90},
+        "guidance": {"control_rate_hz": 100},
         "sensor": {"fov_deg": 90, "detection_range_m": detection_range_m, "rate_hz": 100},
         "world": {"obstacles": [{"type": "cylinder", "center_ne_m": [0, 0], "radius_m": 20}]},
         "mission": {"waypoints_ne_m": [[400, 0]]},
-        "sim": {"duration_s": 60, "control_rate_hz": 100},
+        "sim": {"duration_s": 60},
     })
 
 

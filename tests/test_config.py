@@ -109,6 +109,16 @@ def test_unknown_key_is_named_by_its_dotted_path(tmp_path, text, problem):
     assert load_error(path) == f"{path}: {problem}"
 
 
+def test_a_field_that_moved_says_where_it_went(tmp_path):
+    # GIVEN a pre-move file with the companion's setpoint rate in the simulator section
+    path = write(tmp_path, MINIMAL + "sim: {control_rate_hz: 100}\n")
+    # THEN one line names the new place, not "unknown key"
+    assert load_error(path) == (
+        f"{path}: sim: control_rate_hz has moved to guidance.control_rate_hz (the companion's "
+        "setpoint rate is flight configuration, not the simulator's)"
+    )
+
+
 def test_wrong_type_names_field_and_value(tmp_path):
     path = write(tmp_path, MINIMAL + "vehicle: {airspeed_m_s: fast}\n")
     assert load_error(path) == (

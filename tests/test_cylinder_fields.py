@@ -67,12 +67,12 @@ def cylinder_field(seed: int, n: int = 6, band_m: float = 40.0) -> dict:
         "scenario": f"cylinder_field_{seed}",
         "vehicle": {"airspeed_m_s": 15, "altitude_m": 40, "initial": {"position_ne_m": list(START), "heading_deg": 0}},
         "autopilot": {"roll_limit_deg": 70},
-        "guidance": {"eta_d_cylinder_deg": ETA_D_DEG},
+        "guidance": {"eta_d_cylinder_deg": ETA_D_DEG, "control_rate_hz": 50},
         "sensor": {"kind": "vision", "detection_range_m": 90},
         "world": {"obstacles": [{"type": "cylinder", "center_ne_m": [cn, ce], "radius_m": r, "height_m": 60}
                                 for cn, ce, r in cyls]},
         "mission": {"waypoints_ne_m": [list(w) for w in WAYPOINTS]},
-        "sim": {"duration_s": 220, "control_rate_hz": 50},
+        "sim": {"duration_s": 220},
     }
 
 

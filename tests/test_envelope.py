@@ -38,14 +38,14 @@ def steep(rho_hat_min_m: float, kind: str = "vision", **extra) -> object:
         "scenario": "steep_orbit",
         "vehicle": {"airspeed_m_s": V, "altitude_m": 50, "initial": {"position_ne_m": [-150, 0], "heading_deg": 0}},
         "autopilot": {"roll_limit_deg": 70, "roll_time_constant_s": 0.3, "roll_rate_limit_deg_s": 90},
-        "guidance": {"law": "sliding", "eta_d_cylinder_deg": 35, "rho_hat_min_m": rho_hat_min_m},
+        "guidance": {"law": "sliding", "eta_d_cylinder_deg": 35, "rho_hat_min_m": rho_hat_min_m, "control_rate_hz": 50},
         "sensor": {"kind": kind, "fov_deg": 90, "detection_range_m": 100, "rate_hz": 30},
         "camera": {"width_px": 640, "height_px": 480, "frame_rate_hz": 30},
         "world": {"obstacles": [{"type": "cylinder", "center_ne_m": [0, R_STEEP / 2], "radius_m": R_STEEP,
                                  "height_m": 120}]},
         # the waypoint is the cylinder's centre: the aircraft keeps orbiting while it holds the edge
         "mission": {"waypoints_ne_m": [[0, R_STEEP / 2]], "waypoint_radius_m": 1},
-        "sim": {"duration_s": 30, "control_rate_hz": 50},
+        "sim": {"duration_s": 30},
     }
     for dotted, value in extra.items():
         section, key = dotted.split("__")

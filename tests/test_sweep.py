@@ -39,7 +39,7 @@ parameters:
   guidance.law: lyapunov
   guidance.eta_d_cylinder_deg: {{choice: [30, 30, 30, 60]}}  # 60 >= half the 90 deg FOV: a config error
   sensor.rate_hz: 30
-  sim.control_rate_hz: 50
+  guidance.control_rate_hz: 50
 """
 """Lyapunov law (the envelope's camera checks do not apply: fast rows); one draw in four
 of eta_d is refused by the mission schema, so some encounters raise."""

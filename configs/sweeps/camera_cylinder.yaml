@@ -17,7 +17,7 @@ parameters:
   vehicle.airspeed_m_s: {uniform: [10, 20]}
   guidance.eta_d_cylinder_deg: {uniform: [20, 35]}
   guidance.law: sliding
-  sim.control_rate_hz: 30
+  guidance.control_rate_hz: 30
 report:
   cells: [geometry]
   heatmap: [detection_range_ratio, radius_m]

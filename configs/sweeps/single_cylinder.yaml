@@ -14,7 +14,7 @@ parameters:
   guidance.eta_d_cylinder_deg: {uniform: [20, 40]}
   guidance.law: {choice: [sliding, lyapunov]}
   sensor.rate_hz: 30          # a camera's rate (the base's 100 Hz is the paper's near-continuous bearings)
-  sim.control_rate_hz: 50
+  guidance.control_rate_hz: 50
 report:
   cells: [geometry, law]
   heatmap: [detection_range_ratio, radius_m]

@@ -16,7 +16,7 @@ parameters:
   guidance.eta_d_wall_deg: {uniform: [20, 40]}
   guidance.law: {choice: [sliding, lyapunov]}
   sensor.rate_hz: 30
-  sim.control_rate_hz: 50
+  guidance.control_rate_hz: 50
 report:
   cells: [law]
   heatmap: [wall_angle_deg, wall_end_m]

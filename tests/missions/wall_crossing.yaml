@@ -12,6 +12,7 @@ autopilot:
   roll_time_constant_s: 0.3
   roll_rate_limit_deg_s: 90
 guidance:
+  control_rate_hz: 100
   law: sliding
   epsilon_cylinder_deg: 5
   epsilon_wall_deg: 10
@@ -26,5 +27,4 @@ mission:
   waypoints_ne_m: [[800, 300]]
   waypoint_radius_m: 30
 sim:
-  control_rate_hz: 100
   duration_s: 120
