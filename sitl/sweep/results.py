@@ -227,7 +227,7 @@ def _plot_clearance(inside: list[dict], outside: list[dict], path: Path) -> None
     fig, ax = plt.subplots(figsize=(7, 4.5))
     vals = [r["min_clearance_m"] for r in inside + outside]
     if vals:
-        bins = np.linspace(min(vals), max(vals) + 1e-9, 50)
+        bins = np.linspace(min(vals), max(vals) + 1e-9, 50).tolist()
         for rs, label in ((inside, "inside the envelope"), (outside, "outside")):
             if rs:
                 ax.hist([r["min_clearance_m"] for r in rs], bins=bins, alpha=0.6, label=f"{label} (n={len(rs)})")

@@ -125,12 +125,14 @@ class Fixed(_Strict):
         return [self.value]
 
 
-KINDS = {"uniform": Uniform, "log_uniform": LogUniform, "int_uniform": IntUniform, "choice": Choice, "value": Fixed}
+_Kind = Uniform | LogUniform | IntUniform | Choice | Fixed
+KINDS: dict[str, type[_Kind]] = {
+    "uniform": Uniform, "log_uniform": LogUniform, "int_uniform": IntUniform, "choice": Choice, "value": Fixed}
 
 
 def _as_distribution(value: object) -> object:
     """A bare value or a one-key mapping, as its distribution; one clear message if neither."""
-    if isinstance(value, (Uniform, LogUniform, IntUniform, Choice, Fixed)):
+    if isinstance(value, _Kind):
         return value
     if not isinstance(value, dict):
         value = {"value": value}
@@ -146,7 +148,7 @@ def _as_distribution(value: object) -> object:
         raise ValueError(f"{where + ': ' if where else ''}{e['msg'].removeprefix('Value error, ')}{got}") from None
 
 
-Distribution = Annotated[Uniform | LogUniform | IntUniform | Choice | Fixed, BeforeValidator(_as_distribution)]
+Distribution = Annotated[_Kind, BeforeValidator(_as_distribution)]
 
 
 def _dist(default: object):
@@ -312,7 +314,8 @@ def load_spec(path: Path | str) -> tuple[SweepSpec, dict]:
     spec = parse_spec(cfg.parse_yaml(path, cfg.read_text(path, "sweep file")), path)
     base_path = spec.base if spec.base.is_absolute() else path.parent / spec.base
     base = cfg.parse_yaml(base_path, cfg.read_text(base_path, "base mission file"))
-    cfg.parse_config(base, base_path)  # the base must load on its own
+    cfg.parse_config(base, base_path)  # the base must load on its own: a mapping, or ConfigError
+    assert isinstance(base, dict)  # for mypy: parse_config refused anything else
     spec = spec.model_copy(update={"base": base_path.resolve()})
     try:
         encounter.build(spec, base, 0)
