@@ -67,9 +67,9 @@ from companion.link.base import (
     Stale,
     VehicleLink,
 )
-from companion.link.frame_stream import Frame, Sync
+from companion.link.frame_stream import Sync
 from companion.longitudinal import HoldGains, hold_pitch_thrust
-from companion.messages import Measurement, VehicleState
+from companion.messages import Frame, Measurement, VehicleState
 from companion.navigation import Brain, BrainOutput
 from companion.recorder import Recorder, escape
 

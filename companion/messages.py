@@ -18,6 +18,10 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class ObstacleKind(enum.Enum):
@@ -135,3 +139,18 @@ class RollSetpoint:
     """Vehicle time of the state this setpoint was computed from."""
     roll_rad: float
     """Commanded roll, finite and already within the autopilot's roll limit."""
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One camera image with its capture time on the vehicle clock: what every camera
+    source yields (companion.vision.sources, companion.link.frame_stream, and the SITL's
+    in-process camera)."""
+
+    image: np.ndarray
+    """(H, W, 3) uint8 BGR."""
+    time_s: float
+    """Capture time on the vehicle clock."""
+    seq: int
+    arrival_monotonic: float
+    """time.perf_counter() when the whole frame had been read (for latency figures only)."""

@@ -56,8 +56,7 @@ import cv2
 import numpy as np
 
 from companion import config as cfg
-from companion.link.frame_stream import Frame
-from companion.messages import Measurement
+from companion.messages import Frame, Measurement
 from companion.vision.camera_model import CameraModel, Intrinsics, mount_from_level
 from companion.vision.overlay import draw_overlay
 from companion.vision.pipeline import FrameOverlay, VisionPipeline

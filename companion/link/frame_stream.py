@@ -1,7 +1,7 @@
 """The SITL frame stream as a camera source: ``--camera tcp://HOST:PORT``.
 
 A client of ``sitl serve``'s frame server (wire format: companion.link.framing). It
-yields :class:`Frame` (an image with its capture time on the vehicle clock) and, in
+yields :class:`companion.messages.Frame` (an image with its capture time on the vehicle clock) and, in
 lockstep, :class:`Sync` (the SITL is paused at that vehicle time and waits for
 :meth:`FrameStreamSource.grant`).
 
@@ -22,20 +22,10 @@ import cv2
 import numpy as np
 
 from companion.link import framing
+from companion.messages import Frame
 
 RECONNECT_S = 0.5
 READ_CHUNK = 1 << 20
-
-
-@dataclass(frozen=True, slots=True)
-class Frame:
-    image: np.ndarray
-    """(H, W, 3) uint8 BGR."""
-    time_s: float
-    """Capture time on the vehicle clock."""
-    seq: int
-    arrival_monotonic: float
-    """time.perf_counter() when the whole frame had been read (for latency figures only)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,7 @@
 """Camera sources behind one interface: frames with capture times on the vehicle clock.
 
 :class:`FrameSource` is what the vision code reads from: ``read()`` returns the next
-:class:`companion.link.frame_stream.Frame` (BGR image + capture time), or None once the
+:class:`companion.messages.Frame` (BGR image + capture time), or None once the
 stream has ended; ``close()`` releases it. Implementations:
 
 * :class:`VideoCaptureSource`: anything ``cv2.VideoCapture`` opens: a device index
@@ -23,7 +23,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from companion.link.frame_stream import Frame
+from companion.messages import Frame
 
 
 class CameraSourceError(Exception):
