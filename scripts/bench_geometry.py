@@ -8,7 +8,9 @@ Scenes: 5 cylinders + 2 straight walls; 3 cylinders + a straight wall + a 500 m 
 (~1000 segments at 0.5 m); the paper's fig 7 sine wall (2200 m, ~4400 segments). The
 aircraft flies along the sine wall at a wall-following standoff, weaving a little, and
 heading 10 deg either side of the wall, the situation the simulation spends its time in.
-Each figure is the best of several repeats (the machine is shared), in microseconds.
+Each figure is the best of several repeats in CPU time of this process
+(``time.process_time``: the machine is shared, and CPU time does not count the time
+other processes hold the cores), in microseconds.
 "cold" runs start from a fresh World and sensor, so they include building the per-cell
 caches on first visit (what one simulated flight sees); "warm" ones revisit cached cells.
 """
@@ -56,19 +58,19 @@ def path(east_m: float, n: int = 2000) -> list[AircraftState]:
 
 
 def best_us(setup, fn, n: int) -> float:
-    """Best time per call of ``fn(setup())`` over REPEATS, setup not timed."""
+    """Best CPU time per call of ``fn(setup())`` over REPEATS, setup not timed."""
     best = math.inf
     for _ in range(REPEATS):
         arg = setup()
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn(arg)
-        best = min(best, (time.perf_counter() - t0) / n)
+        best = min(best, (time.process_time() - t0) / n)
     return best * 1e6
 
 
 def main() -> None:
     sensor_cfg = cfg.Sensor(fov_deg=90, detection_range_m=100, bearing_noise_deg=0.5)
-    print(f"{'scene':38s} {'':5s} {'clearance':>9s} {'collided':>8s} {'both':>6s} {'measure':>8s}  (us per call)")
+    print(f"{'scene':38s} {'':5s} {'clearance':>9s} {'collided':>8s} {'both':>6s} {'measure':>8s}  (CPU us per call)")
     for name, (obstacles, east_m) in scenes().items():
         _bench_scene(name, obstacles, east_m, sensor_cfg)
 

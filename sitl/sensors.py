@@ -53,6 +53,7 @@ The top of each wall's hierarchy is pre-cut once per 4 m cell of aircraft positi
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -60,7 +61,7 @@ from companion import config as cfg
 from companion.guidance import cylinder_edge, wrap_half_pi, wrap_pi
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation
 from sitl.dynamics import AircraftState
-from sitl.world import Polyline, World, capsule_gap_m
+from sitl.world import CapsuleNode, Polyline, World, capsule_gap_m
 
 _TWO_PI = 2.0 * math.pi
 _PI = math.pi
@@ -76,12 +77,56 @@ _NOISE_BATCH = 4096
 """Standard normals drawn from the generator at a time (one numpy call, not one per edge)."""
 
 
-class _WallWalk:
-    """Cuts one polyline into pieces inside the detection disc (module docstring).
+@dataclass(frozen=True, slots=True)
+class _SensedCylinder:
+    """A collidable cylinder as the sensor holds it."""
 
-    Bearings here are world bearings atan2(dE, dN), unwrapped along each piece; a piece
-    is recorded as (lo, hi, u_start, rho_start, seg_start, u_end, rho_end, seg_end).
-    """
+    obstacle_index: int
+    north_m: float
+    east_m: float
+    radius_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class _SensedWall:
+    """A collidable wall as the sensor holds it, with its cache of cuts (:func:`_cut`)."""
+
+    obstacle_index: int
+    polyline: Polyline
+    cuts: dict[tuple[int, int], tuple[CapsuleNode, ...]]
+    """Cell (north, east index) -> the pre-cut hierarchy for aircraft positions in it."""
+
+
+@dataclass(slots=True)
+class _Piece:
+    """A maximal run of a wall inside the detection disc. Bearings are world bearings
+    atan2(dE, dN), unwrapped along the piece."""
+
+    lo_rad: float
+    hi_rad: float
+    """Extent: smallest and largest unwrapped bearing along the piece."""
+    start_u_rad: float
+    start_range_m: float
+    start_segment: int
+    """Unwrapped bearing and range of the piece's start, and the segment it lies on."""
+    end_u_rad: float
+    end_range_m: float
+    end_segment: int
+    """The same for the piece's end."""
+
+
+_Deferred = tuple[CapsuleNode, float, float, float, float, float, float, float, float]
+"""A run stepped over whole (module docstring), to be opened by :meth:`_WallWalk._refine`
+if its bearing bound could move an extreme in the FOV: (node, u0, raw0, rho0, u1, raw1,
+rho1, lo_bound, hi_bound), the unwrapped bearing, the bearing as atan2 gives it and the
+range of the run's first vertex, the same for its last vertex, and bounds on the
+unwrapped bearing of any point of the run. A plain tuple, built in the hot loop and
+unpacked whole in one place: a record costs about four times as much to build, which
+made ``measure`` 10 % slower on the sine-wall scenes of ``scripts/bench_geometry.py``."""
+
+
+class _WallWalk:
+    """Cuts one polyline into :class:`_Piece` s inside the detection disc (module docstring)."""
 
     __slots__ = (
         "poly", "mn", "me", "r_det", "psi", "fov", "pieces", "in_piece",
@@ -90,11 +135,12 @@ class _WallWalk:
 
     def __init__(self, poly: Polyline, mn: float, me: float, r_det: float, psi: float, fov: float) -> None:
         self.poly, self.mn, self.me, self.r_det, self.psi, self.fov = poly, mn, me, r_det, psi, fov
-        self.pieces: list[tuple] = []
+        self.pieces: list[_Piece] = []
         self.in_piece = False
         self.raw = self.u = self.lo = self.hi = 0.0
         self.start: tuple[float, float, int] = (0.0, 0.0, 0)
-        self.deferred: list[tuple] = []
+        """(unwrapped bearing, range, segment) of the open piece's start."""
+        self.deferred: list[_Deferred] = []
 
     # -- one piece ---------------------------------------------------------------------
     def begin(self, pn: float, pe: float, seg: int) -> None:
@@ -124,7 +170,7 @@ class _WallWalk:
         """Close the piece at the point already walked to."""
         self._refine()
         s_u, s_rho, s_seg = self.start
-        self.pieces.append((self.lo, self.hi, s_u, s_rho, s_seg, self.u, _hypot(pn, pe), seg))
+        self.pieces.append(_Piece(self.lo, self.hi, s_u, s_rho, s_seg, self.u, _hypot(pn, pe), seg))
         self.in_piece = False
 
     def _hits_fov(self, a: float, b: float) -> bool:
@@ -142,9 +188,9 @@ class _WallWalk:
             if not ((blo < self.lo and self._hits_fov(blo, self.lo))
                     or (bhi > self.hi and self._hits_fov(self.hi, bhi))):
                 continue
-            left = node[8]
-            if left is None:
-                for i in range(node[6] + 1, node[7]):
+            left, right = node.left, node.right
+            if left is None or right is None:
+                for i in range(node.i0 + 1, node.i1):
                     d = _atan2(east[i] - me, north[i] - mn) - raw0
                     if d > _PI:
                         d -= _TWO_PI
@@ -156,7 +202,7 @@ class _WallWalk:
                     elif u > self.hi:
                         self.hi = u
                 continue
-            im = left[7]
+            im = left.i1
             pn, pe = north[im] - mn, east[im] - me
             raw_m = _atan2(pe, pn)
             d = raw_m - raw0
@@ -172,9 +218,9 @@ class _WallWalk:
                 self.hi = u_m
             for child, ua, rawa, rhoa, ub, rawb, rhob in (
                 (left, u0, raw0, rho0, u_m, raw_m, rho_m),
-                (node[9], u_m, raw_m, rho_m, u1, raw1, rho1),
+                (right, u_m, raw_m, rho_m, u1, raw1, rho1),
             ):
-                inflation = child[5]
+                inflation = child.inflation_m
                 if inflation == 0.0:
                     continue  # a straight run: its extreme bearings are its ends, known
                 if capsule_gap_m(child, mn, me) > inflation:
@@ -185,7 +231,7 @@ class _WallWalk:
                 stack.append((child, ua, rawa, rhoa, ub, rawb, rhob, clo, chi))
 
     # -- the whole polyline --------------------------------------------------------------
-    def run(self, cut: tuple[tuple, ...]) -> list[tuple]:
+    def run(self, cut: tuple[CapsuleNode, ...]) -> list[_Piece]:
         """Walk the polyline, starting from ``cut`` (see :func:`_cut`), in order."""
         poly, mn, me, r_det = self.poly, self.mn, self.me, self.r_det
         north, east, segments = poly.north, poly.east, poly.segments
@@ -195,10 +241,13 @@ class _WallWalk:
             self.begin(pn, pe, 0)  # a real wall end inside the disc
         stack = list(reversed(cut))
         while stack:
-            an, ae, dn, de, inv, inflation, i0, i1, left, right = node = stack.pop()
-            wn = mn - an
-            we = me - ae
-            t = (wn * dn + we * de) * inv
+            node = stack.pop()
+            inflation = node.inflation_m
+            dn = node.d_n
+            de = node.d_e
+            wn = mn - node.a_n
+            we = me - node.a_e
+            t = (wn * dn + we * de) * node.inv_len2
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
             qn = wn - t * dn
             qe = we - t * de
@@ -208,7 +257,7 @@ class _WallWalk:
                     continue  # wholly outside the disc
             elif gap > inflation:
                 rho_a = _hypot(wn, we)
-                bn, be = north[i1] - mn, east[i1] - me
+                bn, be = north[node.i1] - mn, east[node.i1] - me
                 rho_b = _hypot(bn, be)
                 if (rho_a if rho_a > rho_b else rho_b) + inflation <= r_det:
                     # Wholly inside, aircraft outside the capsule: step over the run.
@@ -222,11 +271,11 @@ class _WallWalk:
                         if blo < self.lo or bhi > self.hi:
                             self.deferred.append((node, u0, raw0, rho_a, u1, self.raw, rho_b, blo, bhi))
                     continue
-            if left is not None:
-                stack.append(right)
-                stack.append(left)
+            if node.left is not None and node.right is not None:
+                stack.append(node.right)
+                stack.append(node.left)
                 continue
-            for k in range(i0, i1):
+            for k in range(node.i0, node.i1):
                 # Segment k against the circle |a + t d - M| = r_det, t in [0, 1].
                 an, ae, dn, de, inv = segments[k]
                 fn = an - mn
@@ -276,7 +325,7 @@ _CUT_CACHE_CELLS = 200_000
 """Cells remembered per wall before the cache is cleared (bounds memory on long flights)."""
 
 
-def _cut(poly: Polyline, cell_n: int, cell_e: int, r_det: float) -> tuple[tuple, ...]:
+def _cut(poly: Polyline, cell_n: int, cell_e: int, r_det: float) -> tuple[CapsuleNode, ...]:
     """The hierarchy pre-classified for every aircraft position in one cell.
 
     Descends from the root, in polyline order, dropping nodes that are outside the
@@ -294,20 +343,20 @@ def _cut(poly: Polyline, cell_n: int, cell_e: int, r_det: float) -> tuple[tuple,
     while stack:
         node = stack.pop()
         gap = capsule_gap_m(node, cn, ce)
-        inflation = node[5]
+        inflation = node.inflation_m
         if gap - inflation - h > r_det:
             continue
         if gap - h > inflation:
-            rho_a = _hypot(north[node[6]] - cn, east[node[6]] - ce)
-            rho_b = _hypot(north[node[7]] - cn, east[node[7]] - ce)
+            rho_a = _hypot(north[node.i0] - cn, east[node.i0] - ce)
+            rho_b = _hypot(north[node.i1] - cn, east[node.i1] - ce)
             if max(rho_a, rho_b) + h + inflation <= r_det:
                 out.append(node)
                 continue
-        if node[8] is None:
+        if node.left is None or node.right is None:
             out.append(node)
             continue
-        stack.append(node[9])
-        stack.append(node[8])
+        stack.append(node.right)
+        stack.append(node.left)
     return tuple(out)
 
 
@@ -327,9 +376,10 @@ class GeometricSensor:
         self._dropout_rng = np.random.default_rng(dropout_seed)
         self._noise_rng = np.random.default_rng(noise_seed)
         self._normals: list[float] = []
-        obstacles: list[tuple] = [(c.index, c.north_m, c.east_m, c.radius_m) for c in world.cylinders if c.collidable]
-        obstacles += [(w.index, w.polyline, {}) for w in world.walls if w.collidable]
-        self._obstacles = tuple(sorted(obstacles, key=lambda ob: ob[0]))
+        obstacles: list[_SensedCylinder | _SensedWall] = [
+            _SensedCylinder(c.index, c.north_m, c.east_m, c.radius_m) for c in world.cylinders if c.collidable]
+        obstacles += [_SensedWall(w.index, w.polyline, {}) for w in world.walls if w.collidable]
+        self._obstacles = tuple(sorted(obstacles, key=lambda ob: ob.obstacle_index))
 
     def measure(self, time_s: float, state: AircraftState) -> Measurement | None:
         """What the sensor reports at ``time_s`` from ``state``; None for a dropped frame.
@@ -344,14 +394,17 @@ class GeometricSensor:
             return None
         seen = []
         for ob in self._obstacles:
-            o = self._see_cylinder(ob, mn, me, psi) if len(ob) == 4 else self._see_wall(ob, mn, me, psi)
+            if isinstance(ob, _SensedCylinder):
+                o = self._see_cylinder(ob, mn, me, psi)
+            else:
+                o = self._see_wall(ob, mn, me, psi)
             if o is not None:
                 seen.append(o)
         return Measurement(time_s, tuple(seen))
 
-    def _see_cylinder(self, ob: tuple, mn: float, me: float, psi: float) -> ObstacleObservation | None:
-        index, cn, ce, radius = ob
-        dn, de = cn - mn, ce - me
+    def _see_cylinder(self, ob: _SensedCylinder, mn: float, me: float, psi: float) -> ObstacleObservation | None:
+        radius = ob.radius_m
+        dn, de = ob.north_m - mn, ob.east_m - me
         rho = _hypot(dn, de)
         if rho <= radius or rho - radius > self._r_det:
             return None
@@ -361,10 +414,10 @@ class GeometricSensor:
         fov = self._fov_half
         if left > fov or right < -fov:
             return None
-        return self._observation(index, ObstacleKind.CYLINDER, left, right, tangent_m, tangent_m, None)
+        return self._observation(ob.obstacle_index, ObstacleKind.CYLINDER, left, right, tangent_m, tangent_m, None)
 
-    def _see_wall(self, ob: tuple, mn: float, me: float, psi: float) -> ObstacleObservation | None:
-        index, poly, cuts = ob
+    def _see_wall(self, ob: _SensedWall, mn: float, me: float, psi: float) -> ObstacleObservation | None:
+        poly, cuts = ob.polyline, ob.cuts
         fov = self._fov_half
         key = (_floor(mn / _CUT_CELL_M), _floor(me / _CUT_CELL_M))
         cut = cuts.get(key)
@@ -375,7 +428,7 @@ class GeometricSensor:
         best = None
         best_nose = math.inf
         for piece in _WallWalk(poly, mn, me, self._r_det, psi, fov).run(cut):
-            lo, hi = piece[0] - psi, piece[1] - psi
+            lo, hi = piece.lo_rad - psi, piece.hi_rad - psi
             for k in range(_ceil((lo - fov) / _TWO_PI), _floor((hi + fov) / _TWO_PI) + 1):
                 off = _TWO_PI * k
                 left = lo - off if lo - off > -fov else -fov
@@ -385,15 +438,15 @@ class GeometricSensor:
                     best_nose, best = nose, (piece, off, left, right)
         if best is None:
             return None
-        (lo, hi, s_u, s_rho, s_seg, e_u, e_rho, e_seg), off, left, right = best
-        start_first = s_u <= e_u
-        left_range, right_range = (s_rho, e_rho) if start_first else (e_rho, s_rho)
-        nose_seg = s_seg if abs(s_u - psi - off) <= abs(e_u - psi - off) else e_seg
-        seg = poly.segments[nose_seg]
-        rel = wrap_half_pi(psi - _atan2(seg[3], seg[2]))
-        return self._observation(
-            index, ObstacleKind.WALL, lo - psi - off, hi - psi - off, left_range, right_range, rel
-        )
+        p, off, left, right = best
+        start_first = p.start_u_rad <= p.end_u_rad
+        left_range, right_range = (
+            (p.start_range_m, p.end_range_m) if start_first else (p.end_range_m, p.start_range_m))
+        start_nearer = abs(p.start_u_rad - psi - off) <= abs(p.end_u_rad - psi - off)
+        seg = poly.segments[p.start_segment if start_nearer else p.end_segment]
+        rel = wrap_half_pi(psi - _atan2(seg.d_e, seg.d_n))
+        return self._observation(ob.obstacle_index, ObstacleKind.WALL, p.lo_rad - psi - off, p.hi_rad - psi - off,
+                                 left_range, right_range, rel)
 
     def _normal(self) -> float:
         if not self._normals:

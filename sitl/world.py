@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -61,16 +62,47 @@ class CylinderObstacle:
             raise ValueError(f"cylinder {self.index}: radius_m must be finite and > 0, got {self.radius_m}")
 
 
-# A capsule node of a Polyline's hierarchy, as a plain tuple for speed:
-# (a_n, a_e, d_n, d_e, inv_len2, inflation, i0, i1, left, right)
-# The run is vertices i0..i1 (segments i0..i1-1); the chord goes from vertex i0 (a) to
-# vertex i1 (a + d); inv_len2 = 1/|d|^2 (0 for a closed run whose chord has no length);
-# left/right are the child nodes, both None for a leaf.
+class Segment(NamedTuple):
+    """One wall segment, from vertex k (a) to vertex k + 1 (a + d). A NamedTuple, as the
+    hot loops unpack it whole."""
+
+    a_n: float
+    a_e: float
+    d_n: float
+    d_e: float
+    inv_len2: float
+    """1 / |d|^2 (a wall has no zero-length segment)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CapsuleNode:
+    """A node of a :class:`Polyline`'s hierarchy: the capsule about the chord of a run of
+    vertices (module docstring). Slotted, because the searches read a few fields of many
+    nodes (a slot read is as fast as a tuple index)."""
+
+    a_n: float
+    a_e: float
+    """Start of the chord: vertex ``i0``."""
+    d_n: float
+    d_e: float
+    """Chord from vertex ``i0`` to vertex ``i1``."""
+    inv_len2: float
+    """1 / |d|^2, 0 for a closed run whose chord has no length."""
+    inflation_m: float
+    """Largest distance of the run's vertices from the chord."""
+    i0: int
+    i1: int
+    """The run is vertices i0..i1 (segments i0..i1-1)."""
+    left: CapsuleNode | None
+    right: CapsuleNode | None
+    """The two halves of the run; both None for a leaf."""
+
+
 _LEAF_SEGMENTS = 8
 """Segments per leaf of the hierarchy: small enough to prune, large enough to keep it shallow."""
 
 
-def _build_node(north: np.ndarray, east: np.ndarray, i0: int, i1: int) -> tuple:
+def _build_node(north: np.ndarray, east: np.ndarray, i0: int, i1: int) -> CapsuleNode:
     an, ae = float(north[i0]), float(east[i0])
     dn, de = float(north[i1]) - an, float(east[i1]) - ae
     len2 = dn * dn + de * de
@@ -79,10 +111,10 @@ def _build_node(north: np.ndarray, east: np.ndarray, i0: int, i1: int) -> tuple:
     t = np.clip((wn * dn + we * de) * inv, 0.0, 1.0)
     inflation = float(np.max(np.hypot(wn - t * dn, we - t * de)))
     if i1 - i0 <= _LEAF_SEGMENTS:
-        return (an, ae, dn, de, inv, inflation, i0, i1, None, None)
+        return CapsuleNode(an, ae, dn, de, inv, inflation, i0, i1, None, None)
     mid = (i0 + i1) // 2
-    return (an, ae, dn, de, inv, inflation, i0, i1,
-            _build_node(north, east, i0, mid), _build_node(north, east, mid, i1))
+    return CapsuleNode(an, ae, dn, de, inv, inflation, i0, i1,
+                       _build_node(north, east, i0, mid), _build_node(north, east, mid, i1))
 
 
 FRONTIER_CELL_M = 4.0
@@ -91,12 +123,13 @@ FRONTIER_CACHE_CELLS = 200_000
 """Cells remembered per wall before the cache is cleared (bounds memory on long flights)."""
 
 
-def capsule_gap_m(node: tuple, north_m: float, east_m: float) -> float:
+def capsule_gap_m(node: CapsuleNode, north_m: float, east_m: float) -> float:
     """Distance from the point to a node's chord (not yet minus its inflation)."""
-    an, ae, dn, de, inv = node[0], node[1], node[2], node[3], node[4]
-    wn = north_m - an
-    we = east_m - ae
-    t = (wn * dn + we * de) * inv
+    dn = node.d_n
+    de = node.d_e
+    wn = north_m - node.a_n
+    we = east_m - node.a_e
+    t = (wn * dn + we * de) * node.inv_len2
     if t < 0.0:
         t = 0.0
     elif t > 1.0:
@@ -110,8 +143,8 @@ class Polyline:
     """A wall trace with its capsule hierarchy (module docstring): exact distance and
     step-crossing queries that examine only segments near the query.
 
-    ``north``/``east`` are the vertices as Python float lists; ``segments[k]`` is
-    ``(a_n, a_e, d_n, d_e, inv_len2)`` for the segment from vertex k to k+1.
+    ``north``/``east`` are the vertices as Python float lists; ``segments[k]`` is the
+    :class:`Segment` from vertex k to k+1.
     """
 
     __slots__ = ("north", "east", "segments", "root", "_frontiers")
@@ -120,13 +153,13 @@ class Polyline:
         north, east = points_ne_m[:, 0], points_ne_m[:, 1]
         self.north: list[float] = north.tolist()
         self.east: list[float] = east.tolist()
-        self.segments: list[tuple[float, float, float, float, float]] = []
+        self.segments: list[Segment] = []
         for k in range(len(self.north) - 1):
             an, ae = self.north[k], self.east[k]
             dn, de = self.north[k + 1] - an, self.east[k + 1] - ae
-            self.segments.append((an, ae, dn, de, 1.0 / (dn * dn + de * de)))
+            self.segments.append(Segment(an, ae, dn, de, 1.0 / (dn * dn + de * de)))
         self.root = _build_node(north, east, 0, len(self.north) - 1)
-        self._frontiers: dict[tuple[int, int], list[tuple[float, tuple]]] = {}
+        self._frontiers: dict[tuple[int, int], list[tuple[float, CapsuleNode]]] = {}
 
     def distance_below_m(self, north_m: float, east_m: float, upper_m: float = math.inf) -> float:
         """min(upper_m, distance from the point to the polyline).
@@ -144,7 +177,7 @@ class Polyline:
             frontier = self._frontiers[key] = self._frontier(key)
         return self._search(north_m, east_m, upper_m, frontier[:])
 
-    def _frontier(self, key: tuple[int, int]) -> list[tuple[float, tuple]]:
+    def _frontier(self, key: tuple[int, int]) -> list[tuple[float, CapsuleNode]]:
         """The nodes from which to search for any point of one grid cell.
 
         With c the cell centre, h its half-diagonal and u the distance from c, every
@@ -157,23 +190,24 @@ class Polyline:
         h = FRONTIER_CELL_M * math.sqrt(0.5)
         cn, ce = (key[0] + 0.5) * FRONTIER_CELL_M, (key[1] + 0.5) * FRONTIER_CELL_M
         root = self.root
-        u = self._search(cn, ce, math.inf, [(capsule_gap_m(root, cn, ce) - root[5], root)])
+        u = self._search(cn, ce, math.inf, [(capsule_gap_m(root, cn, ce) - root.inflation_m, root)])
         frontier = []
         stack = [root]
         while stack:
             node = stack.pop()
-            bound = capsule_gap_m(node, cn, ce) - node[5]
+            bound = capsule_gap_m(node, cn, ce) - node.inflation_m
             if bound - h > u + h:
                 continue
-            if node[8] is not None:
-                stack.append(node[8])
-                stack.append(node[9])
+            if node.left is not None and node.right is not None:
+                stack.append(node.left)
+                stack.append(node.right)
                 continue
             frontier.append((bound - h, node))
         frontier.sort(key=lambda entry: -entry[0])
         return frontier
 
-    def _search(self, north_m: float, east_m: float, upper_m: float, stack: list[tuple[float, tuple]]) -> float:
+    def _search(self, north_m: float, east_m: float, upper_m: float,
+                stack: list[tuple[float, CapsuleNode]]) -> float:
         """Branch and bound from ``stack`` of (lower bound, node), nearest last."""
         best = upper_m
         segments = self.segments
@@ -181,12 +215,13 @@ class Polyline:
             bound, node = stack.pop()
             if bound >= best:
                 continue
-            left = node[8]
-            if left is None:
-                if capsule_gap_m(node, north_m, east_m) - node[5] >= best:
+            left = node.left
+            right = node.right
+            if left is None or right is None:
+                if capsule_gap_m(node, north_m, east_m) - node.inflation_m >= best:
                     continue  # (a frontier leaf comes with the cell's bound only)
                 best_sq = best * best
-                for k in range(node[6], node[7]):
+                for k in range(node.i0, node.i1):
                     # capsule_gap_m inlined, squared: this loop is the clearance hot path
                     an, ae, dn, de, inv = segments[k]
                     wn = north_m - an
@@ -203,9 +238,8 @@ class Polyline:
                         best_sq = q
                 best = _sqrt(best_sq) if best_sq < best * best else best
                 continue
-            right = node[9]
-            bl = capsule_gap_m(left, north_m, east_m) - left[5]
-            br = capsule_gap_m(right, north_m, east_m) - right[5]
+            bl = capsule_gap_m(left, north_m, east_m) - left.inflation_m
+            br = capsule_gap_m(right, north_m, east_m) - right.inflation_m
             if bl <= br:
                 if br < best:
                     stack.append((br, right))
@@ -227,13 +261,13 @@ class Polyline:
         stack = [self.root]
         while stack:
             node = stack.pop()
-            if capsule_gap_m(node, n0, e0) - node[5] > step_m:
+            if capsule_gap_m(node, n0, e0) - node.inflation_m > step_m:
                 continue  # every point of the step is nearer p0 than this run is
-            if node[8] is not None:
-                stack.append(node[9])
-                stack.append(node[8])
+            if node.left is not None and node.right is not None:
+                stack.append(node.right)
+                stack.append(node.left)
                 continue
-            for k in range(node[6], node[7]):
+            for k in range(node.i0, node.i1):
                 an, ae, dn, de, inv = segments[k]
                 # Orientation of the wall segment's ends about the step line, and of
                 # the step's ends about the wall segment's line: opposite signs (or a
