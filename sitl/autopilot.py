@@ -1,6 +1,6 @@
 """The simulated autopilot: flight modes, parameters, attitude targets and failsafes.
 
-This is what sits behind the MAVLink endpoint (sitl.vehicle) and in front of the one
+This is what sits behind the MAVLink endpoint (sitl.mav) and in front of the one
 dynamics (sitl.dynamics: eq (1), the roll loop, and the longitudinal model). It has no
 sockets and no clock of its own: the caller feeds it messages and calls :meth:`step`.
 

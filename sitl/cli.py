@@ -14,6 +14,7 @@ status 2; no tracebacks.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -79,6 +80,74 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    from sitl.mav.link import LinkError
+    from sitl.vehicle import ServeOptions, VehicleServer
+
+    config = load_config(args.config)
+    problems = []
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        problems.append(f"--speedup must be a positive number, got {args.speedup}")
+    for name in ("camera_port", "mjpeg_port"):
+        port = getattr(args, name)
+        if not 0 <= port <= 65535:
+            problems.append(f"--{name.replace('_', '-')} must be 0..65535, got {port}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        problems.append(f"--duration must be a positive number of seconds, got {args.duration}")
+    if args.lockstep and args.no_camera:
+        problems.append("--lockstep needs the frame stream (it paces the SITL by the companion's answers)")
+    if problems:
+        for p in problems:
+            print(f"error: {p}", file=sys.stderr)
+        return 2
+    options = ServeOptions(
+        links=args.mavlink or ["udpin:127.0.0.1:14550"],
+        camera_port=None if args.no_camera else args.camera_port,
+        mjpeg_port=None if args.no_mjpeg else args.mjpeg_port,
+        speedup=args.speedup, lockstep=args.lockstep, duration_s=args.duration,
+        stop_after_mission=Path(args.stop_after_mission) if args.stop_after_mission else None,
+        record_dir=Path(args.record) if args.record else None,
+        tlog=Path(args.tlog) if args.tlog else None,
+        ready_file=Path(args.ready_file) if args.ready_file else None,
+        profile=args.profile, wait_at_end=args.wait_at_end,
+    )
+    try:
+        server = VehicleServer(config, options, log=lambda text: print(text, flush=True))
+    except OSError as err:
+        print(f"error: cannot open the vehicle's sockets or files: {err}", file=sys.stderr)
+        return 2
+    except LinkError as err:
+        print(f"error: --mavlink: {err}", file=sys.stderr)
+        return 2
+    server.run()
+    return 0
+
+
+def _add_serve_parser(sub) -> None:
+    s = sub.add_parser("serve", help="run the aircraft as a MAVLink vehicle with a camera stream")
+    s.add_argument("config", help="YAML mission file")
+    s.add_argument("--mavlink", action="append", metavar="URL",
+                   help="MAVLink link, repeatable (default udpin:127.0.0.1:14550; port 0 = any free port)")
+    s.add_argument("--camera-port", type=int, default=5600, help="frame stream TCP port on 127.0.0.1 (default 5600)")
+    s.add_argument("--no-camera", action="store_true", help="no frame stream")
+    s.add_argument("--mjpeg-port", type=int, default=8090, help="MJPEG view HTTP port on 127.0.0.1 (default 8090)")
+    s.add_argument("--no-mjpeg", action="store_true", help="no MJPEG view")
+    s.add_argument("--speedup", type=float, default=1.0, help="run N times faster than real time (default 1)")
+    s.add_argument("--lockstep", action="store_true",
+                   help="advance only as the companion answers each frame (deterministic, as fast as both go)")
+    s.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
+    s.add_argument("--duration", type=float, help="stop at this vehicle time, s (default: run until interrupted)")
+    s.add_argument("--stop-after-mission", metavar="EVENTS_LOG",
+                   help="stop sim.after_mission_s after the companion's brain logs the mission complete in this "
+                        "events.log (its --log-dir; sitl fly passes it)")
+    s.add_argument("--record", metavar="DIR", help="write truth.csv and sitl.json here at exit")
+    s.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (.tlog)")
+    s.add_argument("--ready-file", metavar="FILE", help="write the bound addresses as JSON once listening")
+    s.add_argument("--wait-at-end", action="store_true",
+                   help="at the end of the run write the records, then keep answering MAVLink until SIGTERM")
+    s.set_defaults(func=cmd_serve)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl", description="Built-in fixed-wing SITL for bearing-only guidance.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -93,9 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--configs", default=str(Path(__file__).resolve().parent.parent / "configs"),
                     help="directory holding paper_fig*.yaml (default: the repo's configs/)")
     pp.set_defaults(func=cmd_paper)
-    from sitl import fly  # the MAVLink subcommands: sitl serve, sitl fly
+    _add_serve_parser(sub)
+    from sitl import fly  # sitl fly: sitl serve and companion run as two processes
 
-    fly.add_parsers(sub)
+    fly.add_parser(sub)
     from sitl import sweep  # Monte Carlo encounter sweeps on Dask
 
     sweep.add_parser(sub)

@@ -146,7 +146,7 @@ def step(state: AircraftState, roll_cmd_rad: float, loop: RollLoop, dt_s: float)
 
 # --------------------------------------------------------------------------- longitudinal
 #
-# Added for the autopilot profiles of sitl.vehicle. The functions above are unchanged:
+# Added for the autopilot profiles of sitl.autopilot. The functions above are unchanged:
 # the in-process loop flies them with airspeed and altitude held constant, which is
 # what an autopilot's own altitude/airspeed hold gives at trim (ArduPlane's TECS).
 # When something commands pitch and thrust instead (PX4 OFFBOARD attitude targets,

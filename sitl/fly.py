@@ -65,31 +65,8 @@ COMPANION_STOP_S = 10.0
 # --------------------------------------------------------------------------- command line
 
 
-def add_parsers(sub) -> None:
-    """Register ``sitl serve`` and ``sitl fly`` (the heavy imports wait for the command)."""
-    s = sub.add_parser("serve", help="run the aircraft as a MAVLink vehicle with a camera stream")
-    s.add_argument("config", help="YAML mission file")
-    s.add_argument("--mavlink", action="append", metavar="URL",
-                   help="MAVLink link, repeatable (default udpin:127.0.0.1:14550; port 0 = any free port)")
-    s.add_argument("--camera-port", type=int, default=5600, help="frame stream TCP port on 127.0.0.1 (default 5600)")
-    s.add_argument("--no-camera", action="store_true", help="no frame stream")
-    s.add_argument("--mjpeg-port", type=int, default=8090, help="MJPEG view HTTP port on 127.0.0.1 (default 8090)")
-    s.add_argument("--no-mjpeg", action="store_true", help="no MJPEG view")
-    s.add_argument("--speedup", type=float, default=1.0, help="run N times faster than real time (default 1)")
-    s.add_argument("--lockstep", action="store_true",
-                   help="advance only as the companion answers each frame (deterministic, as fast as both go)")
-    s.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
-    s.add_argument("--duration", type=float, help="stop at this vehicle time, s (default: run until interrupted)")
-    s.add_argument("--stop-after-mission", metavar="EVENTS_LOG",
-                   help="stop sim.after_mission_s after the companion's brain logs the mission complete in this "
-                        "events.log (its --log-dir; sitl fly passes it)")
-    s.add_argument("--record", metavar="DIR", help="write truth.csv and sitl.json here at exit")
-    s.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (.tlog)")
-    s.add_argument("--ready-file", metavar="FILE", help="write the bound addresses as JSON once listening")
-    s.add_argument("--wait-at-end", action="store_true",
-                   help="at the end of the run write the records, then keep answering MAVLink until SIGTERM")
-    s.set_defaults(func=_cmd_serve)
-
+def add_parser(sub) -> None:
+    """Register ``sitl fly`` (the heavy imports wait for the command)."""
     f = sub.add_parser("fly", help="fly CONFIG through MAVLink: sitl serve + companion run as two processes")
     f.add_argument("config", help="YAML mission file")
     f.add_argument("--out", required=True, help="output directory")
@@ -137,12 +114,6 @@ def faults_from_args(args):
     return Faults(telemetry=link if args.link_direction in ("both", "telemetry") else none,
                   commands=link if args.link_direction in ("both", "commands") else none,
                   camera=camera, ground_station=args.ground_station, seed=args.fault_seed)
-
-
-def _cmd_serve(args) -> int:
-    from sitl.vehicle import cmd_serve
-
-    return cmd_serve(args)
 
 
 def cmd_fly(args) -> int:

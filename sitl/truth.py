@@ -15,11 +15,14 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from companion.config import MissionConfig
 from sitl.sim import TruthScore
 from sitl.world import World
+
+if TYPE_CHECKING:
+    from sitl.autopilot import SimAutopilot
 
 TRUTH_COLUMNS = ("time_s", "north_m", "east_m", "altitude_m", "heading_rad", "roll_rad", "pitch_rad",
                  "airspeed_m_s", "roll_cmd_rad", "mode", "clearance_m")
@@ -51,10 +54,13 @@ class TruthRecorder:
         else:
             self.events_not_kept += 1
 
-    def step(self, north0_m: float, east0_m: float, row: tuple) -> list[str]:
-        """Score the step from (north0, east0) to the row's position and write the row
-        (:data:`TRUTH_COLUMNS` but the clearance, which this adds); returns the step's events."""
-        events = self.score.step(north0_m, east0_m, row[1], row[2])
+    def step(self, north0_m: float, east0_m: float, autopilot: SimAutopilot) -> list[str]:
+        """Score the step the autopilot has just flown from (north0, east0) and write its
+        row (:data:`TRUTH_COLUMNS`); returns the step's events (collision, waypoints)."""
+        s, lon = autopilot.truth, autopilot.longitudinal
+        row = (autopilot.time_s, s.north_m, s.east_m, lon.altitude_m, s.heading_rad, s.roll_rad,
+               lon.pitch_rad, lon.airspeed_m_s, autopilot.roll_cmd_rad, autopilot.mode.name)
+        events = self.score.step(north0_m, east0_m, s.north_m, s.east_m)
         if self._csv is not None:
             self._csv.writerow([f"{x:.6f}" if isinstance(x, float) else x
                                 for x in (*row, self.score.clearance_m)])

@@ -1,0 +1,75 @@
+"""The parameter protocol: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET.
+
+Each is answered by PARAM_VALUE with the value in force (MAV_PARAM_TYPE_REAL32; the
+parameters and their limits are sitl.autopilot's); a refused PARAM_SET leaves the value
+unchanged, echoes it and says why in a STATUSTEXT; an unknown name or index is a
+STATUSTEXT, not silence.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from sitl.mav.link import MAV, Link, addressed_to_us
+
+if TYPE_CHECKING:
+    from sitl.mav.endpoint import MavlinkEndpoint
+
+
+def param_name(raw) -> str:
+    """A param_id field (16 chars, NUL-padded, bytes or str) as a name."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0].strip()
+
+
+class Params:
+    messages = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
+
+    def __init__(self, endpoint: MavlinkEndpoint):
+        self._endpoint = endpoint
+        self._autopilot = endpoint.autopilot
+
+    def handle(self, link: Link, msg) -> None:
+        if not addressed_to_us(msg):
+            return
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            for i in range(len(self._autopilot.params)):
+                self._value(link, i)
+        elif kind == "PARAM_REQUEST_READ":
+            self._read(link, msg)
+        else:
+            self._set(link, msg)
+
+    def _value(self, link: Link, index: int) -> None:
+        params = self._autopilot.params
+        p = params.by_index(index)
+        if p is not None:
+            self._endpoint.send(link, MAV.MAVLink_param_value_message(p.name.encode(), p.value,
+                                                                      MAV.MAV_PARAM_TYPE_REAL32, len(params), index))
+
+    def _read(self, link: Link, msg) -> None:
+        params = self._autopilot.params
+        if msg.param_index >= 0:
+            if params.by_index(msg.param_index) is None:
+                self._warn(f"PARAM_REQUEST_READ: no parameter index {msg.param_index}")
+                return
+            self._value(link, msg.param_index)
+            return
+        name = param_name(msg.param_id)
+        if params.get(name) is None:
+            self._warn(f"PARAM_REQUEST_READ: no parameter {name!r}")
+            return
+        self._value(link, params.index(name))
+
+    def _set(self, link: Link, msg) -> None:
+        name = param_name(msg.param_id)
+        if self._autopilot.params.get(name) is None:
+            self._warn(f"PARAM_SET: no parameter {name!r}")
+            return
+        self._autopilot.set_param(name, msg.param_value)
+        self._value(link, self._autopilot.params.index(name))
+
+    def _warn(self, text: str) -> None:
+        self._endpoint.statustext(MAV.MAV_SEVERITY_WARNING, text)

@@ -1,0 +1,98 @@
+"""The vehicle's messages, built from an autopilot snapshot (pure: no sockets, no clock).
+
+Positions are NED from home = the config's ``home`` lat/lon (flat earth, metres to
+degrees on the WGS-84 equatorial radius). ATTITUDE's rollspeed/pitchspeed/yawspeed
+are the body rates p, q, r (as on ArduPilot and PX4), not Euler angle rates.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.config import MissionConfig
+from companion.link.quaternion import euler_to_quaternion
+from sitl import autopilot as ap
+from sitl.mav.link import COMPONENT_ID, MAV, SYSTEM_ID
+
+EARTH_RADIUS_M = 6378137.0
+_SENSORS = (
+    MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV.MAV_SYS_STATUS_SENSOR_3D_ACCEL | MAV.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | MAV.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | MAV.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+    | MAV.MAV_SYS_STATUS_SENSOR_GPS | MAV.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | MAV.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | MAV.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | MAV.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | MAV.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+
+
+FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # "4.5.0 official", ArduPilot style
+CAPABILITIES = (
+    MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+)
+UID_SITL = 0x5349544C
+"""AUTOPILOT_VERSION.uid: "SITL"."""
+
+
+def ned_to_global(north_m: float, east_m: float, home_lat_deg: float, home_lon_deg: float) -> tuple[float, float]:
+    """Flat-earth NED offset from home -> latitude, longitude in degrees."""
+    lat = home_lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = home_lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(home_lat_deg))))
+    return lat, lon
+
+
+class Telemetry:
+    """Builds the vehicle's messages from an autopilot snapshot."""
+
+    def __init__(self, config: MissionConfig, profile: ap.Profile, epoch_us: int):
+        self._home = config.home
+        self._profile = profile
+        self._epoch_us = epoch_us
+        self._mav = MAV.MAVLink(None, SYSTEM_ID, COMPONENT_ID)
+
+    def build(self, msg_id: int, s: ap.Snapshot):
+        m = self._mav
+        t_ms = int(round(s.time_s * 1000.0))
+        if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
+            base = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED | s.base_flags
+            return m.heartbeat_encode(MAV.MAV_TYPE_FIXED_WING, self._profile.mav_autopilot, base, s.custom_mode,
+                                      MAV.MAV_STATE_ACTIVE)
+        if msg_id == MAV.MAVLINK_MSG_ID_ATTITUDE:
+            # rollspeed, pitchspeed, yawspeed are body rates p, q, r, as ArduPilot and PX4 fill them
+            return m.attitude_encode(t_ms, s.roll_rad, s.pitch_rad, s.heading_rad, s.p_rad_s, s.q_rad_s, s.r_rad_s)
+        if msg_id == MAV.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            q = euler_to_quaternion(s.roll_rad, s.pitch_rad, s.heading_rad)
+            return m.attitude_quaternion_encode(t_ms, *q, s.p_rad_s, s.q_rad_s, s.r_rad_s)
+        vn, ve, vd = s.velocity_ned_m_s
+        if msg_id == MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return m.local_position_ned_encode(t_ms, s.north_m, s.east_m, -s.altitude_m, vn, ve, vd)
+        lat, lon = ned_to_global(s.north_m, s.east_m, self._home.lat_deg, self._home.lon_deg)
+        heading_cdeg = int(round(math.degrees(s.heading_rad) * 100.0)) % 36000
+        amsl_m = self._home.alt_amsl_m + s.altitude_m
+        if msg_id == MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return m.global_position_int_encode(
+                t_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(amsl_m * 1000)),
+                int(round(s.altitude_m * 1000)), int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)),
+                heading_cdeg)
+        if msg_id == MAV.MAVLINK_MSG_ID_GPS_RAW_INT:
+            ground = math.hypot(vn, ve)
+            course = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
+            return m.gps_raw_int_encode(int(s.time_s * 1e6), MAV.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
+                                        int(round(lon * 1e7)), int(round(amsl_m * 1000)), 80, 120,
+                                        int(round(ground * 100)), course, 14)
+        if msg_id == MAV.MAVLINK_MSG_ID_VFR_HUD:
+            return m.vfr_hud_encode(s.airspeed_m_s, math.hypot(vn, ve), heading_cdeg // 100,
+                                    int(round(s.throttle * 100)), amsl_m, -vd)
+        if msg_id == MAV.MAVLINK_MSG_ID_SYS_STATUS:
+            return m.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 250, 12600, 850, 80, 0, 0, 0, 0, 0, 0)
+        if msg_id == MAV.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return m.system_time_encode(self._epoch_us + int(s.time_s * 1e6), t_ms)
+        if msg_id == MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return m.extended_sys_state_encode(MAV.MAV_VTOL_STATE_UNDEFINED, MAV.MAV_LANDED_STATE_IN_AIR)
+        if msg_id == MAV.MAVLINK_MSG_ID_HOME_POSITION:
+            return m.home_position_encode(int(round(self._home.lat_deg * 1e7)), int(round(self._home.lon_deg * 1e7)),
+                                          int(round(self._home.alt_amsl_m * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0),
+                                          0.0, 0.0, 0.0, int(s.time_s * 1e6))
+        if msg_id == MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return m.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                              0, 0, UID_SITL)
+        raise KeyError(msg_id)
