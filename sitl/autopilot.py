@@ -182,8 +182,9 @@ PX4 = Profile(
     ),
     known_unsimulated={
         _px4_mode(1): "MANUAL", _px4_mode(2): "ALTCTL", _px4_mode(3): "POSCTL", _px4_mode(5): "ACRO",
-        _px4_mode(7): "STABILIZED", _px4_mode(8): "RATTITUDE", _px4_mode(4, 2): "TAKEOFF",
-        _px4_mode(4, 6): "LAND", _px4_mode(4, 7): "RTGS", _px4_mode(4, 8): "FOLLOWME",
+        _px4_mode(7): "STABILIZED", _px4_mode(4, 2): "TAKEOFF", _px4_mode(4, 6): "LAND",
+        _px4_mode(4, 8): "FOLLOWME", _px4_mode(4, 9): "PRECLAND",
+        **{_px4_mode(4, 10 + n): f"EXTERNAL{n}" for n in range(1, 9)},
     },
     initial_mode="MISSION",
     control_mode="OFFBOARD",
@@ -197,6 +198,31 @@ PX4 = Profile(
 )
 
 PROFILES = {p.name: p for p in (ARDUPILOT, PX4)}
+
+_CUSTOM_MODE_ENABLED, _MANUAL_INPUT = 1, 64  # MAV_MODE_FLAG
+
+
+def px4_mode_request(base_mode: int, custom_mode: int) -> str | Result:
+    """The mode PX4 switches to for DO_SET_MODE / SET_MODE (base_mode, custom_mode), as
+    PX4's Commander::handle_command decodes it: a mode name, or the answer PX4 gives
+    without a switch. With the custom-mode flag: main mode 4 (AUTO) takes its sub mode
+    (0 = MISSION; one PX4 does not have: TEMPORARILY_REJECTED, "Unsupported auto mode");
+    the other main modes ignore the sub mode; a main mode PX4 does not have is ACCEPTED
+    and changes nothing. Without it, the base-mode flags: AUTO -> MISSION, MANUAL_INPUT
+    -> POSCTL (GUIDED), STABILIZED (STABILIZE) or MANUAL; neither: ACCEPTED, nothing."""
+    if not base_mode & _CUSTOM_MODE_ENABLED:
+        if base_mode & _AUTO:
+            return "MISSION"
+        if base_mode & _MANUAL_INPUT:
+            return "POSCTL" if base_mode & _GUIDED else "STABILIZED" if base_mode & _STABILIZE else "MANUAL"
+        return Result.ACCEPTED
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    key = _px4_mode(main, (sub or 4) if main == 4 else 0)
+    spec = PX4.mode_by_custom(key)
+    name = spec.name if spec is not None else PX4.known_unsimulated.get(key)
+    if name is not None:
+        return name
+    return Result.TEMPORARILY_REJECTED if main == 4 else Result.ACCEPTED
 
 
 # --------------------------------------------------------------------------- message rates
@@ -559,7 +585,16 @@ class SimAutopilot:
             self._enter(spec)
         return Result.ACCEPTED, ""
 
-    def request_custom_mode(self, custom_mode: int) -> tuple[Result, str]:
+    def request_custom_mode(self, custom_mode: int, base_mode: int = _CUSTOM_MODE_ENABLED) -> tuple[Result, str]:
+        """A mode change by number (DO_SET_MODE, SET_MODE), decoded as the profile does."""
+        if self.profile is PX4:
+            answer = px4_mode_request(base_mode, custom_mode)
+            if answer is Result.TEMPORARILY_REJECTED:
+                self.say(Severity.CRITICAL, "Unsupported auto mode")
+                return answer, "unsupported auto mode"
+            if isinstance(answer, Result):
+                return answer, "no mode named: nothing changes"
+            return self.request_mode(answer)
         spec = self.profile.mode_by_custom(custom_mode)
         if spec is None and custom_mode in self.profile.known_unsimulated:
             return self.request_mode(self.profile.known_unsimulated[custom_mode])

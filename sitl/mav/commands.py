@@ -7,8 +7,11 @@ UNSUPPORTED. Messages a handler wants sent with its answer go in :class:`Reply`:
 ``before`` the COMMAND_ACK (ArduPilot's and PX4's GET_MESSAGE_INTERVAL) or ``after`` it
 (what REQUEST_MESSAGE asks for, which ArduPilot queues behind the ACK).
 
-Built in here: DO_SET_MODE (an unknown or unsimulated mode is FAILED; PX4 OFFBOARD
-without a setpoint stream TEMPORARILY_REJECTED), NAV_RETURN_TO_LAUNCH,
+Built in here: DO_SET_MODE (decoded as each autopilot does, sitl.autopilot; a mode
+this SITL does not fly is FAILED with a STATUSTEXT; ArduPilot: an unknown number
+FAILED; PX4: an unknown main mode ACCEPTED with nothing changed and an unknown AUTO sub
+mode TEMPORARILY_REJECTED, as PX4's Commander answers them; PX4 OFFBOARD without a
+setpoint stream TEMPORARILY_REJECTED), NAV_RETURN_TO_LAUNCH,
 NAV_LOITER_UNLIM, MISSION_START, COMPONENT_ARM_DISARM (arming is a no-op, the aircraft
 starts airborne; disarming in flight is DENIED); SET_MODE is acknowledged as ArduPilot
 does (COMMAND_ACK of command 11).
@@ -70,7 +73,7 @@ class Commands:
     def handle(self, link: Link, msg) -> None:
         if msg.get_type() == "SET_MODE":
             if msg.target_system in (0, SYSTEM_ID):
-                result, _ = self._autopilot.request_custom_mode(msg.custom_mode)
+                result, _ = self._autopilot.request_custom_mode(msg.custom_mode, msg.base_mode)
                 self._ack(link, msg, MAV.MAVLINK_MSG_ID_SET_MODE, result)
             return
         if not addressed_to_us(msg):
@@ -92,7 +95,7 @@ class Commands:
     def _do_set_mode(self, link: Link, msg) -> Reply:
         p = params(msg)
         if self._autopilot.profile is ap.PX4:
-            result, _ = self._autopilot.request_custom_mode((int(p[1]) << 16) | (int(p[2]) << 24))
+            result, _ = self._autopilot.request_custom_mode((int(p[1]) << 16) | (int(p[2]) << 24), int(p[0]))
         elif int(p[0]) & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             result, _ = self._autopilot.request_custom_mode(int(p[1]))
         else:

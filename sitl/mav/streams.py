@@ -12,8 +12,9 @@ refuses (DENIED, and the STATUSTEXT "Requested rate for message ID n too fast. I
 SCHED_LOOP_RATE") an interval under 0.8 x SCHED_LOOP_RATE in whole ms and keeps the
 rate it had; PX4 accepts any rate. Either way the SITL sends at most once per
 simulation step (``sim.dt_s``): a faster accepted rate is clamped to it and a
-STATUSTEXT says so. GET_MESSAGE_INTERVAL is answered by the COMMAND_ACK and then
-MESSAGE_INTERVAL; REQUEST_MESSAGE(MESSAGE_INTERVAL, id) and REQUEST_MESSAGE of a stream, of
+STATUSTEXT says so. GET_MESSAGE_INTERVAL is answered by MESSAGE_INTERVAL and then the
+COMMAND_ACK, as ArduPilot (handle_command_get_message_interval sends it before it
+returns the result) and PX4 do; REQUEST_MESSAGE(MESSAGE_INTERVAL, id) and REQUEST_MESSAGE of a stream, of
 AUTOPILOT_VERSION or HOME_POSITION (and REQUEST_AUTOPILOT_CAPABILITIES) are acknowledged
 first, the message follows (ArduPilot queues it; others UNSUPPORTED).
 REQUEST_DATA_STREAM (ArduPilot) sets the rate of each message of a stream group on
@@ -192,7 +193,7 @@ class Streams:
 
     def _get_interval(self, link: Link, msg) -> Reply:
         answer = self._interval_message(link, int(msg.param1))
-        return UNSUPPORTED if answer is None else Reply(ap.Result.ACCEPTED, after=(answer,))
+        return UNSUPPORTED if answer is None else Reply(ap.Result.ACCEPTED, before=(answer,))
 
     def _request_message(self, link: Link, msg) -> Reply:
         p = params(msg)

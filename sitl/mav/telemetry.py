@@ -3,11 +3,16 @@
 Positions are NED from home = the config's ``home`` lat/lon (flat earth, metres to
 degrees on the WGS-84 equatorial radius). ATTITUDE's rollspeed/pitchspeed/yawspeed
 are the body rates p, q, r (as on ArduPilot and PX4), not Euler angle rates.
+
+AUTOPILOT_VERSION says which autopilot the profile is (:data:`VERSIONS`): its firmware
+version, and the capability bits the real autopilot sets less those of the protocols
+this SITL does not implement (a ground station would otherwise try them and time out).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from companion.config import MissionConfig
 from companion.link.quaternion import euler_to_quaternion
@@ -24,11 +29,36 @@ _SENSORS = (
 )
 
 
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # "4.5.0 official", ArduPilot style
-CAPABILITIES = (
-    MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-    | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-)
+def _version(major: int, minor: int, patch: int) -> int:
+    """MAVLink's flight_sw_version: major, minor, patch, FIRMWARE_VERSION_TYPE_OFFICIAL (255)."""
+    return (major << 24) | (minor << 16) | (patch << 8) | MAV.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotVersion:
+    flight_sw_version: int
+    middleware_sw_version: int
+    capabilities: int
+    """MAV_PROTOCOL_CAPABILITY bits."""
+
+
+VERSIONS = {
+    # ArduPlane 4.5.0 (GCS_MAVLINK_Plane::capabilities); not simulated: MISSION_FLOAT/INT, FENCE,
+    # RALLY, SET_POSITION_TARGET_*, TERRAIN, FLIGHT_TERMINATION, FTP.
+    "ardupilot": AutopilotVersion(
+        _version(4, 5, 0), 0,
+        MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT),
+    # PX4 v1.15.4 (Mavlink::send_autopilot_capabilities: middleware = flight version, params
+    # encoded bytewise); not simulated: MISSION_FLOAT/INT, FENCE, RALLY, FTP,
+    # SET_POSITION_TARGET_LOCAL_NED, SET_ACTUATOR_TARGET, FLIGHT_TERMINATION.
+    "px4": AutopilotVersion(
+        _version(1, 15, 4), _version(1, 15, 4),
+        MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE),
+}
+"""AUTOPILOT_VERSION per profile."""
 UID_SITL = 0x5349544C
 """AUTOPILOT_VERSION.uid: "SITL"."""
 
@@ -46,6 +76,7 @@ class Telemetry:
     def __init__(self, config: MissionConfig, profile: ap.Profile, epoch_us: int):
         self._home = config.home
         self._profile = profile
+        self._version = VERSIONS[profile.name]
         self._epoch_us = epoch_us
         self._mav = MAV.MAVLink(None, SYSTEM_ID, COMPONENT_ID)
 
@@ -93,6 +124,7 @@ class Telemetry:
                                           int(round(self._home.alt_amsl_m * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0),
                                           0.0, 0.0, 0.0, int(s.time_s * 1e6))
         if msg_id == MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return m.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                              0, 0, UID_SITL)
+            v = self._version
+            return m.autopilot_version_encode(v.capabilities, v.flight_sw_version, v.middleware_sw_version, 0, 0,
+                                              [0] * 8, [0] * 8, [0] * 8, 0, 0, UID_SITL)
         raise KeyError(msg_id)
