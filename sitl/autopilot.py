@@ -38,9 +38,10 @@ one per reason every :data:`TEXT_REPEAT_S` with the number suppressed; and the
 GUIDED_TIMEOUT / offboard-loss fallback is announced in a STATUSTEXT, which the real
 autopilots do not do.
 
-Own navigation (AUTO, LOITER, RTL, GUIDED without targets) uses the companion's pure
-path laws (companion.navigation: straight lines with half-plane switching, the orbit
-law), turned into roll by the course loop tan(phi) = V k_chi (chi_c - psi) / g.
+Own navigation (AUTO, LOITER, RTL, GUIDED without targets) is sitl.navigator: the
+companion's pure path laws (companion.navigation: straight lines with half-plane
+switching, the orbit law), turned into roll by the course loop
+tan(phi) = V k_chi (chi_c - psi) / g.
 """
 
 from __future__ import annotations
@@ -55,15 +56,13 @@ from companion.attitude import body_rates_from_euler
 from companion.config import MissionConfig
 from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
-from companion.navigation import course_roll_rad, line_course_rad, orbit_course_rad, sequence_waypoints
 from sitl import dynamics
+from sitl.navigator import Navigator
 
 TEXT_REPEAT_S = 2.0
 """The same rejection reason is reported at most once per this much vehicle time."""
 OFFBOARD_SIGNAL_S = 0.5
 """PX4: switching to OFFBOARD needs a target within this long (> 2 Hz stream)."""
-ORBIT_FEEDFORWARD_BAND = 1.0
-"""Orbit roll feed-forward applies within this many radii of the circle."""
 
 
 class Severity(enum.IntEnum):
@@ -473,6 +472,25 @@ def _fmt_q(q) -> str:
     return "(" + ", ".join(f"{c:.3g}" for c in q) + ")"
 
 
+class RejectionTexts:
+    """The STATUSTEXT of each rejected target, at most one per reason every
+    :data:`TEXT_REPEAT_S` of vehicle time, with the number suppressed meanwhile."""
+
+    def __init__(self) -> None:
+        self._last_s: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def text(self, rejection: Rejection, t: float) -> str | None:
+        """What to say about ``rejection`` at vehicle time ``t``; None: nothing yet (counted)."""
+        last = self._last_s.get(rejection.key)
+        if last is not None and t - last < TEXT_REPEAT_S:
+            self._suppressed[rejection.key] = self._suppressed.get(rejection.key, 0) + 1
+            return None
+        n = self._suppressed.pop(rejection.key, 0)
+        self._last_s[rejection.key] = t
+        return f"Target rejected: {rejection.text}" + (f" (+{n} more)" if n else "")
+
+
 # --------------------------------------------------------------------------- the autopilot
 
 
@@ -480,6 +498,56 @@ def _fmt_q(q) -> str:
 class _Forced:
     value: float
     time_s: float
+
+
+class TargetHold:
+    """The companion's attitude targets as the control mode holds them: which axes are
+    forced and since when (each is held for the profile's timeout after its last
+    target), the latest command (PX4 flies it on entering OFFBOARD) and the offboard
+    signal (PX4 enters OFFBOARD only with a target within :data:`OFFBOARD_SIGNAL_S`)."""
+
+    def __init__(self) -> None:
+        self._roll: _Forced | None = None
+        self._pitch: _Forced | None = None
+        self._throttle: _Forced | None = None
+        self.last_s: float | None = None
+        """Vehicle time of the last accepted target (None: none yet)."""
+        self.last_command: AttitudeCommand | None = None
+        self.were_fresh = False
+        """Some axis was forced at the last step (a change of that is announced)."""
+        self.received = 0
+        """Targets accepted so far."""
+
+    def accept(self, command: AttitudeCommand, t: float, in_control: bool) -> None:
+        """A valid target at vehicle time ``t``; it forces its axes only ``in_control``."""
+        self.received += 1
+        self.last_s = t
+        self.last_command = command
+        if in_control:
+            self.force(command, t)
+
+    def force(self, command: AttitudeCommand, t: float) -> None:
+        if command.roll_rad is not None:
+            self._roll = _Forced(command.roll_rad, t)
+        if command.pitch_rad is not None:
+            self._pitch = _Forced(command.pitch_rad, t)
+        if command.throttle is not None:
+            self._throttle = _Forced(command.throttle, t)
+
+    def release(self) -> None:
+        """A mode change: nothing is forced any more."""
+        self._roll = self._pitch = self._throttle = None
+        self.were_fresh = False
+
+    def signal_ok(self, t: float) -> bool:
+        return self.last_s is not None and t - self.last_s <= OFFBOARD_SIGNAL_S
+
+    def fresh(self, t: float, timeout_s: float) -> tuple[float | None, float | None, float | None]:
+        """Roll, pitch, throttle forced at ``t`` (each None once older than ``timeout_s``, or never forced)."""
+        def value(forced: _Forced | None) -> float | None:
+            return forced.value if forced is not None and t - forced.time_s < timeout_s else None
+
+        return value(self._roll), value(self._pitch), value(self._throttle)
 
 
 @dataclass(frozen=True, slots=True)
@@ -517,7 +585,16 @@ class SimAutopilot:
 
     Inputs: :meth:`request_mode`, :meth:`attitude_target`, :meth:`set_param`;
     :meth:`step` advances the aircraft. Outputs: :meth:`snapshot` and the STATUSTEXTs
-    collected in :attr:`texts` (the caller sends and clears them).
+    collected in :attr:`texts` (the caller sends and clears them). Its parts: the
+    companion's targets (:class:`TargetHold`), its own navigation
+    (sitl.navigator.Navigator), the longitudinal hold (companion.longitudinal) and the
+    dynamics (sitl.dynamics); this class holds the modes and the step that joins them.
+
+    About 230 lines, over the house's ~150, and kept whole: a mode change touches every
+    part (OFFBOARD re-forces the latest setpoint, MISSION restarts the leg, LOITER and
+    GUIDED re-centre the orbit, the end of the mission changes mode), and the step reads
+    them all in the order of the block diagram; split further, each piece would need
+    the others' state.
     """
 
     def __init__(self, config: MissionConfig, profile: Profile):
@@ -531,29 +608,16 @@ class SimAutopilot:
         self.longitudinal = dynamics.LongitudinalState(config.vehicle.altitude_m, config.vehicle.airspeed_m_s, 0.0)
         self.airframe = dynamics.Airframe(trim_airspeed_m_s=config.vehicle.airspeed_m_s)
         self.altitude_ref_m = config.vehicle.altitude_m
-        self._waypoints = [(float(n), float(e)) for n, e in config.mission.waypoints_ne_m]
-        self._k_chi = config.navigation.course_gain_per_s
-        self._k_path = config.navigation.path_gain_per_m
-        self._chi_inf = config.navigation.approach_angle_rad
+        self.nav = Navigator(config, (n, e))
+        self.targets = TargetHold()
         self.texts: list[tuple[Severity, str]] = []
-        self._text_last: dict[str, float] = {}
-        self._text_suppressed: dict[str, int] = {}
-        self._roll: _Forced | None = None
-        self._pitch: _Forced | None = None
-        self._throttle: _Forced | None = None
-        self._last_target_s: float | None = None
-        self._last_command: AttitudeCommand | None = None
-        self._targets_were_fresh = False
-        self.mission_index = 0
-        self._leg_start = (n, e)
-        self.orbit_center: tuple[float, float] = (n, e)
+        self._rejections = RejectionTexts()
         self.mode = profile.mode(profile.initial_mode)
         self.roll_cmd_rad = 0.0
         self.pitch_cmd_rad = 0.0
         self.throttle_cmd = self.airframe.trim_throttle
         self.loop_rate_hz = config.autopilot.loop_rate_hz
         """ArduPilot's SCHED_LOOP_RATE in force (latched at boot, as ArduPilot does)."""
-        self.targets_received = 0
         self._enter(self.mode)
 
     # -- inputs ------------------------------------------------------------------------
@@ -562,14 +626,9 @@ class SimAutopilot:
         self.texts.append((severity, text))
 
     def _reject(self, rejection: Rejection) -> None:
-        last = self._text_last.get(rejection.key)
-        if last is not None and self.time_s - last < TEXT_REPEAT_S:
-            self._text_suppressed[rejection.key] = self._text_suppressed.get(rejection.key, 0) + 1
-            return
-        n = self._text_suppressed.pop(rejection.key, 0)
-        more = f" (+{n} more)" if n else ""
-        self._text_last[rejection.key] = self.time_s
-        self.say(Severity.WARNING, f"Target rejected: {rejection.text}{more}")
+        text = self._rejections.text(rejection, self.time_s)
+        if text is not None:
+            self.say(Severity.WARNING, text)
 
     def request_mode(self, name: str) -> tuple[Result, str]:
         """A mode change by name (from DO_SET_MODE, SET_MODE or a NAV command)."""
@@ -578,7 +637,7 @@ class SimAutopilot:
             why = "not simulated" if name in self.profile.known_unsimulated.values() else "unknown mode"
             self.say(Severity.WARNING, f"Mode change to {name} failed: {why}")
             return Result.FAILED, why
-        if spec.name == "OFFBOARD" and not self._offboard_signal_ok():
+        if spec.name == "OFFBOARD" and not self.targets.signal_ok(self.time_s):
             self.say(Severity.WARNING, "Switching to Offboard is currently not available: no setpoint stream (>2 Hz)")
             return Result.TEMPORARILY_REJECTED, "no offboard signal"
         if spec is not self.mode:
@@ -613,19 +672,7 @@ class SimAutopilot:
         if self.profile is ARDUPILOT and not in_control:
             self._reject(Rejection("mode", f"SET_ATTITUDE_TARGET is honoured in GUIDED only (mode {self.mode.name})"))
             return
-        self.targets_received += 1
-        self._last_target_s = self.time_s
-        self._last_command = decoded
-        if in_control:  # PX4 outside OFFBOARD: only the offboard signal, flown once in OFFBOARD
-            self._force(decoded, self.time_s)
-
-    def _force(self, command: AttitudeCommand, t: float) -> None:
-        if command.roll_rad is not None:
-            self._roll = _Forced(command.roll_rad, t)
-        if command.pitch_rad is not None:
-            self._pitch = _Forced(command.pitch_rad, t)
-        if command.throttle is not None:
-            self._throttle = _Forced(command.throttle, t)
+        self.targets.accept(decoded, self.time_s, in_control)  # PX4 outside OFFBOARD: only the offboard signal
 
     def set_param(self, name: str, value: float) -> str | None:
         """PARAM_SET; returns None or why it was refused. Limits take effect at once; a
@@ -645,29 +692,19 @@ class SimAutopilot:
         here = (self.truth.north_m, self.truth.east_m)
         previous = self.mode
         self.mode = spec
-        self._roll = self._pitch = self._throttle = None
-        self._targets_were_fresh = False
-        if spec.name == "OFFBOARD" and self._last_command is not None and self._last_target_s is not None:
-            self._force(self._last_command, self._last_target_s)  # PX4 flies the latest setpoint of the stream
-            self._targets_were_fresh = True
+        targets = self.targets
+        targets.release()
+        if spec.name == "OFFBOARD" and targets.last_command is not None and targets.last_s is not None:
+            targets.force(targets.last_command, targets.last_s)  # PX4 flies the latest setpoint of the stream
+            targets.were_fresh = True
         if spec.nav is Nav.MISSION:
-            self._leg_start = here
-            if self.mission_index >= len(self._waypoints):
-                self.mission_index = 0
+            self.nav.start_mission(here)
         elif spec.name == self.profile.rtl_mode:
-            self.orbit_center = (0.0, 0.0)
+            self.nav.orbit_center = (0.0, 0.0)
         else:  # LOITER, CIRCLE, GUIDED: about where the mode was entered
-            self.orbit_center = here
+            self.nav.orbit_center = here
         if previous is not spec:
             self.say(Severity.INFO, f"Mode {spec.name}")
-
-    def _offboard_signal_ok(self) -> bool:
-        return self._last_target_s is not None and self.time_s - self._last_target_s <= OFFBOARD_SIGNAL_S
-
-    def _fresh(self, forced: _Forced | None) -> float | None:
-        """The forced value while it is younger than the timeout; None: not forced (any more)."""
-        timeout = self.params.value(self.profile.timeout_param)
-        return forced.value if forced is not None and self.time_s - forced.time_s < timeout else None
 
     # -- the step ----------------------------------------------------------------------
 
@@ -682,63 +719,50 @@ class SimAutopilot:
             damping_ratio=self.params.value("ROLL_DAMPING"),
         )
 
-    def _course_roll(self, chi_c: float, feedforward_rad: float = 0.0) -> float:
-        v = self.longitudinal.airspeed_m_s
-        return course_roll_rad(v, self._k_chi, gd.wrap_pi(chi_c - self.truth.heading_rad)) + feedforward_rad
-
-    def _orbit_roll(self, center: tuple[float, float]) -> float:
-        r = self.params.value(self.profile.loiter_radius_param)
-        s = self.truth
-        chi = orbit_course_rad(s.north_m, s.east_m, center, r, self.config.navigation.orbit_gain)
-        d = math.hypot(s.north_m - center[0], s.east_m - center[1])
-        v = self.longitudinal.airspeed_m_s
-        ff = gd.turn_roll_rad(v, r) if abs(d - r) < ORBIT_FEEDFORWARD_BAND * r else 0.0
-        return self._course_roll(chi, ff)
+    def _orbit_roll(self) -> float:
+        return self.nav.orbit_roll(self.truth, self.longitudinal.airspeed_m_s,
+                                   self.params.value(self.profile.loiter_radius_param))
 
     def _mission_roll(self) -> float:
-        s = self.truth
-        self.mission_index, passed = sequence_waypoints(
-            self.mission_index, s.north_m, s.east_m, self._leg_start, self._waypoints)
-        for p in passed:
-            self.say(Severity.INFO, f"Reached waypoint #{p.waypoint_index + 1}")
-        if self.mission_index >= len(self._waypoints):
-            if self.profile is ARDUPILOT:
-                self.say(Severity.INFO, "Mission complete, changing mode to RTL")
-                self._enter(self.profile.mode(self.profile.rtl_mode))
-            else:
-                self.say(Severity.INFO, "Mission finished, loitering")
-                self._enter(self.profile.mode(self.profile.loiter_mode))
-                self.orbit_center = self._waypoints[-1]
-            return self._orbit_roll(self.orbit_center)
-        i = self.mission_index
-        start = self._leg_start if i == 0 else self._waypoints[i - 1]
-        chi = line_course_rad(s.north_m, s.east_m, start, self._waypoints[i], self._k_path, self._chi_inf)
-        return self._course_roll(chi)
+        roll, reached = self.nav.mission_roll(self.truth, self.longitudinal.airspeed_m_s)
+        for index in reached:
+            self.say(Severity.INFO, f"Reached waypoint #{index + 1}")
+        if roll is not None:
+            return roll
+        if self.profile is ARDUPILOT:
+            self.say(Severity.INFO, "Mission complete, changing mode to RTL")
+            self._enter(self.profile.mode(self.profile.rtl_mode))
+        else:
+            self.say(Severity.INFO, "Mission finished, loitering")
+            self._enter(self.profile.mode(self.profile.loiter_mode))
+            self.nav.orbit_center = self.nav.waypoints[-1]
+        return self._orbit_roll()
 
-    def _companion_commands(self) -> float:
+    def _timeout_s(self) -> float:
+        return self.params.value(self.profile.timeout_param)
+
+    def _companion_roll(self) -> float:
         """Roll in the control mode, and the timeout / signal-loss handling."""
-        roll = self._fresh(self._roll)
-        fresh = roll is not None or self._fresh(self._pitch) is not None or self._fresh(self._throttle) is not None
-        timeout = self.params.value(self.profile.timeout_param)
+        roll, pitch, throttle = self.targets.fresh(self.time_s, self._timeout_s())
+        fresh = roll is not None or pitch is not None or throttle is not None
+        timeout = self._timeout_s()
         if self.profile is PX4 and not fresh:
             self.say(Severity.CRITICAL, f"Failsafe: offboard signal lost for {timeout:g} s, holding (loiter)")
             self._enter(self.profile.mode(self.profile.loiter_mode))
-            return self._orbit_roll(self.orbit_center)
-        if self._targets_were_fresh and not fresh:
+            return self._orbit_roll()
+        if self.targets.were_fresh and not fresh:
             self.say(Severity.WARNING, f"GUIDED: no attitude target for {timeout:g} s, loitering at the guided point")
-        elif fresh and not self._targets_were_fresh and self._last_target_s is not None:
+        elif fresh and not self.targets.were_fresh and self.targets.last_s is not None:
             self.say(Severity.INFO, f"{self.mode.name}: following attitude targets")
-        self._targets_were_fresh = fresh
-        if roll is not None:
-            return roll
-        return self._orbit_roll(self.orbit_center)
+        self.targets.were_fresh = fresh
+        return roll if roll is not None else self._orbit_roll()
 
     def _longitudinal_commands(self, in_control: bool) -> tuple[float, float]:
         hold = hold_pitch_thrust(
             self.longitudinal.altitude_m, self.longitudinal.airspeed_m_s, self.altitude_ref_m,
             self.params.value(self.profile.airspeed_param), self._hold_gains(),
         )
-        forced_pitch, forced_throttle = self._fresh(self._pitch), self._fresh(self._throttle)
+        _, forced_pitch, forced_throttle = self.targets.fresh(self.time_s, self._timeout_s())
         pitch = forced_pitch if in_control and forced_pitch is not None else hold.pitch_rad
         throttle = forced_throttle if in_control and forced_throttle is not None else hold.throttle
         return pitch, throttle
@@ -757,11 +781,11 @@ class SimAutopilot:
         """
         nav = self.mode.nav
         if nav is Nav.COMPANION:
-            roll = self._companion_commands()
+            roll = self._companion_roll()
         elif nav is Nav.MISSION:
             roll = self._mission_roll()
         else:
-            roll = self._orbit_roll(self.orbit_center)
+            roll = self._orbit_roll()
         in_control = self.mode.nav is Nav.COMPANION
         pitch, throttle = self._longitudinal_commands(in_control)
         loop = self.roll_loop()

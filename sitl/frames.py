@@ -46,7 +46,14 @@ BLOCKING_SEND_TIMEOUT_S = 10.0
 
 
 class FrameServer:
-    """The frame stream's TCP server side (non-blocking; driven by the SITL's loop)."""
+    """The frame stream's TCP server side (non-blocking; driven by the SITL's loop).
+
+    About 150 lines and kept whole: it is one connection's state (the client socket,
+    the bytes in and out, the GRANTs received) with the paths that use it, and every
+    error on any of them resets all of it at once (:meth:`drop`); the record formats
+    themselves are companion.link.framing's, the pacing that reads the GRANTs is
+    sitl.clock's.
+    """
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_CAMERA_PORT, log=print):
         self._log = log
