@@ -544,10 +544,11 @@ class TargetHold:
 
     def fresh(self, t: float, timeout_s: float) -> tuple[float | None, float | None, float | None]:
         """Roll, pitch, throttle forced at ``t`` (each None once older than ``timeout_s``, or never forced)."""
-        def value(forced: _Forced | None) -> float | None:
-            return forced.value if forced is not None and t - forced.time_s < timeout_s else None
+        return _held(self._roll, t, timeout_s), _held(self._pitch, t, timeout_s), _held(self._throttle, t, timeout_s)
 
-        return value(self._roll), value(self._pitch), value(self._throttle)
+
+def _held(forced: _Forced | None, t: float, timeout_s: float) -> float | None:
+    return forced.value if forced is not None and t - forced.time_s < timeout_s else None
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,6 +24,7 @@ from struct import error as struct_error
 from typing import IO, Protocol, TypeVar
 
 from sitl import autopilot as ap
+from sitl.mav import commands, control, params, streams
 from sitl.mav.link import MAV, Link
 from sitl.mav.telemetry import Telemetry
 
@@ -51,8 +52,6 @@ class MavlinkEndpoint:
 
     def __init__(self, urls: list[str], autopilot: ap.SimAutopilot, telemetry: Telemetry, epoch_us: int,
                  note, tlog: Path | None = None):
-        from sitl.mav import commands, control, params, streams  # they register with this endpoint
-
         self.autopilot = autopilot
         self.telemetry = telemetry
         self._epoch_us = epoch_us
@@ -65,7 +64,8 @@ class MavlinkEndpoint:
         self.last_heartbeat_wall = 0.0
         """time.monotonic() of the last HEARTBEAT sent on every link."""
         try:
-            self.links = [Link(url) for url in urls]
+            for url in urls:
+                self.links.append(Link(url))
             self._tlog = open(tlog, "wb") if tlog else None
         except BaseException:
             self.close()
