@@ -649,6 +649,22 @@ class Link(_Model):
         "mission flown blind, it loiters too, s",
     )
 
+    ground_values_rate_hz: Num = Field(
+        2.0, ge=0.0, le=50.0,
+        description="NAMED_VALUE_FLOAT for a ground station to graph (etahat_deg, eta_d_deg, range_m, nav_mode, "
+        "ctl_state) this often, vehicle time; 0: none. Each is one ~30-byte message: mind a slow telemetry radio, Hz",
+    )
+    statustext_rate_hz: Num = Field(
+        2.0, gt=0.0, le=50.0,
+        description="The companion's STATUSTEXTs (state changes, brain events) at most this often sustained, "
+        "vehicle time; texts beyond are counted and the count sent with the next, texts per s",
+    )
+    statustext_burst: int = Field(
+        6, ge=1, le=50,
+        description="STATUSTEXTs the companion may send at once before statustext_rate_hz applies (taking control "
+        "is two state changes and a brain event), texts",
+    )
+
     @model_validator(mode="after")
     def _camera_timeout_beyond_frame_age(self) -> Link:
         if self.camera_timeout_ms <= self.max_frame_age_ms:

@@ -36,6 +36,8 @@ class ScriptedVehicle(VehicleLink):
         self.attitude_until_s = attitude_until_s
         self.position_until_s = position_until_s
         self.targets: list[AttitudeTarget] = []
+        self.texts: list[tuple[int, str, int, int]] = []
+        self.values: list[tuple[float, str, float]] = []
 
     def vehicle_s(self) -> float:
         return RATE * (time.monotonic() - self.t0)
@@ -61,6 +63,12 @@ class ScriptedVehicle(VehicleLink):
 
     async def send_heartbeat(self) -> None:
         pass
+
+    async def send_statustext(self, severity: int, text: str, text_id: int, chunk_seq: int) -> None:
+        self.texts.append((severity, text, text_id, chunk_seq))
+
+    async def send_named_float(self, time_s: float, name: str, value: float) -> None:
+        self.values.append((time_s, name, value))
 
     async def send_timesync(self) -> None:
         now = time.monotonic()
@@ -144,7 +152,7 @@ def test_a_frame_whose_attitude_never_arrives_is_dropped_not_flown():
     assert pipeline.given and max(pipeline.given) <= newest + app.config.link.max_extrapolation_s + 1e-9
     # every frame is accounted for: given to vision, dropped with a reason, or still waiting
     dropped = sum(app.recorder.dropped.values())
-    assert app.recorder.frames == len(pipeline.given) + dropped + len(app._pending)
+    assert app.recorder.frames == len(pipeline.given) + dropped + len(app.frames.pending)
     assert app.recorder.dropped["older than link.max_frame_age_ms (late frame, or telemetry never caught up)"] > 0
     # AND the app stopped commanding on the stale attitude (then handed back at shutdown)
     assert app.state is ControlState.HANDED_BACK

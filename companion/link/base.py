@@ -3,7 +3,8 @@
 A backend (pymavlink: companion.link.mavlink; MAVSDK: companion.link.mavsdk_backend)
 fills a :class:`VehicleTelemetry` from what the vehicle sends and carries out the few
 things the app asks: wait for the vehicle, set message rates, read a parameter,
-change mode, send attitude targets, send the companion's heartbeat.
+change mode, send attitude targets, send the companion's heartbeat and what a ground
+station sees of it (STATUSTEXT, NAMED_VALUE_FLOAT: companion.ground).
 
 Everything here is on the vehicle's clock: ``time_s`` values are the vehicle's
 time_boot_ms / 1000, never the companion's wall clock. Link health (how long since the
@@ -422,6 +423,15 @@ class VehicleLink(abc.ABC):
     @abc.abstractmethod
     async def send_heartbeat(self) -> None:
         """The companion's own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER)."""
+
+    @abc.abstractmethod
+    async def send_statustext(self, severity: int, text: str, text_id: int, chunk_seq: int) -> None:
+        """One STATUSTEXT (at most 50 ASCII characters: one chunk of a longer text, which
+        companion.ground splits; ``text_id`` 0 for a text of one chunk)."""
+
+    @abc.abstractmethod
+    async def send_named_float(self, time_s: float, name: str, value: float) -> None:
+        """One NAMED_VALUE_FLOAT (name at most 10 characters), stamped with vehicle time ``time_s``."""
 
     @abc.abstractmethod
     async def send_timesync(self) -> None:

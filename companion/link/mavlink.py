@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import os
 import time
+from collections.abc import Callable
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
 
@@ -34,6 +35,7 @@ from companion.link.base import (
     LinkError,
     PositionSample,
     VehicleLink,
+    VehicleTelemetry,
 )
 from companion.link.quaternion import euler_to_quaternion
 
@@ -54,6 +56,8 @@ ATTITUDE_THRUST_TYPE_MASK = (
 AUTOPILOTS = {MAV.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV.MAV_AUTOPILOT_PX4: "px4"}
 _NOT_VEHICLES = (MAV.MAV_TYPE_GCS, MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_TYPE_GIMBAL, MAV.MAV_TYPE_CAMERA)
 COMMAND_ATTEMPTS = 3
+STATUSTEXT_CHARS = 50
+"""Characters in one STATUSTEXT (one chunk of a longer text)."""
 TIMESYNC_FORGET_S = 5.0
 """A TIMESYNC request unanswered this long is forgotten."""
 _NETWORK_KINDS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
@@ -122,20 +126,114 @@ def read_messages(conn, limit: int):
         yield from msgs
 
 
+class MavlinkInbox:
+    """What the vehicle sends, sorted: telemetry into ``telemetry``, answers to the
+    requests waiting for them (COMMAND_ACK, PARAM_VALUE, TIMESYNC), STATUSTEXT
+    (reassembled from MAVLink 2 chunks) to ``on_text``. Only the autopilot that
+    answered first is believed."""
+
+    def __init__(self, telemetry: VehicleTelemetry, on_text: Callable[[int, str], None]) -> None:
+        self.telemetry = telemetry
+        self._on_text = on_text
+        self.target: tuple[int, int] | None = None
+        """The vehicle's (system, component), from its first autopilot HEARTBEAT."""
+        self.vehicle = asyncio.get_running_loop().create_future()
+        """Resolves to "ardupilot" or "px4" (or a LinkError) at the first autopilot HEARTBEAT."""
+        self._acks: dict[int, list[asyncio.Future]] = {}
+        self._params: dict[str, list[asyncio.Future]] = {}
+        self._text_parts: dict[int, str] = {}
+        self._timesync_sent: dict[int, float] = {}
+
+    def expect_ack(self, command: int) -> asyncio.Future:
+        fut = asyncio.get_running_loop().create_future()
+        self._acks.setdefault(command, []).append(fut)
+        return fut
+
+    def expect_param(self, name: str) -> asyncio.Future:
+        fut = asyncio.get_running_loop().create_future()
+        self._params.setdefault(name, []).append(fut)
+        return fut
+
+    def timesync_sent(self, ts1: int, monotonic_s: float) -> None:
+        sent = self._timesync_sent
+        self._timesync_sent = {k: v for k, v in sent.items() if monotonic_s - v < TIMESYNC_FORGET_S}
+        self._timesync_sent[ts1] = monotonic_s
+
+    def handle(self, msg) -> None:
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT" and self.target is None:
+            if msg.type in _NOT_VEHICLES or msg.autopilot == MAV.MAV_AUTOPILOT_INVALID:
+                return
+            self.target = src
+            if not self.vehicle.done():
+                name = AUTOPILOTS.get(msg.autopilot)
+                if name is None:
+                    self.vehicle.set_exception(LinkError(
+                        f"the vehicle's autopilot is MAV_AUTOPILOT {msg.autopilot}; this companion flies "
+                        "ArduPilot (3) and PX4 (12)"))
+                    return
+                self.telemetry.autopilot = name
+                self.vehicle.set_result(name)
+        if src != self.target:
+            return
+        tel = self.telemetry
+        tel.on_message()
+        if kind == "HEARTBEAT":
+            tel.on_heartbeat(self._mode_name(msg))
+        elif kind == "ATTITUDE":  # rollspeed/pitchspeed/yawspeed are the body rates p, q, r
+            tel.on_attitude(AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
+                                           msg.pitchspeed, msg.yawspeed))
+        elif kind == "LOCAL_POSITION_NED":
+            tel.on_position(PositionSample(msg.time_boot_ms / 1000.0, msg.x, msg.y, -msg.z, msg.vx, msg.vy))
+        elif kind == "TIMESYNC":
+            sent = self._timesync_sent.pop(msg.ts1, None)
+            if msg.tc1 != 0 and sent is not None:
+                tel.on_timesync(sent, time.monotonic(), msg.tc1 * 1e-9)
+        elif kind == "VFR_HUD":
+            tel.on_airspeed(msg.airspeed)
+        elif kind in ("GLOBAL_POSITION_INT", "SYSTEM_TIME"):
+            tel.on_time(msg.time_boot_ms / 1000.0)
+        elif kind == "COMMAND_ACK":
+            _resolve(self._acks.pop(msg.command, []), msg.result)
+        elif kind == "PARAM_VALUE":
+            _resolve(self._params.pop(msg.param_id, []), float(msg.param_value))
+        elif kind == "STATUSTEXT":
+            self._statustext(msg)
+
+    def _statustext(self, msg) -> None:
+        text = msg.text
+        if msg.id:  # MAVLink 2 chunked text: the last chunk is shorter than 50 characters
+            self._text_parts[msg.id] = self._text_parts.get(msg.id, "") + text
+            if len(text) == STATUSTEXT_CHARS:
+                return
+            text = self._text_parts.pop(msg.id)
+        self._on_text(msg.severity, text)
+
+    def _mode_name(self, hb) -> str:
+        if self.telemetry.autopilot == "px4":
+            return mavutil.interpret_px4_mode(hb.base_mode, hb.custom_mode)
+        names = mavutil.mode_mapping_bynumber(hb.type) or {}
+        return names.get(hb.custom_mode, f"MODE({hb.custom_mode})")
+
+
+def _resolve(futures: list[asyncio.Future], value) -> None:
+    for fut in futures:
+        if not fut.done():
+            fut.set_result(value)
+
+
 class PymavlinkLink(VehicleLink):
-    """A companion's MAVLink link through pymavlink."""
+    """A companion's MAVLink link through pymavlink: the connection (opened here, the
+    one place), the receive task feeding a :class:`MavlinkInbox`, and what the
+    companion sends."""
 
     def __init__(self, url: str, source_system: int = 1, source_component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER):
         super().__init__()
         self.url = url
         self._conn = open_connection(url, source_system, source_component)
-        self._target: tuple[int, int] | None = None
-        self._vehicle = asyncio.get_running_loop().create_future()
+        self._inbox = MavlinkInbox(self.telemetry, lambda severity, text: self.on_text(severity, text))
         self._readable = asyncio.Event()
-        self._acks: dict[int, list[asyncio.Future]] = {}
-        self._params: dict[str, list[asyncio.Future]] = {}
-        self._text_parts: dict[int, str] = {}
-        self._timesync_sent: dict[int, float] = {}
         self.bad_bytes = 0
 
     # -- receive -----------------------------------------------------------------------
@@ -159,91 +257,29 @@ class PymavlinkLink(VehicleLink):
             if msg.get_type() == "BAD_DATA":
                 self.bad_bytes += len(msg.get_msgbuf() or b"") or 1
                 continue
-            self._handle(msg)
+            self._inbox.handle(msg)
         if count >= 2000:
             self._readable.set()  # more left: come back after other tasks ran
-
-    def _handle(self, msg) -> None:
-        kind = msg.get_type()
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if kind == "HEARTBEAT" and self._target is None:
-            if msg.type in _NOT_VEHICLES or msg.autopilot == MAV.MAV_AUTOPILOT_INVALID:
-                return
-            self._target = src
-            if not self._vehicle.done():
-                name = AUTOPILOTS.get(msg.autopilot)
-                if name is None:
-                    self._vehicle.set_exception(LinkError(
-                        f"the vehicle's autopilot is MAV_AUTOPILOT {msg.autopilot}; this companion flies "
-                        "ArduPilot (3) and PX4 (12)"))
-                    return
-                self.telemetry.autopilot = name
-                self._vehicle.set_result(name)
-        if src != self._target:
-            return
-        tel = self.telemetry
-        tel.on_message()
-        if kind == "HEARTBEAT":
-            tel.on_heartbeat(self._mode_name(msg))
-        elif kind == "ATTITUDE":  # rollspeed/pitchspeed/yawspeed are the body rates p, q, r
-            tel.on_attitude(AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
-                                           msg.pitchspeed, msg.yawspeed))
-        elif kind == "LOCAL_POSITION_NED":
-            tel.on_position(PositionSample(msg.time_boot_ms / 1000.0, msg.x, msg.y, -msg.z, msg.vx, msg.vy))
-        elif kind == "TIMESYNC":
-            sent = self._timesync_sent.pop(msg.ts1, None)
-            if msg.tc1 != 0 and sent is not None:
-                tel.on_timesync(sent, time.monotonic(), msg.tc1 * 1e-9)
-        elif kind == "VFR_HUD":
-            tel.on_airspeed(msg.airspeed)
-        elif kind in ("GLOBAL_POSITION_INT", "SYSTEM_TIME"):
-            tel.on_time(msg.time_boot_ms / 1000.0)
-        elif kind == "COMMAND_ACK":
-            for fut in self._acks.pop(msg.command, []):
-                if not fut.done():
-                    fut.set_result(msg.result)
-        elif kind == "PARAM_VALUE":
-            for fut in self._params.pop(msg.param_id, []):
-                if not fut.done():
-                    fut.set_result(float(msg.param_value))
-        elif kind == "STATUSTEXT":
-            self._statustext(msg)
-
-    def _statustext(self, msg) -> None:
-        text = msg.text
-        if msg.id:  # MAVLink 2 chunked text: the last chunk is shorter than 50 characters
-            self._text_parts[msg.id] = self._text_parts.get(msg.id, "") + text
-            if len(text) == 50:
-                return
-            text = self._text_parts.pop(msg.id)
-        self.on_text(msg.severity, text)
-
-    def _mode_name(self, hb) -> str:
-        if self.telemetry.autopilot == "px4":
-            return mavutil.interpret_px4_mode(hb.base_mode, hb.custom_mode)
-        names = mavutil.mode_mapping_bynumber(hb.type) or {}
-        return names.get(hb.custom_mode, f"MODE({hb.custom_mode})")
 
     # -- requests ----------------------------------------------------------------------
 
     async def wait_vehicle(self, timeout_s: float) -> str:
         try:
-            return await asyncio.wait_for(asyncio.shield(self._vehicle), timeout_s)
+            return await asyncio.wait_for(asyncio.shield(self._inbox.vehicle), timeout_s)
         except TimeoutError:
             raise LinkError(f"no autopilot HEARTBEAT on {self.url} within {timeout_s:g} s") from None
 
     def _require_target(self) -> tuple[int, int]:
-        if self._target is None:
+        if self._inbox.target is None:
             raise LinkError("no vehicle yet (no autopilot HEARTBEAT)")
-        return self._target
+        return self._inbox.target
 
     async def command(self, cmd: int, *params: float, timeout_s: float = 1.5) -> int | None:
         """COMMAND_LONG with retransmission; the MAV_RESULT, or None without an answer."""
         sysid, compid = self._require_target()
         p = list(params) + [0.0] * (7 - len(params))
         for attempt in range(COMMAND_ATTEMPTS):
-            fut = asyncio.get_running_loop().create_future()
-            self._acks.setdefault(cmd, []).append(fut)
+            fut = self._inbox.expect_ack(cmd)
             self._conn.mav.command_long_send(sysid, compid, cmd, attempt, *p)
             try:
                 return await asyncio.wait_for(fut, timeout_s / COMMAND_ATTEMPTS)
@@ -255,12 +291,16 @@ class PymavlinkLink(VehicleLink):
         self._conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
                                       MAV.MAV_STATE_ACTIVE)
 
+    async def send_statustext(self, severity: int, text: str, text_id: int, chunk_seq: int) -> None:
+        self._conn.mav.statustext_send(severity, text.encode("ascii"), text_id, chunk_seq)
+
+    async def send_named_float(self, time_s: float, name: str, value: float) -> None:
+        self._conn.mav.named_value_float_send(_time_boot_ms(time_s), name.encode("ascii"), value)
+
     async def send_timesync(self) -> None:
         self._require_target()
-        now = time.monotonic()
         ts1 = time.monotonic_ns()
-        self._timesync_sent = {k: v for k, v in self._timesync_sent.items() if now - v < TIMESYNC_FORGET_S}
-        self._timesync_sent[ts1] = now
+        self._inbox.timesync_sent(ts1, time.monotonic())
         self._conn.mav.timesync_send(0, ts1)
 
     async def request_rate(self, name: str, rate_hz: float, timeout_s: float) -> str | None:
@@ -273,8 +313,7 @@ class PymavlinkLink(VehicleLink):
     async def read_param(self, name: str, timeout_s: float) -> float | None:
         sysid, compid = self._require_target()
         for _ in range(COMMAND_ATTEMPTS):
-            fut = asyncio.get_running_loop().create_future()
-            self._params.setdefault(name, []).append(fut)
+            fut = self._inbox.expect_param(name)
             self._conn.mav.param_request_read_send(sysid, compid, name.encode(), -1)
             try:
                 return await asyncio.wait_for(fut, timeout_s / COMMAND_ATTEMPTS)
@@ -308,9 +347,14 @@ class PymavlinkLink(VehicleLink):
         else:
             raise ValueError("an attitude target commands pitch and thrust together, or neither")
         q = euler_to_quaternion(target.roll_rad, pitch, target.yaw_rad)
-        t_ms = int(round(target.time_s * 1000.0)) & 0xFFFFFFFF
-        self._conn.mav.set_attitude_target_send(t_ms, sysid, compid, mask, q, 0.0, 0.0, 0.0, thrust)
+        self._conn.mav.set_attitude_target_send(_time_boot_ms(target.time_s), sysid, compid, mask, q, 0.0, 0.0, 0.0,
+                                                thrust)
         self.targets_sent += 1
 
     async def close(self) -> None:
         self._conn.close()
+
+
+def _time_boot_ms(time_s: float) -> int:
+    """A vehicle time as MAVLink's time_boot_ms (uint32, wrapping)."""
+    return int(round(time_s * 1000.0)) & 0xFFFFFFFF

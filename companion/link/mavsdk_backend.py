@@ -3,11 +3,13 @@
 mavsdk 4.x on PyPI is the native binding (no mavsdk_server, no gRPC): ``Mavsdk(
 Configuration...)``, ``add_any_connection(url)``, ``first_autopilot()``, and the
 asyncio plugins in ``mavsdk.asyncio.plugins``. MAVSDK then does some of the MAVLink
-work itself: it sends the companion's heartbeat, re-sends the last offboard setpoint at
+work itself: it sends the companion's heartbeat (from component 191, as the pymavlink
+backend), re-sends the last offboard setpoint at
 about 20 Hz, and sends DO_SET_MODE for ``Offboard.start()`` (PX4 OFFBOARD) and
 ``Action.hold()`` / ``return_to_launch()``. Attitude targets go out as
 ``Offboard.set_attitude`` (roll, pitch, yaw in degrees and thrust), which MAVSDK encodes
-as SET_ATTITUDE_TARGET type_mask 7.
+as SET_ATTITUDE_TARGET type_mask 7. STATUSTEXT and NAMED_VALUE_FLOAT (companion.ground)
+go through MAVSDK's MavlinkDirect plugin.
 
 Only PX4 is flown through this backend: MAVSDK's attitude offboard would force pitch
 and throttle on ArduPlane too (type_mask 7), where the companion should send roll only;
@@ -26,12 +28,15 @@ The vehicle clock comes from ATTITUDE (``EulerAngle.timestamp_us``).
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 from typing import Any
 
 from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, PositionSample, VehicleLink
 
 HEARTBEAT_REFRESH_S = 0.5
+COMPONENT_ID = 191
+"""MAV_COMP_ID_ONBOARD_COMPUTER, as the pymavlink backend (MAVSDK's companion default is 195)."""
 _MODE_NAMES = {"OFFBOARD": "OFFBOARD", "HOLD": "LOITER", "MISSION": "MISSION", "RETURN_TO_LAUNCH": "RTL"}
 _RATE_SETTERS = {
     "ATTITUDE": "set_rate_attitude_euler",
@@ -74,11 +79,14 @@ class MavsdkLink(VehicleLink):
         from mavsdk import ComponentType
         from mavsdk.asyncio import Configuration, Mavsdk, MavsdkConnectionError
         from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.param import ParamAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        configuration = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        configuration.component_id = COMPONENT_ID
+        self._mavsdk = Mavsdk(configuration)
         try:
             await self._mavsdk.add_any_connection(self.url)
         except MavsdkConnectionError as err:
@@ -94,6 +102,7 @@ class MavsdkLink(VehicleLink):
         self._offboard = OffboardAsync(system)
         self._action = ActionAsync(system)
         self._param = ParamAsync(system)
+        self._direct = MavlinkDirectAsync(system)
         self._connected = True
         self.telemetry.autopilot = "px4"
         self._ready.set()
@@ -159,7 +168,21 @@ class MavsdkLink(VehicleLink):
     # -- requests ----------------------------------------------------------------------
 
     async def send_heartbeat(self) -> None:
-        """MAVSDK sends the companion's heartbeat itself."""
+        """MAVSDK sends the companion's heartbeat itself (MAV_TYPE_ONBOARD_CONTROLLER,
+        MAV_AUTOPILOT_INVALID, 1 Hz, from :data:`COMPONENT_ID`; system_status 0)."""
+
+    async def send_statustext(self, severity: int, text: str, text_id: int, chunk_seq: int) -> None:
+        await self._send("STATUSTEXT", {"severity": severity, "text": text, "id": text_id, "chunk_seq": chunk_seq})
+
+    async def send_named_float(self, time_s: float, name: str, value: float) -> None:
+        await self._send("NAMED_VALUE_FLOAT", {"time_boot_ms": int(round(time_s * 1000.0)) & 0xFFFFFFFF,
+                                               "name": name, "value": value})
+
+    async def _send(self, name: str, fields: dict) -> None:
+        """Any MAVLink message, through MAVSDK's MavlinkDirect (fields as JSON)."""
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        await self._direct.send_message(MavlinkMessage(name, 0, 0, 0, 0, json.dumps(fields)))
 
     async def send_timesync(self) -> None:
         """MAVSDK keeps its own TIMESYNC and does not expose it: ages are then relative
