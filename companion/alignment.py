@@ -22,8 +22,7 @@ from collections.abc import Callable
 from companion.config import Link
 from companion.control import FrameVerdict, frame_verdict
 from companion.link.base import VehicleTelemetry
-from companion.link.frame_stream import Frame
-from companion.messages import Measurement
+from companion.messages import Frame, Measurement
 from companion.recorder import Recorder
 
 PENDING_FRAMES = 16

@@ -11,6 +11,11 @@ keys set on each :class:`~sitl.mav.link.Link`'s parser). Commands are one more l
 down: :class:`sitl.mav.commands.Commands` dispatches COMMAND_LONG / COMMAND_INT by
 command id to handlers registered there.
 
+A broadcast (a message without a target: a companion's HEARTBEAT, STATUSTEXT,
+NAMED_VALUE_FLOAT) is forwarded to the vehicle's other links as it came, as ArduPilot's
+MAVLink routing does, so a ground station on another port sees the companion; never
+back onto the link it came from.
+
 A message that makes a service raise ValueError, TypeError, OverflowError or a
 struct error (a field out of range for what it asks) is answered by a STATUSTEXT
 saying so; it never stops the vehicle.
@@ -91,6 +96,10 @@ class MavlinkEndpoint:
         for msg in link.receive(READ_LIMIT):
             self.messages_in += 1
             self._tlog_write(msg.get_msgbuf())
+            if not hasattr(msg, "target_system"):  # a broadcast: on to the other links, as a router does
+                for other in self.links:
+                    if other is not link:
+                        other.forward(msg.get_msgbuf())
             service = self._services.get(msg.get_type())
             if service is None:
                 continue

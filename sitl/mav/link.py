@@ -131,5 +131,9 @@ class Link:
         self.conn.mav.send(msg)
         return msg.get_msgbuf()
 
+    def forward(self, buf: bytes) -> None:
+        """A packet another link received, sent on as it came (ids, sequence and signature kept)."""
+        self.conn.write(buf)
+
     def close(self) -> None:
         self.conn.close()
