@@ -13,7 +13,9 @@ decisions are in the parts they call.
 * **control**: at every wake-up (news from the vehicle, a measurement, a lockstep pause,
   or :data:`HEALTH_POLL_S` without news) the health (companion.pilot.assess_health) and
   the control state (companion.pilot.Pilot, which steps the brain through
-  companion.flight while in control);
+  companion.flight while in control), then what a ground station is due to see
+  (companion.ground: the STATUSTEXTs of the state changes and brain events, the
+  NAMED_VALUE_FLOATs);
 * **stop**: on the caller's ``stop`` event, hand control back and end the others.
 
 Lockstep (the SITL's SYNC records): the SITL pauses at each frame and at each control
@@ -65,13 +67,13 @@ class CompanionApp:
         self._vehicle_wait_s = vehicle_wait_s
         self.recorder = Recorder(log_dir)
         self._wake = link.telemetry.changed
-        self.frames = FrameAligner(link.telemetry, pipeline, self.recorder, config.link, self.event, self._wake)
         lk = config.link
+        self.frames = FrameAligner(link.telemetry, pipeline, self.recorder, lk, self.event, self._wake)
         self.ground = GroundReport(link, lk.statustext_rate_hz, lk.statustext_burst,
                                    GroundValues(lk.ground_values_rate_hz, lk.camera_timeout_s))
         self.flight = Flight(config, link, self.frames, self.recorder, self.say, self.ground.values)
         self.pilot = Pilot(config, link, self.flight, self.say)
-        self.rates = RateKeeper(link, config.link, self.event)
+        self.rates = RateKeeper(link, lk, self.event)
         self.pace = Pace()
 
     @property

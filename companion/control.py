@@ -1,7 +1,8 @@
 """Who flies the aircraft: the companion's control state, as pure transitions.
 
-The asyncio app (companion.app) does the I/O; the decisions are here, as functions of
-data that return data (STYLE.md rules 1 and 6), so they are tested without sockets.
+The I/O (companion.pilot, companion.alignment) carries them out; the decisions are
+here, as functions of data that return data (STYLE.md rules 1 and 6), so they are
+tested without sockets.
 
 Control states::
 
@@ -82,7 +83,7 @@ def control_transition(
 ) -> Decision:
     """The companion's control-state transition (module docstring), except taking
     control (WAITING -> TAKING -> IN_CONTROL) and handing back at mission end, which
-    need answers from the vehicle and are the app's.
+    need answers from the vehicle and are companion.pilot's.
 
     ``unhealthy_for_s``: vehicle time since health was last good (0 when healthy);
     ``previous_kind``: the kind of problem last reported (a new cause while paused is said).

@@ -219,3 +219,16 @@ def test_px4_profile_flies_offboard_with_the_companion_holding_altitude_and_airs
     # the autopilot holds neither, so a wrong pitch or thrust from the companion would show here
     assert max(abs(float(r["altitude_m"]) - 50.0) for r in offboard) < 1.0
     assert max(abs(float(r["airspeed_m_s"]) - 15.0) for r in offboard) < 0.5
+    # AND through either backend the companion is visible on the link (the tlog holds what the
+    # vehicle received): its heartbeat from MAV_COMP_ID_ONBOARD_COMPUTER, its texts and values
+    from pymavlink import mavutil
+
+    tlog = mavutil.mavlink_connection(str(tmp_path / "out" / "flight.tlog"))
+    seen: dict[str, list] = {"HEARTBEAT": [], "STATUSTEXT": [], "NAMED_VALUE_FLOAT": []}
+    while (msg := tlog.recv_match(type=list(seen))) is not None:
+        if (msg.get_srcSystem(), msg.get_srcComponent()) == (1, mavutil.mavlink.MAV_COMP_ID_ONBOARD_COMPUTER):
+            seen[msg.get_type()].append(msg)
+    assert {(m.type, m.autopilot) for m in seen["HEARTBEAT"]} == {
+        (mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID)}
+    assert "avoid: in control: took control in OFFBOARD" in [m.text for m in seen["STATUSTEXT"]]
+    assert {"ctl_state", "nav_mode", "eta_d_deg"} <= {m.name for m in seen["NAMED_VALUE_FLOAT"]}

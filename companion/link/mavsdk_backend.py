@@ -30,9 +30,17 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+from collections.abc import Callable
 from typing import Any
 
-from companion.link.base import AttitudeSample, AttitudeTarget, LinkError, PositionSample, VehicleLink
+from companion.link.base import (
+    AttitudeSample,
+    AttitudeTarget,
+    LinkError,
+    PositionSample,
+    VehicleLink,
+    VehicleTelemetry,
+)
 
 HEARTBEAT_REFRESH_S = 0.5
 COMPONENT_ID = 191
@@ -73,7 +81,6 @@ class MavsdkLink(VehicleLink):
         """mavsdk.asyncio.Mavsdk once wait_vehicle has run (MAVSDK ships no type information)."""
         self._system: Any = None
         self._ready = asyncio.Event()
-        self._connected = False
 
     async def wait_vehicle(self, timeout_s: float) -> str:
         from mavsdk import ComponentType
@@ -103,7 +110,6 @@ class MavsdkLink(VehicleLink):
         self._action = ActionAsync(system)
         self._param = ParamAsync(system)
         self._direct = MavlinkDirectAsync(system)
-        self._connected = True
         self.telemetry.autopilot = "px4"
         self._ready.set()
         return "px4"
@@ -112,58 +118,8 @@ class MavsdkLink(VehicleLink):
 
     async def run(self) -> None:
         await self._ready.wait()
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(self._attitude())
-            tg.create_task(self._rates())
-            tg.create_task(self._position())
-            tg.create_task(self._airspeed())
-            tg.create_task(self._flight_mode())
-            tg.create_task(self._texts())
-            tg.create_task(self._connection())
-            tg.create_task(self._heartbeat_refresh())
-
-    async def _attitude(self) -> None:
-        async for e in self._telemetry.subscribe_attitude_euler():
-            p, q, r = self._body_rates
-            self.telemetry.on_attitude(AttitudeSample(
-                e.timestamp_us * 1e-6, math.radians(e.roll_deg), math.radians(e.pitch_deg),
-                math.radians(((e.yaw_deg + 180.0) % 360.0) - 180.0), p, q, r))
-
-    _body_rates = (0.0, 0.0, 0.0)
-
-    async def _rates(self) -> None:
-        async for w in self._telemetry.subscribe_attitude_angular_velocity_body():
-            self._body_rates = (w.roll_rad_s, w.pitch_rad_s, w.yaw_rad_s)
-
-    async def _position(self) -> None:
-        async for pv in self._telemetry.subscribe_position_velocity_ned():
-            t = self.telemetry.time_s  # MAVSDK gives no stamp: the newest vehicle time
-            if t is not None:
-                self.telemetry.on_position(PositionSample(t, pv.position.north_m, pv.position.east_m,
-                                                          -pv.position.down_m, pv.velocity.north_m_s,
-                                                          pv.velocity.east_m_s))
-
-    async def _airspeed(self) -> None:
-        async for m in self._telemetry.subscribe_fixedwing_metrics():
-            self.telemetry.on_airspeed(m.airspeed_m_s)
-
-    async def _flight_mode(self) -> None:
-        async for mode in self._telemetry.subscribe_flight_mode():
-            self.telemetry.on_heartbeat(_MODE_NAMES.get(mode.name, mode.name))
-
-    async def _texts(self) -> None:
-        async for t in self._telemetry.subscribe_status_text():
-            self.on_text(int(t.type), t.text)
-
-    async def _connection(self) -> None:
-        async for connected in self._system.is_connected_state():
-            self._connected = connected
-
-    async def _heartbeat_refresh(self) -> None:
-        while True:
-            if self._connected and self.telemetry.mode is not None:
-                self.telemetry.on_heartbeat(self.telemetry.mode)
-            await asyncio.sleep(HEARTBEAT_REFRESH_S)
+        await MavsdkFeed(self._system, self._telemetry, self.telemetry,
+                         lambda severity, text: self.on_text(severity, text)).run()
 
     # -- requests ----------------------------------------------------------------------
 
@@ -236,3 +192,71 @@ class MavsdkLink(VehicleLink):
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
+
+
+class MavsdkFeed:
+    """The receive side: one task per MAVSDK telemetry subscription, into a
+    :class:`VehicleTelemetry`. MAVSDK exposes no heartbeats, only a connection state
+    that it drops after missing them; while connected, the heartbeat time is refreshed."""
+
+    def __init__(self, system: Any, plugin: Any, telemetry: VehicleTelemetry,
+                 on_text: Callable[[int, str], None]) -> None:
+        self._system = system
+        self._plugin = plugin
+        """mavsdk's TelemetryAsync."""
+        self.telemetry = telemetry
+        self._on_text = on_text
+        self._connected = True
+        self._body_rates = (0.0, 0.0, 0.0)
+
+    async def run(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._attitude())
+            tg.create_task(self._rates())
+            tg.create_task(self._position())
+            tg.create_task(self._airspeed())
+            tg.create_task(self._flight_mode())
+            tg.create_task(self._texts())
+            tg.create_task(self._connection())
+            tg.create_task(self._heartbeat_refresh())
+
+    async def _attitude(self) -> None:
+        async for e in self._plugin.subscribe_attitude_euler():
+            p, q, r = self._body_rates
+            self.telemetry.on_attitude(AttitudeSample(
+                e.timestamp_us * 1e-6, math.radians(e.roll_deg), math.radians(e.pitch_deg),
+                math.radians(((e.yaw_deg + 180.0) % 360.0) - 180.0), p, q, r))
+
+    async def _rates(self) -> None:
+        async for w in self._plugin.subscribe_attitude_angular_velocity_body():
+            self._body_rates = (w.roll_rad_s, w.pitch_rad_s, w.yaw_rad_s)
+
+    async def _position(self) -> None:
+        async for pv in self._plugin.subscribe_position_velocity_ned():
+            t = self.telemetry.time_s  # MAVSDK gives no stamp: the newest vehicle time
+            if t is not None:
+                self.telemetry.on_position(PositionSample(t, pv.position.north_m, pv.position.east_m,
+                                                          -pv.position.down_m, pv.velocity.north_m_s,
+                                                          pv.velocity.east_m_s))
+
+    async def _airspeed(self) -> None:
+        async for m in self._plugin.subscribe_fixedwing_metrics():
+            self.telemetry.on_airspeed(m.airspeed_m_s)
+
+    async def _flight_mode(self) -> None:
+        async for mode in self._plugin.subscribe_flight_mode():
+            self.telemetry.on_heartbeat(_MODE_NAMES.get(mode.name, mode.name))
+
+    async def _texts(self) -> None:
+        async for t in self._plugin.subscribe_status_text():
+            self._on_text(int(t.type), t.text)
+
+    async def _connection(self) -> None:
+        async for connected in self._system.is_connected_state():
+            self._connected = connected
+
+    async def _heartbeat_refresh(self) -> None:
+        while True:
+            if self._connected and self.telemetry.mode is not None:
+                self.telemetry.on_heartbeat(self.telemetry.mode)
+            await asyncio.sleep(HEARTBEAT_REFRESH_S)
