@@ -8,6 +8,7 @@ vehicle forwards what the companion broadcasts, as ArduPilot's MAVLink routing d
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import os
@@ -27,8 +28,10 @@ from companion.ground import (
     MAX_CHUNKS,
     NAV_MODE_NUMBERS,
     PREFIX,
+    SEVERITY_NOTICE,
     STATUSTEXT_CHARS,
     VALUE_NAMES,
+    GroundReport,
     GroundValues,
     TextLimiter,
     statustext_chunks,
@@ -66,6 +69,43 @@ def test_the_text_limit_passes_a_burst_then_the_sustained_rate_and_counts_the_re
     assert limiter.allow(10.5) is True   # one token back after 1 / rate_hz
     assert limiter.skipped == 2
     assert [limiter.allow(100.0) for _ in range(4)] == [True, True, True, False]  # the bucket refills to the burst only
+
+
+class Link:
+    """Records what the report sends."""
+
+    def __init__(self) -> None:
+        self.texts: list[tuple[int, str, int, int]] = []
+        self.values: list[tuple[float, str, float]] = []
+
+    async def send_statustext(self, severity: int, text: str, text_id: int, chunk_seq: int) -> None:
+        self.texts.append((severity, text, text_id, chunk_seq))
+
+    async def send_named_float(self, time_s: float, name: str, value: float) -> None:
+        self.values.append((time_s, name, value))
+
+
+def test_the_report_sends_what_the_limit_lets_through_says_what_it_held_back_and_numbers_long_texts():
+    link = Link()
+    report = GroundReport(link, rate_hz=1.0, burst=2, values=GroundValues(0.0, 1.0))  # type: ignore[arg-type]
+    # WHEN four texts come at once, then a long one a second later
+    for k in range(4):
+        report.say(10.0, SEVERITY_NOTICE, f"text {k}")
+    report.say(11.0, SEVERITY_NOTICE, "brain: WAYPOINT -> AVOID_CYLINDER: obstacle 1 (cylinder) threatens, "
+                                      "keeping it on the right")
+    report.say(11.0, SEVERITY_NOTICE, "short again, one chunk")  # no token left: held back
+    asyncio.run(report.send(11.0, ControlState.IN_CONTROL))
+    # THEN the burst goes, then the long text in chunks of one id, carrying the count held back
+    assert [t[1] for t in link.texts[:2]] == [PREFIX + "text 0", PREFIX + "text 1"]
+    assert all(t[2] == 0 and t[3] == 0 for t in link.texts[:2])
+    chunks = link.texts[2:]
+    assert len({t[2] for t in chunks}) == 1 and chunks[0][2] != 0
+    assert [t[3] for t in chunks] == list(range(len(chunks)))
+    assert "".join(t[1] for t in chunks) == (PREFIX + "brain: WAYPOINT -> AVOID_CYLINDER: obstacle 1 (cylinder) "
+                                             "threatens, keeping it on the right (2 earlier texts not sent: "
+                                             "rate limit)")
+    assert all(len(t[1]) <= STATUSTEXT_CHARS for t in link.texts)
+    assert link.values == []  # ground_values_rate_hz 0
 
 
 def _out(mode, target_id=None, eta_hat=None, eta_d=None):
