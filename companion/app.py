@@ -70,7 +70,7 @@ class CompanionApp:
         lk = config.link
         self.frames = FrameAligner(link.telemetry, pipeline, self.recorder, lk, self.event, self._wake)
         self.ground = GroundReport(link, lk.statustext_rate_hz, lk.statustext_burst,
-                                   GroundValues(lk.ground_values_rate_hz, lk.camera_timeout_s))
+                                   GroundValues(lk.ground_values_rate_hz, lk.camera_timeout_s), self.event)
         self.flight = Flight(config, link, self.frames, self.recorder, self.say, self.ground.values)
         self.pilot = Pilot(config, link, self.flight, self.say)
         self.rates = RateKeeper(link, lk, self.event)

@@ -20,10 +20,11 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from companion.control import ControlState
-from companion.link.base import VehicleLink
+from companion.link.base import LinkError, VehicleLink
 from companion.messages import Measurement
 from companion.navigation import BrainOutput, Mode
 
@@ -154,12 +155,16 @@ class GroundReport:
     :meth:`say` (rate limited, chunked) and the values, when :meth:`send` runs (the
     control task, after each look at the situation)."""
 
-    def __init__(self, link: VehicleLink, rate_hz: float, burst: int, values: GroundValues) -> None:
+    def __init__(self, link: VehicleLink, rate_hz: float, burst: int, values: GroundValues,
+                 event: Callable[[str], None]) -> None:
         self._link = link
         self._limiter = TextLimiter(rate_hz, burst)
         self.values = values
+        self._event = event
         self._queue: list[tuple[int, str]] = []
         self._next_id = 0
+        self.failures = 0
+        """Messages the backend could not send (said in the events, the first and every 100th)."""
 
     def say(self, now_s: float, severity: int, text: str) -> None:
         if not self._limiter.allow(now_s):
@@ -169,15 +174,22 @@ class GroundReport:
         self._queue.append((severity, ascii_text(PREFIX + text + more)))
 
     async def send(self, now_s: float | None, state: ControlState) -> None:
+        """Send the queued texts and, at vehicle time ``now_s``, the values due. A
+        message the backend cannot send is counted, never a reason to stop flying."""
         queue, self._queue = self._queue, []
-        for severity, text in queue:
-            chunks = statustext_chunks(text)
-            text_id = 0
-            if len(chunks) > 1:
-                self._next_id = self._next_id % 65535 + 1
-                text_id = self._next_id
-            for seq, chunk in enumerate(chunks):
-                await self._link.send_statustext(severity, chunk, text_id, seq)
-        if now_s is not None:
-            for name, value in self.values.due(now_s, state):
-                await self._link.send_named_float(now_s, name, value)
+        try:
+            for severity, text in queue:
+                chunks = statustext_chunks(text)
+                text_id = 0
+                if len(chunks) > 1:
+                    self._next_id = self._next_id % 65535 + 1
+                    text_id = self._next_id
+                for seq, chunk in enumerate(chunks):
+                    await self._link.send_statustext(severity, chunk, text_id, seq)
+            if now_s is not None:
+                for name, value in self.values.due(now_s, state):
+                    await self._link.send_named_float(now_s, name, value)
+        except LinkError as err:
+            self.failures += 1
+            if self.failures == 1 or self.failures % 100 == 0:
+                self._event(f"ground station: {err} ({self.failures} so far; the rest of this batch dropped)")

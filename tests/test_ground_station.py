@@ -36,6 +36,7 @@ from companion.ground import (
     TextLimiter,
     statustext_chunks,
 )
+from companion.link.base import LinkError
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation, RollSetpoint
 from companion.navigation import BrainOutput, Mode
 
@@ -87,7 +88,9 @@ class Link:
 
 def test_the_report_sends_what_the_limit_lets_through_says_what_it_held_back_and_numbers_long_texts():
     link = Link()
-    report = GroundReport(link, rate_hz=1.0, burst=2, values=GroundValues(0.0, 1.0))  # type: ignore[arg-type]
+    said: list[str] = []
+    report = GroundReport(link, rate_hz=1.0, burst=2, values=GroundValues(0.0, 1.0),  # type: ignore[arg-type]
+                          event=said.append)
     # WHEN four texts come at once, then a long one a second later
     for k in range(4):
         report.say(10.0, SEVERITY_NOTICE, f"text {k}")
@@ -106,6 +109,24 @@ def test_the_report_sends_what_the_limit_lets_through_says_what_it_held_back_and
                                              "rate limit)")
     assert all(len(t[1]) <= STATUSTEXT_CHARS for t in link.texts)
     assert link.values == []  # ground_values_rate_hz 0
+    assert said == []  # nothing failed
+
+
+class DeadLink(Link):
+    async def send_statustext(self, severity: int, text: str, text_id: int, chunk_seq: int) -> None:
+        raise LinkError("MAVSDK did not send STATUSTEXT: CONNECTION_ERROR")
+
+
+def test_a_message_the_backend_cannot_send_is_counted_and_said_once_never_raised():
+    said: list[str] = []
+    report = GroundReport(DeadLink(), rate_hz=10.0, burst=10, values=GroundValues(0.0, 1.0),  # type: ignore[arg-type]
+                          event=said.append)
+    for k in range(3):
+        report.say(float(k), SEVERITY_NOTICE, f"text {k}")
+        asyncio.run(report.send(float(k), ControlState.IN_CONTROL))
+    assert report.failures == 3
+    assert said == ["ground station: MAVSDK did not send STATUSTEXT: CONNECTION_ERROR (1 so far; the rest of "
+                    "this batch dropped)"]
 
 
 def _out(mode, target_id=None, eta_hat=None, eta_d=None):

@@ -427,11 +427,13 @@ class VehicleLink(abc.ABC):
     @abc.abstractmethod
     async def send_statustext(self, severity: int, text: str, text_id: int, chunk_seq: int) -> None:
         """One STATUSTEXT (at most 50 ASCII characters: one chunk of a longer text, which
-        companion.ground splits; ``text_id`` 0 for a text of one chunk)."""
+        companion.ground splits; ``text_id`` 0 for a text of one chunk). :class:`LinkError`
+        if the backend could not send it."""
 
     @abc.abstractmethod
     async def send_named_float(self, time_s: float, name: str, value: float) -> None:
-        """One NAMED_VALUE_FLOAT (name at most 10 characters), stamped with vehicle time ``time_s``."""
+        """One NAMED_VALUE_FLOAT (name at most 10 characters), stamped with vehicle time
+        ``time_s``; :class:`LinkError` if the backend could not send it."""
 
     @abc.abstractmethod
     async def send_timesync(self) -> None:

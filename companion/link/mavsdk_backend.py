@@ -135,10 +135,15 @@ class MavsdkLink(VehicleLink):
                                                "name": name, "value": value})
 
     async def _send(self, name: str, fields: dict) -> None:
-        """Any MAVLink message, through MAVSDK's MavlinkDirect (fields as JSON)."""
+        """Any MAVLink message, through MAVSDK's MavlinkDirect (fields as JSON); a
+        refusal is a :class:`LinkError`."""
+        from mavsdk import MavsdkError
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        await self._direct.send_message(MavlinkMessage(name, 0, 0, 0, 0, json.dumps(fields)))
+        try:
+            await self._direct.send_message(MavlinkMessage(name, 0, 0, 0, 0, json.dumps(fields)))
+        except MavsdkError as err:
+            raise LinkError(f"MAVSDK did not send {name}: {err}") from None
 
     async def send_timesync(self) -> None:
         """MAVSDK keeps its own TIMESYNC and does not expose it: ages are then relative
