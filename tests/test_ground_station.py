@@ -169,11 +169,12 @@ def test_a_zero_rate_sends_no_values():
 
 
 def _mission(tmp_path: Path) -> Path:
-    """Fig 5's first cylinder on the way to one waypoint 600 m ahead; loiter at the end."""
+    """Fig 5's first cylinder, 150 m ahead, on the way to one waypoint 350 m ahead; loiter at the end."""
     data = yaml.safe_load(FIG5.read_text())
     data["world"]["obstacles"] = data["world"]["obstacles"][:1]
-    data["mission"].update(waypoints_ne_m=[[500, 0]], end_action="loiter")
-    data["sim"] = {"duration_s": 70, "after_mission_s": 3}
+    data["vehicle"]["initial"]["position_ne_m"] = [100, 0]
+    data["mission"].update(waypoints_ne_m=[[450, 0]], end_action="loiter")
+    data["sim"] = {"duration_s": 50, "after_mission_s": 2}
     data["link"] = {"ground_values_rate_hz": 4}
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -193,7 +194,7 @@ def test_a_ground_station_sees_the_companions_heartbeat_texts_and_values(tmp_pat
             sitl = subprocess.Popen(
                 [sys.executable, "-m", "sitl.cli", "serve", str(mission), "--lockstep", "--mavlink",
                  "udpin:127.0.0.1:0", "--mavlink", f"udpout:127.0.0.1:{gcs_port}", "--camera-port", "0",
-                 "--no-mjpeg", "--ready-file", str(ready), "--duration", "70",
+                 "--no-mjpeg", "--ready-file", str(ready), "--duration", "50",
                  "--stop-after-mission", str(logs / "events.log"), "--record", str(tmp_path / "sitl")],
                 stdout=out, stderr=subprocess.STDOUT, env=ENV)
         addresses = json.loads(wait_for(lambda: ready.exists() and ready.read_text(), 30.0, "sitl ready"))
@@ -267,7 +268,7 @@ def test_a_ground_station_sees_the_companions_heartbeat_texts_and_values(tmp_pat
     eta_d = {round(abs(v), 3) for _, name, v in values if name == "eta_d_deg"}
     assert eta_d == {float(config["guidance"]["eta_d_cylinder_deg"])}
     assert any(name == "etahat_deg" for _, name, _ in values)
-    # the range estimate, where the camera gave one, is the distance to the cylinder's surface (truth, 25 %)
+    # the range estimate, where the camera gave one, is the distance to the cylinder's surface (truth; 5 % seen)
     truth = {round(float(r["time_s"]), 2): r for r in _csv(tmp_path / "sitl" / "truth.csv")}
     (cn, ce), radius = config["world"]["obstacles"][0]["center_ne_m"], config["world"]["obstacles"][0]["radius_m"]
     ranges = [(t, v) for t, name, v in values if name == "range_m"]
@@ -275,7 +276,7 @@ def test_a_ground_station_sees_the_companions_heartbeat_texts_and_values(tmp_pat
     for t, v in ranges:
         row = truth[min(truth, key=lambda k: abs(k - t))]
         true_m = math.hypot(float(row["north_m"]) - cn, float(row["east_m"]) - ce) - radius
-        assert v == pytest.approx(true_m, rel=0.25, abs=5.0)
+        assert v == pytest.approx(true_m, rel=0.1)
 
 
 def _csv(path: Path) -> list[dict]:
