@@ -158,6 +158,7 @@ class CompanionApp:
             if isinstance(item, Sync):
                 if pace.on_sync():
                     self.event(f"lockstep: the SITL waits for this companion (paused at t={item.time_s:.2f} s)")
+                self.link.catch_up()  # the pause's telemetry came before its SYNC
                 if not await self.link.telemetry.wait_time(item.time_s, SYNC_TELEMETRY_WAIT_S):
                     self.event(f"lockstep: telemetry for t={item.time_s:.2f} s did not arrive; acting on what there is")
                 pace.pause(item.time_s)

@@ -57,6 +57,9 @@ class ScriptedVehicle(VehicleLink):
             k += 1
             await asyncio.sleep(0.02 / RATE)  # 50 Hz of vehicle time
 
+    def catch_up(self) -> None:
+        pass  # run() hands every sample over as it makes it
+
     async def wait_vehicle(self, timeout_s: float) -> str:
         self.telemetry.autopilot = "ardupilot"
         return "ardupilot"

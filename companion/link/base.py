@@ -416,6 +416,14 @@ class VehicleLink(abc.ABC):
         """The receive task: fill :attr:`telemetry` until cancelled."""
 
     @abc.abstractmethod
+    def catch_up(self) -> None:
+        """Handle now every message already received but not yet read. In lockstep the
+        vehicle sends all of a pause's telemetry before its SYNC, so the pause is then
+        acted on with all of it, whatever the two processes' scheduling (a receive task
+        that has not run yet would leave the newest ATTITUDE out). Nothing to do for a
+        backend that reads on its own thread (MAVSDK)."""
+
+    @abc.abstractmethod
     async def wait_vehicle(self, timeout_s: float) -> str:
         """Wait for the autopilot's first HEARTBEAT; returns "ardupilot" or "px4".
         Raises :class:`LinkError` on timeout or an autopilot this app cannot fly."""

@@ -250,6 +250,9 @@ class PymavlinkLink(VehicleLink):
         finally:
             loop.remove_reader(fd)
 
+    def catch_up(self) -> None:
+        self._drain()
+
     def _drain(self) -> None:
         count = 0
         for msg in read_messages(self._conn, 2000):

@@ -121,6 +121,9 @@ class MavsdkLink(VehicleLink):
         await MavsdkFeed(self._system, self._telemetry, self.telemetry,
                          lambda severity, text: self.on_text(severity, text)).run()
 
+    def catch_up(self) -> None:
+        """MAVSDK reads on its own thread and hands messages over as they come."""
+
     # -- requests ----------------------------------------------------------------------
 
     async def send_heartbeat(self) -> None:
