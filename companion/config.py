@@ -270,6 +270,13 @@ class Navigation(_Model):
         "(an unseen target yields to any threat), dimensionless",
     )
 
+    wall_corner_gap_deg: Num = Field(
+        3.0, ge=0.0, le=20.0,
+        description="Another wall whose extent reaches within this of the followed wall's guided edge and "
+        "runs on past it continues that wall (a concave corner, or the same wall under a new track id): "
+        "the brain follows it on the same side, deg",
+    )
+
     @model_validator(mode="after")
     def _hysteresis(self) -> Navigation:
         if self.avoid_exit_margin_deg < self.avoid_enter_margin_deg:
@@ -290,6 +297,10 @@ class Navigation(_Model):
     @property
     def avoid_exit_margin_rad(self) -> float:
         return math.radians(self.avoid_exit_margin_deg)
+
+    @property
+    def wall_corner_gap_rad(self) -> float:
+        return math.radians(self.wall_corner_gap_deg)
 
 
 class Sensor(_Model):

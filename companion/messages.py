@@ -79,6 +79,15 @@ class ObstacleObservation:
     beyond half the nominal horizontal FOV: its corners look further sideways.)"""
     right_clipped: bool = False
     """As ``left_clipped``, for the right edge."""
+    left_real_end: bool = False
+    """A wall's left edge is the wall's real end: its measured range is nearer than the
+    detection range, so it is a fixed point of the wall, not the paper's virtual obstacle
+    at r_det that slides along the wall with the aircraft. False for a cylinder, a clipped
+    edge, the virtual obstacle, or when the sensor cannot tell (no range). The brain rounds
+    a real end as a point obstacle (companion.navigation), taking its range from
+    ``left_range_m`` or, from a camera, from ``foot``'s line at the edge's bearing."""
+    right_real_end: bool = False
+    """As ``left_real_end``, for the right edge."""
     wall_relative_heading_rad: float | None = None
     """psi - psi_w for a wall, psi_w being the wall direction nearer the aircraft heading,
     so the value lies in (-pi/2, pi/2]. For a curved wall, the tangent at the guidance

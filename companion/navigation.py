@@ -51,6 +51,30 @@ FOLLOW_WALL and the terminal ORBIT, from bearings alone:
   margin: hysteresis; and the nose test keeps a target just left from re-entering at
   once (which chattered between the modes every step).
 
+Wall ends and corners (issue 8 part 4). The wall law guides on the virtual obstacle, the
+point where the wall leaves the detection range; a wall's real end nearer than that is a
+fixed point, and holding a fixed point at |eta_d| < 90 deg spirals into it (rho_dot =
+-V cos eta_d, eq (2)). So:
+
+* Real end. When the followed wall's guided edge is flagged its real end
+  (``ObstacleObservation.left_real_end``, with a range: the sensor's edge range, or the
+  camera's foot line at the edge), the brain places that end in the world frame (from its
+  own position, the heading, the bearing and the range; foot fixes are averaged with
+  inverse-variance weights, an exact edge range replaces the estimate) and rounds it as a
+  cylinder of radius R_e = r_det |sin eta_d_wall| cos(eta_d_cyl) centred on it, with the
+  cylinder law on the tangent eta_end - side asin(R_e / rho), eqs (4)-(5): the steady
+  orbit R_e / cos(eta_d_cyl) is the wall's own standoff r_det |sin eta_d_wall|, and the
+  law keeps the aircraft outside R_e. Bearing and range to the end come from the placed
+  point and the aircraft's position every step, so the end may leave the field of view
+  while it is rounded (its centre is abeam in the orbit) and the target is kept: the mode
+  manager sees the wall with its guided edge on that tangent (:func:`end_tangent`). The
+  rounding ends with the avoidance (exit test on that tangent), and the path is rejoined.
+* Concave corner, re-identification. While a wall is followed, another wall whose extent
+  reaches the followed edge (within ``wall_corner_gap``) and runs on past it on the passing
+  side continues it (:func:`continuing_wall`): the next face of a concave corner, or the
+  same wall under a new track id. The brain follows it on the same side at once, so the
+  corner is followed into the next face and never crossed, and the side survives the new id.
+
 Guidance in the avoidance modes is companion.guidance: eq (17)/(22) (bearing only) or
 (14)/(19) (range and bearing, geometric sensor only), then the autopilot's roll limit.
 Tuning: :class:`companion.config.Navigation`.
@@ -87,6 +111,30 @@ class Target:
     kind: ObstacleKind
     side: int
     last_seen_s: float
+
+
+@dataclass(slots=True)
+class WallEnd:
+    """A followed wall's real end, placed in the world frame and rounded (module docstring)."""
+
+    track_id: int
+    north_m: float
+    east_m: float
+    weight: float
+    """Sum of the inverse variances (1/m^2) of the foot fixes averaged so far; inf once an
+    exact edge range (``left_range_m``/``right_range_m``) placed it."""
+
+
+class EndTangent(NamedTuple):
+    """The circle of radius R_e about a placed wall end, seen from the aircraft."""
+
+    eta_end_rad: float
+    """Bearing of the end from the nose, unwrapped to the passing side's half turn (side +1:
+    in [-pi/2, 3 pi/2), so an end behind on the right stays right of every direction)."""
+    half_width_rad: float
+    """asin(R_e / rho), eq (4); pi/2 when the aircraft is inside the circle."""
+    tangent_range_m: float
+    """sqrt(rho^2 - R_e^2), eq (5); 0 inside the circle."""
 
 
 class Transition(NamedTuple):
@@ -226,6 +274,67 @@ def clear_of(ob: ObstacleObservation, side: int, directions_rad: tuple[float, ..
     return not ob.right_clipped and all(d > ob.right_bearing_rad + margin_rad for d in directions_rad)
 
 
+def guided_edge_rad(ob: ObstacleObservation, side: int) -> float:
+    """The edge the law steers on: the left one when the obstacle is passed on the right."""
+    return ob.left_bearing_rad if side > 0 else ob.right_bearing_rad
+
+
+def real_end_fix(ob: ObstacleObservation, side: int) -> tuple[float, float | None] | None:
+    """(range, 1-sigma or None if exact) of the guided edge when it is the wall's real end:
+    the sensor's edge range (exact), else the camera's foot line at the edge's bearing (its
+    sigma grows as range^2, as the pipeline's cut assumes). None when the edge is not a real
+    end or has no usable range."""
+    flagged = ob.left_real_end if side > 0 else ob.right_real_end
+    if ob.kind is not ObstacleKind.WALL or not flagged:
+        return None
+    rng = ob.left_range_m if side > 0 else ob.right_range_m
+    if rng is not None:
+        return (rng, None) if math.isfinite(rng) and rng > 0.0 else None
+    foot = ob.foot
+    if foot is None:
+        return None
+    r = foot.range_at(guided_edge_rad(ob, side))
+    if r is None or not (math.isfinite(r) and r > 0.0 and foot.range_m > 0.0):
+        return None
+    return r, foot.range_sigma_m * (r / foot.range_m) ** 2
+
+
+def end_tangent(
+    north_m: float, east_m: float, heading_rad: float, end_ne: tuple[float, float], radius_m: float, side: int,
+) -> EndTangent:
+    """Bearing, half-width and tangent range of the circle of ``radius_m`` about a wall end
+    (eqs (4)-(5)), the end's bearing unwrapped to the passing side (:class:`EndTangent`)."""
+    dn, de = end_ne[0] - north_m, end_ne[1] - east_m
+    eta = gd.wrap_pi(math.atan2(de, dn) - heading_rad)
+    if side > 0 and eta < -0.5 * math.pi:
+        eta += 2.0 * math.pi
+    elif side < 0 and eta > 0.5 * math.pi:
+        eta -= 2.0 * math.pi
+    rho = math.hypot(dn, de)
+    if rho <= radius_m:
+        return EndTangent(eta, 0.5 * math.pi, 0.0)
+    return EndTangent(eta, math.asin(radius_m / rho), math.sqrt(rho * rho - radius_m * radius_m))
+
+
+def continuing_wall(
+    obstacles: tuple[ObstacleObservation, ...], target: Target, followed_edge_rad: float, gap_rad: float,
+) -> ObstacleObservation | None:
+    """Another wall that reaches the followed edge (within ``gap_rad``) and runs on past it
+    on the passing side (module docstring); of several, the one reaching farthest."""
+    best = None
+    for ob in obstacles:
+        if ob.kind is not ObstacleKind.WALL or ob.track_id == target.track_id:
+            continue
+        if target.side > 0:
+            if ob.left_bearing_rad < followed_edge_rad <= ob.right_bearing_rad + gap_rad and (
+                    best is None or ob.left_bearing_rad < best.left_bearing_rad):
+                best = ob
+        elif ob.left_bearing_rad - gap_rad <= followed_edge_rad < ob.right_bearing_rad and (
+                best is None or ob.right_bearing_rad > best.right_bearing_rad):
+            best = ob
+    return best
+
+
 # --------------------------------------------------------------------------- the brain
 
 
@@ -257,6 +366,12 @@ class Brain:
         self._prev_heading_rad: float | None = None
         self._unreachable_said = False
         """The last waypoint was reported unreachable (said once; the obstacle is orbited)."""
+        self._end: WallEnd | None = None
+        """The wall target's real end being rounded, once its guided edge was seen to be one."""
+        g = config.guidance
+        self._end_radius_m = gd.wall_standoff_m(config.sensor.detection_range_m, g.eta_d_wall_rad) * math.cos(
+            g.eta_d_cylinder_rad)
+        """R_e: the cylinder law's steady orbit R_e / cos(eta_d_cyl) is the wall standoff."""
 
     @property
     def mission_complete(self) -> bool:
@@ -278,13 +393,28 @@ class Brain:
 
         obstacles = measurement.obstacles if measurement is not None else ()
         old_target = self.target
+        raw_ob = None  # the target's own observation in this frame, as the sensor gave it
+        followed = None  # the wall target's guided edge now (corner / re-identification test)
+        if old_target is not None:
+            raw_ob = next((ob for ob in obstacles if ob.track_id == old_target.track_id), None)
+            if self._end is not None:  # its end is rounded: the mode manager sees the tangent
+                rounded = self._rounding_observation(state, self._end, old_target.side, raw_ob)
+                obstacles = (*(ob for ob in obstacles if ob.track_id != old_target.track_id), rounded)
+                followed = guided_edge_rad(rounded, old_target.side)
+            elif old_target.kind is ObstacleKind.WALL:
+                if raw_ob is not None:
+                    followed = guided_edge_rad(raw_ob, old_target.side)
+                elif self._seen is not None:
+                    followed = guided_edge_rad(self._seen[0], old_target.side) - gd.wrap_pi(
+                        state.heading_rad - self._seen[1])
         self.mode, self.target, target_ob, mode_events = transition(
             self.mode, self.target, obstacles, state.time_s, (0.0, course_rel),
-            (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav,
+            (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav, followed,
         )
         events.extend(mode_events)
         if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
             self._seen, self._wp_hidden, self._hidden_turn_rad = None, False, 0.0
+            self._end, raw_ob = None, target_ob
 
         eta_hat = eta_d = None
         roll = math.nan
@@ -293,8 +423,15 @@ class Brain:
             g = self.config.guidance
             side = self.target.side
             eta_d = side * (g.eta_d_wall_rad if self.target.kind is ObstacleKind.WALL else g.eta_d_cylinder_rad)
-            if target_ob is not None:
-                eta_hat = target_ob.left_bearing_rad if side > 0 else target_ob.right_bearing_rad
+            if raw_ob is not None:
+                self._place_end(state, raw_ob, side, events)
+            if self._end is not None:
+                eta_d = side * g.eta_d_cylinder_rad
+                roll, eta_hat = self._round_end(state, self._end, side, eta_d)
+                if wp_rel is not None and target_ob is not None:
+                    self._wp_hidden = not clear_of(target_ob, side, (wp_rel,), nav.avoid_exit_margin_rad)
+            elif target_ob is not None:
+                eta_hat = guided_edge_rad(target_ob, side)
                 roll = self._avoid(state, target_ob, side, eta_d, 0.0)
                 if math.isfinite(roll):
                     self._seen = (target_ob, state.heading_rad)
@@ -392,6 +529,75 @@ class Brain:
         return line_course_rad(state.north_m, state.east_m, start, self._waypoints[i], nav.path_gain_per_m,
                                nav.approach_angle_rad), 0.0
 
+    def _place_end(self, state: VehicleState, ob: ObstacleObservation, side: int, events: list[str]) -> None:
+        """Place (or refine) the wall's real end in the world when its guided edge is one."""
+        fix = real_end_fix(ob, side)
+        if fix is None:
+            return
+        rng, sigma = fix
+        lam = state.heading_rad + guided_edge_rad(ob, side)
+        n, e = state.north_m + rng * math.cos(lam), state.east_m + rng * math.sin(lam)
+        end = self._end
+        if end is None:
+            weight = math.inf if sigma is None else 1.0 / max(sigma * sigma, 1e-12)
+            self._end = WallEnd(ob.track_id, n, e, weight)
+            standoff = self._end_radius_m / math.cos(self.config.guidance.eta_d_cylinder_rad)
+            events.append(
+                f"obstacle {ob.track_id}: its guided edge is the wall's real end, {rng:.1f} m away: rounding it as a "
+                f"point obstacle at the wall standoff {standoff:.1f} m"
+            )
+        elif sigma is None:
+            end.north_m, end.east_m, end.weight = n, e, math.inf
+        elif math.isfinite(end.weight):
+            w = 1.0 / max(sigma * sigma, 1e-12)
+            total = end.weight + w
+            end.north_m += (n - end.north_m) * w / total
+            end.east_m += (e - end.east_m) * w / total
+            end.weight = total
+
+    def _rounding_observation(
+        self, state: VehicleState, end: WallEnd, side: int, seen: ObstacleObservation | None,
+    ) -> ObstacleObservation:
+        """The wall target while its end is rounded: its guided edge on the tangent to the
+        circle R_e about the end, the far edge the wall's (if seen) or the circle's."""
+        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (end.north_m, end.east_m),
+                          self._end_radius_m, side)
+        edge = tan.eta_end_rad - side * tan.half_width_rad
+        far = tan.eta_end_rad + side * tan.half_width_rad
+        far_clipped = False
+        if seen is not None:
+            seen_far = seen.right_bearing_rad if side > 0 else seen.left_bearing_rad
+            if (seen_far - far) * side > 0.0:
+                far, far_clipped = seen_far, seen.right_clipped if side > 0 else seen.left_clipped
+        left, right = (edge, far) if side > 0 else (far, edge)
+        return ObstacleObservation(
+            end.track_id, ObstacleKind.WALL, min(left, right), max(left, right),
+            left_clipped=side < 0 and far_clipped, right_clipped=side > 0 and far_clipped,
+            wall_relative_heading_rad=seen.wall_relative_heading_rad if seen is not None else None,
+        )
+
+    def _round_end(self, state: VehicleState, end: WallEnd, side: int, eta_d: float) -> tuple[float, float]:
+        """(roll, guided edge bearing) rounding the placed end as a cylinder of radius R_e."""
+        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (end.north_m, end.east_m),
+                          self._end_radius_m, side)
+        edge = tan.eta_end_rad - side * tan.half_width_rad
+        if tan.tangent_range_m <= 0.0:  # inside the circle: turn away as hard as allowed
+            return -side * self.config.autopilot.roll_limit_rad, edge
+        cyl = ObstacleObservation(
+            end.track_id, ObstacleKind.CYLINDER, edge if side > 0 else tan.eta_end_rad - tan.half_width_rad,
+            tan.eta_end_rad + tan.half_width_rad if side > 0 else edge,
+            left_range_m=tan.tangent_range_m, right_range_m=tan.tangent_range_m,
+        )
+        roll = self._avoid(state, cyl, side, eta_d, 0.0)
+        if side * edge > 0.0:
+            # The tangent lies on the passing side of the nose: the straight line misses the
+            # circle, and at zero roll eq (6) moves the edge toward eta_d on its own
+            # (eta_hat_dot = V sin(eta_hat) / rho_hat, of the sign of side), so W = s^2 / 2
+            # decreases without turning away from the end. Only turns toward it are kept:
+            # the end met along the wall is rounded from the wall standoff without a swing.
+            roll = side * max(side * roll, 0.0)
+        return roll, edge
+
     def _avoid(self, state: VehicleState, ob: ObstacleObservation, side: int, eta_d: float, turn_rad: float) -> float:
         """The paper's roll command for the target's guided edge, the bearings of ``ob``
         shifted by a heading change ``turn_rad`` since it was seen (0: seen now)."""
@@ -417,9 +623,14 @@ def transition(
     clear_directions: tuple[float, ...],
     mission_complete: bool,
     nav: Navigation,
+    followed_edge_rad: float | None = None,
 ) -> Transition:
     """The mode manager's one transition function (module docstring): the new mode, the
-    new target, the target's observation in this frame and what happened."""
+    new target, the target's observation in this frame and what happened.
+
+    ``followed_edge_rad``: a wall target's guided edge bearing now (seen, dead-reckoned or
+    the rounded end's tangent), for the corner test (:func:`continuing_wall`); None skips it.
+    """
     events: list[str] = []
     path_mode = Mode.ORBIT if mission_complete else Mode.WAYPOINT
     current = None
@@ -435,6 +646,16 @@ def transition(
             events.append(f"{mode.name} -> {path_mode.name}: obstacle {target.track_id} lost")
             target = None
 
+    if target is not None and target.kind is ObstacleKind.WALL and followed_edge_rad is not None:
+        nxt = continuing_wall(obstacles, target, followed_edge_rad, nav.wall_corner_gap_rad)
+        if nxt is not None:
+            events.append(
+                f"obstacle {target.track_id} -> obstacle {nxt.track_id}: a wall continuing past the followed edge "
+                f"(a corner, or the same wall re-identified), keeping it on the "
+                f"{'right' if target.side > 0 else 'left'}"
+            )
+            return Transition(Mode.FOLLOW_WALL, Target(nxt.track_id, ObstacleKind.WALL, target.side, time_s), nxt,
+                              tuple(events))
     threats = [ob for ob in obstacles if threatens(ob, threat_directions, nav.avoid_enter_margin_rad)]
     if threats:
         widest = max(threats, key=width_rad)

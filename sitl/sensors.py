@@ -27,6 +27,10 @@ the ``*_clipped`` flag on a clipped edge. Choices where the brief is silent:
   ``right_range_m`` are the true ranges of the piece's two *ends*, the left one being the
   end of smaller unwrapped bearing, clipped or not (as a cylinder's clipped edge keeps
   its tangent range).
+* ``left_real_end`` / ``right_real_end``: the edge is the piece's end and that end lies
+  inside the disc (range < r_det): the polyline's own end, a fixed point, not the virtual
+  obstacle on the circle. Decided on truth; never on a clipped edge. A convex corner's
+  vertex (a silhouette point inside a piece) is not flagged.
 * ``wall_relative_heading_rad`` = psi - psi_w, psi_w the direction of the segment at the
   piece's end nearer the nose (smaller |true bearing|), taken mod pi into (-pi/2, pi/2].
 
@@ -73,6 +77,9 @@ _ceil = math.ceil
 _floor = math.floor
 _isfinite = math.isfinite
 
+_REAL_END_TOLERANCE = 1e-6
+"""A piece's end nearer than r_det (1 - this) is a real wall end; one on the circle (a
+crossing, computed to ~1e-12 relative) is the virtual obstacle."""
 _NOISE_BATCH = 4096
 """Standard normals drawn from the generator at a time (one numpy call, not one per edge)."""
 
@@ -442,11 +449,16 @@ class GeometricSensor:
         start_first = p.start_u_rad <= p.end_u_rad
         left_range, right_range = (
             (p.start_range_m, p.end_range_m) if start_first else (p.end_range_m, p.start_range_m))
+        left_u, right_u = (p.start_u_rad, p.end_u_rad) if start_first else (p.end_u_rad, p.start_u_rad)
         start_nearer = abs(p.start_u_rad - psi - off) <= abs(p.end_u_rad - psi - off)
         seg = poly.segments[p.start_segment if start_nearer else p.end_segment]
         rel = wrap_half_pi(psi - _atan2(seg.d_e, seg.d_n))
+        # An edge is the wall's real end when it is the piece's end (not a silhouette point
+        # inside it) and that end lies inside the disc rather than on its circle.
+        real = self._r_det * (1.0 - _REAL_END_TOLERANCE)
         return self._observation(ob.obstacle_index, ObstacleKind.WALL, p.lo_rad - psi - off, p.hi_rad - psi - off,
-                                 left_range, right_range, rel)
+                                 left_range, right_range, rel,
+                                 p.lo_rad >= left_u and left_range < real, p.hi_rad <= right_u and right_range < real)
 
     def _normal(self) -> float:
         if not self._normals:
@@ -456,8 +468,10 @@ class GeometricSensor:
     def _observation(
         self, track_id: int, kind: ObstacleKind, left: float, right: float,
         left_range_m: float, right_range_m: float, rel_heading: float | None,
+        left_real_end: bool = False, right_real_end: bool = False,
     ) -> ObstacleObservation:
-        """Clip true edges to the FOV, add noise to the unclipped ones, keep left <= right."""
+        """Clip true edges to the FOV, add noise to the unclipped ones, keep left <= right.
+        A clipped edge is the image border, never a real end."""
         fov = self._fov_half
         left_clipped = left < -fov
         right_clipped = right > fov
@@ -490,6 +504,8 @@ class GeometricSensor:
             right_bearing_rad=right,
             left_clipped=left_clipped,
             right_clipped=right_clipped,
+            left_real_end=left_real_end and not left_clipped,
+            right_real_end=right_real_end and not right_clipped,
             wall_relative_heading_rad=rel_heading,
             left_range_m=left_range_m,
             right_range_m=right_range_m,

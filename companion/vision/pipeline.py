@@ -55,7 +55,8 @@ the companion's own policy, not a property of the picture (DESIGN.md):
 * A wall's measured foot line gives the paper's virtual obstacle: the point of the
   line at range r_det, bearing eta_n +- acos(D / r_det). An edge of the wall (a real
   end, or the image border) whose foot is beyond r_det by the same margin is moved to
-  that point and is no longer clipped; an end nearer than r_det stays: a real end. So
+  that point and is no longer clipped; an end nearer than r_det by the same margin stays
+  and is flagged a real end (``ObstacleObservation.left_real_end``). So
   the wall law holds on frames that show walls whole, and on frames cut at r_det (the
   flat scene) nothing moves.
 """
@@ -274,22 +275,28 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float) -> ObstacleObs
     half = math.acos(distance / r_det)
     lo, hi = eta_n - half, eta_n + half  # the line's bearings within r_det
 
-    def beyond(bearing_rad: float) -> bool:
+    def offset(bearing_rad: float) -> float:
+        """The foot's range at this bearing less r_det, in sigmas (+inf: not in front, far)."""
         r = foot.range_at(bearing_rad)
         if r is None:
-            return True  # the line is not in front at this bearing: far
+            return math.inf
         sigma = foot.range_sigma_m * (r / foot.range_m) ** 2  # the foot's error grows as range^2
-        return r - gate * sigma > r_det
+        if sigma > 0.0:
+            return (r - r_det) / sigma
+        return 0.0 if r == r_det else math.copysign(math.inf, r - r_det)
 
     left, right = ob.left_bearing_rad, ob.right_bearing_rad
     left_clipped, right_clipped = ob.left_clipped, ob.right_clipped
-    if left < lo and beyond(left):
+    if left < lo and offset(left) > gate:
         left, left_clipped = lo, False
-    if right > hi and beyond(right):
+    if right > hi and offset(right) > gate:
         right, right_clipped = hi, False
     if left > right:
         return None
-    if (left, right) == (ob.left_bearing_rad, ob.right_bearing_rad):
+    # An unclipped edge clearly nearer than r_det is the wall's real end (a fixed point).
+    left_end = not left_clipped and left == ob.left_bearing_rad and offset(left) < -gate
+    right_end = not right_clipped and right == ob.right_bearing_rad and offset(right) < -gate
+    if (left, right, left_end, right_end) == (ob.left_bearing_rad, ob.right_bearing_rad, False, False):
         return ob
     return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
-                   right_clipped=right_clipped)
+                   right_clipped=right_clipped, left_real_end=left_end, right_real_end=right_end)
