@@ -64,16 +64,21 @@ fixed point, and holding a fixed point at |eta_d| < 90 deg spirals into it (rho_
   cylinder of radius R_e = r_det |sin eta_d_wall| cos(eta_d_cyl) centred on it, with the
   cylinder law on the tangent eta_end - side asin(R_e / rho), eqs (4)-(5): the steady
   orbit R_e / cos(eta_d_cyl) is the wall's own standoff r_det |sin eta_d_wall|, and the
-  law keeps the aircraft outside R_e. Bearing and range to the end come from the placed
+  law keeps the aircraft outside R_e. Every real end with a range is widened by its
+  circle in the extent the threat, side and exit tests see (:func:`widen_real_ends`), so
+  an end met in waypoint mode threatens before its circle is reached. Bearing and range to the end come from the placed
   point and the aircraft's position every step, so the end may leave the field of view
   while it is rounded (its centre is abeam in the orbit) and the target is kept: the mode
   manager sees the wall with its guided edge on that tangent (:func:`end_tangent`). The
   rounding ends with the avoidance (exit test on that tangent), and the path is rejoined.
-* Concave corner, re-identification. While a wall is followed, another wall whose extent
-  reaches the followed edge (within ``wall_corner_gap``) and runs on past it on the passing
-  side continues it (:func:`continuing_wall`): the next face of a concave corner, or the
-  same wall under a new track id. The brain follows it on the same side at once, so the
-  corner is followed into the next face and never crossed, and the side survives the new id.
+* Concave corner, re-identification. While a wall is followed, another wall that runs past
+  the followed edge on the passing side continues it (:func:`continuing_wall`) if it
+  reaches that edge (within ``wall_corner_gap``: the faces of a corner meet there, or it is
+  the same wall under a new track id) or lies wholly beyond it and threatens (the next face
+  of a concave corner, which enters the detection range before the corner does). The brain
+  follows it on the same side at once, ahead of the width preemption and the vanishing-
+  point side: a corner is followed into the next face, never crossed, and the side
+  survives a new id. (Passing between the two would need a gap the bearings cannot show.)
 
 Guidance in the avoidance modes is companion.guidance: eq (17)/(22) (bearing only) or
 (14)/(19) (range and bearing, geometric sensor only), then the autopilot's roll limit.
@@ -82,6 +87,7 @@ Tuning: :class:`companion.config.Navigation`.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -299,6 +305,27 @@ def real_end_fix(ob: ObstacleObservation, side: int) -> tuple[float, float | Non
     return r, foot.range_sigma_m * (r / foot.range_m) ** 2
 
 
+def widen_real_ends(ob: ObstacleObservation, radius_m: float) -> ObstacleObservation:
+    """The observation with each real end that has a range (:func:`real_end_fix`) widened
+    outward by its circle of ``radius_m``, asin(R / rho) (a quarter turn within it): the
+    extent the threat, side and exit tests see, since such an end is rounded at that circle."""
+    if ob.kind is not ObstacleKind.WALL or not (ob.left_real_end or ob.right_real_end):
+        return ob
+    left, right = ob.left_bearing_rad, ob.right_bearing_rad
+    for side in (1, -1):
+        fix = real_end_fix(ob, side)
+        if fix is None:
+            continue
+        half = math.asin(radius_m / fix[0]) if fix[0] > radius_m else 0.5 * math.pi
+        if side > 0:
+            left -= half
+        else:
+            right += half
+    if (left, right) == (ob.left_bearing_rad, ob.right_bearing_rad):
+        return ob
+    return dataclasses.replace(ob, left_bearing_rad=left, right_bearing_rad=right)
+
+
 def end_tangent(
     north_m: float, east_m: float, heading_rad: float, end_ne: tuple[float, float], radius_m: float, side: int,
 ) -> EndTangent:
@@ -318,21 +345,28 @@ def end_tangent(
 
 def continuing_wall(
     obstacles: tuple[ObstacleObservation, ...], target: Target, followed_edge_rad: float, gap_rad: float,
+    threat_directions: tuple[float, ...], margin_rad: float,
 ) -> ObstacleObservation | None:
-    """Another wall that reaches the followed edge (within ``gap_rad``) and runs on past it
-    on the passing side (module docstring); of several, the one reaching farthest."""
+    """Another wall that continues the followed one on the passing side (module docstring):
+    it runs past the followed edge on that side (within ``gap_rad``) and either reaches the
+    edge (the faces of a corner meet there; the same wall under a new id covers it) or lies
+    wholly beyond it and threatens (the next face of a concave corner, seen ahead before
+    the corner itself is in range). Of several, the one reaching farthest on that side."""
     best = None
     for ob in obstacles:
         if ob.kind is not ObstacleKind.WALL or ob.track_id == target.track_id:
             continue
-        if target.side > 0:
-            if ob.left_bearing_rad < followed_edge_rad <= ob.right_bearing_rad + gap_rad and (
-                    best is None or ob.left_bearing_rad < best.left_bearing_rad):
-                best = ob
-        elif ob.left_bearing_rad - gap_rad <= followed_edge_rad < ob.right_bearing_rad and (
-                best is None or ob.right_bearing_rad > best.right_bearing_rad):
-            best = ob
-    return best
+        # Bearings mirrored so that the passing side is always "less than the edge".
+        near, far = (ob.left_bearing_rad, ob.right_bearing_rad) if target.side > 0 else (
+            -ob.right_bearing_rad, -ob.left_bearing_rad)
+        edge = target.side * followed_edge_rad
+        if near >= edge + gap_rad:
+            continue  # nothing of it on the passing side
+        if far < edge - gap_rad and not threatens(ob, threat_directions, margin_rad):
+            continue  # wholly on the passing side, apart from the wall, and out of the way
+        if best is None or near < best[0]:
+            best = (near, ob)
+    return best[1] if best is not None else None
 
 
 # --------------------------------------------------------------------------- the brain
@@ -391,12 +425,14 @@ class Brain:
             wn, we = self._waypoints[self.waypoint_index]
             wp_rel = gd.wrap_pi(math.atan2(we - state.east_m, wn - state.north_m) - state.heading_rad)
 
-        obstacles = measurement.obstacles if measurement is not None else ()
+        raw = measurement.obstacles if measurement is not None else ()
+        # The mode manager sees each real end with its circle R_e (it is rounded at R_e).
+        obstacles = tuple(widen_real_ends(ob, self._end_radius_m) for ob in raw)
         old_target = self.target
         raw_ob = None  # the target's own observation in this frame, as the sensor gave it
         followed = None  # the wall target's guided edge now (corner / re-identification test)
         if old_target is not None:
-            raw_ob = next((ob for ob in obstacles if ob.track_id == old_target.track_id), None)
+            raw_ob = next((ob for ob in raw if ob.track_id == old_target.track_id), None)
             if self._end is not None:  # its end is rounded: the mode manager sees the tangent
                 rounded = self._rounding_observation(state, self._end, old_target.side, raw_ob)
                 obstacles = (*(ob for ob in obstacles if ob.track_id != old_target.track_id), rounded)
@@ -414,7 +450,9 @@ class Brain:
         events.extend(mode_events)
         if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
             self._seen, self._wp_hidden, self._hidden_turn_rad = None, False, 0.0
-            self._end, raw_ob = None, target_ob
+            self._end = None
+            raw_ob = None if self.target is None else next(
+                (ob for ob in raw if ob.track_id == self.target.track_id), None)
 
         eta_hat = eta_d = None
         roll = math.nan
@@ -430,11 +468,11 @@ class Brain:
                 roll, eta_hat = self._round_end(state, self._end, side, eta_d)
                 if wp_rel is not None and target_ob is not None:
                     self._wp_hidden = not clear_of(target_ob, side, (wp_rel,), nav.avoid_exit_margin_rad)
-            elif target_ob is not None:
-                eta_hat = guided_edge_rad(target_ob, side)
-                roll = self._avoid(state, target_ob, side, eta_d, 0.0)
+            elif raw_ob is not None and target_ob is not None:
+                eta_hat = guided_edge_rad(raw_ob, side)
+                roll = self._avoid(state, raw_ob, side, eta_d, 0.0)
                 if math.isfinite(roll):
-                    self._seen = (target_ob, state.heading_rad)
+                    self._seen = (raw_ob, state.heading_rad)
                 if wp_rel is not None:
                     self._wp_hidden = not clear_of(target_ob, side, (wp_rel,), nav.avoid_exit_margin_rad)
             elif self._seen is not None:  # out of view: dead-reckon the edge with the heading change
@@ -634,6 +672,19 @@ def transition(
     events: list[str] = []
     path_mode = Mode.ORBIT if mission_complete else Mode.WAYPOINT
     current = None
+    if target is not None and target.kind is ObstacleKind.WALL and followed_edge_rad is not None:
+        # Before the exit and lost tests: a corner's next face blocks the way the followed
+        # face may already leave clear, and a new id may stand for the wall just lost.
+        nxt = continuing_wall(obstacles, target, followed_edge_rad, nav.wall_corner_gap_rad, threat_directions,
+                              nav.avoid_enter_margin_rad)
+        if nxt is not None:
+            events.append(
+                f"obstacle {target.track_id} -> obstacle {nxt.track_id}: a wall continuing past the followed edge "
+                f"(a corner, or the same wall re-identified), keeping it on the "
+                f"{'right' if target.side > 0 else 'left'}"
+            )
+            return Transition(Mode.FOLLOW_WALL, Target(nxt.track_id, ObstacleKind.WALL, target.side, time_s), nxt,
+                              tuple(events))
     if target is not None:
         current = next((ob for ob in obstacles if ob.track_id == target.track_id), None)
         if current is not None:
@@ -646,16 +697,6 @@ def transition(
             events.append(f"{mode.name} -> {path_mode.name}: obstacle {target.track_id} lost")
             target = None
 
-    if target is not None and target.kind is ObstacleKind.WALL and followed_edge_rad is not None:
-        nxt = continuing_wall(obstacles, target, followed_edge_rad, nav.wall_corner_gap_rad)
-        if nxt is not None:
-            events.append(
-                f"obstacle {target.track_id} -> obstacle {nxt.track_id}: a wall continuing past the followed edge "
-                f"(a corner, or the same wall re-identified), keeping it on the "
-                f"{'right' if target.side > 0 else 'left'}"
-            )
-            return Transition(Mode.FOLLOW_WALL, Target(nxt.track_id, ObstacleKind.WALL, target.side, time_s), nxt,
-                              tuple(events))
     threats = [ob for ob in obstacles if threatens(ob, threat_directions, nav.avoid_enter_margin_rad)]
     if threats:
         widest = max(threats, key=width_rad)

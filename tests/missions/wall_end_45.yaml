@@ -7,8 +7,8 @@ description: >
   80 sin(30 deg) = 40 m and goes on north to the waypoint.
 vehicle:
   airspeed_m_s: 15
-  altitude_m: 50
-  initial: {position_ne_m: [0, 0], heading_deg: 0}
+  altitude_m: 30
+  initial: {position_ne_m: [60, 0], heading_deg: 0}
 autopilot:
   roll_limit_deg: 50
   roll_time_constant_s: 0.3
@@ -30,8 +30,8 @@ world:
     # Through (200, 0) at 45 deg: 300 m to the south-west, 30 m to the north-east.
     - {type: wall, points_ne_m: [[-12.1, -212.1], [221.2, 21.2]], height_m: 120}
 mission:
-  waypoints_ne_m: [[500, 0]]
+  waypoints_ne_m: [[400, 0]]
   waypoint_radius_m: 30
 sim:
   control_rate_hz: 50
-  duration_s: 100
+  duration_s: 60

@@ -7,7 +7,7 @@ description: >
   south to the waypoint.
 vehicle:
   airspeed_m_s: 15
-  altitude_m: 50
+  altitude_m: 30
   initial: {position_ne_m: [0, -120], heading_deg: 60}
 autopilot:
   roll_limit_deg: 50

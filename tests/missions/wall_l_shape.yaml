@@ -8,7 +8,7 @@ description: >
   free end at the wall standoff r_det sin(eta_d) = 80 sin(30 deg) = 40 m and flies on.
 vehicle:
   airspeed_m_s: 15
-  altitude_m: 50
+  altitude_m: 30
   initial: {position_ne_m: [0, -150], heading_deg: 45}
 autopilot:
   roll_limit_deg: 50
