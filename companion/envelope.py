@@ -30,6 +30,14 @@ and a curved wall can be followed only where its radius of curvature on the airc
 side, less the standoff r_det sin(eta_d), is at least r_t (a sine wall's tightest
 radius is lambda^2 / (4 pi^2 A), :attr:`companion.config.SineWall.min_curvature_radius_m`).
 
+Wall end. A wall's real end is rounded as a cylinder of radius R_e = r_det |sin
+eta_d_wall| cos(eta_d_cyl) centred on it (companion.navigation): its orbit R_e /
+cos(eta_d_cyl) is the wall standoff, which the roll limit must fly (as any cylinder's
+orbit), and the end is known from when it comes within r_det, its circle's surface then
+r_det - R_e away. Met head-on that is the cylinder case with the surface at r_det - R_e:
+
+    r_det >= sqrt(R_e^2 + 2 R_e r_t) + V t_d.
+
 Where the law holds the edge (the bearing-only law, eq (17)/(22))
 -----------------------------------------------------------------
 Inside its boundary layer the sliding law is proportional: tan(phi) = V/g G(eta_hat)
@@ -169,6 +177,10 @@ class Envelope:
 
     def min_detection_range_wall_m(self) -> float:
         return self.turn_radius_m + self.airspeed_m_s * self.response_delay_s
+
+    def min_detection_range_wall_end_m(self, end_radius_m: float) -> float:
+        """r_det that rounds a wall end met head-on: its circle R_e seen at r_det - R_e."""
+        return self.min_detection_range_cylinder_m(end_radius_m) + end_radius_m
 
     def orbit_flyable(self, radius_m: float, eta_d_rad: float) -> bool:
         """Is the roll that holds the orbit R / cos(eta_d) within the roll limit?"""
@@ -468,6 +480,20 @@ def check(config: MissionConfig) -> list[str]:
             warnings.append(
                 f"{name}: detection range {r_det:.1f} m is below the {wall_needed:.1f} m needed to turn "
                 f"parallel to a wall met head-on"
+            )
+        end_radius = gd.wall_standoff_m(r_det, eta_d_wall) * math.cos(eta_d_cyl)
+        end_needed = env.min_detection_range_wall_end_m(end_radius)
+        if r_det < end_needed:
+            warnings.append(
+                f"{name}: detection range {r_det:.1f} m is below the {end_needed:.1f} m that guarantees "
+                f"rounding the wall's end (as a {end_radius:.1f} m circle: turn radius "
+                f"{env.turn_radius_m:.1f} m, response delay {env.response_delay_s:.2f} s)"
+            )
+        if not env.orbit_flyable(end_radius, eta_d_cyl):
+            warnings.append(
+                f"{name}: the orbit that rounds the wall's end at the standoff "
+                f"{gd.wall_standoff_m(r_det, eta_d_wall):.1f} m is tighter than the {env.turn_radius_m:.1f} m "
+                "turn radius at the roll limit"
             )
         if isinstance(ob, SineWall) and ob.amplitude_m > 0.0:
             tightest = ob.min_curvature_radius_m

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from companion import config as cfg
+from companion import envelope
 from companion.config import load_config, parse_config, parse_yaml, read_text
 from companion.guidance import wall_standoff_m
 from companion.messages import Foot, Measurement, ObstacleKind, ObstacleObservation, VehicleState
@@ -323,3 +324,27 @@ def test_a_wall_end_met_at_45_degrees_through_the_flat_camera():
     result = sim.run(load_config(MISSIONS / "wall_end_45.yaml", {"sensor.kind": "vision"}))
     # THEN the same bar as with the geometric sensor
     _assert_rounded_safely(result)
+
+
+# ----------------------------------------------------------------------------- the envelope
+
+
+def _end_warnings(r_det_m: float) -> list[str]:
+    config = load_config(MISSIONS / "wall_end_uturn.yaml", {"sensor.detection_range_m": r_det_m})
+    return [w for w in envelope.check(config) if "wall's end" in w]
+
+
+def test_the_envelope_flags_a_wall_end_the_detection_range_cannot_round():
+    # GIVEN the U-turn mission: V = 15 m/s, roll limit 50 deg, so r_t = V^2 / (g tan 50) =
+    # 19.25 m (19.3 printed); t_d = 0.3 + 50/90 + 1/30 + 1/50 = 0.909 s, V t_d = 13.6 m; eta_d_wall 30,
+    # eta_d_cyl 35 deg: R_e = r_det sin 30 cos 35 = 0.41 r_det
+    # WHEN r_det = 40 m: R_e = 16.4 m, and sqrt(R_e^2 + 2 R_e r_t) + V t_d = 43.6 m > 40 m
+    # (the head-on wall minimum r_t + V t_d = 32.9 m is met: only the end check fails)
+    config = load_config(MISSIONS / "wall_end_uturn.yaml", {"sensor.detection_range_m": 40.0})
+    assert config.sensor.detection_range_m > envelope.Envelope.from_config(config).min_detection_range_wall_m()
+    (warning,) = _end_warnings(40.0)
+    assert "43.6 m" in warning and "16.4 m circle" in warning
+    # WHEN r_det = 50 m: R_e = 20.5 m, the bound 48.4 m: inside
+    assert _end_warnings(50.0) == []
+    # WHEN r_det = 35 m the standoff 17.5 m is also below r_t: that orbit is not flyable
+    assert any("tighter than the 19.3 m turn radius" in w for w in _end_warnings(35.0))

@@ -15,6 +15,7 @@ autopilot:
   roll_time_constant_s: 0.3
   roll_rate_limit_deg_s: 90
 guidance:
+  control_rate_hz: 50
   law: sliding
   rho_hat_min_m: 5.0
   epsilon_cylinder_deg: 5
@@ -33,5 +34,4 @@ mission:
   waypoints_ne_m: [[500, 200]]
   waypoint_radius_m: 30
 sim:
-  control_rate_hz: 50
   duration_s: 200
