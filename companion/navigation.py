@@ -37,7 +37,8 @@ FOLLOW_WALL and the terminal ORBIT, from bearings alone:
   obstacle to the right (side +1) is guided on its left edge with eta_d > 0. A wall is
   followed in its direction nearer the heading (psi_w with |psi - psi_w| <= 90 deg);
   it lies on the left when its visible chord is left of that direction's vanishing
-  bearing -(psi - psi_w) (side -1: guided on the chord's right end, eta_d < 0).
+  bearing -(psi - psi_w) (side -1: guided on the chord's right end, eta_d < 0). A wall
+  with one real end in range is passed round that end (:func:`choose_side`).
 * Continuity: a target out of view (the roll reversal of the sliding law can carry
   the guided edge past the border) is kept, with its side, for ``target_lost_s``; the
   tracker re-associates it by the bearing predicted from the heading change
@@ -65,8 +66,12 @@ fixed point, and holding a fixed point at |eta_d| < 90 deg spirals into it (rho_
   cylinder law on the tangent eta_end - side asin(R_e / rho), eqs (4)-(5): the steady
   orbit R_e / cos(eta_d_cyl) is the wall's own standoff r_det |sin eta_d_wall|, and the
   law keeps the aircraft outside R_e. Every real end with a range is widened by its
-  circle in the extent the threat, side and exit tests see (:func:`widen_real_ends`), so
-  an end met in waypoint mode threatens before its circle is reached. Bearing and range to the end come from the placed
+  circle in the extent the threat and exit tests see (:func:`widen_real_ends`), so an end
+  met in waypoint mode threatens before its circle is reached; a wall newly threatening
+  with one such end is passed round it (:func:`choose_side`). When the wall is
+  seen again past the circle on the passing side (its guided edge the virtual obstacle,
+  beyond the tangent: the end rounded to the far face, or a wall seen end-on running on
+  behind it), the wall law resumes. Bearing and range to the end come from the placed
   point and the aircraft's position every step, so the end may leave the field of view
   while it is rounded (its centre is abeam in the orbit) and the target is kept: the mode
   manager sees the wall with its guided edge on that tangent (:func:`end_tangent`). The
@@ -264,12 +269,24 @@ def threatens(ob: ObstacleObservation, directions_rad: tuple[float, ...], margin
     return any(lo <= d <= hi for d in directions_rad)
 
 
-def choose_side(ob: ObstacleObservation) -> int:
-    """+1: pass with the obstacle on the right (guide its left edge), -1: the mirror."""
-    if ob.kind is ObstacleKind.WALL and ob.wall_relative_heading_rad is not None:
-        vanishing = -ob.wall_relative_heading_rad
-        mid = 0.5 * (ob.left_bearing_rad + ob.right_bearing_rad)
-        return -1 if mid < vanishing else 1
+def choose_side(ob: ObstacleObservation, end_radius_m: float = 0.0) -> int:
+    """+1: pass with the obstacle on the right (guide its left edge), -1: the mirror.
+
+    A wall with one ranged real end (:func:`real_end_fix`) is passed round that end: the
+    detour round a known end is bounded, the wall beyond its other edge may go on (and seen
+    end-on, the vanishing-point test below is a coin toss). A wall with both ends ranged
+    is passed like a cylinder, its extent widened by the ends' circles of ``end_radius_m``
+    (:func:`widen_real_ends`)."""
+    if ob.kind is ObstacleKind.WALL:
+        left_end, right_end = real_end_fix(ob, 1) is not None, real_end_fix(ob, -1) is not None
+        if left_end != right_end:
+            return 1 if left_end else -1
+        if left_end:
+            ob = widen_real_ends(ob, end_radius_m)
+        elif ob.wall_relative_heading_rad is not None:
+            vanishing = -ob.wall_relative_heading_rad
+            mid = 0.5 * (ob.left_bearing_rad + ob.right_bearing_rad)
+            return -1 if mid < vanishing else 1
     return 1 if abs(ob.left_bearing_rad) <= abs(ob.right_bearing_rad) else -1
 
 
@@ -351,7 +368,11 @@ def continuing_wall(
     it runs past the followed edge on that side (within ``gap_rad``) and either reaches the
     edge (the faces of a corner meet there; the same wall under a new id covers it) or lies
     wholly beyond it and threatens (the next face of a concave corner, seen ahead before
-    the corner itself is in range). Of several, the one reaching farthest on that side."""
+    the corner itself is in range). Of several, the one reaching farthest on that side.
+    None when the followed edge is behind the beam (a rounded end left behind): what lies
+    ahead does not continue it."""
+    if abs(followed_edge_rad) > 0.5 * math.pi:
+        return None
     best = None
     for ob in obstacles:
         if ob.kind is not ObstacleKind.WALL or ob.track_id == target.track_id:
@@ -426,13 +447,16 @@ class Brain:
             wp_rel = gd.wrap_pi(math.atan2(we - state.east_m, wn - state.north_m) - state.heading_rad)
 
         raw = measurement.obstacles if measurement is not None else ()
-        # The mode manager sees each real end with its circle R_e (it is rounded at R_e).
-        obstacles = tuple(widen_real_ends(ob, self._end_radius_m) for ob in raw)
+        obstacles = raw
         old_target = self.target
         raw_ob = None  # the target's own observation in this frame, as the sensor gave it
         followed = None  # the wall target's guided edge now (corner / re-identification test)
         if old_target is not None:
             raw_ob = next((ob for ob in raw if ob.track_id == old_target.track_id), None)
+            if self._end is not None and raw_ob is not None and self._wall_beyond_end(state, raw_ob, old_target.side):
+                events.append(f"obstacle {old_target.track_id}: the wall runs on past its end's circle on the "
+                              "passing side: following it again (wall law)")
+                self._end = None
             if self._end is not None:  # its end is rounded: the mode manager sees the tangent
                 rounded = self._rounding_observation(state, self._end, old_target.side, raw_ob)
                 obstacles = (*(ob for ob in obstacles if ob.track_id != old_target.track_id), rounded)
@@ -446,6 +470,7 @@ class Brain:
         self.mode, self.target, target_ob, mode_events = transition(
             self.mode, self.target, obstacles, state.time_s, (0.0, course_rel),
             (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav, followed,
+            self._end_radius_m,
         )
         events.extend(mode_events)
         if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
@@ -593,6 +618,20 @@ class Brain:
             end.east_m += (e - end.east_m) * w / total
             end.weight = total
 
+    def _wall_beyond_end(self, state: VehicleState, ob: ObstacleObservation, side: int) -> bool:
+        """Is the wall seen past the rounded end's circle on the passing side? Its guided edge
+        is then the virtual obstacle (not an end, not the image border) beyond the circle's
+        tangent: the end has been rounded to the wall's far face (or the wall, seen end-on,
+        runs on behind it), and orbiting on would cross the wall, so the wall law resumes."""
+        assert self._end is not None
+        if ob.left_real_end if side > 0 else ob.right_real_end:
+            return False
+        if ob.left_clipped if side > 0 else ob.right_clipped:
+            return False
+        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (self._end.north_m, self._end.east_m),
+                          self._end_radius_m, side)
+        return side * (guided_edge_rad(ob, side) - (tan.eta_end_rad - side * tan.half_width_rad)) < 0.0
+
     def _rounding_observation(
         self, state: VehicleState, end: WallEnd, side: int, seen: ObstacleObservation | None,
     ) -> ObstacleObservation:
@@ -662,13 +701,21 @@ def transition(
     mission_complete: bool,
     nav: Navigation,
     followed_edge_rad: float | None = None,
+    end_radius_m: float = 0.0,
 ) -> Transition:
     """The mode manager's one transition function (module docstring): the new mode, the
-    new target, the target's observation in this frame and what happened.
+    new target, the target's observation in this frame (each ranged real end widened by
+    its circle) and what happened.
 
     ``followed_edge_rad``: a wall target's guided edge bearing now (seen, dead-reckoned or
     the rounded end's tangent), for the corner test (:func:`continuing_wall`); None skips it.
+    ``end_radius_m``: R_e, the circle a wall's real end is rounded at (0: ends not widened):
+    the threat, exit and width tests see each ranged real end with it (:func:`widen_real_ends`),
+    and the side of an end-on wall is chosen with it (:func:`choose_side`).
     """
+    raw = obstacles
+    if end_radius_m > 0.0:
+        obstacles = tuple(widen_real_ends(ob, end_radius_m) for ob in raw)
     events: list[str] = []
     path_mode = Mode.ORBIT if mission_complete else Mode.WAYPOINT
     current = None
@@ -703,7 +750,7 @@ def transition(
         if target is None or current is None or (
             widest.track_id != target.track_id and width_rad(widest) > nav.preempt_width_ratio * width_rad(current)
         ):
-            side = choose_side(widest)
+            side = choose_side(next(ob for ob in raw if ob.track_id == widest.track_id), end_radius_m)
             new_mode = Mode.FOLLOW_WALL if widest.kind is ObstacleKind.WALL else Mode.AVOID_CYLINDER
             unseen = " (unseen)" if target is not None and current is None else ""
             events.append(

@@ -348,3 +348,11 @@ def test_the_envelope_flags_a_wall_end_the_detection_range_cannot_round():
     assert _end_warnings(50.0) == []
     # WHEN r_det = 35 m the standoff 17.5 m is also below r_t: that orbit is not flyable
     assert any("tighter than the 19.3 m turn radius" in w for w in _end_warnings(35.0))
+
+
+def test_a_followed_edge_behind_the_beam_is_continued_by_nothing():
+    # GIVEN a rounded end left behind on the right (its tangent at 120 deg) and a wall
+    # ahead across the nose THEN that wall is a new threat, not a continuation
+    target = Target(0, ObstacleKind.WALL, 1, 0.0)
+    ahead = _wall(1, -20.0, 10.0)
+    assert continuing_wall((ahead,), target, D(120.0), NAV.wall_corner_gap_rad, (0.0,), 0.0) is None
