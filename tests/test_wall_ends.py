@@ -27,6 +27,7 @@ from companion.navigation import (
     Brain,
     Mode,
     Target,
+    choose_side,
     continuing_wall,
     end_tangent,
     real_end_fix,
@@ -356,3 +357,56 @@ def test_a_followed_edge_behind_the_beam_is_continued_by_nothing():
     target = Target(0, ObstacleKind.WALL, 1, 0.0)
     ahead = _wall(1, -20.0, 10.0)
     assert continuing_wall((ahead,), target, D(120.0), NAV.wall_corner_gap_rad, (0.0,), 0.0) is None
+
+
+# ----------------------------------------------------------------------------- side and handover
+
+
+def test_a_wall_with_one_ranged_real_end_is_passed_round_that_end():
+    # GIVEN a wall whose right edge is its real end 12 m left of the path, the wall running
+    # away west (psi - psi_w = 80 deg: vanishing bearing -80 deg, left of the chord, so the
+    # vanishing-point test alone would keep it on the right and follow it west)
+    ob = ObstacleObservation(0, ObstacleKind.WALL, D(-60.0), D(-25.0), right_real_end=True, right_range_m=27.0,
+                             wall_relative_heading_rad=D(80.0))
+    assert choose_side(dataclasses.replace(ob, right_real_end=False)) == 1
+    # THEN it is passed with the end on the left (side -1: guided on that end)
+    assert choose_side(ob, 9.0) == -1
+    # AND the mirror: the end as the left edge is kept on the right
+    mirror = ObstacleObservation(0, ObstacleKind.WALL, D(25.0), D(60.0), left_real_end=True, left_range_m=27.0,
+                                 wall_relative_heading_rad=D(-80.0))
+    assert choose_side(mirror, 9.0) == 1
+
+
+def test_a_short_wall_with_both_ends_in_range_is_passed_like_a_cylinder():
+    # GIVEN a 30 m wall wholly inside r_det, its ends at -5 deg (50 m) and +20 deg (60 m),
+    # circles of 10 m: widened by asin(10/50) = 11.5 deg and asin(10/60) = 9.6 deg
+    ob = ObstacleObservation(0, ObstacleKind.WALL, D(-5.0), D(20.0), left_real_end=True, right_real_end=True,
+                             left_range_m=50.0, right_range_m=60.0, wall_relative_heading_rad=D(-60.0))
+    # THEN the nearer widened edge to the nose is the left one (16.5 deg against 29.6 deg):
+    # passed with the wall on the right
+    assert choose_side(ob, 10.0) == 1
+
+
+def test_the_wall_law_resumes_when_the_wall_is_seen_past_the_rounded_ends_circle():
+    brain = _brain((0.0, -1000.0))  # the waypoint far left, behind the wall's far face
+    g = brain.config.guidance
+    radius = wall_standoff_m(80.0, g.eta_d_wall_rad) * math.cos(g.eta_d_cylinder_rad)
+    # GIVEN a wall followed on the right whose end, 30 deg right at 79 m, is being rounded
+    brain.target = Target(0, ObstacleKind.WALL, 1, 0.0)
+    brain.mode = Mode.FOLLOW_WALL
+    end = ObstacleObservation(0, ObstacleKind.WALL, D(30.0), D(45.0), right_clipped=True, left_real_end=True,
+                              left_range_m=79.0, wall_relative_heading_rad=0.0)
+    brain.step(_state(0.0), Measurement(0.0, (end,)))
+    tangent = D(30.0) - math.asin(radius / 79.0)
+    # WHEN the wall is seen with its guided edge the virtual obstacle inside the tangent
+    # (right of it): still rounding
+    inside = dataclasses.replace(end, left_bearing_rad=tangent + D(5.0), left_real_end=False, left_range_m=80.0)
+    out = brain.step(_state(0.02), Measurement(0.02, (inside,)))
+    assert out.eta_d_rad == pytest.approx(g.eta_d_cylinder_rad)
+    # WHEN it is seen past the tangent on the passing side (left of it) THEN the wall law
+    # resumes on that virtual obstacle, with the wall's eta_d, and says so
+    beyond = dataclasses.replace(inside, left_bearing_rad=tangent - D(5.0))
+    out = brain.step(_state(0.04), Measurement(0.04, (beyond,)))
+    assert any("runs on past its end's circle" in e for e in out.events)
+    assert out.eta_d_rad == pytest.approx(g.eta_d_wall_rad)
+    assert out.eta_hat_rad == pytest.approx(tangent - D(5.0))
