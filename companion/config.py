@@ -478,6 +478,13 @@ class Vision(_Model):
         "1-sigma is tracked but not reported (not a threat), and a wall's foot line is cut at the detection range "
         "only where its end is that clearly beyond it, sigmas",
     )
+    real_end_margin_fraction: Num = Field(
+        0.05, ge=0.0, le=0.5,
+        description="A wall's edge is flagged its real end only where its foot is nearer than "
+        "sensor.detection_range_m by this fraction of it as well as by range_gate_sigma: the foot line is fitted "
+        "straight, and a curved wall's cut at the detection range lies off it by about its sag (fig 7's sine wall: "
+        "1.4 %), dimensionless",
+    )
 
     @property
     def attitude_mismatch_max_rad(self) -> float:

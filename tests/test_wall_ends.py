@@ -106,6 +106,12 @@ def test_the_pipeline_cut_flags_an_end_whose_foot_is_clearly_nearer_than_r_det()
     # AND a clipped edge (the image border) is never an end
     ob = _cut_wall(_foot_wall(-30.0, 20.0, 50.0, 0.0, left_clipped=True), R_DET, 2.0)
     assert ob is not None and not ob.left_real_end and ob.right_real_end
+    # AND with a 5 m margin (vision.real_end_margin_fraction 0.05 of r_det) an edge whose
+    # foot is 96.5 m away (50 / cos 58.8 deg; sigma 0.1 m at 50 m, so 2 sigma = 0.74 m there)
+    # is an end without the margin, not with it (96.5 + 5 > 100)
+    near_cut = _foot_wall(-30.0, 58.8, 50.0, 0.0, sigma_m=0.1)
+    assert _cut_wall(near_cut, R_DET, 2.0).right_real_end
+    assert not _cut_wall(near_cut, R_DET, 2.0, 5.0).right_real_end
 
 
 # ----------------------------------------------------------------------------- pure helpers

@@ -55,8 +55,9 @@ the companion's own policy, not a property of the picture (DESIGN.md):
 * A wall's measured foot line gives the paper's virtual obstacle: the point of the
   line at range r_det, bearing eta_n +- acos(D / r_det). An edge of the wall (a real
   end, or the image border) whose foot is beyond r_det by the same margin is moved to
-  that point and is no longer clipped; an end nearer than r_det by the same margin stays
-  and is flagged a real end (``ObstacleObservation.left_real_end``). So
+  that point and is no longer clipped; an end nearer than r_det by the same margin (and
+  by ``vision.real_end_margin_fraction`` of r_det: a curved wall's foot bends off the
+  fitted line) stays and is flagged a real end (``ObstacleObservation.left_real_end``). So
   the wall law holds on frames that show walls whole, and on frames cut at r_det (the
   flat scene) nothing moves.
 """
@@ -186,7 +187,7 @@ class VisionPipeline:
             if ob.range_m is not None and ob.range_sigma_m is not None and ob.range_m - gate * ob.range_sigma_m > r_det:
                 continue  # tracked, not reported: beyond the detection range
             if ob.kind is ObstacleKind.WALL and ob.foot is not None and ob.foot.line_distance_m is not None:
-                cut = _cut_wall(ob, r_det, gate)
+                cut = _cut_wall(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
                 if cut is None:
                     continue
                 ob = cut
@@ -263,10 +264,12 @@ class VisionPipeline:
         return gray
 
 
-def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float) -> ObstacleObservation | None:
+def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float = 0.0
+              ) -> ObstacleObservation | None:
     """The wall's extent within the detection range along its measured foot line: each
     edge whose foot lies clearly beyond r_det moved to the line's point at r_det (the
-    virtual obstacle); None when no part of it is within r_det (module docstring)."""
+    virtual obstacle), each nearer by ``gate`` sigmas and ``end_margin_m`` flagged a real
+    end; None when no part of it is within r_det (module docstring)."""
     foot = ob.foot
     assert foot is not None and foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
     distance, eta_n = foot.line_distance_m, foot.line_normal_bearing_rad
@@ -275,12 +278,14 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float) -> ObstacleObs
     half = math.acos(distance / r_det)
     lo, hi = eta_n - half, eta_n + half  # the line's bearings within r_det
 
-    def offset(bearing_rad: float) -> float:
-        """The foot's range at this bearing less r_det, in sigmas (+inf: not in front, far)."""
+    def offset(bearing_rad: float, margin_m: float = 0.0) -> float:
+        """The foot's range at this bearing less r_det (and ``margin_m`` more), in sigmas
+        (+inf: not in front, far)."""
         r = foot.range_at(bearing_rad)
         if r is None:
             return math.inf
         sigma = foot.range_sigma_m * (r / foot.range_m) ** 2  # the foot's error grows as range^2
+        r += margin_m
         if sigma > 0.0:
             return (r - r_det) / sigma
         return 0.0 if r == r_det else math.copysign(math.inf, r - r_det)
@@ -294,8 +299,8 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float) -> ObstacleObs
     if left > right:
         return None
     # An unclipped edge clearly nearer than r_det is the wall's real end (a fixed point).
-    left_end = not left_clipped and left == ob.left_bearing_rad and offset(left) < -gate
-    right_end = not right_clipped and right == ob.right_bearing_rad and offset(right) < -gate
+    left_end = not left_clipped and left == ob.left_bearing_rad and offset(left, end_margin_m) < -gate
+    right_end = not right_clipped and right == ob.right_bearing_rad and offset(right, end_margin_m) < -gate
     if (left, right, left_end, right_end) == (ob.left_bearing_rad, ob.right_bearing_rad, False, False):
         return ob
     return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
