@@ -293,6 +293,22 @@ def test_replay_flies_the_row_again(tmp_path, capsys):
     assert "eta_d_cylinder_deg" in capsys.readouterr().err
 
 
+def test_replay_of_an_unreadable_or_outdated_record_is_one_clear_error(tmp_path, capsys):
+    # GIVEN a sweep directory recorded with a parameter at its pre-move place, and one corrupt
+    spec, base = load_spec(_spec(tmp_path))
+    out = tmp_path / "sweep"
+    engine.prepare(spec, base, out, resume=False)
+    record = out / engine.SWEEP_FILE
+    record.write_text(record.read_text().replace("guidance.control_rate_hz", "sim.control_rate_hz"))
+    # WHEN either is replayed THEN exit status 2 and one line naming the file and the field
+    assert cli.main(["sweep", "replay", str(out), "0", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert f"{record}: " in err and "sim.control_rate_hz" in err and "Traceback" not in err
+    record.write_text("{not json")
+    assert cli.main(["sweep", "replay", str(out), "0", "--out", str(tmp_path / "r")]) == 2
+    assert "not a readable sweep record" in capsys.readouterr().err
+
+
 def test_wilson_and_clopper_pearson():
     # Wilson with k = 0: the upper end is z^2 / (n + z^2)
     z2 = 1.959963984540054**2

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+from pydantic import ValidationError
 
-from companion.config import ConfigError
+from companion.config import ConfigError, _format_validation
 from sitl.sweep import encounter
 from sitl.sweep.spec import SweepSpec
 
@@ -111,8 +112,16 @@ def load_recorded(out: Path) -> tuple[SweepSpec, dict]:
     path = out / SWEEP_FILE
     if not path.is_file():
         raise ConfigError(f"{out}: not a sweep directory (no {SWEEP_FILE})")
-    record = json.loads(path.read_text())
-    return SweepSpec.model_validate(record["spec"]), record["base"]
+    try:
+        record = json.loads(path.read_text())
+        spec, base = record["spec"], record["base"]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as err:
+        raise ConfigError(f"{path}: not a readable sweep record ({type(err).__name__}: {err})") from None
+    try:
+        return SweepSpec.model_validate(spec), base
+    except ValidationError as err:
+        # e.g. a directory recorded before a config field moved: say so, name the field
+        raise ConfigError(_format_validation(path, err) + " (recorded by an older version? re-run the sweep)") from None
 
 
 def _error_rows(row_ids: list[int], why: str) -> list[dict]:
