@@ -216,6 +216,32 @@ def _clip_to_rect(poly: list, x0: float, y0: float, x1: float, y1: float) -> lis
     return poly
 
 
+def _texture_from_image(quad: list, c0: float, c1: float, rz: float) -> tuple | None:
+    """The homography (rows of plain floats) taking the image quad ``quad`` (vertices for
+    texture points (c0, 0), (c1, 0), (c1, rz), (c0, rz)) to texture coordinates; None if
+    the quad is degenerate. Heckbert's closed form of the square-to-quad map, inverted
+    by its adjugate (an 8x8 solve, as cv2.getPerspectiveTransform does, costs 20x more)."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = quad
+    dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+    dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+    det = dx1 * dy2 - dx2 * dy1
+    if det == 0.0:
+        return None
+    g = (dx3 * dy2 - dx2 * dy3) / det
+    h = (dx1 * dy3 - dx3 * dy1) / det
+    a, b, c = x1 - x0 + g * x1, x3 - x0 + h * x3, x0
+    d, e, f = y1 - y0 + g * y1, y3 - y0 + h * y3, y0
+    # Square -> image is [[a, b, c], [d, e, f], [g, h, 1]]; its adjugate is image -> square.
+    s0, s1, s2 = e - f * h, c * h - b, b * f - c * e
+    t0, t1, t2 = f * g - d, a - c * g, c * d - a * f
+    w0, w1, w2 = d * h - e * g, b * g - a * h, a * e - b * d
+    if w0 == 0.0 and w1 == 0.0 and w2 == 0.0:
+        return None
+    # Square (s, t) -> texture (c0 + (c1 - c0) s, rz t).
+    sc = c1 - c0
+    return ((sc * s0 + c0 * w0, sc * s1 + c0 * w1, sc * s2 + c0 * w2), (rz * t0, rz * t1, rz * t2), (w0, w1, w2))
+
+
 def _drop_degenerate(pts: np.ndarray, flags: np.ndarray, poly: np.ndarray):
     """Remove polygons left with fewer than 3 vertices by clipping."""
     if not len(pts):
@@ -333,6 +359,7 @@ class Renderer:
         self._rng = np.random.default_rng(sensor_cfg.seed)
         self._image = np.empty((k.height_px, k.width_px, 3), np.uint8)
         self._row = np.empty((1, k.width_px, 3), np.uint8)
+        self._crop_buf = np.empty((0, 0, 3), np.uint8)
         self._noise = None
         if camera_cfg.noise_sigma > 0.0:
             bank_rng = np.random.default_rng(sensor_cfg.seed + 7919)
@@ -524,16 +551,17 @@ class Renderer:
         """Warp a surface texture onto its quad (sitl.scenery: the texture's columns run
         along the surface from s0 to s1 metres, its rows up to the height). Silhouette
         edges keep scenery.TEXTURE_MARGIN_PX of the flat fill (its exact anti-aliased
-        coverage); shared edges overlap by a pixel."""
+        coverage); shared edges overlap by a pixel. Small-matrix work is in plain floats
+        (four vertices are cheaper without numpy)."""
         k = self.intrinsics
-        c = surf.corners_cam
-        z = c[:, 2]
-        uv = np.stack([k.fx * c[:, 0] / z + k.cx, k.fy * c[:, 1] / z + k.cy], axis=1)
-        lo_uv, hi_uv = uv.min(axis=0), uv.max(axis=0)
-        if (hi_uv - lo_uv).min() < scenery.TEXTURE_MIN_PX or hi_uv[0] < 0 or hi_uv[1] < 0 or \
-                lo_uv[0] > self.width_px or lo_uv[1] > self.height_px:
+        fx, fy, cx, cy = float(k.fx), float(k.fy), float(k.cx), float(k.cy)
+        quad = [(fx * x / z + cx, fy * y / z + cy) for x, y, z in surf.corners_cam.tolist()]
+        us, vs = [p[0] for p in quad], [p[1] for p in quad]
+        if min(max(us) - min(us), max(vs) - min(vs)) < scenery.TEXTURE_MIN_PX or max(us) < 0 or max(vs) < 0 or \
+                min(us) > self.width_px or min(vs) > self.height_px:
             return
-        level = int(math.floor(math.log2(max(float(z.min()) / k.fx / scenery.SURFACE_TEXEL_M, 1e-9)) + 0.5))
+        z_min = float(surf.corners_cam[:, 2].min())
+        level = int(math.floor(math.log2(max(z_min / k.fx / scenery.SURFACE_TEXEL_M, 1e-9)) + 0.5))
         if level >= scenery.SURFACE_LEVELS:
             return
         level = max(level, 0)
@@ -549,29 +577,36 @@ class Renderer:
         if c1 > tex.shape[1] - 1:
             return
         rz = surf.height_m / texel  # may pass the texture's top: the crop below stops there
-        src = np.array([[c0, 0.0], [c1, 0.0], [c1, rz], [c0, rz]], np.float32)
-        hom = cv2.getPerspectiveTransform(src, uv.astype(np.float32)).astype(np.float64)
-        inv = np.linalg.inv(hom)
+        inv = _texture_from_image(quad, c0, c1, rz)
+        if inv is None:
+            return
         # The quad with silhouette edges moved in and shared ones out, back in texture
         # coordinates: the texture rectangle inside it; and of that only what the image
         # shows (the quad clipped to the image, back in texture coordinates).
-        quad = uv.tolist()
         inner = _inner_quad(quad, [scenery.TEXTURE_MARGIN_PX if f else -1.0 for f in surf.silhouette])
         seen = _clip_to_rect(quad, -1.0, -1.0, float(self.width_px), float(self.height_px))
         if inner is None or len(seen) < 3:
             return
-        back = np.column_stack([np.array(inner + seen), np.ones(4 + len(seen))]) @ inv.T
-        back = back[:, :2] / back[:, 2:3]
-        vis_lo, vis_hi = back[4:].min(axis=0), back[4:].max(axis=0)
-        j0 = max(0, math.ceil(max(back[0, 0], back[3, 0], vis_lo[0] - 1.0)))
-        j1 = min(tex.shape[1] - 1, math.floor(min(back[1, 0], back[2, 0], vis_hi[0] + 1.0)))
-        i0 = max(0, math.ceil(max(back[0, 1], back[1, 1], vis_lo[1] - 1.0)))
-        i1 = min(tex.shape[0] - 1, math.floor(min(back[2, 1], back[3, 1], vis_hi[1] + 1.0)))
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = inv
+
+        def back(p):
+            w = h20 * p[0] + h21 * p[1] + h22
+            return (h00 * p[0] + h01 * p[1] + h02) / w, (h10 * p[0] + h11 * p[1] + h12) / w
+
+        b_in = [back(p) for p in inner]
+        b_seen = [back(p) for p in seen]
+        vis_j = [p[0] for p in b_seen]
+        vis_i = [p[1] for p in b_seen]
+        j0 = max(0, math.ceil(max(b_in[0][0], b_in[3][0], min(vis_j) - 1.0)))
+        j1 = min(tex.shape[1] - 1, math.floor(min(b_in[1][0], b_in[2][0], max(vis_j) + 1.0)))
+        i0 = max(0, math.ceil(max(b_in[0][1], b_in[1][1], min(vis_i) - 1.0)))
+        i1 = min(tex.shape[0] - 1, math.floor(min(b_in[2][1], b_in[3][1], max(vis_i) + 1.0)))
         if j1 - j0 < 2 or i1 - i0 < 2:
             return
         factor, t = surf.shade
         lut = scenery.surface_lut(factor * t, (1.0 - t) * self._background.atmosphere.airlight_bgr)
-        crop = cv2.LUT(tex[i0:i1 + 1, j0:j1 + 1], lut)
+        crop = self._crop_scratch(i1 - i0 + 1, j1 - j0 + 1)
+        cv2.LUT(tex[i0:i1 + 1, j0:j1 + 1], lut, dst=crop)
         xs, ys = [p[0] for p in seen], [p[1] for p in seen]
         bx0, by0 = max(0, int(math.floor(min(xs)))), max(0, int(math.floor(min(ys))))
         bx1 = min(self.width_px, int(math.ceil(max(xs))) + 1)
@@ -579,10 +614,18 @@ class Renderer:
         if bx1 - bx0 < 2 or by1 - by0 < 2:
             return
         # ROI pixel -> image pixel -> texture -> crop pixel.
-        m = np.array([[1.0, 0.0, -j0], [0.0, 1.0, -i0], [0.0, 0.0, 1.0]]) @ inv @ \
-            np.array([[1.0, 0.0, bx0], [0.0, 1.0, by0], [0.0, 0.0, 1.0]])
+        m = np.array([[h00 - j0 * h20, h01 - j0 * h21, (h00 - j0 * h20) * bx0 + (h01 - j0 * h21) * by0 + h02 - j0 * h22],
+                      [h10 - i0 * h20, h11 - i0 * h21, (h10 - i0 * h20) * bx0 + (h11 - i0 * h21) * by0 + h12 - i0 * h22],
+                      [h20, h21, h20 * bx0 + h21 * by0 + h22]])
         cv2.warpPerspective(crop, m, (bx1 - bx0, by1 - by0), dst=img[by0:by1, bx0:bx1],
                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_TRANSPARENT)
+
+    def _crop_scratch(self, h: int, w: int) -> np.ndarray:
+        """A (h, w, 3) view of a reused buffer for a texture crop."""
+        buf = self._crop_buf
+        if buf.shape[0] < h or buf.shape[1] < w:
+            buf = self._crop_buf = np.empty((max(h, buf.shape[0]), max(w, buf.shape[1]), 3), np.uint8)
+        return buf[:h, :w]
 
     def _cylinder_items(self, cyl, pose: CameraPose, rot, origin, gain: float, items: list) -> None:
         dn, de = cyl.north_m - pose.north_m, cyl.east_m - pose.east_m

@@ -398,6 +398,9 @@ class Background:
         cw = min(self._max_w, math.ceil(cc[:, 0].max()) + 2 - x0)
         ch = min(self._max_h, math.ceil(cc[:, 1].max()) + 2 - y0)
         cx_c, cy_c = -float(x0), -float(y0)
+        # What of the canvas the final warp reads (the frame's corners, a pixel out): a
+        # rolled frame's canvas is its bounding box, and only this part of it is drawn.
+        self._footprint = [(float(u) - x0, float(v) - y0) for u, v in cc.tolist()]
         self._scratch(ch, cw)
         canvas = self._canvas[:ch, :cw]
         k_c_inv = np.array([[1.0 / f, 0.0, -cx_c / f], [0.0, 1.0 / f, -cy_c / f], [0.0, 0.0, 1.0]])
@@ -542,19 +545,46 @@ class Background:
         for lv, s0, s1 in bands:
             scale = 1.0 / (texel_m * 2 ** lv)
             pad_lv = pad[min(lv, len(pad) - 1)] if isinstance(pad, tuple) else pad
-            self._warp_band(pyramid[lv], tile >> lv, pad_lv, hom, scale, int(rows[s0]), int(rows[s1 - 1]) + 1,
-                            0, cw, dst_img, interpolation)
+            r0, r1 = int(rows[s0]), int(rows[s1 - 1]) + 1
+            c0, c1 = self._columns(r0, r1, cw)
+            if c1 > c0:
+                self._warp_band(pyramid[lv], tile >> lv, pad_lv, hom, scale, r0, r1, c0, c1, dst_img, interpolation)
+
+    def _columns(self, r0: int, r1: int, cw: int) -> tuple[int, int]:
+        """The canvas columns [c0, c1) of rows [r0, r1) the final warp can read (the
+        frame's footprint, a convex quad, with a 2-pixel margin)."""
+        poly = self._footprint
+        lo, hi = math.inf, -math.inf
+        for i in range(4):
+            (ax, ay), (bx, by) = poly[i], poly[(i + 1) % 4]
+            if ay > by:
+                ax, ay, bx, by = bx, by, ax, ay
+            ya, yb = max(ay, r0 - 1.0), min(by, r1 + 0.0)
+            if ya > yb:
+                continue  # the edge does not reach these rows
+            for y in (ya, yb):
+                x = ax if by == ay else ax + (y - ay) / (by - ay) * (bx - ax)
+                lo, hi = min(lo, x), max(hi, x)
+        if lo > hi:
+            return 0, 0
+        return max(0, math.floor(lo) - 2), min(cw, math.ceil(hi) + 3)
 
     def _warp_band(self, tex, tile, pad, hom, scale, r0, r1, c0, c1, dst_img, interpolation, depth=0) -> None:
-        # Texel coordinates (x = east, y = north) of the band's corners.
-        corners = np.array([[c0, r0, 1.0], [c1 - 1, r0, 1.0], [c0, r1 - 1, 1.0], [c1 - 1, r1 - 1, 1.0]])
-        g = corners @ hom.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ys, xs = g[:, 0] / g[:, 2] * scale, g[:, 1] / g[:, 2] * scale
-        if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
-            return
-        sx, sy = math.floor(xs.min() / tile) * tile, math.floor(ys.min() / tile) * tile
-        fits = xs.max() - sx < tile + pad - 2 and ys.max() - sy < tile + pad - 2
+        # Texel coordinates (x = east, y = north) of the band's corners (plain floats: four
+        # points are cheaper without numpy).
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = hom.tolist()
+        xs, ys = [], []
+        for u, v in ((c0, r0), (c1 - 1, r0), (c0, r1 - 1), (c1 - 1, r1 - 1)):
+            w = h20 * u + h21 * v + h22
+            if w == 0.0:
+                return
+            y, x = (h00 * u + h01 * v + h02) / w * scale, (h10 * u + h11 * v + h12) / w * scale
+            if not (math.isfinite(x) and math.isfinite(y)):
+                return
+            xs.append(x)
+            ys.append(y)
+        sx, sy = math.floor(min(xs) / tile) * tile, math.floor(min(ys) / tile) * tile
+        fits = max(xs) - sx < tile + pad - 2 and max(ys) - sy < tile + pad - 2
         if not fits and depth < 8:
             if c1 - c0 >= r1 - r0 and c1 - c0 > 8:
                 mid = (c0 + c1) // 2
