@@ -16,12 +16,17 @@ best of several passes over all frames (the machine is shared), per frame:
 * pipeline: ``VisionPipeline.process`` (grey conversion, Canny, edges -> bearings,
   tracking) with a fresh tracker per frame;
 * bare Canny: ``cv2.Canny`` with the pipeline's thresholds on the grey frames, and the
-  pipeline / Canny ratio.
+  pipeline / Canny ratio;
+* in-process textured vision simulation: ``sitl.sim.run`` of the paper's fig 4 and fig 6
+  configs (the first SIM_S seconds) with ``sensor.kind: vision``, ``camera.scene:
+  textured`` at 30 fps: simulated seconds per second, of wall-clock and of CPU time.
 
 Targets (issue "See the obstacles"): pipeline >= 300 fps and at most 3x the bare
-Canny; render >= 300 fps (flat); issue 8: textured render >= 200 fps. One core: OpenCV
-and BLAS single-threaded, the process pinned to one CPU. Figures are wall-clock (the
-best pass); on a shared machine also compare the CPU time printed beside them.
+Canny; render >= 300 fps (flat); issue 8: textured render >= 200 fps, pipeline on
+textured frames >= 300 fps, in-process textured vision simulation >= 15x real time at
+30 fps. One core: OpenCV and BLAS single-threaded, the process pinned to one CPU.
+Figures are wall-clock (the best pass) with the CPU time beside them: on a shared
+machine the CPU time is the one to read.
 """
 
 from __future__ import annotations
@@ -34,17 +39,24 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import math  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from companion import config as cfg  # noqa: E402
+from companion.config import load_config  # noqa: E402
 from companion.vision import CameraModel, VisionPipeline  # noqa: E402
+from sitl import sim  # noqa: E402
 from sitl.camera import CameraPose, Renderer  # noqa: E402
 from sitl.vision_eval import EFFECTS, random_scene  # noqa: E402
 from sitl.world import World  # noqa: E402
 
 PASSES = 5
+SIM_S = 20.0
+"""Simulated seconds of each in-process textured vision run."""
+SIM_CONFIGS = ("paper_fig4_cylinder.yaml", "paper_fig6_straight_wall.yaml")
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _one_core() -> str:
@@ -146,9 +158,30 @@ def main() -> int:
     line("Canny textured", t_canny_tex, c_canny_tex, f"(pipeline / Canny {t_pipe_tex / t_canny_tex:.2f} x)")
     print(f"  render + pipeline {(t_render + t_pipe) * 1e6:8.1f} us/frame: at 30 fps, "
           f"{1.0 / (30.0 * (t_render + t_pipe)):5.1f} x real time for the camera path alone")
+    worst_wall, worst_cpu = textured_simulation()
     ok = (1.0 / t_render >= 300.0 and 1.0 / t_effects >= 300.0 and 1.0 / t_pipe >= 300.0 and t_pipe / t_canny <= 3.0
-          and 1.0 / t_tex >= 200.0)
+          and 1.0 / t_tex >= 200.0 and 1.0 / t_pipe_tex >= 300.0 and worst_cpu >= 15.0)
     return 0 if ok else 1
+
+
+def textured_simulation() -> tuple[float, float]:
+    """The in-process vision simulation on the textured scene (module docstring); returns
+    the slowest run's real-time factors (wall-clock, CPU)."""
+    print(f"  in-process textured vision simulation, 30 fps camera, first {SIM_S:g} s of each:")
+    worst_wall, worst_cpu = math.inf, math.inf
+    for name in SIM_CONFIGS:
+        config = load_config(ROOT / "configs" / name, {
+            "sensor.kind": "vision", "camera.frame_rate_hz": 30, "camera.scene": "textured",
+            "sim.duration_s": SIM_S})
+        c0 = time.process_time()
+        result = sim.run(config)
+        cpu = time.process_time() - c0
+        wall_x, cpu_x = result.sim_time_s / result.wall_time_s, result.sim_time_s / cpu
+        worst_wall, worst_cpu = min(worst_wall, wall_x), min(worst_cpu, cpu_x)
+        print(f"    {name:32s}{result.sim_time_s:6.1f} s simulated: {wall_x:5.1f} x real time "
+              f"(cpu {cpu_x:5.1f} x)")
+    print(f"    slowest{'':25s}{worst_wall:5.1f} x real time (cpu {worst_cpu:5.1f} x)  (target >= 15 x)")
+    return worst_wall, worst_cpu
 
 
 if __name__ == "__main__":

@@ -59,6 +59,9 @@ CANVAS_SCALE = 0.6
 """The canvas (sky, ground, terrain) is drawn at this fraction of the frame's focal
 length and magnified by the final warp: half the pixels to texture and haze; the
 obstacles, drawn afterwards at full resolution, keep their exact edges."""
+HAZE_CHUNK_ROWS = 48
+"""The haze is blended in chunks of this many canvas rows, each only as wide as the frame
+reads there."""
 MIN_BAND_ROWS = 6
 """Distance bands thinner than this take the next coarser pyramid level."""
 CLOUD_BASE_M = 1200.0
@@ -503,7 +506,8 @@ class Background:
         self._plane_bands(self.ground, GROUND_TEXEL_M, GROUND_TILE_TEXELS, GROUND_PAD_TEXELS, hom,
                           va, ch, cw, down, altitude_m, canvas)
         # Haze: slant distance alt |r| / down of every pixel; computed on every 8th column
-        # (it varies slowly along a row) and interpolated.
+        # (it varies slowly along a row) and interpolated; blended in chunks of rows, each
+        # only where the frame reads the canvas.
         step = 8
         us = np.arange(0.5 * (step - 1), cw + step, step, dtype=np.float64)  # centres of 8-column blocks
         vv = np.arange(va, ch, dtype=np.float64)
@@ -511,11 +515,15 @@ class Background:
         yn = (vv - cy_c) / self.f
         norm = np.sqrt(1.0 + xn[None, :] ** 2 + yn[:, None] ** 2)
         t_small = np.exp(-self.atmosphere.sigma_per_m * altitude_m * norm / down[va:, None]).astype(np.float32)
-        t_map = cv2.resize(t_small, (len(us) * step, ch - va), interpolation=cv2.INTER_LINEAR)[:, :cw]
-        t_map = np.ascontiguousarray(t_map)
-        one_minus = 1.0 - t_map
-        rows = canvas[va:]
-        cv2.blendLinear(rows, self._air[:ch - va, :cw], t_map, one_minus, dst=rows)
+        t_map = cv2.resize(t_small, (len(us) * step, ch - va), interpolation=cv2.INTER_LINEAR)
+        for r0 in range(va, ch, HAZE_CHUNK_ROWS):
+            r1 = min(ch, r0 + HAZE_CHUNK_ROWS)
+            c0, c1 = self._columns(r0, r1, cw)
+            if c1 <= c0:
+                continue
+            t = t_map[r0 - va:r1 - va, c0:c1]
+            rows = canvas[r0:r1, c0:c1]
+            cv2.blendLinear(rows, self._air[:r1 - r0, c0:c1], t, 1.0 - t, dst=rows)
 
     def _plane_bands(self, pyramid, texel_m, tile, pad, hom, v_start, v_end, cw, down, height_m, dst_img,
                      interpolation=cv2.INTER_LINEAR) -> None:
@@ -542,13 +550,14 @@ class Background:
                 bands.append((max(prev[0], lv), prev[1], s1))
             else:
                 bands.append((lv, s0, s1))
+        hom_rows = hom.tolist()
         for lv, s0, s1 in bands:
             scale = 1.0 / (texel_m * 2 ** lv)
             pad_lv = pad[min(lv, len(pad) - 1)] if isinstance(pad, tuple) else pad
             r0, r1 = int(rows[s0]), int(rows[s1 - 1]) + 1
             c0, c1 = self._columns(r0, r1, cw)
             if c1 > c0:
-                self._warp_band(pyramid[lv], tile >> lv, pad_lv, hom, scale, r0, r1, c0, c1, dst_img, interpolation)
+                self._warp_band(pyramid[lv], tile >> lv, pad_lv, hom_rows, scale, r0, r1, c0, c1, dst_img, interpolation)
 
     def _columns(self, r0: int, r1: int, cw: int) -> tuple[int, int]:
         """The canvas columns [c0, c1) of rows [r0, r1) the final warp can read (the
@@ -570,9 +579,10 @@ class Background:
         return max(0, math.floor(lo) - 2), min(cw, math.ceil(hi) + 3)
 
     def _warp_band(self, tex, tile, pad, hom, scale, r0, r1, c0, c1, dst_img, interpolation, depth=0) -> None:
-        # Texel coordinates (x = east, y = north) of the band's corners (plain floats: four
-        # points are cheaper without numpy).
-        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = hom.tolist()
+        """Warp canvas rows [r0, r1), columns [c0, c1) from one pyramid level, split until
+        the footprint fits the padded texture. ``hom``: rows of plain floats (four corner
+        points and a 3x3 product are cheaper without numpy)."""
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = hom
         xs, ys = [], []
         for u, v in ((c0, r0), (c1 - 1, r0), (c0, r1 - 1), (c1 - 1, r1 - 1)):
             w = h20 * u + h21 * v + h22
@@ -596,13 +606,14 @@ class Background:
                 self._warp_band(tex, tile, pad, hom, scale, r0, mid, c0, c1, dst_img, interpolation, depth + 1)
                 self._warp_band(tex, tile, pad, hom, scale, mid, r1, c0, c1, dst_img, interpolation, depth + 1)
                 return
-        # dst pixel (x, y) -> canvas pixel (x + c0, y + r0) -> plane -> texel (col, row).
+        # dst pixel (x, y) -> canvas pixel (x + c0, y + r0) -> plane -> texel: column =
+        # east * scale - sx, row = north * scale - sy (hom rows give north, east, w).
         # The footprint lies inside the padded texture, so no border is read (and OpenCV's
         # BORDER_CONSTANT keeps its fast path; REPLICATE and WRAP are 2x slower).
-        shift = np.array([[1.0, 0.0, c0], [0.0, 1.0, r0], [0.0, 0.0, 1.0]])
-        to_tex = np.array([[0.0, scale, -sx], [scale, 0.0, -sy], [0.0, 0.0, 1.0]])
-        # hom rows give (north, east, w); texel column = east * scale - sx, row = north * scale - sy.
-        m = to_tex @ hom @ shift
+        e0, e1, e2 = scale * h10 - sx * h20, scale * h11 - sx * h21, scale * h12 - sx * h22
+        n0, n1, n2 = scale * h00 - sy * h20, scale * h01 - sy * h21, scale * h02 - sy * h22
+        m = np.array([[e0, e1, e0 * c0 + e1 * r0 + e2], [n0, n1, n0 * c0 + n1 * r0 + n2],
+                      [h20, h21, h20 * c0 + h21 * r0 + h22]])
         cv2.warpPerspective(tex, m, (c1 - c0, r1 - r0), dst=dst_img[r0:r1, c0:c1],
                             flags=interpolation | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)
 
