@@ -60,8 +60,8 @@ CANVAS_SCALE = 0.6
 length and magnified by the final warp: half the pixels to texture and haze; the
 obstacles, drawn afterwards at full resolution, keep their exact edges."""
 HAZE_CHUNK_ROWS = 48
-"""The haze is blended in chunks of this many canvas rows, each only as wide as the frame
-reads there."""
+"""Sky, clouds and haze are drawn in chunks of this many canvas rows, each only as wide
+as the frame reads there."""
 MIN_BAND_ROWS = 6
 """Distance bands thinner than this take the next coarser pyramid level."""
 CLOUD_BASE_M = 1200.0
@@ -448,7 +448,12 @@ class Background:
         w = 1.0 - np.exp(-np.maximum(elev, 0.0) / 0.32)
         grad = (1.0 - w)[:, None] * SKY_HORIZON_BGR[None, :] + w[:, None] * SKY_ZENITH_BGR[None, :]
         sky = canvas[:v1]
-        cv2.resize(_to_u8(grad)[:, None, :], (cw, v1), dst=sky, interpolation=cv2.INTER_NEAREST)
+        grad_u8 = _to_u8(grad)[:, None, :]
+        for r0 in range(0, v1, HAZE_CHUNK_ROWS):  # each row one colour, only where the frame reads it
+            r1 = min(v1, r0 + HAZE_CHUNK_ROWS)
+            c0, c1 = self._columns(r0, r1, cw)
+            if c1 > c0:
+                cv2.resize(grad_u8[r0:r1], (c1 - c0, r1 - r0), dst=sky[r0:r1, c0:c1], interpolation=cv2.INTER_NEAREST)
         if self.clouds is None:
             return
         # Cloud plane z = -CLOUD_BASE_M: ray parameter t = (alt - base) / down (down < 0).
@@ -471,10 +476,15 @@ class Background:
         ])
         self._plane_bands(self.clouds, CLOUD_TEXEL_M, CLOUD_TILE_TEXELS, CLOUD_TILE_TEXELS // 2, hom,
                           0, vb, cw, down, rise, self._tmp, cv2.INTER_NEAREST)  # soft: nearest is enough
-        tmp, rows = self._tmp[:vb, :cw], self._tmp2[:vb, :cw]
-        cv2.resize(delta[:, None, :], (cw, vb), dst=rows, interpolation=cv2.INTER_NEAREST)
-        cv2.multiply(tmp, rows, dst=tmp, scale=1.0 / 255.0)
-        cv2.add(sky[:vb], tmp, dst=sky[:vb])
+        for r0 in range(0, vb, HAZE_CHUNK_ROWS):  # the cloud opacity times (cloud - sky), added
+            r1 = min(vb, r0 + HAZE_CHUNK_ROWS)
+            c0, c1 = self._columns(r0, r1, cw)
+            if c1 <= c0:
+                continue
+            tmp, rows = self._tmp[r0:r1, c0:c1], self._tmp2[r0:r1, c0:c1]
+            cv2.resize(delta[r0:r1, None, :], (c1 - c0, r1 - r0), dst=rows, interpolation=cv2.INTER_NEAREST)
+            cv2.multiply(tmp, rows, dst=tmp, scale=1.0 / 255.0)
+            cv2.add(sky[r0:r1, c0:c1], tmp, dst=sky[r0:r1, c0:c1])
 
     # ------------------------------------------------------------------ ground
 
