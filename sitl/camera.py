@@ -48,6 +48,7 @@ frames.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -333,133 +334,80 @@ class _Surface:
     shade: tuple[float, float]  # (brightness factor, haze transmittance)
 
 
-class Renderer:
-    """Draws (H, W, 3) uint8 BGR frames of ``world`` from a :class:`CameraPose`.
-
-    ``camera.scene`` selects the look: ``flat`` (module docstring) or ``textured``
-    (sitl.scenery: haze, textured ground, sky and clouds, horizon terrain, textured
-    surfaces; every obstacle drawn up to where haze hides it, walls whole).
-    """
-
-    def __init__(self, camera_cfg: cfg.Camera, sensor_cfg: cfg.Sensor, world):
-        self.intrinsics = renderer_intrinsics(camera_cfg, sensor_cfg)
-        k = self.intrinsics
-        self.width_px, self.height_px = k.width_px, k.height_px
-        self.mount_pitch_rad = camera_cfg.mount_pitch_rad
-        self.textured = camera_cfg.scene == "textured"
-        self._background = scenery.Background(camera_cfg, k) if self.textured else None
-        self._range_m = self._background.ground_limit_m if self.textured else sensor_cfg.detection_range_m
-        self._sun = _sun_ned(camera_cfg)
-        self._cylinders = tuple(world.cylinders)
-        self._walls = tuple(_wall_chunks(w) for w in world.walls)
-        self._seed = camera_cfg.scenery_seed
-        self._gain = camera_cfg.exposure_gain
-        self._jitter = camera_cfg.exposure_jitter
-        self._blur_px = camera_cfg.blur_px
-        self._rng = np.random.default_rng(sensor_cfg.seed)
-        self._image = np.empty((k.height_px, k.width_px, 3), np.uint8)
-        self._row = np.empty((1, k.width_px, 3), np.uint8)
-        self._crop_buf = np.empty((0, 0, 3), np.uint8)
-        self._noise = None
-        if camera_cfg.noise_sigma > 0.0:
-            bank_rng = np.random.default_rng(sensor_cfg.seed + 7919)
-            pad = 64
-            noise = np.rint(bank_rng.normal(0.0, camera_cfg.noise_sigma, (k.height_px + pad, k.width_px + pad, 3)))
-            noise = np.clip(noise, -255, 255)
-            self._noise = (np.maximum(noise, 0).astype(np.uint8), np.maximum(-noise, 0).astype(np.uint8), pad)
-
-    # ------------------------------------------------------------------ frame
-
-    def camera_from_ned(self, pose: CameraPose) -> np.ndarray:
-        """3x3 rotation taking an NED vector to camera axes at this pose (with the mount pitch)."""
-        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
-        r_z = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-        return _CAMERA_FROM_BODY @ mount_from_level(pose.roll_rad, pose.pitch_rad, self.mount_pitch_rad) @ r_z
-
-    def render(self, pose: CameraPose, rng: np.random.Generator | None = None) -> np.ndarray:
-        """One frame at ``pose``. Returns a new array (the renderer keeps no reference).
-
-        Raises ValueError for a non-finite pose or one not above the ground.
-        """
-        values = (pose.north_m, pose.east_m, pose.altitude_m, pose.heading_rad, pose.roll_rad, pose.pitch_rad)
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"render: the camera pose must be finite, got {pose}")
-        if pose.altitude_m <= 0.0:
-            raise ValueError(f"render: the camera must be above the ground, got altitude {pose.altitude_m} m")
-        rng = self._rng if rng is None else rng
-        gain = self._gain * (1.0 + self._jitter * rng.uniform(-1.0, 1.0)) if self._jitter > 0.0 else self._gain
-        img = self._image
-        rot = self.camera_from_ned(pose)
-        origin = np.array([pose.north_m, pose.east_m, -pose.altitude_m])
-        # Flat: the exposure gain scales every colour; textured: the finished frame.
-        colour_gain = 1.0 if self.textured else gain
-
-        if self.textured:
-            self._background.draw(img, rot, pose.north_m, pose.east_m, pose.altitude_m)
-        else:
-            self._row[:] = _colour(SKY_BGR, gain)
-            np.copyto(img, self._row)
-            self._draw_ground(img, rot, _colour(GROUND_BGR, gain))
-
-        inside = self._inside_cylinder(pose)
-        if inside is not None:
-            shade = ALBEDO_VARIATION[inside.index % len(ALBEDO_VARIATION)]
-            if self.textured:
-                base = self._surface(inside).mean_bgr
-                img[:] = tuple(float(min(255.0, c * shade * TEXTURED_AMBIENT)) for c in base)
-            else:
-                img[:] = _colour(CYLINDER_BGR, colour_gain * shade * AMBIENT)
-        else:
-            items: list[tuple[float, list]] = []
-            for cyl in self._cylinders:
-                self._cylinder_items(cyl, pose, rot, origin, colour_gain, items)
-            for wall in self._walls:
-                self._wall_items(wall, pose, rot, origin, colour_gain, items)
-            items.sort(key=lambda it: -it[0])
-            self._fill_all(img, [p for _, polys in items for p in polys])
-
-        if self.textured and gain != 1.0:
-            cv2.convertScaleAbs(img, dst=img, alpha=gain)
-        if self._blur_px > 0.0:
-            cv2.GaussianBlur(img, (0, 0), self._blur_px, dst=img)
-        if self._noise is not None:
-            pos, neg, pad = self._noise
-            dy, dx = rng.integers(0, pad, size=2)
-            h, w = self.height_px, self.width_px
-            cv2.add(img, pos[dy:dy + h, dx:dx + w], dst=img)
-            cv2.subtract(img, neg[dy:dy + h, dx:dx + w], dst=img)
-        return img.copy()
-
-    # ------------------------------------------------------------------ parts
-
-    def _inside_cylinder(self, pose: CameraPose):
-        for cyl in self._cylinders:
-            if math.hypot(cyl.north_m - pose.north_m, cyl.east_m - pose.east_m) <= cyl.radius_m and \
-                    pose.altitude_m <= cyl.height_m:
-                return cyl
+def _surface_quad(texture: scenery.SurfaceTexture, bottom0: np.ndarray, bottom1: np.ndarray, top1: np.ndarray,
+                  top0: np.ndarray, s0_m: float, s1_m: float, height_m: float,
+                  silhouette: tuple[bool, bool, bool, bool], shade: tuple[float, float]) -> _Surface | None:
+    """The textured quad of a planar patch, cut to its part TEXTURE_NEAR_M or more in
+    front of the camera (depth is linear along the patch); None if nothing is left."""
+    lo, hi = 0.0, 1.0
+    for za, zb in ((bottom0[2], bottom1[2]), (top0[2], top1[2])):
+        if za < TEXTURE_NEAR_M and zb < TEXTURE_NEAR_M:
+            return None
+        if za < TEXTURE_NEAR_M:
+            lo = max(lo, (TEXTURE_NEAR_M - za) / (zb - za))
+        elif zb < TEXTURE_NEAR_M:
+            hi = min(hi, (TEXTURE_NEAR_M - za) / (zb - za))
+    if hi - lo < 1e-6:
         return None
+    sil = np.array(silhouette, dtype=bool)
+    if lo > 0.0 or hi < 1.0:
+        b0, b1 = bottom0 + lo * (bottom1 - bottom0), bottom0 + hi * (bottom1 - bottom0)
+        t0, t1 = top0 + lo * (top1 - top0), top0 + hi * (top1 - top0)
+        s_a, s_b = s0_m + lo * (s1_m - s0_m), s0_m + hi * (s1_m - s0_m)
+        sil[3] &= lo == 0.0
+        sil[1] &= hi == 1.0
+        bottom0, bottom1, top1, top0, s0_m, s1_m = b0, b1, t1, t0, s_a, s_b
+    return _Surface(texture, np.array([bottom0, bottom1, top1, top0]), s0_m, s1_m, height_m, sil, shade)
 
-    def _surface(self, obstacle, wall: bool = False):
-        kind = "wall" if wall else "cylinder"
-        material = scenery.surface_material(kind, 0.0 if wall else obstacle.radius_m)
+
+Polygon = tuple[np.ndarray, np.ndarray, tuple[float, ...], tuple[_Surface, ...]]
+"""One polygon to fill: camera-frame vertices (N, 3), the silhouette flag of each edge
+(edge i from vertex i to the next), its colour, and the surfaces to texture inside it."""
+
+
+class _Shading:
+    """The colour of an obstacle's surface: Lambert shading under the sun; in the
+    textured scene its material's texture and the haze over its distance."""
+
+    def __init__(self, camera_cfg: cfg.Camera, atmosphere: scenery.Atmosphere | None):
+        self.atmosphere = atmosphere
+        self.textured = atmosphere is not None
+        self._sun = _sun_ned(camera_cfg)
+        self._seed = camera_cfg.scenery_seed
+        self._ambient, self._diffuse = (TEXTURED_AMBIENT, TEXTURED_DIFFUSE) if self.textured else (AMBIENT, DIFFUSE)
+
+    def texture(self, material: str) -> scenery.SurfaceTexture:
         return scenery.surface_texture(material, self._seed)
 
-    def _lambert(self, normal_ned: np.ndarray) -> float:
-        if self.textured:
-            return TEXTURED_AMBIENT + TEXTURED_DIFFUSE * max(0.0, float(normal_ned @ self._sun))
-        return AMBIENT + DIFFUSE * max(0.0, float(normal_ned @ self._sun))
+    def cylinder_texture(self, radius_m: float) -> scenery.SurfaceTexture:
+        return self.texture(scenery.surface_material("cylinder", radius_m))
 
-    def _shade(self, flat_bgr, texture, factor: float, distance_m: float):
+    def lambert(self, normal_ned: np.ndarray) -> float:
+        return self._ambient + self._diffuse * max(0.0, float(normal_ned @ self._sun))
+
+    def shade(self, flat_bgr: tuple[float, float, float], texture: scenery.SurfaceTexture | None, factor: float,
+              distance_m: float) -> tuple[tuple[float, ...], tuple[float, float] | None]:
         """Colour of a surface patch and, textured, its (brightness factor, haze transmittance)."""
-        if not self.textured:
+        if self.atmosphere is None or texture is None:
             return _colour(flat_bgr, factor), None
-        atm = self._background.atmosphere
+        atm = self.atmosphere
         t = math.exp(-atm.sigma_per_m * max(distance_m, 0.0))
         colour = t * factor * texture.mean_bgr + (1.0 - t) * atm.airlight_bgr
         return tuple(float(min(255.0, c)) for c in colour), (factor, t)
 
-    def _draw_ground(self, img: np.ndarray, rot: np.ndarray, colour: tuple) -> None:
-        """Fill the half-plane of pixels whose ray points below the horizontal."""
+
+class _FlatBackground:
+    """The flat scene's sky and ground: one colour each, the horizon anti-aliased."""
+
+    def __init__(self, intrinsics: Intrinsics):
+        self.intrinsics = intrinsics
+        self._row = np.empty((1, intrinsics.width_px, 3), np.uint8)
+
+    def draw(self, img: np.ndarray, rot: np.ndarray, gain: float) -> None:
+        self._row[:] = _colour(SKY_BGR, gain)
+        np.copyto(img, self._row)
+        colour = _colour(GROUND_BGR, gain)
+        # The ground: the half-plane of pixels whose ray points below the horizontal.
         k = self.intrinsics
         down = rot[:, 2]  # NED down in camera axes: ray . down > 0 looks at the ground
         a, b = down[0] / k.fx, down[1] / k.fy
@@ -470,7 +418,7 @@ class Renderer:
                 img[:] = colour
             return
         c -= AA_GROWTH_PX * norm
-        w, h = self.width_px, self.height_px
+        w, h = k.width_px, k.height_px
         rect = np.array([[-2.0, -2.0], [w + 1.0, -2.0], [w + 1.0, h + 1.0], [-2.0, h + 1.0]])
         s = rect @ np.array([a, b]) + c
         poly = []
@@ -484,75 +432,21 @@ class Renderer:
         if len(poly) >= 3:
             cv2.fillConvexPoly(img, np.rint(np.array(poly) * _SCALE).astype(np.int32), colour, cv2.LINE_AA, _SHIFT)
 
-    def _fill_all(self, img: np.ndarray, polys: list[tuple[np.ndarray, np.ndarray, tuple, tuple]]) -> None:
-        """Clip to the near plane, project, move silhouette edges in (AA_GROWTH_PX),
-        clip to just outside the image (OpenCV's fill time grows with the polygon's
-        extent, even off-image) and fill, in order; a textured polygon's texture is
-        warped inside its fill straight after it (each item: camera-frame vertices,
-        silhouette flag of each edge, colour, and the surfaces to texture, maybe none)."""
-        if not polys:
-            return
-        k = self.intrinsics
-        pts = np.concatenate([p[0] for p in polys])
-        flags = np.concatenate([p[1] for p in polys])
-        poly = np.repeat(np.arange(len(polys)), [len(p[0]) for p in polys])
-        if pts[:, 2].min() < NEAR_PLANE_M:
-            pts, flags, poly = _clip_polygons(pts, flags, poly, pts[:, 2] - NEAR_PLANE_M)
-        pts, flags, poly = _drop_degenerate(pts, flags, poly)
-        if not len(pts):
-            return
-        z = pts[:, 2]
-        uv = np.stack([k.fx * pts[:, 0] / z + k.cx, k.fy * pts[:, 1] / z + k.cy], axis=1)
-        np.clip(uv, -1.0e7, 1.0e7, out=uv)
-        starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
-        uv = _offset_polygons(uv, np.where(flags, AA_GROWTH_PX, 0.0), starts)
-        g = GUARD_PX
-        for axis, limit in ((0, self.width_px - 1.0), (1, self.height_px - 1.0)):
-            if len(uv) and uv[:, axis].min() < -g:
-                uv, flags, poly = _clip_polygons(uv, flags, poly, uv[:, axis] + g)
-            if len(uv) and uv[:, axis].max() > limit + g:
-                uv, flags, poly = _clip_polygons(uv, flags, poly, limit + g - uv[:, axis])
-        uv, flags, poly = _drop_degenerate(uv, flags, poly)
-        if not len(uv):
-            return
-        fixed = np.rint(uv * _SCALE).astype(np.int32)
-        starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
-        for s0, s1 in zip(starts, np.append(starts[1:], len(fixed))):
-            item = polys[poly[s0]]
-            cv2.fillPoly(img, [fixed[s0:s1]], item[2], cv2.LINE_AA, _SHIFT)
-            for surf in item[3]:
-                self._draw_surface(img, surf)
 
-    def _surface_quad(self, pyramid, bottom0, bottom1, top1, top0, s0_m: float, s1_m: float, height_m: float,
-                      silhouette: tuple[bool, bool, bool, bool], shade) -> _Surface | None:
-        """The textured quad of a planar patch, cut to its part TEXTURE_NEAR_M or more in
-        front of the camera (depth is linear along the patch); None if nothing is left."""
-        lo, hi = 0.0, 1.0
-        for za, zb in ((bottom0[2], bottom1[2]), (top0[2], top1[2])):
-            if za < TEXTURE_NEAR_M and zb < TEXTURE_NEAR_M:
-                return None
-            if za < TEXTURE_NEAR_M:
-                lo = max(lo, (TEXTURE_NEAR_M - za) / (zb - za))
-            elif zb < TEXTURE_NEAR_M:
-                hi = min(hi, (TEXTURE_NEAR_M - za) / (zb - za))
-        if hi - lo < 1e-6:
-            return None
-        sil = np.array(silhouette, dtype=bool)
-        if lo > 0.0 or hi < 1.0:
-            b0, b1 = bottom0 + lo * (bottom1 - bottom0), bottom0 + hi * (bottom1 - bottom0)
-            t0, t1 = top0 + lo * (top1 - top0), top0 + hi * (top1 - top0)
-            s_a, s_b = s0_m + lo * (s1_m - s0_m), s0_m + hi * (s1_m - s0_m)
-            sil[3] &= lo == 0.0
-            sil[1] &= hi == 1.0
-            bottom0, bottom1, top1, top0, s0_m, s1_m = b0, b1, t1, t0, s_a, s_b
-        return _Surface(pyramid, np.array([bottom0, bottom1, top1, top0]), s0_m, s1_m, height_m, sil, shade)
+class _SurfaceTexturer:
+    """Warps a surface's texture onto its quad in the frame (textured scene)."""
 
-    def _draw_surface(self, img: np.ndarray, surf: _Surface) -> None:
-        """Warp a surface texture onto its quad (sitl.scenery: the texture's columns run
-        along the surface from s0 to s1 metres, its rows up to the height). Silhouette
-        edges keep scenery.TEXTURE_MARGIN_PX of the flat fill (its exact anti-aliased
-        coverage); shared edges overlap by a pixel. Small-matrix work is in plain floats
-        (four vertices are cheaper without numpy)."""
+    def __init__(self, intrinsics: Intrinsics, airlight_bgr: np.ndarray):
+        self.intrinsics = intrinsics
+        self.width_px, self.height_px = intrinsics.width_px, intrinsics.height_px
+        self._airlight_bgr = airlight_bgr
+        self._crop_buf = np.empty((0, 0, 3), np.uint8)
+
+    def draw(self, img: np.ndarray, surf: _Surface) -> None:
+        """sitl.scenery: the texture's columns run along the surface from s0 to s1 metres,
+        its rows up to the height. Silhouette edges keep scenery.TEXTURE_MARGIN_PX of the
+        flat fill (its exact anti-aliased coverage); shared edges overlap by a pixel.
+        Small-matrix work is in plain floats (four vertices are cheaper without numpy)."""
         k = self.intrinsics
         fx, fy, cx, cy = float(k.fx), float(k.fy), float(k.cx), float(k.cy)
         quad = [(fx * x / z + cx, fy * y / z + cy) for x, y, z in surf.corners_cam.tolist()]
@@ -589,7 +483,7 @@ class Renderer:
             return
         (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = inv
 
-        def back(p):
+        def back(p: tuple[float, float]) -> tuple[float, float]:
             w = h20 * p[0] + h21 * p[1] + h22
             return (h00 * p[0] + h01 * p[1] + h02) / w, (h10 * p[0] + h11 * p[1] + h12) / w
 
@@ -604,7 +498,7 @@ class Renderer:
         if j1 - j0 < 2 or i1 - i0 < 2:
             return
         factor, t = surf.shade
-        lut = scenery.surface_lut(factor * t, (1.0 - t) * self._background.atmosphere.airlight_bgr)
+        lut = scenery.surface_lut(factor * t, (1.0 - t) * self._airlight_bgr)
         crop = self._crop_scratch(i1 - i0 + 1, j1 - j0 + 1)
         cv2.LUT(tex[i0:i1 + 1, j0:j1 + 1], lut, dst=crop)
         xs, ys = [p[0] for p in seen], [p[1] for p in seen]
@@ -614,8 +508,9 @@ class Renderer:
         if bx1 - bx0 < 2 or by1 - by0 < 2:
             return
         # ROI pixel -> image pixel -> texture -> crop pixel.
-        m = np.array([[h00 - j0 * h20, h01 - j0 * h21, (h00 - j0 * h20) * bx0 + (h01 - j0 * h21) * by0 + h02 - j0 * h22],
-                      [h10 - i0 * h20, h11 - i0 * h21, (h10 - i0 * h20) * bx0 + (h11 - i0 * h21) * by0 + h12 - i0 * h22],
+        a0, a1, a2 = h00 - j0 * h20, h01 - j0 * h21, h02 - j0 * h22
+        b0, b1, b2 = h10 - i0 * h20, h11 - i0 * h21, h12 - i0 * h22
+        m = np.array([[a0, a1, a0 * bx0 + a1 * by0 + a2], [b0, b1, b0 * bx0 + b1 * by0 + b2],
                       [h20, h21, h20 * bx0 + h21 * by0 + h22]])
         cv2.warpPerspective(crop, m, (bx1 - bx0, by1 - by0), dst=img[by0:by1, bx0:bx1],
                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_TRANSPARENT)
@@ -627,18 +522,78 @@ class Renderer:
             buf = self._crop_buf = np.empty((max(h, buf.shape[0]), max(w, buf.shape[1]), 3), np.uint8)
         return buf[:h, :w]
 
-    def _cylinder_items(self, cyl, pose: CameraPose, rot, origin, gain: float, items: list) -> None:
+
+class _PolygonFiller:
+    """Fills obstacle polygons into the frame, in order, with exact anti-aliased edges
+    (module docstring), each textured straight after its fill."""
+
+    def __init__(self, intrinsics: Intrinsics, texturer: _SurfaceTexturer | None):
+        self.intrinsics = intrinsics
+        self.width_px, self.height_px = intrinsics.width_px, intrinsics.height_px
+        self.texturer = texturer
+
+    def fill(self, img: np.ndarray, polys: list[Polygon]) -> None:
+        """Clip to the near plane, project, move silhouette edges in (AA_GROWTH_PX),
+        clip to just outside the image (OpenCV's fill time grows with the polygon's
+        extent, even off-image) and fill, in order; a textured polygon's texture is
+        warped inside its fill straight after it."""
+        if not polys:
+            return
+        k = self.intrinsics
+        pts = np.concatenate([p[0] for p in polys])
+        flags = np.concatenate([p[1] for p in polys])
+        poly = np.repeat(np.arange(len(polys)), [len(p[0]) for p in polys])
+        if pts[:, 2].min() < NEAR_PLANE_M:
+            pts, flags, poly = _clip_polygons(pts, flags, poly, pts[:, 2] - NEAR_PLANE_M)
+        pts, flags, poly = _drop_degenerate(pts, flags, poly)
+        if not len(pts):
+            return
+        z = pts[:, 2]
+        uv = np.stack([k.fx * pts[:, 0] / z + k.cx, k.fy * pts[:, 1] / z + k.cy], axis=1)
+        np.clip(uv, -1.0e7, 1.0e7, out=uv)
+        starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
+        uv = _offset_polygons(uv, np.where(flags, AA_GROWTH_PX, 0.0), starts)
+        g = GUARD_PX
+        for axis, limit in ((0, self.width_px - 1.0), (1, self.height_px - 1.0)):
+            if len(uv) and uv[:, axis].min() < -g:
+                uv, flags, poly = _clip_polygons(uv, flags, poly, uv[:, axis] + g)
+            if len(uv) and uv[:, axis].max() > limit + g:
+                uv, flags, poly = _clip_polygons(uv, flags, poly, limit + g - uv[:, axis])
+        uv, flags, poly = _drop_degenerate(uv, flags, poly)
+        if not len(uv):
+            return
+        fixed = np.rint(uv * _SCALE).astype(np.int32)
+        starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
+        for s0, s1 in zip(starts, np.append(starts[1:], len(fixed)), strict=True):
+            item = polys[poly[s0]]
+            cv2.fillPoly(img, [fixed[s0:s1]], item[2], cv2.LINE_AA, _SHIFT)
+            if self.texturer is not None:
+                for surf in item[3]:
+                    self.texturer.draw(img, surf)
+
+
+class _CylinderPolygons:
+    """A cylinder's polygons: Lambert-shaded vertical strips of its near side (each with
+    its textured quad) and its top face when seen from above."""
+
+    def __init__(self, intrinsics: Intrinsics, shading: _Shading, range_m: float):
+        self.fx = float(intrinsics.fx)
+        self.shading = shading
+        self.range_m = range_m
+
+    def add(self, cyl, pose: CameraPose, rot: np.ndarray, origin: np.ndarray, gain: float,
+            items: list[tuple[float, list[Polygon]]]) -> None:
+        """Append (distance, polygons) for ``cyl`` if it can be in view."""
         dn, de = cyl.north_m - pose.north_m, cyl.east_m - pose.east_m
         rho, r = math.hypot(dn, de), cyl.radius_m
-        if rho - r > self._range_m:
+        if rho - r > self.range_m:
             return
         lam = math.atan2(de, dn)
         beta = math.asin(min(1.0, r / rho))
         rel = math.remainder(lam - pose.heading_rad, math.tau)
         if abs(rel) - beta > 0.5 * math.pi:
             return  # wholly behind: no part can be within the field of view
-        k = self.intrinsics
-        width_px = 2.0 * beta * k.fx
+        width_px = 2.0 * beta * self.fx
         n_arc = int(min(48, max(8, width_px / 3.0)))
         delta = np.linspace(-beta, beta, n_arc + 1)
         d = rho * np.cos(delta) - np.sqrt(np.maximum(r * r - (rho * np.sin(delta)) ** 2, 0.0))
@@ -652,15 +607,17 @@ class Renderer:
         above_top = pose.altitude_m > h
         n_strips = 1 if width_px < MIN_STRIPED_PX else CYLINDER_STRIPS
         bounds = np.linspace(0, n_arc, n_strips + 1).round().astype(int)
-        pyramid = self._surface(cyl) if self.textured else None
-        if self.textured:  # distance round the surface, increasing left to right in the image
-            s_arc = -r * np.unwrap(np.arctan2(near_e - cyl.east_m, near_n - cyl.north_m))
-        polys = []
+        textured = self.shading.textured
+        texture = self.shading.cylinder_texture(r) if textured else None
+        # Distance round the surface, increasing left to right in the image (for the texture).
+        s_arc = -r * np.unwrap(np.arctan2(near_e - cyl.east_m, near_n - cyl.north_m))
+        polys: list[Polygon] = []
         for s in range(n_strips):
             i0, i1 = bounds[s], bounds[s + 1]
             m = n_arc // 2 if n_strips == 1 else (i0 + i1) // 2
             normal = np.array([near_n[m] - cyl.north_m, near_e[m] - cyl.east_m, 0.0]) / r
-            colour, shade = self._shade(CYLINDER_BGR, pyramid, albedo * self._lambert(normal), float(d[m]))
+            colour, shade = self.shading.shade(CYLINDER_BGR, texture, albedo * self.shading.lambert(normal),
+                                               float(d[m]))
             bottom = cam_bottom[i0:i1 + 1]
             top = cam_top[i0:i1 + 1][::-1]
             pts = np.concatenate([bottom, top])
@@ -671,23 +628,35 @@ class Renderer:
             flags[nb: len(pts) - 1] = not above_top  # top arc; under the top face if seen from above
             flags[len(pts) - 1] = _SILHOUETTE if s == 0 else _SHARED  # side at the arc's start
             surf = None
-            if shade is not None:
-                surf = self._surface_quad(pyramid, cam_bottom[i0], cam_bottom[i1], cam_top[i1], cam_top[i0],
-                                          float(s_arc[i0]), float(s_arc[i1]), h,
-                                          (True, s == n_strips - 1, not above_top, s == 0), shade)
+            if shade is not None and texture is not None:
+                surf = _surface_quad(texture, cam_bottom[i0], cam_bottom[i1], cam_top[i1], cam_top[i0],
+                                     float(s_arc[i0]), float(s_arc[i1]), h,
+                                     (True, s == n_strips - 1, not above_top, s == 0), shade)
             polys.append((pts, flags, colour, () if surf is None else (surf,)))
         if above_top:
             th = np.linspace(0.0, math.tau, 49)[:-1]
             disk = np.stack([cyl.north_m + r * np.cos(th), cyl.east_m + r * np.sin(th), np.full_like(th, -h)], axis=1)
-            top_pyramid = scenery.surface_texture("concrete", self._seed) if self.textured else None
-            colour, _ = self._shade(CYLINDER_BGR, top_pyramid, albedo * self._lambert(np.array([0.0, 0.0, -1.0])),
-                                    math.hypot(rho, pose.altitude_m - h))
+            top_texture = self.shading.texture("concrete") if textured else None
+            lit = albedo * self.shading.lambert(np.array([0.0, 0.0, -1.0]))
+            colour, _ = self.shading.shade(CYLINDER_BGR, top_texture, lit, math.hypot(rho, pose.altitude_m - h))
             polys.append(((disk - origin) @ rot.T, np.ones(len(th), dtype=bool), colour, ()))
         items.append((rho - r, polys))
 
-    def _wall_items(self, wall: _WallChunks, pose: CameraPose, rot, origin, gain: float, items: list) -> None:
+
+class _WallPolygons:
+    """A wall's polygons: its part within range cut in pieces (painter's order), each one
+    flat shade with a textured quad per segment."""
+
+    def __init__(self, shading: _Shading, range_m: float):
+        self.shading = shading
+        self.range_m = range_m
+        self.growth = TEXTURED_PIECE_GROWTH if shading.textured else 0.0
+
+    def add(self, wall: _WallChunks, pose: CameraPose, rot: np.ndarray, origin: np.ndarray, gain: float,
+            items: list[tuple[float, list[Polygon]]]) -> None:
+        """Append (distance, polygons) for each piece of ``wall`` that can be in view."""
         cam = np.array([pose.north_m, pose.east_m])
-        r = self._range_m
+        r = self.range_m
         near = np.hypot(*(wall.chunk_center - cam).T) <= wall.chunk_radius + r
         if not near.any():
             return
@@ -714,8 +683,8 @@ class Renderer:
         albedo = gain * ALBEDO_VARIATION[wall.index % len(ALBEDO_VARIATION)]
         forward = np.array([math.cos(pose.heading_rad), math.sin(pose.heading_rad)])
         up = rot[:, 2] * (-wall.height_m)  # the wall's height as a camera-frame vector
-        pyramid = self._surface(wall, wall=True) if self.textured else None
-        for s0, s1 in zip(starts, ends):
+        texture = self.shading.texture(scenery.surface_material("wall")) if self.shading.textured else None
+        for s0, s1 in zip(starts, ends, strict=True):
             run = seg[s0:s1]
             pts = np.concatenate([
                 (a[run[0]] + t_lo[run[0]] * d[run[0]])[None],
@@ -725,21 +694,21 @@ class Renderer:
             if len(pts) > 2:
                 pts = cv2.approxPolyDP(pts.astype(np.float32).reshape(-1, 1, 2), WALL_SIMPLIFY_M, False)
                 pts = pts.reshape(-1, 2).astype(np.float64)
-            pts, bounds, cut = _wall_pieces(pts, TEXTURED_PIECE_GROWTH if self.textured else 0.0)
+            pts, bounds, cut = _wall_pieces(pts, self.growth)
             ahead = pts @ forward > 0.0
             bottom = (np.column_stack([pts + cam, np.zeros(len(pts))]) - origin) @ rot.T
             top = bottom + up
-            if self.textured:  # distance along the wall of each vertex
-                run_s0 = wall.s0_m[idx[run[0]]] + t_lo[run[0]] * math.sqrt(qa[run[0]])
-                s_along = run_s0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-            for (i0, i1), start_cut, end_cut in zip(bounds, cut[:-1], cut[1:]):
+            # Distance along the wall of each vertex (for the texture).
+            run_s0 = wall.s0_m[idx[run[0]]] + t_lo[run[0]] * math.sqrt(qa[run[0]])
+            s_along = run_s0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+            for (i0, i1), start_cut, end_cut in zip(bounds, cut[:-1], cut[1:], strict=True):
                 if not ahead[i0:i1 + 1].any():
                     continue  # wholly behind the aircraft: outside any field of view < 180 deg
                 mid = pts[(i0 + i1) // 2] if i1 - i0 > 1 else 0.5 * (pts[i0] + pts[i1])
                 normal = wall.normal_ne if float(wall.normal_ne @ -mid) > 0.0 else -wall.normal_ne
                 dist = math.hypot(mid[0], mid[1])
-                lit = albedo * self._lambert(np.array([normal[0], normal[1], 0.0]))
-                colour, shade = self._shade(WALL_BGR, pyramid, lit, dist)
+                lit = albedo * self.shading.lambert(np.array([normal[0], normal[1], 0.0]))
+                colour, shade = self.shading.shade(WALL_BGR, texture, lit, dist)
                 m = i1 - i0 + 1
                 # Outline: top edge along the piece, down its end, bottom edge back, up its start.
                 outline = np.concatenate([top[i0:i1 + 1], bottom[i0:i1 + 1][::-1]])
@@ -747,15 +716,139 @@ class Renderer:
                 flags[m - 1] = not end_cut
                 flags[2 * m - 1] = not start_cut
                 surfs = []
-                if shade is not None and i1 - i0 <= MAX_TEXTURED_SEGMENTS:
+                if shade is not None and texture is not None and i1 - i0 <= MAX_TEXTURED_SEGMENTS:
                     for j in range(i0, i1):
-                        surf = self._surface_quad(pyramid, bottom[j], bottom[j + 1], top[j + 1], top[j],
-                                                  float(s_along[j]), float(s_along[j + 1]), wall.height_m,
-                                                  (True, j + 1 == i1 and not end_cut, True, j == i0 and not start_cut),
-                                                  shade)
+                        surf = _surface_quad(texture, bottom[j], bottom[j + 1], top[j + 1], top[j],
+                                             float(s_along[j]), float(s_along[j + 1]), wall.height_m,
+                                             (True, j + 1 == i1 and not end_cut, True, j == i0 and not start_cut),
+                                             shade)
                         if surf is not None:
                             surfs.append(surf)
                 items.append((dist, [(outline, flags, colour, tuple(surfs))]))
+
+
+class _ImageEffects:
+    """Exposure (with its per-frame random change), blur and sensor noise (module docstring)."""
+
+    def __init__(self, camera_cfg: cfg.Camera, sensor_cfg: cfg.Sensor, intrinsics: Intrinsics):
+        self._gain = camera_cfg.exposure_gain
+        self._jitter = camera_cfg.exposure_jitter
+        self._blur_px = camera_cfg.blur_px
+        self.height_px, self.width_px = intrinsics.height_px, intrinsics.width_px
+        self._noise = None
+        if camera_cfg.noise_sigma > 0.0:
+            bank_rng = np.random.default_rng(sensor_cfg.seed + 7919)
+            pad = 64
+            shape = (self.height_px + pad, self.width_px + pad, 3)
+            noise = np.rint(bank_rng.normal(0.0, camera_cfg.noise_sigma, shape))
+            noise = np.clip(noise, -255, 255)
+            self._noise = (np.maximum(noise, 0).astype(np.uint8), np.maximum(-noise, 0).astype(np.uint8), pad)
+
+    def gain(self, rng: np.random.Generator) -> float:
+        """This frame's exposure gain (drawn first, before anything else of the frame)."""
+        return self._gain * (1.0 + self._jitter * rng.uniform(-1.0, 1.0)) if self._jitter > 0.0 else self._gain
+
+    def apply(self, img: np.ndarray, gain: float, rng: np.random.Generator) -> None:
+        """Scale ``img`` by ``gain`` (1 to leave it), then blur, then add noise, in place."""
+        if gain != 1.0:
+            cv2.convertScaleAbs(img, dst=img, alpha=gain)
+        if self._blur_px > 0.0:
+            cv2.GaussianBlur(img, (0, 0), self._blur_px, dst=img)
+        if self._noise is not None:
+            pos, neg, pad = self._noise
+            dy, dx = rng.integers(0, pad, size=2)
+            h, w = self.height_px, self.width_px
+            cv2.add(img, pos[dy:dy + h, dx:dx + w], dst=img)
+            cv2.subtract(img, neg[dy:dy + h, dx:dx + w], dst=img)
+
+
+class Renderer:
+    """Draws (H, W, 3) uint8 BGR frames of ``world`` from a :class:`CameraPose`.
+
+    ``camera.scene`` selects the look: ``flat`` (module docstring) or ``textured``
+    (sitl.scenery: haze, textured ground, sky and clouds, horizon terrain, textured
+    surfaces; every obstacle drawn up to where haze hides it, walls whole). The parts:
+    the background (:class:`sitl.scenery.Background` or the flat one), the obstacles'
+    polygons (cylinders, walls) in painter's order, the polygon fill with its surface
+    textures, and the image effects.
+    """
+
+    def __init__(self, camera_cfg: cfg.Camera, sensor_cfg: cfg.Sensor, world):
+        self.intrinsics = renderer_intrinsics(camera_cfg, sensor_cfg)
+        k = self.intrinsics
+        self.width_px, self.height_px = k.width_px, k.height_px
+        self.mount_pitch_rad = camera_cfg.mount_pitch_rad
+        self.textured = camera_cfg.scene == "textured"
+        self._background = scenery.Background(camera_cfg, k) if self.textured else None
+        self._flat = _FlatBackground(k) if self._background is None else None
+        if self._background is not None:
+            range_m = self._background.ground_limit_m
+            atmosphere: scenery.Atmosphere | None = self._background.atmosphere
+            texturer: _SurfaceTexturer | None = _SurfaceTexturer(k, self._background.atmosphere.airlight_bgr)
+        else:
+            range_m, atmosphere, texturer = sensor_cfg.detection_range_m, None, None
+        self._shading = _Shading(camera_cfg, atmosphere)
+        self._cylinder_polygons = _CylinderPolygons(k, self._shading, range_m)
+        self._wall_polygons = _WallPolygons(self._shading, range_m)
+        self._filler = _PolygonFiller(k, texturer)
+        self._effects = _ImageEffects(camera_cfg, sensor_cfg, k)
+        self._cylinders = tuple(world.cylinders)
+        self._walls = tuple(_wall_chunks(w) for w in world.walls)
+        self._rng = np.random.default_rng(sensor_cfg.seed)
+        self._image = np.empty((k.height_px, k.width_px, 3), np.uint8)
+
+    def camera_from_ned(self, pose: CameraPose) -> np.ndarray:
+        """3x3 rotation taking an NED vector to camera axes at this pose (with the mount pitch)."""
+        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+        r_z = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        return _CAMERA_FROM_BODY @ mount_from_level(pose.roll_rad, pose.pitch_rad, self.mount_pitch_rad) @ r_z
+
+    def render(self, pose: CameraPose, rng: np.random.Generator | None = None) -> np.ndarray:
+        """One frame at ``pose``. Returns a new array (the renderer keeps no reference).
+
+        Raises ValueError for a non-finite pose or one not above the ground.
+        """
+        values = (pose.north_m, pose.east_m, pose.altitude_m, pose.heading_rad, pose.roll_rad, pose.pitch_rad)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"render: the camera pose must be finite, got {pose}")
+        if pose.altitude_m <= 0.0:
+            raise ValueError(f"render: the camera must be above the ground, got altitude {pose.altitude_m} m")
+        rng = self._rng if rng is None else rng
+        gain = self._effects.gain(rng)
+        img = self._image
+        rot = self.camera_from_ned(pose)
+        origin = np.array([pose.north_m, pose.east_m, -pose.altitude_m])
+        # Flat: the exposure gain scales every colour; textured: the finished frame.
+        colour_gain = 1.0 if self.textured else gain
+        if self._background is not None:
+            self._background.draw(img, rot, pose.north_m, pose.east_m, pose.altitude_m)
+        elif self._flat is not None:
+            self._flat.draw(img, rot, gain)
+        inside = self._inside_cylinder(pose)
+        if inside is not None:
+            shade = ALBEDO_VARIATION[inside.index % len(ALBEDO_VARIATION)]
+            if self.textured:
+                base = self._shading.cylinder_texture(inside.radius_m).mean_bgr
+                img[:] = tuple(float(min(255.0, c * shade * TEXTURED_AMBIENT)) for c in base)
+            else:
+                img[:] = _colour(CYLINDER_BGR, colour_gain * shade * AMBIENT)
+        else:
+            items: list[tuple[float, list[Polygon]]] = []
+            for cyl in self._cylinders:
+                self._cylinder_polygons.add(cyl, pose, rot, origin, colour_gain, items)
+            for wall in self._walls:
+                self._wall_polygons.add(wall, pose, rot, origin, colour_gain, items)
+            items.sort(key=lambda it: -it[0])
+            self._filler.fill(img, [p for _, polys in items for p in polys])
+        self._effects.apply(img, gain if self.textured else 1.0, rng)
+        return img.copy()
+
+    def _inside_cylinder(self, pose: CameraPose):
+        for cyl in self._cylinders:
+            if math.hypot(cyl.north_m - pose.north_m, cyl.east_m - pose.east_m) <= cyl.radius_m and \
+                    pose.altitude_m <= cyl.height_m:
+                return cyl
+        return None
 
 
 def _wall_pieces(pts: np.ndarray, growth: float = 0.0) -> tuple[np.ndarray, list[tuple[int, int]], list[bool]]:
@@ -790,8 +883,8 @@ def _wall_pieces(pts: np.ndarray, growth: float = 0.0) -> tuple[np.ndarray, list
     marks = np.union1d(np.union1d(turn_s, cut_s), [0.0, s[-1]])
     idx = np.searchsorted(new_s, marks)
     is_cut = np.isin(marks, cut_s) & ~np.isin(marks, turn_s)
-    bounds = [(int(i0), int(i1)) for i0, i1 in zip(idx[:-1], idx[1:]) if i1 > i0]
-    cuts = [bool(is_cut[0])] + [bool(is_cut[k + 1]) for k, (i0, i1) in enumerate(zip(idx[:-1], idx[1:])) if i1 > i0]
+    bounds = [(int(i0), int(i1)) for i0, i1 in itertools.pairwise(idx) if i1 > i0]
+    cuts = [bool(is_cut[0])] + [bool(is_cut[k + 1]) for k, (i0, i1) in enumerate(itertools.pairwise(idx)) if i1 > i0]
     return out, bounds, cuts
 
 
@@ -883,7 +976,7 @@ class VisionSensor:
             if t <= hist[0][0]:
                 roll, pitch = hist[0][1], hist[0][2]
             else:
-                for (t0, r0, p0), (t1, r1, p1) in zip(hist[-2::-1], hist[:0:-1]):
+                for (t0, r0, p0), (t1, r1, p1) in zip(hist[-2::-1], hist[:0:-1], strict=True):
                     if t0 <= t:
                         w = (t - t0) / (t1 - t0)
                         roll, pitch = r0 + w * (r1 - r0), p0 + w * (p1 - p0)
@@ -934,7 +1027,7 @@ class CameraVideo:
     def close(self) -> None:
         self._writer.release()
 
-    def __enter__(self) -> "CameraVideo":
+    def __enter__(self) -> CameraVideo:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -37,6 +37,7 @@ warped inside each silhouette (:func:`draw_surface_quad`).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -165,12 +166,12 @@ def ground_pyramid(seed: int) -> tuple[np.ndarray, ...]:
         xs.append(min(n, xs[-1] + px(rng.uniform(60.0, 180.0))))
     xs[-1] = n
     boundaries_x, boundaries_y = xs[1:-1], []
-    for x0, x1 in zip(xs[:-1], xs[1:]):
+    for x0, x1 in itertools.pairwise(xs):
         ys = [0]
         while ys[-1] < n - px(60):
             ys.append(min(n, ys[-1] + px(rng.uniform(40.0, 200.0))))
         ys[-1] = n
-        for y0, y1 in zip(ys[:-1], ys[1:]):
+        for y0, y1 in itertools.pairwise(ys):
             boundaries_y.append((x0, x1, y1))
             if rng.random() < 0.12:
                 base[y0:y1, x0:x1] = _WOOD_BGR * rng.uniform(0.85, 1.1)
@@ -210,7 +211,8 @@ def ground_pyramid(seed: int) -> tuple[np.ndarray, ...]:
     img = _to_u8(img.astype(np.float32) + grain)
     levels = _pyramid(img, GROUND_LEVELS, cv2.BORDER_WRAP)
     pads = [GROUND_PAD_TEXELS[min(i, 1)] for i in range(len(levels))]
-    return tuple(np.ascontiguousarray(np.pad(lv, ((0, p), (0, p), (0, 0)), mode="wrap")) for lv, p in zip(levels, pads))
+    return tuple(np.ascontiguousarray(np.pad(lv, ((0, p), (0, p), (0, 0)), mode="wrap"))
+                 for lv, p in zip(levels, pads, strict=True))
 
 
 def _road_lines(img: np.ndarray, lines, width_px: int, colour) -> None:
@@ -353,32 +355,316 @@ class Atmosphere:
         return tuple(float(min(255.0, max(0.0, v))) for v in c)
 
 
+@dataclass(frozen=True, eq=False)
+class Canvas:
+    """One frame's canvas (module docstring): the image, its geometry, and what of it the
+    final warp reads."""
+
+    image: np.ndarray
+    """(ch, cw, 3) uint8, a view of a reused buffer."""
+    f: float
+    """Focal length, px (the frame's times CANVAS_SCALE)."""
+    cx: float
+    cy: float
+    ned_from_pix: np.ndarray
+    """3x3: canvas pixel (u, v, 1) -> NED ray."""
+    down: np.ndarray
+    """(ch,) NED down component of each row's rays (the same in every column)."""
+    horizon_v: float
+    """The row where down = 0 (+-inf if no row is level)."""
+    footprint: tuple[tuple[float, float], ...]
+    """The frame's corners, a pixel out, in canvas pixels (a convex quad)."""
+
+    @property
+    def height(self) -> int:
+        return int(self.image.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.image.shape[1])
+
+    def columns(self, r0: int, r1: int) -> tuple[int, int]:
+        """The columns [c0, c1) of rows [r0, r1) the final warp can read (the footprint
+        with a 2-pixel margin): a rolled frame's canvas is its bounding box, and only this
+        part of it is drawn."""
+        poly = self.footprint
+        lo, hi = math.inf, -math.inf
+        for i in range(4):
+            (ax, ay), (bx, by) = poly[i], poly[(i + 1) % 4]
+            if ay > by:
+                ax, ay, bx, by = bx, by, ax, ay
+            ya, yb = max(ay, r0 - 1.0), min(by, r1 + 0.0)
+            if ya > yb:
+                continue  # the edge does not reach these rows
+            for y in (ya, yb):
+                x = ax if by == ay else ax + (y - ay) / (by - ay) * (bx - ax)
+                lo, hi = min(lo, x), max(hi, x)
+        if lo > hi:
+            return 0, 0
+        return max(0, math.floor(lo) - 2), min(self.width, math.ceil(hi) + 3)
+
+    def centre_rays(self, n: int) -> np.ndarray:
+        """(3, n) NED rays of the first n rows at the principal column."""
+        return self.ned_from_pix @ np.stack([np.full(n, self.cx), np.arange(n, dtype=np.float64), np.ones(n)])
+
+
+class PlaneTexture:
+    """A horizontal plane's texture pyramid (ground or clouds) warped into canvas rows in
+    bands of distance, each from the level whose texel matches the pixel footprint there
+    (module docstring)."""
+
+    def __init__(self, pyramid: tuple[np.ndarray, ...], texel_m: float, tile: int, pad: int | tuple[int, ...],
+                 interpolation: int = cv2.INTER_LINEAR):
+        self.pyramid, self.texel_m, self.tile = pyramid, texel_m, tile
+        self.pad = pad if isinstance(pad, tuple) else (pad,)
+        self.interpolation = interpolation
+
+    def draw(self, canvas: Canvas, hom: np.ndarray, v_start: int, v_end: int, height_m: float,
+             dst_img: np.ndarray) -> None:
+        """Warp into ``dst_img`` (canvas-sized) rows [v_start, v_end). ``hom`` maps a canvas
+        pixel to plane (north, east) metres (homogeneous); ``height_m`` is the camera's
+        height above/below the plane."""
+        rows = np.arange(v_start, v_end)
+        d = np.abs(canvas.down[v_start:v_end])
+        good = d > 1e-12
+        # Pixel footprint on the plane at the row (geometric mean of along and across).
+        inv = 1.0 / np.maximum(d, 1e-12)
+        across = height_m * inv / canvas.f  # metres per pixel along the row
+        along = height_m * np.abs(np.gradient(inv)) if len(inv) > 1 else across  # per row, forward
+        foot = np.where(good, np.sqrt(across * np.maximum(along, across)), np.inf)
+        n_levels = len(self.pyramid)
+        level = np.clip(np.floor(np.log2(np.maximum(foot / self.texel_m, 1e-9)) + 0.3), 0, n_levels - 1).astype(int)
+        starts = np.flatnonzero(np.concatenate([[True], level[1:] != level[:-1]]))
+        ends = np.append(starts[1:], len(rows))
+        bands: list[tuple[int, int, int]] = []
+        for s0, s1 in zip(starts, ends, strict=True):
+            lv = int(level[s0])
+            if bands and (s1 - s0 < MIN_BAND_ROWS or bands[-1][2] - bands[-1][1] < MIN_BAND_ROWS):
+                prev = bands.pop()  # merge thin bands, at the coarser level
+                bands.append((max(prev[0], lv), prev[1], int(s1)))
+            else:
+                bands.append((lv, int(s0), int(s1)))
+        hom_rows = hom.tolist()
+        for lv, s0, s1 in bands:
+            scale = 1.0 / (self.texel_m * 2 ** lv)
+            pad_lv = self.pad[min(lv, len(self.pad) - 1)]
+            r0, r1 = int(rows[s0]), int(rows[s1 - 1]) + 1
+            c0, c1 = canvas.columns(r0, r1)
+            if c1 > c0:
+                self._warp_band(self.pyramid[lv], self.tile >> lv, pad_lv, hom_rows, scale, r0, r1, c0, c1, dst_img)
+
+    def _warp_band(self, tex: np.ndarray, tile: int, pad: int, hom: list, scale: float, r0: int, r1: int, c0: int,
+                   c1: int, dst_img: np.ndarray, depth: int = 0) -> None:
+        """Warp canvas rows [r0, r1), columns [c0, c1) from one pyramid level, split until
+        the footprint fits the padded texture. ``hom``: rows of plain floats (four corner
+        points and a 3x3 product are cheaper without numpy)."""
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = hom
+        xs, ys = [], []
+        for u, v in ((c0, r0), (c1 - 1, r0), (c0, r1 - 1), (c1 - 1, r1 - 1)):
+            w = h20 * u + h21 * v + h22
+            if w == 0.0:
+                return
+            y, x = (h00 * u + h01 * v + h02) / w * scale, (h10 * u + h11 * v + h12) / w * scale
+            if not (math.isfinite(x) and math.isfinite(y)):
+                return
+            xs.append(x)
+            ys.append(y)
+        sx, sy = math.floor(min(xs) / tile) * tile, math.floor(min(ys) / tile) * tile
+        fits = max(xs) - sx < tile + pad - 2 and max(ys) - sy < tile + pad - 2
+        if not fits and depth < 8:
+            if c1 - c0 >= r1 - r0 and c1 - c0 > 8:
+                mid = (c0 + c1) // 2
+                self._warp_band(tex, tile, pad, hom, scale, r0, r1, c0, mid, dst_img, depth + 1)
+                self._warp_band(tex, tile, pad, hom, scale, r0, r1, mid, c1, dst_img, depth + 1)
+                return
+            if r1 - r0 > 1:
+                mid = (r0 + r1) // 2
+                self._warp_band(tex, tile, pad, hom, scale, r0, mid, c0, c1, dst_img, depth + 1)
+                self._warp_band(tex, tile, pad, hom, scale, mid, r1, c0, c1, dst_img, depth + 1)
+                return
+        # dst pixel (x, y) -> canvas pixel (x + c0, y + r0) -> plane -> texel: column =
+        # east * scale - sx, row = north * scale - sy (hom rows give north, east, w).
+        # The footprint lies inside the padded texture, so no border is read (and OpenCV's
+        # BORDER_CONSTANT keeps its fast path; REPLICATE and WRAP are 2x slower).
+        e0, e1, e2 = scale * h10 - sx * h20, scale * h11 - sx * h21, scale * h12 - sx * h22
+        n0, n1, n2 = scale * h00 - sy * h20, scale * h01 - sy * h21, scale * h02 - sy * h22
+        m = np.array([[e0, e1, e0 * c0 + e1 * r0 + e2], [n0, n1, n0 * c0 + n1 * r0 + n2],
+                      [h20, h21, h20 * c0 + h21 * r0 + h22]])
+        cv2.warpPerspective(tex, m, (c1 - c0, r1 - r0), dst=dst_img[r0:r1, c0:c1],
+                            flags=self.interpolation | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)
+
+
+class Sky:
+    """The sky of the canvas: a gradient by elevation and the cloud layer (module docstring)."""
+
+    def __init__(self, clouds: tuple[np.ndarray, ...] | None, visibility_m: float):
+        # The clouds are soft: nearest-texel interpolation is enough.
+        self.clouds = None if clouds is None else PlaneTexture(
+            clouds, CLOUD_TEXEL_M, CLOUD_TILE_TEXELS, CLOUD_TILE_TEXELS // 2, cv2.INTER_NEAREST)
+        self.visibility_m = visibility_m
+
+    def draw(self, canvas: Canvas, altitude_m: float, north_m: float, east_m: float, tmp: np.ndarray,
+             tmp2: np.ndarray) -> None:
+        """The rows above the horizon; ``tmp``, ``tmp2``: canvas-sized scratch images."""
+        ch, down, horizon_v = canvas.height, canvas.down, canvas.horizon_v
+        v1 = int(min(ch, max(0, math.ceil(horizon_v)))) if math.isfinite(horizon_v) else (ch if down[0] < 0 else 0)
+        if v1 <= 0:
+            return
+        # Elevation of each row at the centre column (the canvas has no roll).
+        centre = canvas.centre_rays(v1)
+        elev = np.arctan2(-centre[2], np.hypot(centre[0], centre[1]))
+        w = 1.0 - np.exp(-np.maximum(elev, 0.0) / 0.32)
+        grad = (1.0 - w)[:, None] * SKY_HORIZON_BGR[None, :] + w[:, None] * SKY_ZENITH_BGR[None, :]
+        sky = canvas.image[:v1]
+        grad_u8 = _to_u8(grad)[:, None, :]
+        for r0 in range(0, v1, HAZE_CHUNK_ROWS):  # each row one colour, only where the frame reads it
+            r1 = min(v1, r0 + HAZE_CHUNK_ROWS)
+            c0, c1 = canvas.columns(r0, r1)
+            if c1 > c0:
+                cv2.resize(grad_u8[r0:r1], (c1 - c0, r1 - r0), dst=sky[r0:r1, c0:c1], interpolation=cv2.INTER_NEAREST)
+        if self.clouds is None:
+            return
+        # Cloud plane z = -CLOUD_BASE_M: ray parameter t = (alt - base) / down (down < 0).
+        rise = CLOUD_BASE_M - altitude_m
+        if rise <= 0.0:
+            return
+        slant = rise * np.sqrt(1.0 + (np.hypot(centre[0], centre[1]) / np.maximum(-centre[2], 1e-9)) ** 2)
+        fade = np.exp(-KOSCHMIEDER * slant / (CLOUD_VISIBILITY_FACTOR * self.visibility_m))
+        fade[elev <= 0.0] = 0.0
+        visible = np.flatnonzero(fade > 0.01)
+        if not len(visible):
+            return
+        vb = int(visible.max()) + 1
+        delta = _to_u8(np.clip((CLOUD_BGR[None, :] - grad[:vb]) * fade[:vb, None], 0.0, 255.0))
+        # Plane point of pixel p: (north, east) + rise / (-down) * (ray_n, ray_e).
+        ned_from_pix = canvas.ned_from_pix
+        hom = np.array([
+            rise * ned_from_pix[0] - north_m * ned_from_pix[2],
+            rise * ned_from_pix[1] - east_m * ned_from_pix[2],
+            -ned_from_pix[2],
+        ])
+        self.clouds.draw(canvas, hom, 0, vb, rise, tmp)
+        for r0 in range(0, vb, HAZE_CHUNK_ROWS):  # the cloud opacity times (cloud - sky), added
+            r1 = min(vb, r0 + HAZE_CHUNK_ROWS)
+            c0, c1 = canvas.columns(r0, r1)
+            if c1 <= c0:
+                continue
+            opacity, rows = tmp[r0:r1, c0:c1], tmp2[r0:r1, c0:c1]
+            cv2.resize(delta[r0:r1, None, :], (c1 - c0, r1 - r0), dst=rows, interpolation=cv2.INTER_NEAREST)
+            cv2.multiply(opacity, rows, dst=opacity, scale=1.0 / 255.0)
+            cv2.add(sky[r0:r1, c0:c1], opacity, dst=sky[r0:r1, c0:c1])
+
+
+class Ground:
+    """The ground of the canvas: the textured plane up to the ground limit, airlight
+    beyond, haze over it all (module docstring)."""
+
+    def __init__(self, pyramid: tuple[np.ndarray, ...], atmosphere: Atmosphere, limit_m: float):
+        self.texture = PlaneTexture(pyramid, GROUND_TEXEL_M, GROUND_TILE_TEXELS, GROUND_PAD_TEXELS)
+        self.atmosphere = atmosphere
+        self.limit_m = limit_m
+
+    def draw(self, canvas: Canvas, altitude_m: float, north_m: float, east_m: float, air: np.ndarray) -> None:
+        """The rows below the horizon; ``air``: a canvas-sized image of the airlight."""
+        img, ch, cw, down = canvas.image, canvas.height, canvas.width, canvas.down
+        if math.isfinite(canvas.horizon_v):
+            v0 = int(max(0, math.ceil(canvas.horizon_v)))
+        else:
+            v0 = 0 if down[0] > 0 else ch
+        if v0 >= ch:
+            return
+        # Rows whose centre-column ground point is within the ground limit.
+        centre = canvas.centre_rays(ch)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            horiz = altitude_m * np.hypot(centre[0], centre[1]) / down  # forward ground distance
+        near_rows = np.flatnonzero((down > 1e-12) & (horiz < self.limit_m))
+        np.copyto(img[v0:], air[:ch - v0, :cw])
+        if not len(near_rows):
+            return
+        va = max(v0, int(near_rows.min()))
+        ned_from_pix = canvas.ned_from_pix
+        hom = np.array([
+            altitude_m * ned_from_pix[0] + north_m * ned_from_pix[2],
+            altitude_m * ned_from_pix[1] + east_m * ned_from_pix[2],
+            ned_from_pix[2],
+        ])
+        self.texture.draw(canvas, hom, va, ch, altitude_m, img)
+        # Haze: slant distance alt |r| / down of every pixel; computed on every 8th column
+        # (it varies slowly along a row) and interpolated; blended in chunks of rows, each
+        # only where the frame reads the canvas.
+        step = 8
+        us = np.arange(0.5 * (step - 1), cw + step, step, dtype=np.float64)  # centres of 8-column blocks
+        vv = np.arange(va, ch, dtype=np.float64)
+        xn = (us - canvas.cx) / canvas.f
+        yn = (vv - canvas.cy) / canvas.f
+        norm = np.sqrt(1.0 + xn[None, :] ** 2 + yn[:, None] ** 2)
+        t_small = np.exp(-self.atmosphere.sigma_per_m * altitude_m * norm / down[va:, None]).astype(np.float32)
+        t_map = cv2.resize(t_small, (len(us) * step, ch - va), interpolation=cv2.INTER_LINEAR)
+        for r0 in range(va, ch, HAZE_CHUNK_ROWS):
+            r1 = min(ch, r0 + HAZE_CHUNK_ROWS)
+            c0, c1 = canvas.columns(r0, r1)
+            if c1 <= c0:
+                continue
+            t = t_map[r0 - va:r1 - va, c0:c1]
+            rows = img[r0:r1, c0:c1]
+            cv2.blendLinear(rows, air[:r1 - r0, c0:c1], t, 1.0 - t, dst=rows)
+
+
+class Terrain:
+    """A treeline or hills on a ring round the aircraft (module docstring)."""
+
+    def __init__(self, kind: str, seed: int, distance_m: float, height_m: float, atmosphere: Atmosphere):
+        self.profile = horizon_profile(kind, seed)
+        self.distance_m, self.height_m = distance_m, height_m
+        self.colour = atmosphere.haze(TREELINE_BGR if kind == "treeline" else HILLS_BGR, distance_m)
+
+    def draw(self, canvas: Canvas, rc: np.ndarray, yaw: float, altitude_m: float) -> None:
+        """Fill the terrain into the canvas (camera rotation ``rc``, NED -> canvas axes)."""
+        cw, cx_c, cy_c, f = canvas.width, canvas.cx, canvas.cy, canvas.f
+        d = self.distance_m
+        half = math.atan2(max(cx_c, cw - cx_c), f) + 0.05
+        n = max(16, int(cw / 3))
+        az = yaw + np.linspace(-half, half, n)
+        prof = self.profile
+        idx = np.mod(az / math.tau * len(prof), len(prof))
+        height = self.height_m * np.interp(idx, np.arange(len(prof) + 1), np.append(prof, prof[0]))
+        ring = np.stack([d * np.cos(az), d * np.sin(az)], axis=1)
+        top = np.column_stack([ring, altitude_m - height])   # NED relative to the camera (down positive)
+        foot = np.column_stack([ring, np.full(n, altitude_m)])
+        pts = np.concatenate([top, foot[::-1]]) @ rc.T
+        if (pts[:, 2] <= 1.0).any():
+            keep = pts[:, 2] > 1.0
+            if keep.sum() < 3:
+                return
+            pts = pts[keep]
+        uv = np.stack([f * pts[:, 0] / pts[:, 2] + cx_c, f * pts[:, 1] / pts[:, 2] + cy_c], axis=1)
+        cv2.fillPoly(canvas.image, [np.rint(np.clip(uv, -1e5, 1e5) * 256).astype(np.int32)], self.colour,
+                     cv2.LINE_AA, 8)
+
+
 class Background:
-    """Sky, clouds, ground, horizon terrain and haze of one camera (module docstring)."""
+    """Sky, clouds, ground, horizon terrain and haze of one camera (module docstring): lays
+    out the canvas of each frame, has :class:`Sky`, :class:`Ground` and :class:`Terrain`
+    draw into it, and turns it into the frame."""
 
     def __init__(self, camera_cfg, intrinsics):
         self.k = intrinsics
         self.f = CANVAS_SCALE * float(intrinsics.fx)
         self.atmosphere = Atmosphere(camera_cfg.visibility_m, AIRLIGHT_BGR)
-        self.visibility_m = camera_cfg.visibility_m
-        self.far_m = invisible_range_m(camera_cfg.visibility_m)
-        self.ground = ground_pyramid(camera_cfg.scenery_seed)
-        self.clouds = cloud_pyramid(camera_cfg.scenery_seed, round(camera_cfg.cloud_cover, 3)) \
-            if camera_cfg.cloud_cover > 0.0 else None
-        self.horizon = camera_cfg.horizon
-        self.horizon_distance_m = camera_cfg.horizon_distance_m
-        self.horizon_height_m = camera_cfg.horizon_height_m
-        self.profile = horizon_profile(self.horizon, camera_cfg.scenery_seed) if self.horizon != "none" else None
+        far_m = invisible_range_m(camera_cfg.visibility_m)
+        seed = camera_cfg.scenery_seed
+        self.terrain = None if camera_cfg.horizon == "none" else Terrain(
+            camera_cfg.horizon, seed, camera_cfg.horizon_distance_m, camera_cfg.horizon_height_m, self.atmosphere)
+        self.ground_limit_m = far_m if self.terrain is None else min(far_m, camera_cfg.horizon_distance_m)
+        """Nothing on the ground farther than this is seen (haze, or the horizon terrain)."""
+        clouds = cloud_pyramid(seed, round(camera_cfg.cloud_cover, 3)) if camera_cfg.cloud_cover > 0.0 else None
+        self.sky = Sky(clouds, camera_cfg.visibility_m)
+        self.ground = Ground(ground_pyramid(seed), self.atmosphere, self.ground_limit_m)
         w, h = intrinsics.width_px, intrinsics.height_px
         self._max_w, self._max_h = 4 * w, 4 * h
         self._shape = (0, 0)
-        kf = intrinsics.camera_matrix
-        self._kf_inv = np.linalg.inv(kf)
-
-    @property
-    def ground_limit_m(self) -> float:
-        """Nothing on the ground farther than this is seen (haze, or the horizon terrain)."""
-        return min(self.far_m, self.horizon_distance_m) if self.horizon != "none" else self.far_m
+        self._kf_inv = np.linalg.inv(intrinsics.camera_matrix)
+        self._canvas = self._tmp = self._tmp2 = self._air = np.empty((0, 0, 3), np.uint8)
 
     def draw(self, img: np.ndarray, rot: np.ndarray, north_m: float, east_m: float, altitude_m: float) -> None:
         """Fill ``img`` with the background seen with camera rotation ``rot`` (NED ->
@@ -401,28 +687,25 @@ class Background:
         cw = min(self._max_w, math.ceil(cc[:, 0].max()) + 2 - x0)
         ch = min(self._max_h, math.ceil(cc[:, 1].max()) + 2 - y0)
         cx_c, cy_c = -float(x0), -float(y0)
-        # What of the canvas the final warp reads (the frame's corners, a pixel out): a
-        # rolled frame's canvas is its bounding box, and only this part of it is drawn.
-        self._footprint = [(float(u) - x0, float(v) - y0) for u, v in cc.tolist()]
         self._scratch(ch, cw)
-        canvas = self._canvas[:ch, :cw]
         k_c_inv = np.array([[1.0 / f, 0.0, -cx_c / f], [0.0, 1.0 / f, -cy_c / f], [0.0, 0.0, 1.0]])
         ned_from_pix = rc.T @ k_c_inv  # canvas pixel -> NED ray
         # Row v of the canvas: the NED down component of its rays is a + b v (any column).
         a_d, b_d = ned_from_pix[2, 2], ned_from_pix[2, 1]
-        rows = np.arange(ch, dtype=np.float64)
-        down = a_d + b_d * rows
+        down = a_d + b_d * np.arange(ch, dtype=np.float64)
         # The horizon: down = 0. Sky above (down < 0), ground below.
         horizon_v = -a_d / b_d if abs(b_d) > 1e-12 else (math.inf if a_d < 0 else -math.inf)
-        self._draw_sky(canvas, ned_from_pix, down, horizon_v, altitude_m, north_m, east_m, cx_c, cy_c)
-        self._draw_ground(canvas, ned_from_pix, down, horizon_v, altitude_m, north_m, east_m, cx_c, cy_c)
-        if self.profile is not None:
-            self._draw_terrain(canvas, rc, cx_c, cy_c, yaw, altitude_m)
+        footprint = tuple((float(u) - x0, float(v) - y0) for u, v in cc.tolist())
+        canvas = Canvas(self._canvas[:ch, :cw], f, cx_c, cy_c, ned_from_pix, down, horizon_v, footprint)
+        self.sky.draw(canvas, altitude_m, north_m, east_m, self._tmp, self._tmp2)
+        self.ground.draw(canvas, altitude_m, north_m, east_m, self._air)
+        if self.terrain is not None:
+            self.terrain.draw(canvas, rc, yaw, altitude_m)
         # Canvas -> frame: the turn about the optical axis.
         a = np.diag([f, f, 1.0]) @ q.T @ self._kf_inv
         a = np.array([[1.0, 0.0, cx_c], [0.0, 1.0, cy_c], [0.0, 0.0, 1.0]]) @ a
         a = a / a[2, 2]
-        cv2.warpAffine(canvas, a[:2], (w, h), dst=img, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        cv2.warpAffine(canvas.image, a[:2], (w, h), dst=img, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                        borderMode=cv2.BORDER_CONSTANT)  # the canvas covers the frame: no border is read
 
     def _scratch(self, ch: int, cw: int) -> None:
@@ -434,223 +717,6 @@ class Background:
         self._air = np.empty(shape, np.uint8)
         self._air[:] = _to_u8(AIRLIGHT_BGR)
         self._shape = shape[:2]
-
-    # ------------------------------------------------------------------ sky
-
-    def _draw_sky(self, canvas, ned_from_pix, down, horizon_v, altitude_m, north_m, east_m, cx_c, cy_c) -> None:
-        ch, cw = canvas.shape[:2]
-        v1 = int(min(ch, max(0, math.ceil(horizon_v)))) if math.isfinite(horizon_v) else (ch if down[0] < 0 else 0)
-        if v1 <= 0:
-            return
-        # Elevation of each row at the centre column (the canvas has no roll).
-        centre = ned_from_pix @ np.stack([np.full(v1, cx_c), np.arange(v1, dtype=np.float64), np.ones(v1)])
-        elev = np.arctan2(-centre[2], np.hypot(centre[0], centre[1]))
-        w = 1.0 - np.exp(-np.maximum(elev, 0.0) / 0.32)
-        grad = (1.0 - w)[:, None] * SKY_HORIZON_BGR[None, :] + w[:, None] * SKY_ZENITH_BGR[None, :]
-        sky = canvas[:v1]
-        grad_u8 = _to_u8(grad)[:, None, :]
-        for r0 in range(0, v1, HAZE_CHUNK_ROWS):  # each row one colour, only where the frame reads it
-            r1 = min(v1, r0 + HAZE_CHUNK_ROWS)
-            c0, c1 = self._columns(r0, r1, cw)
-            if c1 > c0:
-                cv2.resize(grad_u8[r0:r1], (c1 - c0, r1 - r0), dst=sky[r0:r1, c0:c1], interpolation=cv2.INTER_NEAREST)
-        if self.clouds is None:
-            return
-        # Cloud plane z = -CLOUD_BASE_M: ray parameter t = (alt - base) / down (down < 0).
-        rise = CLOUD_BASE_M - altitude_m
-        if rise <= 0.0:
-            return
-        slant = rise * np.sqrt(1.0 + (np.hypot(centre[0], centre[1]) / np.maximum(-centre[2], 1e-9)) ** 2)
-        fade = np.exp(-KOSCHMIEDER * slant / (CLOUD_VISIBILITY_FACTOR * self.visibility_m))
-        fade[elev <= 0.0] = 0.0
-        visible = np.flatnonzero(fade > 0.01)
-        if not len(visible):
-            return
-        vb = int(visible.max()) + 1
-        delta = _to_u8(np.clip((CLOUD_BGR[None, :] - grad[:vb]) * fade[:vb, None], 0.0, 255.0))
-        # Plane point of pixel p: (north, east) + rise / (-down) * (ray_n, ray_e).
-        hom = np.array([
-            rise * ned_from_pix[0] - north_m * ned_from_pix[2],
-            rise * ned_from_pix[1] - east_m * ned_from_pix[2],
-            -ned_from_pix[2],
-        ])
-        self._plane_bands(self.clouds, CLOUD_TEXEL_M, CLOUD_TILE_TEXELS, CLOUD_TILE_TEXELS // 2, hom,
-                          0, vb, cw, down, rise, self._tmp, cv2.INTER_NEAREST)  # soft: nearest is enough
-        for r0 in range(0, vb, HAZE_CHUNK_ROWS):  # the cloud opacity times (cloud - sky), added
-            r1 = min(vb, r0 + HAZE_CHUNK_ROWS)
-            c0, c1 = self._columns(r0, r1, cw)
-            if c1 <= c0:
-                continue
-            tmp, rows = self._tmp[r0:r1, c0:c1], self._tmp2[r0:r1, c0:c1]
-            cv2.resize(delta[r0:r1, None, :], (c1 - c0, r1 - r0), dst=rows, interpolation=cv2.INTER_NEAREST)
-            cv2.multiply(tmp, rows, dst=tmp, scale=1.0 / 255.0)
-            cv2.add(sky[r0:r1, c0:c1], tmp, dst=sky[r0:r1, c0:c1])
-
-    # ------------------------------------------------------------------ ground
-
-    def _draw_ground(self, canvas, ned_from_pix, down, horizon_v, altitude_m, north_m, east_m, cx_c, cy_c) -> None:
-        ch, cw = canvas.shape[:2]
-        if math.isfinite(horizon_v):
-            v0 = int(max(0, math.ceil(horizon_v)))
-        else:
-            v0 = 0 if down[0] > 0 else ch
-        if v0 >= ch:
-            return
-        air = self._air[:ch - v0, :cw]
-        gnd = canvas[v0:]
-        # Rows whose centre-column ground point is within the ground limit.
-        centre = ned_from_pix @ np.stack([np.full(ch, cx_c), np.arange(ch, dtype=np.float64), np.ones(ch)])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            horiz = altitude_m * np.hypot(centre[0], centre[1]) / down  # forward ground distance
-        limit = self.ground_limit_m
-        near_rows = np.flatnonzero((down > 1e-12) & (horiz < limit))
-        np.copyto(gnd, air)
-        if not len(near_rows):
-            return
-        va = max(v0, int(near_rows.min()))
-        hom = np.array([
-            altitude_m * ned_from_pix[0] + north_m * ned_from_pix[2],
-            altitude_m * ned_from_pix[1] + east_m * ned_from_pix[2],
-            ned_from_pix[2],
-        ])
-        self._plane_bands(self.ground, GROUND_TEXEL_M, GROUND_TILE_TEXELS, GROUND_PAD_TEXELS, hom,
-                          va, ch, cw, down, altitude_m, canvas)
-        # Haze: slant distance alt |r| / down of every pixel; computed on every 8th column
-        # (it varies slowly along a row) and interpolated; blended in chunks of rows, each
-        # only where the frame reads the canvas.
-        step = 8
-        us = np.arange(0.5 * (step - 1), cw + step, step, dtype=np.float64)  # centres of 8-column blocks
-        vv = np.arange(va, ch, dtype=np.float64)
-        xn = (us - cx_c) / self.f
-        yn = (vv - cy_c) / self.f
-        norm = np.sqrt(1.0 + xn[None, :] ** 2 + yn[:, None] ** 2)
-        t_small = np.exp(-self.atmosphere.sigma_per_m * altitude_m * norm / down[va:, None]).astype(np.float32)
-        t_map = cv2.resize(t_small, (len(us) * step, ch - va), interpolation=cv2.INTER_LINEAR)
-        for r0 in range(va, ch, HAZE_CHUNK_ROWS):
-            r1 = min(ch, r0 + HAZE_CHUNK_ROWS)
-            c0, c1 = self._columns(r0, r1, cw)
-            if c1 <= c0:
-                continue
-            t = t_map[r0 - va:r1 - va, c0:c1]
-            rows = canvas[r0:r1, c0:c1]
-            cv2.blendLinear(rows, self._air[:r1 - r0, c0:c1], t, 1.0 - t, dst=rows)
-
-    def _plane_bands(self, pyramid, texel_m, tile, pad, hom, v_start, v_end, cw, down, height_m, dst_img,
-                     interpolation=cv2.INTER_LINEAR) -> None:
-        """Warp a horizontal plane's texture into canvas rows [v_start, v_end) in bands of
-        pyramid level. ``hom`` maps a canvas pixel to plane (north, east) metres
-        (homogeneous); ``height_m`` is the camera's height above/below the plane."""
-        f = self.f
-        rows = np.arange(v_start, v_end)
-        d = np.abs(down[v_start:v_end])
-        good = d > 1e-12
-        # Pixel footprint on the plane at the row (geometric mean of along and across).
-        inv = 1.0 / np.maximum(d, 1e-12)
-        across = height_m * inv / f  # metres per pixel along the row
-        along = height_m * np.abs(np.gradient(inv)) if len(inv) > 1 else across  # per row, forward
-        foot = np.where(good, np.sqrt(across * np.maximum(along, across)), np.inf)
-        level = np.clip(np.floor(np.log2(np.maximum(foot / texel_m, 1e-9)) + 0.3), 0, len(pyramid) - 1).astype(int)
-        starts = np.flatnonzero(np.concatenate([[True], level[1:] != level[:-1]]))
-        ends = np.append(starts[1:], len(rows))
-        bands = []
-        for s0, s1 in zip(starts, ends):
-            lv = int(level[s0])
-            if bands and (s1 - s0 < MIN_BAND_ROWS or bands[-1][2] - bands[-1][1] < MIN_BAND_ROWS):
-                prev = bands.pop()  # merge thin bands, at the coarser level
-                bands.append((max(prev[0], lv), prev[1], s1))
-            else:
-                bands.append((lv, s0, s1))
-        hom_rows = hom.tolist()
-        for lv, s0, s1 in bands:
-            scale = 1.0 / (texel_m * 2 ** lv)
-            pad_lv = pad[min(lv, len(pad) - 1)] if isinstance(pad, tuple) else pad
-            r0, r1 = int(rows[s0]), int(rows[s1 - 1]) + 1
-            c0, c1 = self._columns(r0, r1, cw)
-            if c1 > c0:
-                self._warp_band(pyramid[lv], tile >> lv, pad_lv, hom_rows, scale, r0, r1, c0, c1, dst_img, interpolation)
-
-    def _columns(self, r0: int, r1: int, cw: int) -> tuple[int, int]:
-        """The canvas columns [c0, c1) of rows [r0, r1) the final warp can read (the
-        frame's footprint, a convex quad, with a 2-pixel margin)."""
-        poly = self._footprint
-        lo, hi = math.inf, -math.inf
-        for i in range(4):
-            (ax, ay), (bx, by) = poly[i], poly[(i + 1) % 4]
-            if ay > by:
-                ax, ay, bx, by = bx, by, ax, ay
-            ya, yb = max(ay, r0 - 1.0), min(by, r1 + 0.0)
-            if ya > yb:
-                continue  # the edge does not reach these rows
-            for y in (ya, yb):
-                x = ax if by == ay else ax + (y - ay) / (by - ay) * (bx - ax)
-                lo, hi = min(lo, x), max(hi, x)
-        if lo > hi:
-            return 0, 0
-        return max(0, math.floor(lo) - 2), min(cw, math.ceil(hi) + 3)
-
-    def _warp_band(self, tex, tile, pad, hom, scale, r0, r1, c0, c1, dst_img, interpolation, depth=0) -> None:
-        """Warp canvas rows [r0, r1), columns [c0, c1) from one pyramid level, split until
-        the footprint fits the padded texture. ``hom``: rows of plain floats (four corner
-        points and a 3x3 product are cheaper without numpy)."""
-        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = hom
-        xs, ys = [], []
-        for u, v in ((c0, r0), (c1 - 1, r0), (c0, r1 - 1), (c1 - 1, r1 - 1)):
-            w = h20 * u + h21 * v + h22
-            if w == 0.0:
-                return
-            y, x = (h00 * u + h01 * v + h02) / w * scale, (h10 * u + h11 * v + h12) / w * scale
-            if not (math.isfinite(x) and math.isfinite(y)):
-                return
-            xs.append(x)
-            ys.append(y)
-        sx, sy = math.floor(min(xs) / tile) * tile, math.floor(min(ys) / tile) * tile
-        fits = max(xs) - sx < tile + pad - 2 and max(ys) - sy < tile + pad - 2
-        if not fits and depth < 8:
-            if c1 - c0 >= r1 - r0 and c1 - c0 > 8:
-                mid = (c0 + c1) // 2
-                self._warp_band(tex, tile, pad, hom, scale, r0, r1, c0, mid, dst_img, interpolation, depth + 1)
-                self._warp_band(tex, tile, pad, hom, scale, r0, r1, mid, c1, dst_img, interpolation, depth + 1)
-                return
-            if r1 - r0 > 1:
-                mid = (r0 + r1) // 2
-                self._warp_band(tex, tile, pad, hom, scale, r0, mid, c0, c1, dst_img, interpolation, depth + 1)
-                self._warp_band(tex, tile, pad, hom, scale, mid, r1, c0, c1, dst_img, interpolation, depth + 1)
-                return
-        # dst pixel (x, y) -> canvas pixel (x + c0, y + r0) -> plane -> texel: column =
-        # east * scale - sx, row = north * scale - sy (hom rows give north, east, w).
-        # The footprint lies inside the padded texture, so no border is read (and OpenCV's
-        # BORDER_CONSTANT keeps its fast path; REPLICATE and WRAP are 2x slower).
-        e0, e1, e2 = scale * h10 - sx * h20, scale * h11 - sx * h21, scale * h12 - sx * h22
-        n0, n1, n2 = scale * h00 - sy * h20, scale * h01 - sy * h21, scale * h02 - sy * h22
-        m = np.array([[e0, e1, e0 * c0 + e1 * r0 + e2], [n0, n1, n0 * c0 + n1 * r0 + n2],
-                      [h20, h21, h20 * c0 + h21 * r0 + h22]])
-        cv2.warpPerspective(tex, m, (c1 - c0, r1 - r0), dst=dst_img[r0:r1, c0:c1],
-                            flags=interpolation | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)
-
-    # ------------------------------------------------------------------ terrain
-
-    def _draw_terrain(self, canvas, rc, cx_c, cy_c, yaw, altitude_m) -> None:
-        ch, cw = canvas.shape[:2]
-        d = self.horizon_distance_m
-        half = math.atan2(max(cx_c, cw - cx_c), self.f) + 0.05
-        n = max(16, int(cw / 3))
-        az = yaw + np.linspace(-half, half, n)
-        prof = self.profile
-        idx = np.mod(az / math.tau * len(prof), len(prof))
-        height = self.horizon_height_m * np.interp(idx, np.arange(len(prof) + 1), np.append(prof, prof[0]))
-        ring = np.stack([d * np.cos(az), d * np.sin(az)], axis=1)
-        top = np.column_stack([ring, altitude_m - height])   # NED relative to the camera (down positive)
-        foot = np.column_stack([ring, np.full(n, altitude_m)])
-        pts = np.concatenate([top, foot[::-1]]) @ rc.T
-        if (pts[:, 2] <= 1.0).any():
-            keep = pts[:, 2] > 1.0
-            if keep.sum() < 3:
-                return
-            pts = pts[keep]
-        uv = np.stack([self.f * pts[:, 0] / pts[:, 2] + cx_c, self.f * pts[:, 1] / pts[:, 2] + cy_c], axis=1)
-        colour = TREELINE_BGR if self.horizon == "treeline" else HILLS_BGR
-        c = self.atmosphere.haze(colour, d)
-        cv2.fillPoly(canvas, [np.rint(np.clip(uv, -1e5, 1e5) * 256).astype(np.int32)], c, cv2.LINE_AA, 8)
 
 
 # ----------------------------------------------------------------------- surfaces
