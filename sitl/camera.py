@@ -661,7 +661,7 @@ class _WallPolygons:
         if not near.any():
             return
         idx = np.concatenate([np.arange(i * wall.chunk, min(len(wall.a), (i + 1) * wall.chunk))
-                              for i in np.flatnonzero(near)])
+                              for i in np.flatnonzero(near).tolist()])
         a, b = wall.a[idx] - cam, wall.b[idx] - cam
         d = b - a
         qa = np.einsum("ij,ij->i", d, d)
@@ -868,13 +868,14 @@ def _wall_pieces(pts: np.ndarray, growth: float = 0.0) -> tuple[np.ndarray, list
     turn_s = s[np.flatnonzero(np.sign(cross[1:]) * np.sign(cross[:-1]) < 0) + 1]
     if growth > 0.0:
         dist = np.hypot(pts[:, 0], pts[:, 1])
-        cuts, at = [], 0.0
+        cut_at: list[float] = []
+        at = 0.0
         while True:
             at += max(WALL_PIECE_M, growth * float(np.interp(at, s, dist)))
             if at >= s[-1] - 1e-9:
                 break
-            cuts.append(at)
-        cut_s = np.array(cuts)
+            cut_at.append(at)
+        cut_s = np.array(cut_at)
     else:
         n_cut = int(math.ceil(s[-1] / WALL_PIECE_M))
         cut_s = np.linspace(0.0, s[-1], n_cut + 1)[1:-1] if n_cut > 1 else np.empty(0)
@@ -889,7 +890,8 @@ def _wall_pieces(pts: np.ndarray, growth: float = 0.0) -> tuple[np.ndarray, list
 
 
 def _colour(bgr: tuple[float, float, float], factor: float) -> tuple[float, float, float]:
-    return tuple(min(255.0, max(0.0, c * factor)) for c in bgr)
+    b, g, r = (min(255.0, max(0.0, c * factor)) for c in bgr)
+    return b, g, r
 
 
 # ----------------------------------------------------------------------- vision sensor
@@ -1001,7 +1003,7 @@ class CameraVideo:
         self.path = str(path)
         self.camera = camera
         size = (camera.width_px, camera.height_px)
-        self._writer = cv2.VideoWriter(self.path, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size)
+        self._writer = cv2.VideoWriter(self.path, cv2.VideoWriter.fourcc(*"mp4v"), float(fps), size)
         if not self._writer.isOpened():
             raise OSError(f"{self.path}: cannot open an mp4v video writer (check the directory exists and is writable)")
         self.frames = 0

@@ -351,8 +351,9 @@ class Atmosphere:
 
     def haze(self, colour_bgr, distance_m: float) -> tuple[float, float, float]:
         t = math.exp(-self.sigma_per_m * distance_m)
-        c = t * np.asarray(colour_bgr, dtype=np.float64) + (1.0 - t) * self.airlight_bgr
-        return tuple(float(min(255.0, max(0.0, v))) for v in c)
+        b, g, r = (float(min(255.0, max(0.0, v)))
+                   for v in t * np.asarray(colour_bgr, dtype=np.float64) + (1.0 - t) * self.airlight_bgr)
+        return b, g, r
 
 
 @dataclass(frozen=True, eq=False)
@@ -437,13 +438,13 @@ class PlaneTexture:
         starts = np.flatnonzero(np.concatenate([[True], level[1:] != level[:-1]]))
         ends = np.append(starts[1:], len(rows))
         bands: list[tuple[int, int, int]] = []
-        for s0, s1 in zip(starts, ends, strict=True):
-            lv = int(level[s0])
-            if bands and (s1 - s0 < MIN_BAND_ROWS or bands[-1][2] - bands[-1][1] < MIN_BAND_ROWS):
+        for start, end in zip(starts.tolist(), ends.tolist(), strict=True):
+            lv = int(level[start])
+            if bands and (end - start < MIN_BAND_ROWS or bands[-1][2] - bands[-1][1] < MIN_BAND_ROWS):
                 prev = bands.pop()  # merge thin bands, at the coarser level
-                bands.append((max(prev[0], lv), prev[1], int(s1)))
+                bands.append((max(prev[0], lv), prev[1], end))
             else:
-                bands.append((lv, int(s0), int(s1)))
+                bands.append((lv, start, end))
         hom_rows = hom.tolist()
         for lv, s0, s1 in bands:
             scale = 1.0 / (self.texel_m * 2 ** lv)
