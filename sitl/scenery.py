@@ -729,5 +729,7 @@ _LEVELS_256 = np.arange(256, dtype=np.float32).reshape(256, 1, 1)
 def surface_lut(gain: float, offset_bgr: np.ndarray) -> np.ndarray:
     """(256, 1, 3) uint8 LUT: out_c = in_c * gain + offset_c (shading and haze)."""
     x = _LEVELS_256 * np.float32(gain) + offset_bgr.astype(np.float32).reshape(1, 1, 3)
-    np.clip(x, 0.0, 255.0, out=x)
-    return (x + 0.5).astype(np.uint8)
+    np.maximum(x, 0.0, out=x)  # clip to [0, 255] (two ufuncs: np.clip's wrapper costs more than both)
+    np.minimum(x, 255.0, out=x)
+    x += 0.5
+    return x.astype(np.uint8)
