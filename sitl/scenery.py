@@ -1,5 +1,6 @@
 """The textured scene of the SITL camera (``camera.scene: textured``): what an aircraft's
-camera sees, drawn fast enough to fly on (one core, >= 200 frames/s at 640x480).
+camera sees, drawn fast enough to fly on (the target: one core, >= 200 frames/s at
+640x480; the README says what it reaches).
 
 Textures are generated procedurally from ``camera.scenery_seed`` (numpy + OpenCV, no
 files, nothing downloaded) and cached per process; the same seed gives the same world.
@@ -27,12 +28,15 @@ files, nothing downloaded) and cached per process; the same seed gives the same 
   metres along and up the surface (fixed to the obstacle), in pyramids like the ground.
 
 How a frame is drawn (:class:`Background`): sky, ground, terrain and haze go into a
-"canvas", a virtual pinhole with the real camera's optical axis but no roll, where
-every image row is one horizontal line on the ground (so distance, texture level and
-haze are functions of the row); one ``cv2.warpAffine`` then turns the canvas about the
-optical axis into the frame. Obstacles are drawn afterwards straight into the frame by
+"canvas" (:class:`Canvas`), a virtual pinhole with the real camera's optical axis but no
+roll, where every image row is one horizontal line on the ground (so distance, texture
+level and haze are functions of the row); one ``cv2.warpAffine`` then turns the canvas
+about the optical axis into the frame. A rolled frame's canvas is its bounding box:
+only the part the final warp reads is drawn (:meth:`Canvas.columns`). :class:`Sky`,
+:class:`Ground` and :class:`Terrain` draw their parts, the ground and cloud textures
+through :class:`PlaneTexture`. Obstacles are drawn afterwards straight into the frame by
 :class:`sitl.camera.Renderer` (exact anti-aliased silhouettes), with their textures
-warped inside each silhouette (:func:`draw_surface_quad`).
+warped inside each silhouette (``sitl.camera._SurfaceTexturer``).
 """
 
 from __future__ import annotations
