@@ -610,7 +610,7 @@ class _CylinderPolygons:
         textured = self.shading.textured
         texture = self.shading.cylinder_texture(r) if textured else None
         # Distance round the surface, increasing left to right in the image (for the texture).
-        s_arc = -r * np.unwrap(np.arctan2(near_e - cyl.east_m, near_n - cyl.north_m))
+        s_arc = -r * np.unwrap(np.arctan2(near_e - cyl.east_m, near_n - cyl.north_m)) if textured else None
         polys: list[Polygon] = []
         for s in range(n_strips):
             i0, i1 = bounds[s], bounds[s + 1]
@@ -628,7 +628,7 @@ class _CylinderPolygons:
             flags[nb: len(pts) - 1] = not above_top  # top arc; under the top face if seen from above
             flags[len(pts) - 1] = _SILHOUETTE if s == 0 else _SHARED  # side at the arc's start
             surf = None
-            if shade is not None and texture is not None:
+            if shade is not None and texture is not None and s_arc is not None:
                 surf = _surface_quad(texture, cam_bottom[i0], cam_bottom[i1], cam_top[i1], cam_top[i0],
                                      float(s_arc[i0]), float(s_arc[i1]), h,
                                      (True, s == n_strips - 1, not above_top, s == 0), shade)
@@ -698,9 +698,10 @@ class _WallPolygons:
             ahead = pts @ forward > 0.0
             bottom = (np.column_stack([pts + cam, np.zeros(len(pts))]) - origin) @ rot.T
             top = bottom + up
-            # Distance along the wall of each vertex (for the texture).
-            run_s0 = wall.s0_m[idx[run[0]]] + t_lo[run[0]] * math.sqrt(qa[run[0]])
-            s_along = run_s0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+            s_along = None
+            if texture is not None:  # distance along the wall of each vertex
+                run_s0 = wall.s0_m[idx[run[0]]] + t_lo[run[0]] * math.sqrt(qa[run[0]])
+                s_along = run_s0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
             for (i0, i1), start_cut, end_cut in zip(bounds, cut[:-1], cut[1:], strict=True):
                 if not ahead[i0:i1 + 1].any():
                     continue  # wholly behind the aircraft: outside any field of view < 180 deg
@@ -716,7 +717,8 @@ class _WallPolygons:
                 flags[m - 1] = not end_cut
                 flags[2 * m - 1] = not start_cut
                 surfs = []
-                if shade is not None and texture is not None and i1 - i0 <= MAX_TEXTURED_SEGMENTS:
+                if shade is not None and texture is not None and s_along is not None and \
+                        i1 - i0 <= MAX_TEXTURED_SEGMENTS:
                     for j in range(i0, i1):
                         surf = _surface_quad(texture, bottom[j], bottom[j + 1], top[j + 1], top[j],
                                              float(s_along[j]), float(s_along[j + 1]), wall.height_m,
