@@ -57,6 +57,9 @@ from companion.config import MissionConfig
 from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
 from sitl import dynamics
+from sitl.geo import global_to_ned
+from sitl.mission import Mission, item_leg, mission_from_config
+from sitl.mission_protocol import MAV, MissionItem
 from sitl.navigator import Navigator
 
 TEXT_REPEAT_S = 2.0
@@ -573,6 +576,14 @@ class Snapshot:
     mode: str
     custom_mode: int
     base_flags: int
+    mission_seq: int = 0
+    """MISSION_CURRENT: the current item (the last one once the mission is over)."""
+    mission_total: int = 0
+    """MISSION_CURRENT.total: items, not counting ArduPilot's home (PX4: 65535 if none)."""
+    mission_state: int = 0
+    """MISSION_STATE."""
+    mission_mode: int = 0
+    """MISSION_CURRENT.mission_mode: 1 in the mission mode, 2 suspended."""
 
     @property
     def velocity_ned_m_s(self) -> tuple[float, float, float]:
@@ -610,6 +621,13 @@ class SimAutopilot:
         self.airframe = dynamics.Airframe(trim_airspeed_m_s=config.vehicle.airspeed_m_s)
         self.altitude_ref_m = config.vehicle.altitude_m
         self.nav = Navigator(config, (n, e))
+        self.mission = Mission(mission_from_config(config, profile is ARDUPILOT), config.home, profile is ARDUPILOT)
+        self.reached: list[int] = []
+        """Seqs of mission items reached since the caller last took them (MISSION_ITEM_REACHED)."""
+        self.airspeed_target_m_s: float | None = None
+        """DO_CHANGE_SPEED's airspeed; None: the cruise-airspeed parameter."""
+        self.min_groundspeed_m_s = 0.0
+        """DO_CHANGE_SPEED's ground speed (ArduPlane's MIN_GNDSPD; no wind: the airspeed's floor)."""
         self.targets = TargetHold()
         self.texts: list[tuple[Severity, str]] = []
         self._rejections = RejectionTexts()
@@ -698,8 +716,9 @@ class SimAutopilot:
         if spec.name == "OFFBOARD" and targets.last_command is not None and targets.last_s is not None:
             targets.force(targets.last_command, targets.last_s)  # PX4 flies the latest setpoint of the stream
             targets.were_fresh = True
-        if spec.nav is Nav.MISSION:
-            self.nav.start_mission(here)
+        if spec.nav is Nav.MISSION:  # resume at the current item; from the start once finished
+            self.nav.leg_start = here
+            self._start_item(self.mission.first_seq if self.mission.finished else self.mission.current)
         elif spec.name == self.profile.rtl_mode:
             self.nav.orbit_center = (0.0, 0.0)
         else:  # LOITER, CIRCLE, GUIDED: about where the mode was entered
@@ -720,24 +739,186 @@ class SimAutopilot:
             damping_ratio=self.params.value("ROLL_DAMPING"),
         )
 
-    def _orbit_roll(self) -> float:
-        return self.nav.orbit_roll(self.truth, self.longitudinal.airspeed_m_s,
-                                   self.params.value(self.profile.loiter_radius_param))
+    def _orbit_roll(self, radius_m: float | None = None) -> float:
+        r = radius_m if radius_m is not None else self.params.value(self.profile.loiter_radius_param)
+        return self.nav.orbit_roll(self.truth, self.longitudinal.airspeed_m_s, r)
 
     def _mission_roll(self) -> float:
-        roll, reached = self.nav.mission_roll(self.truth, self.longitudinal.airspeed_m_s)
-        for index in reached:
-            self.say(Severity.INFO, f"Reached waypoint #{index + 1}")
+        """AUTO / MISSION: fly the current item (sitl.mission says which are flown)."""
+        m = self.mission
+        if m.finished:
+            return self._mission_end()
+        leg = m.leg()
+        if leg.altitude_m is not None:
+            self.altitude_ref_m = leg.altitude_m
+        if leg.command == MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._enter(self.profile.mode(self.profile.rtl_mode))
+            return self._orbit_roll()
+        target = leg.target_ne_m if leg.target_ne_m is not None else self.nav.leg_start
+        if leg.command == MAV.MAV_CMD_NAV_LOITER_UNLIM:
+            self.nav.orbit_center = target
+            return self._orbit_roll(leg.radius_m)
+        roll = self.nav.waypoint_roll(self.truth, self.longitudinal.airspeed_m_s, target, m.next_waypoint_ne())
         if roll is not None:
             return roll
+        self.reached.append(leg.seq)
+        self.say(Severity.INFO, f"Reached waypoint #{leg.seq}")
+        self._start_item(leg.seq + 1)
+        return self._mission_roll()  # bounded: each call starts a later item
+
+    def _mission_end(self) -> float:
         if self.profile is ARDUPILOT:
             self.say(Severity.INFO, "Mission complete, changing mode to RTL")
             self._enter(self.profile.mode(self.profile.rtl_mode))
         else:
             self.say(Severity.INFO, "Mission finished, loitering")
             self._enter(self.profile.mode(self.profile.loiter_mode))
-            self.nav.orbit_center = self.nav.waypoints[-1]
+            last = self.mission.last_waypoint_ne()
+            if last is not None:
+                self.nav.orbit_center = last
         return self._orbit_roll()
+
+    def _start_item(self, seq: int) -> None:
+        dos, notes = self.mission.start(seq)
+        for note in notes:
+            self.say(Severity.INFO, note)
+        for item in dos:
+            self.change_speed(item.param1, item.param2, item.param3)
+
+    # -- the mission, for sitl.mission_protocol (MissionHost) ----------------------------
+
+    def mission_items(self) -> list[MissionItem]:
+        return self.mission.items
+
+    def mission_current(self) -> int:
+        return self.mission.current
+
+    def store_mission(self, items) -> None:
+        """A completed upload. ArduPilot goes on at the current index; PX4 makes the item
+        flagged current (else the first) current."""
+        current = self.mission.current
+        if self.profile is PX4:
+            current = next((it.seq for it in items if it.current == 1), 0)
+        self.mission.replace(items)
+        self._set_current(current)
+
+    def clear_mission(self) -> bool:
+        if self.profile is ARDUPILOT and self.mode.nav is Nav.MISSION:
+            return False  # AP_Mission::clear refuses while the mission runs
+        self.mission.replace([])
+        self.mission.current = self.mission.first_seq
+        return True
+
+    def set_mission_current(self, seq: int) -> bool:
+        n = len(self.mission.items)
+        if seq >= n or (self.profile is ARDUPILOT and n <= 1):
+            return False
+        self._set_current(seq)
+        return True
+
+    def _set_current(self, seq: int) -> None:
+        if self.mode.nav is Nav.MISSION:
+            self.nav.leg_start = (self.truth.north_m, self.truth.east_m)
+            self._start_item(seq)
+        else:  # the next AUTO resumes there
+            self.mission.current = max(seq, self.mission.first_seq)
+
+    def guided_item(self, item: MissionItem) -> bool:
+        """ArduPlane's MISSION_ITEM_INT with current 2 (guided goto, GUIDED only) or 3
+        (altitude change)."""
+        leg = item_leg(item, self.config.home)
+        if item.current == 3:
+            if leg.altitude_m is None:
+                return False
+            self.altitude_ref_m = leg.altitude_m
+            return True
+        if self.mode.name != self.profile.control_mode or leg.target_ne_m is None:
+            return False
+        self.nav.orbit_center = leg.target_ne_m
+        if leg.altitude_m is not None:
+            self.altitude_ref_m = leg.altitude_m
+        return True
+
+    # -- guided commands ---------------------------------------------------------------
+
+    def change_speed(self, speed_type: float, speed_m_s: float, throttle_pct: float) -> bool:
+        """DO_CHANGE_SPEED as ArduPlane's do_change_speed: type 0 airspeed (-2: back to
+        the cruise parameter; else within that parameter's range), type 1 ground speed
+        (the airspeed's floor, no wind here); a throttle in (0, 100] % sets
+        TRIM_THROTTLE. False: nothing changed."""
+        limits = self.params.get(self.profile.airspeed_param)
+        assert limits is not None
+        if int(speed_type) == 0:
+            if speed_m_s == -2.0:
+                self.airspeed_target_m_s = None
+                return True
+            if limits.min_value <= speed_m_s <= limits.max_value:
+                self.airspeed_target_m_s = float(speed_m_s)
+                self.say(Severity.INFO, f"Set airspeed {int(speed_m_s)} m/s")
+                return True
+        elif int(speed_type) == 1 and 0.0 <= speed_m_s <= limits.max_value:
+            self.say(Severity.INFO, f"Set groundspeed {int(speed_m_s)}")
+            self.min_groundspeed_m_s = float(speed_m_s)
+            return True
+        if 0.0 < throttle_pct <= 100.0:
+            self.say(Severity.INFO, f"Set throttle {int(throttle_pct)}")
+            self.params.set("TRIM_THROTTLE", throttle_pct)
+            return True
+        return False
+
+    def airspeed_target(self) -> float:
+        """The airspeed the autopilot holds: DO_CHANGE_SPEED's, else the cruise parameter,
+        raised to the minimum ground speed."""
+        cruise = self.airspeed_target_m_s
+        if cruise is None:
+            cruise = self.params.value(self.profile.airspeed_param)
+        return max(cruise, self.min_groundspeed_m_s)
+
+    def reposition(self, lat_e7: int, lon_e7: int, altitude_m: float | None, change_mode: bool) -> Result:
+        """DO_REPOSITION (a guided goto): ArduPlane takes it in GUIDED, or switches to
+        GUIDED with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, and loiters about the point at
+        the loiter radius; PX4 holds (LOITER) about it. ``altitude_m`` above home (None:
+        keep)."""
+        if abs(lat_e7) > 900_000_000 or abs(lon_e7) > 1_800_000_000:
+            return Result.DENIED
+        if self.profile is ARDUPILOT:
+            if not change_mode and self.mode.name != self.profile.control_mode:
+                self.say(Severity.WARNING, "DO_REPOSITION outside GUIDED needs MAV_DO_REPOSITION_FLAGS_CHANGE_MODE")
+                return Result.FAILED
+            wanted = self.profile.control_mode
+        else:
+            wanted = self.profile.loiter_mode
+        if self.mode.name != wanted:
+            self.request_mode(wanted)
+        h = self.config.home
+        self.nav.orbit_center = global_to_ned(lat_e7 * 1e-7, lon_e7 * 1e-7, h.lat_deg, h.lon_deg)
+        if altitude_m is not None:
+            self.altitude_ref_m = altitude_m
+        return Result.ACCEPTED
+
+    def change_altitude(self, altitude_m: float) -> Result:
+        """DO_CHANGE_ALTITUDE: the altitude held in GUIDED (above home)."""
+        if self.mode.name != self.profile.control_mode:
+            self.say(Severity.WARNING, f"DO_CHANGE_ALTITUDE is honoured in {self.profile.control_mode} only")
+            return Result.FAILED
+        self.altitude_ref_m = altitude_m
+        return Result.ACCEPTED
+
+    def position_target(self, type_mask: int, lat_e7: int, lon_e7: int, altitude_m: float) -> bool:
+        """SET_POSITION_TARGET_GLOBAL_INT in GUIDED: a clear position bit (1, 2) moves the
+        guided point, a clear altitude bit (4) the altitude held (above home). Outside
+        GUIDED it is ignored, as ArduPlane ignores it, and the SITL says why (at most
+        once per :data:`TEXT_REPEAT_S`). False: ignored."""
+        if self.mode.name != self.profile.control_mode:
+            self._reject(Rejection("position_target", "SET_POSITION_TARGET_GLOBAL_INT is honoured in "
+                                                      f"{self.profile.control_mode} only (mode {self.mode.name})"))
+            return False
+        if not type_mask & 0b11:
+            h = self.config.home
+            self.nav.orbit_center = global_to_ned(lat_e7 * 1e-7, lon_e7 * 1e-7, h.lat_deg, h.lon_deg)
+        if not type_mask & 0b100:
+            self.altitude_ref_m = altitude_m
+        return True
 
     def _timeout_s(self) -> float:
         return self.params.value(self.profile.timeout_param)
@@ -761,7 +942,7 @@ class SimAutopilot:
     def _longitudinal_commands(self, in_control: bool) -> tuple[float, float]:
         hold = hold_pitch_thrust(
             self.longitudinal.altitude_m, self.longitudinal.airspeed_m_s, self.altitude_ref_m,
-            self.params.value(self.profile.airspeed_param), self._hold_gains(),
+            self.airspeed_target(), self._hold_gains(),
         )
         _, forced_pitch, forced_throttle = self.targets.fresh(self.time_s, self._timeout_s())
         pitch = forced_pitch if in_control and forced_pitch is not None else hold.pitch_rad
@@ -810,4 +991,23 @@ class SimAutopilot:
             heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=lon.pitch_rad,
             airspeed_m_s=lon.airspeed_m_s, p_rad_s=p, q_rad_s=q, r_rad_s=r, throttle=self.throttle_cmd,
             mode=self.mode.name, custom_mode=self.mode.custom_mode, base_flags=self.mode.base_flags,
+            **self.mission_status(),
         )
+
+    def mission_status(self) -> dict[str, int]:
+        """MISSION_CURRENT's fields now (see :class:`Snapshot`)."""
+        m = self.mission
+        n = len(m.items)
+        flyable = n - m.first_seq
+        in_mission = self.mode.nav is Nav.MISSION
+        if flyable <= 0:
+            state = MAV.MISSION_STATE_NO_MISSION
+        elif m.finished:
+            state = MAV.MISSION_STATE_COMPLETE
+        elif in_mission:
+            state = MAV.MISSION_STATE_ACTIVE
+        else:
+            state = MAV.MISSION_STATE_PAUSED if m.current > m.first_seq else MAV.MISSION_STATE_NOT_STARTED
+        total = max(n - 1, 0) if self.profile is ARDUPILOT else (n if n > 0 else 65535)
+        return {"mission_seq": max(min(m.current, n - 1), 0), "mission_total": total, "mission_state": state,
+                "mission_mode": 1 if in_mission else 2}

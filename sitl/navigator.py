@@ -22,25 +22,18 @@ ORBIT_FEEDFORWARD_BAND = 1.0
 
 
 class Navigator:
-    """Where the autopilot flies by itself: the mission (``mission_index``, the leg it
-    is on) and the centre of its orbits (``orbit_center``)."""
+    """Where the autopilot flies by itself: the leg it is on (from :attr:`leg_start`) and
+    the centre of its orbits (:attr:`orbit_center`). What the legs are is the mission's
+    (sitl.mission): this only flies them."""
 
     def __init__(self, config: MissionConfig, start_ne_m: tuple[float, float]):
         nav = config.navigation
-        self.waypoints = [(float(n), float(e)) for n, e in config.mission.waypoints_ne_m]
         self._k_chi = nav.course_gain_per_s
         self._k_path = nav.path_gain_per_m
         self._chi_inf = nav.approach_angle_rad
         self._orbit_gain = nav.orbit_gain
-        self.mission_index = 0
-        self._leg_start = start_ne_m
+        self.leg_start = start_ne_m
         self.orbit_center = start_ne_m
-
-    def start_mission(self, here_ne_m: tuple[float, float]) -> None:
-        """The mission is (re)started from here: its leg begins here; a finished mission starts over."""
-        self._leg_start = here_ne_m
-        if self.mission_index >= len(self.waypoints):
-            self.mission_index = 0
 
     def course_roll(self, s: AircraftState, airspeed_m_s: float, chi_c: float, feedforward_rad: float = 0.0) -> float:
         return course_roll_rad(airspeed_m_s, self._k_chi, gd.wrap_pi(chi_c - s.heading_rad)) + feedforward_rad
@@ -53,15 +46,15 @@ class Navigator:
         near = abs(d - radius_m) < ORBIT_FEEDFORWARD_BAND * radius_m
         return self.course_roll(s, airspeed_m_s, chi, gd.turn_roll_rad(airspeed_m_s, radius_m) if near else 0.0)
 
-    def mission_roll(self, s: AircraftState, airspeed_m_s: float) -> tuple[float | None, list[int]]:
-        """Roll along the mission's current leg (None: the last waypoint is passed, the
-        mission is over) and the indices of the waypoints passed on this step."""
-        self.mission_index, passed = sequence_waypoints(
-            self.mission_index, s.north_m, s.east_m, self._leg_start, self.waypoints)
-        reached = [p.waypoint_index for p in passed]
-        i = self.mission_index
-        if i >= len(self.waypoints):
-            return None, reached
-        start = self._leg_start if i == 0 else self.waypoints[i - 1]
-        chi = line_course_rad(s.north_m, s.east_m, start, self.waypoints[i], self._k_path, self._chi_inf)
-        return self.course_roll(s, airspeed_m_s, chi), reached
+    def waypoint_roll(self, s: AircraftState, airspeed_m_s: float, target_ne_m: tuple[float, float],
+                      next_ne_m: tuple[float, float] | None) -> float | None:
+        """Roll along the leg from :attr:`leg_start` to ``target_ne_m``; None once the
+        half-plane at the target (the bisector towards ``next_ne_m``, if any) is passed:
+        the target is reached and the next leg starts there."""
+        index, _ = sequence_waypoints(0, s.north_m, s.east_m, self.leg_start,
+                                      [target_ne_m] + ([next_ne_m] if next_ne_m is not None else []))
+        if index > 0:
+            self.leg_start = target_ne_m
+            return None
+        chi = line_course_rad(s.north_m, s.east_m, self.leg_start, target_ne_m, self._k_path, self._chi_inf)
+        return self.course_roll(s, airspeed_m_s, chi)
