@@ -51,6 +51,7 @@ from sitl import clock
 from sitl.camera_feed import CameraFeed
 from sitl.mav.endpoint import MavlinkEndpoint
 from sitl.mav.link import Link
+from sitl.mav.mission import MissionService
 from sitl.mav.telemetry import Telemetry
 from sitl.truth import TruthRecorder
 from sitl.world import World
@@ -107,6 +108,7 @@ class VehicleServer:
         epoch_us = int(time.time() * 1e6)
         self.endpoint = MavlinkEndpoint(options.links, self.autopilot, Telemetry(config, self.profile, epoch_us),
                                         epoch_us, self._note, options.tlog)
+        self.mission = self.endpoint.register(MissionService(self.endpoint))
         self.camera = CameraFeed(config, world, self.autopilot, options.camera_port, options.mjpeg_port, self._note)
         self.lockstep = clock.Lockstep(self.camera.frames if options.lockstep else None, self.endpoint, self,
                                        self.camera.send_frame, self._note)
@@ -157,6 +159,7 @@ class VehicleServer:
                 self.pacer.reanchor(self.autopilot.time_s)
         before = self.autopilot.truth
         self.autopilot.step(self.dt_s)
+        self.mission.tick(self.autopilot.time_s)
         for event in self.truth.step(before.north_m, before.east_m, self.autopilot):
             self._note(event)
         self.endpoint.flush_texts()

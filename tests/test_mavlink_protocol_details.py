@@ -78,10 +78,11 @@ def test_px4_profile_reports_a_px4_version_and_px4s_capabilities():
     assert version.middleware_sw_version == version.flight_sw_version
     # AND the capability bits PX4 sets for what this vehicle does, PARAM_ENCODE_BYTEWISE among them
     caps = version.capabilities
-    for bit in ("MAVLINK2", "SET_ATTITUDE_TARGET", "PARAM_FLOAT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE"):
+    for bit in ("MAVLINK2", "SET_ATTITUDE_TARGET", "PARAM_FLOAT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE",
+                "MISSION_INT"):
         assert caps & getattr(MAV, f"MAV_PROTOCOL_CAPABILITY_{bit}"), bit
     # AND none for protocols it does not simulate (a ground station would try them and time out)
-    for bit in ("MISSION_INT", "MISSION_FENCE", "MISSION_RALLY", "FTP", "FLIGHT_TERMINATION"):
+    for bit in ("MISSION_FENCE", "MISSION_RALLY", "FTP", "FLIGHT_TERMINATION"):
         assert not caps & getattr(MAV, f"MAV_PROTOCOL_CAPABILITY_{bit}"), bit
 
 

@@ -144,7 +144,7 @@ def test_px4_reposition_holds_about_the_point():
     a = make("px4")
     lat, lon = ned_to_global(-200.0, 0.0, HOME["lat_deg"], HOME["lon_deg"])
     assert a.reposition(int(round(lat * 1e7)), int(round(lon * 1e7)), None, change_mode=True) == ap.Result.ACCEPTED
-    assert a.mode.name == "LOITER" and a.orbit_center == pytest.approx((-200.0, 0.0), abs=0.01)
+    assert a.mode.name == "LOITER" and a.nav.orbit_center == pytest.approx((-200.0, 0.0), abs=0.01)
 
 
 def test_change_speed_rules():
@@ -165,11 +165,12 @@ def test_change_speed_rules():
 def test_altitude_commands_in_guided_only():
     a = make("ardupilot")
     assert a.change_altitude(80.0) == ap.Result.FAILED
-    assert a.position_target(0b11, 0, 0, 80.0) is not None
+    assert not a.position_target(0b11, 0, 0, 80.0)
+    assert "honoured in GUIDED only" in a.texts[-1][1]
     a.request_mode("GUIDED")
     assert a.change_altitude(80.0) == ap.Result.ACCEPTED
     # SET_POSITION_TARGET_GLOBAL_INT: position bits set (ignored), altitude 65 m
-    assert a.position_target(0b11, 0, 0, 65.0) is None
+    assert a.position_target(0b11, 0, 0, 65.0)
     fly(a, 60.0)
     assert a.longitudinal.altitude_m == pytest.approx(65.0, abs=1.0)
-    assert a.orbit_center == pytest.approx((0.0, 0.0), abs=200.0)
+    assert a.nav.orbit_center == pytest.approx((0.0, 0.0), abs=200.0)

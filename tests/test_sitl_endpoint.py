@@ -18,10 +18,10 @@ from sitl.mav.link import Link
 from sitl.vehicle import ServeOptions, VehicleServer
 
 
-class MissionCountZero:
-    """A stand-in protocol: answers MISSION_REQUEST_LIST with MISSION_COUNT 0."""
+class NoLogs:
+    """A stand-in protocol the SITL lacks: answers LOG_REQUEST_LIST with a LOG_ENTRY of no logs."""
 
-    messages = ("MISSION_REQUEST_LIST",)
+    messages = ("LOG_REQUEST_LIST",)
 
     def __init__(self, endpoint):
         self.endpoint = endpoint
@@ -29,31 +29,30 @@ class MissionCountZero:
 
     def handle(self, link, msg) -> None:
         self.asked += 1
-        self.endpoint.send(link, MAV.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                                   msg.mission_type))
+        self.endpoint.send(link, MAV.MAVLink_log_entry_message(0, 0, 0, 0, 0))
 
 
 def test_a_registered_service_and_command_handler_answer_a_real_client():
     # GIVEN a vehicle with one more service and one more command handler, registered before it runs
     server = VehicleServer(small_config(), ServeOptions(links=["udpin:127.0.0.1:0"], camera_port=None,
                                                         mjpeg_port=None, speedup=10), log=lambda text: None)
-    service = server.endpoint.register(MissionCountZero(server.endpoint))
-    server.endpoint.commands.register(MAV.MAV_CMD_DO_CHANGE_SPEED, lambda link, msg: Reply(
+    service = server.endpoint.register(NoLogs(server.endpoint))
+    server.endpoint.commands.register(MAV.MAV_CMD_DO_SET_SERVO, lambda link, msg: Reply(
         MAV.MAV_RESULT_DENIED if msg.param2 <= 0 else MAV.MAV_RESULT_ACCEPTED))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     try:
         conn = client_for(server)
-        # WHEN a client asks for the mission list THEN the service answers it
-        conn.mav.mission_request_list_send(1, 1, MAV.MAV_MISSION_TYPE_MISSION)
-        assert recv(conn, "MISSION_COUNT").count == 0
+        # WHEN a client asks for the log list THEN the service answers it
+        conn.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+        assert recv(conn, "LOG_ENTRY").num_logs == 0
         assert service.asked == 1
         # AND the command handler answers its command, by the value the client sent
-        assert command(conn, MAV.MAV_CMD_DO_CHANGE_SPEED, 0, 18.0).result == MAV.MAV_RESULT_ACCEPTED
-        assert command(conn, MAV.MAV_CMD_DO_CHANGE_SPEED, 0, -1.0).result == MAV.MAV_RESULT_DENIED
+        assert command(conn, MAV.MAV_CMD_DO_SET_SERVO, 1, 1500.0).result == MAV.MAV_RESULT_ACCEPTED
+        assert command(conn, MAV.MAV_CMD_DO_SET_SERVO, 1, -1.0).result == MAV.MAV_RESULT_DENIED
         # AND a message type can have one service only: a second one is refused at once
-        with pytest.raises(ValueError, match="MISSION_REQUEST_LIST is already answered by MissionCountZero"):
-            server.endpoint.register(MissionCountZero(server.endpoint))
+        with pytest.raises(ValueError, match="LOG_REQUEST_LIST is already answered by NoLogs"):
+            server.endpoint.register(NoLogs(server.endpoint))
     finally:
         server.stop("test over")
         thread.join(10.0)

@@ -5,7 +5,8 @@ UDP client of one ``udpin`` port shares it, one set of rates, every message to a
 them, as an ArduPilot serial/UDP port shared through a router does). Defaults
 (:data:`DEFAULT_RATES_HZ`): HEARTBEAT 1 Hz, ATTITUDE 25 Hz, GLOBAL_POSITION_INT and
 LOCAL_POSITION_NED 10 Hz, VFR_HUD 4 Hz, GPS_RAW_INT 2 Hz, SYS_STATUS, SYSTEM_TIME,
-EXTENDED_SYS_STATE 1 Hz, HOME_POSITION 0.5 Hz; ATTITUDE_QUATERNION on request.
+EXTENDED_SYS_STATE and MISSION_CURRENT 1 Hz, HOME_POSITION 0.5 Hz; ATTITUDE_QUATERNION on
+request.
 
 SET_MESSAGE_INTERVAL follows the profile (sitl.autopilot.message_interval): ArduPilot
 refuses (DENIED, and the STATUSTEXT "Requested rate for message ID n too fast. Increase
@@ -51,6 +52,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     MAV.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     MAV.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    MAV.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 """Every message the vehicle can stream, with its default rate (0 = on request)."""
 ONE_SHOT = (MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION,)
@@ -61,7 +63,8 @@ STATE_MESSAGES = (
 )
 """Sent at once to a client that appears, so it has a full state without waiting."""
 LEGACY_STREAMS = {
-    MAV.MAV_DATA_STREAM_EXTENDED_STATUS: (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_GPS_RAW_INT),
+    MAV.MAV_DATA_STREAM_EXTENDED_STATUS: (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                          MAV.MAVLINK_MSG_ID_MISSION_CURRENT),
     MAV.MAV_DATA_STREAM_POSITION: (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     MAV.MAV_DATA_STREAM_EXTRA1: (MAV.MAVLINK_MSG_ID_ATTITUDE,),
     MAV.MAV_DATA_STREAM_EXTRA2: (MAV.MAVLINK_MSG_ID_VFR_HUD,),

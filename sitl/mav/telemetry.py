@@ -1,8 +1,7 @@
 """The vehicle's messages, built from an autopilot snapshot (pure: no sockets, no clock).
 
-Positions are NED from home = the config's ``home`` lat/lon (flat earth, metres to
-degrees on the WGS-84 equatorial radius). ATTITUDE's rollspeed/pitchspeed/yawspeed
-are the body rates p, q, r (as on ArduPilot and PX4), not Euler angle rates.
+Positions are NED from home = the config's ``home`` lat/lon (flat earth, sitl.geo).
+ATTITUDE's rollspeed/pitchspeed/yawspeed are the body rates p, q, r (as on ArduPilot and PX4), not Euler angle rates.
 
 AUTOPILOT_VERSION says which autopilot the profile is (:data:`VERSIONS`): its firmware
 version, and the capability bits the real autopilot sets less those of the protocols
@@ -17,9 +16,9 @@ from dataclasses import dataclass
 from companion.config import MissionConfig
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
+from sitl.geo import ned_to_global
 from sitl.mav.link import COMPONENT_ID, MAV, SYSTEM_ID
 
-EARTH_RADIUS_M = 6378137.0
 _SENSORS = (
     MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV.MAV_SYS_STATUS_SENSOR_3D_ACCEL | MAV.MAV_SYS_STATUS_SENSOR_3D_MAG
     | MAV.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | MAV.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
@@ -43,31 +42,26 @@ class AutopilotVersion:
 
 
 VERSIONS = {
-    # ArduPlane 4.5.0 (GCS_MAVLINK_Plane::capabilities); not simulated: MISSION_FLOAT/INT, FENCE,
-    # RALLY, SET_POSITION_TARGET_*, TERRAIN, FLIGHT_TERMINATION, FTP.
+    # ArduPlane 4.5.0 (GCS_MAVLINK_Plane::capabilities); not simulated: MISSION_FLOAT, FENCE,
+    # RALLY, SET_POSITION_TARGET_LOCAL_NED, TERRAIN, FLIGHT_TERMINATION, FTP.
     "ardupilot": AutopilotVersion(
         _version(4, 5, 0), 0,
         MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-        | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT),
+        | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT | MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT),
     # PX4 v1.15.4 (Mavlink::send_autopilot_capabilities: middleware = flight version, params
-    # encoded bytewise); not simulated: MISSION_FLOAT/INT, FENCE, RALLY, FTP,
+    # encoded bytewise); not simulated: MISSION_FLOAT, FENCE, RALLY, FTP,
     # SET_POSITION_TARGET_LOCAL_NED, SET_ACTUATOR_TARGET, FLIGHT_TERMINATION.
     "px4": AutopilotVersion(
         _version(1, 15, 4), _version(1, 15, 4),
         MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
         | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT
         | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE),
 }
 """AUTOPILOT_VERSION per profile."""
 UID_SITL = 0x5349544C
 """AUTOPILOT_VERSION.uid: "SITL"."""
-
-
-def ned_to_global(north_m: float, east_m: float, home_lat_deg: float, home_lon_deg: float) -> tuple[float, float]:
-    """Flat-earth NED offset from home -> latitude, longitude in degrees."""
-    lat = home_lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
-    lon = home_lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(home_lat_deg))))
-    return lat, lon
 
 
 class Telemetry:
@@ -117,6 +111,8 @@ class Telemetry:
             return m.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 250, 12600, 850, 80, 0, 0, 0, 0, 0, 0)
         if msg_id == MAV.MAVLINK_MSG_ID_SYSTEM_TIME:
             return m.system_time_encode(self._epoch_us + int(s.time_s * 1e6), t_ms)
+        if msg_id == MAV.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return m.mission_current_encode(s.mission_seq, s.mission_total, s.mission_state, s.mission_mode)
         if msg_id == MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return m.extended_sys_state_encode(MAV.MAV_VTOL_STATE_UNDEFINED, MAV.MAV_LANDED_STATE_IN_AIR)
         if msg_id == MAV.MAVLINK_MSG_ID_HOME_POSITION:
