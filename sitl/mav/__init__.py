@@ -11,6 +11,8 @@ module             job
 ``commands``       COMMAND_LONG/INT by command id (handlers register), SET_MODE
 ``params``         PARAM_REQUEST_LIST / READ, PARAM_SET
 ``control``        SET_ATTITUDE_TARGET, TIMESYNC
+``mission``        the mission protocol (sitl.mission_protocol) on the links,
+                   MISSION_CURRENT / MISSION_ITEM_REACHED, the guided commands
 =================  ==============================================================
 
 To add a protocol (a mission protocol, message signing): write a service (``messages``
