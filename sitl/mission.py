@@ -95,6 +95,7 @@ class Mission:
         self.home = home
         self.ardupilot = ardupilot
         self.items: list[MissionItem] = []
+        self._legs: list[Leg] = []
         self.current = self.first_seq
         self._do_done = 0
         """ArduPilot: DO items before this seq already ran with their NAV command."""
@@ -113,6 +114,8 @@ class Mission:
         if self.ardupilot and stored:
             stored[0] = home_item(self.home)
         self.items = stored
+        self._legs = [item_leg(it, self.home) for it in stored]
+        """Each item's leg, converted once (the mission is flown every step)."""
         self._do_done = 0
 
     @property
@@ -146,7 +149,7 @@ class Mission:
             notes.append(f"Mission item {item.seq}: command {item.command} not simulated, skipped")
 
     def leg(self, seq: int | None = None) -> Leg:
-        return item_leg(self.items[self.current if seq is None else seq], self.home)
+        return self._legs[self.current if seq is None else seq]
 
     def next_waypoint_ne(self) -> tuple[float, float] | None:
         """The point of the NAV_WAYPOINT flown after the current one, if that is next."""
