@@ -124,7 +124,7 @@ def test_mavsdk_goto_location_and_set_current_speed_on_the_ardupilot_profile():
         finally:
             mavsdk.destroy()
 
-    with running_vehicle(cfg, extra_links=[f"udpout:127.0.0.1:{port}"], speedup=10) as server:
+    with running_vehicle(cfg, extra_links=[f"udpout:127.0.0.1:{port}"], speedup=20) as server:
         gcs = client_for(server)
         asyncio.run(asyncio.wait_for(scenario(), 30.0))
         # GUIDED (custom mode 15), entered by MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (older heartbeats queued first)
@@ -134,7 +134,7 @@ def test_mavsdk_goto_location_and_set_current_speed_on_the_ardupilot_profile():
         # THEN it flies to the point and loiters about it at WP_LOITER_RAD: sample a lap
         start = recv(gcs, "GLOBAL_POSITION_INT").time_boot_ms
         distances = []
-        while True:  # bounded: 120 s of vehicle time, 12 s at 10x
+        while True:  # bounded: 120 s of vehicle time, 6 s at 20x
             pos = recv(gcs, "GLOBAL_POSITION_INT")
             if pos.time_boot_ms - start > 120_000:
                 break
