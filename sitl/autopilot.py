@@ -606,7 +606,11 @@ class SimAutopilot:
     part (OFFBOARD re-forces the latest setpoint, MISSION restarts the leg, LOITER and
     GUIDED re-centre the orbit, the end of the mission changes mode), and the step reads
     them all in the order of the block diagram; split further, each piece would need
-    the others' state.
+    the others' state. The mission (sitl.mission keeps the items) adds the
+    :class:`sitl.mission_protocol.MissionHost` methods and the guided commands
+    (DO_REPOSITION, DO_CHANGE_SPEED, ...), about 200 lines more: they change the mode,
+    the guided point and the altitude and airspeed held, which this class owns; a class
+    of their own is the next split.
     """
 
     def __init__(self, config: MissionConfig, profile: Profile):

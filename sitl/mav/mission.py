@@ -7,7 +7,7 @@ MISSION_* messages and SET_POSITION_TARGET_GLOBAL_INT; it registers the commands
 with the endpoint's commands; :meth:`MissionService.tick` runs the protocol's
 re-requests and timeouts and, after each step, sends MISSION_ITEM_REACHED for each item
 reached and MISSION_CURRENT when the current item (or the mission, or its state)
-changed (MISSION_CURRENT is also streamed, sitl.vehicle).
+changed (MISSION_CURRENT is also streamed at 1 Hz, sitl.mav.streams).
 
 Commands (COMMAND_LONG or COMMAND_INT, as ArduPlane's GCS_MAVLINK_Plane and
 GCS_Common handle them):
