@@ -1000,11 +1000,15 @@ class SimAutopilot:
 
     def mission_status(self) -> dict[str, int]:
         """MISSION_CURRENT's fields now (see :class:`Snapshot`)."""
+        seq, total, state, mode = self.mission_status_key()
+        return {"mission_seq": seq, "mission_total": total, "mission_state": state, "mission_mode": mode}
+
+    def mission_status_key(self) -> tuple[int, int, int, int]:
+        """MISSION_CURRENT's seq, total, mission_state, mission_mode now."""
         m = self.mission
         n = len(m.items)
-        flyable = n - m.first_seq
         in_mission = self.mode.nav is Nav.MISSION
-        if flyable <= 0:
+        if n - m.first_seq <= 0:
             state = MAV.MISSION_STATE_NO_MISSION
         elif m.finished:
             state = MAV.MISSION_STATE_COMPLETE
@@ -1013,5 +1017,4 @@ class SimAutopilot:
         else:
             state = MAV.MISSION_STATE_PAUSED if m.current > m.first_seq else MAV.MISSION_STATE_NOT_STARTED
         total = max(n - 1, 0) if self.profile is ARDUPILOT else (n if n > 0 else 65535)
-        return {"mission_seq": max(min(m.current, n - 1), 0), "mission_total": total, "mission_state": state,
-                "mission_mode": 1 if in_mission else 2}
+        return max(min(m.current, n - 1), 0), total, state, 1 if in_mission else 2

@@ -276,6 +276,11 @@ class MissionProtocol:
     def uploading(self) -> bool:
         return self._upload is not None
 
+    @property
+    def busy(self) -> bool:
+        """A transfer is on (:meth:`tick` has something to time)."""
+        return self._upload is not None or self._download is not None
+
     # -- input -----------------------------------------------------------------------------
 
     def handle(self, msg, sender: Sender, now_s: float) -> Replies:

@@ -112,13 +112,15 @@ class MissionService:
         return ap.Result.UNSUPPORTED
 
     def tick(self, now_s: float) -> None:
-        """After a step: the protocol's timers, then what the mission did."""
-        self._out(self.protocol.tick(now_s))
-        for seq in self.autopilot.reached:
-            self._broadcast(MAV.MAVLink_mission_item_reached_message(seq))
-        self.autopilot.reached.clear()
-        status = self.autopilot.mission_status()
-        key = (status["mission_seq"], status["mission_total"], status["mission_state"], status["mission_mode"])
+        """After a step: the protocol's timers, then what the mission did (every step:
+        nothing is built unless something is due or changed)."""
+        if self.protocol.busy:
+            self._out(self.protocol.tick(now_s))
+        if self.autopilot.reached:
+            for seq in self.autopilot.reached:
+                self._broadcast(MAV.MAVLink_mission_item_reached_message(seq))
+            self.autopilot.reached.clear()
+        key = self.autopilot.mission_status_key()
         if key != self._current_sent:
             self._current_sent = key
             self._broadcast(MAV.MAVLink_mission_current_message(*key))
