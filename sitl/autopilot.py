@@ -58,6 +58,7 @@ from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
 from sitl import dynamics
 from sitl.geo import global_to_ned
+from sitl.mav.link import SYSTEM_ID
 from sitl.mission import Mission, item_leg, mission_from_config
 from sitl.mission_protocol import MAV, MissionItem
 from sitl.navigator import Navigator
@@ -136,8 +137,14 @@ class Profile:
     timeout_param: str
     loiter_radius_param: str
     airspeed_param: str
+    sysid_param: str
+    sysid_bits: int
+    """Integer width of the system-id parameter (ArduPlane AP_Int16, PX4 int32)."""
     legacy_streams: bool
     """REQUEST_DATA_STREAM sets stream-group rates (ArduPilot); PX4 ignores it."""
+    params_bytewise: bool
+    """Integer parameters travel as their bytes in PARAM_VALUE's float (PX4,
+    PARAM_ENCODE_BYTEWISE) or as the float of their value (ArduPilot, C cast)."""
 
     def mode(self, name: str) -> ModeSpec:
         return next(m for m in self.modes if m.name == name)
@@ -170,7 +177,10 @@ ARDUPILOT = Profile(
     timeout_param="GUIDED_TIMEOUT",
     loiter_radius_param="WP_LOITER_RAD",
     airspeed_param="AIRSPEED_CRUISE",
+    sysid_param="SYSID_THISMAV",
+    sysid_bits=16,
     legacy_streams=True,
+    params_bytewise=False,
 )
 
 PX4 = Profile(
@@ -196,7 +206,10 @@ PX4 = Profile(
     timeout_param="COM_OF_LOSS_T",
     loiter_radius_param="NAV_LOITER_RAD",
     airspeed_param="FW_AIRSPD_TRIM",
+    sysid_param="MAV_SYS_ID",
+    sysid_bits=32,
     legacy_streams=False,
+    params_bytewise=True,
 )
 
 PROFILES = {p.name: p for p in (ARDUPILOT, PX4)}
@@ -320,6 +333,9 @@ class Param:
     description: str
     reboot_required: bool = False
     """A new value is stored (and reported) but takes effect only after a reboot."""
+    int_bits: int = 0
+    """0: a float (MAV_PARAM_TYPE_REAL32); 8, 16 or 32: a signed integer of that width,
+    whose values are whole numbers."""
 
 
 class Parameters:
@@ -356,6 +372,8 @@ class Parameters:
             return f"{name}: {value} is not a number"
         if not p.min_value <= value <= p.max_value:
             return f"{name}: {value:g} outside [{p.min_value:g}, {p.max_value:g}] {p.unit}".rstrip()
+        if p.int_bits and value != int(value):
+            return f"{name}: {value:g} is not a whole number (an integer parameter)"
         p.value = float(value)
         return None
 
@@ -379,6 +397,8 @@ def make_parameters(profile: Profile, config: MissionConfig) -> Parameters:
         *([Param("SCHED_LOOP_RATE", ap.loop_rate_hz, 50.0, 400.0, "Hz",
                  "Main loop rate; message rates above 0.8 x this are refused", reboot_required=True)]
           if profile is ARDUPILOT else []),
+        Param(profile.sysid_param, SYSTEM_ID, 1.0, 255.0, "", "MAVLink system id of this vehicle",
+              reboot_required=True, int_bits=profile.sysid_bits),
     ])
 
 

@@ -121,3 +121,40 @@ def test_px4_answers_unknown_modes_as_px4s_commander_does():
         # WHEN a real PX4 mode this SITL does not fly (POSCTL, any sub mode) THEN FAILED with the reason
         assert set_mode(CUSTOM, 3, 1) == MAV.MAV_RESULT_FAILED
         statustexts_until(conn, "POSCTL failed: not simulated")
+
+
+@pytest.mark.parametrize(("profile", "name", "kind", "bytewise"), [
+    # ArduPlane: SYSID_THISMAV is an AP_Int16, sent as the float of its value (C cast)
+    ("ardupilot", "SYSID_THISMAV", MAV.MAV_PARAM_TYPE_INT16, False),
+    # PX4: MAV_SYS_ID is an int32, sent as its bytes in the float (PARAM_ENCODE_BYTEWISE)
+    ("px4", "MAV_SYS_ID", MAV.MAV_PARAM_TYPE_INT32, True),
+])
+def test_the_system_id_is_an_integer_parameter_encoded_as_the_autopilot_does(profile, name, kind, bytewise):
+    import struct
+
+    def wire(value: int) -> float:
+        return struct.unpack("<f", struct.pack("<i", value))[0] if bytewise else float(value)
+
+    with running_vehicle(small_config(autopilot={"profile": profile}), speedup=10) as server:
+        conn = client_for(server)
+        # WHEN the system id is read by name THEN it is 1 (the vehicle's id on the wire), typed as an integer
+        conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+        p = recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == name)
+        assert p.param_type == kind and p.param_value == wire(1)
+        # WHEN it is set to 7, encoded the autopilot's way THEN 7 is echoed and a reboot is said to be needed
+        conn.mav.param_set_send(1, 1, name.encode(), wire(7), kind)
+        assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == name).param_value == wire(7)
+        assert name in statustexts_until(conn, "reboot")[-1]
+        # WHEN a fraction is set THEN it is refused and the whole number kept
+        if not bytewise:
+            conn.mav.param_set_send(1, 1, name.encode(), 2.5, kind)
+            assert "not a whole number" in statustexts_until(conn, "whole number")[-1]
+
+
+def test_sys_status_reports_the_fence_healthy_so_a_ground_station_sees_no_breach():
+    # ArduPilot (GCS_MAVLINK sensor flags): the geofence health bit is set whenever the fence has not
+    # failed; MAVProxy's fence module says "fence breach" when it is clear
+    with running_vehicle(small_config(), speedup=10) as server:
+        status = recv(client_for(server), "SYS_STATUS")
+        assert status.onboard_control_sensors_health & MAV.MAV_SYS_STATUS_GEOFENCE
+        assert not status.onboard_control_sensors_enabled & MAV.MAV_SYS_STATUS_GEOFENCE

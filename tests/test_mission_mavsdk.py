@@ -1,7 +1,8 @@
 """MAVSDK (mavsdk 4.x, the project's venv) flies the SITL's mission protocol and guided
 commands against a real ``sitl serve`` loop on 127.0.0.1 (see test_mavlink_mavsdk.py):
 mission_raw uploads a mission, downloads it back, starts it, and follows MISSION_CURRENT;
-Action's goto_location and set_current_speed are accepted by the ArduPilot profile."""
+Action's goto_location and set_current_speed are accepted by the ArduPilot profile, and
+Param's get_param_int reads SYSID_THISMAV."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from mavsdk import ComponentType
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 
 from sitl.geo import global_to_ned, ned_to_global
@@ -121,6 +123,8 @@ def test_mavsdk_goto_location_and_set_current_speed_on_the_ardupilot_profile():
             await action.goto_location(lat, lon, HOME["alt_amsl_m"] + 70.0, float("nan"))
             # AND a speed (DO_CHANGE_SPEED, ground speed 18 m/s): both raise on anything but ACCEPTED
             await action.set_current_speed(18.0)
+            # AND MAVSDK reads the system id as the integer it is (WRONG_TYPE or TIMEOUT raise)
+            assert await ParamAsync(system).get_param_int("SYSID_THISMAV") == 1
         finally:
             mavsdk.destroy()
 

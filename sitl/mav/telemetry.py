@@ -27,6 +27,11 @@ _SENSORS = (
     | MAV.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | MAV.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
 
+_FENCE_HEALTHY = MAV.MAV_SYS_STATUS_GEOFENCE
+"""No fence is configured, so none is present or enabled, and none is breached: ArduPilot
+sets the geofence health bit whenever the fence has not failed (GCS_MAVLINK's sensor
+flags); without it a ground station (MAVProxy) reports a fence breach."""
+
 
 def _version(major: int, minor: int, patch: int) -> int:
     """MAVLink's flight_sw_version: major, minor, patch, FIRMWARE_VERSION_TYPE_OFFICIAL (255)."""
@@ -108,7 +113,8 @@ class Telemetry:
             return m.vfr_hud_encode(s.airspeed_m_s, math.hypot(vn, ve), heading_cdeg // 100,
                                     int(round(s.throttle * 100)), amsl_m, -vd)
         if msg_id == MAV.MAVLINK_MSG_ID_SYS_STATUS:
-            return m.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 250, 12600, 850, 80, 0, 0, 0, 0, 0, 0)
+            return m.sys_status_encode(_SENSORS, _SENSORS, _SENSORS | _FENCE_HEALTHY, 250, 12600, 850, 80,
+                                       0, 0, 0, 0, 0, 0)
         if msg_id == MAV.MAVLINK_MSG_ID_SYSTEM_TIME:
             return m.system_time_encode(self._epoch_us + int(s.time_s * 1e6), t_ms)
         if msg_id == MAV.MAVLINK_MSG_ID_MISSION_CURRENT:
