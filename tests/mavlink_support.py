@@ -2,6 +2,14 @@
 
 Everything runs on 127.0.0.1 with ports chosen by the OS (bind to port 0), and every
 wait has a timeout, so a broken vehicle fails a test instead of hanging it.
+
+A vehicle started with ``running_vehicle(cfg, lockstep=True)`` runs in lockstep with
+the test (:class:`Lockstep`): it advances one simulation step at a time, and only
+while a helper here (:func:`recv`, :func:`statustexts_until`, :func:`command`) waits
+for a message that has not come yet. Their timeouts are then vehicle seconds, and the
+test can be as slow as the machine makes it without the vehicle running ahead of it:
+a GUIDED timeout, a rate or a roll response comes out the same on a busy machine. A
+wall-clock bound (:data:`HANG_S`) remains on every wait, for a hung process only.
 """
 
 from __future__ import annotations
@@ -12,15 +20,19 @@ import select
 import socket
 import threading
 import time
+import weakref
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
 from companion.config import parse_config
+from companion.link import framing
 from sitl.vehicle import ServeOptions, VehicleServer
 
 MAV = mavutil.mavlink
+HANG_S = 60.0
+"""Wall-clock bound of a wait that only a hung process misses (not a timing assertion)."""
 
 
 def small_config(**sections):
@@ -35,25 +47,89 @@ def small_config(**sections):
     return parse_config(data)
 
 
+_CLOCKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""The :class:`Lockstep` of each lockstep server and of each client of one."""
+
+LOCKSTEP_CAMERA = {"width_px": 64, "height_px": 48, "frame_rate_hz": 0.01}
+"""The camera of a lockstep vehicle: its frames go to the clock, which ignores them,
+so the smallest and rarest (one at t = 0, then one per 100 s)."""
+
+
 @contextlib.contextmanager
-def running_vehicle(cfg, extra_links=(), **options):
+def running_vehicle(cfg, extra_links=(), lockstep: bool = False, **options):
     """A VehicleServer in a thread; yields it. Stopped and joined on exit.
 
     Its first link is ``udpin`` on a free port (see :func:`client_for`); ``extra_links``
-    are more connection strings (e.g. ``udpout`` to a MAVSDK listener).
+    are more connection strings (e.g. ``udpout`` to a MAVSDK listener). ``lockstep``:
+    the test holds the vehicle's clock (module docstring; the camera is then
+    :data:`LOCKSTEP_CAMERA`); otherwise it runs free at ``speedup`` x real time.
     """
-    options.setdefault("camera_port", None)
+    options.setdefault("camera_port", 0 if lockstep else None)
     options.setdefault("mjpeg_port", None)
-    opts = ServeOptions(links=["udpin:127.0.0.1:0", *extra_links], **options)
+    if lockstep:
+        cfg = cfg.model_copy(update={"camera": cfg.camera.model_copy(update=LOCKSTEP_CAMERA)})
+    opts = ServeOptions(links=["udpin:127.0.0.1:0", *extra_links], lockstep=lockstep, **options)
     server = VehicleServer(cfg, opts, log=lambda text: None)
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
+    clock = None
     try:
+        if lockstep:
+            clock = _CLOCKS[server] = Lockstep(server.frames.port, cfg.sim.dt_s)
         yield server
     finally:
         server.stop("test over")
-        thread.join(10.0)
+        thread.join(HANG_S)
+        if clock is not None:
+            clock.close()
         assert not thread.is_alive(), "the vehicle did not stop"
+
+
+class Lockstep:
+    """The clock of a lockstep vehicle, held by the test: the vehicle's camera client,
+    which answers each SYNC with a GRANT of one simulation step only when a helper of
+    this module waits for a message that has not come yet (protocol in
+    companion.link.framing). Between waits the vehicle stands still, so what a test
+    does and when, in vehicle time, does not depend on how fast the machine is."""
+
+    def __init__(self, port: int, dt_s: float):
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=HANG_S)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._file = self.sock.makefile("rb")
+        self.step_us = int(round(dt_s * 1e6))
+        self.targets_sent = 0
+        """SET_ATTITUDE_TARGETs the test has sent (see :func:`sent_target`)."""
+        self.paused_us = self._next_sync()
+        """Vehicle time at which the vehicle waits, us."""
+
+    def _read(self, n: int) -> bytes:
+        data = self._file.read(n)
+        if len(data) != n:
+            raise AssertionError("the vehicle closed the lockstep connection")
+        return data
+
+    def _next_sync(self) -> int:
+        while True:
+            header = framing.unpack_header(self._read(framing.HEADER.size))
+            if header.length:
+                self._read(header.length)  # a FRAME: not looked at
+            if header.kind is framing.Kind.SYNC:
+                return header.time_us
+
+    def step(self) -> None:
+        """Let the vehicle run one step; returns when it waits again."""
+        self.sock.sendall(framing.grant_record(self.paused_us + self.step_us, self.targets_sent))
+        self.paused_us = self._next_sync()
+
+    def caught_up(self, conn) -> bool:
+        """Has ``conn`` read everything the vehicle sent up to its pause? (The vehicle's
+        last message on each link before it pauses is an ATTITUDE stamped then.)"""
+        att = conn.messages.get("ATTITUDE")
+        return att is not None and att.time_boot_ms * 1000 >= self.paused_us
+
+    def close(self) -> None:
+        self._file.close()
+        self.sock.close()
 
 
 def client_for(server, source_system: int = 255, link: int = 0):
@@ -61,19 +137,79 @@ def client_for(server, source_system: int = 255, link: int = 0):
     with a heartbeat."""
     host_port = server.links[link].address.split(":", 1)[1]
     conn = mavutil.mavlink_connection("udpout:" + host_port, source_system=source_system, source_component=190)
+    clock = _CLOCKS.get(server)
+    if clock is not None:
+        _CLOCKS[conn] = clock
     conn.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-    assert conn.wait_heartbeat(timeout=5.0) is not None, "no heartbeat from the vehicle"
+    assert conn.wait_heartbeat(timeout=HANG_S) is not None, "no heartbeat from the vehicle"
     return conn
 
 
+def clock_of(conn_or_server) -> Lockstep | None:
+    """The :class:`Lockstep` of a lockstep server or of a client of one, else None."""
+    return _CLOCKS.get(conn_or_server)
+
+
+def count_target(conn) -> None:
+    """Note one SET_ATTITUDE_TARGET sent on ``conn``: a lockstep vehicle waits for it to
+    arrive before it next advances."""
+    clock = _CLOCKS.get(conn)
+    if clock is not None:
+        clock.targets_sent += 1
+
+
+def messages(conn, kind, timeout_s: float):
+    """The messages of type ``kind`` (str or list) as they come, until ``timeout_s``
+    has passed, then AssertionError: vehicle seconds on a lockstep vehicle, which is
+    stepped while nothing is waiting to be read; otherwise wall seconds."""
+    clock = _CLOCKS.get(conn)
+    hang = time.monotonic() + HANG_S
+    if clock is None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = conn.recv_match(type=kind, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+            if msg is not None:
+                yield msg
+        raise AssertionError(f"no {kind} within {timeout_s} s")
+    end_us = clock.paused_us + int(round(timeout_s * 1e6))
+    while True:
+        msg = conn.recv_match(type=kind, blocking=False)
+        if msg is not None:
+            yield msg
+            continue
+        if clock.caught_up(conn):
+            if clock.paused_us >= end_us:
+                raise AssertionError(f"no {kind} within {timeout_s} s of vehicle time")
+            clock.step()
+            continue
+        if time.monotonic() > hang:
+            raise AssertionError(f"the vehicle's messages up to t = {clock.paused_us / 1e6} s never came "
+                                 "(lost to a full socket buffer? drain() a client not read for long)")
+        msg = conn.recv_match(type=kind, blocking=True, timeout=0.01)  # the rest is on its way
+        if msg is not None:
+            yield msg
+
+
+def drain(conn) -> None:
+    """Read and drop whatever ``conn`` has received so far, so that it next reads fresh
+    messages, not a backlog. A client not read for long (a second client of a lockstep
+    vehicle, while the test reads the first) may have lost messages to a full socket
+    buffer, the lockstep marker among them: the vehicle is then stepped once, for a
+    new one."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+    clock = _CLOCKS.get(conn)
+    if clock is not None:
+        clock.step()
+
+
 def recv(conn, kind, timeout_s: float = 5.0, where=None):
-    """The next message of type ``kind`` (str or list) for which ``where(msg)`` holds."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        msg = conn.recv_match(type=kind, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
-        if msg is not None and (where is None or where(msg)):
+    """The next message of type ``kind`` (str or list) for which ``where(msg)`` holds,
+    within ``timeout_s`` (see :func:`messages`)."""
+    for msg in messages(conn, kind, timeout_s):
+        if where is None or where(msg):
             return msg
-    raise AssertionError(f"no {kind} within {timeout_s} s")
+    raise AssertionError("unreachable: messages() ends by raising")
 
 
 def statustexts_until(conn, needle: str, timeout_s: float = 5.0) -> list[str]:
@@ -85,21 +221,20 @@ def statustexts_until(conn, needle: str, timeout_s: float = 5.0) -> list[str]:
     """
     texts: list[str] = []
     partial: dict[int, str] = {}
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        msg = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=max(0.01, deadline - time.monotonic()))
-        if msg is None:
-            continue
-        text = msg.text
-        if msg.id:
-            partial[msg.id] = partial.get(msg.id, "") + text
-            if len(text) == 50:
-                continue
-            text = partial.pop(msg.id)
-        texts.append(text)
-        if needle in text:
-            return texts
-    raise AssertionError(f"no STATUSTEXT containing {needle!r} within {timeout_s} s; got {texts}")
+    try:
+        for msg in messages(conn, "STATUSTEXT", timeout_s):
+            text = msg.text
+            if msg.id:
+                partial[msg.id] = partial.get(msg.id, "") + text
+                if len(text) == 50:
+                    continue
+                text = partial.pop(msg.id)
+            texts.append(text)
+            if needle in text:
+                return texts
+    except AssertionError as err:
+        raise AssertionError(f"no STATUSTEXT containing {needle!r}: {err}; got {texts}") from None
+    raise AssertionError("unreachable: messages() ends by raising")
 
 
 def command(conn, cmd: int, *params: float, timeout_s: float = 5.0):
@@ -116,7 +251,8 @@ def free_port(kind=socket.SOCK_DGRAM) -> int:
 
 
 def wait_for(predicate, timeout_s: float, what: str):
-    """Poll ``predicate`` until it returns something true; that value, or AssertionError."""
+    """Poll ``predicate`` until it returns something true; that value, or AssertionError
+    after ``timeout_s`` of wall time (a bound for a hang: give a generous one)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = predicate()

@@ -3,8 +3,14 @@
 Expected values come from the MAVLink spec, the autopilots' documented behaviour
 (ArduPlane mode numbers, PX4 custom_mode encoding), the config, and the physics of the
 model (a first-order roll lag, h_dot = V sin(theta)); never from the code under test.
-The vehicle runs in a thread at 10-20x real time; rates are measured on the vehicle
-clock (time_boot_ms), so they do not depend on the speed-up.
+
+The vehicle runs in a thread, in lockstep with the test (mavlink_support.Lockstep): it
+advances one 10 ms step at a time, only while the test waits for a message, so every
+time here is vehicle time (time_boot_ms) and a slow machine changes nothing: targets
+stream every 40 ms of vehicle time however long the test takes to send them. In
+lockstep the vehicle ends every step with an ATTITUDE (the lockstep marker: every
+message stamped up to the pause has been sent), so message rates are measured on
+GLOBAL_POSITION_INT, to which the rate rules apply as to any message.
 """
 
 from __future__ import annotations
@@ -14,9 +20,12 @@ import time
 
 import pytest
 from mavlink_support import (
+    HANG_S,
     MAV,
     client_for,
     command,
+    count_target,
+    drain,
     recv,
     running_vehicle,
     small_config,
@@ -28,20 +37,29 @@ from companion.link.quaternion import euler_to_quaternion
 
 ARDUPLANE_MODES = {"AUTO": 10, "RTL": 11, "LOITER": 12, "GUIDED": 15}
 ROLL_ONLY = 198  # ignore attitude (128) + throttle (64) + pitch/yaw rates (2, 4): roll from q
+TARGET_PERIOD_MS = 40
+"""One target per 40 ms of vehicle time (25 Hz; MAVSDK's offboard plugin resends at 20 Hz)."""
+RATE_MSG = "GLOBAL_POSITION_INT"
+RATE_ID = MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+"""The message whose rate the stream tests set and measure (module docstring)."""
 
 
 def send_target(conn, roll_deg=0.0, pitch_deg=0.0, type_mask=ROLL_ONLY, thrust=0.5, q=None):
     q = q if q is not None else euler_to_quaternion(math.radians(roll_deg), math.radians(pitch_deg), 0.0)
     conn.mav.set_attitude_target_send(0, 1, 1, type_mask, q, 0.0, 0.0, 0.0, thrust)
+    count_target(conn)
 
 
 def stream_targets(conn, seconds: float, **target):
-    """Send one target per ATTITUDE (25 Hz of vehicle time) for ``seconds`` of vehicle time;
-    returns the ATTITUDE messages seen."""
+    """Send a target every TARGET_PERIOD_MS of vehicle time for ``seconds`` of vehicle
+    time, the first at once; returns the ATTITUDE messages seen meanwhile."""
     first = recv(conn, "ATTITUDE")
     seen = [first]
+    next_ms = first.time_boot_ms
     while seen[-1].time_boot_ms - first.time_boot_ms < seconds * 1000:
-        send_target(conn, **target)
+        if seen[-1].time_boot_ms >= next_ms:
+            send_target(conn, **target)
+            next_ms += TARGET_PERIOD_MS
         seen.append(recv(conn, "ATTITUDE"))
     return seen
 
@@ -60,7 +78,7 @@ def next_heartbeat(conn):
 
 def test_ardupilot_profile_looks_like_arduplane_to_pymavlink():
     # GIVEN the ardupilot profile WHEN a client hears its heartbeat
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         conn = client_for(server)
         hb = recv(conn, "HEARTBEAT")
         # THEN it is a fixed wing ArduPilot, and pymavlink names its modes with ArduPlane's numbers
@@ -73,7 +91,7 @@ def test_ardupilot_profile_looks_like_arduplane_to_pymavlink():
 
 
 def test_do_set_mode_shows_in_the_next_heartbeat_and_impossible_modes_fail():
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         conn = client_for(server)
         # WHEN GUIDED is asked for THEN it is accepted and the next heartbeat carries it
         assert set_mode(conn, ARDUPLANE_MODES["GUIDED"]).result == MAV.MAV_RESULT_ACCEPTED
@@ -102,42 +120,41 @@ def get_interval_us(conn, msg_id: int) -> int:
     return recv(conn, "MESSAGE_INTERVAL", where=lambda m: m.message_id == msg_id).interval_us
 
 
-def measured_rate_hz(conn, kind: str = "ATTITUDE", n: int = 41) -> float:
+def measured_rate_hz(conn, kind: str = RATE_MSG, n: int = 41) -> float:
     """Rate of ``kind`` over ``n`` messages, on the vehicle clock (time_boot_ms)."""
     stamps = [recv(conn, kind).time_boot_ms for _ in range(n)]
     return (n - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
 
 
 def test_message_interval_is_honoured_reported_and_measured_on_the_vehicle_clock():
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         conn = client_for(server)
-        # WHEN ATTITUDE is set to 25 000 us (40 Hz, the fastest ArduPlane's default 50 Hz loop gives)
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 25000)
+        # WHEN the rate message is set to 25 000 us (40 Hz, the fastest ArduPlane's default 50 Hz loop gives)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 25000)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
         # THEN GET_MESSAGE_INTERVAL reports it
-        assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 25000
-        # AND so does REQUEST_MESSAGE(MESSAGE_INTERVAL, ATTITUDE), the current form of the GET
-        ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_MESSAGE_INTERVAL,
-                      MAV.MAVLINK_MSG_ID_ATTITUDE)
+        assert get_interval_us(conn, RATE_ID) == 25000
+        # AND so does REQUEST_MESSAGE(MESSAGE_INTERVAL, id), the current form of the GET
+        ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_MESSAGE_INTERVAL, RATE_ID)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
         assert recv(conn, "MESSAGE_INTERVAL").interval_us == 25000
         # AND the measured rate over 2.5 s of vehicle time is 40 Hz
-        recv(conn, "ATTITUDE")
+        recv(conn, RATE_MSG)
         assert measured_rate_hz(conn, n=101) == pytest.approx(40.0, rel=0.02)
-        # WHEN ATTITUDE is disabled (-1) THEN none arrives over 1 s of vehicle time
-        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, -1)
+        # WHEN it is disabled (-1) THEN none arrives over 1 s of vehicle time
+        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, -1)
         start = recv(conn, "LOCAL_POSITION_NED").time_boot_ms
         count = 0
         while True:
-            msg = recv(conn, ["ATTITUDE", "LOCAL_POSITION_NED"])
-            if msg.get_type() == "ATTITUDE":
+            msg = recv(conn, [RATE_MSG, "LOCAL_POSITION_NED"])
+            if msg.get_type() == RATE_MSG:
                 count += 1
             elif msg.time_boot_ms - start >= 1000:
                 break
         assert count == 0
-        # WHEN 0 is asked THEN the default 25 Hz is back
-        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 0)
-        assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 40000
+        # WHEN 0 is asked THEN the default 10 Hz is back
+        command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 0)
+        assert get_interval_us(conn, RATE_ID) == 100000
         # WHEN a message the vehicle does not stream is asked for THEN UNSUPPORTED
         ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_RAW_IMU, 100000)
         assert ack.result == MAV.MAV_RESULT_UNSUPPORTED
@@ -145,64 +162,64 @@ def test_message_interval_is_honoured_reported_and_measured_on_the_vehicle_clock
 
 def test_ardupilot_refuses_message_rates_above_its_loop_rate_as_arduplane_does():
     # GIVEN the ardupilot profile at ArduPlane's default SCHED_LOOP_RATE (50 Hz), streaming
-    # ATTITUDE at its default 25 Hz. ArduPilot's rule (GCS_Common.cpp cap_message_interval):
+    # GLOBAL_POSITION_INT at its default 10 Hz. ArduPilot's rule (GCS_Common.cpp cap_message_interval):
     # no message faster than 0.8 x the loop rate, i.e. an interval of at least
     # 1e6 / 50 / 800 = 25 ms.
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         conn = client_for(server)
         conn.mav.param_request_read_send(1, 1, b"SCHED_LOOP_RATE", -1)
         assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == "SCHED_LOOP_RATE").param_value == 50.0
         for hz in (100.0, 50.0, 41.0):
             # WHEN a faster rate is asked THEN DENIED, with ArduPlane's own words
-            ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1e6 / hz)
+            ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 1e6 / hz)
             assert ack.result == MAV.MAV_RESULT_DENIED, hz
             assert statustexts_until(conn, "too fast")[-1] == (
-                "Requested rate for message ID 30 too fast. Increase SCHED_LOOP_RATE")
-            # AND the rate in force is left as it was: 25 Hz, reported and measured
-            assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 40000
-        assert measured_rate_hz(conn) == pytest.approx(25.0, rel=0.02)
+                f"Requested rate for message ID {RATE_ID} too fast. Increase SCHED_LOOP_RATE")
+            # AND the rate in force is left as it was: 10 Hz, reported and measured
+            assert get_interval_us(conn, RATE_ID) == 100000
+        assert measured_rate_hz(conn, n=21) == pytest.approx(10.0, rel=0.02)
         # WHEN SCHED_LOOP_RATE is raised by PARAM_SET THEN it is stored but waits for a reboot
         conn.mav.param_set_send(1, 1, b"SCHED_LOOP_RATE", 400.0, MAV.MAV_PARAM_TYPE_REAL32)
         assert recv(conn, "PARAM_VALUE", where=lambda m: m.param_id == "SCHED_LOOP_RATE").param_value == 400.0
         assert "after a reboot" in statustexts_until(conn, "after a reboot")[-1]
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1e6 / 100.0)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 1e6 / 100.0)
         assert ack.result == MAV.MAV_RESULT_DENIED
 
 
 def test_a_faster_loop_rate_allows_faster_messages_down_to_the_simulation_step():
     # GIVEN SCHED_LOOP_RATE 400 (floor int(2500 us / 800) = 3 ms, 333 Hz) and a 10 ms step
-    with running_vehicle(small_config(autopilot={"loop_rate_hz": 400}), speedup=10) as server:
+    with running_vehicle(small_config(autopilot={"loop_rate_hz": 400}), lockstep=True) as server:
         conn = client_for(server)
         # WHEN 100 Hz is asked THEN ACCEPTED and measured
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 10000)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 10000)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
-        recv(conn, "ATTITUDE")
+        recv(conn, RATE_MSG)
         assert measured_rate_hz(conn, n=101) == pytest.approx(100.0, rel=0.02)
         # WHEN 2 ms is asked THEN DENIED (below the 3 ms floor); 3 ms is ACCEPTED by the
         # autopilot's rule, and the SITL, which cannot send faster than its step, says so
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 2000)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 2000)
         assert ack.result == MAV.MAV_RESULT_DENIED
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 3000)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 3000)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
         assert "clamped to 10 ms" in statustexts_until(conn, "clamped")[-1]
-        assert get_interval_us(conn, MAV.MAVLINK_MSG_ID_ATTITUDE) == 10000
+        assert get_interval_us(conn, RATE_ID) == 10000
 
 
 def test_px4_accepts_any_message_rate_and_ignores_request_data_stream():
     # GIVEN the px4 profile (MavlinkReceiver::set_message_interval has no loop-rate refusal)
-    with running_vehicle(small_config(autopilot={"profile": "px4"}), speedup=10) as server:
+    with running_vehicle(small_config(autopilot={"profile": "px4"}), lockstep=True) as server:
         conn = client_for(server)
         # WHEN 100 Hz is asked THEN ACCEPTED and measured at 100 Hz
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 10000)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 10000)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
-        recv(conn, "ATTITUDE")
+        recv(conn, RATE_MSG)
         assert measured_rate_hz(conn, n=101) == pytest.approx(100.0, rel=0.02)
         # WHEN a legacy REQUEST_DATA_STREAM asks for everything at 4 Hz THEN nothing changes
         conn.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_ALL, 4, 1)
         assert "REQUEST_DATA_STREAM ignored" in statustexts_until(conn, "REQUEST_DATA_STREAM")[-1]
         assert measured_rate_hz(conn, n=101) == pytest.approx(100.0, rel=0.02)
         # WHEN 1 kHz is asked THEN ACCEPTED too, and the SITL sends once per 10 ms step and says so
-        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 1000)
+        ack = command(conn, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 1000)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
         assert "clamped to 10 ms" in statustexts_until(conn, "clamped")[-1]
         # AND the HEARTBEAT rate cannot be set (PX4 answers FAILED)
@@ -213,36 +230,36 @@ def test_px4_accepts_any_message_rate_and_ignores_request_data_stream():
 def test_a_ground_station_on_the_companions_port_replaces_its_rates_on_that_link_only():
     # GIVEN two clients of the same udpin port (a companion and a ground station joining
     # it, as the README suggests) and a third client on a second port of the vehicle
-    with running_vehicle(small_config(), extra_links=["udpin:127.0.0.1:0"], speedup=10) as server:
+    with running_vehicle(small_config(), extra_links=["udpin:127.0.0.1:0"], lockstep=True) as server:
         companion = client_for(server, source_system=1)
         gcs = client_for(server, source_system=255)
         other = client_for(server, source_system=254, link=1)
-        # WHEN the companion asks ATTITUDE at 40 Hz THEN it gets 40 Hz, and so does the ground station
-        ack = command(companion, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 25000)
+        # WHEN the companion asks the rate message at 40 Hz THEN it gets 40 Hz, and so does the ground station
+        ack = command(companion, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, RATE_ID, 25000)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
-        recv(companion, "ATTITUDE")
+        recv(companion, RATE_MSG)
         assert measured_rate_hz(companion) == pytest.approx(40.0, rel=0.03)
         # WHEN the ground station re-requests all streams at 4 Hz, as MAVProxy does
         gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_ALL, 4, 1)
-        # THEN the companion's ATTITUDE falls to 4 Hz (ArduPilot's rates are per link)
-        wait_for(lambda: measured_rate_hz(companion, n=2) < 10.0, 10.0, "ATTITUDE at 4 Hz")
+        # THEN the companion's stream falls to 4 Hz (ArduPilot's rates are per link)
+        wait_for(lambda: measured_rate_hz(companion, n=2) < 10.0, HANG_S, "4 Hz")
         assert measured_rate_hz(companion, n=9) == pytest.approx(4.0, rel=0.02)
-        assert get_interval_us(companion, MAV.MAVLINK_MSG_ID_ATTITUDE) == 250000
-        # AND the client of the other port keeps its default 25 Hz
-        other.recv_match(type="ATTITUDE", blocking=False)
-        assert measured_rate_hz(other) == pytest.approx(25.0, rel=0.03)
+        assert get_interval_us(companion, RATE_ID) == 250000
+        # AND the client of the other port keeps its default 10 Hz
+        drain(other)
+        assert measured_rate_hz(other, n=21) == pytest.approx(10.0, rel=0.03)
         # WHEN a stream group is asked faster than the loop allows THEN it is capped at the
         # loop's floor (25 ms), not refused (ArduPilot's stream rates are silently capped)
-        gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_EXTRA1, 100, 1)
-        wait_for(lambda: get_interval_us(companion, MAV.MAVLINK_MSG_ID_ATTITUDE) == 25000, 10.0, "capped")
+        gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_POSITION, 100, 1)
+        wait_for(lambda: get_interval_us(companion, RATE_ID) == 25000, HANG_S, "capped")
         # AND a stopped group stops
-        gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_EXTRA1, 0, 0)
-        wait_for(lambda: get_interval_us(companion, MAV.MAVLINK_MSG_ID_ATTITUDE) == -1, 10.0, "stopped")
+        gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_POSITION, 0, 0)
+        wait_for(lambda: get_interval_us(companion, RATE_ID) == -1, HANG_S, "stopped")
 
 
 def test_request_message_answers_autopilot_version_and_home_position():
     cfg = small_config(home={"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0})
-    with running_vehicle(cfg, speedup=10) as server:
+    with running_vehicle(cfg, lockstep=True) as server:
         conn = client_for(server)
         ack = command(conn, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack.result == MAV.MAV_RESULT_ACCEPTED
@@ -262,7 +279,7 @@ def test_global_position_is_the_local_position_offset_from_the_configured_home()
     # GIVEN a home lat/lon and a start 100 m south of home, at 50 m
     cfg = small_config(home={"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0},
                        vehicle={"altitude_m": 50.0, "initial": {"position_ne_m": [-100.0, 30.0], "heading_deg": 90}})
-    with running_vehicle(cfg, speedup=10) as server:
+    with running_vehicle(cfg, lockstep=True) as server:
         conn = client_for(server)
         local = recv(conn, "LOCAL_POSITION_NED")
         glob = recv(conn, "GLOBAL_POSITION_INT", where=lambda m: m.time_boot_ms == local.time_boot_ms)
@@ -279,7 +296,7 @@ def test_global_position_is_the_local_position_offset_from_the_configured_home()
 
 
 def test_system_time_streams_and_timesync_is_answered_on_the_vehicle_clock():
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         conn = client_for(server)
         a = recv(conn, "SYSTEM_TIME")
         b = recv(conn, "SYSTEM_TIME")
@@ -297,7 +314,7 @@ def test_system_time_streams_and_timesync_is_answered_on_the_vehicle_clock():
 
 def test_params_are_listed_read_set_echoed_and_the_roll_limit_takes_effect():
     cfg = small_config(autopilot={"roll_limit_deg": 45.0, "guided_timeout_s": 3.0})
-    with running_vehicle(cfg, speedup=10) as server:
+    with running_vehicle(cfg, lockstep=True) as server:
         conn = client_for(server)
         # WHEN the list is requested THEN every parameter comes, with the config's limits
         conn.mav.param_request_list_send(1, 1)
@@ -332,7 +349,7 @@ def test_params_are_listed_read_set_echoed_and_the_roll_limit_takes_effect():
 
 def test_roll_only_target_flies_in_guided_with_the_autopilot_holding_altitude_and_airspeed():
     cfg = small_config(autopilot={"roll_limit_deg": 45.0, "roll_time_constant_s": 0.3})
-    with running_vehicle(cfg, speedup=10) as server:
+    with running_vehicle(cfg, lockstep=True) as server:
         conn = client_for(server)
         # GIVEN AUTO WHEN a roll target arrives THEN it is refused and the refusal said
         send_target(conn, roll_deg=30.0)
@@ -342,8 +359,9 @@ def test_roll_only_target_flies_in_guided_with_the_autopilot_holding_altitude_an
         seen = stream_targets(conn, 3.0, roll_deg=30.0)
         # THEN roll settles at 30 deg
         assert math.degrees(seen[-1].roll) == pytest.approx(30.0, abs=0.2)
-        # AND the heading turns at g/V tan(30 deg) (eq 1), measured from the yaw angles themselves
-        a, b = seen[-26], seen[-1]
+        # AND the heading turns at g/V tan(30 deg) (eq 1), measured from the yaw angles over the last second
+        b = seen[-1]
+        a = next(m for m in seen if m.time_boot_ms >= b.time_boot_ms - 1000)
         psi_dot = 9.80665 / 15.0 * math.tan(math.radians(30.0))
         measured = math.remainder(b.yaw - a.yaw, math.tau) / ((b.time_boot_ms - a.time_boot_ms) / 1000.0)
         assert measured == pytest.approx(psi_dot, rel=0.01)
@@ -378,7 +396,7 @@ def test_roll_only_target_flies_in_guided_with_the_autopilot_holding_altitude_an
     ],
 )
 def test_every_rejected_target_is_reported_and_the_last_good_one_kept(target, reason):
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         conn = client_for(server)
         set_mode(conn, ARDUPLANE_MODES["GUIDED"])
         stream_targets(conn, 1.5, roll_deg=20.0)
@@ -391,7 +409,7 @@ def test_every_rejected_target_is_reported_and_the_last_good_one_kept(target, re
 
 def test_guided_timeout_holds_the_last_roll_then_loiters_about_the_guided_point():
     cfg = small_config(autopilot={"guided_timeout_s": 3.0, "loiter_radius_m": 60.0})
-    with running_vehicle(cfg, speedup=40) as server:
+    with running_vehicle(cfg, lockstep=True) as server:
         conn = client_for(server)
         entry = recv(conn, "LOCAL_POSITION_NED")
         set_mode(conn, ARDUPLANE_MODES["GUIDED"])
@@ -440,7 +458,7 @@ def px4_config(**sections):
 
 
 def test_px4_profile_offboard_needs_the_stream_and_falls_back_to_loiter_when_it_stops():
-    with running_vehicle(px4_config(), speedup=10) as server:
+    with running_vehicle(px4_config(), lockstep=True) as server:
         conn = client_for(server)
         hb = recv(conn, "HEARTBEAT")
         assert hb.autopilot == MAV.MAV_AUTOPILOT_PX4
@@ -466,7 +484,7 @@ def test_px4_profile_offboard_needs_the_stream_and_falls_back_to_loiter_when_it_
 
 
 def test_px4_altitude_and_airspeed_follow_commanded_pitch_and_thrust():
-    with running_vehicle(px4_config(), speedup=10) as server:
+    with running_vehicle(px4_config(), lockstep=True) as server:
         conn = client_for(server)
         stream_targets(conn, 0.3, pitch_deg=8.0, type_mask=7, thrust=1.0)
         assert set_mode(conn, 6).result == MAV.MAV_RESULT_ACCEPTED
