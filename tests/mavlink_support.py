@@ -69,7 +69,7 @@ def running_vehicle(cfg, extra_links=(), lockstep: bool = False, **options):
     if lockstep:
         cfg = cfg.model_copy(update={"camera": cfg.camera.model_copy(update=LOCKSTEP_CAMERA)})
     opts = ServeOptions(links=["udpin:127.0.0.1:0", *extra_links], lockstep=lockstep, **options)
-    server = VehicleServer(cfg, opts, log=lambda text: None)
+    server = VehicleServer(cfg, opts, log=print)  # pytest shows it for a failed test only
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     clock = None
@@ -201,6 +201,17 @@ def drain(conn) -> None:
     clock = _CLOCKS.get(conn)
     if clock is not None:
         clock.step()
+
+
+def wait_vehicle_s(conn, seconds: float) -> int:
+    """Wait until ``seconds`` of vehicle time have passed, read from the stamps of the
+    vehicle's LOCAL_POSITION_NED (after a :func:`drain`, so not from a backlog); returns
+    the time_boot_ms reached. Bounded by :data:`HANG_S` of wall time on a free vehicle."""
+    drain(conn)
+    timeout_s = seconds + 1.0 if conn in _CLOCKS else HANG_S
+    start = recv(conn, "LOCAL_POSITION_NED", timeout_s).time_boot_ms
+    end = start + int(round(seconds * 1000.0))
+    return recv(conn, "LOCAL_POSITION_NED", timeout_s, where=lambda m: m.time_boot_ms >= end).time_boot_ms
 
 
 def recv(conn, kind, timeout_s: float = 5.0, where=None):

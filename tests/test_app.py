@@ -4,6 +4,10 @@ stalled camera, and the end-of-mission hand-back.
 The companion is a real subprocess (`python -m companion.cli run`); the vehicle is sitl
 serve, in a thread of the test or as `sitl fly` starts it. Between them, where a test
 needs it, sit relays that can black out the MAVLink link or stall the frame stream.
+
+The companion keeps its own clock (its link and camera timeouts are its own), so the
+vehicle runs free here; each wait is for an event, bounded by HANG_S of wall time only
+(a hang), never a timing assertion.
 """
 
 from __future__ import annotations
@@ -18,7 +22,17 @@ from pathlib import Path
 
 import pytest
 import yaml
-from mavlink_support import TcpProxy, UdpProxy, client_for, free_port, recv, running_vehicle, small_config, wait_for
+from mavlink_support import (
+    HANG_S,
+    TcpProxy,
+    UdpProxy,
+    client_for,
+    free_port,
+    recv,
+    running_vehicle,
+    small_config,
+    wait_for,
+)
 
 from sitl.fly import fly
 
@@ -30,14 +44,14 @@ ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
 def companion(*args: str, log: Path | None = None, **kw):
     cmd = [sys.executable, "-m", "companion.cli", "run", *args]
     if log is None:
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=ENV, **kw)
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=HANG_S, env=ENV, **kw)
     return subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=ENV)
 
 
 def stop(proc) -> int:
     if proc.poll() is None:
         proc.kill()
-    return proc.wait(10.0)
+    return proc.wait(HANG_S)
 
 
 # --------------------------------------------------------------------------- bad arguments
@@ -87,16 +101,16 @@ def test_sigint_hands_control_back_and_exits_cleanly(tmp_path):
         proc = companion(str(FIG5), "--connect", "udpout:" + server.links[0].address.split(":", 1)[1],
                          "--camera", f"tcp://127.0.0.1:{server.frames.port}", log=log)
         try:
-            wait_for(lambda: "took control in GUIDED" in log.read_text(), 30.0, "the companion to take control")
-            assert recv(gcs, "HEARTBEAT", where=lambda m: m.custom_mode == 15)
+            wait_for(lambda: "took control in GUIDED" in log.read_text(), HANG_S, "the companion to take control")
+            assert recv(gcs, "HEARTBEAT", HANG_S, where=lambda m: m.custom_mode == 15)
             # WHEN the user presses Ctrl-C
             proc.send_signal(signal.SIGINT)
             # THEN it exits 0 without a traceback, after handing control back: the vehicle loiters
-            assert proc.wait(15.0) == 0
+            assert proc.wait(HANG_S) == 0
             text = log.read_text()
             assert "handed back: shutdown: the autopilot flies LOITER" in text
             assert "Traceback" not in text
-            assert recv(gcs, "HEARTBEAT", where=lambda m: m.custom_mode == 12)
+            assert recv(gcs, "HEARTBEAT", HANG_S, where=lambda m: m.custom_mode == 12)
         finally:
             stop(proc)
 
@@ -113,29 +127,29 @@ def test_lost_heartbeat_and_stale_frames_stop_commanding_and_control_resumes(tmp
         proc = companion(str(FIG5), "--connect", f"udpout:127.0.0.1:{mavlink.port}",
                          "--camera", f"tcp://127.0.0.1:{frames.port}", log=log)
         try:
-            wait_for(lambda: "took control in GUIDED" in log.read_text(), 30.0, "the companion to take control")
+            wait_for(lambda: "took control in GUIDED" in log.read_text(), HANG_S, "the companion to take control")
             # WHEN the MAVLink link goes dark for longer than the 3 s link timeout
             mavlink.blackout = True
-            wait_for(lambda: "commanding: lost the vehicle link" in log.read_text(), 10.0,
+            wait_for(lambda: "commanding: lost the vehicle link" in log.read_text(), HANG_S,
                      "the companion to notice the lost link")
             # THEN the vehicle, without targets, holds for GUIDED_TIMEOUT and loiters
-            wait_for(lambda: any("loitering at the guided point" in t for _, t in server.truth.events), 10.0,
+            wait_for(lambda: any("loitering at the guided point" in t for _, t in server.truth.events), HANG_S,
                      "the vehicle's GUIDED timeout")
             # WHEN the link comes back THEN the companion says so and commands again; the vehicle follows
             mavlink.blackout = False
-            wait_for(lambda: "healthy again: commanding" in log.read_text(), 10.0, "the companion to resume")
+            wait_for(lambda: "healthy again: commanding" in log.read_text(), HANG_S, "the companion to resume")
             wait_for(lambda: [t for _, t in server.truth.events if "GUIDED:" in t][-1]
-                     .endswith("following attitude targets"), 10.0, "the vehicle to follow targets again")
+                     .endswith("following attitude targets"), HANG_S, "the vehicle to follow targets again")
             # WHEN the camera stalls THEN it stops commanding, saying why, and resumes when frames return
             before = log.read_text().count("healthy again")
             stale_before = log.read_text().count("stopped commanding: camera frames stale")
             frames.stalled = True
-            wait_for(lambda: log.read_text().count("stopped commanding: camera frames stale") > stale_before, 10.0,
+            wait_for(lambda: log.read_text().count("stopped commanding: camera frames stale") > stale_before, HANG_S,
                      "the companion to notice stale frames")
             frames.stalled = False
-            wait_for(lambda: log.read_text().count("healthy again") > before, 10.0, "the companion to resume")
+            wait_for(lambda: log.read_text().count("healthy again") > before, HANG_S, "the companion to resume")
             assert proc.poll() is None
-            assert recv(client_for(server), "HEARTBEAT").custom_mode == 15  # a fresh client: no old heartbeats
+            assert recv(client_for(server), "HEARTBEAT", HANG_S).custom_mode == 15  # a fresh client: no old heartbeats
         finally:
             stop(proc)
             mavlink.stop()
@@ -194,10 +208,10 @@ def test_a_video_file_camera_flies_until_it_runs_out_then_commanding_stops(tmp_p
                          "--camera", str(video), log=log)
         try:
             # THEN the companion takes control on the file's frames (stamped with the vehicle clock)
-            wait_for(lambda: "took control in GUIDED" in log.read_text(), 30.0, "the companion to take control")
+            wait_for(lambda: "took control in GUIDED" in log.read_text(), HANG_S, "the companion to take control")
             # AND when the file ends it says so and stops commanding: frames are stale
-            wait_for(lambda: "has no more frames" in log.read_text(), 10.0, "the end of the video")
-            wait_for(lambda: "stopped commanding: camera frames stale" in log.read_text(), 10.0,
+            wait_for(lambda: "has no more frames" in log.read_text(), HANG_S, "the end of the video")
+            wait_for(lambda: "stopped commanding: camera frames stale" in log.read_text(), HANG_S,
                      "the companion to stop commanding")
         finally:
             stop(proc)
@@ -225,10 +239,10 @@ def test_a_capped_lens_is_a_sick_camera_not_an_obstacle_and_the_companion_stands
         try:
             # THEN it never takes control, says the camera is unhealthy, and after
             # link.stand_down_s hands the blind AUTO mission to LOITER
-            wait_for(lambda: "stood down: cannot fly safely" in log.read_text(), 30.0, "the companion to stand down")
+            wait_for(lambda: "stood down: cannot fly safely" in log.read_text(), HANG_S, "the companion to stand down")
             text = log.read_text()
             assert "camera unhealthy: " in text and "took control" not in text
-            wait_for(lambda: "standing down: the autopilot flies LOITER" in log.read_text(), 10.0, "LOITER")
-            assert recv(gcs, "HEARTBEAT", where=lambda m: m.custom_mode == 12)
+            wait_for(lambda: "standing down: the autopilot flies LOITER" in log.read_text(), HANG_S, "LOITER")
+            assert recv(gcs, "HEARTBEAT", HANG_S, where=lambda m: m.custom_mode == 12)
         finally:
             stop(proc)

@@ -8,6 +8,11 @@ the connection. Then, mid-flight: random bytes, truncated MAVLink frames, out-of
 SET_ATTITUDE_TARGET fields to the SITL, implausible telemetry to the companion,
 garbage and truncated records on the frame stream both ways, and junk HTTP to the
 MJPEG view.
+
+The two processes run free (lockstep would not survive the cut frame stream), so the
+test waits for events (a log line, a reconnection, an interval on the vehicle clock),
+each bounded by HANG_S of wall time only, and the vehicle's GUIDED_TIMEOUT is 10 s:
+what counts is that targets never stopped, not how fast a busy machine resumes them.
 """
 
 from __future__ import annotations
@@ -19,11 +24,20 @@ import random
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import yaml
-from mavlink_support import MAV, TcpProxy, free_port, mavutil, recv, statustexts_until, wait_for
+from mavlink_support import (
+    HANG_S,
+    MAV,
+    TcpProxy,
+    free_port,
+    mavutil,
+    recv,
+    statustexts_until,
+    wait_for,
+    wait_vehicle_s,
+)
 
 from companion.link import framing
 from companion.link.quaternion import euler_to_quaternion
@@ -43,6 +57,7 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
     mission = tmp_path / "mission.yaml"
     data = yaml.safe_load(FIG5.read_text())
     data["camera"] = {"width_px": 320, "height_px": 240}
+    data["autopilot"]["guided_timeout_s"] = 10.0
     mission.write_text(yaml.safe_dump(data))
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     companion_port = free_port()
@@ -57,7 +72,7 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
                  "--mjpeg-port", "0", "--speedup", "1.5", "--ready-file", str(ready_file),
                  "--record", str(tmp_path / "sitl"), "--tlog", str(tmp_path / "flight.tlog")],
                 stdout=out, stderr=subprocess.STDOUT, env=env)
-        ready = json.loads(wait_for(lambda: ready_file.exists() and ready_file.read_text(), 30.0, "sitl ready"))
+        ready = json.loads(wait_for(lambda: ready_file.exists() and ready_file.read_text(), HANG_S, "sitl ready"))
         cam_host, cam_port = ready["camera"].removeprefix("tcp://").split(":")
         proxy = TcpProxy((cam_host, int(cam_port)))
         proxy.start()
@@ -66,10 +81,13 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
                 [sys.executable, "-m", "companion.cli", "run", str(mission), "--connect",
                  f"udpin:127.0.0.1:{companion_port}", "--camera", f"tcp://127.0.0.1:{proxy.port}"],
                 stdout=out, stderr=subprocess.STDOUT, env=env)
-        wait_for(lambda: "took control in GUIDED" in companion_log.read_text(), 30.0, "the companion in control")
+        wait_for(lambda: "took control in GUIDED" in companion_log.read_text(), HANG_S, "the companion in control")
         gcs = mavutil.mavlink_connection("udpout:" + ready["mavlink"][1].split(":", 1)[1], source_system=200)
         gcs.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        recv(gcs, "HEARTBEAT")
+        recv(gcs, "HEARTBEAT", HANG_S)
+        watch = mavutil.mavlink_connection("udpout:" + ready["mavlink"][1].split(":", 1)[1], source_system=202)
+        watch.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        recv(watch, "HEARTBEAT", HANG_S)  # the vehicle clock, read without touching gcs's STATUSTEXTs
         to_sitl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sitl_addr = tuple(ready["mavlink"][1].split(":")[1:])
         sitl_addr = (sitl_addr[0], int(sitl_addr[1]))
@@ -112,13 +130,14 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
         proxy.inject(bytes(rng.getrandbits(8) for _ in range(5000)), to_sitl=False)
         proxy.inject(b"".join(framing.frame_record(0, 1, 320, 240, framing.Encoding.BGR8, b"\0" * 1000)[:2]),
                      to_sitl=False)
-        time.sleep(0.3)
+        wait_for(lambda: "malformed record skipped" in companion_log.read_text(), HANG_S,
+                 "the companion to read the garbage")
         proxy.inject(framing.pack_header(framing.Kind.FRAME, 0, 0, 10) + b"notagrant!", to_sitl=True)
-        wait_for(lambda: proxy.connections >= 2, 10.0, "the companion to reconnect after the SITL dropped it")
-        time.sleep(0.5)
+        wait_for(lambda: proxy.connections >= 2, HANG_S, "the companion to reconnect after the SITL dropped it")
+        wait_vehicle_s(watch, 0.5)
         proxy.inject(framing.frame_record(1, 2, 320, 240, framing.Encoding.BGR8, b"\1" * 5000)[0], to_sitl=False)
         proxy.cut()
-        wait_for(lambda: proxy.connections >= 3, 10.0, "the companion to reconnect after the cut")
+        wait_for(lambda: proxy.connections >= 3, HANG_S, "the companion to reconnect after the cut")
         # AND junk reaches the MJPEG view
         mjpeg_host, mjpeg_port = ready["mjpeg"].removeprefix("http://").rstrip("/").split(":")
         with socket.create_connection((mjpeg_host, int(mjpeg_port)), timeout=5.0) as junk:
@@ -126,35 +145,38 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
             junk.recv(1024)
 
         # THEN every rejected target was reported by the SITL
-        texts = " | ".join(statustexts_until(gcs, "selects no", timeout_s=10.0))
+        texts = " | ".join(statustexts_until(gcs, "selects no", timeout_s=HANG_S))
         for reason in ("not finite", "malformed quaternion", "inverted", "outside [0, 1]"):
             assert reason in texts
-        # AND a few seconds later both are running, and the vehicle (asked by a fresh ground
+        # AND 2 s of flight later both are running, and the vehicle (asked by a fresh ground
         # station, which has no backlog to read) answers, is still in GUIDED and flies
-        time.sleep(2.0)
+        wait_vehicle_s(watch, 2.0)
         assert sitl.poll() is None and companion.poll() is None
         checker = mavutil.mavlink_connection("udpout:" + ready["mavlink"][1].split(":", 1)[1], source_system=201)
         checker.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert recv(checker, "HEARTBEAT", where=lambda m: m.get_srcSystem() == 1).custom_mode == 15
+        assert recv(checker, "HEARTBEAT", HANG_S, where=lambda m: m.get_srcSystem() == 1).custom_mode == 15
         checker.mav.param_request_read_send(1, 1, b"ROLL_LIMIT_DEG", -1)
-        assert recv(checker, "PARAM_VALUE", where=lambda m: m.param_id == "ROLL_LIMIT_DEG").param_value == 50.0
-        a = recv(checker, "LOCAL_POSITION_NED")
-        b = recv(checker, "LOCAL_POSITION_NED", where=lambda m: m.time_boot_ms >= a.time_boot_ms + 1000)
+        assert recv(checker, "PARAM_VALUE", HANG_S, where=lambda m: m.param_id == "ROLL_LIMIT_DEG").param_value == 50.0
+        a = recv(checker, "LOCAL_POSITION_NED", HANG_S)
+        b = recv(checker, "LOCAL_POSITION_NED", HANG_S, where=lambda m: m.time_boot_ms >= a.time_boot_ms + 1000)
         assert math.hypot(b.x - a.x, b.y - a.y) > 10.0
-        # AND the companion commands again (it is in control, or back in control, and targets flow)
-        log = companion_log.read_text()
-        assert "malformed record skipped" in log
-        last_state = [line for line in log.splitlines() if "] in control" in line or "] paused" in line
-                      or "] healthy again" in line or "] standby" in line][-1]
-        assert "paused" not in last_state and "standby" not in last_state
+        # AND the companion commands (it is in control, or back in control, and targets flow)
+        assert "malformed record skipped" in companion_log.read_text()
+
+        def last_state() -> str:
+            return [line for line in companion_log.read_text().splitlines() if "] in control" in line
+                    or "] paused" in line or "] healthy again" in line or "] standby" in line][-1]
+
+        wait_for(lambda: "paused" not in last_state(), HANG_S, "the companion to command again")
+        assert "standby" not in last_state()
         sitl_events = sitl_log.read_text()
         assert "protocol error" in sitl_events
         assert "no attitude target for" not in sitl_events  # targets never stopped for GUIDED_TIMEOUT
         # WHEN both are asked to stop THEN both stop cleanly, without a traceback
         companion.terminate()
-        assert companion.wait(15.0) == 0
+        assert companion.wait(HANG_S) == 0
         sitl.terminate()
-        assert sitl.wait(15.0) == 0
+        assert sitl.wait(HANG_S) == 0
         assert "Traceback" not in companion_log.read_text() + sitl_log.read_text()
     finally:
         for proc in (companion, sitl):
