@@ -592,6 +592,15 @@ class Sim(_Model):
     after_mission_s: Num = Field(
         10.0, ge=0.0, le=MAX_DURATION_S, description="Keep flying this long after mission end, s"
     )
+    airframe_trim_throttle: Num = Field(
+        0.5, gt=0.0, le=1.0,
+        description="Simulated airframe: throttle that holds level flight at vehicle.airspeed_m_s (the plant's "
+        "own, which a companion's hold need not know; the SITL autopilot's TRIM_THROTTLE starts at it)",
+    )
+    airframe_full_throttle_accel_m_s2: Num = Field(
+        4.0, gt=0.0, le=50.0,
+        description="Simulated airframe: acceleration along the path from full throttle at the trim airspeed, m/s^2",
+    )
 
     @model_validator(mode="before")
     @classmethod

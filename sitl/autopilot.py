@@ -362,7 +362,6 @@ class Parameters:
 
 def make_parameters(profile: Profile, config: MissionConfig) -> Parameters:
     ap, v = config.autopilot, config.vehicle
-    hold = HoldGains()
     return Parameters([
         Param(profile.roll_limit_param, ap.roll_limit_deg, 5.0, 85.0, "deg", "Roll limit"),
         Param(profile.timeout_param, ap.guided_timeout_s, 0.1, 120.0, "s",
@@ -371,7 +370,8 @@ def make_parameters(profile: Profile, config: MissionConfig) -> Parameters:
         Param(profile.airspeed_param, v.airspeed_m_s, 5.0, 60.0, "m/s", "Cruise airspeed held by the autopilot"),
         Param("ROLL_TCONST_S", ap.roll_time_constant_s, 0.01, 5.0, "s", "Roll response time constant (SITL)"),
         Param("ROLL_RATE_MAX", ap.roll_rate_limit_deg_s, 5.0, 720.0, "deg/s", "Roll rate limit (SITL)"),
-        Param("TRIM_THROTTLE", hold.trim_throttle * 100.0, 0.0, 100.0, "%", "Throttle of level flight at trim"),
+        Param("TRIM_THROTTLE", config.sim.airframe_trim_throttle * 100.0, 0.0, 100.0, "%",
+              "Throttle of level flight at trim"),
         Param("ROLL_NATFREQ", ap.roll_natural_frequency_rad_s, 0.1, 50.0, "rad/s",
               "Second-order roll response natural frequency (SITL; used when autopilot.roll_response is second_order)"),
         Param("ROLL_DAMPING", ap.roll_damping_ratio, 0.1, 2.0, "",
@@ -622,7 +622,9 @@ class SimAutopilot:
         n, e = config.vehicle.initial.position_ne_m
         self.truth = dynamics.AircraftState(n, e, config.vehicle.initial.heading_rad, 0.0)
         self.longitudinal = dynamics.LongitudinalState(config.vehicle.altitude_m, config.vehicle.airspeed_m_s, 0.0)
-        self.airframe = dynamics.Airframe(trim_airspeed_m_s=config.vehicle.airspeed_m_s)
+        self.airframe = dynamics.Airframe(
+            trim_airspeed_m_s=config.vehicle.airspeed_m_s, trim_throttle=config.sim.airframe_trim_throttle,
+            full_throttle_accel_m_s2=config.sim.airframe_full_throttle_accel_m_s2)
         self.altitude_ref_m = config.vehicle.altitude_m
         self.nav = Navigator(config, (n, e))
         self.mission = Mission(mission_from_config(config, profile is ARDUPILOT), config.home, profile is ARDUPILOT)

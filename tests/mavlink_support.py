@@ -28,7 +28,7 @@ from pymavlink import mavutil
 
 from companion.config import parse_config
 from companion.link import framing
-from sitl.vehicle import ServeOptions, VehicleServer
+from sitl.vehicle import LOCKSTEP_TIMEOUT_S, ServeOptions, VehicleServer
 
 MAV = mavutil.mavlink
 HANG_S = 60.0
@@ -137,12 +137,19 @@ def client_for(server, source_system: int = 255, link: int = 0):
     with a heartbeat."""
     host_port = server.links[link].address.split(":", 1)[1]
     conn = mavutil.mavlink_connection("udpout:" + host_port, source_system=source_system, source_component=190)
+    with contextlib.suppress(OSError):  # room for ~40 s of a lockstep vehicle's messages (default: ~2 s)
+        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, CLIENT_RCVBUF_BYTES)
     clock = _CLOCKS.get(server)
     if clock is not None:
         _CLOCKS[conn] = clock
     conn.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     assert conn.wait_heartbeat(timeout=HANG_S) is not None, "no heartbeat from the vehicle"
     return conn
+
+
+CLIENT_RCVBUF_BYTES = 4 << 20
+"""Receive buffer asked for a client (the kernel caps it at net.core.rmem_max): a client
+the test does not read meanwhile keeps what the vehicle sends instead of dropping it."""
 
 
 def clock_of(conn_or_server) -> Lockstep | None:
@@ -172,6 +179,7 @@ def messages(conn, kind, timeout_s: float):
                 yield msg
         raise AssertionError(f"no {kind} within {timeout_s} s")
     end_us = clock.paused_us + int(round(timeout_s * 1e6))
+    lost = time.monotonic() + LOCKSTEP_TIMEOUT_S / 2
     while True:
         msg = conn.recv_match(type=kind, blocking=False)
         if msg is not None:
@@ -181,8 +189,9 @@ def messages(conn, kind, timeout_s: float):
             if clock.paused_us >= end_us:
                 raise AssertionError(f"no {kind} within {timeout_s} s of vehicle time")
             clock.step()
+            lost = time.monotonic() + LOCKSTEP_TIMEOUT_S / 2
             continue
-        if time.monotonic() > hang:
+        if time.monotonic() > min(hang, lost):  # before the vehicle gives up on the clock
             raise AssertionError(f"the vehicle's messages up to t = {clock.paused_us / 1e6} s never came "
                                  "(lost to a full socket buffer? drain() a client not read for long)")
         msg = conn.recv_match(type=kind, blocking=True, timeout=0.01)  # the rest is on its way

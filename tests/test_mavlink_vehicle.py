@@ -248,6 +248,7 @@ def test_a_ground_station_on_the_companions_port_replaces_its_rates_on_that_link
         # AND the client of the other port keeps its default 10 Hz
         drain(other)
         assert measured_rate_hz(other, n=21) == pytest.approx(10.0, rel=0.03)
+        drain(companion)
         # WHEN a stream group is asked faster than the loop allows THEN it is capped at the
         # loop's floor (25 ms), not refused (ArduPilot's stream rates are silently capped)
         gcs.mav.request_data_stream_send(1, 1, MAV.MAV_DATA_STREAM_POSITION, 100, 1)
