@@ -50,17 +50,20 @@ def send_target(conn, roll_deg=0.0, pitch_deg=0.0, type_mask=ROLL_ONLY, thrust=0
     count_target(conn)
 
 
-def stream_targets(conn, seconds: float, **target):
+def stream_targets(conn, seconds: float, also: tuple[str, ...] = (), **target):
     """Send a target every TARGET_PERIOD_MS of vehicle time for ``seconds`` of vehicle
-    time, the first at once; returns the ATTITUDE messages seen meanwhile."""
+    time, the first at once; returns the ATTITUDE messages seen meanwhile, and those
+    of the kinds ``also`` names, in order."""
     first = recv(conn, "ATTITUDE")
     seen = [first]
-    next_ms = first.time_boot_ms
-    while seen[-1].time_boot_ms - first.time_boot_ms < seconds * 1000:
-        if seen[-1].time_boot_ms >= next_ms:
+    now_ms = next_ms = first.time_boot_ms
+    while now_ms - first.time_boot_ms < seconds * 1000:
+        if now_ms >= next_ms:
             send_target(conn, **target)
             next_ms += TARGET_PERIOD_MS
-        seen.append(recv(conn, "ATTITUDE"))
+        seen.append(recv(conn, ["ATTITUDE", *also]))
+        if seen[-1].get_type() == "ATTITUDE":
+            now_ms = seen[-1].time_boot_ms
     return seen
 
 
@@ -485,21 +488,30 @@ def test_px4_profile_offboard_needs_the_stream_and_falls_back_to_loiter_when_it_
 
 
 def test_px4_altitude_and_airspeed_follow_commanded_pitch_and_thrust():
-    with running_vehicle(px4_config(), lockstep=True) as server:
+    # GIVEN the px4 profile (OFFBOARD: no autopilot hold) on an airframe of the test's own:
+    # trim throttle 0.6 holds 15 m/s level, full throttle adds 6 m/s^2 (sitl.dynamics' model)
+    trim_throttle, accel_m_s2, trim_m_s = 0.6, 6.0, 15.0
+    cfg = px4_config(sim={"airframe_trim_throttle": trim_throttle, "airframe_full_throttle_accel_m_s2": accel_m_s2})
+    with running_vehicle(cfg, lockstep=True) as server:
         conn = client_for(server)
         stream_targets(conn, 0.3, pitch_deg=8.0, type_mask=7, thrust=1.0)
         assert set_mode(conn, 6).result == MAV.MAV_RESULT_ACCEPTED
-        # WHEN pitch 8 deg at full thrust for 3 s THEN it climbs at about V sin(8 deg)
-        stream_targets(conn, 3.0, pitch_deg=8.0, type_mask=7, thrust=1.0)
-        hud = recv(conn, "VFR_HUD")
-        assert hud.climb == pytest.approx(hud.airspeed * math.sin(math.radians(8.0)), rel=0.1)
-        assert hud.climb > 1.5
-        # WHEN level at zero thrust THEN drag slows it down and altitude stays
+        # WHEN pitch 8 deg at full thrust for 3 s (pitch settled) THEN it climbs at h_dot = V sin(8 deg)
+        seen = stream_targets(conn, 3.0, also=("VFR_HUD",), pitch_deg=8.0, type_mask=7, thrust=1.0)
+        hud = [m for m in seen if m.get_type() == "VFR_HUD"][-1]
+        assert hud.climb == pytest.approx(hud.airspeed * math.sin(math.radians(8.0)), rel=0.01)
+        # WHEN level at zero thrust THEN drag alone slows it, V_dot = -k V^2 with
+        # k = a_T delta_trim / V_trim^2, so V(t + T) = V(t) / (1 + k V(t) T), and altitude stays
+        seen = stream_targets(conn, 4.0, also=("VFR_HUD",), pitch_deg=0.0, type_mask=7, thrust=0.0)
+        huds = [m for m in seen if m.get_type() == "VFR_HUD"][-5:]  # 4 Hz: the last 1 s, pitch level by then
+        k = accel_m_s2 * trim_throttle / trim_m_s**2
+        v1 = huds[0].airspeed
+        assert huds[-1].airspeed == pytest.approx(v1 / (1.0 + k * v1 * 1.0), rel=0.005)
+        # AND from the climb's V0 it slowed at least as drag alone would over the 2.75 s
+        # (or more) before the last second: the settling pitch only adds g sin(theta)
         v0 = hud.airspeed
-        stream_targets(conn, 3.0, pitch_deg=0.0, type_mask=7, thrust=0.0)
-        hud = recv(conn, "VFR_HUD")
-        assert hud.airspeed < v0 - 2.0
-        assert abs(hud.climb) < 0.3
+        assert v1 < v0 / (1.0 + k * v0 * 2.75)
+        assert abs(huds[-1].climb) < 0.05
 
 
 def test_mjpeg_view_serves_the_camera_to_a_browser():
