@@ -9,7 +9,7 @@ import math
 import pytest
 
 from companion.attitude import body_rates_from_euler
-from companion.control import ControlState, FrameVerdict, Health, control_transition, frame_verdict
+from companion.control import ControlState, Decision, FrameVerdict, Health, control_transition, frame_verdict
 from companion.guidance import GRAVITY_M_S2
 from companion.link.base import AttitudeSample, PositionSample, Stale, VehicleTelemetry
 from companion.link.clock import VehicleClock
@@ -114,6 +114,92 @@ def test_a_vehicle_reboot_is_believed_after_consistent_samples_and_starts_over()
     assert tel.attitude_at(100.5, 0.005, 0.1) is None  # the old history is gone
 
 
+def test_one_stamp_from_a_wrong_clock_is_refused_and_the_history_kept():
+    # GIVEN a steady turn up to t = 10 s
+    tel = VehicleTelemetry()
+    turning(tel, 9.0, 10.0, 50.0)
+    rejected = tel.rejected_samples
+    # WHEN one sample claims t = 1000 s (a corrupt or foreign stamp), then the vehicle goes on
+    assert not tel.on_attitude(AttitudeSample(1000.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert tel.on_attitude(AttitudeSample(10.02, PHI, 0.0, math.remainder(PSI_DOT * 10.02, 2 * math.pi), 0.0, 0.0,
+                                          0.0))
+    # THEN it was counted, the clock did not move, and the history around 9.5 s is still there
+    assert tel.rejected_samples == rejected + 1
+    assert tel.time_s == pytest.approx(10.02)
+    assert tel.attitude_at(9.5, 0.005, 0.1).roll_rad == pytest.approx(PHI)
+
+
+def test_stamps_that_disagree_with_each_other_never_reset_the_clock():
+    # GIVEN a vehicle at t = 100 s WHEN five far-away stamps arrive that do not agree among
+    # themselves (spread wider than the jump bound: noise, not a new clock)
+    tel = VehicleTelemetry()
+    turning(tel, 99.0, 100.0, 10.0)
+    for t in (500.0, 900.0, 1300.0, 1700.0, 2100.0):
+        assert not tel.on_attitude(AttitudeSample(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    # THEN the old clock and history stand
+    assert tel.time_s == pytest.approx(100.0)
+    assert tel.attitude_at(99.5, 0.005, 0.2) is not None
+
+
+def test_a_forward_step_within_the_jump_bound_is_a_gap_not_a_new_clock():
+    # GIVEN samples up to 10 s WHEN the next comes 4 s later (a lost link that came back)
+    tel = VehicleTelemetry()
+    turning(tel, 9.0, 10.0, 50.0)
+    assert tel.on_attitude(AttitudeSample(14.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    # THEN it is taken as is, and the gap is not interpolated across
+    assert tel.time_s == pytest.approx(14.0)
+    assert tel.attitude_at(12.0, 0.005, 0.1) is None
+
+
+def test_position_is_interpolated_between_samples_and_carried_by_velocity_past_the_newest():
+    # GIVEN positions whose reported velocity (10 m/s east) is not their difference (north):
+    # between samples the track is interpolated, past the newest it is carried by velocity
+    tel = VehicleTelemetry()
+    for i in range(3):
+        t = 1.0 + 0.1 * i
+        tel.on_attitude(AttitudeSample(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        tel.on_position(PositionSample(t, 20.0 * i, 0.0, 50.0 + i, 0.0, 10.0))
+    tel.on_airspeed(V)
+    tel.on_attitude(AttitudeSample(1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    between = tel.state_at(1.05, max_extrapolation_s=0.005, max_age_s=0.3)
+    assert (between.north_m, between.east_m, between.altitude_m) == pytest.approx((10.0, 0.0, 50.5))
+    # WHEN asked 0.1 s past the newest position (1.2 s) THEN north stays, east moves 1 m
+    past = tel.state_at(1.3, max_extrapolation_s=0.005, max_age_s=0.3)
+    assert (past.north_m, past.east_m, past.altitude_m) == pytest.approx((40.0, 1.0, 52.0))
+    # AND further than max_age_s past it there is no state
+    assert tel.state_at(1.3, max_extrapolation_s=0.005, max_age_s=0.05) is None
+
+
+def test_airspeed_has_its_own_age_and_needs_a_vehicle_time_first():
+    tel = VehicleTelemetry()
+    # GIVEN no stamped message yet WHEN an airspeed arrives THEN it cannot be dated: refused
+    assert not tel.on_airspeed(V)
+    # GIVEN attitude and position up to 3 s, airspeed last at 2 s (VFR_HUD stopped)
+    turning(tel, 0.0, 2.0, 50.0)
+    p, q, r = body_rates_from_euler(PHI, 0.0, 0.0, 0.0, PSI_DOT)
+    for i in range(1, 51):
+        t = 2.0 + i * 0.02
+        tel.on_attitude(AttitudeSample(t, PHI, 0.0, math.remainder(PSI_DOT * t, 2 * math.pi), p, q, r))
+        tel.on_position(PositionSample(t, V * t, 0.0, 50.0, V, 0.0))
+    # THEN at 3.05 s it is stale by the shared limit, naming airspeed only, but not by a wider airspeed limit
+    stale = tel.state(now_s=3.05, max_age_s=0.3)
+    assert isinstance(stale, Stale)
+    assert "airspeed 1050 ms old" in stale.reason and "attitude" not in stale.reason
+    assert not isinstance(tel.state(now_s=3.05, max_age_s=0.3, max_airspeed_age_s=1.5), Stale)
+    # AND a part never received is named as such
+    assert "no airspeed yet" in VehicleTelemetry().state(now_s=0.0, max_age_s=0.3).reason
+
+
+def test_propagation_past_the_newest_sample_wraps_yaw_through_pi():
+    # GIVEN heading 179.98 deg turning right at 10 deg/s (level, so r is the yaw rate)
+    tel = VehicleTelemetry()
+    yaw_rate = math.radians(10.0)
+    tel.on_attitude(AttitudeSample(1.0, 0.0, 0.0, math.radians(179.98), 0.0, 0.0, yaw_rate))
+    # WHEN propagated 5 ms (0.05 deg) past it THEN yaw is -179.97 deg, not 180.03
+    a = tel.attitude_at(1.005, max_extrapolation_s=0.005, max_gap_s=0.1)
+    assert math.degrees(a.yaw_rad) == pytest.approx(-179.97, abs=1e-9)
+
+
 def test_measured_rate_is_samples_per_vehicle_second():
     tel = VehicleTelemetry()
     turning(tel, 0.0, 3.0, 50.0)
@@ -179,6 +265,37 @@ def test_a_pilot_mode_change_always_wins():
         assert d.state is ControlState.STANDBY and "FBWA" in d.reason
     # and the standby is never left
     assert control_transition(ControlState.STANDBY, OK, "GUIDED", "GUIDED", 0.0, 10.0).state is ControlState.STANDBY
+
+
+def test_taking_control_falls_back_to_waiting_when_health_goes_and_stands_down_when_it_stays_gone():
+    # GIVEN the companion asking for the control mode WHEN telemetry goes stale
+    d = control_transition(ControlState.TAKING, STALE, "AUTO", "GUIDED", 0.5, 10.0)
+    # THEN it stops taking control and says why
+    assert d.state is ControlState.WAITING and "not taking control" in d.reason and not d.stand_down
+    # AND after stand_down_s of it, with the vehicle answering, it stands down
+    d = control_transition(ControlState.TAKING, STALE, "AUTO", "GUIDED", 10.0, 10.0)
+    assert d.state is ControlState.STOOD_DOWN and d.stand_down
+
+
+def test_stand_down_starts_at_exactly_stand_down_s():
+    just_before = control_transition(ControlState.PAUSED, STALE, "GUIDED", "GUIDED", 9.99, 10.0, "telemetry")
+    at = control_transition(ControlState.PAUSED, STALE, "GUIDED", "GUIDED", 10.0, 10.0, "telemetry")
+    assert just_before.state is ControlState.PAUSED and not just_before.stand_down
+    assert at.state is ControlState.STOOD_DOWN and "10.0 s" in at.reason
+
+
+def test_steady_states_say_nothing_and_the_end_states_are_never_left():
+    # GIVEN healthy in control, or waiting (taking control is the app's, on the vehicle's answers)
+    for state in (ControlState.IN_CONTROL, ControlState.WAITING):
+        assert control_transition(state, OK, "GUIDED", "GUIDED", 0.0, 10.0) == Decision(state)
+    # AND waiting with a dead link, however long: nothing to stand down through
+    assert control_transition(ControlState.WAITING, DEAD, "AUTO", "GUIDED", 100.0, 10.0).state is ControlState.WAITING
+    # AND a mode change before the companion holds control is not a pilot taking over
+    assert control_transition(ControlState.WAITING, OK, "FBWA", "GUIDED", 0.0, 10.0).state is ControlState.WAITING
+    # WHEN stood down or handed back THEN whatever happens, it stays so and says nothing
+    for state in (ControlState.STOOD_DOWN, ControlState.HANDED_BACK):
+        for health, mode in ((OK, "GUIDED"), (STALE, "LOITER"), (DEAD, None)):
+            assert control_transition(state, health, mode, "GUIDED", 100.0, 10.0) == Decision(state)
 
 
 def test_a_new_cause_while_paused_is_said_once():
