@@ -371,6 +371,8 @@ def short_fig5(tmp_path: Path) -> Path:
     return path
 
 
+FLIGHT_TIMEOUT_S = 180.0
+"""Wall-clock bound of one closed-loop flight: a hang, not a speed target."""
 CLOSED_LOOP_SPEEDUP = 2.0
 """Free-running pace of the closed-loop cells: at 4x, with other work on a 2-core
 machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %."""
@@ -389,7 +391,7 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
     # GIVEN fig 5's first leg over a link with 200 ms one-way latency (vehicle time) and 10 % loss
     faults = Faults(telemetry=LinkFaults(loss=0.1, latency_ms=200.0), commands=LinkFaults(loss=0.1, latency_ms=200.0))
     result = fly(short_fig5(tmp_path), tmp_path / "out", lockstep=False, speedup=CLOSED_LOOP_SPEEDUP,
-                 timeout_s=120.0, faults=faults)
+                 timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
     # THEN the faults were applied as asked (the measured telemetry age is the latency)
     assert s["faults"]["telemetry"]["latency_ms"] == 200.0
@@ -402,13 +404,15 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
 
 
 def test_fig5_with_a_ground_station_on_the_companions_port_avoids_and_reaches_every_waypoint(tmp_path):
-    # GIVEN fig 5's first leg with a MAVProxy-like ground station re-requesting all streams at 4 Hz
-    result = fly(short_fig5(tmp_path), tmp_path / "out", lockstep=False, speedup=CLOSED_LOOP_SPEEDUP,
-                 timeout_s=120.0, faults=Faults(ground_station=True))
+    # GIVEN fig 5's first leg with a MAVProxy-like ground station re-requesting all streams at 4 Hz,
+    # in lockstep (a ground station delays nothing, so the run need not be free: free at 2x it was
+    # starved on a busy machine, 141 of 2059 frames dropped)
+    result = fly(short_fig5(tmp_path), tmp_path / "out", lockstep=True, timeout_s=FLIGHT_TIMEOUT_S,
+                 faults=Faults(ground_station=True))
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["lockstep"] and s["frames_dropped"] == 0
     assert s["faults"]["measured"]["ground_station"]["stream_requests_sent"] >= 1
     # THEN no collision, every waypoint
     assert result["problems"] == []
-    assert_not_starved(s)
     assert not s["collided"]
     assert s["waypoints_reached"] == s["waypoints_total"]
