@@ -358,10 +358,13 @@ def test_a_camera_stall_through_sitl_fly_in_lockstep_pauses_the_companion_and_is
 # --------------------------------------------------------------------------- closed loop (issue 7)
 
 
-def short_fig5(tmp_path: Path) -> Path:
+def short_fig5(tmp_path: Path, **sections) -> Path:
     """Fig 5's first leg: the cylinder on the path at 250 m and the one at 700 m, then the
-    waypoint at [900, 0] (the first two of fig 5's obstacles, the ones the issue's runs hit)."""
+    waypoint at [900, 0] (the first two of fig 5's obstacles, the ones the issue's runs hit);
+    ``sections`` replace keys of the config's sections."""
     data = yaml.safe_load(FIG5.read_text())
+    for section, values in sections.items():
+        data.setdefault(section, {}).update(values)
     data["world"]["obstacles"] = data["world"]["obstacles"][:2]
     data["mission"]["waypoints_ne_m"] = [[900, 0]]
     data["sim"]["duration_s"] = 130  # the leg takes about 100 s with both detours (measured: 787 m by 90 s)
@@ -378,6 +381,12 @@ CLOSED_LOOP_SPEEDUP = 2.0
 machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %."""
 
 
+FREE_RUNNING_CAMERA = {"width_px": 320, "height_px": 240}
+"""The camera of a free-running closed-loop cell: a quarter of the default's pixels to
+render and detect, so a busy machine keeps up (at 640 x 480 and 2x, with other work on
+the 2 cores, the SITL dropped 7-15 % of the frames)."""
+
+
 def assert_not_starved(s: dict) -> None:
     """A free-running flight is a measurement of the companion only if it kept up: the
     SITL drops a frame the companion has not read yet (scripts/faults: "starved")."""
@@ -390,8 +399,8 @@ def assert_not_starved(s: dict) -> None:
 def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_waypoint(tmp_path):
     # GIVEN fig 5's first leg over a link with 200 ms one-way latency (vehicle time) and 10 % loss
     faults = Faults(telemetry=LinkFaults(loss=0.1, latency_ms=200.0), commands=LinkFaults(loss=0.1, latency_ms=200.0))
-    result = fly(short_fig5(tmp_path), tmp_path / "out", lockstep=False, speedup=CLOSED_LOOP_SPEEDUP,
-                 timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
+    result = fly(short_fig5(tmp_path, camera=FREE_RUNNING_CAMERA), tmp_path / "out", lockstep=False,
+                 speedup=CLOSED_LOOP_SPEEDUP, timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
     # THEN the faults were applied as asked (the measured telemetry age is the latency)
     assert s["faults"]["telemetry"]["latency_ms"] == 200.0
