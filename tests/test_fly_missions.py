@@ -204,11 +204,14 @@ def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(tmp_
 def test_px4_profile_flies_offboard_with_the_companion_holding_altitude_and_airspeed(tmp_path, backend):
     # GIVEN the first 25 s of fig 5 against the px4 profile: OFFBOARD attitude + thrust,
     # no autopilot altitude hold, so the companion holds 50 m and 15 m/s through pitch and thrust;
-    # and an airframe that is not the one the companion's hold assumes (HoldGains: trim
-    # throttle 0.5, 4 m/s^2 at full throttle): trim throttle 0.55, 5 m/s^2, so the hold
-    # passes only by feedback, not by knowing the plant
-    short = variant(FIG5, tmp_path, sim={"duration_s": 25.0, "airframe_trim_throttle": 0.55,
+    # and an airframe that is not the one the companion's hold assumes (its altitude_hold
+    # section: trim throttle 0.5, 4 m/s^2 at full throttle): trim throttle 0.55, 5 m/s^2, so
+    # the hold passes only by feedback, not by knowing the plant
+    plant_trim = 0.55
+    short = variant(FIG5, tmp_path, sim={"duration_s": 25.0, "airframe_trim_throttle": plant_trim,
                                          "airframe_full_throttle_accel_m_s2": 5.0})
+    hold = load_config(short).altitude_hold
+    assert (hold.trim_throttle, hold.full_throttle_accel_m_s2) == (0.5, 4.0)
     result = fly(short, tmp_path / "out", profile="px4", backend=backend, timeout_s=FLIGHT_TIMEOUT_S)
     assert result["problems"] == []
     events = json.loads((tmp_path / "out" / "sitl" / "sitl.json").read_text())["events"]
@@ -222,9 +225,11 @@ def test_px4_profile_flies_offboard_with_the_companion_holding_altitude_and_airs
     # AND altitude and airspeed stay where the companion holds them (50 m, 15 m/s): in OFFBOARD
     # the autopilot holds neither, so a wrong pitch or thrust from the companion would show here.
     # Level, the plant balances at throttle 0.55 (V/15)^2 and the hold's proportional airspeed
-    # loop gives 0.5 + 0.15 (15 - V): it settles e = 15 - V with 0.5 + 0.15 e = 0.55 (1 - e/15)^2,
-    # e = 0.22 m/s slow; the altitude loop has no such offset (h_dot = V sin(theta) exactly)
-    e = next(x / 1000.0 for x in range(1000) if 0.5 + 0.15 * x / 1000.0 >= 0.55 * (1.0 - x / 15000.0) ** 2)
+    # loop gives delta_trim + k_V (15 - V): it settles e = 15 - V with
+    # 0.5 + 0.15 e = 0.55 (1 - e/15)^2, e = 0.22 m/s slow; the altitude loop has no such
+    # offset (h_dot = V sin(theta) exactly)
+    e = next(x / 1000.0 for x in range(1000) if hold.trim_throttle + hold.airspeed_gain_s_per_m * x / 1000.0
+             >= plant_trim * (1.0 - x / 15000.0) ** 2)
     assert e == pytest.approx(0.224, abs=0.002)
     assert max(abs(float(r["altitude_m"]) - 50.0) for r in offboard) < 1.0
     assert max(abs(float(r["airspeed_m_s"]) - 15.0) for r in offboard) < 0.5
