@@ -140,7 +140,7 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
         wait_for(lambda: proxy.connections >= 3, HANG_S, "the companion to reconnect after the cut")
         # AND junk reaches the MJPEG view
         mjpeg_host, mjpeg_port = ready["mjpeg"].removeprefix("http://").rstrip("/").split(":")
-        with socket.create_connection((mjpeg_host, int(mjpeg_port)), timeout=5.0) as junk:
+        with socket.create_connection((mjpeg_host, int(mjpeg_port)), timeout=HANG_S) as junk:
             junk.sendall(bytes(rng.getrandbits(8) for _ in range(300)) + b"\r\n\r\n")
             junk.recv(1024)
 

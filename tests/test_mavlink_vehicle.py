@@ -525,18 +525,18 @@ def test_mjpeg_view_serves_the_camera_to_a_browser():
     with running_vehicle(small_config(camera={"width_px": 640, "height_px": 480}), speedup=1, mjpeg_port=0) as server:
         base = f"http://127.0.0.1:{server.mjpeg.port}"
         # THEN the page embeds the stream, a still is a 640 x 480 JPEG, and the stream is multipart JPEG
-        page = urllib.request.urlopen(base + "/", timeout=10).read()
+        page = urllib.request.urlopen(base + "/", timeout=HANG_S).read()
         assert b"/stream.mjpg" in page
-        still = urllib.request.urlopen(base + "/frame.jpg", timeout=10).read()
+        still = urllib.request.urlopen(base + "/frame.jpg", timeout=HANG_S).read()
         image = cv2.imdecode(np.frombuffer(still, np.uint8), cv2.IMREAD_COLOR)
         assert image.shape == (480, 640, 3)
-        with urllib.request.urlopen(base + "/stream.mjpg", timeout=10) as stream:
+        with urllib.request.urlopen(base + "/stream.mjpg", timeout=HANG_S) as stream:
             assert "multipart/x-mixed-replace" in stream.headers["Content-Type"]
             head = stream.read(200)
         assert b"--frame" in head and b"Content-Type: image/jpeg" in head
         # AND an unknown path is a 404 that says what exists
         try:
-            urllib.request.urlopen(base + "/nope", timeout=10)
+            urllib.request.urlopen(base + "/nope", timeout=HANG_S)
             raise AssertionError("expected a 404")
         except urllib.error.HTTPError as err:
             assert err.code == 404
