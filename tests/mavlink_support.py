@@ -98,7 +98,7 @@ class Lockstep:
         self._file = self.sock.makefile("rb")
         self.step_us = int(round(dt_s * 1e6))
         self.targets_sent = 0
-        """SET_ATTITUDE_TARGETs the test has sent (see :func:`sent_target`)."""
+        """SET_ATTITUDE_TARGETs the test has sent (see :func:`count_target`)."""
         self.paused_us = self._next_sync()
         """Vehicle time at which the vehicle waits, us."""
 
