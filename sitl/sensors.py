@@ -451,8 +451,8 @@ class GeometricSensor:
             (p.start_range_m, p.end_range_m) if start_first else (p.end_range_m, p.start_range_m))
         left_u, right_u = (p.start_u_rad, p.end_u_rad) if start_first else (p.end_u_rad, p.start_u_rad)
         start_nearer = abs(p.start_u_rad - psi - off) <= abs(p.end_u_rad - psi - off)
-        seg = poly.segments[p.start_segment if start_nearer else p.end_segment]
-        rel = wrap_half_pi(psi - _atan2(seg.d_e, seg.d_n))
+        _, _, seg_dn, seg_de, _ = poly.segments[p.start_segment if start_nearer else p.end_segment]
+        rel = wrap_half_pi(psi - _atan2(seg_de, seg_dn))
         # An edge is the wall's real end when it is the piece's end (not a silhouette point
         # inside it) and that end lies inside the disc rather than on its circle.
         real = self._r_det * (1.0 - _REAL_END_TOLERANCE)

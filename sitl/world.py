@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
@@ -62,16 +61,12 @@ class CylinderObstacle:
             raise ValueError(f"cylinder {self.index}: radius_m must be finite and > 0, got {self.radius_m}")
 
 
-class Segment(NamedTuple):
-    """One wall segment, from vertex k (a) to vertex k + 1 (a + d). A NamedTuple, as the
-    hot loops unpack it whole."""
-
-    a_n: float
-    a_e: float
-    d_n: float
-    d_e: float
-    inv_len2: float
-    """1 / |d|^2 (a wall has no zero-length segment)."""
+Segment = tuple[float, float, float, float, float]
+"""One wall segment, ``(a_n, a_e, d_n, d_e, inv_len2)``: from vertex k (a) to vertex
+k + 1 (a + d), inv_len2 = 1 / |d|^2 (a wall has no zero-length segment). A plain tuple,
+always unpacked whole by these names: the distance and crossing loops unpack one per
+segment they examine, and a NamedTuple unpacks slower than a tuple (measured: warm
+clearance about 5 % slower in ``scripts/bench_geometry.py``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,7 +139,7 @@ class Polyline:
     step-crossing queries that examine only segments near the query.
 
     ``north``/``east`` are the vertices as Python float lists; ``segments[k]`` is the
-    :class:`Segment` from vertex k to k+1.
+    :data:`Segment` from vertex k to k+1.
     """
 
     __slots__ = ("north", "east", "segments", "root", "_frontiers")
@@ -157,7 +152,7 @@ class Polyline:
         for k in range(len(self.north) - 1):
             an, ae = self.north[k], self.east[k]
             dn, de = self.north[k + 1] - an, self.east[k + 1] - ae
-            self.segments.append(Segment(an, ae, dn, de, 1.0 / (dn * dn + de * de)))
+            self.segments.append((an, ae, dn, de, 1.0 / (dn * dn + de * de)))
         self.root = _build_node(north, east, 0, len(self.north) - 1)
         self._frontiers: dict[tuple[int, int], list[tuple[float, CapsuleNode]]] = {}
 
