@@ -126,20 +126,27 @@ def test_lost_heartbeat_and_stale_frames_stop_commanding_and_control_resumes(tmp
         frames.start()
         proc = companion(str(FIG5), "--connect", f"udpout:127.0.0.1:{mavlink.port}",
                          "--camera", f"tcp://127.0.0.1:{frames.port}", log=log)
+        def guided_now() -> str:
+            """The vehicle's latest GUIDED event: following targets, or loitering without them."""
+            return ([t for _, t in server.truth.events if "GUIDED:" in t] or [""])[-1]
+
         try:
             wait_for(lambda: "took control in GUIDED" in log.read_text(), HANG_S, "the companion to take control")
+            # GIVEN the vehicle following the companion's targets (on a busy machine the
+            # companion may take control and pause before its first target goes out)
+            wait_for(lambda: guided_now().endswith("following attitude targets"), HANG_S,
+                     "the vehicle to follow the companion's targets")
             # WHEN the MAVLink link goes dark for longer than the 3 s link timeout
             mavlink.blackout = True
             wait_for(lambda: "commanding: lost the vehicle link" in log.read_text(), HANG_S,
                      "the companion to notice the lost link")
             # THEN the vehicle, without targets, holds for GUIDED_TIMEOUT and loiters
-            wait_for(lambda: any("loitering at the guided point" in t for _, t in server.truth.events), HANG_S,
-                     "the vehicle's GUIDED timeout")
+            wait_for(lambda: "loitering at the guided point" in guided_now(), HANG_S, "the vehicle's GUIDED timeout")
             # WHEN the link comes back THEN the companion says so and commands again; the vehicle follows
             mavlink.blackout = False
             wait_for(lambda: "healthy again: commanding" in log.read_text(), HANG_S, "the companion to resume")
-            wait_for(lambda: [t for _, t in server.truth.events if "GUIDED:" in t][-1]
-                     .endswith("following attitude targets"), HANG_S, "the vehicle to follow targets again")
+            wait_for(lambda: guided_now().endswith("following attitude targets"), HANG_S,
+                     "the vehicle to follow targets again")
             # WHEN the camera stalls THEN it stops commanding, saying why, and resumes when frames return
             before = log.read_text().count("healthy again")
             stale_before = log.read_text().count("stopped commanding: camera frames stale")
