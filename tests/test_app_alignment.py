@@ -3,7 +3,11 @@
 A fake link plays a vehicle whose clock runs RATE times faster than the companion's
 (as a SITL at a speed-up) and whose telemetry can stop part by part; a fake camera
 sends frames stamped on that clock; a fake pipeline records which frames it was given.
-What the app does with them is the time-alignment contract of companion.app."""
+What the app does with them is the time-alignment contract of companion.app.
+
+The vehicle's clock is the wall clock times RATE, so a busy machine covers less of a
+scenario in a given vehicle time; each test therefore runs until the event it checks
+has happened (bounded by HANG_S of wall time, for a hang), not for a fixed vehicle time."""
 
 from __future__ import annotations
 
@@ -24,6 +28,8 @@ from companion.messages import Measurement
 FIG5 = Path(__file__).resolve().parent.parent / "configs" / "paper_fig5_waypoints.yaml"
 RATE = 10.0
 """Vehicle seconds per companion second."""
+HANG_S = 60.0
+"""Wall-clock bound of a scenario: a hung app, not a timing assertion."""
 
 
 class ScriptedVehicle(VehicleLink):
@@ -128,26 +134,41 @@ class Pipeline:
         return Measurement(time_s, ())
 
 
-def fly(vehicle: ScriptedVehicle, until_vehicle_s: float) -> tuple[CompanionApp, Pipeline]:
-    pipeline = Pipeline()
-    app = CompanionApp(load_config(FIG5), vehicle, Camera(vehicle), pipeline, log=lambda text: None)
+def run_app(app: CompanionApp, until) -> None:
+    """Run ``app`` until ``until()`` holds (polled every 10 ms of wall time), then stop it;
+    AssertionError if that takes HANG_S."""
 
     async def main() -> None:
         stop = asyncio.Event()
         task = asyncio.create_task(app.run(stop))
-        while vehicle.vehicle_s() < until_vehicle_s:
-            await asyncio.sleep(0.01)
-        stop.set()
-        await asyncio.wait_for(task, 10.0)
+        try:
+            async with asyncio.timeout(HANG_S):
+                while not until():
+                    await asyncio.sleep(0.01)
+        except TimeoutError:
+            raise AssertionError(f"the scenario did not come about within {HANG_S:g} s") from None
+        finally:
+            stop.set()
+            await asyncio.wait_for(task, HANG_S)
 
     asyncio.run(main())
+
+
+def fly(vehicle: ScriptedVehicle, until_vehicle_s: float, until=lambda app: True) -> tuple[CompanionApp, Pipeline]:
+    """Fly the app against ``vehicle`` until vehicle time ``until_vehicle_s`` and ``until(app)``."""
+    pipeline = Pipeline()
+    app = CompanionApp(load_config(FIG5), vehicle, Camera(vehicle), pipeline, log=lambda text: None)
+    run_app(app, lambda: vehicle.vehicle_s() >= until_vehicle_s and until(app))
     return app, pipeline
+
+
+TOO_OLD = "older than link.max_frame_age_ms (late frame, or telemetry never caught up)"
 
 
 def test_a_frame_whose_attitude_never_arrives_is_dropped_not_flown():
     # GIVEN a vehicle whose ATTITUDE stops at t = 3 s while frames keep coming
     vehicle = ScriptedVehicle(attitude_until_s=3.0)
-    app, pipeline = fly(vehicle, until_vehicle_s=6.0)
+    app, pipeline = fly(vehicle, until_vehicle_s=6.0, until=lambda app: app.recorder.dropped[TOO_OLD] > 0)
     # THEN no frame captured after the last attitude sample (plus the 5 ms it may be
     # propagated) was given to the vision pipeline: each was dropped and counted
     newest = app.link.telemetry.newest_attitude_s()
@@ -156,29 +177,27 @@ def test_a_frame_whose_attitude_never_arrives_is_dropped_not_flown():
     # every frame is accounted for: given to vision, dropped with a reason, or still waiting
     dropped = sum(app.recorder.dropped.values())
     assert app.recorder.frames == len(pipeline.given) + dropped + len(app.frames.pending)
-    assert app.recorder.dropped["older than link.max_frame_age_ms (late frame, or telemetry never caught up)"] > 0
+    assert app.recorder.dropped[TOO_OLD] > 0
     # AND the app stopped commanding on the stale attitude (then handed back at shutdown)
     assert app.state is ControlState.HANDED_BACK
     assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= 3.0 + 1e-9
 
 
 def test_a_stale_position_makes_the_app_stop_commanding_and_say_which():
-    # GIVEN a vehicle whose LOCAL_POSITION_NED stops at t = 1 s; attitude goes on
-    vehicle = ScriptedVehicle(position_until_s=1.0)
+    # GIVEN a vehicle whose LOCAL_POSITION_NED stops 1 s after the app took control; attitude goes on
+    vehicle = ScriptedVehicle()
     texts: list[str] = []
     config = load_config(FIG5)
     pipeline = Pipeline()
     app = CompanionApp(config, vehicle, Camera(vehicle), pipeline, log=texts.append)
 
-    async def main() -> None:
-        stop = asyncio.Event()
-        task = asyncio.create_task(app.run(stop))
-        while vehicle.vehicle_s() < 13.0:  # the position is then 12 s old
-            await asyncio.sleep(0.01)
-        stop.set()
-        await asyncio.wait_for(task, 10.0)
+    def position_stops_after_take_over() -> bool:
+        if vehicle.position_until_s == math.inf and any("took control" in t for t in texts):
+            vehicle.position_until_s = vehicle.vehicle_s() + 1.0
+        return any("standing down" in t for t in texts)
 
-    asyncio.run(main())
+    run_app(app, position_stops_after_take_over)
+    stale_from_s = vehicle.position_until_s
     # THEN it took control, stopped commanding once the position was older than the
     # limit, and named the position as the reason
     paused = [t for t in texts if "stopped commanding" in t]
@@ -186,43 +205,49 @@ def test_a_stale_position_makes_the_app_stop_commanding_and_say_which():
     assert paused and "position" in paused[0] and "attitude" not in paused[0]
     limit_s = config.link.max_telemetry_age_s
     # AND no target went out computed from a state after the position went stale
-    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= 1.0 + limit_s + 0.1
+    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= stale_from_s + limit_s + 0.1
     # AND after link.stand_down_s of it, the vehicle still answering, it stood down
-    assert config.link.stand_down_s < 12.0
     assert any("stood down: cannot fly safely" in t and "position" in t for t in texts)
     assert any("standing down: the autopilot flies LOITER" in t for t in texts)
 
 
 def test_a_frame_stamped_in_the_future_is_dropped_and_does_not_freeze_the_staleness_check():
-    # GIVEN a camera that stamps one frame 1000 s ahead, then stalls (frames stop)
+    # GIVEN a camera that stamps its 61st frame 1000 s ahead, then stalls (frames stop) once
+    # that frame is out and t >= 4 s
     vehicle = ScriptedVehicle()
     pipeline = Pipeline()
     config = load_config(FIG5)
 
     class BadCamera(Camera):
+        stalled_at_s: float | None = None
+
         async def records(self):
             seq = 0
-            while self.vehicle.vehicle_s() < 4.0:
+            while seq <= 60 or self.vehicle.vehicle_s() < 4.0:
                 stamp = self.vehicle.vehicle_s() + (1000.0 if seq == 60 else 0.0)
                 yield Frame(np.zeros((4, 4, 3), np.uint8), stamp, seq, time.perf_counter())
                 seq += 1
                 await asyncio.sleep(1.0 / 30.0 / RATE)
+            self.stalled_at_s = self.vehicle.vehicle_s()
             await asyncio.Event().wait()  # the camera stalls
 
     texts: list[str] = []
-    app = CompanionApp(config, vehicle, BadCamera(vehicle), pipeline, log=texts.append)
+    camera = BadCamera(vehicle)
+    app = CompanionApp(config, vehicle, camera, pipeline, log=texts.append)
+    seen: list[ControlState] = []  # the app's state once the stall is older than twice the camera timeout
 
-    async def main() -> None:
-        stop = asyncio.Event()
-        task = asyncio.create_task(app.run(stop))
-        while vehicle.vehicle_s() < 7.0:
-            await asyncio.sleep(0.01)
-        stop.set()
-        await asyncio.wait_for(task, 10.0)
+    def stall_old() -> bool:
+        stalled = camera.stalled_at_s
+        if stalled is None or vehicle.vehicle_s() < stalled + 2.0 * config.link.camera_timeout_ms / 1000.0:
+            return False
+        seen.append(app.state)
+        return True
 
-    asyncio.run(main())
+    run_app(app, stall_old)
     # THEN the future frame was dropped, never given to vision
     assert app.recorder.dropped["stamped in the future of the vehicle clock"] == 1
-    assert max(pipeline.given) < 4.0 + 0.1
-    # AND the later stall was noticed: camera frames stale
-    assert any("camera frames stale" in t for t in texts)
+    assert camera.stalled_at_s is not None and max(pipeline.given) <= camera.stalled_at_s
+    # AND the stall was noticed: not commanding, because the camera frames are stale
+    assert seen[-1] in (ControlState.PAUSED, ControlState.STOOD_DOWN)
+    said = [t for t in texts if "commanding" in t or "stood down" in t]
+    assert said and "camera frames stale" in said[-1]
