@@ -28,7 +28,8 @@ from pymavlink import mavutil
 
 from companion.config import parse_config
 from companion.link import framing
-from sitl.vehicle import LOCKSTEP_TIMEOUT_S, ServeOptions, VehicleServer
+from sitl.clock import LOCKSTEP_TIMEOUT_S
+from sitl.vehicle import ServeOptions, VehicleServer
 
 MAV = mavutil.mavlink
 HANG_S = 60.0
