@@ -33,7 +33,7 @@ def answers_in_order(conn, cmd: int, kinds: list[str], timeout_s: float = 5.0) -
 @pytest.mark.parametrize("profile", ["ardupilot", "px4"])
 def test_get_message_interval_sends_message_interval_before_its_ack(profile):
     # GIVEN either profile, ATTITUDE at its default 25 Hz (40 000 us)
-    with running_vehicle(small_config(autopilot={"profile": profile}), speedup=10) as server:
+    with running_vehicle(small_config(autopilot={"profile": profile}), lockstep=True) as server:
         conn = client_for(server)
         # WHEN GET_MESSAGE_INTERVAL(ATTITUDE)
         conn.mav.command_long_send(1, 1, MAV.MAV_CMD_GET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
@@ -70,7 +70,7 @@ def autopilot_version(conn):
 
 
 def test_px4_profile_reports_a_px4_version_and_px4s_capabilities():
-    with running_vehicle(px4_config(), speedup=10) as server:
+    with running_vehicle(px4_config(), lockstep=True) as server:
         version = autopilot_version(client_for(server))
     # THEN a PX4 release number (1.x, official), which PX4 also puts in middleware_sw_version
     major, _minor, _patch, kind = decode_version(version.flight_sw_version)
@@ -87,7 +87,7 @@ def test_px4_profile_reports_a_px4_version_and_px4s_capabilities():
 
 
 def test_ardupilot_profile_reports_an_arduplane_version():
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         version = autopilot_version(client_for(server))
     major, _minor, _patch, kind = decode_version(version.flight_sw_version)
     assert major == 4 and kind == MAV.FIRMWARE_VERSION_TYPE_OFFICIAL
@@ -95,7 +95,7 @@ def test_ardupilot_profile_reports_an_arduplane_version():
 
 
 def test_px4_answers_unknown_modes_as_px4s_commander_does():
-    with running_vehicle(px4_config(), speedup=10) as server:
+    with running_vehicle(px4_config(), lockstep=True) as server:
         conn = client_for(server)
         assert recv(conn, "HEARTBEAT").custom_mode == PX4_MISSION
 
