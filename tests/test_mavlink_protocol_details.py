@@ -135,7 +135,7 @@ def test_the_system_id_is_an_integer_parameter_encoded_as_the_autopilot_does(pro
     def wire(value: int) -> float:
         return struct.unpack("<f", struct.pack("<i", value))[0] if bytewise else float(value)
 
-    with running_vehicle(small_config(autopilot={"profile": profile}), speedup=10) as server:
+    with running_vehicle(small_config(autopilot={"profile": profile}), lockstep=True) as server:
         conn = client_for(server)
         # WHEN the system id is read by name THEN it is 1 (the vehicle's id on the wire), typed as an integer
         conn.mav.param_request_read_send(1, 1, name.encode(), -1)
@@ -154,7 +154,7 @@ def test_the_system_id_is_an_integer_parameter_encoded_as_the_autopilot_does(pro
 def test_sys_status_reports_the_fence_healthy_so_a_ground_station_sees_no_breach():
     # ArduPilot (GCS_MAVLINK sensor flags): the geofence health bit is set whenever the fence has not
     # failed; MAVProxy's fence module says "fence breach" when it is clear
-    with running_vehicle(small_config(), speedup=10) as server:
+    with running_vehicle(small_config(), lockstep=True) as server:
         status = recv(client_for(server), "SYS_STATUS")
         assert status.onboard_control_sensors_health & MAV.MAV_SYS_STATUS_GEOFENCE
         assert not status.onboard_control_sensors_enabled & MAV.MAV_SYS_STATUS_GEOFENCE

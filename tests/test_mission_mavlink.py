@@ -15,7 +15,7 @@ def cfg(profile: str = "ardupilot"):
 
 
 def test_wp_list_returns_home_and_the_yaml_waypoints():
-    with running_vehicle(cfg(), speedup=10) as server:
+    with running_vehicle(cfg(), lockstep=True) as server:
         gcs = client_for(server)
         # WHEN a ground station lists the mission (MISSION_REQUEST_LIST, then each item)
         gcs.mav.mission_request_list_send(1, 1, MAV.MAV_MISSION_TYPE_MISSION)
@@ -34,7 +34,7 @@ def test_wp_list_returns_home_and_the_yaml_waypoints():
 
 
 def test_do_set_mission_current_jumps_and_the_stream_reports_it():
-    with running_vehicle(cfg(), speedup=10) as server:
+    with running_vehicle(cfg(), lockstep=True) as server:
         gcs = client_for(server)
         # WHEN DO_SET_MISSION_CURRENT 3 THEN ACCEPTED and MISSION_CURRENT says 3
         assert command(gcs, MAV.MAV_CMD_DO_SET_MISSION_CURRENT, 3).result == MAV.MAV_RESULT_ACCEPTED
@@ -49,7 +49,7 @@ def test_do_set_mission_current_jumps_and_the_stream_reports_it():
 
 
 def test_altitude_commands_in_guided_and_position_targets_refused_outside_it():
-    with running_vehicle(cfg(), speedup=10) as server:
+    with running_vehicle(cfg(), lockstep=True) as server:
         gcs = client_for(server)
         # WHEN a position target comes in AUTO THEN a STATUSTEXT says it is ignored
         gcs.mav.set_position_target_global_int_send(0, 1, 1, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111011,
@@ -72,7 +72,7 @@ def test_altitude_commands_in_guided_and_position_targets_refused_outside_it():
 
 
 def test_autopilot_version_advertises_mission_int():
-    with running_vehicle(cfg("px4"), speedup=10) as server:
+    with running_vehicle(cfg("px4"), lockstep=True) as server:
         gcs = client_for(server)
         command(gcs, MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         version = recv(gcs, "AUTOPILOT_VERSION")
