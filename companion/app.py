@@ -38,7 +38,7 @@ from companion.alignment import FrameAligner
 from companion.config import MissionConfig
 from companion.control import ControlState
 from companion.flight import Flight
-from companion.ground import GroundReport, GroundValues
+from companion.ground import SEVERITY_WARNING, GroundReport, GroundValues
 from companion.link.base import ROLL_LIMIT_PARAM, LinkError, VehicleLink
 from companion.link.frame_stream import Sync
 from companion.pilot import COMMAND_TIMEOUT_S, Pilot, assess_health
@@ -96,6 +96,7 @@ class CompanionApp:
         ExceptionGroup) if the vehicle cannot be reached or cannot stream what the
         companion needs."""
         self.link.on_text = lambda severity, text: self.event(f"vehicle: {text}")
+        self.link.on_note = lambda text: self.say(SEVERITY_WARNING, text)  # e.g. what its signing refused
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self.link.run(), name="mavlink receive")
@@ -109,8 +110,11 @@ class CompanionApp:
             pass
 
     def close(self) -> dict:
-        """Finish the records; returns the figures (frames, latency, dropped frames)."""
-        return self.recorder.close(self.pace.lockstep, self.state.value)
+        """Finish the records; returns the figures (frames, latency, dropped frames,
+        messages the link's signing refused)."""
+        refusals = self.link.refusals
+        return self.recorder.close(self.pace.lockstep, self.state.value,
+                                   signing_refused=None if refusals is None else refusals.as_dict())
 
     async def _until(self, stop: asyncio.Event) -> None:
         await stop.wait()

@@ -1,7 +1,7 @@
 """The ``companion`` command: fly a mission through a MAVLink autopilot and a camera.
 
     companion run CONFIG --connect URL --camera URL [--backend pymavlink|mavsdk]
-                  [--log-dir DIR] [--source-system N] [--wait-vehicle S]
+                  [--log-dir DIR] [--source-system N] [--wait-vehicle S] [--signing-key FILE]
 
 ``--connect``: a pymavlink connection string (default ``udpout:127.0.0.1:14550``, the
 address ``sitl serve`` listens on; ``udpin:0.0.0.0:14550``, ``tcp:HOST:PORT`` and
@@ -11,6 +11,10 @@ mavsdk 4.x) the same strings are accepted, or MAVSDK's own (``udpin://0.0.0.0:14
 ``tcp://127.0.0.1:5600``), or anything ``cv2.VideoCapture`` opens (a device index such
 as ``0``, a video file, an ``rtsp://`` or ``http://`` stream), whose frames are stamped
 with the vehicle time at which they were read.
+``--signing-key``: a 32-byte key file readable by its owner only (companion.signing):
+everything sent is MAVLink 2 signed and only correctly signed messages are believed;
+refusals are counted in events.log and latency.json. pymavlink backend only (MAVSDK
+has no signing API: refused with ``--backend mavsdk``).
 
 Exit status: 0 after a clean stop (SIGINT/SIGTERM: control is handed back first, no
 traceback), 2 for a bad config or bad arguments, a connection string that cannot be
@@ -26,6 +30,7 @@ import sys
 from pathlib import Path
 
 from companion.config import ConfigError, load_config
+from companion.signing import load_key
 
 
 def _open_camera(spec: str, clock, log):
@@ -40,17 +45,17 @@ def _open_camera(spec: str, clock, log):
     return ThreadedSource(VideoCaptureSource(spec, clock=clock), spec, log=log)
 
 
-def _open_link(backend: str, url: str, source_system: int):
+def _open_link(backend: str, url: str, source_system: int, signing_key: bytes | None):
     if backend == "mavsdk":
         from companion.link.mavsdk_backend import MavsdkLink
 
         return MavsdkLink(url)
     from companion.link.mavlink import PymavlinkLink
 
-    return PymavlinkLink(url, source_system=source_system)
+    return PymavlinkLink(url, source_system=source_system, signing_key=signing_key)
 
 
-async def _run(args, config, pipeline, camera, clock_box) -> int:
+async def _run(args, config, pipeline, camera, clock_box, signing_key: bytes | None) -> int:
     from companion.app import CompanionApp
     from companion.link.base import LinkError
 
@@ -62,7 +67,7 @@ async def _run(args, config, pipeline, camera, clock_box) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     try:
-        link = _open_link(args.backend, args.connect, args.source_system)
+        link = _open_link(args.backend, args.connect, args.source_system, signing_key)
     except LinkError as err:  # a connection string that cannot be used: a bad argument
         print(f"error: --connect: {err}", file=sys.stderr)
         await camera.close()
@@ -108,6 +113,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not 1 <= args.source_system <= 255:
         print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
         return 2
+    signing_key = None
+    if args.signing_key is not None:
+        if args.backend == "mavsdk":
+            print("error: --signing-key needs --backend pymavlink: MAVSDK has no MAVLink signing API (see the README)",
+                  file=sys.stderr)
+            return 2
+        signing_key = load_key(args.signing_key)  # a SigningKeyError is one line, exit status 2 (run_command)
     # a CameraModelError (bad calibration file) is a ConfigError: run_command reports it
     pipeline = VisionPipeline(CameraModel.from_config(config.camera, config.sensor),
                               tracker=Tracker(config.tracker), checks=config.vision,
@@ -123,7 +135,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     except CameraSourceError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    return asyncio.run(_run(args, config, pipeline, camera, clock_box))
+    return asyncio.run(_run(args, config, pipeline, camera, clock_box, signing_key))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -141,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--source-system", type=int, default=1, help="MAVLink system id of the companion (default 1)")
     r.add_argument("--wait-vehicle", type=float, default=30.0, metavar="S",
                    help="give up if no autopilot heartbeat comes within S seconds (default 30)")
+    r.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: a 32-byte key file, mode 600 (pymavlink backend only)")
     r.set_defaults(func=cmd_run)
     return p
 

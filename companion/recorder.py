@@ -7,7 +7,8 @@
 * ``events.log``: every state change and brain event, ``time_s  text`` per line, text
   with control characters escaped (a vehicle STATUSTEXT can hold anything);
 * ``latency.json`` at the end: frame-to-target latency percentiles (from a bounded,
-  seeded reservoir sample), frame counts, dropped frames by reason, the final state.
+  seeded reservoir sample), frame counts, dropped frames by reason, the final state,
+  the messages a signed MAVLink link refused by reason (``signing_refused``, null unsigned).
 
 Without a log directory only the figures are kept.
 """
@@ -74,7 +75,7 @@ class Recorder:
         if k < LATENCY_RESERVOIR:
             self._latencies[k] = ms
 
-    def figures(self, lockstep: bool, final_state: str) -> dict:
+    def figures(self, lockstep: bool, final_state: str, signing_refused: dict[str, int] | None = None) -> dict:
         lat = sorted(self._latencies)
         return {
             "frames": self.frames,
@@ -86,11 +87,13 @@ class Recorder:
             "latency_max_ms": lat[-1] if lat else None,
             "lockstep": lockstep,
             "final_state": final_state,
+            "signing_refused": signing_refused,
         }
 
-    def close(self, lockstep: bool, final_state: str) -> dict:
-        """Write latency.json, close the files; returns the figures."""
-        figures = self.figures(lockstep, final_state)
+    def close(self, lockstep: bool, final_state: str, signing_refused: dict[str, int] | None = None) -> dict:
+        """Write latency.json, close the files; returns the figures. ``signing_refused``:
+        the messages a signed link refused, by reason (None: the link is not signed)."""
+        figures = self.figures(lockstep, final_state, signing_refused)
         for f in (self._csv_file, self._events_file):
             if f is not None:
                 f.close()

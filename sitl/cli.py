@@ -81,6 +81,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    from companion.signing import load_key
     from sitl.mav.link import LinkError
     from sitl.vehicle import ServeOptions, VehicleServer
 
@@ -101,6 +102,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             print(f"error: {p}", file=sys.stderr)
         return 2
     options = ServeOptions(
+        signing_key=load_key(args.signing_key) if args.signing_key else None,  # SigningKeyError: exit status 2
         links=args.mavlink or ["udpin:127.0.0.1:14550"],
         camera_port=None if args.no_camera else args.camera_port,
         mjpeg_port=None if args.no_mjpeg else args.mjpeg_port,
@@ -143,6 +145,8 @@ def _add_serve_parser(sub) -> None:
     s.add_argument("--record", metavar="DIR", help="write truth.csv and sitl.json here at exit")
     s.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (.tlog)")
     s.add_argument("--ready-file", metavar="FILE", help="write the bound addresses as JSON once listening")
+    s.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing with this 32-byte key file (mode 600); see sitl/mav/signing.py")
     s.add_argument("--wait-at-end", action="store_true",
                    help="at the end of the run write the records, then keep answering MAVLink until SIGTERM")
     s.set_defaults(func=cmd_serve)

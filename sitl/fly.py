@@ -1,7 +1,7 @@
 """``sitl fly``: the product's shape in one command, the CI loop in one function.
 
     sitl fly CONFIG --out DIR [--no-lockstep] [--speedup N] [--timeout S]
-             [--backend pymavlink|mavsdk] [--profile ardupilot|px4]
+             [--backend pymavlink|mavsdk] [--profile ardupilot|px4] [--signing-key FILE]
              [--link-loss P] [--link-latency-ms MS] [--link-jitter-ms MS] [--link-duplicate P]
              [--link-reorder P] [--link-direction both|telemetry|commands]
              [--camera-drop P] [--camera-freeze-s S] [--camera-freeze-at-s T]
@@ -78,6 +78,8 @@ def add_parser(sub) -> None:
     f.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="the companion's MAVLink library")
     f.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
+    f.add_argument("--signing-key", metavar="FILE",
+                   help="fly MAVLink 2 signed: both processes get this 32-byte key file (mode 600)")
     g = f.add_argument_group("faults (sitl.faults; vehicle time)")
     g.add_argument("--link-loss", type=float, default=0.0, metavar="P", help="MAVLink datagram loss probability")
     g.add_argument("--link-latency-ms", type=float, default=0.0, metavar="MS", help="one-way MAVLink latency")
@@ -130,6 +132,13 @@ def cmd_fly(args) -> int:
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         print(f"error: --timeout must be a positive number of seconds, got {args.timeout}", file=sys.stderr)
         return 2
+    if args.signing_key is not None:
+        from companion.signing import load_key
+
+        load_key(args.signing_key)  # a bad key file: one error now (SigningKeyError, exit status 2), not two logs
+        if args.backend == "mavsdk":
+            print("error: --signing-key needs --backend pymavlink: MAVSDK has no MAVLink signing API", file=sys.stderr)
+            return 2
     from sitl.faults import FaultError, check
 
     faults = faults_from_args(args)
@@ -145,7 +154,7 @@ def cmd_fly(args) -> int:
     result = fly(Path(args.config), Path(args.out), lockstep=lockstep, speedup=args.speedup,
                  timeout_s=args.timeout, log=lambda text: print(text, flush=True),
                  backend=args.backend, profile=args.profile, config=config,
-                 faults=faults if faults.active else None)
+                 faults=faults if faults.active else None, signing_key=args.signing_key)
     s = result["summary"]
     pace = "lockstep" if s["lockstep"] else f"{s['speedup']:g}x"
     print(
@@ -190,7 +199,8 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
 
 def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
-        config=None, on_started=None, log=None, faults=None, cancel=None) -> dict:
+        config=None, on_started=None, log=None, faults=None, cancel=None,
+        signing_key: str | Path | None = None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
     ``speedup`` is the free-running pace (all of it without ``lockstep``).
@@ -200,6 +210,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     :class:`sitl.faults.Faults`) puts the fault proxies and the ground station in
     place; link faults in lockstep raise :class:`sitl.faults.FaultError`. ``cancel``
     (a threading.Event), once set, ends the run early (both processes stopped).
+    ``signing_key`` (a key file) makes both processes sign (``--signing-key``).
     Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
     Both processes are always reaped.
     """
@@ -226,6 +237,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     serve_cmd += ["--speedup", repr(speedup)] + (["--lockstep"] if lockstep else [])
     if profile:
         serve_cmd += ["--profile", profile]
+    signing = ["--signing-key", str(signing_key)] if signing_key is not None else []
+    serve_cmd += signing
     problems: list[str] = []
     sitl = companion = None
     injectors: dict = {}
@@ -240,7 +253,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
             companion_cmd = [
                 sys.executable, "-m", "companion.cli", "run", str(config_path),
                 "--connect", connect, "--camera", camera,
-                "--log-dir", str(out / "companion"), "--backend", backend,
+                "--log-dir", str(out / "companion"), "--backend", backend, *signing,
             ]
             companion = subprocess.Popen(companion_cmd, stdout=comp_log, stderr=subprocess.STDOUT, env=env)
             if faults is not None and faults.ground_station:

@@ -52,6 +52,7 @@ from sitl.camera_feed import CameraFeed
 from sitl.mav.endpoint import MavlinkEndpoint
 from sitl.mav.link import Link
 from sitl.mav.mission import MissionService
+from sitl.mav.signing import Signing
 from sitl.mav.telemetry import Telemetry
 from sitl.truth import TruthRecorder
 from sitl.world import World
@@ -79,6 +80,8 @@ class ServeOptions:
     ready_file: Path | None = None
     profile: str | None = None
     """Override the config's autopilot.profile."""
+    signing_key: bytes | None = None
+    """MAVLink 2 signing from the start with this key (sitl.mav.signing); None: unsigned until a SETUP_SIGNING."""
     wait_at_end: bool = False
     """At the end of the run, write the records and keep answering MAVLink (clock
     stopped) until SIGTERM, so the companion can hand control back to a live vehicle."""
@@ -109,6 +112,7 @@ class VehicleServer:
         self.endpoint = MavlinkEndpoint(options.links, self.autopilot, Telemetry(config, self.profile, epoch_us),
                                         epoch_us, self._note, options.tlog)
         self.mission = self.endpoint.register(MissionService(self.endpoint))
+        self.signing = self.endpoint.register(Signing(self.endpoint, options.signing_key))
         self.camera = CameraFeed(config, world, self.autopilot, options.camera_port, options.mjpeg_port, self._note)
         self.lockstep = clock.Lockstep(self.camera.frames if options.lockstep else None, self.endpoint, self,
                                        self.camera.send_frame, self._note)
@@ -178,6 +182,7 @@ class VehicleServer:
                 self.camera.handle_readable(obj)
         if writable:
             self.camera.handle_writable()
+        self.signing.tick()
         self.endpoint.flush_texts()
 
     def idle(self) -> None:
@@ -232,6 +237,7 @@ class VehicleServer:
             "mjpeg": f"http://{mjpeg.host}:{mjpeg.port}/" if mjpeg else None,
             "lockstep": self.options.lockstep,
             "speedup": self.options.speedup,
+            "signing": self.signing.key is not None,
         }
         self._log("SITL ready: " + "  ".join(f"{k}={v}" for k, v in info.items() if k != "pid"))
         if self.options.ready_file is not None:
@@ -254,6 +260,7 @@ class VehicleServer:
             "render_errors": self.camera.render_errors,
             "mavlink_messages_in": self.endpoint.messages_in,
             "mavlink_bad_bytes": self.endpoint.bad_bytes,
+            "signing": self.signing.record(),
         })
 
     def close(self) -> None:

@@ -25,6 +25,7 @@ from companion.attitude import euler_rates_from_body
 from companion.guidance import wrap_pi
 from companion.link.clock import VehicleClock
 from companion.messages import VehicleState
+from companion.signing import Refusals
 
 CONTROL_MODE = {"ardupilot": "GUIDED", "px4": "OFFBOARD"}
 """The mode in which each autopilot flies the companion's attitude targets."""
@@ -410,6 +411,10 @@ class VehicleLink(abc.ABC):
         """SET_ATTITUDE_TARGETs sent so far (the lockstep GRANT reports it)."""
         self.on_text = lambda severity, text: None
         """Called with each STATUSTEXT from the vehicle (severity, text)."""
+        self.on_note = lambda text: None
+        """Called with what the link itself reports (the messages its signing refused)."""
+        self.refusals: Refusals | None = None
+        """A signed link's refused messages by reason (companion.signing); None: unsigned."""
 
     @abc.abstractmethod
     async def run(self) -> None:

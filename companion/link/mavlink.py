@@ -16,6 +16,11 @@ Only messages from the autopilot that answered first (its system and component i
 are believed; everything else on the link is ignored. Bytes that do not parse are
 counted in :attr:`PymavlinkLink.bad_bytes`, implausible values (NaN attitude, ...) in
 ``telemetry.rejected_samples``; neither stops the link.
+
+With a signing key (``companion run --signing-key``, companion.signing) everything sent
+is MAVLink 2 signed and whatever is not signed with the key is refused before it is
+read (an unsigned impostor's HEARTBEAT never becomes "the vehicle"), counted by reason
+in :attr:`PymavlinkLink.refusals` and reported through ``on_note``.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ from companion.link.base import (
     VehicleTelemetry,
 )
 from companion.link.quaternion import euler_to_quaternion
+from companion.signing import Refusals, keep_up
+from companion.signing import enable as enable_signing
 
 MAV = mavutil.mavlink
 if MAV.WIRE_PROTOCOL_VERSION != "2.0":
@@ -228,10 +235,14 @@ class PymavlinkLink(VehicleLink):
     one place), the receive task feeding a :class:`MavlinkInbox`, and what the
     companion sends."""
 
-    def __init__(self, url: str, source_system: int = 1, source_component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER):
+    def __init__(self, url: str, source_system: int = 1, source_component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER,
+                 signing_key: bytes | None = None):
         super().__init__()
         self.url = url
         self._conn = open_connection(url, source_system, source_component)
+        if signing_key is not None:  # everything sent signed, nothing believed unless signed (companion.signing)
+            enable_signing(self._conn, signing_key, link_id=0)
+            self.refusals = Refusals()
         self._inbox = MavlinkInbox(self.telemetry, lambda severity, text: self.on_text(severity, text))
         self._readable = asyncio.Event()
         self.bad_bytes = 0
@@ -258,9 +269,15 @@ class PymavlinkLink(VehicleLink):
         for msg in read_messages(self._conn, 2000):
             count += 1
             if msg.get_type() == "BAD_DATA":
-                self.bad_bytes += len(msg.get_msgbuf() or b"") or 1
+                if self.refusals is None or not self.refusals.refused(msg, self._conn.mav.signing.secret_key):
+                    self.bad_bytes += len(msg.get_msgbuf() or b"") or 1
                 continue
             self._inbox.handle(msg)
+        if self.refusals is not None:
+            keep_up(self._conn.mav)
+            report = self.refusals.report()
+            if report is not None:
+                self.on_note(report)
         if count >= 2000:
             self._readable.set()  # more left: come back after other tasks ran
 

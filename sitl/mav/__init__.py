@@ -13,6 +13,7 @@ module             job
 ``control``        SET_ATTITUDE_TARGET, TIMESYNC
 ``mission``        the mission protocol (sitl.mission_protocol) on the links,
                    MISSION_CURRENT / MISSION_ITEM_REACHED, the guided commands
+``signing``        MAVLink 2 signing (``--signing-key``, SETUP_SIGNING), refusals counted
 =================  ==============================================================
 
 To add a protocol (a mission protocol, message signing): write a service (``messages``

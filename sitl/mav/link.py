@@ -17,10 +17,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 on the wire
 
 from pymavlink import mavutil
+
+if TYPE_CHECKING:
+    from companion.signing import Refusals
 
 MAV = mavutil.mavlink
 if MAV.WIRE_PROTOCOL_VERSION != "2.0":
@@ -63,6 +67,8 @@ class Link:
             raise LinkError(f"cannot open MAVLink connection {url!r}: {err}") from None
         self.bad_bytes = 0
         """Bytes that did not parse as MAVLink (junk, truncated or corrupt packets)."""
+        self.refusals: Refusals | None = None
+        """Where the messages this link's signing refused are counted (sitl.mav.signing sets it)."""
         self._known_clients = 0
 
     @property
@@ -97,7 +103,8 @@ class Link:
                 return
             for msg in batch:
                 if msg.get_type() == "BAD_DATA":
-                    self.bad_bytes += len(msg.get_msgbuf() or b"") or 1
+                    if self.refusals is None or not self.refusals.refused(msg, self.conn.mav.signing.secret_key):
+                        self.bad_bytes += len(msg.get_msgbuf() or b"") or 1
                 else:
                     n += 1
                     yield msg
