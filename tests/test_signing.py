@@ -305,6 +305,7 @@ def test_signed_companion_believes_only_the_key_holder_and_counts_the_others(tmp
     impostor = _client(port, 7, None, component=1)
     forger = _client(port, 8, OTHER_KEY, component=1)
     requests: list = []
+    texts: list[str] = []
     try:
         # WHEN all three send heartbeats (the key holder last) and the key holder answers
         # the companion's commands
@@ -313,13 +314,18 @@ def test_signed_companion_believes_only_the_key_holder_and_counts_the_others(tmp
             for conn, autopilot in ((impostor, MAV.MAV_AUTOPILOT_PX4), (forger, MAV.MAV_AUTOPILOT_PX4),
                                     (vehicle, MAV.MAV_AUTOPILOT_ARDUPILOTMEGA)):
                 conn.mav.heartbeat_send(MAV.MAV_TYPE_FIXED_WING, autopilot, 0, 0, MAV.MAV_STATE_ACTIVE)
-            msg = vehicle.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.2)
+            msg = vehicle.recv_match(type=["COMMAND_LONG", "STATUSTEXT"], blocking=True, timeout=0.2)
             if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                texts.append(msg.text)
                 continue
             requests.append(msg)
             vehicle.mav.command_ack_send(msg.command, MAV.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
                                          msg.get_srcComponent())
-            if msg.command == MAV.MAV_CMD_SET_MESSAGE_INTERVAL and int(msg.param1) == MAV.MAVLINK_MSG_ID_VFR_HUD:
+            asked_all = any(int(m.param1) == MAV.MAVLINK_MSG_ID_VFR_HUD for m in requests
+                            if m.command == MAV.MAV_CMD_SET_MESSAGE_INTERVAL)
+            if asked_all and any("Signing: refused" in t for t in texts):
                 break
     finally:
         proc.send_signal(signal.SIGTERM)
@@ -336,7 +342,9 @@ def test_signed_companion_believes_only_the_key_holder_and_counts_the_others(tmp
     # AND the vehicle it believes is the key holder's ArduPilot, not the impostors' PX4
     events = (log_dir / "events.log").read_text()
     assert "vehicle found: ardupilot" in events, events
-    # AND the others were refused and counted, in events.log and latency.json
+    # AND the others were refused and counted: in a STATUSTEXT (signed) to the key holder,
+    # in events.log and latency.json
+    assert any("Signing: refused" in t for t in texts), texts
     refused = json.loads((log_dir / "latency.json").read_text())["signing_refused"]
     assert refused["unsigned"] >= 1 and refused["wrong key"] >= 1 and refused["old timestamp"] == 0, refused
     assert "Signing: refused" in events, events
