@@ -155,7 +155,7 @@ class Refusals:
 
     def __init__(self) -> None:
         self.counts: Counter[str] = Counter()
-        self._reported = dict.fromkeys(REASONS, 0)
+        self._reported_total = 0
         self._next_report_s = 0.0
 
     def refused(self, msg, key: bytes | None) -> bool:
@@ -184,10 +184,13 @@ class Refusals:
     def report(self, now_s: float | None = None) -> str | None:
         """The counts as one line if they changed since the last report and the last
         report is :data:`REPORT_PERIOD_S` old (wall clock, ``time.monotonic()``); else None."""
-        now = time.monotonic() if now_s is None else now_s
-        if self.as_dict() == self._reported or now < self._next_report_s:
+        total = self.total  # counts only grow: the total changes when any does
+        if total == self._reported_total:
             return None
-        self._reported = self.as_dict()
+        now = time.monotonic() if now_s is None else now_s
+        if now < self._next_report_s:
+            return None
+        self._reported_total = total
         self._next_report_s = now + REPORT_PERIOD_S
         return self.text()
 
