@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from itertools import pairwise
 from typing import Any
 
@@ -77,6 +78,14 @@ class AccuracyResult:
     empty_false_frames: int = 0
     empty_false_obstacles: int = 0
     no_measurement_frames: int = 0
+    beyond_frames: int = 0
+    """Frames reporting an obstacle whose nearest point is beyond 1.1 r_det (textured scene)."""
+    terrain_frames: int = 0
+    """Frames with a treeline or hills on the horizon."""
+    terrain_false_frames: int = 0
+    """Of those, frames with a false obstacle (one on the terrain, or anywhere)."""
+    far_frames: int = 0
+    """Frames with an obstacle drawn beyond 1.1 r_det."""
     statuses: dict[str, int] = field(default_factory=dict)
     """Frames by the pipeline's status (companion.vision.pipeline), when it reports one."""
 
@@ -109,11 +118,18 @@ class AccuracyResult:
             "phantoms_per_frame": self.false_obstacles / max(1, self.frames + self.empty_frames),
             "empty_phantoms_per_frame": self.empty_false_obstacles / max(1, self.empty_frames),
             "obstacle_phantoms_per_frame": (self.false_obstacles - self.empty_false_obstacles) / max(1, self.frames),
+            "beyond_frames": self.beyond_frames,
+            "far_frames": self.far_frames,
+            "terrain_frames": self.terrain_frames,
+            "terrain_false_frames": self.terrain_false_frames,
+            "beyond_or_terrain_frame_rate": (self.beyond_frames + self.terrain_false_frames)
+            / max(1, self.frames + self.empty_frames),
             "statuses": dict(self.statuses),
         }
 
 
 def _random_obstacle(rng: np.random.Generator, r_det: float, alt: float, low: bool) -> dict:
+    """One obstacle whose nearest surface is within ``r_det`` (8-15 m at the least)."""
     height = float(rng.uniform(5.0, alt - 5.0)) if low else float(rng.uniform(alt + 10.0, alt + 100.0))
     bearing = rng.uniform(-math.radians(50.0), math.radians(50.0))
     if rng.random() < 0.7:
@@ -160,23 +176,66 @@ def _extents(config: cfg.MissionConfig, world_cfg: cfg.World, heading: float):
 
 
 def random_scene(rng: np.random.Generator, config: cfg.MissionConfig, p_low: float = 0.2,
-                 n_obstacles: int | None = None) -> tuple[cfg.World, float]:
-    """A world and a heading whose obstacles' extents are SEPARATION_DEG apart."""
+                 n_obstacles: int | None = None, max_range_m: float | None = None) -> tuple[cfg.World, float]:
+    """A world and a heading whose obstacles' extents are SEPARATION_DEG apart, their
+    nearest surfaces within ``max_range_m`` (default: the detection range)."""
     r_det, alt = config.sensor.detection_range_m, config.vehicle.altitude_m
+    reach = r_det if max_range_m is None else max_range_m
+    seen_cfg = config if max_range_m is None else _reaching(config, reach)
     sep = math.radians(SEPARATION_DEG)
     for _ in range(200):
         n = int(rng.integers(1, 5)) if n_obstacles is None else n_obstacles
-        obs = [_random_obstacle(rng, r_det, alt, False) for _ in range(n)]
+        obs = [_random_obstacle(rng, reach, alt, False) for _ in range(n)]
         if n_obstacles is None and rng.random() < p_low:
-            obs.append(_random_obstacle(rng, r_det, alt, True))
+            obs.append(_random_obstacle(rng, reach, alt, True))
         heading = 0.0
         world_cfg = cfg.World.model_validate({"obstacles": obs})
-        ext = sorted(_extents(config, world_cfg, heading), key=lambda o: o.left_bearing_rad)
+        ext = sorted(_extents(seen_cfg, world_cfg, heading), key=lambda o: o.left_bearing_rad)
         if len(ext) != len(obs):
             continue  # one is wholly behind: draw again
         if all(b.left_bearing_rad - a.right_bearing_rad >= sep for a, b in pairwise(ext)):
             return world_cfg, heading
     raise RuntimeError("could not place separated obstacles in 200 tries")
+
+
+def _reaching(config: cfg.MissionConfig, range_m: float) -> cfg.MissionConfig:
+    """The configuration with a geometric detection range reaching ``range_m`` (+ 50 %, so
+    that walls are whole)."""
+    return config.model_copy(update={"sensor": config.sensor.model_copy(update={"detection_range_m": 1.5 * range_m
+                                                                                 + 200.0})})
+
+
+def nearest_range_m(obstacle: dict) -> float:
+    """Horizontal distance from the origin to an obstacle's nearest point, m."""
+    if obstacle["type"] == "cylinder":
+        return float(np.hypot(*obstacle["center_ne_m"])) - float(obstacle["radius_m"])
+    pts = [np.asarray(p, dtype=np.float64) for p in obstacle["points_ne_m"]]
+    return min(_segment_distance(a, b) for a, b in pairwise(pts))
+
+
+TEXTURED_MAX_RANGE_M = 300.0
+"""Textured scenes place obstacles up to this range (every one is drawn; those beyond the
+detection range must be tracked, not reported)."""
+TEXTURED_MIN_RANGE_M = 10.0
+
+
+def textured_camera(rng: np.random.Generator, camera_cfg: cfg.Camera) -> cfg.Camera:
+    """A random textured look: scenery seed, sun, clouds, haze and, in half the scenes, a
+    treeline or hills on the horizon below the flight altitude (0.3-1.5 km away, 10-40 m
+    high, hills 10-25 m: their highest crests stay below a 50 m flight altitude)."""
+    horizon = ("none", "none", "treeline", "hills")[int(rng.integers(4))]
+    return camera_cfg.model_copy(update={
+        "scene": "textured",
+        # Two sceneries and two cloud covers: the renderer caches that many textures.
+        "scenery_seed": int(rng.integers(2)),
+        "sun_azimuth_deg": float(rng.uniform(0.0, 360.0)),
+        "sun_elevation_deg": float(rng.uniform(15.0, 70.0)),
+        "cloud_cover": (0.25, 0.6)[int(rng.integers(2))],
+        "visibility_m": float(rng.uniform(2000.0, 20000.0)),
+        "horizon": horizon,
+        "horizon_distance_m": float(rng.uniform(300.0, 1500.0)),
+        "horizon_height_m": float(rng.uniform(10.0, 40.0 if horizon == "treeline" else 25.0)),
+    })
 
 
 def _horizon_px(camera: CameraModel, eta: float, roll: float, pitch: float) -> tuple[float, float]:
@@ -201,19 +260,32 @@ def _visible_width_px(camera: CameraModel, left: float, right: float, roll: floa
 
 def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: int = 1,
              max_roll_deg: float = 45.0, max_pitch_deg: float = 10.0, roll_error_deg: float = 0.0,
-             pitch_error_deg: float = 0.0) -> AccuracyResult:
+             pitch_error_deg: float = 0.0, scene: str = "flat") -> AccuracyResult:
     """Render, measure and score ``frames`` obstacle scenes and ``empty_frames`` empty ones.
 
     Attitude error: each frame is rendered at the true attitude and measured with the
     roll and pitch given to the pipeline off by ``roll_error_deg`` and
     ``pitch_error_deg``, each with a random sign per frame (drawn apart from the scenes,
     so every error sees the same scenes). Truth is scored at the true attitude.
+
+    ``scene``: ``flat`` (obstacles within the detection range, the pipeline without
+    ranging, as the flat renderer cuts the world at r_det) or ``textured`` (obstacles
+    from TEXTURED_MIN_RANGE_M to TEXTURED_MAX_RANGE_M, a random look per scene from
+    :func:`textured_camera`, and the pipeline given the height and r_det, so that it
+    ranges what it sees and reports only what is within r_det). Truth is the geometric
+    sensor at r_det either way; an obstacle reported where truth has none beyond 1.1
+    r_det counts in ``beyond_frames``, one between r_det and 1.1 r_det is tolerated.
     """
+    if scene not in ("flat", "textured"):
+        raise ValueError(f"scene must be flat or textured, got {scene!r}")
+    textured = scene == "textured"
     rng = np.random.default_rng(seed)
     sign_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
     roll_error, pitch_error = math.radians(roll_error_deg), math.radians(pitch_error_deg)
     camera = CameraModel.from_config(config.camera, config.sensor)
-    pipeline = VisionPipeline(camera)
+    r_det = config.sensor.detection_range_m
+    pipeline = VisionPipeline(camera, checks=config.vision, detection_range_m=r_det) if textured else \
+        VisionPipeline(camera)
     truth_sensor_cfg = truth_sensor_config(config)
     res = AccuracyResult()
     alt = config.vehicle.altitude_m
@@ -222,21 +294,38 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         if empty:
             world_cfg, heading = cfg.World(obstacles=[]), float(rng.uniform(-math.pi, math.pi))
         else:
-            world_cfg, heading = random_scene(rng, config)
+            world_cfg, heading = random_scene(rng, config, max_range_m=TEXTURED_MAX_RANGE_M if textured else None)
         effects = EFFECTS[int(rng.integers(len(EFFECTS)))]
         camera_cfg = config.camera.model_copy(update=effects)
+        if textured:
+            camera_cfg = textured_camera(rng, camera_cfg)
         roll = math.radians(float(rng.uniform(-max_roll_deg, max_roll_deg)))
         pitch = math.radians(float(rng.uniform(-max_pitch_deg, max_pitch_deg)))
-        world = World.from_config(world_cfg, alt)
+        north = east = 0.0
+        scene_cfg = world_cfg
+        if textured:  # anywhere over the ground, on any heading (the scene turned with it)
+            h = float(rng.uniform(-math.pi, math.pi))
+            north, east = (float(x) for x in rng.uniform(-2000.0, 2000.0, 2))
+            scene_cfg = _moved(world_cfg, h - heading, north, east)
+            heading = h
+        world = World.from_config(scene_cfg, alt)
         renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), world)
-        image = renderer.render(CameraPose(0.0, 0.0, alt, heading, roll, pitch))
-        truth = GeometricSensor(truth_sensor_cfg, world).measure(0.0, AircraftState(0.0, 0.0, heading, roll))
+        image = renderer.render(CameraPose(north, east, alt, heading, roll, pitch))
+        truth = GeometricSensor(truth_sensor_cfg, world).measure(0.0, AircraftState(north, east, heading, roll))
         assert truth is not None, "the truth sensor has no dropout"
         pipeline.tracker.reset()
         signs = sign_rng.choice((-1.0, 1.0), size=2)
-        seen = pipeline.process(image, 0.0, roll + signs[0] * roll_error, pitch + signs[1] * pitch_error)
+        given_roll, given_pitch = roll + signs[0] * roll_error, pitch + signs[1] * pitch_error
+        if textured:
+            seen = pipeline.process(image, 0.0, given_roll, given_pitch, heading, alt)
+        else:
+            seen = pipeline.process(image, 0.0, given_roll, given_pitch)
         res.frames += not empty
         res.empty_frames += empty
+        terrain = textured and camera_cfg.horizon != "none"
+        res.terrain_frames += terrain
+        far = _far_extents(config, world_cfg, 0.0, 1.1 * r_det) if textured else []
+        res.far_frames += bool(far)
         status = getattr(pipeline, "last_status", None)
         if status is not None:
             key = status.kind.name
@@ -247,8 +336,40 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         overlay = pipeline.last_overlay
         assert overlay is not None and overlay.detections is not None, "a measurement comes with its detections"
         evidence = {(d.left_bearing_rad, d.right_bearing_rad): d.kind_evidence for d in overlay.detections.detections}
-        _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty, evidence)
+        near = _far_extents(config, world_cfg, 0.0, r_det) if textured else []  # everything beyond r_det
+        unmatched = _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty, evidence, near)
+        if textured:
+            res.beyond_frames += any(_overlap(f, s) >= 0.0 for s in unmatched for f in far)
+            phantoms = [s for s in unmatched if not any(_overlap(f, s) >= 0.0 for f in near)]
+            res.terrain_false_frames += terrain and bool(phantoms)
     return res
+
+
+def _moved(world_cfg: cfg.World, heading_rad: float, north_m: float, east_m: float) -> cfg.World:
+    """The scene turned by ``heading_rad`` about the origin and moved by (north, east): the
+    same view for an aircraft there on that heading, over another piece of ground."""
+    c, s_ = math.cos(heading_rad), math.sin(heading_rad)
+
+    def move(p: list[float]) -> list[float]:
+        return [north_m + c * p[0] - s_ * p[1], east_m + s_ * p[0] + c * p[1]]
+
+    out = []
+    for o in world_cfg.obstacles:
+        d = o.model_dump()
+        if d["type"] == "cylinder":
+            d["center_ne_m"] = move(d["center_ne_m"])
+        else:
+            d["points_ne_m"] = [move(p) for p in d["points_ne_m"]]
+        out.append(d)
+    return cfg.World.model_validate({"obstacles": out})
+
+
+def _far_extents(config: cfg.MissionConfig, world_cfg: cfg.World, heading: float, beyond_m: float) -> list:
+    """Truth extents (whole, any range) of the obstacles whose nearest point is beyond ``beyond_m``."""
+    far = [o for o in world_cfg.obstacles if nearest_range_m(o.model_dump()) > beyond_m]
+    if not far:
+        return []
+    return list(_extents(_reaching(config, TEXTURED_MAX_RANGE_M), cfg.World(obstacles=far), heading))
 
 
 def _overlap(a, b) -> float:
@@ -256,7 +377,9 @@ def _overlap(a, b) -> float:
 
 
 def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, pitch: float, empty: bool,
-           evidence: dict) -> None:
+           evidence: dict, real_beyond: Sequence = ()) -> list:
+    """Score one frame into ``res``; the vision obstacles that matched no truth obstacle.
+    Those overlapping an obstacle of ``real_beyond`` (truth beyond r_det) are not false."""
     from companion.messages import ObstacleKind
 
     matched_seen = set()
@@ -291,10 +414,12 @@ def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, p
                 res.walls_with_heading += 1
                 res.wall_heading_errors_rad.append(
                     wrap_half_pi(best.wall_relative_heading_rad - t.wall_relative_heading_rad))
-    false = sum(1 for s in seen if id(s) not in matched_seen)
+    unmatched = [s for s in seen if id(s) not in matched_seen]
+    false = sum(1 for s in unmatched if not any(_overlap(f, s) >= 0.0 for f in real_beyond))
     res.false_obstacles += false
     if empty:
         res.empty_false_frames += false > 0
         res.empty_false_obstacles += false
     else:
         res.false_frames += false > 0
+    return unmatched

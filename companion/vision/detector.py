@@ -104,6 +104,8 @@ VALLEY_RATIO = 0.3
 """A histogram valley below this fraction of the lower neighbouring peak splits two edges."""
 _RING_STEP = 4
 """Border pixels sampled to find the horizon (linear interpolation in between)."""
+_SKY_ABOVE_RAD = math.radians(1.0)
+"""The sky-step grid reaches this far above the search band (room for the sky test)."""
 _DIFF_POS = np.arange(-2.5, 3.0, 1.0)
 _ONES = np.ones(6)
 
@@ -163,6 +165,20 @@ class DetectionParams:
     foot_floor_px: float = 0.3
     """Error of a fitted foot that more pixels do not reduce (anti-aliasing of near-horizontal
     edges, the horizon fit's pitch), px: the floor of the foot's 1-sigma."""
+    sky_step_min: float = 4.0
+    """A sky boundary (the horizon, a treeline's or an obstacle's top) is a brightening upwards
+    along the world vertical of at least this many grey levels over 2 px, after smoothing
+    along the horizon (a hazy horizon: the sky 10-13 levels above the airlight)."""
+    sky_step_smooth_px: int = 7
+    """Smoothing along the horizon before the sky-step search, px (noise falls as its root)."""
+    sky_ratio: float = 0.8
+    """Above a sky step the image must be at least this fraction of the sky's brightness (the
+    frame's 95th percentile above the predicted horizon): sky, not the lit side of a
+    darker surface (an obstacle's window rows, a field beyond a hedge)."""
+    terrain_max_deg: float = 1.5
+    """A sky boundary up to this elevation above the horizon is terrain (a treeline or hills
+    on the horizon): the horizon counts as present there. An obstacle whose top is lower
+    is taken for terrain."""
 
     def __post_init__(self) -> None:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
@@ -191,6 +207,14 @@ class DetectionParams:
                              f"4 px from an edge pixel), got {self.border_px!r}")
         if not 0.0 < self.foot_min_span <= 1.0:
             raise ValueError(f"DetectionParams.foot_min_span must be in (0, 1], got {self.foot_min_span!r}")
+        if not (isinstance(self.sky_step_smooth_px, int) and self.sky_step_smooth_px >= 1):
+            raise ValueError(f"DetectionParams.sky_step_smooth_px must be an integer >= 1, got {self.sky_step_smooth_px!r}")
+        if not (isinstance(self.sky_step_min, (int, float)) and self.sky_step_min > 0.0):
+            raise ValueError(f"DetectionParams.sky_step_min must be a positive number, got {self.sky_step_min!r}")
+        if not 0.0 < self.sky_ratio <= 1.0:
+            raise ValueError(f"DetectionParams.sky_ratio must be in (0, 1], got {self.sky_ratio!r}")
+        if not 0.0 <= self.terrain_max_deg < 10.0:
+            raise ValueError(f"DetectionParams.terrain_max_deg must be in [0, 10), got {self.terrain_max_deg!r}")
         if self.min_model_gap_px < 0.0:
             raise ValueError(f"DetectionParams.min_model_gap_px must be >= 0, got {self.min_model_gap_px!r}")
 
@@ -265,6 +289,25 @@ class HorizonFit:
     fitted (the line's offset), the roll is the one given."""
 
 
+@dataclass(frozen=True, eq=False)
+class SkySteps:
+    """Sky boundaries near the predicted horizon (:meth:`EdgeDetector.sky_steps`): where the
+    image brightens upwards along the world vertical with sky above it."""
+
+    xn: np.ndarray
+    """Normalised (undistorted) image coordinates of each step, so any attitude can
+    de-rotate them."""
+    yn: np.ndarray
+    tan_el: np.ndarray
+    """tan(elevation) of each step at the attitude it was looked for with."""
+    sky_level: float
+    """The sky's brightness the steps were judged against, grey levels."""
+
+    @property
+    def count(self) -> int:
+        return len(self.xn)
+
+
 class EdgeDetector:
     """Canny + vertical-edge histogram + horizon occlusion (module docstring)."""
 
@@ -322,42 +365,103 @@ class EdgeDetector:
         """Whether this roll and pitch put the horizon across the usable image."""
         return self._horizon_span(self.camera.level_from_camera(roll_rad, pitch_rad)) is not None
 
-    def fit_horizon(self, frame: FrameEdges, roll_rad: float, pitch_rad: float,
+    def sky_steps(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, search_rad: float) -> SkySteps | None:
+        """The sky boundaries within ``search_rad`` of elevation of where this roll and pitch
+        put the horizon; None when they put it outside the image.
+
+        The image is sampled on a de-rotated grid (columns 1 px apart along the horizon,
+        uniform in tan(bearing); rows 1 px apart in elevation, from ``search_rad`` + 1 deg
+        down to -``search_rad``; ``cv2.remap``), smoothed along the horizon over
+        ``sky_step_smooth_px``; a step is a local maximum down a column of the brightening
+        upwards over 2 px (the above-minus-below difference) of at least ``sky_step_min``
+        levels, located to sub-pixel by a parabola, with the mean of the 5 px above it at
+        least ``sky_ratio`` of the sky's brightness (sky above it). A hazy horizon (sky a
+        few per cent above the airlight, no Canny edge), a sharp one, a treeline's or
+        hill's top and an obstacle's top are all such steps; ground texture (ground above
+        the step) and the sky's own gradient (darker upwards) are not.
+        """
+        p = self.params
+        m = self.camera.level_from_camera(roll_rad, pitch_rad)
+        span = self._horizon_span(m)
+        if span is None:
+            return None
+        f = self._f
+        tan_eta = np.arange(math.tan(span[0]), math.tan(span[1]), 1.0 / f)
+        top = math.tan(search_rad + _SKY_ABOVE_RAD)
+        tan_el = top - np.arange(int((top + math.tan(search_rad)) * f) + 1) / f
+        cam = self._grid_rays(m, tan_eta, tan_el)
+        u, v = self.camera.project_camera_points(cam)
+        b = p.border_px
+        valid = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
+        u = np.where(valid, u, -1.0).astype(np.float32)
+        v = np.where(valid, v, -1.0).astype(np.float32)
+        strip = cv2.remap(gray, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT).astype(np.float32)
+        k = p.sky_step_smooth_px
+        smooth = cv2.blur(strip, (k, 1), borderType=cv2.BORDER_REPLICATE)
+        # Rows i-6 .. i+1 and the smoothing window must lie inside the image.
+        ok = cv2.erode(valid.astype(np.uint8), np.ones((15, k + 2), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                       borderValue=0).astype(bool)
+        upper = smooth[(tan_el > 0.0)[:, None] & ok] if ok.any() else smooth[valid]
+        if upper.size == 0:
+            return None
+        sky_level = float(np.percentile(upper[::3], 95.0))
+        d = smooth[:-2] - smooth[2:]  # d[i - 1]: row i's upper minus lower neighbour
+        rows = len(tan_el)
+        if rows < 10:
+            return None
+        cs = np.cumsum(smooth, axis=0)
+        i = np.arange(7, rows - 2)
+        di = d[i - 1]
+        peak = (di >= d[i - 2]) & (di > d[i]) & (di >= p.sky_step_min) & ok[i]
+        above = (cs[i - 2] - cs[i - 7]) * 0.2
+        peak &= above >= p.sky_ratio * sky_level
+        r, c = np.nonzero(peak)
+        if len(r) == 0:
+            return SkySteps(np.empty(0), np.empty(0), np.empty(0), sky_level)
+        row = i[r]
+        d0, d1, d2 = d[row - 2, c], d[row - 1, c], d[row, c]
+        curv = d0 - 2.0 * d1 + d2
+        frac = np.where(curv < 0.0, 0.5 * (d0 - d2) / np.where(curv < 0.0, curv, -1.0), 0.0)
+        t_el = tan_el[0] - (row + np.clip(frac, -0.5, 0.5)) / f
+        t_eta = tan_eta[c]
+        ce = np.sqrt(1.0 + t_eta * t_eta)
+        ray = m[0][:, None] + m[1][:, None] * t_eta[None, :] - m[2][:, None] * (t_el * ce)[None, :]
+        return SkySteps(ray[0] / ray[2], ray[1] / ray[2], t_el, sky_level)
+
+    def _grid_rays(self, m: np.ndarray, tan_eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
+        """(rows, cols, 3) camera-frame rays of the level directions at bearings tan_eta
+        (columns) and elevations tan_el (rows): (1, t, -s sqrt(1 + t^2)) turned by m^T."""
+        ce = np.sqrt(1.0 + tan_eta * tan_eta)
+        a = m[0][None, :] + tan_eta[:, None] * m[1][None, :]          # (cols, 3)
+        b = ce[:, None] * m[2][None, :]                                # (cols, 3)
+        return a[None, :, :] - tan_el[:, None, None] * b[None, :, :]
+
+    def fit_horizon(self, steps: SkySteps, roll_rad: float, pitch_rad: float,
                     search_rad: float) -> HorizonFit | None:
-        """The horizon line in the image, looked for within ``search_rad`` of elevation of
-        where this roll and pitch put it; None when too little of it shows.
+        """The horizon line in the image, from the sky steps (:meth:`sky_steps`, found at this
+        roll and pitch) within ``search_rad`` of elevation of where this roll and pitch put
+        it; None when too little of it shows.
 
         The horizon is the image of the level plane's directions, the line
         d . (x_n, y_n, 1) = 0 with d the world down in camera axes,
         d = (sin(phi) cos(theta), cos(phi) cos(theta), -sin(theta)): a line fitted
-        through its pixels gives roll and pitch. Candidates are edge pixels whose
-        gradient lies within 30 deg of the image vertical, re-located to sub-pixel
-        along their row or column; a RANSAC over pairs far apart along the predicted
-        line (deterministic: evenly spaced pairs at three separations) keeps the line
-        with most pixels within ``horizon_fit_tol_px``, refined by total least squares
-        on them, then on those within half of it. Obstacle tops and feet and low
-        obstacles' outlines near the horizon are outliers to it. A horizon shorter than
+        through its steps gives roll and pitch. A RANSAC over pairs far apart along the
+        predicted line (deterministic: evenly spaced pairs at three separations) keeps
+        the line with most steps within ``horizon_fit_tol_px``, refined by total least
+        squares on them, then on those within half of it. Obstacle tops, a treeline's
+        crowns and cloud bases are outliers to it. A horizon shorter than
         ``horizon_fit_min_span_px`` (obstacles across most of the view) gives its offset
         only: the pitch, with the roll as given (``roll_checked`` False).
         """
         p = self.params
         m = self.camera.level_from_camera(roll_rad, pitch_rad)
-        xn, yn, gx, gy = frame.xn, frame.yn, frame.gx, frame.gy
         d0, d1, d2 = m[2]
-        lz = d0 * xn + d1 * yn + d2
-        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
-        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
-        tx, ty = d0 - xn * d2, d1 - yn * d2
-        g_dot_t = gx * tx + gy * ty
-        near = (lx > 0.0) & (np.abs(lz) < math.tan(search_rad) * np.sqrt(lx * lx + ly * ly))
-        near &= g_dot_t * g_dot_t >= self._cos2_horizon * (gx * gx + gy * gy) * (tx * tx + ty * ty)
-        sel = np.flatnonzero(near)
+        sel = np.flatnonzero(np.abs(steps.tan_el) < math.tan(search_rad))
         if len(sel) < p.horizon_offset_min_px:
             return None
         stride = -(-len(sel) // p.horizon_fit_max_px)
         sel = sel[::stride]
-        u, v = self._subpixel_position(frame.gray, frame.x[sel], frame.y[sel], gx[sel], gy[sel])
-        px, py = self.camera.normalized(u, v)
+        px, py = steps.xn[sel], steps.yn[sel]
         tol = p.horizon_fit_tol_px / self._f
         line = self._fit_line(px, py, d0, d1, tol, stride) if len(px) * stride >= p.horizon_fit_min_px else None
         if line is not None:
@@ -436,15 +540,18 @@ class EdgeDetector:
         return line + (inliers_in_order,)
 
     def detect(self, frame: FrameEdges, roll_rad: float, pitch_rad: float,
-               height_m: float | None = None) -> FrameDetections | None:
+               height_m: float | None = None, steps: SkySteps | None = None) -> FrameDetections | None:
         """Obstacles in a frame's edges, de-rotated with this roll and pitch; None without a
         horizon in view. ``height_m``: the camera's height above flat ground, for ranging
-        the obstacles' feet (docstring, 7); None: no ranges."""
+        the obstacles' feet (docstring, 7); None: no ranges. ``steps``: the frame's sky
+        steps (:meth:`sky_steps`, at any attitude near this one); None: found here."""
         p = self.params
         m = self.camera.level_from_camera(roll_rad, pitch_rad)
         horizon = self._horizon_span(m)
         if horizon is None:
             return None
+        if steps is None:
+            steps = self.sky_steps(frame.gray, roll_rad, pitch_rad, math.radians(p.terrain_max_deg) + _SKY_ABOVE_RAD)
         # Few or no edges still mean something here (the horizon hidden: an obstacle fills
         # the view); telling that from a blind camera is the pipeline's health check.
         gray, x, y, gx, gy, xn, yn = frame.gray, frame.x, frame.y, frame.gx, frame.gy, frame.xn, frame.yn
@@ -475,8 +582,7 @@ class EdgeDetector:
         vertical = g_dot_t <= self._sin2_tol * g2t2
         band = p.horizon_band_px / self._f
         on_horizon = near_horizon & (g_dot_t >= self._cos2_horizon * g2t2) & (np.abs(tan_el) < band)
-        cover = np.bincount(bins[on_horizon], minlength=n_bins) > 0
-        cover[1:-1] |= cover[:-2] | cover[2:]
+        cover = self._sky_cover(steps, m, offset, n_bins, band)
 
         v = near_horizon & vertical
         edge_list = self._vertical_edges(gray, x[v], y[v], gx[v], gy[v], bins[v], n_bins, tan_el[v], m, band)
@@ -484,6 +590,25 @@ class EdgeDetector:
         eta_o = np.arctan(tan_eta[outline])
         detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
+
+    def _sky_cover(self, steps: SkySteps | None, m: np.ndarray, offset: int, n_bins: int, band: float) -> np.ndarray:
+        """Bins where the sky comes down to the horizon, or to terrain at most
+        ``terrain_max_deg`` above it: a sky step (:meth:`sky_steps`) within ``band`` below
+        the horizon up to that elevation. Dilated by a bin each side (steps are 1 px apart)."""
+        cover = np.zeros(n_bins, dtype=bool)
+        if steps is None or steps.count == 0:
+            return cover
+        lx = m[0, 0] * steps.xn + m[0, 1] * steps.yn + m[0, 2]
+        ly = m[1, 0] * steps.xn + m[1, 1] * steps.yn + m[1, 2]
+        lz = m[2, 0] * steps.xn + m[2, 1] * steps.yn + m[2, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tan_el = -lz / np.sqrt(lx * lx + ly * ly)
+            bins = ((ly / lx + self._tan_max) * self._inv_bin).astype(np.int64) - offset
+        near = (lx > 0.0) & (tan_el > -band) & (tan_el < math.tan(math.radians(self.params.terrain_max_deg)) + band)
+        near &= (bins >= 0) & (bins < n_bins)
+        cover[bins[near]] = True
+        cover[1:-1] |= cover[:-2] | cover[2:]
+        return cover
 
     def _bin_of(self, eta_rad: float, offset: int, n_bins: int) -> int:
         """The (offset) bin of a bearing, clamped to the frame's bins."""
@@ -623,7 +748,13 @@ class EdgeDetector:
                     continue
             if cover[ia:ib].mean() >= self.params.horizon_cover:
                 continue
-            found.append((a, b, i == 0, i == len(bearings) - 2))
+            if found and found[-1][1] == a:
+                # Two obstacle intervals meeting at an edge are one obstacle: the edge is its
+                # surface's texture (bark, panel joints, windows), or two obstacles overlapping
+                # in view, reported as one extent.
+                found[-1] = (found[-1][0], b, found[-1][2], i == len(bearings) - 2)
+            else:
+                found.append((a, b, i == 0, i == len(bearings) - 2))
         out = []
         for a, b, left_clipped, right_clipped in found:
             kind, evidence, rel = self._classify(a, b, left_clipped, right_clipped, eta_o, tan_o)

@@ -218,9 +218,12 @@ class VisionPipeline:
         # Near the predicted horizon first, so that a long line farther off (a wall's top)
         # does not outvote a horizon the attitude is right about; farther only if none.
         near_rad = min(checks.attitude_mismatch_max_rad + _NEAR_MARGIN_RAD, checks.horizon_search_rad)
-        fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, near_rad)
-        if fit is None:
-            fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, checks.horizon_search_rad)
+        steps = self.detector.sky_steps(gray, roll_rad, pitch_rad, checks.horizon_search_rad)
+        fit = None
+        if steps is not None:
+            fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, near_rad)
+            if fit is None:
+                fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, checks.horizon_search_rad)
         d_roll = d_pitch = None
         if fit is not None:
             d_roll = fit.roll_rad - roll_rad if fit.roll_checked else None
@@ -233,7 +236,7 @@ class VisionPipeline:
                 return VisionStatus(VisionStatusKind.ATTITUDE_MISMATCH, reason, d_roll, d_pitch), None, \
                     roll_rad, pitch_rad
             roll_rad, pitch_rad = fit.roll_rad, fit.pitch_rad
-        found = self.detector.detect(edges, roll_rad, pitch_rad, height_m)
+        found = self.detector.detect(edges, roll_rad, pitch_rad, height_m, steps)
         if found is None:  # the corrected attitude puts the horizon just outside the image
             reason = "the horizon found in the image lies outside its usable part"
             return VisionStatus(VisionStatusKind.NO_HORIZON, reason, d_roll, d_pitch), None, roll_rad, pitch_rad
