@@ -29,8 +29,8 @@ Scoring: a vision obstacle matches the truth obstacle its extent overlaps most.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from itertools import pairwise
 from typing import Any
 
