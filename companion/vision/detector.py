@@ -85,7 +85,7 @@ reported; of like shade, they merge into one extent bounded by the outer edges.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -165,6 +165,17 @@ class DetectionParams:
     foot_floor_px: float = 0.3
     """Error of a fitted foot that more pixels do not reduce (anti-aliasing of near-horizontal
     edges, the horizon fit's pitch), px: the floor of the foot's 1-sigma."""
+    foot_edge_gap_px: float = 12.0
+    """A silhouette edge followed down from the horizon ends at the first gap this long in its
+    pixels: there it meets the ground (its foot), px."""
+    foot_edge_tol_px: float = 3.0
+    """Twice the 1-sigma of where a silhouette edge ends, px."""
+    foot_agree: float = 0.15
+    """A cylinder's outline foot and its edges' ends confirm each other when their ranges
+    differ by at most this fraction."""
+    foot_unconfirmed_sigma: float = 0.25
+    """A foot range from one cue alone (the outline or the edges' ends) has a 1-sigma of at
+    least this fraction of it: it is gated beyond the detection range only when far beyond."""
     sky_step_min: float = 4.0
     """A sky boundary (the horizon, a treeline's or an obstacle's top) is a brightening upwards
     along the world vertical of at least this many grey levels over 2 px, after smoothing
@@ -183,7 +194,8 @@ class DetectionParams:
     def __post_init__(self) -> None:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
                     "min_outline_span_px", "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
-                    "foot_bin_px", "foot_floor_px")
+                    "foot_bin_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px", "foot_agree",
+                    "foot_unconfirmed_sigma")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -588,7 +600,10 @@ class EdgeDetector:
         edge_list = self._vertical_edges(gray, x[v], y[v], gx[v], gy[v], bins[v], n_bins, tan_el[v], m, band)
         outline = ahead & ~vertical & ~on_horizon
         eta_o = np.arctan(tan_eta[outline])
-        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m)
+        bottoms = {}
+        if height_m is not None:
+            bottoms = self._edge_bottoms([e for e, _ in edge_list], tan_eta, tan_el, ahead & vertical, m)
+        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
     def _sky_cover(self, steps: SkySteps | None, m: np.ndarray, offset: int, n_bins: int, band: float) -> np.ndarray:
@@ -730,7 +745,40 @@ class EdgeDetector:
         offset = (weights @ _DIFF_POS) / np.maximum(weights @ _ONES, 1.0)
         return x + np.where(along_row, offset, 0.0), y + np.where(along_row, 0.0, offset)
 
-    def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None) -> list[Detection]:
+    def _edge_bottoms(self, bearings: list[float], tan_eta: np.ndarray, tan_el: np.ndarray, cand: np.ndarray,
+                      m: np.ndarray) -> dict[float, float | None]:
+        """Where each vertical edge, followed down from the horizon, ends: tan(elevation) of
+        its lowest pixel before a gap of ``foot_edge_gap_px``, or None when it runs out of
+        the image (the foot below the view). A silhouette edge ends at the obstacle's foot
+        (against the ground it keeps an edge while the shades differ)."""
+        p = self.params
+        f = self._f
+        out: dict[float, float | None] = {}
+        if not bearings:
+            return out
+        keep = cand & (tan_el < p.horizon_band_px / f)
+        te, tl = tan_eta[keep], tan_el[keep]
+        for e in bearings:
+            t = math.tan(e)
+            near = np.abs(te - t) < 2.0 / f
+            if not near.any():
+                continue
+            z = np.sort(tl[near])[::-1]  # down from the horizon
+            step = -np.diff(z) * f / (1.0 + z[1:] * z[1:])  # gaps in px of elevation
+            gaps = np.flatnonzero(step > p.foot_edge_gap_px)
+            bottom = float(z[gaps[0]] if len(gaps) else z[-1])
+            # Below the view? The point a gap below the bottom, inside the usable image or not.
+            el = math.atan(bottom) - (p.foot_edge_gap_px + 1.0) / f
+            ce = math.cos(el)
+            ray = np.array([ce * math.cos(e), ce * math.sin(e), -math.sin(el)]) @ m
+            u, v = self.camera.project_camera_points(ray[None, :])
+            b = p.border_px
+            inside = bool(np.isfinite(u[0]) and b <= u[0] <= self._w - 1 - b and b <= v[0] <= self._h - 1 - b)
+            out[e] = bottom if inside else None
+        return out
+
+    def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None,
+                   bottoms: dict[float, float | None] | None = None) -> list[Detection]:
         """Cut the horizon at the edges; intervals without horizon are obstacles."""
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
@@ -760,13 +808,64 @@ class EdgeDetector:
             kind, evidence, rel = self._classify(a, b, left_clipped, right_clipped, eta_o, tan_o)
             foot = None
             if height_m is not None:
-                foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+                ends = {e: (bottoms or {}).get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))
+                        if not clipped}
+                foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends)
             out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot))
         return out
 
     def _foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
-              rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float) -> Foot | None:
-        """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7)."""
+              rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
+              ends: dict[float, float | None] | None = None) -> Foot | None:
+        """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7).
+        ``ends``: tan(elevation) where its unclipped edges end below (None: below the view,
+        NaN: not followed), from :meth:`_edge_bottoms`. A cylinder whose base outline is
+        too small or hidden (a pole) is ranged from where its edges end: the lower of the
+        two is the base's tangent point, the nearest point lower by its base arc."""
+        if kind is not ObstacleKind.WALL and any(v is None for v in (ends or {}).values()):
+            # An edge runs out of the bottom of the image: so does the base (a cylinder's
+            # lowest outline in view is then a panel joint or a ring of bark, a line of the
+            # same model higher up, which would put it too far).
+            return None
+        foot = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+        if kind is ObstacleKind.WALL or (left_clipped and right_clipped):
+            return foot  # a wall's foot is its line (the edges' ends are its ends, not its nearest point)
+        edge = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
+        if foot is None or edge is None:
+            one = foot if foot is not None else edge
+            if one is None:
+                return None
+            # One cue alone: trusted to foot_unconfirmed_sigma of its range at the least.
+            return replace(one, range_sigma_m=max(one.range_sigma_m, self.params.foot_unconfirmed_sigma * one.range_m))
+        if abs(foot.range_m - edge.range_m) <= self.params.foot_agree * max(foot.range_m, edge.range_m):
+            return foot  # confirmed: the outline's fit is the more precise
+        # They disagree (a ground line below the base, or an edge continued by the ground's):
+        # the nearer, with the disagreement as its uncertainty.
+        near = min(foot, edge, key=lambda x: x.range_m)
+        return replace(near, range_sigma_m=max(near.range_sigma_m, abs(foot.range_m - edge.range_m)))
+
+    def _edge_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, height_m: float,
+                   ends: dict[float, float | None]) -> Foot | None:
+        """A cylinder's foot from where its edges end (:meth:`_edge_bottoms`): the lower end
+        is the base's tangent point, the nearest point lower by the base arc; None with an
+        edge clipped, below the view or not followed."""
+        if left_clipped or right_clipped:
+            return None
+        values = [ends.get(a, math.nan), ends.get(b, math.nan)]
+        if any(v is None for v in values):
+            return None
+        v = min((x for x in values if x is not None and math.isfinite(x)), default=math.nan)
+        if not v < 0.0:
+            return None
+        beta = 0.5 * (b - a)
+        t_near = -v * math.cos(beta) / (1.0 - math.sin(beta))
+        nearest = height_m / t_near
+        sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * 0.5 * self.params.foot_edge_tol_px / self._f
+        return Foot(nearest, sigma, None, None)
+
+    def _outline_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
+                      rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float) -> Foot | None:
+        """The foot from the obstacle's outline (docstring, 7)."""
         p = self.params
         f = self._f
         margin = p.end_margin_px / f
@@ -796,7 +895,8 @@ class EdgeDetector:
             beta, centre = 0.5 * (b - a), 0.5 * (a + b)
             shape = _cylinder_shape(eta - centre, math.sin(beta))
             t_ref = t * shape / (1.0 - math.sin(beta))  # tan elevation at the centre bearing
-        peak = self._lowest_line(eta, np.arctan(t_ref), (b - a - 2.0 * margin) * p.foot_min_span)
+        el_ref = np.arctan(t_ref)
+        peak = self._lowest_line(eta, el_ref, (b - a - 2.0 * margin) * p.foot_min_span)
         if peak is None:
             return None
         eta, t, shape = eta[peak], t[peak], shape[peak]
