@@ -118,20 +118,24 @@ def evaluate_ranges(config: cfg.MissionConfig, frames: int, seed: int = 1, altit
             obstacles = [] if found is None else [
                 (d.left_bearing_rad, d.right_bearing_rad, d.foot.range_m if d.foot else None,
                  d.foot.range_sigma_m if d.foot else None) for d in found.detections]
+            measured = found is not None
         else:
             pipeline.tracker.reset()
             seen = pipeline.process(image, 0.0, roll, pitch, 0.0, altitude_m)
-            found = seen
             obstacles = [] if seen is None else [(o.left_bearing_rad, o.right_bearing_rad, o.range_m, o.range_sigma_m)
                                                  for o in seen.obstacles]
-        if found is None:
+            measured = seen is not None
+        if not measured:
             res.no_measurement += 1
             continue
         ob = next((o for o in obstacles if o[0] <= bearing <= o[1]), None)
-        if ob is None or ob[2] is None or ob[3] is None:
+        if ob is None:
             res.missed += 1
             continue
         left, right, range_m, sigma_m = ob
+        if range_m is None or sigma_m is None:
+            res.missed += 1
+            continue
         truth = near
         if wall is not None:  # the nearest point of the wall inside the measured extent
             ts = np.linspace(0.0, 1.0, 2001)

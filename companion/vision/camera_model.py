@@ -205,6 +205,7 @@ class CameraModel:
         fu, fv = u - u0, v - v0
         i00 = v0 * w + u0
         out = []
+        assert self.ray_x is not None and self.ray_y is not None, "a distorted camera has its ray table"
         for flat in (self.ray_x, self.ray_y):
             a, b = flat[i00], flat[i00 + 1]
             c, d = flat[i00 + w], flat[i00 + w + 1]
@@ -281,7 +282,7 @@ class _CalibrationLoader(BoundedLoader):
 
 
 _CalibrationLoader.add_constructor(
-    "tag:yaml.org,2002:opencv-matrix", lambda loader, node: loader.construct_mapping(node, deep=True)
+    "tag:yaml.org,2002:opencv-matrix", lambda loader, node: loader.construct_mapping(node, deep=True)  # type: ignore[arg-type]
 )
 
 

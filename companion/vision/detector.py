@@ -368,6 +368,7 @@ class EdgeDetector:
         gy = g[idx + w].astype(np.float64) - g[idx - w]
         k = self.camera.intrinsics
         if k.has_distortion:
+            assert self.camera.ray_x is not None and self.camera.ray_y is not None, "a distorted camera has its ray table"
             xn, yn = np.take(self.camera.ray_x, idx), np.take(self.camera.ray_y, idx)
         else:  # the ray table is linear: compute it (no scattered reads of a large table)
             xn, yn = (x - k.cx) * (1.0 / k.fx), (y - k.cy) * (1.0 / k.fy)
@@ -783,7 +784,7 @@ class EdgeDetector:
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
         margin = self.params.end_margin_px / self._f
-        found = []
+        found: list[tuple[float, float, bool, bool]] = []
         for i in range(len(bearings) - 1):
             a, b = bearings[i], bearings[i + 1]
             if (i == 0 or i == len(bearings) - 2) and len(bearings) > 2 and math.tan(b) - math.tan(a) < margin:
@@ -878,10 +879,10 @@ class EdgeDetector:
             if rel is not None:
                 a_dir = -rel
             else:
-                coef = _line_coefficients(eta, t)
-                if coef is None:
+                line = _line_coefficients(eta, t)
+                if line is None:
                     return None
-                a_dir = math.atan2(coef[0], -coef[1])
+                a_dir = math.atan2(line[0], -line[1])
             shape = np.sin(a_dir - eta)
             steady = np.abs(shape) > 0.05  # far from the vanishing point, where the scale is defined
             eta, t, shape = eta[steady], t[steady], shape[steady]
@@ -1117,10 +1118,12 @@ def _foot_fit(eta: np.ndarray, t: np.ndarray, shape: np.ndarray, wall: bool,
               f: float) -> tuple[tuple[float, ...], np.ndarray] | None:
     """Least-squares foot through outline pixels: a wall's line (A, B) or a cylinder's
     base arc (k,), t = k / shape; with each pixel's residual in px."""
+    coef: tuple[float, ...]
     if wall:
-        coef = _line_coefficients(eta, t)
-        if coef is None:
+        line = _line_coefficients(eta, t)
+        if line is None:
             return None
+        coef = line
         model = coef[0] * np.cos(eta) + coef[1] * np.sin(eta)
     else:
         inv = 1.0 / shape

@@ -56,8 +56,8 @@ def draw_overlay(frame_bgr: np.ndarray, camera: CameraModel, overlay: FrameOverl
     if found is not None:
         # Paint the edge pixels: copy a plain-colour image through the edge mask (a
         # numpy boolean assignment is ten times slower).
-        colour = np.repeat(np.array([[EDGE_BGR]], dtype=np.uint8), img.shape[1], axis=1)
-        cv2.copyTo(np.repeat(colour, img.shape[0], axis=0), found.edges, img)
+        paint = np.repeat(np.array([[EDGE_BGR]], dtype=np.uint8), img.shape[1], axis=1)
+        cv2.copyTo(np.repeat(paint, img.shape[0], axis=0), found.edges, img)
         lo, hi = found.horizon_bearings_rad
         etas = np.linspace(lo, hi, 32)
         u, v = camera.bearing_to_pixel(etas, np.zeros_like(etas), roll, pitch)
@@ -77,9 +77,9 @@ def draw_overlay(frame_bgr: np.ndarray, camera: CameraModel, overlay: FrameOverl
             if np.isfinite(u[0]) and np.isfinite(v[0]):
                 cv2.putText(img, label, (int(u[0]) - 30, int(v[0])), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1,
                             cv2.LINE_AA)
-    for eta, colour in ((eta_d_rad, ETA_D_BGR), (eta_hat_rad, ETA_HAT_BGR)):
-        if eta is not None and math.isfinite(eta):
-            _polyline(img, _vertical_line(camera, eta, roll, pitch), colour, 1, dashed=colour == ETA_D_BGR)
+    for marker, marker_bgr in ((eta_d_rad, ETA_D_BGR), (eta_hat_rad, ETA_HAT_BGR)):
+        if marker is not None and math.isfinite(marker):
+            _polyline(img, _vertical_line(camera, marker, roll, pitch), marker_bgr, 1, dashed=marker_bgr == ETA_D_BGR)
     text = f"t={overlay.time_s:7.2f}s roll={math.degrees(roll):+5.1f}"
     if mode is not None:
         text += f"  {mode}"

@@ -63,7 +63,7 @@ class VideoCaptureSource:
     def __init__(self, spec: int | str, clock: Callable[[], float] | None = None):
         self.spec = parse_capture_spec(spec)
         self._clock = clock
-        self._cap = cv2.VideoCapture(self.spec)
+        self._cap: cv2.VideoCapture | None = cv2.VideoCapture(self.spec)
         if not self._cap.isOpened():
             self._cap.release()
             what = f"device {self.spec}" if isinstance(self.spec, int) else repr(self.spec)

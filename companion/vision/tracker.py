@@ -167,12 +167,13 @@ class Tracker:
             track_of[di] = self._tracks[ti]
         out = []
         for di, det in enumerate(detections):
-            track = track_of.get(di)
-            if track is None:
+            found = track_of.get(di)
+            if found is None:
                 track = _Track(self._next_id, det, time_s, heading_rad)
                 self._next_id += 1
                 self._tracks.append(track)
             else:
+                track = found
                 _advance(track, det, time_s, heading_rad)
             track.kind_score = _score(track.kind_score, det, cfg.evidence_decay)
             kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
