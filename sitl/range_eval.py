@@ -26,7 +26,7 @@ import numpy as np
 from companion import config as cfg
 from companion.vision import CameraModel, VisionPipeline
 from sitl.camera import CameraPose, Renderer
-from sitl.vision_eval import EFFECTS
+from sitl.vision_eval import EFFECTS, moved_scene, textured_camera
 from sitl.world import World
 
 
@@ -77,8 +77,15 @@ def evaluate_ranges(config: cfg.MissionConfig, frames: int, seed: int = 1, altit
     """Render and score ``frames`` scenes (module docstring). ``detector_only``: measure
     with the detector at the true attitude, without the pipeline's horizon check and
     tracker (isolates the ranging from the attitude check, which refuses many textured
-    frames)."""
+    frames).
+
+    Textured scenes (``config.camera.scene``) get a random look per frame
+    (:func:`sitl.vision_eval.textured_camera`: sun, clouds, haze, a treeline or hills in
+    half of them) and are flown anywhere over the ground on any heading (the scene turned
+    with the aircraft), drawn apart from the scenes so the obstacles are those of flat."""
     rng = np.random.default_rng(seed)
+    look_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    textured = config.camera.scene == "textured"
     camera = CameraModel.from_config(config.camera, config.sensor)
     pipeline = VisionPipeline(camera, checks=config.vision)
     sensor_cfg = config.sensor.model_copy(update={"detection_range_m": 2.0 * max_range_m + 200.0})
@@ -104,9 +111,17 @@ def evaluate_ranges(config: cfg.MissionConfig, frames: int, seed: int = 1, altit
         roll = math.radians(float(rng.uniform(-max_roll_deg, max_roll_deg)))
         pitch = math.radians(float(rng.uniform(-max_pitch_deg, max_pitch_deg)))
         effects = EFFECTS[int(rng.integers(len(EFFECTS)))]
-        world = World.from_config(cfg.World(obstacles=[obstacle]), altitude_m)
-        renderer = Renderer(config.camera.model_copy(update=effects), sensor_cfg.model_copy(update={"seed": k}), world)
-        image = renderer.render(CameraPose(0.0, 0.0, altitude_m, 0.0, roll, pitch))
+        world_cfg = cfg.World.model_validate({"obstacles": [obstacle]})
+        camera_cfg = config.camera.model_copy(update=effects)
+        heading = north = east = 0.0
+        if textured:
+            camera_cfg = textured_camera(look_rng, camera_cfg)
+            heading = float(look_rng.uniform(-math.pi, math.pi))
+            north, east = (float(x) for x in look_rng.uniform(-2000.0, 2000.0, 2))
+            world_cfg = moved_scene(world_cfg, heading, north, east)
+        world = World.from_config(world_cfg, altitude_m)
+        renderer = Renderer(camera_cfg, sensor_cfg.model_copy(update={"seed": k}), world)
+        image = renderer.render(CameraPose(north, east, altitude_m, heading, roll, pitch))
         res.frames += 1
         truth_point = u * near if wall is None else _nearest_on_segment(*wall)
         if not _foot_in_view(camera, truth_point, altitude_m, roll, pitch, 8.0):

@@ -306,7 +306,7 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         if textured:  # anywhere over the ground, on any heading (the scene turned with it)
             h = float(rng.uniform(-math.pi, math.pi))
             north, east = (float(x) for x in rng.uniform(-2000.0, 2000.0, 2))
-            scene_cfg = _moved(world_cfg, h - heading, north, east)
+            scene_cfg = moved_scene(world_cfg, h - heading, north, east)
             heading = h
         world = World.from_config(scene_cfg, alt)
         renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), world)
@@ -345,7 +345,7 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
     return res
 
 
-def _moved(world_cfg: cfg.World, heading_rad: float, north_m: float, east_m: float) -> cfg.World:
+def moved_scene(world_cfg: cfg.World, heading_rad: float, north_m: float, east_m: float) -> cfg.World:
     """The scene turned by ``heading_rad`` about the origin and moved by (north, east): the
     same view for an aircraft there on that heading, over another piece of ground."""
     c, s_ = math.cos(heading_rad), math.sin(heading_rad)
