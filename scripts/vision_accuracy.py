@@ -114,7 +114,8 @@ def print_table(results: dict[str, dict]) -> bool:
         cells = []
         for sc in scenes:
             value = results[sc].get(key)
-            cells.append(f"{_shown(value, unit, results[sc]['walls_matched'] if key == 'walls_with_heading' else None):>22s}")
+            of = results[sc]["walls_matched"] if key == "walls_with_heading" else None
+            cells.append(f"{_shown(value, unit, of):>22s}")
         print(f"  {label:50s}" + "".join(cells))
     cells = [", ".join(f"{k} {v}" for k, v in sorted(results[sc]["statuses"].items()) if k != "OK") or "-"
              for sc in scenes]
