@@ -832,14 +832,24 @@ class EdgeDetector:
         if kind is ObstacleKind.WALL or (left_clipped and right_clipped):
             return foot  # a wall's foot is its line (the edges' ends are its ends, not its nearest point)
         edge = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
-        if foot is None or edge is None:
-            one = foot if foot is not None else edge
-            if one is None:
-                return None
-            # One cue alone: trusted to foot_unconfirmed_sigma of its range at the least.
-            return replace(one, range_sigma_m=max(one.range_sigma_m, self.params.foot_unconfirmed_sigma * one.range_m))
-        if abs(foot.range_m - edge.range_m) <= self.params.foot_agree * max(foot.range_m, edge.range_m):
+        if edge is None:
+            # The edges were not followed below the horizon: nothing says the outline found is
+            # the base and not a line higher up it (which would put it too far).
+            return None
+        if foot is None:
+            # The edges alone (a pole, too thin for an outline): trusted to
+            # foot_unconfirmed_sigma of its range at the least.
+            return replace(edge, range_sigma_m=max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m))
+        agree = self.params.foot_agree
+        if abs(foot.range_m - edge.range_m) <= agree * max(foot.range_m, edge.range_m):
             return foot  # confirmed: the outline's fit is the more precise
+        # The lowest outline is often a ground line in front of the base: the outline nearest
+        # where the edges end, if it confirms them, is the base.
+        near_edges = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
+                                        -math.atan(height_m / edge.range_m))
+        if near_edges is not None and abs(near_edges.range_m - edge.range_m) <= agree * max(near_edges.range_m,
+                                                                                           edge.range_m):
+            return near_edges
         # They disagree (a ground line below the base, or an edge continued by the ground's):
         # the nearer, with the disagreement as its uncertainty.
         near = min(foot, edge, key=lambda x: x.range_m)
@@ -847,26 +857,36 @@ class EdgeDetector:
 
     def _edge_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, height_m: float,
                    ends: dict[float, float | None]) -> Foot | None:
-        """A cylinder's foot from where its edges end (:meth:`_edge_bottoms`): the lower end
-        is the base's tangent point, the nearest point lower by the base arc; None with an
-        edge clipped, below the view or not followed."""
+        """A cylinder's foot from where its edges end (:meth:`_edge_bottoms`): each end is a
+        tangent point of its base, at the same range for both edges, the nearest point lower
+        by the base arc. None with an edge clipped, below the view, not followed below the
+        horizon; when the two ends disagree by more than ``foot_agree`` (a wall taken for a
+        cylinder, or an edge lost against the ground), the nearer, with the disagreement as
+        its 1-sigma."""
         if left_clipped or right_clipped:
             return None
         values = [ends.get(a, math.nan), ends.get(b, math.nan)]
-        if any(v is None for v in values):
-            return None
-        v = min((x for x in values if x is not None and math.isfinite(x)), default=math.nan)
-        if not v < 0.0:
+        if any(v is None or not v < 0.0 for v in values):
             return None
         beta = 0.5 * (b - a)
-        t_near = -v * math.cos(beta) / (1.0 - math.sin(beta))
-        nearest = height_m / t_near
-        sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * 0.5 * self.params.foot_edge_tol_px / self._f
-        return Foot(nearest, sigma, None, None)
+        f = self._f
+        feet = []
+        for v in values:
+            assert v is not None
+            t_near = -v * math.cos(beta) / (1.0 - math.sin(beta))
+            nearest = height_m / t_near
+            sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * 0.5 * self.params.foot_edge_tol_px / f
+            feet.append(Foot(nearest, sigma, None, None))
+        near, far = sorted(feet, key=lambda x: x.range_m)
+        if far.range_m - near.range_m > self.params.foot_agree * far.range_m:
+            return replace(near, range_sigma_m=max(near.range_sigma_m, far.range_m - near.range_m))
+        return near
 
     def _outline_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
-                      rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float) -> Foot | None:
-        """The foot from the obstacle's outline (docstring, 7)."""
+                      rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
+                      target_rad: float | None = None) -> Foot | None:
+        """The foot from the obstacle's outline (docstring, 7); with ``target_rad``, the
+        outline nearest that elevation at the reference bearing rather than the lowest."""
         p = self.params
         f = self._f
         margin = p.end_margin_px / f
@@ -897,7 +917,7 @@ class EdgeDetector:
             shape = _cylinder_shape(eta - centre, math.sin(beta))
             t_ref = t * shape / (1.0 - math.sin(beta))  # tan elevation at the centre bearing
         el_ref = np.arctan(t_ref)
-        peak = self._lowest_line(eta, el_ref, (b - a - 2.0 * margin) * p.foot_min_span)
+        peak = self._lowest_line(eta, el_ref, (b - a - 2.0 * margin) * p.foot_min_span, target_rad)
         if peak is None:
             return None
         eta, t, shape = eta[peak], t[peak], shape[peak]
@@ -938,11 +958,13 @@ class EdgeDetector:
         sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
         return Foot(nearest, sigma, *foot_kind)
 
-    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, min_span_rad: float) -> np.ndarray | None:
+    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, min_span_rad: float,
+                     target_rad: float | None = None) -> np.ndarray | None:
         """Mask of the pixels of the lowest outline that spans enough bearing: the pixels
         binned by the elevation they give at the reference bearing (a line of the model
         is one bin), the lowest pair of bins holding ``min_outline_px`` pixels over
-        ``min_span_rad`` and ``min_outline_span_px`` of bearing."""
+        ``min_span_rad`` and ``min_outline_span_px`` of bearing; with ``target_rad``, the
+        such pair nearest that elevation instead."""
         p = self.params
         width = p.foot_bin_px / self._f
         lo = float(el_ref.min())
@@ -950,7 +972,11 @@ class EdgeDetector:
         counts = np.bincount(idx)
         pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
         min_span = max(min_span_rad, p.min_outline_span_px / self._f)
-        for k in np.flatnonzero(pair >= p.min_outline_px).tolist():
+        candidates = np.flatnonzero(pair >= p.min_outline_px)
+        if target_rad is not None:  # nearest the target first
+            centre = lo + (candidates + 1.0) * width
+            candidates = candidates[np.argsort(np.abs(centre - target_rad), kind="stable")]
+        for k in candidates.tolist():
             mask = (idx >= k) & (idx <= k + 1)
             e = eta[mask]
             if float(e.max() - e.min()) >= min_span:
