@@ -104,6 +104,8 @@ VALLEY_RATIO = 0.3
 """A histogram valley below this fraction of the lower neighbouring peak splits two edges."""
 _RING_STEP = 4
 """Border pixels sampled to find the horizon (linear interpolation in between)."""
+_SKY_COLUMN_PX = 2.0
+"""The sky-step grid's columns are this far apart along the horizon (at the image centre)."""
 _SKY_ABOVE_RAD = math.radians(1.0)
 """The sky-step grid reaches this far above the search band (room for the sky test)."""
 _DIFF_POS = np.arange(-2.5, 3.0, 1.0)
@@ -382,7 +384,7 @@ class EdgeDetector:
         """The sky boundaries within ``search_rad`` of elevation of where this roll and pitch
         put the horizon; None when they put it outside the image.
 
-        The image is sampled on a de-rotated grid (columns 1 px apart along the horizon,
+        The image is sampled on a de-rotated grid (columns 2 px apart along the horizon,
         uniform in tan(bearing); rows 1 px apart in elevation, from ``search_rad`` + 1 deg
         down to -``search_rad``; ``cv2.remap``), smoothed along the horizon over
         ``sky_step_smooth_px``; a step is a local maximum down a column of the brightening
@@ -399,17 +401,24 @@ class EdgeDetector:
         if span is None:
             return None
         f = self._f
-        tan_eta = np.arange(math.tan(span[0]), math.tan(span[1]), 1.0 / f)
+        tan_eta = np.arange(math.tan(span[0]), math.tan(span[1]), _SKY_COLUMN_PX / f)
         top = math.tan(search_rad + _SKY_ABOVE_RAD)
         tan_el = top - np.arange(int((top + math.tan(search_rad)) * f) + 1) / f
         cam = self._grid_rays(m, tan_eta, tan_el)
-        u, v = self.camera.project_camera_points(cam)
+        k_ = self.camera.intrinsics
+        if k_.has_distortion:
+            u, v = self.camera.project_camera_points(cam)
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv_z = np.where(cam[..., 2] > 0.0, 1.0 / cam[..., 2], np.nan)
+            u, v = k_.fx * cam[..., 0] * inv_z + k_.cx, k_.fy * cam[..., 1] * inv_z + k_.cy
         b = p.border_px
-        valid = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
+        with np.errstate(invalid="ignore"):
+            valid = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
         u = np.where(valid, u, -1.0).astype(np.float32)
         v = np.where(valid, v, -1.0).astype(np.float32)
         strip = cv2.remap(gray, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT).astype(np.float32)
-        k = p.sky_step_smooth_px
+        k = max(1, round(p.sky_step_smooth_px / _SKY_COLUMN_PX))
         smooth = cv2.blur(strip, (k, 1), borderType=cv2.BORDER_REPLICATE)
         # Rows i-6 .. i+1 and the smoothing window must lie inside the image.
         ok = cv2.erode(valid.astype(np.uint8), np.ones((15, k + 2), np.uint8), borderType=cv2.BORDER_CONSTANT,
@@ -417,7 +426,8 @@ class EdgeDetector:
         upper = smooth[(tan_el > 0.0)[:, None] & ok] if ok.any() else smooth[valid]
         if upper.size == 0:
             return None
-        sky_level = float(np.percentile(upper[::3], 95.0))
+        sample = upper[::3]
+        sky_level = float(np.partition(sample, int(0.95 * (len(sample) - 1)))[int(0.95 * (len(sample) - 1))])
         d = smooth[:-2] - smooth[2:]  # d[i - 1]: row i's upper minus lower neighbour
         rows = len(tan_el)
         if rows < 10:
@@ -610,7 +620,7 @@ class EdgeDetector:
     def _sky_cover(self, steps: SkySteps | None, m: np.ndarray, offset: int, n_bins: int, band: float) -> np.ndarray:
         """Bins where the sky comes down to the horizon, or to terrain at most
         ``terrain_max_deg`` above it: a sky step (:meth:`sky_steps`) within ``band`` below
-        the horizon up to that elevation. Dilated by a bin each side (steps are 1 px apart)."""
+        the horizon up to that elevation, dilated over the gaps between the steps' columns."""
         cover = np.zeros(n_bins, dtype=bool)
         if steps is None or steps.count == 0:
             return cover
@@ -623,7 +633,9 @@ class EdgeDetector:
         near = (lx > 0.0) & (tan_el > -band) & (tan_el < math.tan(math.radians(self.params.terrain_max_deg)) + band)
         near &= (bins >= 0) & (bins < n_bins)
         cover[bins[near]] = True
-        cover[1:-1] |= cover[:-2] | cover[2:]
+        # Steps are _SKY_COLUMN_PX apart: dilate over the bins between them.
+        for _ in range(int(math.ceil(_SKY_COLUMN_PX / self.params.bin_px / 2.0))):
+            cover[1:-1] |= cover[:-2] | cover[2:]
         return cover
 
     def _bin_of(self, eta_rad: float, offset: int, n_bins: int) -> int:
@@ -759,23 +771,32 @@ class EdgeDetector:
             return out
         keep = cand & (tan_el < p.horizon_band_px / f)
         te, tl = tan_eta[keep], tan_el[keep]
+        order = np.argsort(te)
+        te, tl = te[order], tl[order]
+        found_e, found_b = [], []
         for e in bearings:
             t = math.tan(e)
-            near = np.abs(te - t) < 2.0 / f
-            if not near.any():
+            i0, i1 = np.searchsorted(te, (t - 2.0 / f, t + 2.0 / f))
+            if i1 <= i0:
                 continue
-            z = np.sort(tl[near])[::-1]  # down from the horizon
+            z = np.sort(tl[i0:i1])[::-1]  # down from the horizon
             step = -np.diff(z) * f / (1.0 + z[1:] * z[1:])  # gaps in px of elevation
             gaps = np.flatnonzero(step > p.foot_edge_gap_px)
-            bottom = float(z[gaps[0]] if len(gaps) else z[-1])
-            # Below the view? The point a gap below the bottom, inside the usable image or not.
-            el = math.atan(bottom) - (p.foot_edge_gap_px + 1.0) / f
-            ce = math.cos(el)
-            ray = np.array([ce * math.cos(e), ce * math.sin(e), -math.sin(el)]) @ m
-            u, v = self.camera.project_camera_points(ray[None, :])
-            b = p.border_px
-            inside = bool(np.isfinite(u[0]) and b <= u[0] <= self._w - 1 - b and b <= v[0] <= self._h - 1 - b)
-            out[e] = bottom if inside else None
+            found_e.append(e)
+            found_b.append(float(z[gaps[0]] if len(gaps) else z[-1]))
+        if not found_e:
+            return out
+        # Below the view? The point a gap below each bottom, inside the usable image or not.
+        eta = np.array(found_e)
+        el = np.arctan(np.array(found_b)) - (p.foot_edge_gap_px + 1.0) / f
+        ce = np.cos(el)
+        rays = np.stack([ce * np.cos(eta), ce * np.sin(eta), -np.sin(el)], axis=1) @ m
+        u, v = self.camera.project_camera_points(rays)
+        b = p.border_px
+        with np.errstate(invalid="ignore"):
+            inside = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
+        for e, bottom, ok in zip(found_e, found_b, inside.tolist()):
+            out[e] = bottom if ok else None
         return out
 
     def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None,

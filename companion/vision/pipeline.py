@@ -218,12 +218,15 @@ class VisionPipeline:
         # Near the predicted horizon first, so that a long line farther off (a wall's top)
         # does not outvote a horizon the attitude is right about; farther only if none.
         near_rad = min(checks.attitude_mismatch_max_rad + _NEAR_MARGIN_RAD, checks.horizon_search_rad)
-        steps = self.detector.sky_steps(gray, roll_rad, pitch_rad, checks.horizon_search_rad)
+        steps = self.detector.sky_steps(gray, roll_rad, pitch_rad, near_rad)
         fit = None
         if steps is not None:
             fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, near_rad)
             if fit is None:
-                fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, checks.horizon_search_rad)
+                wide = self.detector.sky_steps(gray, roll_rad, pitch_rad, checks.horizon_search_rad)
+                if wide is not None:
+                    steps = wide
+                    fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, checks.horizon_search_rad)
         d_roll = d_pitch = None
         if fit is not None:
             d_roll = fit.roll_rad - roll_rad if fit.roll_checked else None
