@@ -106,6 +106,8 @@ _RING_STEP = 4
 """Border pixels sampled to find the horizon (linear interpolation in between)."""
 _SKY_COLUMN_PX = 2.0
 """The sky-step grid's columns are this far apart along the horizon (at the image centre)."""
+_SKY_STEPS_PER_COLUMN = 2
+"""Sky steps kept per grid column, from the top."""
 _SKY_ABOVE_RAD = math.radians(1.0)
 """The sky-step grid reaches this far above the search band (room for the sky test)."""
 _DIFF_POS = np.arange(-2.5, 3.0, 1.0)
@@ -390,7 +392,8 @@ class EdgeDetector:
         ``sky_step_smooth_px``; a step is a local maximum down a column of the brightening
         upwards over 2 px (the above-minus-below difference) of at least ``sky_step_min``
         levels, located to sub-pixel by a parabola, with the mean of the 5 px above it at
-        least ``sky_ratio`` of the sky's brightness (sky above it). A hazy horizon (sky a
+        least ``sky_ratio`` of the sky's brightness (sky above it); the highest two in each
+        column are kept. A hazy horizon (sky a
         few per cent above the airlight, no Canny edge), a sharp one, a treeline's or
         hill's top and an obstacle's top are all such steps; ground texture (ground above
         the step) and the sky's own gradient (darker upwards) are not.
@@ -438,6 +441,10 @@ class EdgeDetector:
         peak = (di >= d[i - 2]) & (di > d[i]) & (di >= p.sky_step_min) & ok[i]
         above = (cs[i - 2] - cs[i - 7]) * 0.2
         peak &= above >= p.sky_ratio * sky_level
+        # The sky's boundary is a column's highest step (or the next, under a cloud's base):
+        # the hazy ground below the horizon is nearly as bright as the sky, and its field
+        # edges are steps too, but never above the horizon.
+        peak &= np.cumsum(peak, axis=0) <= _SKY_STEPS_PER_COLUMN
         r, c = np.nonzero(peak)
         if len(r) == 0:
             return SkySteps(np.empty(0), np.empty(0), np.empty(0), sky_level)

@@ -1,0 +1,149 @@
+"""The vision pipeline on the SITL's textured scene (camera.scene: textured): haze, a
+textured ground, clouds, a treeline or hills on the horizon, textured obstacle surfaces.
+
+Frames are rendered by sitl.camera at a known attitude and given to the pipeline with
+that attitude; expected bearings come from the scene's geometry (eqs (4)-(5)), never
+from the pipeline.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from companion import config as cfg
+from companion.vision import CameraModel, VisionPipeline
+from companion.vision.pipeline import VisionStatusKind
+from sitl.camera import CameraPose, Renderer
+from sitl.world import World
+
+ALT = 50.0
+DEG = math.pi / 180.0
+
+
+def _frame(obstacles, roll_deg=0.0, pitch_deg=0.0, heading_deg=0.0, north=0.0, east=0.0, **camera):
+    world = World.from_config(cfg.World.model_validate({"obstacles": obstacles}), ALT)
+    renderer = Renderer(cfg.Camera(scene="textured", **camera), cfg.Sensor(), world)
+    return renderer.render(CameraPose(north, east, ALT, heading_deg * DEG, roll_deg * DEG, pitch_deg * DEG))
+
+
+def _pipeline(detection_range_m=None) -> VisionPipeline:
+    return VisionPipeline(CameraModel.from_config(cfg.Camera(), cfg.Sensor()), detection_range_m=detection_range_m)
+
+
+LOOKS = [
+    {},
+    {"horizon": "treeline", "horizon_distance_m": 1500.0, "horizon_height_m": 30.0},
+    {"horizon": "treeline", "horizon_distance_m": 400.0, "horizon_height_m": 40.0},
+    {"horizon": "hills", "horizon_distance_m": 800.0, "horizon_height_m": 20.0},
+    {"visibility_m": 2000.0, "cloud_cover": 0.6},
+    {"noise_sigma": 3.0, "blur_px": 0.7, "exposure_gain": 0.7},
+]
+
+
+@pytest.mark.parametrize("look", LOOKS)
+@pytest.mark.parametrize("roll_deg,pitch_deg,heading_deg", [(0, 0, 0), (40, -8, 130), (-35, 7, -60)])
+def test_an_obstacle_free_textured_frame_is_checked_and_empty(look, roll_deg, pitch_deg, heading_deg):
+    # GIVEN sky, haze, clouds, textured ground and (in some) a treeline or hills below the
+    # flight altitude, no obstacle, the true attitude
+    img = _frame([], roll_deg, pitch_deg, heading_deg, 300.0, -700.0, **look)
+    pipeline = _pipeline()
+    m = pipeline.process(img, 0.0, roll_deg * DEG, pitch_deg * DEG, heading_deg * DEG, ALT)
+    # THEN the hazy horizon is found where the attitude puts it (main: ATTITUDE_MISMATCH on
+    # most such frames) and nothing is reported: ground lines, clouds and terrain are not obstacles
+    status = pipeline.last_status
+    assert status is not None and status.kind is VisionStatusKind.OK, status
+    assert status.pitch_disagreement_rad is not None and abs(status.pitch_disagreement_rad) < 0.3 * DEG
+    assert m is not None and m.obstacles == ()
+
+
+def _tangents(north, east, radius):
+    rho, eta = math.hypot(north, east), math.atan2(east, north)
+    half = math.asin(radius / rho)
+    return eta - half, eta + half
+
+
+@pytest.mark.parametrize("roll_deg,pitch_deg", [(0, 0), (30, -5), (-40, 6)])
+@pytest.mark.parametrize("radius", [1.0, 6.0])
+def test_a_textured_cylinder_is_one_obstacle_with_its_tangent_bearings(roll_deg, pitch_deg, radius):
+    # GIVEN a bark or concrete cylinder 70 m ahead, 20 deg right, taller than the flight
+    north, east = 70.0 * math.cos(20 * DEG), 70.0 * math.sin(20 * DEG)
+    img = _frame([{"type": "cylinder", "center_ne_m": [north, east], "radius_m": radius, "height_m": 120.0}],
+                 roll_deg, pitch_deg, horizon="treeline")
+    m = _pipeline().process(img, 0.0, roll_deg * DEG, pitch_deg * DEG, 0.0, ALT)
+    # THEN one obstacle (its surface texture does not split it), edges on the tangents (4)-(5)
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    left, right = _tangents(north, east, radius)
+    assert ob.left_bearing_rad == pytest.approx(left, abs=0.1 * DEG)
+    assert ob.right_bearing_rad == pytest.approx(right, abs=0.1 * DEG)
+
+
+@pytest.mark.parametrize("look", [{}, {"horizon": "treeline"}])
+@pytest.mark.parametrize("roll_err_deg", [5.0, -5.0])
+def test_a_textured_frame_with_a_5_deg_roll_error_is_refused_with_the_disagreement(look, roll_err_deg):
+    # GIVEN a textured frame measured with the roll 5 deg off
+    img = _frame([], 10.0, 2.0, **look)
+    pipeline = _pipeline()
+    # THEN the hazy horizon shows the disagreement: refused, not read as obstacles
+    assert pipeline.process(img, 0.0, (10.0 + roll_err_deg) * DEG, 2.0 * DEG) is None
+    status = pipeline.last_status
+    assert status is not None and status.kind is VisionStatusKind.ATTITUDE_MISMATCH
+    assert status.roll_disagreement_rad == pytest.approx(-roll_err_deg * DEG, abs=0.3 * DEG)
+
+
+@pytest.mark.parametrize("pitch_err_deg", [5.0, -5.0])
+def test_a_textured_frame_with_a_5_deg_pitch_error_is_refused(pitch_err_deg):
+    # GIVEN a textured frame (no terrain) measured with the pitch 5 deg off
+    img = _frame([], 10.0, 2.0)
+    pipeline = _pipeline()
+    # THEN refused (known limitation: the disagreement reported is that of a ground line or
+    # a cloud base within the near search band, not the error; README)
+    assert pipeline.process(img, 0.0, 10.0 * DEG, (2.0 + pitch_err_deg) * DEG) is None
+    status = pipeline.last_status
+    assert status is not None and status.kind is VisionStatusKind.ATTITUDE_MISMATCH
+
+
+def test_a_cylinder_ranged_beyond_the_detection_range_is_tracked_not_reported():
+    # GIVEN a 4 m cylinder 220 m ahead (every obstacle is drawn on the textured scene) and
+    # one 60 m ahead, r_det 100 m
+    obstacles = [{"type": "cylinder", "center_ne_m": [220.0, -40.0], "radius_m": 4.0, "height_m": 130.0},
+                 {"type": "cylinder", "center_ne_m": [60.0, 25.0], "radius_m": 3.0, "height_m": 130.0}]
+    img = _frame(obstacles, 0.0, -3.0)
+    pipeline = _pipeline(detection_range_m=100.0)
+    m = pipeline.process(img, 0.0, 0.0, -3.0 * DEG, 0.0, ALT)
+    # THEN the far one is ranged to its nearest point (rho - R = 219.6 m) and tracked, not
+    # reported; the near one is reported, unranged: its foot, atan(50 / 62.2) = 38.8 deg
+    # down, is below the view (the bottom edge at 20 deg right of the nose, 3 deg nose-down:
+    # atan(tan(39.9 deg) cos(20 deg)) = 38.1 deg down; a foot out of view is near)
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    left, right = _tangents(60.0, 25.0, 3.0)
+    assert ob.left_bearing_rad == pytest.approx(left, abs=0.1 * DEG)
+    assert ob.right_bearing_rad == pytest.approx(right, abs=0.1 * DEG)
+    overlay = pipeline.last_overlay
+    assert overlay is not None and overlay.detections is not None
+    far = [d for d in overlay.detections.detections if d.right_bearing_rad < 0.0]
+    assert len(far) == 1 and far[0].foot is not None
+    assert far[0].foot.range_m == pytest.approx(math.hypot(220.0, 40.0) - 4.0, rel=0.05)
+
+
+def test_a_saturated_textured_frame_is_unhealthy():
+    # GIVEN the textured scene at 4x exposure: the sky and most of the ground clip to white
+    img = _frame([{"type": "cylinder", "center_ne_m": [60, 0], "radius_m": 4}], exposure_gain=4.0)
+    pipeline = _pipeline()
+    # THEN camera unhealthy, not an obstacle filling the view
+    assert pipeline.process(img, 0.0, 0.0, 0.0) is None
+    status = pipeline.last_status
+    assert status is not None and status.kind is VisionStatusKind.UNHEALTHY
+    assert status.reason.startswith("saturated exposure")
+
+
+def test_a_textured_frame_without_the_horizon_in_view_says_so():
+    # GIVEN the nose 60 deg down over textured ground: no horizon in the image
+    img = _frame([], 0.0, -60.0)
+    pipeline = _pipeline()
+    assert pipeline.process(img, 0.0, 0.0, -60.0 * DEG) is None
+    status = pipeline.last_status
+    assert status is not None and status.kind is VisionStatusKind.NO_HORIZON
