@@ -620,7 +620,8 @@ class EdgeDetector:
         eta_o = np.arctan(tan_eta[outline])
         bottoms = {}
         if height_m is not None:
-            bottoms = self._edge_bottoms([e for e, _ in edge_list], tan_eta, tan_el, ahead & vertical, m)
+            bottoms = self._edge_bottoms([e for e, _ in edge_list], tan_eta, tan_el, ahead & vertical, m, bins, offset,
+                                         n_bins)
         detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
@@ -766,7 +767,7 @@ class EdgeDetector:
         return x + np.where(along_row, offset, 0.0), y + np.where(along_row, 0.0, offset)
 
     def _edge_bottoms(self, bearings: list[float], tan_eta: np.ndarray, tan_el: np.ndarray, cand: np.ndarray,
-                      m: np.ndarray) -> dict[float, float | None]:
+                      m: np.ndarray, bins: np.ndarray, offset: int, n_bins: int) -> dict[float, float | None]:
         """Where each vertical edge, followed down from the horizon, ends: tan(elevation) of
         its lowest pixel before a gap of ``foot_edge_gap_px``, or None when it runs out of
         the image (the foot below the view). A silhouette edge ends at the obstacle's foot
@@ -776,7 +777,16 @@ class EdgeDetector:
         out: dict[float, float | None] = {}
         if not bearings:
             return out
-        keep = cand & (tan_el < p.horizon_band_px / f)
+        # Only the pixels in the bins around an edge's bearing (a lookup, not a search).
+        near_edge = np.zeros(n_bins, dtype=bool)
+        reach = int(math.ceil(2.0 / p.bin_px)) + 1
+        for e in bearings:
+            k = self._bin_of(e, offset, n_bins)
+            near_edge[max(0, k - reach): k + reach + 1] = True
+        in_bins = (bins >= 0) & (bins < n_bins)
+        keep = cand & in_bins
+        keep[keep] = near_edge[bins[keep]]
+        keep &= tan_el < p.horizon_band_px / f
         te, tl = tan_eta[keep], tan_el[keep]
         order = np.argsort(te)
         te, tl = te[order], tl[order]
