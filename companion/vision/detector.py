@@ -30,8 +30,11 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    horizon (elevation 0, known from the attitude) over its bearings, and its
    silhouette edges cross the horizon. The bearings along the horizon, from where it
    enters the image to where it leaves it, are cut at the vertical edges that cross it;
-   an interval over which the horizon's own edge is missing is an obstacle, bounded by
-   its two edges (or by the image border: a clipped edge). Obstacles lower than the
+   an interval over which the sky does not come down to the horizon (no sky step,
+   :meth:`EdgeDetector.sky_steps`, on it or up to ``terrain_max_deg`` above it: a hazy
+   horizon has no Canny edge, a treeline or hills sit on it) is an obstacle, bounded by
+   its two edges (or by the image border: a clipped edge). Adjacent such intervals are
+   one obstacle (a textured surface's own vertical edges: bark, panel joints, windows). Obstacles lower than the
    aircraft do not reach the horizon and are flown over: they are not reported, as the
    geometric sensor does not report them. A frame without a single edge has no
    horizon either: an obstacle fills the view (both edges clipped).
@@ -74,7 +77,8 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    at bearing eta at range D / cos(eta - eta_n) (:class:`companion.messages.Foot`).
    1-sigma: the fit's RMS over sqrt(n) with a floor ``foot_floor_px``, through
    d(range) = range^2 / h (1 + tan^2 delta) d(delta). A cylinder with one edge clipped
-   (half-width unknown) or a foot below the image gives no range.
+   (half-width unknown) or a foot below the image gives no range. A cylinder's foot is
+   checked against where its silhouette edges end below (:meth:`EdgeDetector._foot`).
 
 Needs the horizon in view (|pitch| below the vertical half field of view): a frame
 without it gives no measurement (None). Occlusion: an obstacle in front of another

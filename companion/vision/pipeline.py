@@ -17,10 +17,11 @@ says what came of it (:class:`VisionStatus`):
 2. **Horizon in view** (``NO_HORIZON``): the detector needs the horizon across the
    image (|pitch| below the vertical half field of view, roll not too steep for it).
 3. **Attitude against the horizon** (``ATTITUDE_MISMATCH``). The obstacle cue is the
-   horizon's own edge missing over an interval, so the horizon the attitude predicts
-   must lie on the image's horizon to the pixel: 1 deg of pitch is 5.6 px at 640 px and
-   90 deg, and turns an empty frame into a wall. The detector fits the horizon line in
-   the image near the predicted one (:meth:`EdgeDetector.fit_horizon`: first within
+   sky not coming down to the horizon over an interval, so the horizon the attitude
+   predicts must lie on the image's horizon to the pixel: 1 deg of pitch is 5.6 px at
+   640 px and 90 deg, and turns an empty frame into a wall. The detector fits the
+   horizon line through the image's sky steps (:meth:`EdgeDetector.sky_steps`; a hazy
+   horizon has no Canny edge) near the predicted one (:meth:`EdgeDetector.fit_horizon`: first within
    ``vision.attitude_mismatch_max_deg`` + 1 deg of elevation, so that a long line
    farther off, such as a wall's top, cannot outvote a horizon the attitude is right
    about; then, if none, within ``vision.horizon_search_deg``); the line gives a roll
