@@ -89,6 +89,7 @@ reported; of like shade, they merge into one extent bounded by the outer edges.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import cv2
@@ -439,16 +440,15 @@ class EdgeDetector:
         rows = len(tan_el)
         if rows < 10:
             return None
-        cs = np.cumsum(smooth, axis=0)
+        box = cv2.blur(smooth, (1, 5), borderType=cv2.BORDER_REPLICATE)  # box[j]: mean of rows j-2 .. j+2
+        di = d[6:rows - 3]  # rows i = 7 .. rows - 3
+        peak = (di >= d[5:rows - 4]) & (di > d[7:rows - 2]) & (di >= p.sky_step_min) & ok[7:rows - 2]
+        peak &= box[3:rows - 6] >= p.sky_ratio * sky_level  # the 5 rows i-6 .. i-2 above the step
         i = np.arange(7, rows - 2)
-        di = d[i - 1]
-        peak = (di >= d[i - 2]) & (di > d[i]) & (di >= p.sky_step_min) & ok[i]
-        above = (cs[i - 2] - cs[i - 7]) * 0.2
-        peak &= above >= p.sky_ratio * sky_level
         # The sky's boundary is a column's highest step (or the next, under a cloud's base):
         # the hazy ground below the horizon is nearly as bright as the sky, and its field
         # edges are steps too, but never above the horizon.
-        peak &= np.cumsum(peak, axis=0) <= _SKY_STEPS_PER_COLUMN
+        peak &= np.cumsum(peak, axis=0, dtype=np.uint8) <= _SKY_STEPS_PER_COLUMN
         r, c = np.nonzero(peak)
         if len(r) == 0:
             return SkySteps(np.empty(0), np.empty(0), np.empty(0), sky_level)
@@ -622,10 +622,10 @@ class EdgeDetector:
         edge_list = self._vertical_edges(gray, x[v], y[v], gx[v], gy[v], bins[v], n_bins, tan_el[v], m, band)
         outline = ahead & ~vertical & ~on_horizon
         eta_o = np.arctan(tan_eta[outline])
-        bottoms = {}
-        if height_m is not None:
-            bottoms = self._edge_bottoms([e for e, _ in edge_list], tan_eta, tan_el, ahead & vertical, m, bins, offset,
-                                         n_bins)
+
+        def bottoms(bearings: list[float]) -> dict[float, float | None]:
+            return self._edge_bottoms(bearings, tan_eta, tan_el, ahead & vertical, m, bins, offset, n_bins)
+
         detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
@@ -821,7 +821,7 @@ class EdgeDetector:
         return out
 
     def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None,
-                   bottoms: dict[float, float | None] | None = None) -> list[Detection]:
+                   bottoms_of: Callable[[list[float]], dict[float, float | None]] | None = None) -> list[Detection]:
         """Cut the horizon at the edges; intervals without horizon are obstacles."""
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
@@ -847,11 +847,14 @@ class EdgeDetector:
             else:
                 found.append((a, b, i == 0, i == len(bearings) - 2))
         out = []
+        bottoms: dict[float, float | None] = {}
+        if height_m is not None and bottoms_of is not None:  # the obstacles' unclipped edges only
+            bottoms = bottoms_of([e for a, b, lc, rc in found for e, c in ((a, lc), (b, rc)) if not c])
         for a, b, left_clipped, right_clipped in found:
             kind, evidence, rel = self._classify(a, b, left_clipped, right_clipped, eta_o, tan_o)
             foot = None
             if height_m is not None:
-                ends = {e: (bottoms or {}).get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))
+                ends = {e: bottoms.get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))
                         if not clipped}
                 foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends)
             out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot))
