@@ -30,8 +30,11 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    horizon (elevation 0, known from the attitude) over its bearings, and its
    silhouette edges cross the horizon. The bearings along the horizon, from where it
    enters the image to where it leaves it, are cut at the vertical edges that cross it;
-   an interval over which the horizon's own edge is missing is an obstacle, bounded by
-   its two edges (or by the image border: a clipped edge). Obstacles lower than the
+   an interval over which the sky does not come down to the horizon (no sky step,
+   :meth:`EdgeDetector.sky_steps`, on it or up to ``terrain_max_deg`` above it: a hazy
+   horizon has no Canny edge, a treeline or hills sit on it) is an obstacle, bounded by
+   its two edges (or by the image border: a clipped edge). Adjacent such intervals are
+   one obstacle (a textured surface's own vertical edges: bark, panel joints, windows). Obstacles lower than the
    aircraft do not reach the horizon and are flown over: they are not reported, as the
    geometric sensor does not report them. A frame without a single edge has no
    horizon either: an obstacle fills the view (both edges clipped).
@@ -74,7 +77,8 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    at bearing eta at range D / cos(eta - eta_n) (:class:`companion.messages.Foot`).
    1-sigma: the fit's RMS over sqrt(n) with a floor ``foot_floor_px``, through
    d(range) = range^2 / h (1 + tan^2 delta) d(delta). A cylinder with one edge clipped
-   (half-width unknown) or a foot below the image gives no range.
+   (half-width unknown) or a foot below the image gives no range. A cylinder's foot is
+   checked against where its silhouette edges end below (:meth:`EdgeDetector._foot`).
 
 Needs the horizon in view (|pitch| below the vertical half field of view): a frame
 without it gives no measurement (None). Occlusion: an obstacle in front of another
@@ -85,7 +89,8 @@ reported; of like shade, they merge into one extent bounded by the outer edges.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -104,6 +109,12 @@ VALLEY_RATIO = 0.3
 """A histogram valley below this fraction of the lower neighbouring peak splits two edges."""
 _RING_STEP = 4
 """Border pixels sampled to find the horizon (linear interpolation in between)."""
+_SKY_COLUMN_PX = 2.0
+"""The sky-step grid's columns are this far apart along the horizon (at the image centre)."""
+_SKY_STEPS_PER_COLUMN = 2
+"""Sky steps kept per grid column, from the top."""
+_SKY_ABOVE_RAD = math.radians(1.0)
+"""The sky-step grid reaches this far above the search band (room for the sky test)."""
 _DIFF_POS = np.arange(-2.5, 3.0, 1.0)
 _ONES = np.ones(6)
 
@@ -163,11 +174,37 @@ class DetectionParams:
     foot_floor_px: float = 0.3
     """Error of a fitted foot that more pixels do not reduce (anti-aliasing of near-horizontal
     edges, the horizon fit's pitch), px: the floor of the foot's 1-sigma."""
+    foot_edge_gap_px: float = 12.0
+    """A silhouette edge followed down from the horizon ends at the first gap this long in its
+    pixels: there it meets the ground (its foot), px."""
+    foot_edge_tol_px: float = 3.0
+    """Twice the 1-sigma of where a silhouette edge ends, px."""
+    foot_agree: float = 0.15
+    """A cylinder's outline foot and its edges' ends confirm each other when their ranges
+    differ by at most this fraction."""
+    foot_unconfirmed_sigma: float = 0.25
+    """A foot range from one cue alone (the outline or the edges' ends) has a 1-sigma of at
+    least this fraction of it: it is gated beyond the detection range only when far beyond."""
+    sky_step_min: float = 4.0
+    """A sky boundary (the horizon, a treeline's or an obstacle's top) is a brightening upwards
+    along the world vertical of at least this many grey levels over 2 px, after smoothing
+    along the horizon (a hazy horizon: the sky 10-13 levels above the airlight)."""
+    sky_step_smooth_px: int = 7
+    """Smoothing along the horizon before the sky-step search, px (noise falls as its root)."""
+    sky_ratio: float = 0.8
+    """Above a sky step the image must be at least this fraction of the sky's brightness (the
+    frame's 95th percentile above the predicted horizon): sky, not the lit side of a
+    darker surface (an obstacle's window rows, a field beyond a hedge)."""
+    terrain_max_deg: float = 1.5
+    """A sky boundary up to this elevation above the horizon is terrain (a treeline or hills
+    on the horizon): the horizon counts as present there. An obstacle whose top is lower
+    is taken for terrain."""
 
     def __post_init__(self) -> None:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
                     "min_outline_span_px", "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
-                    "foot_bin_px", "foot_floor_px")
+                    "foot_bin_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px", "foot_agree",
+                    "foot_unconfirmed_sigma")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -191,6 +228,14 @@ class DetectionParams:
                              f"4 px from an edge pixel), got {self.border_px!r}")
         if not 0.0 < self.foot_min_span <= 1.0:
             raise ValueError(f"DetectionParams.foot_min_span must be in (0, 1], got {self.foot_min_span!r}")
+        if not (isinstance(self.sky_step_smooth_px, int) and self.sky_step_smooth_px >= 1):
+            raise ValueError(f"DetectionParams.sky_step_smooth_px must be an integer >= 1, got {self.sky_step_smooth_px!r}")
+        if not (isinstance(self.sky_step_min, (int, float)) and self.sky_step_min > 0.0):
+            raise ValueError(f"DetectionParams.sky_step_min must be a positive number, got {self.sky_step_min!r}")
+        if not 0.0 < self.sky_ratio <= 1.0:
+            raise ValueError(f"DetectionParams.sky_ratio must be in (0, 1], got {self.sky_ratio!r}")
+        if not 0.0 <= self.terrain_max_deg < 10.0:
+            raise ValueError(f"DetectionParams.terrain_max_deg must be in [0, 10), got {self.terrain_max_deg!r}")
         if self.min_model_gap_px < 0.0:
             raise ValueError(f"DetectionParams.min_model_gap_px must be >= 0, got {self.min_model_gap_px!r}")
 
@@ -265,6 +310,25 @@ class HorizonFit:
     fitted (the line's offset), the roll is the one given."""
 
 
+@dataclass(frozen=True, eq=False)
+class SkySteps:
+    """Sky boundaries near the predicted horizon (:meth:`EdgeDetector.sky_steps`): where the
+    image brightens upwards along the world vertical with sky above it."""
+
+    xn: np.ndarray
+    """Normalised (undistorted) image coordinates of each step, so any attitude can
+    de-rotate them."""
+    yn: np.ndarray
+    tan_el: np.ndarray
+    """tan(elevation) of each step at the attitude it was looked for with."""
+    sky_level: float
+    """The sky's brightness the steps were judged against, grey levels."""
+
+    @property
+    def count(self) -> int:
+        return len(self.xn)
+
+
 class EdgeDetector:
     """Canny + vertical-edge histogram + horizon occlusion (module docstring)."""
 
@@ -313,6 +377,7 @@ class EdgeDetector:
         gy = g[idx + w].astype(np.float64) - g[idx - w]
         k = self.camera.intrinsics
         if k.has_distortion:
+            assert self.camera.ray_x is not None and self.camera.ray_y is not None, "a distorted camera has its ray table"
             xn, yn = np.take(self.camera.ray_x, idx), np.take(self.camera.ray_y, idx)
         else:  # the ray table is linear: compute it (no scattered reads of a large table)
             xn, yn = (x - k.cx) * (1.0 / k.fx), (y - k.cy) * (1.0 / k.fy)
@@ -322,42 +387,115 @@ class EdgeDetector:
         """Whether this roll and pitch put the horizon across the usable image."""
         return self._horizon_span(self.camera.level_from_camera(roll_rad, pitch_rad)) is not None
 
-    def fit_horizon(self, frame: FrameEdges, roll_rad: float, pitch_rad: float,
+    def sky_steps(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, search_rad: float) -> SkySteps | None:
+        """The sky boundaries within ``search_rad`` of elevation of where this roll and pitch
+        put the horizon; None when they put it outside the image.
+
+        The image is sampled on a de-rotated grid (columns 2 px apart along the horizon,
+        uniform in tan(bearing); rows 1 px apart in elevation, from ``search_rad`` + 1 deg
+        down to -``search_rad``; ``cv2.remap``), smoothed along the horizon over
+        ``sky_step_smooth_px``; a step is a local maximum down a column of the brightening
+        upwards over 2 px (the above-minus-below difference) of at least ``sky_step_min``
+        levels, located to sub-pixel by a parabola, with the mean of the 5 px above it at
+        least ``sky_ratio`` of the sky's brightness (sky above it); the highest two in each
+        column are kept. A hazy horizon (sky a
+        few per cent above the airlight, no Canny edge), a sharp one, a treeline's or
+        hill's top and an obstacle's top are all such steps; ground texture (ground above
+        the step) and the sky's own gradient (darker upwards) are not.
+        """
+        p = self.params
+        m = self.camera.level_from_camera(roll_rad, pitch_rad)
+        span = self._horizon_span(m)
+        if span is None:
+            return None
+        f = self._f
+        tan_eta = np.arange(math.tan(span[0]), math.tan(span[1]), _SKY_COLUMN_PX / f)
+        top = math.tan(search_rad + _SKY_ABOVE_RAD)
+        tan_el = top - np.arange(int((top + math.tan(search_rad)) * f) + 1) / f
+        cam = self._grid_rays(m, tan_eta, tan_el)
+        k_ = self.camera.intrinsics
+        if k_.has_distortion:
+            u, v = self.camera.project_camera_points(cam)
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv_z = np.where(cam[..., 2] > 0.0, 1.0 / cam[..., 2], np.nan)
+            u, v = k_.fx * cam[..., 0] * inv_z + k_.cx, k_.fy * cam[..., 1] * inv_z + k_.cy
+        b = p.border_px
+        with np.errstate(invalid="ignore"):
+            valid = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
+        u = np.where(valid, u, -1.0).astype(np.float32)
+        v = np.where(valid, v, -1.0).astype(np.float32)
+        strip = cv2.remap(gray, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT).astype(np.float32)
+        k = max(1, round(p.sky_step_smooth_px / _SKY_COLUMN_PX))
+        smooth = cv2.blur(strip, (k, 1), borderType=cv2.BORDER_REPLICATE)
+        # Rows i-6 .. i+1 and the smoothing window must lie inside the image.
+        ok = cv2.erode(valid.astype(np.uint8), np.ones((15, k + 2), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                       borderValue=0).astype(bool)
+        upper = smooth[(tan_el > 0.0)[:, None] & ok] if ok.any() else smooth[valid]
+        if upper.size == 0:
+            return None
+        sample = upper[::3]
+        sky_level = float(np.partition(sample, int(0.95 * (len(sample) - 1)))[int(0.95 * (len(sample) - 1))])
+        d = smooth[:-2] - smooth[2:]  # d[i - 1]: row i's upper minus lower neighbour
+        rows = len(tan_el)
+        if rows < 10:
+            return None
+        box = cv2.blur(smooth, (1, 5), borderType=cv2.BORDER_REPLICATE)  # box[j]: mean of rows j-2 .. j+2
+        di = d[6:rows - 3]  # rows i = 7 .. rows - 3
+        peak = (di >= d[5:rows - 4]) & (di > d[7:rows - 2]) & (di >= p.sky_step_min) & ok[7:rows - 2]
+        peak &= box[3:rows - 6] >= p.sky_ratio * sky_level  # the 5 rows i-6 .. i-2 above the step
+        i = np.arange(7, rows - 2)
+        # The sky's boundary is a column's highest step (or the next, under a cloud's base):
+        # the hazy ground below the horizon is nearly as bright as the sky, and its field
+        # edges are steps too, but never above the horizon.
+        peak &= np.cumsum(peak, axis=0, dtype=np.uint8) <= _SKY_STEPS_PER_COLUMN
+        r, c = np.nonzero(peak)
+        if len(r) == 0:
+            return SkySteps(np.empty(0), np.empty(0), np.empty(0), sky_level)
+        row = i[r]
+        d0, d1, d2 = d[row - 2, c], d[row - 1, c], d[row, c]
+        curv = d0 - 2.0 * d1 + d2
+        frac = np.where(curv < 0.0, 0.5 * (d0 - d2) / np.where(curv < 0.0, curv, -1.0), 0.0)
+        t_el = tan_el[0] - (row + np.clip(frac, -0.5, 0.5)) / f
+        t_eta = tan_eta[c]
+        ce = np.sqrt(1.0 + t_eta * t_eta)
+        ray = m[0][:, None] + m[1][:, None] * t_eta[None, :] - m[2][:, None] * (t_el * ce)[None, :]
+        return SkySteps(ray[0] / ray[2], ray[1] / ray[2], t_el, sky_level)
+
+    def _grid_rays(self, m: np.ndarray, tan_eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
+        """(rows, cols, 3) camera-frame rays of the level directions at bearings tan_eta
+        (columns) and elevations tan_el (rows): (1, t, -s sqrt(1 + t^2)) turned by m^T."""
+        ce = np.sqrt(1.0 + tan_eta * tan_eta)
+        a = m[0][None, :] + tan_eta[:, None] * m[1][None, :]          # (cols, 3)
+        b = ce[:, None] * m[2][None, :]                                # (cols, 3)
+        return a[None, :, :] - tan_el[:, None, None] * b[None, :, :]
+
+    def fit_horizon(self, steps: SkySteps, roll_rad: float, pitch_rad: float,
                     search_rad: float) -> HorizonFit | None:
-        """The horizon line in the image, looked for within ``search_rad`` of elevation of
-        where this roll and pitch put it; None when too little of it shows.
+        """The horizon line in the image, from the sky steps (:meth:`sky_steps`, found at this
+        roll and pitch) within ``search_rad`` of elevation of where this roll and pitch put
+        it; None when too little of it shows.
 
         The horizon is the image of the level plane's directions, the line
         d . (x_n, y_n, 1) = 0 with d the world down in camera axes,
         d = (sin(phi) cos(theta), cos(phi) cos(theta), -sin(theta)): a line fitted
-        through its pixels gives roll and pitch. Candidates are edge pixels whose
-        gradient lies within 30 deg of the image vertical, re-located to sub-pixel
-        along their row or column; a RANSAC over pairs far apart along the predicted
-        line (deterministic: evenly spaced pairs at three separations) keeps the line
-        with most pixels within ``horizon_fit_tol_px``, refined by total least squares
-        on them, then on those within half of it. Obstacle tops and feet and low
-        obstacles' outlines near the horizon are outliers to it. A horizon shorter than
+        through its steps gives roll and pitch. A RANSAC over pairs far apart along the
+        predicted line (deterministic: evenly spaced pairs at three separations) keeps
+        the line with most steps within ``horizon_fit_tol_px``, refined by total least
+        squares on them, then on those within half of it. Obstacle tops, a treeline's
+        crowns and cloud bases are outliers to it. A horizon shorter than
         ``horizon_fit_min_span_px`` (obstacles across most of the view) gives its offset
         only: the pitch, with the roll as given (``roll_checked`` False).
         """
         p = self.params
         m = self.camera.level_from_camera(roll_rad, pitch_rad)
-        xn, yn, gx, gy = frame.xn, frame.yn, frame.gx, frame.gy
         d0, d1, d2 = m[2]
-        lz = d0 * xn + d1 * yn + d2
-        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
-        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
-        tx, ty = d0 - xn * d2, d1 - yn * d2
-        g_dot_t = gx * tx + gy * ty
-        near = (lx > 0.0) & (np.abs(lz) < math.tan(search_rad) * np.sqrt(lx * lx + ly * ly))
-        near &= g_dot_t * g_dot_t >= self._cos2_horizon * (gx * gx + gy * gy) * (tx * tx + ty * ty)
-        sel = np.flatnonzero(near)
+        sel = np.flatnonzero(np.abs(steps.tan_el) < math.tan(search_rad))
         if len(sel) < p.horizon_offset_min_px:
             return None
         stride = -(-len(sel) // p.horizon_fit_max_px)
         sel = sel[::stride]
-        u, v = self._subpixel_position(frame.gray, frame.x[sel], frame.y[sel], gx[sel], gy[sel])
-        px, py = self.camera.normalized(u, v)
+        px, py = steps.xn[sel], steps.yn[sel]
         tol = p.horizon_fit_tol_px / self._f
         line = self._fit_line(px, py, d0, d1, tol, stride) if len(px) * stride >= p.horizon_fit_min_px else None
         if line is not None:
@@ -436,15 +574,18 @@ class EdgeDetector:
         return line + (inliers_in_order,)
 
     def detect(self, frame: FrameEdges, roll_rad: float, pitch_rad: float,
-               height_m: float | None = None) -> FrameDetections | None:
+               height_m: float | None = None, steps: SkySteps | None = None) -> FrameDetections | None:
         """Obstacles in a frame's edges, de-rotated with this roll and pitch; None without a
         horizon in view. ``height_m``: the camera's height above flat ground, for ranging
-        the obstacles' feet (docstring, 7); None: no ranges."""
+        the obstacles' feet (docstring, 7); None: no ranges. ``steps``: the frame's sky
+        steps (:meth:`sky_steps`, at any attitude near this one); None: found here."""
         p = self.params
         m = self.camera.level_from_camera(roll_rad, pitch_rad)
         horizon = self._horizon_span(m)
         if horizon is None:
             return None
+        if steps is None:
+            steps = self.sky_steps(frame.gray, roll_rad, pitch_rad, math.radians(p.terrain_max_deg) + _SKY_ABOVE_RAD)
         # Few or no edges still mean something here (the horizon hidden: an obstacle fills
         # the view); telling that from a blind camera is the pipeline's health check.
         gray, x, y, gx, gy, xn, yn = frame.gray, frame.x, frame.y, frame.gx, frame.gy, frame.xn, frame.yn
@@ -475,15 +616,39 @@ class EdgeDetector:
         vertical = g_dot_t <= self._sin2_tol * g2t2
         band = p.horizon_band_px / self._f
         on_horizon = near_horizon & (g_dot_t >= self._cos2_horizon * g2t2) & (np.abs(tan_el) < band)
-        cover = np.bincount(bins[on_horizon], minlength=n_bins) > 0
-        cover[1:-1] |= cover[:-2] | cover[2:]
+        cover = self._sky_cover(steps, m, offset, n_bins, band)
 
         v = near_horizon & vertical
         edge_list = self._vertical_edges(gray, x[v], y[v], gx[v], gy[v], bins[v], n_bins, tan_el[v], m, band)
         outline = ahead & ~vertical & ~on_horizon
         eta_o = np.arctan(tan_eta[outline])
-        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m)
+
+        def bottoms(bearings: list[float]) -> dict[float, float | None]:
+            return self._edge_bottoms(bearings, tan_eta, tan_el, ahead & vertical, m, bins, offset, n_bins)
+
+        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
+
+    def _sky_cover(self, steps: SkySteps | None, m: np.ndarray, offset: int, n_bins: int, band: float) -> np.ndarray:
+        """Bins where the sky comes down to the horizon, or to terrain at most
+        ``terrain_max_deg`` above it: a sky step (:meth:`sky_steps`) within ``band`` below
+        the horizon up to that elevation, dilated over the gaps between the steps' columns."""
+        cover = np.zeros(n_bins, dtype=bool)
+        if steps is None or steps.count == 0:
+            return cover
+        lx = m[0, 0] * steps.xn + m[0, 1] * steps.yn + m[0, 2]
+        ly = m[1, 0] * steps.xn + m[1, 1] * steps.yn + m[1, 2]
+        lz = m[2, 0] * steps.xn + m[2, 1] * steps.yn + m[2, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tan_el = -lz / np.sqrt(lx * lx + ly * ly)
+            bins = ((ly / lx + self._tan_max) * self._inv_bin).astype(np.int64) - offset
+        near = (lx > 0.0) & (tan_el > -band) & (tan_el < math.tan(math.radians(self.params.terrain_max_deg)) + band)
+        near &= (bins >= 0) & (bins < n_bins)
+        cover[bins[near]] = True
+        # Steps are _SKY_COLUMN_PX apart: dilate over the bins between them.
+        for _ in range(int(math.ceil(_SKY_COLUMN_PX / self.params.bin_px / 2.0))):
+            cover[1:-1] |= cover[:-2] | cover[2:]
+        return cover
 
     def _bin_of(self, eta_rad: float, offset: int, n_bins: int) -> int:
         """The (offset) bin of a bearing, clamped to the frame's bins."""
@@ -605,12 +770,63 @@ class EdgeDetector:
         offset = (weights @ _DIFF_POS) / np.maximum(weights @ _ONES, 1.0)
         return x + np.where(along_row, offset, 0.0), y + np.where(along_row, 0.0, offset)
 
-    def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None) -> list[Detection]:
+    def _edge_bottoms(self, bearings: list[float], tan_eta: np.ndarray, tan_el: np.ndarray, cand: np.ndarray,
+                      m: np.ndarray, bins: np.ndarray, offset: int, n_bins: int) -> dict[float, float | None]:
+        """Where each vertical edge, followed down from the horizon, ends: tan(elevation) of
+        its lowest pixel before a gap of ``foot_edge_gap_px``, or None when it runs out of
+        the image (the foot below the view). A silhouette edge ends at the obstacle's foot
+        (against the ground it keeps an edge while the shades differ)."""
+        p = self.params
+        f = self._f
+        out: dict[float, float | None] = {}
+        if not bearings:
+            return out
+        # Only the pixels in the bins around an edge's bearing (a lookup, not a search).
+        near_edge = np.zeros(n_bins, dtype=bool)
+        reach = int(math.ceil(2.0 / p.bin_px)) + 1
+        for e in bearings:
+            k = self._bin_of(e, offset, n_bins)
+            near_edge[max(0, k - reach): k + reach + 1] = True
+        in_bins = (bins >= 0) & (bins < n_bins)
+        keep = cand & in_bins
+        keep[keep] = near_edge[bins[keep]]
+        keep &= tan_el < p.horizon_band_px / f
+        te, tl = tan_eta[keep], tan_el[keep]
+        order = np.argsort(te)
+        te, tl = te[order], tl[order]
+        found_e, found_b = [], []
+        for e in bearings:
+            t = math.tan(e)
+            i0, i1 = np.searchsorted(te, (t - 2.0 / f, t + 2.0 / f))
+            if i1 <= i0:
+                continue
+            z = np.sort(tl[i0:i1])[::-1]  # down from the horizon
+            step = -np.diff(z) * f / (1.0 + z[1:] * z[1:])  # gaps in px of elevation
+            gaps = np.flatnonzero(step > p.foot_edge_gap_px)
+            found_e.append(e)
+            found_b.append(float(z[gaps[0]] if len(gaps) else z[-1]))
+        if not found_e:
+            return out
+        # Below the view? The point a gap below each bottom, inside the usable image or not.
+        eta = np.array(found_e)
+        el = np.arctan(np.array(found_b)) - (p.foot_edge_gap_px + 1.0) / f
+        ce = np.cos(el)
+        rays = np.stack([ce * np.cos(eta), ce * np.sin(eta), -np.sin(el)], axis=1) @ m
+        u, v = self.camera.project_camera_points(rays)
+        b = p.border_px
+        with np.errstate(invalid="ignore"):
+            inside = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
+        for e, bottom, ok in zip(found_e, found_b, inside.tolist()):
+            out[e] = bottom if ok else None
+        return out
+
+    def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None,
+                   bottoms_of: Callable[[list[float]], dict[float, float | None]] | None = None) -> list[Detection]:
         """Cut the horizon at the edges; intervals without horizon are obstacles."""
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
         margin = self.params.end_margin_px / self._f
-        found = []
+        found: list[tuple[float, float, bool, bool]] = []
         for i in range(len(bearings) - 1):
             a, b = bearings[i], bearings[i + 1]
             if (i == 0 or i == len(bearings) - 2) and len(bearings) > 2 and math.tan(b) - math.tan(a) < margin:
@@ -623,19 +839,99 @@ class EdgeDetector:
                     continue
             if cover[ia:ib].mean() >= self.params.horizon_cover:
                 continue
-            found.append((a, b, i == 0, i == len(bearings) - 2))
+            if found and found[-1][1] == a:
+                # Two obstacle intervals meeting at an edge are one obstacle: the edge is its
+                # surface's texture (bark, panel joints, windows), or two obstacles overlapping
+                # in view, reported as one extent.
+                found[-1] = (found[-1][0], b, found[-1][2], i == len(bearings) - 2)
+            else:
+                found.append((a, b, i == 0, i == len(bearings) - 2))
         out = []
+        bottoms: dict[float, float | None] = {}
+        if height_m is not None and bottoms_of is not None:  # the obstacles' unclipped edges only
+            bottoms = bottoms_of([e for a, b, lc, rc in found for e, c in ((a, lc), (b, rc)) if not c])
         for a, b, left_clipped, right_clipped in found:
             kind, evidence, rel = self._classify(a, b, left_clipped, right_clipped, eta_o, tan_o)
             foot = None
             if height_m is not None:
-                foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+                ends = {e: bottoms.get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))
+                        if not clipped}
+                foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends)
             out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot))
         return out
 
     def _foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
-              rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float) -> Foot | None:
-        """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7)."""
+              rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
+              ends: dict[float, float | None] | None = None) -> Foot | None:
+        """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7).
+        ``ends``: tan(elevation) where its unclipped edges end below (None: below the view,
+        NaN: not followed), from :meth:`_edge_bottoms`. A cylinder whose base outline is
+        too small or hidden (a pole) is ranged from where its edges end: the lower of the
+        two is the base's tangent point, the nearest point lower by its base arc."""
+        if kind is not ObstacleKind.WALL and any(v is None for v in (ends or {}).values()):
+            # An edge runs out of the bottom of the image: so does the base (a cylinder's
+            # lowest outline in view is then a panel joint or a ring of bark, a line of the
+            # same model higher up, which would put it too far).
+            return None
+        foot = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+        if kind is ObstacleKind.WALL or (left_clipped and right_clipped):
+            return foot  # a wall's foot is its line (the edges' ends are its ends, not its nearest point)
+        edge = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
+        if edge is None:
+            # The edges were not followed below the horizon: nothing says the outline found is
+            # the base and not a line higher up it (which would put it too far).
+            return None
+        if foot is None:
+            # The edges alone (a pole, too thin for an outline): trusted to
+            # foot_unconfirmed_sigma of its range at the least.
+            return replace(edge, range_sigma_m=max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m))
+        agree = self.params.foot_agree
+        if abs(foot.range_m - edge.range_m) <= agree * max(foot.range_m, edge.range_m):
+            return foot  # confirmed: the outline's fit is the more precise
+        # The lowest outline is often a ground line in front of the base: the outline nearest
+        # where the edges end, if it confirms them, is the base.
+        near_edges = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
+                                        -math.atan(height_m / edge.range_m))
+        if near_edges is not None and abs(near_edges.range_m - edge.range_m) <= agree * max(near_edges.range_m,
+                                                                                           edge.range_m):
+            return near_edges
+        # They disagree (a ground line below the base, or an edge continued by the ground's):
+        # the nearer, with the disagreement as its uncertainty.
+        near = min(foot, edge, key=lambda x: x.range_m)
+        return replace(near, range_sigma_m=max(near.range_sigma_m, abs(foot.range_m - edge.range_m)))
+
+    def _edge_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, height_m: float,
+                   ends: dict[float, float | None]) -> Foot | None:
+        """A cylinder's foot from where its edges end (:meth:`_edge_bottoms`): each end is a
+        tangent point of its base, at the same range for both edges, the nearest point lower
+        by the base arc. None with an edge clipped, below the view, not followed below the
+        horizon; when the two ends disagree by more than ``foot_agree`` (a wall taken for a
+        cylinder, or an edge lost against the ground), the nearer, with the disagreement as
+        its 1-sigma."""
+        if left_clipped or right_clipped:
+            return None
+        values = [ends.get(a, math.nan), ends.get(b, math.nan)]
+        if any(v is None or not v < 0.0 for v in values):
+            return None
+        beta = 0.5 * (b - a)
+        f = self._f
+        feet = []
+        for v in values:
+            assert v is not None
+            t_near = -v * math.cos(beta) / (1.0 - math.sin(beta))
+            nearest = height_m / t_near
+            sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * 0.5 * self.params.foot_edge_tol_px / f
+            feet.append(Foot(nearest, sigma, None, None))
+        near, far = sorted(feet, key=lambda x: x.range_m)
+        if far.range_m - near.range_m > self.params.foot_agree * far.range_m:
+            return replace(near, range_sigma_m=max(near.range_sigma_m, far.range_m - near.range_m))
+        return near
+
+    def _outline_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
+                      rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
+                      target_rad: float | None = None) -> Foot | None:
+        """The foot from the obstacle's outline (docstring, 7); with ``target_rad``, the
+        outline nearest that elevation at the reference bearing rather than the lowest."""
         p = self.params
         f = self._f
         margin = p.end_margin_px / f
@@ -648,10 +944,10 @@ class EdgeDetector:
             if rel is not None:
                 a_dir = -rel
             else:
-                coef = _line_coefficients(eta, t)
-                if coef is None:
+                line = _line_coefficients(eta, t)
+                if line is None:
                     return None
-                a_dir = math.atan2(coef[0], -coef[1])
+                a_dir = math.atan2(line[0], -line[1])
             shape = np.sin(a_dir - eta)
             steady = np.abs(shape) > 0.05  # far from the vanishing point, where the scale is defined
             eta, t, shape = eta[steady], t[steady], shape[steady]
@@ -665,7 +961,8 @@ class EdgeDetector:
             beta, centre = 0.5 * (b - a), 0.5 * (a + b)
             shape = _cylinder_shape(eta - centre, math.sin(beta))
             t_ref = t * shape / (1.0 - math.sin(beta))  # tan elevation at the centre bearing
-        peak = self._lowest_line(eta, np.arctan(t_ref), (b - a - 2.0 * margin) * p.foot_min_span)
+        el_ref = np.arctan(t_ref)
+        peak = self._lowest_line(eta, el_ref, (b - a - 2.0 * margin) * p.foot_min_span, target_rad)
         if peak is None:
             return None
         eta, t, shape = eta[peak], t[peak], shape[peak]
@@ -706,11 +1003,13 @@ class EdgeDetector:
         sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
         return Foot(nearest, sigma, *foot_kind)
 
-    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, min_span_rad: float) -> np.ndarray | None:
+    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, min_span_rad: float,
+                     target_rad: float | None = None) -> np.ndarray | None:
         """Mask of the pixels of the lowest outline that spans enough bearing: the pixels
         binned by the elevation they give at the reference bearing (a line of the model
         is one bin), the lowest pair of bins holding ``min_outline_px`` pixels over
-        ``min_span_rad`` and ``min_outline_span_px`` of bearing."""
+        ``min_span_rad`` and ``min_outline_span_px`` of bearing; with ``target_rad``, the
+        such pair nearest that elevation instead."""
         p = self.params
         width = p.foot_bin_px / self._f
         lo = float(el_ref.min())
@@ -718,7 +1017,11 @@ class EdgeDetector:
         counts = np.bincount(idx)
         pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
         min_span = max(min_span_rad, p.min_outline_span_px / self._f)
-        for k in np.flatnonzero(pair >= p.min_outline_px).tolist():
+        candidates = np.flatnonzero(pair >= p.min_outline_px)
+        if target_rad is not None:  # nearest the target first
+            centre = lo + (candidates + 1.0) * width
+            candidates = candidates[np.argsort(np.abs(centre - target_rad), kind="stable")]
+        for k in candidates.tolist():
             mask = (idx >= k) & (idx <= k + 1)
             e = eta[mask]
             if float(e.max() - e.min()) >= min_span:
@@ -886,10 +1189,12 @@ def _foot_fit(eta: np.ndarray, t: np.ndarray, shape: np.ndarray, wall: bool,
               f: float) -> tuple[tuple[float, ...], np.ndarray] | None:
     """Least-squares foot through outline pixels: a wall's line (A, B) or a cylinder's
     base arc (k,), t = k / shape; with each pixel's residual in px."""
+    coef: tuple[float, ...]
     if wall:
-        coef = _line_coefficients(eta, t)
-        if coef is None:
+        line = _line_coefficients(eta, t)
+        if line is None:
             return None
+        coef = line
         model = coef[0] * np.cos(eta) + coef[1] * np.sin(eta)
     else:
         inv = 1.0 / shape

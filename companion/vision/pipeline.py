@@ -17,10 +17,11 @@ says what came of it (:class:`VisionStatus`):
 2. **Horizon in view** (``NO_HORIZON``): the detector needs the horizon across the
    image (|pitch| below the vertical half field of view, roll not too steep for it).
 3. **Attitude against the horizon** (``ATTITUDE_MISMATCH``). The obstacle cue is the
-   horizon's own edge missing over an interval, so the horizon the attitude predicts
-   must lie on the image's horizon to the pixel: 1 deg of pitch is 5.6 px at 640 px and
-   90 deg, and turns an empty frame into a wall. The detector fits the horizon line in
-   the image near the predicted one (:meth:`EdgeDetector.fit_horizon`: first within
+   sky not coming down to the horizon over an interval, so the horizon the attitude
+   predicts must lie on the image's horizon to the pixel: 1 deg of pitch is 5.6 px at
+   640 px and 90 deg, and turns an empty frame into a wall. The detector fits the
+   horizon line through the image's sky steps (:meth:`EdgeDetector.sky_steps`; a hazy
+   horizon has no Canny edge) near the predicted one (:meth:`EdgeDetector.fit_horizon`: first within
    ``vision.attitude_mismatch_max_deg`` + 1 deg of elevation, so that a long line
    farther off, such as a wall's top, cannot outvote a horizon the attitude is right
    about; then, if none, within ``vision.horizon_search_deg``); the line gives a roll
@@ -218,9 +219,15 @@ class VisionPipeline:
         # Near the predicted horizon first, so that a long line farther off (a wall's top)
         # does not outvote a horizon the attitude is right about; farther only if none.
         near_rad = min(checks.attitude_mismatch_max_rad + _NEAR_MARGIN_RAD, checks.horizon_search_rad)
-        fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, near_rad)
-        if fit is None:
-            fit = self.detector.fit_horizon(edges, roll_rad, pitch_rad, checks.horizon_search_rad)
+        steps = self.detector.sky_steps(gray, roll_rad, pitch_rad, near_rad)
+        fit = None
+        if steps is not None:
+            fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, near_rad)
+            if fit is None:
+                wide = self.detector.sky_steps(gray, roll_rad, pitch_rad, checks.horizon_search_rad)
+                if wide is not None:
+                    steps = wide
+                    fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, checks.horizon_search_rad)
         d_roll = d_pitch = None
         if fit is not None:
             d_roll = fit.roll_rad - roll_rad if fit.roll_checked else None
@@ -233,7 +240,7 @@ class VisionPipeline:
                 return VisionStatus(VisionStatusKind.ATTITUDE_MISMATCH, reason, d_roll, d_pitch), None, \
                     roll_rad, pitch_rad
             roll_rad, pitch_rad = fit.roll_rad, fit.pitch_rad
-        found = self.detector.detect(edges, roll_rad, pitch_rad, height_m)
+        found = self.detector.detect(edges, roll_rad, pitch_rad, height_m, steps)
         if found is None:  # the corrected attitude puts the horizon just outside the image
             reason = "the horizon found in the image lies outside its usable part"
             return VisionStatus(VisionStatusKind.NO_HORIZON, reason, d_roll, d_pitch), None, roll_rad, pitch_rad
