@@ -112,7 +112,7 @@ class Intrinsics:
     """OpenCV order (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]); () = none."""
 
     @classmethod
-    def from_fov(cls, width_px: int, height_px: int, hfov_rad: float) -> "Intrinsics":
+    def from_fov(cls, width_px: int, height_px: int, hfov_rad: float) -> Intrinsics:
         """Square pixels, centred principal point, no distortion (module docstring)."""
         if not (width_px > 0 and height_px > 0):
             raise CameraModelError(f"image size must be positive, got {width_px} x {height_px}")
@@ -122,7 +122,7 @@ class Intrinsics:
         return cls(width_px, height_px, f, f, 0.5 * (width_px - 1), 0.5 * (height_px - 1))
 
     @classmethod
-    def from_config(cls, camera_cfg, sensor_cfg) -> "Intrinsics":
+    def from_config(cls, camera_cfg, sensor_cfg) -> Intrinsics:
         """From ``companion.config.Camera`` (+ ``Sensor.fov_deg``); the calibration file wins."""
         if camera_cfg.calibration_file is not None:
             return load_calibration(camera_cfg.calibration_file, camera_cfg.width_px, camera_cfg.height_px)
@@ -136,7 +136,7 @@ class Intrinsics:
     def has_distortion(self) -> bool:
         return any(k != 0.0 for k in self.distortion)
 
-    def without_distortion(self) -> "Intrinsics":
+    def without_distortion(self) -> Intrinsics:
         return Intrinsics(self.width_px, self.height_px, self.fx, self.fy, self.cx, self.cy)
 
 
@@ -169,11 +169,11 @@ class CameraModel:
             self.ray_y = np.ascontiguousarray(und[:, 0, 1])
 
     @classmethod
-    def from_fov(cls, width_px: int, height_px: int, hfov_rad: float, mount_pitch_rad: float = 0.0) -> "CameraModel":
+    def from_fov(cls, width_px: int, height_px: int, hfov_rad: float, mount_pitch_rad: float = 0.0) -> CameraModel:
         return cls(Intrinsics.from_fov(width_px, height_px, hfov_rad), mount_pitch_rad)
 
     @classmethod
-    def from_config(cls, camera_cfg, sensor_cfg) -> "CameraModel":
+    def from_config(cls, camera_cfg, sensor_cfg) -> CameraModel:
         """From ``companion.config.Camera`` (+ ``Sensor.fov_deg``); the calibration file wins.
         The mount pitch is ``camera.mount_pitch_deg``."""
         return cls(Intrinsics.from_config(camera_cfg, sensor_cfg), camera_cfg.mount_pitch_rad)
@@ -235,7 +235,9 @@ class CameraModel:
 
     # ----------------------------------------------------------------- ray -> pixel
 
-    def bearing_to_pixel(self, eta_rad, elevation_rad, roll_rad: float, pitch_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    def bearing_to_pixel(
+        self, eta_rad, elevation_rad, roll_rad: float, pitch_rad: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Image position (with distortion) of level-frame directions; NaN behind the camera."""
         eta = np.asarray(eta_rad, dtype=np.float64)
         el = np.asarray(elevation_rad, dtype=np.float64)
@@ -269,7 +271,8 @@ def _distort(x: np.ndarray, y: np.ndarray, coeffs: tuple[float, ...]) -> tuple[n
     finite = np.isfinite(flat).all(axis=1)
     out = np.full((flat.shape[0], 2), np.nan)
     if finite.any():
-        pts, _ = cv2.projectPoints(flat[finite].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), np.eye(3), np.asarray(coeffs))
+        pts, _ = cv2.projectPoints(flat[finite].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), np.eye(3),
+                                   np.asarray(coeffs))
         out[finite] = pts.reshape(-1, 2)
     return out[:, 0].reshape(np.shape(x)), out[:, 1].reshape(np.shape(y))
 
@@ -332,7 +335,9 @@ def load_calibration(path: Path | str, width_px: int | None = None, height_px: i
     path = Path(path)
     data = _parse_calibration_text(path, read_text(path, "calibration file", CameraModelError))
     if not isinstance(data, dict):
-        raise CameraModelError(f"{path}: the calibration file must be a mapping with camera_matrix, got {type(data).__name__}")
+        raise CameraModelError(
+            f"{path}: the calibration file must be a mapping with camera_matrix, got {type(data).__name__}"
+        )
     for key in ("image_width", "image_height", "camera_matrix"):
         if key not in data:
             raise CameraModelError(f"{path}: {key}: missing")
@@ -349,7 +354,9 @@ def load_calibration(path: Path | str, width_px: int | None = None, height_px: i
     if k[0, 1] != 0.0:
         raise CameraModelError(f"{path}: camera_matrix: skew {k[0, 1]:g} is not supported (must be 0)")
     if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
-        raise CameraModelError(f"{path}: camera_matrix: principal point ({cx:g}, {cy:g}) lies outside the {w} x {h} image")
+        raise CameraModelError(
+            f"{path}: camera_matrix: principal point ({cx:g}, {cy:g}) lies outside the {w} x {h} image"
+        )
     distortion: tuple[float, ...] = ()
     if data.get("distortion_coefficients") is not None:
         shapes = tuple((1, n) for n in _DISTORTION_LENGTHS) + tuple((n, 1) for n in _DISTORTION_LENGTHS)

@@ -91,6 +91,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -213,7 +214,8 @@ class DetectionParams:
             raise ValueError(f"DetectionParams: canny_low ({self.canny_low:g}) must not exceed canny_high "
                              f"({self.canny_high:g})")
         if not 0.0 < self.vertical_tolerance_deg < 45.0:
-            raise ValueError(f"DetectionParams.vertical_tolerance_deg must be in (0, 45), got {self.vertical_tolerance_deg!r}")
+            raise ValueError("DetectionParams.vertical_tolerance_deg must be in (0, 45), "
+                             f"got {self.vertical_tolerance_deg!r}")
         if not 0.0 < self.edge_band_deg < 90.0:
             raise ValueError(f"DetectionParams.edge_band_deg must be in (0, 90), got {self.edge_band_deg!r}")
         if not 0.0 < self.horizon_cover <= 1.0:
@@ -229,7 +231,8 @@ class DetectionParams:
         if not 0.0 < self.foot_min_span <= 1.0:
             raise ValueError(f"DetectionParams.foot_min_span must be in (0, 1], got {self.foot_min_span!r}")
         if not (isinstance(self.sky_step_smooth_px, int) and self.sky_step_smooth_px >= 1):
-            raise ValueError(f"DetectionParams.sky_step_smooth_px must be an integer >= 1, got {self.sky_step_smooth_px!r}")
+            raise ValueError("DetectionParams.sky_step_smooth_px must be an integer >= 1, "
+                             f"got {self.sky_step_smooth_px!r}")
         if not (isinstance(self.sky_step_min, (int, float)) and self.sky_step_min > 0.0):
             raise ValueError(f"DetectionParams.sky_step_min must be a positive number, got {self.sky_step_min!r}")
         if not 0.0 < self.sky_ratio <= 1.0:
@@ -377,7 +380,8 @@ class EdgeDetector:
         gy = g[idx + w].astype(np.float64) - g[idx - w]
         k = self.camera.intrinsics
         if k.has_distortion:
-            assert self.camera.ray_x is not None and self.camera.ray_y is not None, "a distorted camera has its ray table"
+            assert self.camera.ray_x is not None and self.camera.ray_y is not None, \
+                "a distorted camera has its ray table"
             xn, yn = np.take(self.camera.ray_x, idx), np.take(self.camera.ray_y, idx)
         else:  # the ray table is linear: compute it (no scattered reads of a large table)
             xn, yn = (x - k.cx) * (1.0 / k.fx), (y - k.cy) * (1.0 / k.fy)
@@ -743,7 +747,7 @@ class EdgeDetector:
         # An edge must cross the horizon; one that does not belongs to a low obstacle,
         # flown over.
         crosses = below & above
-        return [(float(e), int(n)) for e, n in zip(ref[crosses], count[crosses])]
+        return [(float(e), int(n)) for e, n in zip(ref[crosses], count[crosses], strict=True)]
 
     def _subpixel_bearing(self, gray, x, y, gx, gy, m) -> np.ndarray:
         """Bearing of each edge pixel re-located to sub-pixel precision (docstring, 3)."""
@@ -816,7 +820,7 @@ class EdgeDetector:
         b = p.border_px
         with np.errstate(invalid="ignore"):
             inside = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
-        for e, bottom, ok in zip(found_e, found_b, inside.tolist()):
+        for e, bottom, ok in zip(found_e, found_b, inside.tolist(), strict=True):
             out[e] = bottom if ok else None
         return out
 
@@ -884,7 +888,8 @@ class EdgeDetector:
         if foot is None:
             # The edges alone (a pole, too thin for an outline): trusted to
             # foot_unconfirmed_sigma of its range at the least.
-            return replace(edge, range_sigma_m=max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m))
+            sigma = max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m)
+            return replace(edge, range_sigma_m=sigma)
         agree = self.params.foot_agree
         if abs(foot.range_m - edge.range_m) <= agree * max(foot.range_m, edge.range_m):
             return foot  # confirmed: the outline's fit is the more precise
@@ -1108,7 +1113,7 @@ def _split_runs(counts: np.ndarray, starts: np.ndarray, ends: np.ndarray, min_px
     when it falls below ``VALLEY_RATIO`` of the lower peak.
     """
     out_s, out_e = [], []
-    for s0, s1 in zip(starts.tolist(), ends.tolist()):
+    for s0, s1 in zip(starts.tolist(), ends.tolist(), strict=True):
         if s1 - s0 <= 4:
             out_s.append(s0)
             out_e.append(s1)
@@ -1125,7 +1130,7 @@ def _split_runs(counts: np.ndarray, starts: np.ndarray, ends: np.ndarray, min_px
                 kept.append(i)
         kept.sort()
         cut = s0
-        for p0, p1 in zip(kept[:-1], kept[1:]):
+        for p0, p1 in pairwise(kept):
             valley = p0 + int(np.argmin(c3[p0:p1 + 1]))
             out_s.append(cut)
             out_e.append(s0 + valley)

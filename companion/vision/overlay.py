@@ -40,7 +40,7 @@ def _polyline(img: np.ndarray, pts: np.ndarray, colour, thickness: int = 1, dash
     if not dashed:
         cv2.polylines(img, [p], False, colour, thickness, cv2.LINE_AA, 4)
         return
-    for a, b in zip(p[:-1:2], p[1::2]):
+    for a, b in zip(p[:-1:2], p[1::2], strict=True):
         cv2.line(img, tuple(int(c) for c in a), tuple(int(c) for c in b), colour, thickness, cv2.LINE_AA, 4)
 
 

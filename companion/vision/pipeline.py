@@ -139,7 +139,9 @@ class VisionPipeline:
         """``detection_range_m``: the policy range r_det (module docstring); None reports
         every obstacle, ranged or not, with its whole extent."""
         if detection_range_m is not None and not (math.isfinite(detection_range_m) and detection_range_m > 0.0):
-            raise ValueError(f"vision: the detection range must be a positive number of metres, got {detection_range_m}")
+            raise ValueError(
+                f"vision: the detection range must be a positive number of metres, got {detection_range_m}"
+            )
         self.detection_range_m = detection_range_m
         self.camera = camera
         self.detector = EdgeDetector(camera, params)

@@ -101,7 +101,7 @@ class VideoCaptureSource:
             self._cap.release()
             self._cap = None
 
-    def __enter__(self) -> "VideoCaptureSource":
+    def __enter__(self) -> VideoCaptureSource:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -70,7 +70,7 @@ class _RangeFilter:
     """Time of the newest foot."""
 
     @classmethod
-    def start(cls, range_m: float, sigma_m: float, time_s: float) -> "_RangeFilter":
+    def start(cls, range_m: float, sigma_m: float, time_s: float) -> _RangeFilter:
         return cls(range_m, 0.0, sigma_m * sigma_m, 0.0, 400.0, time_s)  # rate unknown: 20 m/s 1-sigma
 
     def propagated(self, dt: float, accel_m_s2: float) -> tuple[float, float, float, float]:
