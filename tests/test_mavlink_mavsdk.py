@@ -17,7 +17,6 @@ import math
 
 import pytest
 from mavlink_support import (
-    HANG_S,
     MAV,
     client_for,
     command,
@@ -26,29 +25,12 @@ from mavlink_support import (
     small_config,
     wait_vehicle_s,
 )
-from mavsdk import ComponentType
-from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk_support import connect, first
 
 EARTH_RADIUS_M = 6378137.0
 MAVSDK_ARDUPILOT, MAVSDK_PX4 = 2, 1  # mavsdk.Autopilot
-
-
-async def first(stream, where=lambda x: True, timeout_s: float = HANG_S):
-    async def scan():
-        async for item in stream:
-            if where(item):
-                return item
-    return await asyncio.wait_for(scan(), timeout_s)
-
-
-async def connect(port: int):
-    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-    system = await mavsdk.first_autopilot(timeout_s=HANG_S)
-    assert system is not None, "MAVSDK did not find the SITL"
-    return mavsdk, system
 
 
 def test_mavsdk_reads_position_attitude_and_flight_mode_of_sitl_serve():

@@ -11,33 +11,15 @@ import math
 
 import pytest
 from mavlink_support import MAV, client_for, command, free_port, recv, running_vehicle, small_config
-from mavsdk import ComponentType
-from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
+from mavsdk_support import connect
 
 from sitl.geo import global_to_ned, ned_to_global
 
-TIMEOUT_S = 10.0
 HOME = {"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0}
-
-
-async def first(stream, where=lambda x: True, timeout_s: float = TIMEOUT_S):
-    async def scan():
-        async for item in stream:
-            if where(item):
-                return item
-    return await asyncio.wait_for(scan(), timeout_s)
-
-
-async def connect(port: int):
-    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-    system = await mavsdk.first_autopilot(timeout_s=TIMEOUT_S)
-    assert system is not None, "MAVSDK did not find the SITL"
-    return mavsdk, system
 
 
 def raw(seq: int, north_m: float, east_m: float, alt_m: float, current: int = 0, home: bool = False) -> RawItem:
