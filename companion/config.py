@@ -601,6 +601,11 @@ class Sim(_Model):
         4.0, gt=0.0, le=50.0,
         description="Simulated airframe: acceleration along the path from full throttle at the trim airspeed, m/s^2",
     )
+    battery_capacity_mah: Num = Field(
+        5000.0, gt=0.0, le=100000.0,
+        description="Simulated flight battery (sitl.battery): rated capacity, starting full, mAh",
+    )
+    battery_cells: int = Field(3, ge=1, le=14, description="Simulated flight battery: LiPo cells in series")
 
     @model_validator(mode="before")
     @classmethod

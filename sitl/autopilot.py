@@ -57,11 +57,13 @@ from companion.config import MissionConfig
 from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
 from sitl import dynamics
+from sitl.battery import Battery, BatteryState
 from sitl.geo import global_to_ned
 from sitl.mav.link import SYSTEM_ID
 from sitl.mission import Mission, item_leg, mission_from_config
 from sitl.mission_protocol import MAV, MissionItem
-from sitl.navigator import Navigator
+from sitl.navigator import Navigator, NavOutput
+from sitl.rc import RcInput
 
 TEXT_REPEAT_S = 2.0
 """The same rejection reason is reported at most once per this much vehicle time."""
@@ -399,7 +401,27 @@ def make_parameters(profile: Profile, config: MissionConfig) -> Parameters:
           if profile is ARDUPILOT else []),
         Param(profile.sysid_param, SYSTEM_ID, 1.0, 255.0, "", "MAVLink system id of this vehicle",
               reboot_required=True, int_bits=profile.sysid_bits),
+        *(_rc_parameters() if profile is ARDUPILOT else []),
     ])
+
+
+ARDUPLANE_FLTMODES = (11, 11, 5, 5, 0, 0)
+"""FLTMODE1..6 defaults of ArduPlane (config.h FLIGHT_MODE_1..6): RTL, RTL, FBWA, FBWA,
+MANUAL, MANUAL; of these the SITL flies RTL only (the others are FAILED, as any mode it
+does not fly): set them (PARAM_SET) to the modes a pilot's switch should select."""
+
+
+def _rc_parameters() -> list[Param]:
+    """ArduPlane's RC input parameters (sitl.rc)."""
+    return [
+        Param("SYSID_MYGCS", 255, 1.0, 255.0, "", "The ground station whose RC_CHANNELS_OVERRIDE is obeyed",
+              int_bits=16),
+        Param("RC_OVERRIDE_TIME", 3.0, -1.0, 120.0, "s",
+              "An RC override lasts this long after the last one (negative: for ever; 0: overrides disabled)"),
+        Param("FLTMODE_CH", 8, 0.0, 16.0, "", "RC channel of the flight-mode switch (0: none)", int_bits=8),
+        *(Param(f"FLTMODE{i + 1}", mode, 0.0, 26.0, "", f"Flight mode of switch position {i + 1} (mode number)",
+                int_bits=8) for i, mode in enumerate(ARDUPLANE_FLTMODES)),
+    ]
 
 
 # --------------------------------------------------------------------------- attitude targets
@@ -604,6 +626,19 @@ class Snapshot:
     """MISSION_STATE."""
     mission_mode: int = 0
     """MISSION_CURRENT.mission_mode: 1 in the mission mode, 2 suspended."""
+    roll_cmd_rad: float = 0.0
+    """The roll the autopilot tracks (the companion's, or its own navigation's), limited."""
+    pitch_cmd_rad: float = 0.0
+    altitude_ref_m: float = 0.0
+    """The altitude held, above home."""
+    airspeed_ref_m_s: float = 0.0
+    """The airspeed held."""
+    nav: NavOutput | None = None
+    """The own navigation's last output (in GUIDED it keeps the loiter about the guided
+    point, which is also what a forced roll falls back to)."""
+    rc_us: tuple[int, ...] = ()
+    """RC channels 1-16 as the autopilot reads them (sitl.rc), us."""
+    battery: BatteryState | None = None
 
     @property
     def velocity_ned_m_s(self) -> tuple[float, float, float]:
@@ -663,6 +698,8 @@ class SimAutopilot:
         self.throttle_cmd = self.airframe.trim_throttle
         self.loop_rate_hz = config.autopilot.loop_rate_hz
         """ArduPilot's SCHED_LOOP_RATE in force (latched at boot, as ArduPilot does)."""
+        self.rc = RcInput()
+        self.battery = Battery(config.sim.battery_capacity_mah, config.sim.battery_cells)
         self._enter(self.mode)
 
     # -- inputs ------------------------------------------------------------------------
@@ -950,7 +987,10 @@ class SimAutopilot:
         return self.params.value(self.profile.timeout_param)
 
     def _companion_roll(self) -> float:
-        """Roll in the control mode, and the timeout / signal-loss handling."""
+        """Roll in the control mode, and the timeout / signal-loss handling. The loiter
+        about the guided point is navigated all along (ArduPlane's GUIDED runs it under a
+        forced roll), so its output is reported and ready when the targets stop."""
+        loiter_roll = self._orbit_roll()
         roll, pitch, throttle = self.targets.fresh(self.time_s, self._timeout_s())
         fresh = roll is not None or pitch is not None or throttle is not None
         timeout = self._timeout_s()
@@ -963,7 +1003,7 @@ class SimAutopilot:
         elif fresh and not self.targets.were_fresh and self.targets.last_s is not None:
             self.say(Severity.INFO, f"{self.mode.name}: following attitude targets")
         self.targets.were_fresh = fresh
-        return roll if roll is not None else self._orbit_roll()
+        return roll if roll is not None else loiter_roll
 
     def _longitudinal_commands(self, in_control: bool) -> tuple[float, float]:
         hold = hold_pitch_thrust(
@@ -987,6 +1027,7 @@ class SimAutopilot:
 
         Time is counted in steps (time_s = steps * dt_s), so it does not drift.
         """
+        self._read_mode_switch()
         nav = self.mode.nav
         if nav is Nav.COMPANION:
             roll = self._companion_roll()
@@ -1001,6 +1042,7 @@ class SimAutopilot:
         self.pitch_cmd_rad, self.throttle_cmd = pitch, throttle
         self.truth = dynamics.step(self.truth, self.roll_cmd_rad, loop, dt_s)
         self.longitudinal = dynamics.step_longitudinal(self.longitudinal, pitch, throttle, self.airframe, dt_s)
+        self.battery.step(throttle, dt_s)
         self._steps += 1
         self.time_s = self._steps * dt_s
 
@@ -1017,8 +1059,35 @@ class SimAutopilot:
             heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=lon.pitch_rad,
             airspeed_m_s=lon.airspeed_m_s, p_rad_s=p, q_rad_s=q, r_rad_s=r, throttle=self.throttle_cmd,
             mode=self.mode.name, custom_mode=self.mode.custom_mode, base_flags=self.mode.base_flags,
-            **self.mission_status(),
+            **self.mission_status(), roll_cmd_rad=self.roll_cmd_rad, pitch_cmd_rad=self.pitch_cmd_rad,
+            altitude_ref_m=self.altitude_ref_m, airspeed_ref_m_s=self.airspeed_target(), nav=self.nav.output,
+            rc_us=self.rc_channels(), battery=self.battery.state(),
         )
+
+    # -- RC input (sitl.rc) ------------------------------------------------------------
+
+    def _override_time_s(self) -> float:
+        p = self.params.get("RC_OVERRIDE_TIME")
+        return p.value if p is not None else 0.0
+
+    def rc_channels(self) -> tuple[int, ...]:
+        """RC channels 1-16 now, overrides included, us."""
+        return self.rc.values(self.time_s, self._override_time_s())
+
+    def rc_override(self, values_us) -> None:
+        """RC_CHANNELS_OVERRIDE from the ground station the vehicle obeys (ArduPilot)."""
+        self.rc.override(values_us, self.time_s)
+
+    def _read_mode_switch(self) -> None:
+        """ArduPlane's flight-mode switch: a new band on FLTMODE_CH selects FLTMODEn (a
+        pilot's mode change, which always wins over a companion's GUIDED)."""
+        if self.profile is not ARDUPILOT:
+            return
+        position = self.rc.mode_switch(int(self.params.value("FLTMODE_CH")), self.time_s, self._override_time_s())
+        if position is not None:
+            number = int(self.params.value(f"FLTMODE{position + 1}"))
+            self.say(Severity.INFO, f"RC mode switch: position {position + 1}, FLTMODE{position + 1} = {number}")
+            self.request_custom_mode(number)
 
     def mission_status(self) -> dict[str, int]:
         """MISSION_CURRENT's fields now (see :class:`Snapshot`)."""

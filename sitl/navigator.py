@@ -6,11 +6,16 @@ the orbit law about a centre, from the companion's pure path laws
 (companion.navigation), turned into roll by the course loop
 tan(phi) = V k_chi (chi_c - psi) / g, with the steady-turn roll fed forward near the
 circle. Pure: state in, roll out; the autopilot says what happened.
+
+Each call also leaves what it navigated by in :attr:`Navigator.output`
+(:class:`NavOutput`: NAV_CONTROLLER_OUTPUT and POSITION_TARGET_GLOBAL_INT report it),
+as ArduPlane's L1 controller keeps its nav bearing, target and crosstrack error.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from companion import guidance as gd
 from companion.config import MissionConfig
@@ -19,6 +24,19 @@ from sitl.dynamics import AircraftState
 
 ORBIT_FEEDFORWARD_BAND = 1.0
 """Orbit roll feed-forward applies within this many radii of the circle."""
+
+
+@dataclass(frozen=True, slots=True)
+class NavOutput:
+    """What the autopilot's own navigation steered by at its last step."""
+
+    course_rad: float
+    """The commanded course chi_c (NAV_CONTROLLER_OUTPUT.nav_bearing)."""
+    target_ne_m: tuple[float, float]
+    """The point navigated to: the waypoint of the leg, or the orbit's centre, m from home."""
+    crosstrack_m: float
+    """On a leg: the signed distance off the line, as ArduPlane's L1 (A_air x AB): positive
+    left of the track, negative right. In an orbit: distance from the circle, positive outside."""
 
 
 class Navigator:
@@ -34,6 +52,7 @@ class Navigator:
         self._orbit_gain = nav.orbit_gain
         self.leg_start = start_ne_m
         self.orbit_center = start_ne_m
+        self.output = NavOutput(0.0, start_ne_m, 0.0)
 
     def course_roll(self, s: AircraftState, airspeed_m_s: float, chi_c: float, feedforward_rad: float = 0.0) -> float:
         return course_roll_rad(airspeed_m_s, self._k_chi, gd.wrap_pi(chi_c - s.heading_rad)) + feedforward_rad
@@ -44,6 +63,7 @@ class Navigator:
         chi = orbit_course_rad(s.north_m, s.east_m, c, radius_m, self._orbit_gain)
         d = math.hypot(s.north_m - c[0], s.east_m - c[1])
         near = abs(d - radius_m) < ORBIT_FEEDFORWARD_BAND * radius_m
+        self.output = NavOutput(chi, c, d - radius_m)
         return self.course_roll(s, airspeed_m_s, chi, gd.turn_roll_rad(airspeed_m_s, radius_m) if near else 0.0)
 
     def waypoint_roll(self, s: AircraftState, airspeed_m_s: float, target_ne_m: tuple[float, float],
@@ -57,4 +77,14 @@ class Navigator:
             self.leg_start = target_ne_m
             return None
         chi = line_course_rad(s.north_m, s.east_m, self.leg_start, target_ne_m, self._k_path, self._chi_inf)
+        self.output = NavOutput(chi, target_ne_m, _crosstrack_m(self.leg_start, target_ne_m, s))
         return self.course_roll(s, airspeed_m_s, chi)
+
+
+def _crosstrack_m(a: tuple[float, float], b: tuple[float, float], s: AircraftState) -> float:
+    """ArduPlane's L1 crosstrack error A_air x AB (north, east): positive left of A -> B."""
+    dn, de = b[0] - a[0], b[1] - a[1]
+    length = math.hypot(dn, de)
+    if length < 1e-9:
+        return 0.0
+    return ((s.north_m - a[0]) * de - (s.east_m - a[1]) * dn) / length

@@ -11,6 +11,9 @@ module             job
 ``commands``       COMMAND_LONG/INT by command id (handlers register), SET_MODE
 ``params``         PARAM_REQUEST_LIST / READ, PARAM_SET
 ``control``        SET_ATTITUDE_TARGET, TIMESYNC
+``status``         what the autopilot is doing: NAV_CONTROLLER_OUTPUT, targets, RC_CHANNELS,
+                   BATTERY_STATUS, the estimator's report
+``rc``             RC_CHANNELS_OVERRIDE (the channels and mode switch: sitl.rc)
 ``mission``        the mission protocol (sitl.mission_protocol) on the links,
                    MISSION_CURRENT / MISSION_ITEM_REACHED, the guided commands
 ``signing``        MAVLink 2 signing (``--signing-key``, SETUP_SIGNING), refusals counted

@@ -5,7 +5,7 @@ registered for its type, and is the one way out (:meth:`~MavlinkEndpoint.send`,
 :meth:`~MavlinkEndpoint.broadcast`, :meth:`~MavlinkEndpoint.statustext`), which also
 keeps the tlog. A service is any object with ``messages`` (the message types it
 answers) and ``handle(link, msg)``; the endpoint builds the standard ones
-(sitl.mav.streams, .commands, .params, .control) and :meth:`~MavlinkEndpoint.register`
+(sitl.mav.streams, .commands, .params, .control, .rc) and :meth:`~MavlinkEndpoint.register`
 adds more (a mission protocol: MISSION_*; message signing: SETUP_SIGNING, with the
 keys set on each :class:`~sitl.mav.link.Link`'s parser). Commands are one more level
 down: :class:`sitl.mav.commands.Commands` dispatches COMMAND_LONG / COMMAND_INT by
@@ -29,7 +29,7 @@ from struct import error as struct_error
 from typing import IO, Protocol, TypeVar
 
 from sitl import autopilot as ap
-from sitl.mav import commands, control, params, streams
+from sitl.mav import commands, control, params, rc, streams
 from sitl.mav.link import MAV, Link
 from sitl.mav.telemetry import Telemetry
 
@@ -80,6 +80,7 @@ class MavlinkEndpoint:
         self.params = self.register(params.Params(self))
         self.targets = self.register(control.AttitudeTargets(self))
         self.register(control.TimeSync(self))
+        self.rc = self.register(rc.RcOverrides(self))
 
     def register(self, service: S) -> S:
         """Route ``service.messages`` to ``service``; each type has one service."""

@@ -5,8 +5,11 @@ UDP client of one ``udpin`` port shares it, one set of rates, every message to a
 them, as an ArduPilot serial/UDP port shared through a router does). Defaults
 (:data:`DEFAULT_RATES_HZ`): HEARTBEAT 1 Hz, ATTITUDE 25 Hz, GLOBAL_POSITION_INT and
 LOCAL_POSITION_NED 10 Hz, VFR_HUD 4 Hz, GPS_RAW_INT 2 Hz, SYS_STATUS, SYSTEM_TIME,
-EXTENDED_SYS_STATE and MISSION_CURRENT 1 Hz, HOME_POSITION 0.5 Hz; ATTITUDE_QUATERNION on
-request.
+EXTENDED_SYS_STATE and MISSION_CURRENT 1 Hz, HOME_POSITION 0.5 Hz; what the autopilot is
+doing (sitl.mav.status): NAV_CONTROLLER_OUTPUT, ATTITUDE_TARGET and RC_CHANNELS 2 Hz,
+POSITION_TARGET_GLOBAL_INT, BATTERY_STATUS and the estimator's report 1 Hz
+(EKF_STATUS_REPORT on ArduPilot, ESTIMATOR_STATUS on PX4: each profile streams its
+own); ATTITUDE_QUATERNION on request.
 
 SET_MESSAGE_INTERVAL follows the profile (sitl.autopilot.message_interval): ArduPilot
 refuses (DENIED, and the STATUSTEXT "Requested rate for message ID n too fast. Increase
@@ -30,7 +33,7 @@ A client heard for the first time gets a HEARTBEAT and the state messages at onc
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from sitl import autopilot as ap
@@ -53,8 +56,24 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     MAV.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     MAV.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    MAV.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 2.0,
+    MAV.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 1.0,
+    MAV.MAVLINK_MSG_ID_ATTITUDE_TARGET: 2.0,
+    MAV.MAVLINK_MSG_ID_RC_CHANNELS: 2.0,
+    MAV.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
-"""Every message the vehicle can stream, with its default rate (0 = on request)."""
+"""Every message both profiles can stream, with its default rate (0 = on request)."""
+PROFILE_RATES_HZ: dict[str, dict[int, float]] = {
+    "ardupilot": {MAV.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0},
+    "px4": {MAV.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0},
+}
+"""... and those of one profile only."""
+
+
+def stream_rates(profile: str) -> dict[int, float]:
+    """The messages a profile streams, with their default rates."""
+    return {**DEFAULT_RATES_HZ, **PROFILE_RATES_HZ[profile]}
+
 ONE_SHOT = (MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION,)
 """Messages REQUEST_MESSAGE can ask for besides the streams."""
 STATE_MESSAGES = (
@@ -64,17 +83,19 @@ STATE_MESSAGES = (
 """Sent at once to a client that appears, so it has a full state without waiting."""
 LEGACY_STREAMS = {
     MAV.MAV_DATA_STREAM_EXTENDED_STATUS: (MAV.MAVLINK_MSG_ID_SYS_STATUS, MAV.MAVLINK_MSG_ID_GPS_RAW_INT,
-                                          MAV.MAVLINK_MSG_ID_MISSION_CURRENT),
+                                          MAV.MAVLINK_MSG_ID_MISSION_CURRENT, MAV.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
+                                          MAV.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT),
     MAV.MAV_DATA_STREAM_POSITION: (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
-    MAV.MAV_DATA_STREAM_EXTRA1: (MAV.MAVLINK_MSG_ID_ATTITUDE,),
+    MAV.MAV_DATA_STREAM_RC_CHANNELS: (MAV.MAVLINK_MSG_ID_RC_CHANNELS,),
+    MAV.MAV_DATA_STREAM_EXTRA1: (MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_ATTITUDE_TARGET),
     MAV.MAV_DATA_STREAM_EXTRA2: (MAV.MAVLINK_MSG_ID_VFR_HUD,),
-    MAV.MAV_DATA_STREAM_EXTRA3: (MAV.MAVLINK_MSG_ID_SYSTEM_TIME, MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+    MAV.MAV_DATA_STREAM_EXTRA3: (MAV.MAVLINK_MSG_ID_SYSTEM_TIME, MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                                 MAV.MAVLINK_MSG_ID_BATTERY_STATUS, MAV.MAVLINK_MSG_ID_EKF_STATUS_REPORT),
 }
 """REQUEST_DATA_STREAM groups (as ArduPilot groups them, for ground stations that use it)."""
 
 
-def _default_interval_s(msg_id: int) -> float | None:
-    hz = DEFAULT_RATES_HZ[msg_id]
+def _interval_s(hz: float) -> float | None:
     return 1.0 / hz if hz > 0 else None
 
 
@@ -82,10 +103,13 @@ def _default_interval_s(msg_id: int) -> float | None:
 class _Schedule:
     """One link's streams: interval (None: off) and next due vehicle time of each message."""
 
-    interval_s: dict[int, float | None] = field(
-        default_factory=lambda: {mid: _default_interval_s(mid) for mid in DEFAULT_RATES_HZ})
-    next_due_s: dict[int, float] = field(default_factory=lambda: dict.fromkeys(DEFAULT_RATES_HZ, 0.0))
+    interval_s: dict[int, float | None]
+    next_due_s: dict[int, float]
     legacy_ignored_said: bool = False
+
+    @classmethod
+    def of(cls, rates_hz: dict[int, float]) -> _Schedule:
+        return cls({mid: _interval_s(hz) for mid, hz in rates_hz.items()}, dict.fromkeys(rates_hz, 0.0))
 
 
 class Streams:
@@ -98,7 +122,8 @@ class Streams:
         self._autopilot = endpoint.autopilot
         self._telemetry = endpoint.telemetry
         self._dt_s = self._autopilot.config.sim.dt_s
-        self._schedules = {link: _Schedule() for link in endpoint.links}
+        self._rates_hz = stream_rates(self._autopilot.profile.name)
+        self._schedules = {link: _Schedule.of(self._rates_hz) for link in endpoint.links}
         self.attitude_sent_s: float | None = None
         """Vehicle time of the last ATTITUDE that went out on every link (lockstep's marker)."""
         commands = endpoint.commands
@@ -154,7 +179,8 @@ class Streams:
             LEGACY_STREAMS.get(msg.req_stream_id, ()),)
         for group in groups:
             for msg_id in group:
-                self._set_stream(schedule, msg_id, interval)
+                if msg_id in schedule.interval_s:  # the other profile's estimator report is not
+                    self._set_stream(schedule, msg_id, interval)
 
     def _set_interval(self, link: Link, msg) -> Reply:
         """SET_MESSAGE_INTERVAL on one link, answered by the profile's rule
@@ -171,7 +197,7 @@ class Streams:
         if answer.result != ap.Result.ACCEPTED:
             return Reply(answer.result)
         if answer.default:
-            self._set_stream(schedule, msg_id, _default_interval_s(msg_id))
+            self._set_stream(schedule, msg_id, _interval_s(self._rates_hz[msg_id]))
         else:
             self._set_stream(schedule, msg_id, answer.interval_s, say_clamped=True)
         return Reply(ap.Result.ACCEPTED)
@@ -204,7 +230,7 @@ class Streams:
         if msg_id == MAV.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # the current way to GET_MESSAGE_INTERVAL
             answer = self._interval_message(link, int(p[1]))
             return UNSUPPORTED if answer is None else Reply(ap.Result.ACCEPTED, after=(answer,))
-        if msg_id in DEFAULT_RATES_HZ or msg_id in ONE_SHOT:
+        if msg_id in self._rates_hz or msg_id in ONE_SHOT:
             return Reply(ap.Result.ACCEPTED, after=(self._telemetry.build(msg_id, self._autopilot.snapshot()),))
         return UNSUPPORTED
 

@@ -3,6 +3,9 @@
 Positions are NED from home = the config's ``home`` lat/lon (flat earth, sitl.geo).
 ATTITUDE's rollspeed/pitchspeed/yawspeed are the body rates p, q, r (as on ArduPilot and PX4), not Euler angle rates.
 
+What the autopilot is doing (its navigation, targets, RC, battery, estimator) is built
+by sitl.mav.status. SYS_STATUS carries the battery of sitl.battery.
+
 AUTOPILOT_VERSION says which autopilot the profile is (:data:`VERSIONS`): its firmware
 version, and the capability bits the real autopilot sets less those of the protocols
 this SITL does not implement (a ground station would otherwise try them and time out).
@@ -17,6 +20,7 @@ from companion.config import MissionConfig
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
 from sitl.geo import ned_to_global
+from sitl.mav import status
 from sitl.mav.link import COMPONENT_ID, MAV, SYSTEM_ID
 
 _SENSORS = (
@@ -25,6 +29,7 @@ _SENSORS = (
     | MAV.MAV_SYS_STATUS_SENSOR_GPS | MAV.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
     | MAV.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | MAV.MAV_SYS_STATUS_SENSOR_YAW_POSITION
     | MAV.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | MAV.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | MAV.MAV_SYS_STATUS_SENSOR_RC_RECEIVER | MAV.MAV_SYS_STATUS_SENSOR_BATTERY
 )
 
 _FENCE_HEALTHY = MAV.MAV_SYS_STATUS_GEOFENCE
@@ -81,6 +86,9 @@ class Telemetry:
 
     def build(self, msg_id: int, s: ap.Snapshot):
         m = self._mav
+        builder = status.BUILDERS.get(msg_id)
+        if builder is not None:
+            return builder(m, s, self._home, self._profile)
         t_ms = int(round(s.time_s * 1000.0))
         if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
             base = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED | s.base_flags
@@ -113,8 +121,11 @@ class Telemetry:
             return m.vfr_hud_encode(s.airspeed_m_s, math.hypot(vn, ve), heading_cdeg // 100,
                                     int(round(s.throttle * 100)), amsl_m, -vd)
         if msg_id == MAV.MAVLINK_MSG_ID_SYS_STATUS:
-            return m.sys_status_encode(_SENSORS, _SENSORS, _SENSORS | _FENCE_HEALTHY, 250, 12600, 850, 80,
-                                       0, 0, 0, 0, 0, 0)
+            b = s.battery
+            assert b is not None, "a snapshot of the autopilot carries its battery"
+            return m.sys_status_encode(_SENSORS, _SENSORS, _SENSORS | _FENCE_HEALTHY, 250,
+                                       int(round(b.voltage_v * 1000)), int(round(b.current_a * 100)),
+                                       int(round(b.remaining_fraction * 100)), 0, 0, 0, 0, 0, 0)
         if msg_id == MAV.MAVLINK_MSG_ID_SYSTEM_TIME:
             return m.system_time_encode(self._epoch_us + int(s.time_s * 1e6), t_ms)
         if msg_id == MAV.MAVLINK_MSG_ID_MISSION_CURRENT:
