@@ -253,80 +253,47 @@ class _Download:
     int_items: bool
 
 
-class MissionProtocol:
-    """The mission protocol of one autopilot (``ardupilot`` or ``px4``): call
-    :meth:`handle` for every mission message addressed to the vehicle and :meth:`tick`
-    as vehicle time passes; both return the :class:`Replies` to send."""
+def count_message(to: Sender, count: int, mission_type: int = MISSION):
+    return MAV.MAVLink_mission_count_message(to.system, to.component, count, mission_type)
 
-    def __init__(self, profile: str, host: MissionHost, max_items: int | None = None):
-        if profile not in ("ardupilot", "px4"):
-            raise ValueError(f"unknown autopilot profile {profile!r}")
-        self.ardupilot = profile == "ardupilot"
+
+def _same_peer(a: Sender, b: Sender) -> bool:
+    """The same client (system and component), on whichever link."""
+    return (a.system, a.component) == (b.system, b.component)
+
+
+class Uploads:
+    """Uploads (MISSION_COUNT, the vehicle's requests, MISSION_ITEM_INT, MISSION_ACK):
+    one at a time, re-requested and timed out by :meth:`tick`, stored on the host
+    when complete. Cross-transfer rules (PX4 refuses an upload while a download runs)
+    are :class:`MissionProtocol`'s."""
+
+    def __init__(self, ardupilot: bool, host: MissionHost, max_items: int):
+        self.ardupilot = ardupilot
         self.host = host
-        self.max_items = max_items if max_items is not None else (
-            ARDUPILOT_MAX_ITEMS if self.ardupilot else PX4_MAX_ITEMS)
-        self._upload: _Upload | None = None
-        self._download: _Download | None = None
-        self._request_warned = False
+        self.max_items = max_items
+        self.current: _Upload | None = None
         self._last_upload: tuple[Sender, int] | None = None
         """PX4: who completed the last upload and its count (a repeated last item is acked again)."""
-        self._retry_s = ARDUPILOT_RETRY_S if self.ardupilot else PX4_RETRY_S
+        self._retry_s = ARDUPILOT_RETRY_S if ardupilot else PX4_RETRY_S
 
     @property
-    def uploading(self) -> bool:
-        return self._upload is not None
+    def active(self) -> bool:
+        return self.current is not None
 
-    @property
-    def busy(self) -> bool:
-        """A transfer is on (:meth:`tick` has something to time)."""
-        return self._upload is not None or self._download is not None
-
-    # -- input -----------------------------------------------------------------------------
-
-    def handle(self, msg, sender: Sender, now_s: float) -> Replies:
-        """One MISSION_* message for this vehicle, from ``sender``, at vehicle time ``now_s``."""
-        out = Replies()
-        kind = msg.get_type()
-        mission_type = int(getattr(msg, "mission_type", MISSION))
-        if kind == "MISSION_SET_CURRENT":
-            self._set_current(int(msg.seq), sender, out)
-        elif kind == "MISSION_ACK":
-            self._client_ack(sender, now_s)
-        elif mission_type != MISSION:
-            self._other_type(kind, mission_type, sender, out)
-        elif kind == "MISSION_COUNT":
-            self._count(int(msg.count), sender, now_s, out)
-        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            self._item(MissionItem.from_message(msg), kind == "MISSION_ITEM", sender, now_s, out)
-        elif kind == "MISSION_REQUEST_LIST":
-            self._request_list(sender, now_s, out)
-        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            self._request(int(msg.seq), kind == "MISSION_REQUEST_INT", sender, now_s, out)
-        elif kind == "MISSION_CLEAR_ALL":
-            self._clear(sender, out)
-        return out
-
-    def tick(self, now_s: float) -> Replies:
-        """Re-requests and timeouts at vehicle time ``now_s``."""
-        out = Replies()
-        up = self._upload
-        if up is not None:
-            if self.ardupilot and now_s - up.last_receive_s > ARDUPILOT_UPLOAD_TIMEOUT_S:
-                self._upload = None
-                out.say(MAV.MAV_SEVERITY_WARNING, "Mission upload timeout")
-                out.ack(up.peer, MAV.MAV_MISSION_OPERATION_CANCELLED)
-            elif not self.ardupilot and now_s - up.last_receive_s > PX4_TIMEOUT_S:
-                self._upload = None
-                out.say(MAV.MAV_SEVERITY_CRITICAL, "Operation timeout")
-            elif now_s - up.last_request_s > self._retry_s:
-                self._request_item(up, now_s, out)
-        down = self._download
-        if down is not None and now_s - down.last_receive_s > PX4_TIMEOUT_S:
-            self._download = None
+    def tick(self, now_s: float, out: Replies) -> None:
+        up = self.current
+        if up is None:
+            return
+        if self.ardupilot and now_s - up.last_receive_s > ARDUPILOT_UPLOAD_TIMEOUT_S:
+            self.current = None
+            out.say(MAV.MAV_SEVERITY_WARNING, "Mission upload timeout")
+            out.ack(up.peer, MAV.MAV_MISSION_OPERATION_CANCELLED)
+        elif not self.ardupilot and now_s - up.last_receive_s > PX4_TIMEOUT_S:
+            self.current = None
             out.say(MAV.MAV_SEVERITY_CRITICAL, "Operation timeout")
-        return out
-
-    # -- upload ----------------------------------------------------------------------------
+        elif now_s - up.last_request_s > self._retry_s:
+            self._request_item(up, now_s, out)
 
     def _request_item(self, up: _Upload, now_s: float, out: Replies) -> None:
         seq = len(up.items)
@@ -337,25 +304,22 @@ class MissionProtocol:
             out.send(p, MAV.MAVLink_mission_request_message(p.system, p.component, seq, MISSION))
         up.last_request_s = now_s
 
-    def _count(self, count: int, sender: Sender, now_s: float, out: Replies) -> None:
-        up = self._upload
+    def count(self, count: int, sender: Sender, now_s: float, out: Replies) -> None:
+        """MISSION_COUNT: start (or restart) an upload."""
+        up = self.current
         if self.ardupilot:
-            if up is not None and (sender.system, sender.component) != (up.peer.system, up.peer.component):
+            if up is not None and not _same_peer(sender, up.peer):
                 out.ack(sender, MAV.MAV_MISSION_DENIED)
                 return
-            self._upload = None  # the same sender restarts its upload
+            self.current = None  # the same sender restarts its upload
             if count > self.max_items:
                 out.ack(sender, MAV.MAV_MISSION_NO_SPACE)
                 out.say(MAV.MAV_SEVERITY_WARNING, f"Only {self.max_items} items are supported")
                 return
         else:
-            if self._download is not None:
-                out.say(MAV.MAV_SEVERITY_CRITICAL, "WPM: IGN MISSION_COUNT: Busy")
-                out.ack(sender, MAV.MAV_MISSION_ERROR)
-                return
             if up is not None:
                 up.last_receive_s = now_s
-                if (sender.system, sender.component) != (up.peer.system, up.peer.component):
+                if not _same_peer(sender, up.peer):
                     out.ack(sender, MAV.MAV_MISSION_ERROR)
                 elif up.items:
                     out.say(MAV.MAV_SEVERITY_CRITICAL, "WPM: REJ. CMD: Busy")
@@ -370,15 +334,12 @@ class MissionProtocol:
             self.host.store_mission(())
             out.ack(sender, MAV.MAV_MISSION_ACCEPTED)
             return
-        self._upload = _Upload(sender, count, [], now_s, now_s, int_requests=not self.ardupilot)
-        self._request_item(self._upload, now_s, out)
+        self.current = _Upload(sender, count, [], now_s, now_s, int_requests=not self.ardupilot)
+        self._request_item(self.current, now_s, out)
 
-    def _item(self, item: MissionItem, legacy: bool, sender: Sender, now_s: float, out: Replies) -> None:
-        if self.ardupilot and item.current in (2, 3):
-            ok = self.host.guided_item(item)
-            out.ack(sender, MAV.MAV_MISSION_ACCEPTED if ok else MAV.MAV_MISSION_ERROR)
-            return
-        up = self._upload
+    def item(self, item: MissionItem, legacy: bool, sender: Sender, now_s: float, out: Replies) -> None:
+        """MISSION_ITEM_INT (or the legacy MISSION_ITEM) of an upload."""
+        up = self.current
         if up is None:
             if not self.ardupilot and self._last_upload == (sender, item.seq + 1):
                 out.ack(sender, MAV.MAV_MISSION_ACCEPTED)  # our ACK was lost: the client sent the last item again
@@ -387,28 +348,11 @@ class MissionProtocol:
                 out.say(MAV.MAV_SEVERITY_CRITICAL, "IGN MISSION_ITEM: No transfer")
             out.ack(sender, MAV.MAV_MISSION_ERROR)
             return
-        same = (sender.system, sender.component) == (up.peer.system, up.peer.component)
-        if self.ardupilot:
-            if item.seq != len(up.items):
-                out.ack(sender, MAV.MAV_MISSION_INVALID_SEQUENCE)
-                return
-            if not same:
-                out.ack(sender, MAV.MAV_MISSION_DENIED)
-                return
-            if legacy and not up.item_warned:
-                up.item_warned = True
-                out.say(MAV.MAV_SEVERITY_WARNING, "got MISSION_ITEM; GCS should send MISSION_ITEM_INT")
-        else:
-            if not same:
-                out.say(MAV.MAV_SEVERITY_CRITICAL, "REJ. MIS ITEM: partner id mismatch")
-                return
-            up.last_receive_s = now_s
-            up.int_requests = not legacy  # PX4 answers in the client's mode
-            if item.seq != len(up.items):
-                return  # ignored: the re-request asks for the one expected
+        if not self._in_sequence(up, item, legacy, sender, now_s, out):
+            return
         result = check_item(item)
         if result != MAV.MAV_MISSION_ACCEPTED:
-            self._upload = None
+            self.current = None
             if not self.ardupilot:
                 out.say(MAV.MAV_SEVERITY_CRITICAL, "IGN MISSION_ITEM: Invalid item")
             out.ack(up.peer, result)
@@ -418,34 +362,77 @@ class MissionProtocol:
         if len(up.items) < up.count:
             self._request_item(up, now_s, out)
             return
-        self._upload = None
+        self.current = None
         self._last_upload = (up.peer, up.count)
         self.host.store_mission(up.items)
         if self.ardupilot:
             out.say(MAV.MAV_SEVERITY_INFO, "Flight plan received")
         out.ack(up.peer, MAV.MAV_MISSION_ACCEPTED)
 
-    # -- download --------------------------------------------------------------------------
+    def _in_sequence(self, up: _Upload, item: MissionItem, legacy: bool, sender: Sender, now_s: float,
+                     out: Replies) -> bool:
+        """Is ``item`` the one asked for, from the uploader? (Each autopilot's answer if not.)"""
+        same = _same_peer(sender, up.peer)
+        if self.ardupilot:
+            if item.seq != len(up.items):
+                out.ack(sender, MAV.MAV_MISSION_INVALID_SEQUENCE)
+                return False
+            if not same:
+                out.ack(sender, MAV.MAV_MISSION_DENIED)
+                return False
+            if legacy and not up.item_warned:
+                up.item_warned = True
+                out.say(MAV.MAV_SEVERITY_WARNING, "got MISSION_ITEM; GCS should send MISSION_ITEM_INT")
+            return True
+        if not same:
+            out.say(MAV.MAV_SEVERITY_CRITICAL, "REJ. MIS ITEM: partner id mismatch")
+            return False
+        up.last_receive_s = now_s
+        up.int_requests = not legacy  # PX4 answers in the client's mode
+        return item.seq == len(up.items)  # else ignored: the re-request asks for the one expected
 
-    def _count_message(self, to: Sender, count: int, mission_type: int = MISSION):
-        return MAV.MAVLink_mission_count_message(to.system, to.component, count, mission_type)
+    def cancel(self) -> None:
+        self.current = None
 
-    def _request_list(self, sender: Sender, now_s: float, out: Replies) -> None:
+
+class Downloads:
+    """Downloads (MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT, the items):
+    stateless on ArduPilot (any seq may be asked), PX4's SENDLIST state otherwise. Both
+    refuse while ``uploads`` runs one."""
+
+    def __init__(self, ardupilot: bool, host: MissionHost, uploads: Uploads):
+        self.ardupilot = ardupilot
+        self.host = host
+        self._uploads = uploads
+        self.current: _Download | None = None
+        self._request_warned = False
+
+    @property
+    def active(self) -> bool:
+        return self.current is not None
+
+    def tick(self, now_s: float, out: Replies) -> None:
+        down = self.current
+        if down is not None and now_s - down.last_receive_s > PX4_TIMEOUT_S:
+            self.current = None
+            out.say(MAV.MAV_SEVERITY_CRITICAL, "Operation timeout")
+
+    def request_list(self, sender: Sender, now_s: float, out: Replies) -> None:
         count = len(self.host.mission_items())
         if self.ardupilot:
-            if self._upload is not None:
+            if self._uploads.active:
                 out.ack(sender, MAV.MAV_MISSION_DENIED)
                 return
-            out.send(sender, self._count_message(sender, count))
+            out.send(sender, count_message(sender, count))
             return
-        down = self._download
+        down = self.current
         if down is not None and down.next_seq >= down.count:
-            self._download = down = None  # all sent, the client's ACK lost: start again
-        if self._upload is not None or (down is not None and down.peer != sender):
+            self.current = down = None  # all sent, the client's ACK lost: start again
+        if self._uploads.active or (down is not None and down.peer != sender):
             out.say(MAV.MAV_SEVERITY_INFO, "Mission download request ignored, already active")
             return
-        self._download = _Download(sender, count, 0, now_s, int_items=True)
-        out.send(sender, self._count_message(sender, count))
+        self.current = _Download(sender, count, 0, now_s, int_items=True)
+        out.send(sender, count_message(sender, count))
 
     def _item_for(self, seq: int, to: Sender, as_int: bool):
         item = self.host.mission_items()[seq]
@@ -459,22 +446,12 @@ class MissionProtocol:
                            item.param3, item.param4, item.x, item.y, item.z).to_message(
                                to.system, to.component, as_int)
 
-    def _request(self, seq: int, as_int: bool, sender: Sender, now_s: float, out: Replies) -> None:
-        count = len(self.host.mission_items())
+    def request(self, seq: int, as_int: bool, sender: Sender, now_s: float, out: Replies) -> None:
+        """MISSION_REQUEST_INT (or the legacy MISSION_REQUEST) for item ``seq``."""
         if self.ardupilot:
-            if self._upload is not None:
-                out.ack(sender, MAV.MAV_MISSION_DENIED)
-                return
-            if seq >= count:
-                out.send(sender, self._count_message(sender, count))
-                out.ack(sender, MAV.MAV_MISSION_INVALID_SEQUENCE)
-                return
-            if not as_int and not self._request_warned:
-                self._request_warned = True
-                out.say(MAV.MAV_SEVERITY_WARNING, "got MISSION_REQUEST; use MISSION_REQUEST_INT!")
-            out.send(sender, self._item_for(seq, sender, as_int))
+            self._ardupilot_request(seq, as_int, sender, out)
             return
-        down = self._download
+        down = self.current
         if down is None:
             return  # PX4 ignores requests outside a download (buggy OSDs send them)
         if sender != down.peer:
@@ -484,31 +461,112 @@ class MissionProtocol:
         down.int_items = as_int
         if seq == down.next_seq and seq < down.count:
             down.next_seq += 1
-        elif seq != down.next_seq - 1 or seq >= count:
-            self._download = None
+        elif seq != down.next_seq - 1 or seq >= len(self.host.mission_items()):
+            self.current = None
             out.ack(sender, MAV.MAV_MISSION_ERROR)
             out.say(MAV.MAV_SEVERITY_CRITICAL, "WPM: REJ. CMD: Req. WP was unexpected")
             return
         out.send(sender, self._item_for(seq, sender, as_int))
 
-    def _client_ack(self, sender: Sender, now_s: float) -> None:
-        down = self._download
-        if down is not None and down.peer == sender:
-            self._download = None  # PX4: the download is over, whatever the client says
+    def _ardupilot_request(self, seq: int, as_int: bool, sender: Sender, out: Replies) -> None:
+        count = len(self.host.mission_items())
+        if self._uploads.active:
+            out.ack(sender, MAV.MAV_MISSION_DENIED)
+            return
+        if seq >= count:
+            out.send(sender, count_message(sender, count))
+            out.ack(sender, MAV.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        if not as_int and not self._request_warned:
+            self._request_warned = True
+            out.say(MAV.MAV_SEVERITY_WARNING, "got MISSION_REQUEST; use MISSION_REQUEST_INT!")
+        out.send(sender, self._item_for(seq, sender, as_int))
 
-    # -- clear, current, other types -------------------------------------------------------
+    def client_ack(self, sender: Sender) -> None:
+        down = self.current
+        if down is not None and down.peer == sender:
+            self.current = None  # PX4: the download is over, whatever the client says
+
+
+class MissionProtocol:
+    """The mission protocol of one autopilot (``ardupilot`` or ``px4``): call
+    :meth:`handle` for every mission message addressed to the vehicle and :meth:`tick`
+    as vehicle time passes; both return the :class:`Replies` to send. Its parts:
+    :class:`Uploads`, :class:`Downloads`; here the dispatch, the rules across them
+    (clear, set current, PX4's busy refusals), ArduPilot's guided items and the fence
+    and rally types."""
+
+    def __init__(self, profile: str, host: MissionHost, max_items: int | None = None):
+        if profile not in ("ardupilot", "px4"):
+            raise ValueError(f"unknown autopilot profile {profile!r}")
+        self.ardupilot = profile == "ardupilot"
+        self.host = host
+        self.max_items = max_items if max_items is not None else (
+            ARDUPILOT_MAX_ITEMS if self.ardupilot else PX4_MAX_ITEMS)
+        self.uploads = Uploads(self.ardupilot, host, self.max_items)
+        self.downloads = Downloads(self.ardupilot, host, self.uploads)
+
+    @property
+    def uploading(self) -> bool:
+        return self.uploads.active
+
+    @property
+    def busy(self) -> bool:
+        """A transfer is on (:meth:`tick` has something to time)."""
+        return self.uploads.active or self.downloads.active
+
+    def handle(self, msg, sender: Sender, now_s: float) -> Replies:
+        """One MISSION_* message for this vehicle, from ``sender``, at vehicle time ``now_s``."""
+        out = Replies()
+        kind = msg.get_type()
+        mission_type = int(getattr(msg, "mission_type", MISSION))
+        if kind == "MISSION_SET_CURRENT":
+            self._set_current(int(msg.seq), sender, out)
+        elif kind == "MISSION_ACK":
+            self.downloads.client_ack(sender)
+        elif mission_type != MISSION:
+            self._other_type(kind, mission_type, sender, out)
+        elif kind == "MISSION_COUNT":
+            self._count(int(msg.count), sender, now_s, out)
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            self._item(MissionItem.from_message(msg), kind == "MISSION_ITEM", sender, now_s, out)
+        elif kind == "MISSION_REQUEST_LIST":
+            self.downloads.request_list(sender, now_s, out)
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self.downloads.request(int(msg.seq), kind == "MISSION_REQUEST_INT", sender, now_s, out)
+        elif kind == "MISSION_CLEAR_ALL":
+            self._clear(sender, out)
+        return out
+
+    def tick(self, now_s: float) -> Replies:
+        """Re-requests and timeouts at vehicle time ``now_s``."""
+        out = Replies()
+        self.uploads.tick(now_s, out)
+        self.downloads.tick(now_s, out)
+        return out
+
+    def _count(self, count: int, sender: Sender, now_s: float, out: Replies) -> None:
+        if not self.ardupilot and self.downloads.active:
+            out.say(MAV.MAV_SEVERITY_CRITICAL, "WPM: IGN MISSION_COUNT: Busy")
+            out.ack(sender, MAV.MAV_MISSION_ERROR)
+            return
+        self.uploads.count(count, sender, now_s, out)
+
+    def _item(self, item: MissionItem, legacy: bool, sender: Sender, now_s: float, out: Replies) -> None:
+        if self.ardupilot and item.current in (2, 3):  # a guided goto / altitude change, not an upload
+            ok = self.host.guided_item(item)
+            out.ack(sender, MAV.MAV_MISSION_ACCEPTED if ok else MAV.MAV_MISSION_ERROR)
+            return
+        self.uploads.item(item, legacy, sender, now_s, out)
 
     def _clear(self, sender: Sender, out: Replies) -> None:
         if self.ardupilot:
-            if self._upload is not None and (sender.system, sender.component) != (
-                    self._upload.peer.system, self._upload.peer.component):
+            up = self.uploads.current
+            if up is not None and not _same_peer(sender, up.peer):
                 out.ack(sender, MAV.MAV_MISSION_DENIED)
                 return
-            self._upload = None
-            ok = self.host.clear_mission()
-            out.ack(sender, MAV.MAV_MISSION_ACCEPTED if ok else MAV.MAV_MISSION_ERROR)
-            return
-        if self._upload is not None or self._download is not None:
+            self.uploads.cancel()
+        elif self.busy:
             out.say(MAV.MAV_SEVERITY_CRITICAL, "WPM: IGN CLEAR CMD: Busy")
             return
         ok = self.host.clear_mission()
@@ -516,7 +574,7 @@ class MissionProtocol:
 
     def _set_current(self, seq: int, sender: Sender, out: Replies) -> None:
         if not self.ardupilot:
-            if self._upload is not None or self._download is not None:
+            if self.busy:
                 out.say(MAV.MAV_SEVERITY_CRITICAL, "WPM: IGN WP CURR CMD: Busy")
                 return
             if seq >= len(self.host.mission_items()) or not self.host.set_mission_current(seq):
@@ -530,7 +588,7 @@ class MissionProtocol:
     def _other_type(self, kind: str, mission_type: int, sender: Sender, out: Replies) -> None:
         """Fence and rally points: none stored, none accepted."""
         if kind == "MISSION_REQUEST_LIST":
-            out.send(sender, self._count_message(sender, 0, mission_type))
+            out.send(sender, count_message(sender, 0, mission_type))
         elif kind in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL",
                       "MISSION_REQUEST_INT", "MISSION_REQUEST"):
             out.ack(sender, MAV.MAV_MISSION_UNSUPPORTED, mission_type)
