@@ -113,6 +113,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not 1 <= args.source_system <= 255:
         print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
         return 2
+    if args.backend == "mavsdk" and config.link.avoidance_switch_channel:
+        print("error: link.avoidance_switch_channel needs --backend pymavlink: MAVSDK-Python does not give "
+              "the RC channels' values", file=sys.stderr)
+        return 2
     signing_key = None
     if args.signing_key is not None:
         if args.backend == "mavsdk":

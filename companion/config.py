@@ -691,6 +691,21 @@ class Link(_Model):
         description="The companion's STATUSTEXTs (state changes, brain events) at most this often sustained, "
         "vehicle time; texts beyond are counted and the count sent with the next, texts per s",
     )
+    avoidance_switch_channel: int = Field(
+        0, ge=0, le=18,
+        description="RC channel (1-18) whose switch arms avoidance (read from the vehicle's RC_CHANNELS): "
+        "below avoidance_switch_threshold_us the companion stands by, and hands a control it holds back to the "
+        "autopilot's mission mode; 0: no switch, always armed. pymavlink backend only",
+    )
+    avoidance_switch_threshold_us: int = Field(
+        1700, ge=1000, le=2000,
+        description="PWM at or above which the avoidance switch arms avoidance (a 2- or 3-position switch's "
+        "top position reads ~1900), us",
+    )
+    rc_channels_rate_hz: Num = Field(
+        5.0, gt=0.0, le=50.0,
+        description="RC_CHANNELS rate asked of the autopilot when an avoidance switch is configured, Hz",
+    )
     statustext_burst: int = Field(
         6, ge=1, le=50,
         description="STATUSTEXTs the companion may send at once before statustext_rate_hz applies (taking control "

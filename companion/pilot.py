@@ -13,6 +13,13 @@ companion.control.control_transition) and does what it asks: take control (GUIDE
 against PX4 OFFBOARD after streaming targets :data:`PX4_PRESTREAM_S` first), step the
 brain while in control (companion.flight), stand down, and hand back at mission end or
 shutdown (RTL if ``mission.end_action`` is rtl, else LOITER).
+
+An avoidance switch (``link.avoidance_switch_channel``, read from the vehicle's
+RC_CHANNELS) arms and disarms the companion: disarmed (the channel below
+``link.avoidance_switch_threshold_us``, or not reported for ``link.link_timeout_s``) it
+stands by, handing a control it holds back to the autopilot's mission mode (AUTO /
+MISSION), and says so; armed again, it watches (WAITING) and may take control. A
+standby for a pilot's mode change stays a standby whatever the switch does.
 """
 
 from __future__ import annotations
@@ -71,6 +78,10 @@ class Pilot:
         self._prestream_from_s: float | None = None
         self._retry_after_s = -float("inf")
         self._mission_done_logged = False
+        self._armed: bool | None = None
+        """The avoidance switch as last said (None: not read yet, or no switch)."""
+        self._switched_off = False
+        """Standing by because the switch disarmed avoidance (re-arming ends it)."""
 
     @property
     def autopilot(self) -> str:
@@ -83,6 +94,8 @@ class Pilot:
     async def control(self, now_s: float, health: Health, may_take: bool) -> None:
         """One look at the situation: the transition, then what the state asks for.
         ``may_take``: control may be taken (the camera's pace is known)."""
+        if not await self._follow_switch(now_s):
+            return
         if health.problem is None or not health.link_alive or self._healthy_at_s is None:
             self._healthy_at_s = now_s  # a dead link does not count towards standing down: no mode change gets through
         decision = control_transition(self.state, health, self._link.telemetry.mode, CONTROL_MODE[self.autopilot],
@@ -108,6 +121,52 @@ class Pilot:
             out = await self._flight.step(now_s)
             if out is not None and out.mission_complete:
                 await self._mission_complete()
+
+    def _switch(self, now_s: float) -> tuple[bool, str] | None:
+        """The avoidance switch at ``now_s``: (armed, what it reads), or None without one."""
+        lk = self.config.link
+        channel = lk.avoidance_switch_channel
+        if not channel:
+            return None
+        tel = self._link.telemetry
+        pulse = tel.rc_channel_us(channel, now_s, lk.link_timeout_s)
+        if pulse is None:
+            if not tel.rc_heard:
+                return False, "no RC_CHANNELS from the vehicle yet"
+            return False, f"RC channel {channel} not reported for {lk.link_timeout_s:g} s"
+        if pulse >= lk.avoidance_switch_threshold_us:
+            return True, f"RC channel {channel} at {pulse} us"
+        return False, f"RC channel {channel} at {pulse} us, below {lk.avoidance_switch_threshold_us} us"
+
+    async def _follow_switch(self, now_s: float) -> bool:
+        """Arm or disarm avoidance by the switch (module docstring); False while disarmed."""
+        switch = self._switch(now_s)
+        if switch is None:
+            return True
+        armed, reading = switch
+        if armed == self._armed:
+            return armed
+        self._armed = armed
+        if armed:
+            if self._switched_off:
+                self._switched_off = False
+                self._set_state(ControlState.WAITING, f"avoidance armed ({reading}): watching")
+            else:
+                self._say(SEVERITY_INFO, f"avoidance armed ({reading})")
+            return True
+        was = self.state
+        if was in COMMANDING:
+            mode = MISSION_MODES[self.autopilot]
+            ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
+            handed = f"the autopilot flies {mode}" if ok else f"{mode} not confirmed ({why})"
+            self._switched_off = True
+            self._set_state(ControlState.STANDBY, f"avoidance disarmed ({reading}): {handed}")
+        elif was is ControlState.WAITING:
+            self._switched_off = True
+            self._set_state(ControlState.STANDBY, f"avoidance disarmed ({reading}): not taking control")
+        else:
+            self._say(SEVERITY_NOTICE, f"avoidance disarmed ({reading}); {was.value} already")
+        return False
 
     def _set_state(self, state: ControlState, why: str) -> None:
         self.state = state

@@ -1,6 +1,7 @@
 """The telemetry streams the companion flies on: asked for once, then kept.
 
-At start the companion asks for ATTITUDE, LOCAL_POSITION_NED and VFR_HUD at the
+At start the companion asks for ATTITUDE, LOCAL_POSITION_NED and VFR_HUD (and
+RC_CHANNELS with an avoidance switch, ``link.avoidance_switch_channel``) at the
 ``link`` section's rates; a refused rate is retried at half the rate, down to the least
 it can fly on (attitude samples at most half ``link.max_attitude_gap_ms`` apart,
 position and airspeed twice per allowed age); below that it does not fly and says so
@@ -41,6 +42,8 @@ class RateKeeper:
             "LOCAL_POSITION_NED": (lk.position_rate_hz, 2.0 / lk.max_telemetry_age_s),
             "VFR_HUD": (lk.airspeed_rate_hz, 2.0 / lk.max_airspeed_age_s),
         }
+        if lk.avoidance_switch_channel:  # the switch read at least once per link timeout
+            wanted["RC_CHANNELS"] = (lk.rc_channels_rate_hz, 2.0 / lk.link_timeout_s)
         for name, (asked, least) in wanted.items():
             self.rates_hz[name] = await self._negotiate(name, asked, min(asked, least))
             self._asked_s[name] = self._link.telemetry.time_s or 0.0

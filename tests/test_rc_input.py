@@ -98,3 +98,22 @@ def test_battery_never_below_empty_or_above_full():
         battery.step(2.0, 0.1)  # throttle beyond 1 counts as full
     assert battery.state().remaining_fraction == 0.0
     assert Battery(10.0, 1).state().remaining_fraction == 1.0
+
+
+def test_the_avoidance_switch_is_validated_with_clear_errors(tmp_path, capsys):
+    from companion import cli as companion_cli
+    from companion.config import ConfigError, load_config
+
+    base = "scenario: t\nmission:\n  waypoints_ne_m: [[0, 0], [200, 0]]\n"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(base + "link: {avoidance_switch_channel: 19, avoidance_switch_threshold_us: 2500}\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(bad)
+    text = str(err.value)
+    assert "avoidance_switch_channel" in text and "18" in text
+    assert "avoidance_switch_threshold_us" in text and "2000" in text
+    # AND with the MAVSDK backend (no RC channel values in MAVSDK-Python) companion run refuses it, status 2
+    good = tmp_path / "good.yaml"
+    good.write_text(base + "link: {avoidance_switch_channel: 7}\n")
+    assert companion_cli.main(["run", str(good), "--backend", "mavsdk"]) == 2
+    assert "link.avoidance_switch_channel needs --backend pymavlink" in capsys.readouterr().err

@@ -140,6 +140,8 @@ class VehicleTelemetry:
         self._attitude: collections.deque[AttitudeSample] = collections.deque()
         self._position: collections.deque[PositionSample] = collections.deque()
         self._airspeed: tuple[float, float] | None = None
+        self._rc: tuple[float, tuple[int, ...]] | None = None
+        """(vehicle time, the channels' pulses, us) of the newest RC_CHANNELS."""
         self._stamps: dict[str, collections.deque[float]] = {}
         self.rejected_samples = 0
         """Samples refused as implausible (NaN, out of range, out of order, a clock jump)."""
@@ -259,7 +261,30 @@ class VehicleTelemetry:
         self.changed.set()
         return True
 
+    def on_rc_channels(self, time_s: float, pulses_us: tuple[int, ...]) -> bool:
+        """One RC_CHANNELS: the first ``chancount`` channels' pulses (0 or UINT16_MAX: unused)."""
+        if not self._plausible_time(time_s) or (self._rc is not None and time_s <= self._rc[0]):
+            self.rejected_samples += 1
+            return False
+        self._rc = (time_s, pulses_us)
+        self._stamp("RC_CHANNELS", time_s)
+        self.on_time(time_s)
+        return True
+
     # -- what the app reads --------------------------------------------------------
+
+    @property
+    def rc_heard(self) -> bool:
+        """An RC_CHANNELS has come (since the vehicle clock started)."""
+        return self._rc is not None
+
+    def rc_channel_us(self, channel: int, now_s: float, max_age_s: float) -> int | None:
+        """RC ``channel`` (1-based) at vehicle time ``now_s`` from an RC_CHANNELS at most
+        ``max_age_s`` old; None if there is none, or the receiver does not report it."""
+        if self._rc is None or now_s - self._rc[0] > max_age_s or not 1 <= channel <= len(self._rc[1]):
+            return None
+        pulse = self._rc[1][channel - 1]
+        return None if pulse in (0, 0xFFFF) else pulse
 
     def heartbeat_age_s(self) -> float | None:
         """Companion seconds since the last HEARTBEAT (the mode's age)."""
@@ -278,7 +303,7 @@ class VehicleTelemetry:
         return self.clock.now_s(time.monotonic())
 
     def measured_rate_hz(self, name: str) -> float:
-        """Samples per vehicle second of ATTITUDE, LOCAL_POSITION_NED or VFR_HUD over the
+        """Samples per vehicle second of ATTITUDE, LOCAL_POSITION_NED, VFR_HUD or RC_CHANNELS over the
         last :data:`RATE_WINDOW_S` before the newest one (0 when none)."""
         stamps = self._stamps.get(name)
         if not stamps or self.time_s is None:

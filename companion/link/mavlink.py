@@ -199,6 +199,9 @@ class MavlinkInbox:
                 tel.on_timesync(sent, time.monotonic(), msg.tc1 * 1e-9)
         elif kind == "VFR_HUD":
             tel.on_airspeed(msg.airspeed)
+        elif kind == "RC_CHANNELS":
+            chans = tuple(getattr(msg, f"chan{i}_raw") for i in range(1, 19))
+            tel.on_rc_channels(msg.time_boot_ms / 1000.0, chans[:min(msg.chancount, 18)])
         elif kind in ("GLOBAL_POSITION_INT", "SYSTEM_TIME"):
             tel.on_time(msg.time_boot_ms / 1000.0)
         elif kind == "COMMAND_ACK":

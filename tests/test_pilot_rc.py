@@ -1,0 +1,186 @@
+"""A pilot's RC switches against a flying companion, with real processes (issue 10, must show).
+
+A real ``sitl serve`` (lockstep) and a real ``companion run`` fly towards fig 5's first
+cylinder; a pymavlink ground station (system 255, ArduPlane's SYSID_MYGCS) on the
+vehicle's second port holds the pilot's switches with RC_CHANNELS_OVERRIDE, resent
+every 0.2 s of vehicle time (the override lasts RC_OVERRIDE_TIME, 3 s). Channel 7 arms
+and disarms avoidance (``link.avoidance_switch_channel``); channel 8 is ArduPlane's
+flight-mode switch (FLTMODE_CH 8), position 6 (>= 1750 us) set to LOITER. Every phase
+waits on the vehicle clock (the time_boot_ms of the vehicle's messages); the wall
+clock only bounds a hang.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+from mavlink_support import MAV, wait_for
+from pymavlink import mavutil
+
+ROOT = Path(__file__).resolve().parent.parent
+FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
+ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+COMPANION = (1, MAV.MAV_COMP_ID_ONBOARD_COMPUTER)
+AUTO, LOITER, GUIDED = 10, 12, 15
+ARMED_US, DISARMED_US, MODE6_US = 1900, 1100, 1900
+RESEND_S = 0.2
+HANG_S = 240.0
+
+
+def _mission(tmp_path: Path) -> Path:
+    """Fig 5's first cylinder 350 m ahead, on the way to a waypoint beyond it; switch on channel 7."""
+    data = yaml.safe_load(FIG5.read_text())
+    data["world"]["obstacles"] = data["world"]["obstacles"][:1]
+    data["mission"].update(waypoints_ne_m=[[450, 0]], end_action="loiter")
+    data["sim"] = {"duration_s": 80, "after_mission_s": 2}
+    data["link"] = {"avoidance_switch_channel": 7, "avoidance_switch_threshold_us": 1700}
+    path = tmp_path / "mission.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+class Pilot:
+    """The ground station: reads the vehicle and the companion, holds the switches."""
+
+    def __init__(self, conn, sitl: subprocess.Popen):
+        self.conn = conn
+        self.sitl = sitl
+        self.switch7_us: int | None = None
+        self.switch8_us: int | None = None
+        self.vehicle_ms = 0
+        self._sent_ms = -10_000
+        self.mode: int | None = None
+        self.texts: list[tuple[int, str]] = []
+        """(vehicle ms, text) of the companion's STATUSTEXTs."""
+        self._partial: dict[int, str] = {}
+        self.switched_ms: int | None = None
+        """Vehicle time of the vehicle's "RC mode switch" text."""
+        self.deadline = time.monotonic() + HANG_S
+
+    def pump(self) -> None:
+        assert self.sitl.poll() is None, "the vehicle stopped"
+        assert time.monotonic() < self.deadline, "hung (wall-clock guard)"
+        msg = self.conn.recv_match(blocking=True, timeout=0.2)
+        if msg is None:
+            return
+        src, kind = (msg.get_srcSystem(), msg.get_srcComponent()), msg.get_type()
+        if src == (1, 1) and kind == "ATTITUDE":
+            self.vehicle_ms = max(self.vehicle_ms, msg.time_boot_ms)
+            if self.switch7_us is not None and self.vehicle_ms - self._sent_ms >= RESEND_S * 1000:
+                self._sent_ms = self.vehicle_ms
+                chans = [0xFFFF] * 6 + [self.switch7_us, self.switch8_us or 0xFFFF]
+                self.conn.mav.rc_channels_override_send(1, 1, *chans)
+        elif src == (1, 1) and kind == "HEARTBEAT":
+            self.mode = msg.custom_mode
+        elif src == (1, 1) and kind == "STATUSTEXT" and msg.text.startswith("RC mode switch"):
+            self.switched_ms = self.vehicle_ms
+        elif src == COMPANION and kind == "STATUSTEXT":
+            text = msg.text
+            if msg.id:
+                self._partial[msg.id] = self._partial.get(msg.id, "") + text
+                if len(text) == 50:
+                    return
+                text = self._partial.pop(msg.id)
+            self.texts.append((self.vehicle_ms, text))
+
+    def until_text(self, needle: str, within_s: float) -> int:
+        """Pump until the companion says ``needle``, within ``within_s`` of vehicle time; its time, ms."""
+        start, seen = self.vehicle_ms, len(self.texts)
+        while True:
+            for t, text in self.texts[seen:]:
+                if needle in text:
+                    return t
+            seen = len(self.texts)
+            assert self.vehicle_ms - start <= within_s * 1000, (
+                f"no companion text with {needle!r} within {within_s} s of vehicle time; got {self.texts}")
+            self.pump()
+
+    def until_mode(self, mode: int, within_s: float) -> None:
+        start = self.vehicle_ms
+        while self.mode != mode:
+            assert self.vehicle_ms - start <= within_s * 1000, f"mode {self.mode}, not {mode}, after {within_s} s"
+            self.pump()
+
+    def hold_for(self, seconds: float) -> None:
+        end = self.vehicle_ms + seconds * 1000
+        while self.vehicle_ms < end:
+            self.pump()
+
+
+def test_the_avoidance_switch_and_a_pilots_mode_switch_mid_avoidance(tmp_path):
+    mission = _mission(tmp_path)
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
+    gcs_port = gcs.port.getsockname()[1]
+    ready = tmp_path / "ready.json"
+    logs = tmp_path / "companion"
+    sitl = companion = None
+    try:
+        with (tmp_path / "sitl.log").open("w") as out:
+            sitl = subprocess.Popen(
+                [sys.executable, "-m", "sitl.cli", "serve", str(mission), "--lockstep", "--mavlink",
+                 "udpin:127.0.0.1:0", "--mavlink", f"udpout:127.0.0.1:{gcs_port}", "--camera-port", "0",
+                 "--no-mjpeg", "--ready-file", str(ready), "--duration", "80"],
+                stdout=out, stderr=subprocess.STDOUT, env=ENV)
+        addresses = json.loads(wait_for(lambda: ready.exists() and ready.read_text(), 30.0, "sitl ready"))
+        pilot = Pilot(gcs, sitl)
+        while pilot.mode is None:
+            pilot.pump()
+        # GIVEN FLTMODE6 = LOITER (ArduPlane's default there is MANUAL) and the avoidance switch on
+        gcs.mav.param_set_send(1, 1, b"FLTMODE6", LOITER, MAV.MAV_PARAM_TYPE_INT8)
+        pilot.switch7_us = ARMED_US
+        with (tmp_path / "companion.log").open("w") as out:
+            companion = subprocess.Popen(
+                [sys.executable, "-m", "companion.cli", "run", str(mission), "--connect",
+                 "udpout:" + addresses["mavlink"][0].split(":", 1)[1], "--camera", addresses["camera"],
+                 "--log-dir", str(logs)], stdout=out, stderr=subprocess.STDOUT, env=ENV)
+        pilot.until_text("in control: took control in GUIDED", within_s=10.0)
+        # WHEN the pilot turns avoidance off
+        pilot.switch7_us = DISARMED_US
+        # THEN the companion stands by, handing the aircraft to its mission (AUTO), and says why
+        pilot.until_text("standby: avoidance disarmed (RC channel 7 at 1100 us, below 1700 us): the autopilot "
+                         "flies AUTO", within_s=2.0)
+        pilot.until_mode(AUTO, within_s=2.0)
+        # WHEN on again THEN it watches, and takes control
+        pilot.switch7_us = ARMED_US
+        pilot.until_text("waiting: avoidance armed (RC channel 7 at 1900 us): watching", within_s=2.0)
+        pilot.until_text("in control: took control in GUIDED", within_s=3.0)
+        # WHEN, in the middle of avoiding the cylinder, the pilot flips the mode switch to position 6
+        pilot.until_text("WAYPOINT -> AVOID_CYLINDER", within_s=30.0)
+        pilot.hold_for(1.0)
+        assert not any("AVOID_CYLINDER -> WAYPOINT" in text for _, text in pilot.texts)
+        flipped_ms = pilot.vehicle_ms
+        pilot.switch8_us = MODE6_US
+        # THEN the vehicle flies LOITER (after ArduPilot's 0.2 s debounce) and the companion stands by, saying so
+        pilot.until_mode(LOITER, within_s=2.0)
+        said_ms = pilot.until_text("standby: the vehicle left GUIDED (now LOITER)", within_s=2.0)
+        assert pilot.switched_ms is not None
+        assert 200 <= pilot.switched_ms - flipped_ms <= 200 + RESEND_S * 1000 + 100
+        assert said_ms >= pilot.switched_ms
+        # AND it stays so: the pilot's mode holds, the companion does not take control again, even when
+        # the avoidance switch is cycled
+        pilot.switch7_us = DISARMED_US
+        pilot.hold_for(1.0)
+        pilot.switch7_us = ARMED_US
+        pilot.hold_for(4.0)
+        assert pilot.mode == LOITER
+        after = [text for t, text in pilot.texts if t >= said_ms]
+        assert not any("took control" in text or "waiting:" in text for text in after), after
+        assert any("avoidance disarmed" in text and "standby already" in text for text in after), after
+    finally:
+        for proc in (companion, sitl):
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(10.0)
+        gcs.close()
+    events = (logs / "events.log").read_text()
+    assert "standby: the vehicle left GUIDED (now LOITER)" in events
