@@ -654,7 +654,8 @@ class SimAutopilot:
     :meth:`step` advances the aircraft. Outputs: :meth:`snapshot` and the STATUSTEXTs
     collected in :attr:`texts` (the caller sends and clears them). Its parts: the
     companion's targets (:class:`TargetHold`), its own navigation
-    (sitl.navigator.Navigator), the longitudinal hold (companion.longitudinal) and the
+    (sitl.navigator.Navigator), the longitudinal hold (companion.longitudinal), the RC
+    input (sitl.rc: overrides, the flight-mode switch), the battery (sitl.battery) and the
     dynamics (sitl.dynamics); this class holds the modes and the step that joins them.
 
     About 230 lines, over the house's ~150, and kept whole: a mode change touches every
@@ -665,7 +666,8 @@ class SimAutopilot:
     :class:`sitl.mission_protocol.MissionHost` methods and the guided commands
     (DO_REPOSITION, DO_CHANGE_SPEED, ...), about 200 lines more: they change the mode,
     the guided point and the altitude and airspeed held, which this class owns; a class
-    of their own is the next split.
+    of their own is the next split. The RC input adds about 30 lines (the override
+    timeout and the mode switch read each step, which changes the mode).
     """
 
     def __init__(self, config: MissionConfig, profile: Profile):
