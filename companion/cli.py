@@ -114,8 +114,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"error: --source-system must be 1..255, got {args.source_system}", file=sys.stderr)
         return 2
     if args.backend == "mavsdk" and config.link.avoidance_switch_channel:
-        print("error: link.avoidance_switch_channel needs --backend pymavlink: MAVSDK-Python does not give "
-              "the RC channels' values", file=sys.stderr)
+        print("error: link.avoidance_switch_channel needs --backend pymavlink: the MAVSDK backend does not "
+              "read RC_CHANNELS", file=sys.stderr)
         return 2
     signing_key = None
     if args.signing_key is not None:

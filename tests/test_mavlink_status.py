@@ -12,10 +12,23 @@ quaternion is decoded with pymavlink's own Quaternion, not the code under test.
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 import pytest
-from mavlink_support import MAV, client_for, command, drain, recv, running_vehicle, small_config, statustexts_until
+from mavlink_support import (
+    MAV,
+    client_for,
+    command,
+    drain,
+    free_port,
+    recv,
+    running_vehicle,
+    small_config,
+    statustexts_until,
+)
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk_support import connect, first
 from pymavlink.quaternion import Quaternion
 
 from sitl.geo import ned_to_global
@@ -162,6 +175,32 @@ def test_battery_status_drains_as_its_current_says():
         assert b.battery_remaining == last["SYS_STATUS"].battery_remaining <= a.battery_remaining
         assert b.current_battery == last["SYS_STATUS"].current_battery > 0
         assert b.type == MAV.MAV_BATTERY_TYPE_LIPO and b.time_remaining > 0
+
+
+def test_mavsdk_reads_the_battery_rc_and_health():
+    # GIVEN the ardupilot profile at real time, a second link pushing to a MAVSDK ground station
+    port = free_port()
+
+    async def scenario():
+        mavsdk, system = await connect(port)
+        try:
+            telemetry = TelemetryAsync(system)
+            battery = await first(telemetry.subscribe_battery(), where=lambda b: math.isfinite(b.current_battery_a))
+            return battery, await first(telemetry.subscribe_rc_status()), await first(telemetry.subscribe_health())
+        finally:
+            mavsdk.destroy()
+
+    with running_vehicle(cfg(), extra_links=[f"udpout:127.0.0.1:{port}"], speedup=1) as server:
+        battery, rc, health = asyncio.run(scenario())
+        status = recv(client_for(server), "BATTERY_STATUS")
+    # THEN MAVSDK reads BATTERY_STATUS as sent: volts (the cells' sum), amps, Ah drawn, percent left
+    assert battery.voltage_v == pytest.approx(sum(v for v in status.voltages if v != 0xFFFF) / 1000.0, abs=0.05)
+    assert battery.current_battery_a == pytest.approx(status.current_battery / 100.0, abs=0.5)
+    assert 0.0 <= battery.capacity_consumed_ah <= status.current_consumed / 1000.0 + 1e-3
+    assert 99.0 <= battery.remaining_percent <= 100.0
+    # AND the RC receiver from RC_CHANNELS, and a healthy estimate and home from SYS_STATUS and the streams
+    assert rc.is_available and rc.was_available_once
+    assert health.is_global_position_ok and health.is_local_position_ok and health.is_home_position_ok
 
 
 @pytest.mark.parametrize(("profile", "present", "absent"), [
