@@ -82,6 +82,8 @@ class Pilot:
         """The avoidance switch as last said (None: not read yet, or no switch)."""
         self._switched_off = False
         """Standing by because the switch disarmed avoidance (re-arming ends it)."""
+        self._switch_from_s: float | None = None
+        """Vehicle time the switch was first looked at."""
 
     @property
     def autopilot(self) -> str:
@@ -132,7 +134,7 @@ class Pilot:
         pulse = tel.rc_channel_us(channel, now_s, lk.link_timeout_s)
         if pulse is None:
             if not tel.rc_heard:
-                return False, "no RC_CHANNELS from the vehicle yet"
+                return False, f"no RC_CHANNELS from the vehicle in {lk.link_timeout_s:g} s"
             return False, f"RC channel {channel} not reported for {lk.link_timeout_s:g} s"
         if pulse >= lk.avoidance_switch_threshold_us:
             return True, f"RC channel {channel} at {pulse} us"
@@ -144,6 +146,11 @@ class Pilot:
         if switch is None:
             return True
         armed, reading = switch
+        if self._switch_from_s is None:
+            self._switch_from_s = now_s
+        waited_s = now_s - self._switch_from_s
+        if not (armed or self._link.telemetry.rc_heard) and waited_s < self.config.link.link_timeout_s:
+            return False  # the first RC_CHANNELS is on its way: not armed, not worth a word yet
         if armed == self._armed:
             return armed
         self._armed = armed
