@@ -12,6 +12,7 @@ clock only bounds a hang.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import subprocess
@@ -20,8 +21,12 @@ import time
 from pathlib import Path
 
 import yaml
-from mavlink_support import MAV, wait_for
+from mavlink_support import MAV, small_config, wait_for
 from pymavlink import mavutil
+
+from companion.control import ControlState, Health
+from companion.link.base import VehicleTelemetry
+from companion.pilot import Pilot as CompanionPilot
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
@@ -31,6 +36,81 @@ AUTO, LOITER, GUIDED = 10, 12, 15
 ARMED_US, DISARMED_US, MODE6_US = 1900, 1100, 1900
 RESEND_S = 0.2
 HANG_S = 240.0
+
+
+# --------------------------------------------------------------------------- the companion's side, in process
+
+
+class _Flight:
+    autopilot = "ardupilot"
+    next_tick_s = None
+
+    async def step(self, now_s: float):
+        return None
+
+
+class _Link:
+    def __init__(self) -> None:
+        self.telemetry = VehicleTelemetry()
+        self.modes: list[str] = []
+
+    async def set_mode(self, mode: str, timeout_s: float) -> tuple[bool, str]:
+        self.modes.append(mode)
+        self.telemetry.mode = mode
+        return True, ""
+
+
+def test_the_switch_waits_for_rc_then_arms_disarms_and_never_ends_a_pilots_standby():
+    async def scenario():
+        link, said = _Link(), []
+        pilot = CompanionPilot(small_config(link={"avoidance_switch_channel": 7}), link, _Flight(),  # type: ignore[arg-type]
+                               lambda severity, text: said.append(text))
+        link.telemetry.on_heartbeat("AUTO")
+        ok = Health(None, link_alive=True)
+
+        async def at(t: float, ch7_us: int | None = None) -> None:
+            if ch7_us is not None:
+                link.telemetry.on_rc_channels(t, (1500,) * 6 + (ch7_us,) + (1500,) * 9)
+            await pilot.control(t, ok, may_take=True)
+
+        # GIVEN no RC_CHANNELS yet: not armed, nothing said, for link.link_timeout_s (3 s)
+        await at(0.0)
+        await at(2.9)
+        assert pilot.state is ControlState.WAITING and said == [] and link.modes == []
+        # THEN it stands by, saying why
+        await at(3.0)
+        assert pilot.state is ControlState.STANDBY
+        assert said[-1] == "standby: avoidance disarmed (no RC_CHANNELS from the vehicle in 3 s): not taking control"
+        # WHEN the switch reads on THEN it watches, and takes control
+        await at(3.1, 1900)
+        assert said[-2:] == ["waiting: avoidance armed (RC channel 7 at 1900 us): watching",
+                             "in control: took control in GUIDED"]
+        # WHEN off THEN back to the mission (AUTO), standing by
+        await at(3.2, 1699)
+        assert pilot.state is ControlState.STANDBY and link.modes[-1] == "AUTO"
+        assert said[-1] == ("standby: avoidance disarmed (RC channel 7 at 1699 us, below 1700 us): the autopilot "
+                            "flies AUTO")
+        # WHEN on, then the channel no longer reported for 3 s THEN disarmed again
+        await at(3.3, 1700)
+        assert pilot.state is ControlState.IN_CONTROL
+        await at(6.4)
+        assert pilot.state is ControlState.STANDBY and "RC channel 7 not reported for 3 s" in said[-1]
+        # WHEN a pilot then changes the mode while the companion flies THEN the switch does not end that standby
+        await at(6.5, 1900)
+        assert pilot.state is ControlState.IN_CONTROL
+        link.telemetry.on_heartbeat("LOITER")
+        await at(6.6, 1900)
+        assert pilot.state is ControlState.STANDBY and "left GUIDED (now LOITER)" in said[-1]
+        await at(6.7, 1100)
+        await at(6.8, 1900)
+        assert pilot.state is ControlState.STANDBY and link.modes[-1] == "GUIDED"  # no AUTO, no new GUIDED
+        assert said[-2:] == ["avoidance disarmed (RC channel 7 at 1100 us, below 1700 us); standby already",
+                             "avoidance armed (RC channel 7 at 1900 us)"]
+
+    asyncio.run(scenario())
+
+
+# --------------------------------------------------------------------------- real processes
 
 
 def _mission(tmp_path: Path) -> Path:
