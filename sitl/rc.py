@@ -66,8 +66,10 @@ class RcInput:
     def __init__(self, radio_us: Sequence[int] | None = None) -> None:
         self.radio_us = tuple(radio_us) if radio_us is not None else radio_defaults()
         self._overrides: list[_Override | None] = [None] * CHANNELS
+        self._switch_channel = 0
+        """The channel the mode switch was last read on (0: not yet)."""
         self._switch_last: int | None = None
-        """The mode-switch position last acted on (or latched at start)."""
+        """The mode-switch position last acted on (or the radio's, latched at the first read)."""
         self._switch_seen: int | None = None
         self._switch_since_s = 0.0
 
@@ -101,11 +103,11 @@ class RcInput:
         position to change mode to, once a new band has held the debounce time; else None."""
         if not 1 <= channel <= CHANNELS:
             return None
+        if channel != self._switch_channel:  # at start (or a new FLTMODE_CH): the radio's switch is where it is
+            self._switch_channel = channel
+            self._switch_last = self._switch_seen = mode_switch_position(self.radio_us[channel - 1])
         position = mode_switch_position(self.values(t, timeout_s)[channel - 1])
         if position is None:
-            return None
-        if self._switch_last is None:  # at start: the switch is where it is, the mode as configured
-            self._switch_last = self._switch_seen = position
             return None
         if position == self._switch_last:
             return None

@@ -68,6 +68,15 @@ def test_mode_switch_changes_on_a_new_band_held_for_the_debounce_time():
     assert radio.mode_switch(8, 4.2, 3.0) == 3
 
 
+def test_an_override_before_the_first_read_is_a_switch_change_all_the_same():
+    # GIVEN a ground station's override on channel 8 before the autopilot first reads its switch
+    radio = rc.RcInput()
+    radio.override([rc.NO_CHANGE] * 7 + [1900], 0.0)
+    # THEN the radio's own position (3) is the one latched, and position 5 comes after the debounce
+    assert radio.mode_switch(8, 0.0, 3.0) is None
+    assert radio.mode_switch(8, 0.2, 3.0) == 5
+
+
 def test_mode_switch_ignores_invalid_pulses_and_no_channel():
     radio = rc.RcInput()
     assert radio.mode_switch(8, 0.0, 3.0) is None
