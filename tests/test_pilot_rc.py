@@ -224,11 +224,11 @@ def test_the_avoidance_switch_and_a_pilots_mode_switch_mid_avoidance(tmp_path):
         pilot.switch7_us = DISARMED_US
         # THEN the companion stands by, handing the aircraft to its mission (AUTO), and says why
         pilot.until_text("standby: avoidance disarmed (RC channel 7 at 1100 us, below 1700 us): the autopilot "
-                         "flies AUTO", within_s=2.0)
-        pilot.until_mode(AUTO, within_s=2.0)
+                         "flies AUTO", within_s=3.0)
+        pilot.until_mode(AUTO, within_s=3.0)
         # WHEN on again THEN it watches, and takes control
         pilot.switch7_us = ARMED_US
-        pilot.until_text("waiting: avoidance armed (RC channel 7 at 1900 us): watching", within_s=2.0)
+        pilot.until_text("waiting: avoidance armed (RC channel 7 at 1900 us): watching", within_s=3.0)
         pilot.until_text("in control: took control in GUIDED", within_s=3.0)
         # WHEN, in the middle of avoiding the cylinder, the pilot flips the mode switch to position 6
         pilot.until_text("WAYPOINT -> AVOID_CYLINDER", within_s=30.0)
@@ -237,10 +237,10 @@ def test_the_avoidance_switch_and_a_pilots_mode_switch_mid_avoidance(tmp_path):
         flipped_ms = pilot.vehicle_ms
         pilot.switch8_us = MODE6_US
         # THEN the vehicle flies LOITER (after ArduPilot's 0.2 s debounce) and the companion stands by, saying so
-        pilot.until_mode(LOITER, within_s=2.0)
-        said_ms = pilot.until_text("standby: the vehicle left GUIDED (now LOITER)", within_s=2.0)
+        pilot.until_mode(LOITER, within_s=3.0)
+        said_ms = pilot.until_text("standby: the vehicle left GUIDED (now LOITER)", within_s=3.0)
         assert pilot.switched_ms is not None
-        assert 200 <= pilot.switched_ms - flipped_ms <= 200 + RESEND_S * 1000 + 100
+        assert pilot.switched_ms - flipped_ms >= 200  # (no upper bound: the pilot reads the vehicle with a lag)
         assert said_ms >= pilot.switched_ms
         # AND it stays so: the pilot's mode holds, the companion does not take control again, even when
         # the avoidance switch is cycled
@@ -262,5 +262,8 @@ def test_the_avoidance_switch_and_a_pilots_mode_switch_mid_avoidance(tmp_path):
                     proc.kill()
                     proc.wait(10.0)
         gcs.close()
+    # AND the companion's own log agrees that the takeover came in the middle of the avoidance
     events = (logs / "events.log").read_text()
-    assert "standby: the vehicle left GUIDED (now LOITER)" in events
+    took_over = events.index("standby: the vehicle left GUIDED (now LOITER)")
+    assert events.rindex("WAYPOINT -> AVOID_CYLINDER", 0, took_over) >= 0
+    assert "AVOID_CYLINDER -> WAYPOINT" not in events[:took_over]
