@@ -114,9 +114,10 @@ def test_the_switch_waits_for_rc_then_arms_disarms_and_never_ends_a_pilots_stand
 
 
 def _mission(tmp_path: Path) -> Path:
-    """Fig 5's first cylinder 350 m ahead, on the way to a waypoint beyond it; switch on channel 7."""
+    """Fig 5's first cylinder 210 m ahead, on the way to a waypoint beyond it; switch on channel 7."""
     data = yaml.safe_load(FIG5.read_text())
     data["world"]["obstacles"] = data["world"]["obstacles"][:1]
+    data["vehicle"]["initial"]["position_ne_m"] = [40, 0]
     data["mission"].update(waypoints_ne_m=[[450, 0]], end_action="loiter")
     data["sim"] = {"duration_s": 80, "after_mission_s": 2}
     data["link"] = {"avoidance_switch_channel": 7, "avoidance_switch_threshold_us": 1700}
@@ -247,7 +248,7 @@ def test_the_avoidance_switch_and_a_pilots_mode_switch_mid_avoidance(tmp_path):
         pilot.switch7_us = DISARMED_US
         pilot.hold_for(1.0)
         pilot.switch7_us = ARMED_US
-        pilot.hold_for(4.0)
+        pilot.hold_for(3.0)
         assert pilot.mode == LOITER
         after = [text for t, text in pilot.texts if t >= said_ms]
         assert not any("took control" in text or "waiting:" in text for text in after), after
