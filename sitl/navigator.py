@@ -37,6 +37,8 @@ class NavOutput:
     crosstrack_m: float
     """On a leg: the signed distance off the line, as ArduPlane's L1 (A_air x AB): positive
     left of the track, negative right. In an orbit: distance from the circle, positive outside."""
+    on_leg: bool
+    """A leg (else an orbit)."""
 
 
 class Navigator:
@@ -52,7 +54,7 @@ class Navigator:
         self._orbit_gain = nav.orbit_gain
         self.leg_start = start_ne_m
         self.orbit_center = start_ne_m
-        self.output = NavOutput(0.0, start_ne_m, 0.0)
+        self.output = NavOutput(0.0, start_ne_m, 0.0, False)
 
     def course_roll(self, s: AircraftState, airspeed_m_s: float, chi_c: float, feedforward_rad: float = 0.0) -> float:
         return course_roll_rad(airspeed_m_s, self._k_chi, gd.wrap_pi(chi_c - s.heading_rad)) + feedforward_rad
@@ -63,7 +65,7 @@ class Navigator:
         chi = orbit_course_rad(s.north_m, s.east_m, c, radius_m, self._orbit_gain)
         d = math.hypot(s.north_m - c[0], s.east_m - c[1])
         near = abs(d - radius_m) < ORBIT_FEEDFORWARD_BAND * radius_m
-        self.output = NavOutput(chi, c, d - radius_m)
+        self.output = NavOutput(chi, c, d - radius_m, False)
         return self.course_roll(s, airspeed_m_s, chi, gd.turn_roll_rad(airspeed_m_s, radius_m) if near else 0.0)
 
     def waypoint_roll(self, s: AircraftState, airspeed_m_s: float, target_ne_m: tuple[float, float],
@@ -77,7 +79,7 @@ class Navigator:
             self.leg_start = target_ne_m
             return None
         chi = line_course_rad(s.north_m, s.east_m, self.leg_start, target_ne_m, self._k_path, self._chi_inf)
-        self.output = NavOutput(chi, target_ne_m, _crosstrack_m(self.leg_start, target_ne_m, s))
+        self.output = NavOutput(chi, target_ne_m, _crosstrack_m(self.leg_start, target_ne_m, s), True)
         return self.course_roll(s, airspeed_m_s, chi)
 
 

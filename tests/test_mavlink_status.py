@@ -81,39 +81,57 @@ def count_rate_hz(conn, kind: str, seconds: float) -> float:
             return n / seconds
 
 
-def test_nav_controller_output_is_the_autopilots_own_leg():
-    # GIVEN AUTO on the leg from the start to a waypoint 2 km north, heading 20 deg off it (to the right)
-    with running_vehicle(cfg(), lockstep=True) as server:
+@pytest.mark.parametrize(("profile", "sign", "aspd_unit"), [("ardupilot", 1.0, 100.0), ("px4", -1.0, 1.0)])
+def test_nav_controller_output_is_the_autopilots_own_leg(profile, sign, aspd_unit):
+    # GIVEN AUTO / MISSION on the leg from the start to a waypoint 2 km north, heading 20 deg off it (to the right)
+    with running_vehicle(cfg(profile), lockstep=True) as server:
         conn = client_for(server)
         for _ in range(3):
             got = same_instant(conn, "NAV_CONTROLLER_OUTPUT", ["LOCAL_POSITION_NED", "VFR_HUD", "ATTITUDE"])
             nav, pos, hud = got["NAV_CONTROLLER_OUTPUT"], got["LOCAL_POSITION_NED"], got["VFR_HUD"]
             dn, de = WAYPOINT_N_M - pos.x, -pos.y
-            # THEN wp_dist and target_bearing (ArduPlane: 0..360) are the waypoint's from the position
+            # THEN wp_dist and target_bearing (ArduPlane: 0..360, PX4: -180..180) are the waypoint's
             assert nav.wp_dist == pytest.approx(math.hypot(dn, de), abs=1.0)
-            assert 0 <= nav.target_bearing < 360
+            assert (0 <= nav.target_bearing < 360) if profile == "ardupilot" else (-180 <= nav.target_bearing <= 180)
             assert angle_off_deg(nav.target_bearing, math.degrees(math.atan2(de, dn))) <= 1.0
-            # AND xtrack_error is L1's A_air x AB: the aircraft east of a northbound leg is negative
-            assert pos.y > 0 and nav.xtrack_error == pytest.approx(-pos.y, abs=0.05)
+            # AND xtrack_error is the L1's cross product: the aircraft east of a northbound leg is
+            # negative on ArduPlane (A_air x AB), positive on PX4 (AB x A_air)
+            assert pos.y > 0 and nav.xtrack_error == pytest.approx(-sign * pos.y, abs=0.05)
             # AND it steers back left: a course west of north, a left (negative) roll
             assert -90 < nav.nav_bearing < 0 and nav.nav_roll < 0
-            # AND alt_error / aspd_error: the held 50 m and 15 m/s less the reported ones (ArduPlane: cm/s)
-            assert nav.alt_error == pytest.approx(50.0 + pos.z, abs=0.01)
-            assert nav.aspd_error == pytest.approx((15.0 - hud.airspeed) * 100.0, abs=1.0)
+            # AND alt_error / aspd_error: the held 50 m and 15 m/s less the reported ones on ArduPlane
+            # (airspeed in cm/s), the other way round on PX4 (m/s)
+            assert nav.alt_error == pytest.approx(sign * (50.0 + pos.z), abs=0.01)
+            assert nav.aspd_error == pytest.approx(sign * (15.0 - hud.airspeed) * aspd_unit, abs=0.01 * aspd_unit)
 
 
 @pytest.mark.parametrize(("profile", "param", "scale"), [("ardupilot", "AIRSPEED_CRUISE", 100.0),
-                                                         ("px4", "FW_AIRSPD_TRIM", 1.0)])
+                                                         ("px4", "FW_AIRSPD_TRIM", -1.0)])
 def test_airspeed_error_units_per_profile(profile, param, scale):
     with running_vehicle(cfg(profile), lockstep=True) as server:
         conn = client_for(server)
         # WHEN the airspeed held is raised from 15 to 18 m/s
         param_set(conn, param, 18.0)
         got = same_instant(conn, "NAV_CONTROLLER_OUTPUT", ["VFR_HUD"])
-        # THEN aspd_error = (18 - airspeed) in cm/s on ArduPlane (its "incorrect units"), m/s on PX4
-        assert got["NAV_CONTROLLER_OUTPUT"].aspd_error == pytest.approx((18.0 - got["VFR_HUD"].airspeed) * scale,
-                                                                        rel=0.01)
-        assert got["NAV_CONTROLLER_OUTPUT"].aspd_error > 2.0 * scale
+        # THEN aspd_error = (18 - airspeed) in cm/s on ArduPlane (its "incorrect units"), and
+        # airspeed - 18 in m/s on PX4 (TECS's filtered airspeed less its setpoint)
+        nav = got["NAV_CONTROLLER_OUTPUT"]
+        assert nav.aspd_error == pytest.approx((18.0 - got["VFR_HUD"].airspeed) * scale, rel=0.01)
+        assert abs(nav.aspd_error) > 2.0 * abs(scale)
+        # WHEN a guided goto asks for 80 m THEN alt_error is 80 m - altitude on ArduPlane, the other way on PX4
+        home = server.config.home
+        lat, lon = ned_to_global(300.0, 300.0, home.lat_deg, home.lon_deg)
+        conn.mav.command_int_send(1, 1, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV.MAV_CMD_DO_REPOSITION, 0, 0,
+                                  -1, MAV.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, int(round(lat * 1e7)),
+                                  int(round(lon * 1e7)), 80.0)
+        assert recv(conn, "COMMAND_ACK", where=lambda m: m.command == MAV.MAV_CMD_DO_REPOSITION).result == \
+            MAV.MAV_RESULT_ACCEPTED
+        drain(conn)
+        got = same_instant(conn, "NAV_CONTROLLER_OUTPUT", ["LOCAL_POSITION_NED"])
+        sign = 1.0 if profile == "ardupilot" else -1.0
+        assert got["NAV_CONTROLLER_OUTPUT"].alt_error == pytest.approx(sign * (80.0 + got["LOCAL_POSITION_NED"].z),
+                                                                       abs=0.01)
+        assert abs(got["NAV_CONTROLLER_OUTPUT"].alt_error) > 20.0
 
 
 def test_guided_point_and_attitude_target():

@@ -9,10 +9,13 @@ NAV_CONTROLLER_OUTPUT (ArduPlane GCS_MAVLINK_Plane::send_nav_controller_output; 
     autopilot tracks (deg); nav_bearing the own navigation's commanded course
     (-180..180 deg); target_bearing the bearing to the point it navigates to (the
     waypoint, or the loiter / guided point: ArduPlane 0..360, PX4 -180..180); wp_dist
-    the distance to it (m, at most 65535); alt_error = altitude held - altitude (m);
-    aspd_error = airspeed held - airspeed, in cm/s on ArduPlane ("incorrect units", its
-    PR#7933: airspeed_error * 100), m/s on PX4; xtrack_error as ArduPlane's L1 (m,
-    positive left of the leg; in a loiter the distance outside the circle).
+    the distance to it (m, at most 65535). The errors differ in sign and unit:
+    ArduPlane alt_error = altitude held - altitude (m), aspd_error = airspeed held -
+    airspeed in cm/s ("incorrect units", its PR#7933: airspeed_error * 100),
+    xtrack_error its L1's A_air x AB (m, positive left of the leg); PX4 alt_error =
+    altitude - altitude held, aspd_error = airspeed - airspeed held (m/s, TECS's
+    filtered less setpoint), xtrack_error its L1's AB x A_air (positive right). In a
+    loiter xtrack_error is the distance outside the circle on both.
 POSITION_TARGET_GLOBAL_INT (send_position_target_global_int): the point the own
     navigation flies to (in GUIDED the guided point), MAV_FRAME_GLOBAL with the
     altitude held above mean sea level, everything but the position ignored.
@@ -78,14 +81,18 @@ def nav_controller_output(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Prof
     assert nav is not None, "a snapshot of the autopilot carries its navigation"
     distance_m, bearing_rad = _distance_bearing(s, nav.target_ne_m)
     target_bearing = _deg_int(bearing_rad)
+    alt_error = s.altitude_ref_m - s.altitude_m
     aspd_error = s.airspeed_ref_m_s - s.airspeed_m_s
+    xtrack = nav.crosstrack_m
     if profile is ap.ARDUPILOT:
         target_bearing %= 360
         aspd_error *= 100.0
+    else:
+        alt_error, aspd_error = -alt_error, -aspd_error
+        xtrack = -xtrack if nav.on_leg else xtrack
     return m.nav_controller_output_encode(
         math.degrees(s.roll_cmd_rad), math.degrees(s.pitch_cmd_rad), _deg_int(wrap_pi(nav.course_rad)),
-        target_bearing, min(int(round(distance_m)), 65535), s.altitude_ref_m - s.altitude_m, aspd_error,
-        nav.crosstrack_m)
+        target_bearing, min(int(round(distance_m)), 65535), alt_error, aspd_error, xtrack)
 
 
 def position_target_global_int(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
