@@ -171,6 +171,36 @@ def test_guided_point_and_attitude_target():
         assert 5.0 < math.degrees(got["ATTITUDE"].roll) <= 20.0 + 1e-4  # float32 on the wire
 
 
+def test_px4_position_target_is_the_mission_item_and_absent_in_offboard_attitude():
+    config = cfg("px4")
+    home = config.home
+    with running_vehicle(config, lockstep=True) as server:
+        conn = client_for(server)
+        # GIVEN MISSION, flying to its first item 2 km north at 50 m
+        target = recv(conn, "POSITION_TARGET_GLOBAL_INT")
+        lat, lon = ned_to_global(WAYPOINT_N_M, 0.0, home.lat_deg, home.lon_deg)
+        # THEN PX4's form: MAV_FRAME_GLOBAL_INT, type_mask 0, the item's point at its altitude above sea level
+        assert (target.coordinate_frame, target.type_mask) == (MAV.MAV_FRAME_GLOBAL_INT, 0)
+        assert (target.lat_int, target.lon_int) == (int(round(lat * 1e7)), int(round(lon * 1e7)))
+        assert target.alt == pytest.approx(home.alt_amsl_m + 50.0)
+        # WHEN OFFBOARD attitude flies (targets streamed first, > 2 Hz)
+        q = list(Quaternion([0.0, 0.0, 0.0]).q)
+        for _ in range(15):
+            conn.mav.set_attitude_target_send(0, 1, 1, 7, q, 0, 0, 0, 0.5)
+            recv(conn, "LOCAL_POSITION_NED")
+        assert command(conn, MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6).result == \
+            MAV.MAV_RESULT_ACCEPTED
+        drain(conn)
+        # THEN no position target: PX4 sends it only under position control
+        seen = []
+        for _ in range(30):  # 3 s of vehicle time
+            conn.mav.set_attitude_target_send(0, 1, 1, 7, q, 0, 0, 0, 0.5)
+            msg = recv(conn, ["LOCAL_POSITION_NED", "POSITION_TARGET_GLOBAL_INT"])
+            seen.append(msg.get_type())
+        assert server.autopilot.mode.name == "OFFBOARD"
+        assert "POSITION_TARGET_GLOBAL_INT" not in seen and len(seen) == 30
+
+
 def test_battery_status_drains_as_its_current_says():
     with running_vehicle(cfg(), lockstep=True) as server:
         conn = client_for(server)

@@ -16,9 +16,11 @@ NAV_CONTROLLER_OUTPUT (ArduPlane GCS_MAVLINK_Plane::send_nav_controller_output; 
     altitude - altitude held, aspd_error = airspeed - airspeed held (m/s, TECS's
     filtered less setpoint), xtrack_error its L1's AB x A_air (positive right). In a
     loiter xtrack_error is the distance outside the circle on both.
-POSITION_TARGET_GLOBAL_INT (send_position_target_global_int): the point the own
-    navigation flies to (in GUIDED the guided point), MAV_FRAME_GLOBAL with the
-    altitude held above mean sea level, everything but the position ignored.
+POSITION_TARGET_GLOBAL_INT: the point the own navigation flies to (in GUIDED the
+    guided point) with the altitude held above mean sea level. ArduPlane
+    (send_position_target_global_int): MAV_FRAME_GLOBAL, everything but the position
+    ignored. PX4 (MavlinkStreamPositionTargetGlobalInt): MAV_FRAME_GLOBAL_INT, type_mask
+    0, and nothing at all without position control (OFFBOARD attitude).
 ATTITUDE_TARGET: the roll and pitch the autopilot tracks with the present heading,
     as a quaternion by the same convention as ATTITUDE_QUATERNION
     (companion.link.quaternion), body rates ignored (type_mask 7), thrust = throttle.
@@ -98,9 +100,13 @@ def nav_controller_output(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Prof
 def position_target_global_int(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
     nav = s.nav
     assert nav is not None, "a snapshot of the autopilot carries its navigation"
+    if profile is ap.PX4 and s.mode == profile.control_mode:
+        return None
+    frame, mask = ((MAV.MAV_FRAME_GLOBAL, POSITION_TARGET_MASK) if profile is ap.ARDUPILOT
+                   else (MAV.MAV_FRAME_GLOBAL_INT, 0))
     lat, lon = ned_to_global(nav.target_ne_m[0], nav.target_ne_m[1], home.lat_deg, home.lon_deg)
     return m.position_target_global_int_encode(
-        int(round(s.time_s * 1000.0)), MAV.MAV_FRAME_GLOBAL, POSITION_TARGET_MASK, int(round(lat * 1e7)),
+        int(round(s.time_s * 1000.0)), frame, mask, int(round(lat * 1e7)),
         int(round(lon * 1e7)), home.alt_amsl_m + s.altitude_ref_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -141,7 +147,7 @@ def estimator_status(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
                                      TEST_RATIO, 0.0, TEST_RATIO, 0.5, 0.8)
 
 
-Builder = Callable[..., object]
+Builder = Callable[..., object | None]
 BUILDERS: dict[int, Builder] = {
     MAV.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: nav_controller_output,
     MAV.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: position_target_global_int,
@@ -151,4 +157,4 @@ BUILDERS: dict[int, Builder] = {
     MAV.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status_report,
     MAV.MAVLINK_MSG_ID_ESTIMATOR_STATUS: estimator_status,
 }
-"""Message id -> builder(mavlink, snapshot, home, profile)."""
+"""Message id -> builder(mavlink, snapshot, home, profile); None: nothing to send in this state."""

@@ -145,11 +145,12 @@ class Streams:
                 if msg_id not in built:
                     snap = snap or self._autopilot.snapshot()
                     built[msg_id] = self._telemetry.build(msg_id, snap)
-                self._endpoint.send(link, built[msg_id])
+                if built[msg_id] is not None:  # None: the autopilot has nothing to say in this state
+                    self._endpoint.send(link, built[msg_id])
                 if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
                     self._endpoint.last_heartbeat_wall = time.monotonic()
         one_link = len(self._schedules) == 1
-        self.attitude_sent_s = t if one_link and MAV.MAVLINK_MSG_ID_ATTITUDE in built else None
+        self.attitude_sent_s = t if one_link and built.get(MAV.MAVLINK_MSG_ID_ATTITUDE) is not None else None
 
     def greet(self, link: Link) -> None:
         """A new client on ``link``: HEARTBEAT and the state messages now."""
@@ -231,7 +232,8 @@ class Streams:
             answer = self._interval_message(link, int(p[1]))
             return UNSUPPORTED if answer is None else Reply(ap.Result.ACCEPTED, after=(answer,))
         if msg_id in self._rates_hz or msg_id in ONE_SHOT:
-            return Reply(ap.Result.ACCEPTED, after=(self._telemetry.build(msg_id, self._autopilot.snapshot()),))
+            msg = self._telemetry.build(msg_id, self._autopilot.snapshot())
+            return Reply(ap.Result.ACCEPTED, after=(msg,)) if msg is not None else Reply(ap.Result.FAILED)
         return UNSUPPORTED
 
     def _request_capabilities(self, link: Link, msg) -> Reply:

@@ -85,6 +85,7 @@ class Telemetry:
         self._mav = MAV.MAVLink(None, SYSTEM_ID, COMPONENT_ID)
 
     def build(self, msg_id: int, s: ap.Snapshot):
+        """Message ``msg_id`` at snapshot ``s``; None if the autopilot sends none in that state."""
         m = self._mav
         builder = status.BUILDERS.get(msg_id)
         if builder is not None:
