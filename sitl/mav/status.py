@@ -23,7 +23,11 @@ POSITION_TARGET_GLOBAL_INT: the point the own navigation flies to (in GUIDED the
     0, and nothing at all without position control (OFFBOARD attitude).
 ATTITUDE_TARGET: the roll and pitch the autopilot tracks with the present heading,
     as a quaternion by the same convention as ATTITUDE_QUATERNION
-    (companion.link.quaternion), body rates ignored (type_mask 7), thrust = throttle.
+    (companion.link.quaternion), body rates ignored (type_mask 7: the SITL has no rate
+    setpoint; PX4 sends its rate setpoint with type_mask 0), thrust = throttle. PX4
+    streams it; ArduPlane sends it only for a quadplane in VTOL flight, so on the
+    ArduPilot profile it is the SITL's addition, for a ground station to compare the
+    roll commanded with the roll flown.
 RC_CHANNELS: the 16 channels as the autopilot reads them (sitl.rc), chan17/18
     UINT16_MAX (unused), rssi 255 (unknown).
 BATTERY_STATUS: the model of sitl.battery (cell voltages, current, charge and energy
