@@ -9,16 +9,25 @@ NAV_CONTROLLER_OUTPUT (ArduPlane GCS_MAVLINK_Plane::send_nav_controller_output; 
     autopilot tracks (deg); nav_bearing the own navigation's commanded course
     (-180..180 deg); target_bearing the bearing to the point it navigates to (the
     waypoint, or the loiter / guided point: ArduPlane 0..360, PX4 -180..180); wp_dist
-    the distance to it (m, at most 65535); alt_error = altitude held - altitude (m);
-    aspd_error = airspeed held - airspeed, in cm/s on ArduPlane ("incorrect units", its
-    PR#7933: airspeed_error * 100), m/s on PX4; xtrack_error as ArduPlane's L1 (m,
-    positive left of the leg; in a loiter the distance outside the circle).
-POSITION_TARGET_GLOBAL_INT (send_position_target_global_int): the point the own
-    navigation flies to (in GUIDED the guided point), MAV_FRAME_GLOBAL with the
-    altitude held above mean sea level, everything but the position ignored.
+    the distance to it (m, at most 65535). The errors differ in sign and unit:
+    ArduPlane alt_error = altitude held - altitude (m), aspd_error = airspeed held -
+    airspeed in cm/s ("incorrect units", its PR#7933: airspeed_error * 100),
+    xtrack_error its L1's A_air x AB (m, positive left of the leg); PX4 alt_error =
+    altitude - altitude held, aspd_error = airspeed - airspeed held (m/s, TECS's
+    filtered less setpoint), xtrack_error its L1's AB x A_air (positive right). In a
+    loiter xtrack_error is the distance outside the circle on both.
+POSITION_TARGET_GLOBAL_INT: the point the own navigation flies to (in GUIDED the
+    guided point) with the altitude held above mean sea level. ArduPlane
+    (send_position_target_global_int): MAV_FRAME_GLOBAL, everything but the position
+    ignored. PX4 (MavlinkStreamPositionTargetGlobalInt): MAV_FRAME_GLOBAL_INT, type_mask
+    0, and nothing at all without position control (OFFBOARD attitude).
 ATTITUDE_TARGET: the roll and pitch the autopilot tracks with the present heading,
     as a quaternion by the same convention as ATTITUDE_QUATERNION
-    (companion.link.quaternion), body rates ignored (type_mask 7), thrust = throttle.
+    (companion.link.quaternion), body rates ignored (type_mask 7: the SITL has no rate
+    setpoint; PX4 sends its rate setpoint with type_mask 0), thrust = throttle. PX4
+    streams it; ArduPlane sends it only for a quadplane in VTOL flight, so on the
+    ArduPilot profile it is the SITL's addition, for a ground station to compare the
+    roll commanded with the roll flown.
 RC_CHANNELS: the 16 channels as the autopilot reads them (sitl.rc), chan17/18
     UINT16_MAX (unused), rssi 255 (unknown).
 BATTERY_STATUS: the model of sitl.battery (cell voltages, current, charge and energy
@@ -78,22 +87,30 @@ def nav_controller_output(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Prof
     assert nav is not None, "a snapshot of the autopilot carries its navigation"
     distance_m, bearing_rad = _distance_bearing(s, nav.target_ne_m)
     target_bearing = _deg_int(bearing_rad)
+    alt_error = s.altitude_ref_m - s.altitude_m
     aspd_error = s.airspeed_ref_m_s - s.airspeed_m_s
+    xtrack = nav.crosstrack_m
     if profile is ap.ARDUPILOT:
         target_bearing %= 360
         aspd_error *= 100.0
+    else:
+        alt_error, aspd_error = -alt_error, -aspd_error
+        xtrack = -xtrack if nav.on_leg else xtrack
     return m.nav_controller_output_encode(
         math.degrees(s.roll_cmd_rad), math.degrees(s.pitch_cmd_rad), _deg_int(wrap_pi(nav.course_rad)),
-        target_bearing, min(int(round(distance_m)), 65535), s.altitude_ref_m - s.altitude_m, aspd_error,
-        nav.crosstrack_m)
+        target_bearing, min(int(round(distance_m)), 65535), alt_error, aspd_error, xtrack)
 
 
 def position_target_global_int(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
     nav = s.nav
     assert nav is not None, "a snapshot of the autopilot carries its navigation"
+    if profile is ap.PX4 and s.mode == profile.control_mode:
+        return None
+    frame, mask = ((MAV.MAV_FRAME_GLOBAL, POSITION_TARGET_MASK) if profile is ap.ARDUPILOT
+                   else (MAV.MAV_FRAME_GLOBAL_INT, 0))
     lat, lon = ned_to_global(nav.target_ne_m[0], nav.target_ne_m[1], home.lat_deg, home.lon_deg)
     return m.position_target_global_int_encode(
-        int(round(s.time_s * 1000.0)), MAV.MAV_FRAME_GLOBAL, POSITION_TARGET_MASK, int(round(lat * 1e7)),
+        int(round(s.time_s * 1000.0)), frame, mask, int(round(lat * 1e7)),
         int(round(lon * 1e7)), home.alt_amsl_m + s.altitude_ref_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -134,7 +151,7 @@ def estimator_status(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
                                      TEST_RATIO, 0.0, TEST_RATIO, 0.5, 0.8)
 
 
-Builder = Callable[..., object]
+Builder = Callable[..., object | None]
 BUILDERS: dict[int, Builder] = {
     MAV.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: nav_controller_output,
     MAV.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: position_target_global_int,
@@ -144,4 +161,4 @@ BUILDERS: dict[int, Builder] = {
     MAV.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status_report,
     MAV.MAVLINK_MSG_ID_ESTIMATOR_STATUS: estimator_status,
 }
-"""Message id -> builder(mavlink, snapshot, home, profile)."""
+"""Message id -> builder(mavlink, snapshot, home, profile); None: nothing to send in this state."""
