@@ -943,8 +943,10 @@ class SimAutopilot:
         """DO_REPOSITION (a guided goto): ArduPlane takes it in GUIDED, or switches to
         GUIDED with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, and loiters about the point at
         the loiter radius; PX4 holds (LOITER) about it. ``altitude_m`` above home (None:
-        keep)."""
-        if abs(lat_e7) > 900_000_000 or abs(lon_e7) > 1_800_000_000:
+        keep). A point outside +-90/+-180 deg, or at exactly 0, 0 (an unset location:
+        ArduPilot's Location::sanitize would put the aircraft's own position there, and
+        ArduPlane refuses the command rather than fly to it), is DENIED."""
+        if abs(lat_e7) > 900_000_000 or abs(lon_e7) > 1_800_000_000 or (lat_e7 == 0 and lon_e7 == 0):
             return Result.DENIED
         if self.profile is ARDUPILOT:
             if not change_mode and self.mode.name != self.profile.control_mode:

@@ -138,6 +138,10 @@ def test_reposition_on_ardupilot_needs_guided_or_the_change_mode_flag_and_loiter
     assert a.longitudinal.altitude_m == pytest.approx(70.0, abs=1.0)
     # AND a latitude outside +-90 deg is DENIED
     assert a.reposition(910_000_000, 0, None, change_mode=True) == ap.Result.DENIED
+    # AND so is 0, 0 (an unset location, refused by ArduPlane): the guided point stays
+    centre = a.nav.orbit_center
+    assert a.reposition(0, 0, None, change_mode=True) == ap.Result.DENIED
+    assert a.nav.orbit_center == centre
 
 
 def test_px4_reposition_holds_about_the_point():
