@@ -319,10 +319,12 @@ def test_signed_companion_believes_only_the_key_holder_and_counts_the_others(tmp
                 continue
             if msg.get_type() == "STATUSTEXT":
                 texts.append(msg.text)
-                continue
-            requests.append(msg)
-            vehicle.mav.command_ack_send(msg.command, MAV.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
-                                         msg.get_srcComponent())
+            else:
+                requests.append(msg)
+                vehicle.mav.command_ack_send(msg.command, MAV.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
+                                             msg.get_srcComponent())
+            # done once the last rate was asked and the refusals reported, whichever came last
+            # (the report comes about companion.signing.REPORT_PERIOD_S after the first refusal)
             asked_all = any(int(m.param1) == MAV.MAVLINK_MSG_ID_VFR_HUD for m in requests
                             if m.command == MAV.MAV_CMD_SET_MESSAGE_INTERVAL)
             if asked_all and any("Signing: refused" in t for t in texts):
