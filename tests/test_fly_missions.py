@@ -21,8 +21,9 @@ import pytest
 import yaml
 
 from companion.config import load_config
-from sitl import report, sim
+from sitl import report
 from sitl.fly import fly
+from tests.flights import FIG5_FIRST_S, fly_fig5_first_seconds, paper_flight
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
@@ -91,10 +92,12 @@ def test_fig5_flight_leaves_a_tlog_that_mavlogdump_reads(fig5):
 
 @pytest.fixture(scope="module")
 def fig5_in_process():
-    """The same mission flown in process with the same vision pipeline (sitl sim --sensor vision)."""
-    return sim.run(load_config(FIG5, {"sensor.kind": "vision"}))
+    """The same mission flown in process with the same vision pipeline (sitl sim --sensor vision);
+    test_vision_closed_loop checks the same flight (tests/flights.py)."""
+    return paper_flight("paper_fig5_waypoints", "vision")
 
 
+@pytest.mark.shared_flight("paper_fig5_waypoints.vision")
 def test_the_mavlink_flight_reaches_the_in_process_outcome(fig5, fig5_in_process):
     # GIVEN the same mission flown in process with the same vision pipeline (sitl sim --sensor vision)
     _, result = fig5
@@ -106,6 +109,7 @@ def test_the_mavlink_flight_reaches_the_in_process_outcome(fig5, fig5_in_process
     assert s["min_clearance_m"] == pytest.approx(in_process.min_clearance_m, abs=2.0)
 
 
+@pytest.mark.shared_flight("paper_fig5_waypoints.vision")
 def test_sitl_sim_and_sitl_fly_summaries_mean_the_same(fig5, fig5_in_process, tmp_path):
     # GIVEN fig 5 flown both ways: over MAVLink (sitl fly) and in process (sitl sim, vision)
     out, result = fig5
@@ -151,16 +155,17 @@ def test_wall_mission_flies_over_mavlink_following_the_wall(tmp_path):
     assert s["mission_complete"]
 
 
-def test_lockstep_flights_are_identical_run_to_run(tmp_path):
-    # GIVEN the first 20 s of fig 5 (into the first avoidance), flown twice in lockstep
-    short = variant(FIG5, tmp_path, sim={"duration_s": 20.0})
-    a = fly(short, tmp_path / "a", timeout_s=FLIGHT_TIMEOUT_S)
-    b = fly(short, tmp_path / "b", timeout_s=FLIGHT_TIMEOUT_S)
+def test_lockstep_flights_are_identical_run_to_run(fig5_first_seconds_flight, tmp_path):
+    # GIVEN the first 20 s of fig 5 (into the first avoidance), flown twice in lockstep (the
+    # first flight is the suite's shared one, tests/conftest.py)
+    a_out, a = fig5_first_seconds_flight
+    b_out = tmp_path / "b"
+    b = fly_fig5_first_seconds(b_out)
     assert a["problems"] == b["problems"] == []
+    assert a["summary"]["sim_time_s"] == b["summary"]["sim_time_s"] == FIG5_FIRST_S
     # THEN the true trajectory and every companion command are the same, to the last digit
-    assert (tmp_path / "a" / "sitl" / "truth.csv").read_bytes() == (tmp_path / "b" / "sitl" / "truth.csv").read_bytes()
-    assert (tmp_path / "a" / "companion" / "control.csv").read_bytes() == (
-        tmp_path / "b" / "companion" / "control.csv").read_bytes()
+    assert (a_out / "sitl" / "truth.csv").read_bytes() == (b_out / "sitl" / "truth.csv").read_bytes()
+    assert (a_out / "companion" / "control.csv").read_bytes() == (b_out / "companion" / "control.csv").read_bytes()
 
 
 def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(tmp_path):

@@ -27,7 +27,7 @@ from pymavlink import mavutil
 from companion import cli as companion_cli
 from companion import signing
 from sitl import cli as sitl_cli
-from sitl.fly import fly
+from tests.flights import FIG5_FIRST_S, fly_fig5_first_seconds
 from tests.mavlink_support import (
     command,
     free_port,
@@ -259,18 +259,16 @@ def test_setup_signing_turns_signing_on_and_then_must_itself_be_signed():
 # --------------------------------------------------------------------------- a whole flight signed
 
 
-def test_a_signed_flight_flies_exactly_as_the_unsigned_one(tmp_path):
-    # GIVEN the first 20 s of fig 5 (into the first avoidance), flown in lockstep unsigned and signed
-    data = yaml.safe_load(FIG5.read_text())
-    data["sim"]["duration_s"] = 20.0
-    short = tmp_path / "fig5_short.yaml"
-    short.write_text(yaml.safe_dump(data))
-    plain = fly(short, tmp_path / "plain", timeout_s=180.0)
-    signed = fly(short, tmp_path / "signed", timeout_s=180.0, signing_key=key_file(tmp_path))
+def test_a_signed_flight_flies_exactly_as_the_unsigned_one(fig5_first_seconds_flight, tmp_path):
+    # GIVEN the first 20 s of fig 5 (into the first avoidance), flown in lockstep unsigned (the
+    # suite's shared flight, tests/conftest.py) and signed
+    plain_out, plain = fig5_first_seconds_flight
+    signed = fly_fig5_first_seconds(tmp_path / "signed", signing_key=key_file(tmp_path))
     assert plain["problems"] == signed["problems"] == [], (plain["problems"], signed["problems"])
+    assert plain["summary"]["sim_time_s"] == signed["summary"]["sim_time_s"] == FIG5_FIRST_S
     # THEN the true trajectory and every companion command are the same to the last digit
     for record in ("sitl/truth.csv", "companion/control.csv"):
-        plain_rows = (tmp_path / "plain" / record).read_text().splitlines()
+        plain_rows = (plain_out / record).read_text().splitlines()
         signed_rows = (tmp_path / "signed" / record).read_text().splitlines()
         first = next((i for i, (a, b) in enumerate(zip(plain_rows, signed_rows, strict=False)) if a != b), None)
         where = None if first is None else (first, plain_rows[first], signed_rows[first])
@@ -280,7 +278,7 @@ def test_a_signed_flight_flies_exactly_as_the_unsigned_one(tmp_path):
     companion = json.loads((tmp_path / "signed" / "companion" / "latency.json").read_text())["signing_refused"]
     assert vehicle == {"active": True, "setups": 0, "refused": {"unsigned": 0, "wrong key": 0, "old timestamp": 0}}
     assert companion == {"unsigned": 0, "wrong key": 0, "old timestamp": 0}
-    assert json.loads((tmp_path / "plain" / "companion" / "latency.json").read_text())["signing_refused"] is None
+    assert json.loads((plain_out / "companion" / "latency.json").read_text())["signing_refused"] is None
     log = mavutil.mavlink_connection(str(tmp_path / "signed" / "flight.tlog"))
     kinds = {True: 0, False: 0}
     while (msg := log.recv_match(type=["ATTITUDE", "SET_ATTITUDE_TARGET"])) is not None:

@@ -17,24 +17,15 @@ from __future__ import annotations
 
 import math
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from companion.config import load_config
 from companion.guidance import curved_wall_bound_m
 from sitl import sim
+from tests.flights import paper_flight
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SCENARIOS = ("paper_fig4_cylinder", "paper_fig5_waypoints", "paper_fig6_straight_wall", "paper_fig7_sine_wall")
-
-
-def _fly(name: str, kind: str) -> sim.SimResult:
-    base = load_config(CONFIGS / f"{name}.yaml")
-    # Both sensors at the camera's frame rate, so that only the sensor differs.
-    return sim.run(load_config(CONFIGS / f"{name}.yaml", {
-        "sensor.kind": kind, "sensor.rate_hz": base.camera.frame_rate_hz}))
 
 
 def _modes(result: sim.SimResult) -> list[str]:
@@ -42,9 +33,12 @@ def _modes(result: sim.SimResult) -> list[str]:
     return [re.sub(r"obstacle \d+", "obstacle", e) for _, e in result.log.events]
 
 
-@pytest.fixture(scope="module", params=SCENARIOS)
+@pytest.fixture(scope="module", params=[
+    # fig 5's vision flight is test_fly_missions' in-process reference too (tests/flights.py)
+    pytest.param(name, marks=pytest.mark.shared_flight(f"{name}.vision")) for name in SCENARIOS])
 def flights(request):
-    return request.param, _fly(request.param, "geometric"), _fly(request.param, "vision")
+    # Both sensors at the camera's frame rate, so that only the sensor differs.
+    return request.param, paper_flight(request.param, "geometric"), paper_flight(request.param, "vision")
 
 
 def test_vision_flies_like_the_geometric_sensor(flights):
