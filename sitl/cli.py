@@ -111,7 +111,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         record_dir=Path(args.record) if args.record else None,
         tlog=Path(args.tlog) if args.tlog else None,
         ready_file=Path(args.ready_file) if args.ready_file else None,
-        profile=args.profile, wait_at_end=args.wait_at_end,
+        profile=args.profile, wait_at_end=args.wait_at_end, hold_until_client=args.hold_until_client,
     )
     try:
         server = VehicleServer(config, options, log=lambda text: print(text, flush=True))
@@ -147,6 +147,9 @@ def _add_serve_parser(sub) -> None:
     s.add_argument("--ready-file", metavar="FILE", help="write the bound addresses as JSON once listening")
     s.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing with this 32-byte key file (mode 600); see sitl/mav/signing.py")
+    s.add_argument("--hold-until-client", action="store_true",
+                   help="keep the clock at 0 until a client shows up (a MAVLink message comes in or a "
+                        "frame-stream client connects), then run (lockstep starts at the camera client)")
     s.add_argument("--wait-at-end", action="store_true",
                    help="at the end of the run write the records, then keep answering MAVLink until SIGTERM")
     s.set_defaults(func=cmd_serve)

@@ -7,6 +7,8 @@ at every frame it sends and at the time the companion last granted, and goes on 
 the companion answers (protocol in companion.link.framing). Lockstep starts paused at
 t = 0 until the companion's camera client connects; if that client leaves, the SITL
 runs free at N x and says so, and re-engages lockstep when a client connects again.
+Free running with ``--hold-until-client``, the clock stays at 0 until a client shows up
+(its first MAVLink message, or a camera client).
 
 The run ends at ``--duration`` or ``sim.after_mission_s`` after the companion's brain
 logged the mission complete in its events.log (:class:`RunEnd`,
@@ -80,13 +82,19 @@ class Host(Protocol):
         """The wall-clock chores of a waiting vehicle (heartbeat, end of run)."""
 
 
-def run(host: Host, lockstep: Lockstep, pacer: Pacer) -> None:
+def run(host: Host, lockstep: Lockstep, pacer: Pacer, held: Callable[[], bool] = lambda: False) -> None:
     """Step the vehicle until the host stops: as lockstep allows while it is engaged,
-    otherwise at the pacer's pace, handling input while it waits."""
+    otherwise at the pacer's pace, handling input while it waits; not at all while
+    ``held()`` (the clock stays, input is handled, the pace starts when it is released)."""
     pacer.reanchor(host.time_s)
     while not host.stopping:
         if lockstep.engaged():
             host.tick()  # its pauses read the links
+            continue
+        if held():
+            host.poll(0.05)
+            host.idle()
+            pacer.reanchor(host.time_s)
             continue
         wait_s = pacer.wait_s(host.time_s)
         if wait_s <= 1e-9 / pacer.speedup:

@@ -82,6 +82,11 @@ class ServeOptions:
     """Override the config's autopilot.profile."""
     signing_key: bytes | None = None
     """MAVLink 2 signing from the start with this key (sitl.mav.signing); None: unsigned until a SETUP_SIGNING."""
+    hold_until_client: bool = False
+    """Free running: keep the clock at t = 0 until a client shows up (a MAVLink message
+    comes in, or a frame-stream client connects), as lockstep waits for its camera client
+    (sitl fly: the companion's start-up, seconds on a busy machine, is not flown by the
+    autopilot alone)."""
     wait_at_end: bool = False
     """At the end of the run, write the records and keep answering MAVLink (clock
     stopped) until SIGTERM, so the companion can hand control back to a live vehicle."""
@@ -191,6 +196,12 @@ class VehicleServer:
         if time.monotonic() - self.endpoint.last_heartbeat_wall >= WALL_HEARTBEAT_S:
             self.endpoint.heartbeat()
 
+    def _held(self) -> bool:
+        """The clock waits for a client (ServeOptions.hold_until_client)."""
+        frames = self.camera.frames
+        return self.options.hold_until_client and self.endpoint.messages_in == 0 and (
+            frames is None or frames.connections == 0)
+
     def stop(self, reason: str = "stopped") -> None:
         """Ask :meth:`run` to end (from another thread); it returns within one poll."""
         self._stop = reason
@@ -205,7 +216,7 @@ class VehicleServer:
         previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
         try:
             self._write_ready()
-            clock.run(self, self.lockstep, self.pacer)
+            clock.run(self, self.lockstep, self.pacer, self._held)
             if self._stop == "end of run" and self.options.wait_at_end:
                 self._hold_at_end()
         finally:

@@ -58,6 +58,11 @@ def test_bad_input_on_every_wire_leaves_both_endpoints_running_and_flying(tmp_pa
     data = yaml.safe_load(FIG5.read_text())
     data["camera"] = {"width_px": 320, "height_px": 240}
     data["autopilot"]["guided_timeout_s"] = 10.0
+    # The vehicle runs free (1.5x): after the frame stream's cut below, a companion starved of
+    # CPU by other work (a busy machine) waits seconds of vehicle time for usable frames, and
+    # at the default 5 s it stood down (LOITER), which is not what this test is about. The
+    # binding bound is the GUIDED timeout: targets that stopped for 10 s still fail the test.
+    data["link"] = {"stand_down_s": 30.0}
     mission.write_text(yaml.safe_dump(data))
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     companion_port = free_port()

@@ -1,0 +1,60 @@
+"""``sitl serve --hold-until-client``: a free-running SITL whose clock starts when a
+client shows up (its first MAVLink message, or a camera client), which is what ``sitl
+fly --no-lockstep`` runs, so that a companion slow to start (seconds on a busy machine)
+does not find the aircraft already past the first obstacle, flown there by the
+autopilot alone.
+
+A real SITL in a thread, pushing its MAVLink to a real pymavlink listener (which sends
+nothing), a real MAVLink client and a real TCP client of the frame stream, on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+from mavlink_support import HANG_S, MAV, free_port, recv, running_vehicle, small_config
+from pymavlink import mavutil
+
+SPEEDUP = 20.0
+HELD_WALL_S = 1.0
+"""How long the test watches the held vehicle: 20 s of flight at SPEEDUP were it running."""
+
+
+@pytest.mark.parametrize("client", ["mavlink", "camera"])
+def test_the_clock_stays_at_zero_until_a_client_shows_up_then_runs_free(client):
+    # GIVEN sitl serve free running at 20x, held until a client shows up, pushing its MAVLink
+    # to a listener that sends nothing
+    port = free_port()
+    listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+    try:
+        with running_vehicle(small_config(), extra_links=[f"udpout:127.0.0.1:{port}"], speedup=SPEEDUP,
+                             camera_port=0, hold_until_client=True) as server:
+            # WHEN a wall second passes with no client (heartbeats go once a wall second, held or not)
+            assert listener.wait_heartbeat(timeout=HANG_S) is not None
+            stamps = []
+            until = time.monotonic() + HELD_WALL_S
+            while time.monotonic() < until:
+                msg = listener.recv_match(blocking=True, timeout=0.05)
+                if msg is not None and hasattr(msg, "time_boot_ms"):
+                    stamps.append(msg.time_boot_ms)
+            # THEN the vehicle clock has not moved: no stamp past 0, and it is where it started
+            assert server.time_s == 0.0
+            assert all(stamp == 0 for stamp in stamps), stamps
+            assert (server.autopilot.truth.north_m, server.autopilot.truth.east_m) == (0.0, 0.0)
+            # WHEN a client shows up: a ground station's heartbeat, or the companion's camera client
+            if client == "mavlink":
+                gcs = mavutil.mavlink_connection("udpout:" + server.links[0].address.split(":", 1)[1])
+                gcs.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                shown_up = gcs
+            else:
+                shown_up = socket.create_connection(("127.0.0.1", server.frames.port), timeout=HANG_S)
+            try:
+                # THEN the clock runs, at the pace asked for: 2 s of flight in well under HANG_S
+                later = recv(listener, "LOCAL_POSITION_NED", HANG_S, where=lambda m: m.time_boot_ms >= 2000)
+                assert later.x > 15.0  # north at 15 m/s for about 2 s
+            finally:
+                shown_up.close()
+    finally:
+        listener.close()
