@@ -97,8 +97,9 @@ class FrameAligner:
         try:
             state = self._tel.state_at(frame.time_s, self._lk.max_extrapolation_s, self._lk.max_telemetry_age_s)
             height_m = state.altitude_m if state is not None and state.altitude_m > 0.0 else None  # above home
+            airspeed_m_s = state.airspeed_m_s if state is not None else None
             m = self._pipeline.process(frame.image, frame.time_s, roll_rad, pitch_rad, heading_rad=yaw_rad,
-                                       height_m=height_m)
+                                       height_m=height_m, airspeed_m_s=airspeed_m_s)
         except ValueError as err:
             self._vision_errors += 1
             if self._vision_errors <= VISION_ERRORS_SAID:

@@ -351,6 +351,42 @@ class TrackerConfig(_Model):
         description="Process noise of a track's range filter (range and range rate from the foot): the range "
         "acceleration a turning aircraft gives a static obstacle, about V x turn rate, m/s^2",
     )
+    # Range without the foot (companion.vision.ranging): motion parallax and time to contact.
+    ranging_window_s: Num = Field(
+        0.5, gt=0.0, le=5.0,
+        description="Parallax and time to contact fit the bearing rates over a track's last this long of "
+        "frames: longer is less noisy but lags (the range changes by V x window / 2), s",
+    )
+    ranging_min_samples: Int = Field(
+        6, ge=3, le=1000,
+        description="Frames a rate fit needs within ranging_window_s before it gives a range",
+    )
+    ranging_bearing_sigma_deg: Num = Field(
+        0.05, gt=0.0, le=5.0,
+        description="Floor of an edge bearing's per-frame noise in the rate fits (the fit's own residual is "
+        "used when larger), deg",
+    )
+    parallax_min_bearing_deg: Num = Field(
+        5.0, gt=0.0, le=60.0,
+        description="Motion parallax ranges a point only this far from the nose or tail: rho = V sin(eta) / "
+        "lambda_dot is ill-posed head-on, deg",
+    )
+    ttc_max_bearing_deg: Num = Field(
+        60.0, gt=0.0, le=89.0,
+        description="Time to contact ranges a cylinder only while its centre is within this of the nose: it "
+        "closes at V cos(eta), deg",
+    )
+    ranging_consistency_sigma: Num = Field(
+        3.0, gt=0.0, le=10.0,
+        description="A parallax or time-to-contact range is used only while it agrees, within this many of "
+        "the combined 1-sigma, with the range half a window before carried along rho_dot = -V cos(eta): a "
+        "static point's (the virtual obstacle where a wall leaves the detection range slides and fails), sigmas",
+    )
+    ranging_max_relative_sigma: Num = Field(
+        0.3, gt=0.0, le=1.0,
+        description="A parallax or time-to-contact range whose 1-sigma exceeds this fraction of it is no "
+        "estimate (too far, or the rate too small to tell), dimensionless",
+    )
 
     @property
     def gate_rad(self) -> float:
@@ -359,6 +395,18 @@ class TrackerConfig(_Model):
     @property
     def gate_growth_rad_s(self) -> float:
         return math.radians(self.gate_growth_deg_s)
+
+    @property
+    def ranging_bearing_sigma_rad(self) -> float:
+        return math.radians(self.ranging_bearing_sigma_deg)
+
+    @property
+    def parallax_min_abs_sin(self) -> float:
+        return math.sin(math.radians(self.parallax_min_bearing_deg))
+
+    @property
+    def ttc_min_cos(self) -> float:
+        return math.cos(math.radians(self.ttc_max_bearing_deg))
 
 
 class Camera(_Model):

@@ -84,8 +84,9 @@ class ObstacleObservation:
     detection range, so it is a fixed point of the wall, not the paper's virtual obstacle
     at r_det that slides along the wall with the aircraft. False for a cylinder, a clipped
     edge, the virtual obstacle, or when the sensor cannot tell (no range). The brain rounds
-    a real end as a point obstacle (companion.navigation), taking its range from
-    ``left_range_m`` or, from a camera, from ``foot``'s line at the edge's bearing."""
+    a real end as a point obstacle (companion.navigation), taking its range from the
+    exact ``left_range_m``, else from a camera's ``foot`` line at the edge's bearing, else
+    from the camera's ``left_range_m`` with its 1-sigma."""
     right_real_end: bool = False
     """As ``left_real_end``, for the right edge."""
     wall_relative_heading_rad: float | None = None
@@ -94,16 +95,25 @@ class ObstacleObservation:
     end of the chord. None for cylinders, or when the image gave no orientation
     (the wall law then uses 0: the aircraft assumed parallel to the wall)."""
     left_range_m: float | None = None
-    """Range to the left edge point (tangent point / chord end). Only the geometric
-    sensor knows it (from truth): it exists for the range-and-bearing laws (14)/(19)
-    that the paper compares against. None from a camera."""
+    """Range to the left edge point (tangent point / chord end). The geometric sensor
+    knows it from truth (exact: ``left_range_sigma_m`` None), for the range-and-bearing
+    laws (14)/(19) that the paper compares against and for a real end. A camera gives it
+    only for a wall's unclipped edge, as the range of a static point by motion parallax
+    (companion.vision.ranging, tracked), with its 1-sigma: right for a real end; the
+    paper's virtual obstacle is not static and reads far or None. None otherwise."""
     right_range_m: float | None = None
     """As ``left_range_m``, for the right edge."""
+    left_range_sigma_m: float | None = None
+    """1-sigma of ``left_range_m``; None when that is exact (the geometric sensor) or None."""
+    right_range_sigma_m: float | None = None
+    """As ``left_range_sigma_m``, for the right edge."""
     range_m: float | None = None
-    """Range to the obstacle's nearest point, measured from the camera over flat ground
-    (its foot's depression at the known height, tracked; :class:`Foot`). None when the
-    foot is out of view, the height unknown, or from the geometric sensor (which gives the
-    edge ranges above instead). The pipeline's detection-range policy treats None as near
+    """Range to the obstacle's nearest point, measured from the camera: over flat ground
+    from its foot's depression at the known height (:class:`Foot`), and for a cylinder
+    also by motion parallax and time to contact with the airspeed (companion.vision.ranging),
+    tracked. None when neither gave one (a wall's foot out of view, the height and the
+    airspeed unknown), or from the geometric sensor (which gives the edge ranges above
+    instead). The pipeline's detection-range policy treats None as near
     (companion.vision.pipeline); the brain does not read it."""
     range_sigma_m: float | None = None
     """1-sigma of ``range_m`` (None with it)."""

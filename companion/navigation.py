@@ -59,9 +59,10 @@ fixed point, and holding a fixed point at |eta_d| < 90 deg spirals into it (rho_
 
 * Real end. When the followed wall's guided edge is flagged its real end
   (``ObstacleObservation.left_real_end``, with a range: the sensor's edge range, or the
-  camera's foot line at the edge), the brain places that end in the world frame (from its
-  own position, the heading, the bearing and the range; foot fixes are averaged with
-  inverse-variance weights, an exact edge range replaces the estimate) and rounds it as a
+  camera's foot line at the edge, or its edge range by motion parallax), the brain
+  places that end in the world frame (from its own position, the heading, the bearing
+  and the range; the camera's fixes are averaged with inverse-variance weights, an
+  exact edge range replaces the estimate) and rounds it as a
   cylinder of radius R_e = r_det |sin eta_d_wall| cos(eta_d_cyl) centred on it, with the
   cylinder law on the tangent eta_end - side asin(R_e / rho), eqs (4)-(5): the steady
   orbit R_e / cos(eta_d_cyl) is the wall's own standoff r_det |sin eta_d_wall|, and the
@@ -304,22 +305,24 @@ def guided_edge_rad(ob: ObstacleObservation, side: int) -> float:
 
 def real_end_fix(ob: ObstacleObservation, side: int) -> tuple[float, float | None] | None:
     """(range, 1-sigma or None if exact) of the guided edge when it is the wall's real end:
-    the sensor's edge range (exact), else the camera's foot line at the edge's bearing (its
-    sigma grows as range^2, as the pipeline's cut assumes). None when the edge is not a real
-    end or has no usable range."""
+    the sensor's exact edge range, else the camera's foot line at the edge's bearing (its
+    sigma grows as range^2, as the pipeline's cut assumes), else the camera's edge range
+    (motion parallax, with its 1-sigma). None when the edge is not a real end or has no
+    usable range."""
     flagged = ob.left_real_end if side > 0 else ob.right_real_end
     if ob.kind is not ObstacleKind.WALL or not flagged:
         return None
     rng = ob.left_range_m if side > 0 else ob.right_range_m
-    if rng is not None:
+    sigma = ob.left_range_sigma_m if side > 0 else ob.right_range_sigma_m
+    if rng is not None and sigma is None:
         return (rng, None) if math.isfinite(rng) and rng > 0.0 else None
     foot = ob.foot
-    if foot is None:
-        return None
-    r = foot.range_at(guided_edge_rad(ob, side))
-    if r is None or not (math.isfinite(r) and r > 0.0 and foot.range_m > 0.0):
-        return None
-    return r, foot.range_sigma_m * (r / foot.range_m) ** 2
+    r = None if foot is None else foot.range_at(guided_edge_rad(ob, side))
+    if foot is not None and r is not None and math.isfinite(r) and r > 0.0 and foot.range_m > 0.0:
+        return r, foot.range_sigma_m * (r / foot.range_m) ** 2
+    if rng is not None and sigma is not None and math.isfinite(rng) and rng > 0.0 and math.isfinite(sigma):
+        return rng, sigma
+    return None
 
 
 def widen_real_ends(ob: ObstacleObservation, radius_m: float) -> ObstacleObservation:

@@ -905,9 +905,10 @@ class VisionSensor:
 
     The camera is where the aircraft is, with its heading, roll and pitch: ``state`` is
     any aircraft state with ``north_m, east_m, heading_rad, roll_rad``; its
-    ``pitch_rad`` and ``altitude_m`` are used when it has them (sitl.dynamics'
-    in-process AircraftState has neither: the autopilot holds the altitude,
-    ``vehicle.altitude_m``, and the aircraft flies level, pitch 0). The camera's mount
+    ``pitch_rad``, ``altitude_m`` and ``airspeed_m_s`` are used when it has them
+    (sitl.dynamics' in-process AircraftState has none: the autopilot holds the altitude,
+    ``vehicle.altitude_m``, and the airspeed, ``vehicle.airspeed_m_s``, and the aircraft
+    flies level, pitch 0). The camera's mount
     pitch is ``camera.mount_pitch_deg`` in the renderer and in the pipeline's camera
     model alike.
 
@@ -934,6 +935,7 @@ class VisionSensor:
         self.pipeline = VisionPipeline(self.camera, tracker=Tracker(config.tracker), checks=config.vision,
                                        detection_range_m=config.sensor.detection_range_m)
         self._altitude_m = config.vehicle.altitude_m
+        self._airspeed_m_s = config.vehicle.airspeed_m_s
         self._p_drop = config.sensor.dropout_probability
         drop_seq, att_seq = np.random.SeedSequence(config.sensor.seed).spawn(2)
         self._drop_rng = np.random.default_rng(drop_seq)
@@ -961,7 +963,8 @@ class VisionSensor:
         pose = CameraPose(state.north_m, state.east_m, altitude, state.heading_rad, state.roll_rad, pitch)
         self.last_frame = self.renderer.render(pose)
         roll_c, pitch_c = self.companion_attitude(time_s)
-        return self.pipeline.process(self.last_frame, time_s, roll_c, pitch_c, state.heading_rad, altitude)
+        airspeed = getattr(state, "airspeed_m_s", self._airspeed_m_s)
+        return self.pipeline.process(self.last_frame, time_s, roll_c, pitch_c, state.heading_rad, altitude, airspeed)
 
     def _remember(self, time_s: float, roll_rad: float, pitch_rad: float) -> None:
         hist = self._history

@@ -61,6 +61,10 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   fitted line) stays and is flagged a real end (``ObstacleObservation.left_real_end``). So
   the wall law holds on frames that show walls whole, and on frames cut at r_det (the
   flat scene) nothing moves.
+* A wall without a measured foot line (its foot out of view) has no virtual point from
+  ranging, but an unclipped edge the tracker ranges as a static point by motion parallax
+  (``left_range_m``, given the airspeed; companion.vision.tracker) nearer than r_det by
+  the same margins is flagged a real end all the same (:func:`_flag_ranged_ends`).
 """
 
 from __future__ import annotations
@@ -152,13 +156,15 @@ class VisionPipeline:
         """What came of the newest frame given to :meth:`process`; None before the first."""
 
     def process(self, frame: np.ndarray, time_s: float, roll_rad: float, pitch_rad: float,
-                heading_rad: float | None = None, height_m: float | None = None) -> Measurement | None:
+                heading_rad: float | None = None, height_m: float | None = None,
+                airspeed_m_s: float | None = None) -> Measurement | None:
         """Measure one frame (BGR (H, W, 3) or grey (H, W), uint8) taken at ``time_s``
         with this roll and pitch. None when the frame fails a check; :attr:`last_status`
         says which (module docstring). ``heading_rad`` (psi at capture, None if unknown)
         lets the tracker predict where a static obstacle's bearings move as the aircraft
         turns (companion.vision.tracker). ``height_m`` (the camera's height above flat
-        ground, None if unknown) lets it range the obstacles (module docstring).
+        ground, None if unknown) lets it range the obstacles (module docstring);
+        ``airspeed_m_s`` (None if unknown) lets the tracker range them without the foot.
 
         Raises ValueError for a frame of the wrong size or type, or a non-finite time,
         attitude or height, or a height not above the ground.
@@ -170,10 +176,12 @@ class VisionPipeline:
             )
         if height_m is not None and not (math.isfinite(height_m) and height_m > 0.0):
             raise ValueError(f"vision: the height above the ground must be a positive number of metres, got {height_m}")
+        if airspeed_m_s is not None and not (math.isfinite(airspeed_m_s) and airspeed_m_s >= 0.0):
+            raise ValueError(f"vision: the airspeed must be a finite number of m/s >= 0, got {airspeed_m_s}")
         status, found, roll_rad, pitch_rad = self._check_and_detect(gray, roll_rad, pitch_rad, height_m)
         measurement = None
         if found is not None:
-            tracked = self.tracker.update(time_s, found.detections, heading_rad)
+            tracked = self.tracker.update(time_s, found.detections, heading_rad, airspeed_m_s)
             measurement = Measurement(time_s, self._within_detection_range(tracked))
         self.last_status = status
         self.last_overlay = FrameOverlay(time_s, roll_rad, pitch_rad, found, measurement, status)
@@ -194,6 +202,8 @@ class VisionPipeline:
                 if cut is None:
                     continue
                 ob = cut
+            elif ob.kind is ObstacleKind.WALL:
+                ob = _flag_ranged_ends(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
             out.append(ob)
         return tuple(out)
 
@@ -314,3 +324,18 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
         return ob
     return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
                    right_clipped=right_clipped, left_real_end=left_end, right_real_end=right_end)
+
+
+def _flag_ranged_ends(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float) -> ObstacleObservation:
+    """A wall without a foot line with each unclipped edge whose tracked range (motion
+    parallax) is nearer than r_det by ``gate`` sigmas and ``end_margin_m`` flagged a real
+    end (module docstring)."""
+    def near(range_m: float | None, sigma_m: float | None, clipped: bool) -> bool:
+        return (not clipped and range_m is not None and sigma_m is not None
+                and range_m + end_margin_m + gate * sigma_m < r_det)
+
+    left = ob.left_real_end or near(ob.left_range_m, ob.left_range_sigma_m, ob.left_clipped)
+    right = ob.right_real_end or near(ob.right_range_m, ob.right_range_sigma_m, ob.right_clipped)
+    if (left, right) == (ob.left_real_end, ob.right_real_end):
+        return ob
+    return replace(ob, left_real_end=left, right_real_end=right)

@@ -32,9 +32,32 @@ is reported only while it is a wall.
 
 Range: a detection's foot range (companion.vision.detector, 7) is filtered per track by a
 constant-velocity Kalman filter on (range, range rate) with white acceleration of
-``range_accel_m_s2``; the observation reports the filtered range and its 1-sigma. A
-detection without a foot leaves the filter to predict (its 1-sigma grows) for up to
-:data:`RANGE_COAST_S`; after that the track has no range until the foot is seen again.
+``range_accel_m_s2``; the observation reports the filtered range and its 1-sigma. Without
+the foot, the range comes from the bearings over time and the airspeed
+(companion.vision.ranging), when both are given: each track keeps the last
+``ranging_window_s`` of its unclipped edges' and centre's world line-of-sight angles
+(psi + eta) and of its angular width, and
+
+* a cylinder's centre is ranged by motion parallax and by time to contact (the growth of
+  its width); both, turned into its nearest surface point, are measurements of the same
+  filter as the foot;
+* each unclipped edge of a wall is ranged by motion parallax as a static point, in a
+  filter of its own, reported as ``left_range_m`` / ``right_range_m`` with their 1-sigma:
+  a real end is such a point (the pipeline flags it a real end when it is nearer than the
+  detection range, companion.vision.pipeline); the paper's virtual obstacle is not (it
+  reads far, or gives no estimate).
+
+A rate fitted over the window is the rate at the window's mean time, so its range is
+carried to the frame's time along rho_dot = -V cos(eta) (eq (2)). The static-point test:
+an estimate is used only while it agrees (``ranging_consistency_sigma``) with the one half
+a window earlier carried along the same rho_dot; a point that slides (the virtual
+obstacle, which keeps its range r_det while its parallax range wanders) fails it, and an
+edge needs one and a half windows unclipped before its first range. (The two fits share
+half their samples: the test is the stricter the longer that lag, and the later.) Consecutive frames'
+windows share their samples, so each estimate enters its filter with its variance times
+the number of samples (n frames then carry one window's information, not n windows').
+A filter with no measurement predicts (its 1-sigma grows) for up to :data:`RANGE_COAST_S`;
+after that the track (or edge) has no range until it is measured again.
 
 Settings: :class:`companion.config.TrackerConfig` (the mission file's ``tracker:``).
 """
@@ -42,11 +65,13 @@ Settings: :class:`companion.config.TrackerConfig` (the mission file's ``tracker:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 from companion.config import TrackerConfig
 from companion.guidance import wrap_pi
 from companion.messages import ObstacleKind, ObstacleObservation
+from companion.vision import ranging
 from companion.vision.detector import Detection
 
 PREDICT_HORIZON_S = 0.2
@@ -54,7 +79,7 @@ PREDICT_HORIZON_S = 0.2
 EVIDENCE_CAP_PX = 20.0
 """Upper bound of the kind score's magnitude, px: keeps a kind revisable."""
 RANGE_COAST_S = 1.0
-"""A track's range is predicted without a foot for at most this long, s."""
+"""A track's (or an edge's) range is predicted without a measurement for at most this long, s."""
 
 
 @dataclass
@@ -67,7 +92,7 @@ class _RangeFilter:
     p_rv: float
     p_vv: float
     time_s: float
-    """Time of the newest foot."""
+    """Time of the newest measurement."""
 
     @classmethod
     def start(cls, range_m: float, sigma_m: float, time_s: float) -> _RangeFilter:
@@ -96,6 +121,30 @@ class _RangeFilter:
 
 
 @dataclass
+class _Samples:
+    """A track's recent samples of one angle for the rate fits (module docstring): times,
+    the angle (unwrapped), and the bearing from the nose then."""
+
+    times: deque[float] = field(default_factory=deque)
+    values: deque[float] = field(default_factory=deque)
+    bearings: deque[float] = field(default_factory=deque)
+
+    def add(self, time_s: float, value: float, bearing_rad: float, window_s: float) -> None:
+        if self.values:
+            value = self.values[-1] + wrap_pi(value - self.values[-1])
+        self.times.append(time_s)
+        self.values.append(value)
+        self.bearings.append(bearing_rad)
+        while time_s - self.times[0] > window_s:
+            for q in (self.times, self.values, self.bearings):
+                q.popleft()
+
+    def clear(self) -> None:
+        for q in (self.times, self.values, self.bearings):
+            q.clear()
+
+
+@dataclass
 class _Track:
     track_id: int
     detection: Detection
@@ -105,6 +154,20 @@ class _Track:
     right_rate_rad_s: float = 0.0
     kind_score: float = 0.0
     range_filter: _RangeFilter | None = None
+    left_los: _Samples = field(default_factory=lambda: _Samples())
+    """World line-of-sight angle psi + eta of the left edge while unclipped (ranging)."""
+    right_los: _Samples = field(default_factory=lambda: _Samples())
+    centre_los: _Samples = field(default_factory=lambda: _Samples())
+    """The centre's, while both edges are unclipped."""
+    width: _Samples = field(default_factory=lambda: _Samples())
+    """The angular width (and the centre's bearing), while both edges are unclipped."""
+    left_static: _Static = field(default_factory=lambda: _Static())
+    right_static: _Static = field(default_factory=lambda: _Static())
+    centre_static: _Static = field(default_factory=lambda: _Static())
+    width_static: _Static = field(default_factory=lambda: _Static())
+    left_range: _RangeFilter | None = None
+    """The left edge's range as a static point (walls: a real end, by parallax)."""
+    right_range: _RangeFilter | None = None
 
     def turn_rad(self, heading_rad: float | None) -> float:
         """Heading change since the track was last seen; 0 when either heading is unknown."""
@@ -134,16 +197,21 @@ class Tracker:
         self._last_time_s = None
 
     def update(self, time_s: float, detections: tuple[Detection, ...],
-               heading_rad: float | None = None) -> tuple[ObstacleObservation, ...]:
+               heading_rad: float | None = None, airspeed_m_s: float | None = None
+               ) -> tuple[ObstacleObservation, ...]:
         """Match, update and report; observations are ordered left to right.
 
         ``heading_rad`` is the aircraft heading psi at the frame's capture time (None if
-        unknown: the prediction then uses the measured edge rates only).
+        unknown: the prediction then uses the measured edge rates only, and there is no
+        parallax). ``airspeed_m_s`` is the airspeed then (None if unknown: no range without
+        the foot).
         """
         if not math.isfinite(time_s):
             raise ValueError(f"tracker: time must be finite, got {time_s}")
         if heading_rad is not None and not math.isfinite(heading_rad):
             raise ValueError(f"tracker: the heading must be finite or None, got {heading_rad}")
+        if airspeed_m_s is not None and not (math.isfinite(airspeed_m_s) and airspeed_m_s >= 0.0):
+            raise ValueError(f"tracker: the airspeed must be a finite number >= 0 or None, got {airspeed_m_s}")
         if self._last_time_s is not None and time_s < self._last_time_s:
             self.reset()  # the clock went back (a new run or a replayed file): start afresh
         self._last_time_s = time_s
@@ -177,7 +245,14 @@ class Tracker:
                 _advance(track, det, time_s, heading_rad)
             track.kind_score = _score(track.kind_score, det, cfg.evidence_decay)
             kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
-            range_m, range_sigma_m = _range(track, det, time_s, cfg.range_accel_m_s2)
+            _sample(track, det, time_s, heading_rad, cfg.ranging_window_s)
+            cues = _Cues(cfg, time_s, airspeed_m_s) if airspeed_m_s else None
+            range_m, range_sigma_m = _range(track, det, kind, time_s, cfg.range_accel_m_s2, cues)
+            left: tuple[float | None, float | None] = (None, None)
+            right = left
+            if kind is ObstacleKind.WALL:
+                left = _edge_range(track, True, det.left_clipped, time_s, cfg.range_accel_m_s2, cues)
+                right = _edge_range(track, False, det.right_clipped, time_s, cfg.range_accel_m_s2, cues)
             out.append(ObstacleObservation(
                 track_id=track.track_id,
                 kind=kind,
@@ -186,6 +261,10 @@ class Tracker:
                 left_clipped=det.left_clipped,
                 right_clipped=det.right_clipped,
                 wall_relative_heading_rad=det.wall_relative_heading_rad if kind is ObstacleKind.WALL else None,
+                left_range_m=left[0],
+                left_range_sigma_m=left[1],
+                right_range_m=right[0],
+                right_range_sigma_m=right[1],
                 range_m=range_m,
                 range_sigma_m=range_sigma_m,
                 foot=det.foot,
@@ -194,24 +273,168 @@ class Tracker:
         return tuple(out)
 
 
-def _range(track: _Track, det: Detection, time_s: float, accel_m_s2: float) -> tuple[float | None, float | None]:
-    """Filter the track's range with this detection's foot (module docstring): the range
-    and its 1-sigma, or (None, None)."""
-    rf, foot = track.range_filter, det.foot
+@dataclass
+class _Static:
+    """One ranging cue's recent estimates (time, range, 1-sigma, bearing) for the
+    static-point test (module docstring)."""
+
+    past: deque[tuple[float, float, float, float]] = field(default_factory=deque)
+
+    def consistent(self, time_s: float, est: ranging.RangeEstimate, eta: float, cues: _Cues) -> bool:
+        """Add this frame's estimate; is it what the estimate half a window before predicts
+        for a static point (rho_dot = -V cos(eta), eq (2)), within the gate?"""
+        window = cues.config.ranging_window_s
+        past = self.past
+        past.append((time_s, est.range_m, est.sigma_m, eta))
+        while time_s - past[0][0] > 2.0 * window:
+            past.popleft()
+        prior = None
+        for entry in past:
+            if time_s - entry[0] < 0.5 * window:
+                break
+            prior = entry
+        if prior is None:
+            return False
+        t0, r0, s0, eta0 = prior
+        predicted = r0 - cues.airspeed_m_s * math.cos(0.5 * (eta0 + eta)) * (time_s - t0)
+        return abs(est.range_m - predicted) <= cues.config.ranging_consistency_sigma * math.hypot(est.sigma_m, s0)
+
+
+@dataclass(frozen=True)
+class _Fix:
+    """A ranging cue's estimate carried to the frame's time, its bearing and sample count."""
+
+    estimate: ranging.RangeEstimate
+    bearing_rad: float
+    samples: int
+
+    def measurement(self) -> ranging.RangeEstimate:
+        """As a filter measurement: the variance times the samples the next frames' fits
+        share (module docstring)."""
+        return ranging.RangeEstimate(self.estimate.range_m, self.estimate.sigma_m * math.sqrt(self.samples))
+
+
+@dataclass(frozen=True)
+class _Cues:
+    """What the rate fits of one frame need (module docstring)."""
+
+    config: TrackerConfig
+    time_s: float
+    airspeed_m_s: float
+
+    def parallax(self, los: _Samples) -> _Fix | None:
+        """A static point's range now from its line-of-sight samples (module docstring)."""
+        if len(los.times) < self.config.ranging_min_samples:
+            return None
+        fit = ranging.fit_slope(los.times, los.values, self.config.ranging_bearing_sigma_rad)
+        if fit is None:
+            return None
+        c = self.config
+        eta = math.fsum(los.bearings) / len(los.bearings)
+        est = ranging.parallax_range(eta, fit.rate_per_s, fit.sigma_per_s, self.airspeed_m_s,
+                                     c.parallax_min_abs_sin, c.ranging_max_relative_sigma)
+        return None if est is None else self._now(est, eta, fit.mean_time_s, len(los.times))
+
+    def width_growth(self, width: _Samples) -> _Fix | None:
+        """A cylinder centre's range now from its width's growth (module docstring); the
+        width's noise is two edges', sqrt(2) times one's."""
+        if len(width.times) < self.config.ranging_min_samples:
+            return None
+        fit = ranging.fit_slope(width.times, width.values, math.sqrt(2.0) * self.config.ranging_bearing_sigma_rad)
+        if fit is None:
+            return None
+        c = self.config
+        eta = math.fsum(width.bearings) / len(width.bearings)
+        est = ranging.width_growth_range(fit.mean_value, fit.rate_per_s, fit.sigma_per_s, eta, self.airspeed_m_s,
+                                         c.ttc_min_cos, c.ranging_max_relative_sigma)
+        return None if est is None else self._now(est, eta, fit.mean_time_s, len(width.times))
+
+    def _now(self, est: ranging.RangeEstimate, eta: float, then_s: float, n: int) -> _Fix | None:
+        """Carried from the fit's mean time to now (rho_dot = -V cos(eta), eq (2))."""
+        range_m = est.range_m - self.airspeed_m_s * math.cos(eta) * (self.time_s - then_s)
+        if range_m <= 0.0:
+            return None
+        return _Fix(ranging.RangeEstimate(range_m, est.sigma_m), eta, n)
+
+    def confirmed(self, fix: _Fix | None, static: _Static) -> ranging.RangeEstimate | None:
+        """The fix as a filter measurement if it passes the static-point test, else None."""
+        if fix is None or not static.consistent(self.time_s, fix.estimate, fix.bearing_rad, self):
+            return None
+        return fix.measurement()
+
+
+def _sample(track: _Track, det: Detection, time_s: float, heading_rad: float | None, window_s: float) -> None:
+    """Add this frame's angles to the track's samples; a clipped edge (its bearing only a
+    bound) clears its own."""
+    eta_c = 0.5 * (det.left_bearing_rad + det.right_bearing_rad)
+    either = det.left_clipped or det.right_clipped
+    for los, static, bearing, clipped in (
+            (track.left_los, track.left_static, det.left_bearing_rad, det.left_clipped),
+            (track.right_los, track.right_static, det.right_bearing_rad, det.right_clipped),
+            (track.centre_los, track.centre_static, eta_c, either)):
+        if clipped or heading_rad is None:  # no parallax without the heading: the turn stays in
+            los.clear()
+            static.past.clear()
+        else:
+            los.add(time_s, heading_rad + bearing, bearing, window_s)
+    if either:
+        track.width.clear()
+        track.width_static.past.clear()
+    else:
+        track.width.add(time_s, det.right_bearing_rad - det.left_bearing_rad, eta_c, window_s)
+
+
+def _filtered(rf: _RangeFilter | None, measurements: list[ranging.RangeEstimate], time_s: float,
+              accel_m_s2: float) -> tuple[_RangeFilter | None, float | None, float | None]:
+    """The filter after this frame's measurements: (filter, range, 1-sigma); a filter with no
+    measurement for RANGE_COAST_S is dropped, one with none this frame reports its prediction."""
     if rf is not None and time_s - rf.time_s > RANGE_COAST_S:
-        rf = track.range_filter = None
-    if foot is not None:
+        rf = None
+    for m in measurements:
         if rf is None:
-            rf = track.range_filter = _RangeFilter.start(foot.range_m, foot.range_sigma_m, time_s)
+            rf = _RangeFilter.start(m.range_m, m.sigma_m, time_s)
         else:
             rf.predict(time_s - rf.time_s, accel_m_s2)
-            rf.correct(foot.range_m, foot.range_sigma_m, time_s)
-        return rf.range_m, math.sqrt(max(rf.p_rr, 0.0))
+            rf.correct(m.range_m, m.sigma_m, time_s)
     if rf is None:
-        return None, None
-    # No foot in this frame: report the prediction from the newest foot (the filter keeps its state).
-    range_m, p_rr, _, _ = rf.propagated(time_s - rf.time_s, accel_m_s2)
-    return range_m, math.sqrt(max(p_rr, 0.0))
+        return None, None, None
+    if measurements:
+        return rf, rf.range_m, math.sqrt(max(rf.p_rr, 0.0))
+    range_m, p_rr, _, _ = rf.propagated(time_s - rf.time_s, accel_m_s2)  # the filter keeps its state
+    return rf, range_m, math.sqrt(max(p_rr, 0.0))
+
+
+def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, accel_m_s2: float,
+           cues: _Cues | None) -> tuple[float | None, float | None]:
+    """Filter the track's nearest-point range with this detection's foot and, for a
+    cylinder, its parallax and time to contact (module docstring): the range and its
+    1-sigma, or (None, None)."""
+    measurements = []
+    if det.foot is not None:
+        measurements.append(ranging.RangeEstimate(det.foot.range_m, det.foot.range_sigma_m))
+    if cues is not None and kind is ObstacleKind.CYLINDER and track.width.times:
+        width = track.width.values[-1]
+        for fix, static in ((cues.parallax(track.centre_los), track.centre_static),
+                            (cues.width_growth(track.width), track.width_static)):
+            est = cues.confirmed(fix, static)
+            if est is not None:
+                measurements.append(ranging.nearest_surface(est, width))
+    track.range_filter, range_m, sigma_m = _filtered(track.range_filter, measurements, time_s, accel_m_s2)
+    return range_m, sigma_m
+
+
+def _edge_range(track: _Track, left: bool, clipped: bool, time_s: float, accel_m_s2: float,
+                cues: _Cues | None) -> tuple[float | None, float | None]:
+    """An unclipped wall edge's range as a static point, by parallax (module docstring)."""
+    los, static = (track.left_los, track.left_static) if left else (track.right_los, track.right_static)
+    est = None if cues is None or clipped else cues.confirmed(cues.parallax(los), static)
+    rf, range_m, sigma_m = _filtered(track.left_range if left else track.right_range,
+                                     [] if est is None else [est], time_s, accel_m_s2)
+    if left:
+        track.left_range = rf
+    else:
+        track.right_range = rf
+    return (None, None) if clipped else (range_m, sigma_m)
 
 
 def _advance(track: _Track, det: Detection, time_s: float, heading_rad: float | None) -> None:

@@ -1,0 +1,128 @@
+"""Range without the foot: time to contact and motion parallax (issue 8, part 2).
+
+Pure functions of bearings over time and the known airspeed V; no I/O, no clock. The
+tracker (companion.vision.tracker) keeps each track's recent bearings and calls these.
+Static obstacles and no wind are assumed (ground speed = airspeed along the heading).
+
+**Motion parallax of a static point.** A point at range rho and bearing eta from the
+nose has world line-of-sight angle lambda = psi + eta, and eq (3) (eta_dot = V sin(eta) /
+rho - psi_dot, psi_dot = g/V tan(phi): DESIGN.md's signs) gives
+
+    lambda_dot = eta_dot + psi_dot = V sin(eta) / rho,   so   rho = V sin(eta) / lambda_dot.
+
+Fitting lambda(t) rather than eta(t) takes the turn out exactly, whatever the roll.
+Ill-posed head-on (sin(eta) -> 0); a rate of the other sign than sin(eta), or one not
+clearly apart from zero, is no estimate (the point is not static and in front, or it
+is too far to tell). A wall's real end is such a point; the paper's virtual obstacle
+(where a wall leaves the detection range) slides along the wall and is not: flown
+parallel to the wall its lambda_dot is 0 (no estimate), converging it has the wrong
+sign, and diverging within a +-45 deg view its parallax range exceeds about r_det.
+
+**Time to contact from angular width.** A static cylinder of radius R whose centre is
+at range rho and bearing eta_c looks w = 2 asin(R / rho) wide (eqs (4)-(5)), and its
+centre closes at rho_dot = -V cos(eta_c) (eq (2)). Differentiating sin(w/2) = R / rho
+eliminates R:
+
+    rho = 2 V cos(eta_c) tan(w/2) / w_dot        (~ V cos(eta_c) w / w_dot for small w),
+
+and the nearest surface point is at rho (1 - sin(w/2)). Ill-posed broadside
+(cos(eta_c) -> 0); a width that does not grow is no estimate. The two cues complement
+each other: parallax is best abeam, time to contact head-on.
+
+**Rates and uncertainty.** Rates are least-squares slopes over a short window
+(:func:`fit_slope`); their 1-sigma is the per-sample noise over sqrt(sum (t - t_mean)^2),
+the noise being the fit's own residual RMS or a given floor, whichever is larger (so an
+edge that jumps or slides within the window says so). A range's 1-sigma follows to
+first order: sigma_rho = rho sigma_rate / |rate|. An estimate whose relative 1-sigma
+exceeds ``max_relative_sigma`` is no estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class RangeEstimate:
+    """A range with its 1-sigma, metres."""
+
+    range_m: float
+    sigma_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Slope:
+    """A least-squares line through samples (t, value)."""
+
+    rate_per_s: float
+    """The slope, value units per second."""
+    sigma_per_s: float
+    """1-sigma of the slope (module docstring)."""
+    mean_time_s: float
+    """The samples' mean time: where the line's value is best known."""
+    mean_value: float
+    """The line's value at ``mean_time_s`` (the samples' mean)."""
+
+
+def fit_slope(times_s: Sequence[float], values: Sequence[float], noise_floor: float) -> Slope | None:
+    """Least-squares slope of ``values`` against ``times_s`` with its 1-sigma; the
+    per-sample noise is max(residual RMS with n - 2 degrees of freedom, ``noise_floor``).
+    None with fewer than 3 samples or all at one time."""
+    n = len(times_s)
+    if n != len(values):
+        raise ValueError(f"fit_slope: {n} times but {len(values)} values")
+    if n < 3:
+        return None
+    t_mean = math.fsum(times_s) / n
+    v_mean = math.fsum(values) / n
+    sxx = math.fsum((t - t_mean) ** 2 for t in times_s)
+    if sxx <= 0.0:
+        return None
+    sxy = math.fsum((t - t_mean) * (v - v_mean) for t, v in zip(times_s, values, strict=True))
+    slope = sxy / sxx
+    ss_res = math.fsum((v - v_mean - slope * (t - t_mean)) ** 2 for t, v in zip(times_s, values, strict=True))
+    noise = max(math.sqrt(ss_res / (n - 2)), noise_floor)
+    return Slope(slope, noise / math.sqrt(sxx), t_mean, v_mean)
+
+
+def _estimate(range_m: float, rate: float, rate_sigma: float, max_relative_sigma: float) -> RangeEstimate | None:
+    sigma = range_m * rate_sigma / abs(rate)
+    if not (math.isfinite(range_m) and math.isfinite(sigma)) or sigma > max_relative_sigma * range_m:
+        return None
+    return RangeEstimate(range_m, sigma)
+
+
+def parallax_range(bearing_rad: float, los_rate_rad_s: float, los_rate_sigma_rad_s: float, airspeed_m_s: float,
+                   min_abs_sin: float, max_relative_sigma: float) -> RangeEstimate | None:
+    """Range of a static point from its world line-of-sight rate: rho = V sin(eta) / lambda_dot
+    (module docstring). None when |sin(eta)| < ``min_abs_sin`` (near head-on or behind-on),
+    when the rate is zero or of the other sign than sin(eta), or when the estimate's relative
+    1-sigma exceeds ``max_relative_sigma``."""
+    s = math.sin(bearing_rad)
+    if abs(s) < min_abs_sin or airspeed_m_s <= 0.0 or los_rate_rad_s * s <= 0.0:
+        return None
+    return _estimate(airspeed_m_s * s / los_rate_rad_s, los_rate_rad_s, los_rate_sigma_rad_s, max_relative_sigma)
+
+
+def width_growth_range(width_rad: float, width_rate_rad_s: float, width_rate_sigma_rad_s: float,
+                       centre_bearing_rad: float, airspeed_m_s: float, min_cos: float,
+                       max_relative_sigma: float) -> RangeEstimate | None:
+    """Range of a static cylinder's centre from the growth of its angular width w:
+    rho = 2 V cos(eta_c) tan(w/2) / w_dot (module docstring). None when cos(eta_c) <
+    ``min_cos`` (not closing fast enough to tell: broadside or behind), the width is not in
+    (0, pi), the width does not grow, or the estimate's relative 1-sigma exceeds
+    ``max_relative_sigma``."""
+    c = math.cos(centre_bearing_rad)
+    if c < min_cos or airspeed_m_s <= 0.0 or not 0.0 < width_rad < math.pi or width_rate_rad_s <= 0.0:
+        return None
+    rho = 2.0 * airspeed_m_s * c * math.tan(0.5 * width_rad) / width_rate_rad_s
+    return _estimate(rho, width_rate_rad_s, width_rate_sigma_rad_s, max_relative_sigma)
+
+
+def nearest_surface(centre: RangeEstimate, width_rad: float) -> RangeEstimate:
+    """A cylinder's nearest surface point, rho - R = rho (1 - sin(w/2)), from its centre's
+    range (eqs (4)-(5): R = rho sin(w/2)); the 1-sigma scales alike."""
+    k = 1.0 - math.sin(0.5 * width_rad)
+    return RangeEstimate(centre.range_m * k, centre.sigma_m * k)
