@@ -362,9 +362,10 @@ class TrackerConfig(_Model):
         description="Frames a rate fit needs within ranging_window_s before it gives a range",
     )
     ranging_bearing_sigma_deg: Num = Field(
-        0.05, gt=0.0, le=5.0,
+        0.02, gt=0.0, le=5.0,
         description="Floor of an edge bearing's per-frame noise in the rate fits (the fit's own residual is "
-        "used when larger), deg",
+        "used when larger; scripts/vision_accuracy measures flat-scene edges at 0.008 deg median, 0.03 deg "
+        "p95), deg",
     )
     parallax_min_bearing_deg: Num = Field(
         5.0, gt=0.0, le=60.0,

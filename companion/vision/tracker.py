@@ -308,10 +308,11 @@ class _Fix:
     bearing_rad: float
     samples: int
 
-    def measurement(self) -> ranging.RangeEstimate:
+    def measurement(self, first: bool) -> ranging.RangeEstimate:
         """As a filter measurement: the variance times the samples the next frames' fits
-        share (module docstring)."""
-        return ranging.RangeEstimate(self.estimate.range_m, self.estimate.sigma_m * math.sqrt(self.samples))
+        share (module docstring), except for a filter's ``first``, which shares none."""
+        return self.estimate if first else ranging.RangeEstimate(
+            self.estimate.range_m, self.estimate.sigma_m * math.sqrt(self.samples))
 
 
 @dataclass(frozen=True)
@@ -324,30 +325,41 @@ class _Cues:
 
     def parallax(self, los: _Samples) -> _Fix | None:
         """A static point's range now from its line-of-sight samples (module docstring)."""
-        if len(los.times) < self.config.ranging_min_samples:
+        found = self._fit(los, self.config.ranging_bearing_sigma_rad)
+        if found is None:
             return None
-        fit = ranging.fit_slope(los.times, los.values, self.config.ranging_bearing_sigma_rad)
-        if fit is None:
-            return None
+        fit, eta, n = found
         c = self.config
-        eta = math.fsum(los.bearings) / len(los.bearings)
         est = ranging.parallax_range(eta, fit.rate_per_s, fit.sigma_per_s, self.airspeed_m_s,
                                      c.parallax_min_abs_sin, c.ranging_max_relative_sigma)
-        return None if est is None else self._now(est, eta, fit.mean_time_s, len(los.times))
+        return None if est is None else self._now(est, eta, fit.mean_time_s, n)
 
     def width_growth(self, width: _Samples) -> _Fix | None:
         """A cylinder centre's range now from its width's growth (module docstring); the
         width's noise is two edges', sqrt(2) times one's."""
-        if len(width.times) < self.config.ranging_min_samples:
+        found = self._fit(width, math.sqrt(2.0) * self.config.ranging_bearing_sigma_rad)
+        if found is None:
             return None
-        fit = ranging.fit_slope(width.times, width.values, math.sqrt(2.0) * self.config.ranging_bearing_sigma_rad)
-        if fit is None:
-            return None
+        fit, eta, n = found
         c = self.config
-        eta = math.fsum(width.bearings) / len(width.bearings)
         est = ranging.width_growth_range(fit.mean_value, fit.rate_per_s, fit.sigma_per_s, eta, self.airspeed_m_s,
                                          c.ttc_min_cos, c.ranging_max_relative_sigma)
-        return None if est is None else self._now(est, eta, fit.mean_time_s, len(width.times))
+        return None if est is None else self._now(est, eta, fit.mean_time_s, n)
+
+    def _fit(self, samples: _Samples, noise_floor: float) -> tuple[ranging.Slope, float, int] | None:
+        """(slope, mean bearing, samples used) over the window, or over its newest half when
+        that is the more precise: the older half then disagrees (the point changed, such as
+        a wall's end taking over from the virtual obstacle), and the residual says so."""
+        n_min = self.config.ranging_min_samples
+        best = None
+        n = len(samples.times)
+        for k in (n, n // 2):
+            if k < n_min:
+                break
+            fit = ranging.fit_slope(list(samples.times)[n - k:], list(samples.values)[n - k:], noise_floor)
+            if fit is not None and (best is None or fit.sigma_per_s < best[0].sigma_per_s):
+                best = fit, math.fsum(list(samples.bearings)[n - k:]) / k, k
+        return best
 
     def _now(self, est: ranging.RangeEstimate, eta: float, then_s: float, n: int) -> _Fix | None:
         """Carried from the fit's mean time to now (rho_dot = -V cos(eta), eq (2))."""
@@ -356,11 +368,12 @@ class _Cues:
             return None
         return _Fix(ranging.RangeEstimate(range_m, est.sigma_m), eta, n)
 
-    def confirmed(self, fix: _Fix | None, static: _Static) -> ranging.RangeEstimate | None:
-        """The fix as a filter measurement if it passes the static-point test, else None."""
+    def confirmed(self, fix: _Fix | None, static: _Static, rf: _RangeFilter | None) -> ranging.RangeEstimate | None:
+        """The fix as a measurement of the filter ``rf`` (None: none yet) if it passes the
+        static-point test, else None."""
         if fix is None or not static.consistent(self.time_s, fix.estimate, fix.bearing_rad, self):
             return None
-        return fix.measurement()
+        return fix.measurement(rf is None or self.time_s - rf.time_s > RANGE_COAST_S)
 
 
 def _sample(track: _Track, det: Detection, time_s: float, heading_rad: float | None, window_s: float) -> None:
@@ -416,7 +429,7 @@ def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, acc
         width = track.width.values[-1]
         for fix, static in ((cues.parallax(track.centre_los), track.centre_static),
                             (cues.width_growth(track.width), track.width_static)):
-            est = cues.confirmed(fix, static)
+            est = cues.confirmed(fix, static, track.range_filter)
             if est is not None:
                 measurements.append(ranging.nearest_surface(est, width))
     track.range_filter, range_m, sigma_m = _filtered(track.range_filter, measurements, time_s, accel_m_s2)
@@ -427,9 +440,9 @@ def _edge_range(track: _Track, left: bool, clipped: bool, time_s: float, accel_m
                 cues: _Cues | None) -> tuple[float | None, float | None]:
     """An unclipped wall edge's range as a static point, by parallax (module docstring)."""
     los, static = (track.left_los, track.left_static) if left else (track.right_los, track.right_static)
-    est = None if cues is None or clipped else cues.confirmed(cues.parallax(los), static)
-    rf, range_m, sigma_m = _filtered(track.left_range if left else track.right_range,
-                                     [] if est is None else [est], time_s, accel_m_s2)
+    rf = track.left_range if left else track.right_range
+    est = None if cues is None or clipped else cues.confirmed(cues.parallax(los), static, rf)
+    rf, range_m, sigma_m = _filtered(rf, [] if est is None else [est], time_s, accel_m_s2)
     if left:
         track.left_range = rf
     else:
