@@ -333,6 +333,46 @@ def test_a_wall_end_met_at_45_degrees_through_the_flat_camera():
     _assert_rounded_safely(result)
 
 
+class _FlagSources:
+    """The in-process vision sensor, counting the real-end flags with and without a foot
+    line (the foot's range, or the edge's parallax range, companion.vision.pipeline)."""
+
+    def __init__(self, config: cfg.MissionConfig):
+        from sitl.camera import VisionSensor
+
+        self._inner = VisionSensor(config, World.from_config(config.world, config.vehicle.altitude_m))
+        self.by_foot = self.by_parallax = 0
+
+    def measure(self, time_s: float, state: AircraftState) -> Measurement | None:
+        m = self._inner.measure(time_s, state)
+        for ob in () if m is None else m.obstacles:
+            if ob.left_real_end or ob.right_real_end:
+                if ob.foot is not None and ob.foot.line_distance_m is not None:
+                    self.by_foot += 1
+                else:
+                    self.by_parallax += 1
+        return m
+
+
+@pytest.mark.parametrize("altitude_m", [30.0, 50.0])
+def test_a_u_turn_round_a_wall_end_through_the_flat_camera_at_30_and_50_m(altitude_m):
+    # GIVEN the U-turn through the rendered flat camera and the OpenCV pipeline, 30 or 50 m
+    # above flat ground. A level 640x480, 90 deg camera sees the ground beyond h / tan(36.9
+    # deg) = 1.33 h ahead (less off the axis): at 50 m the end's foot is out of view once
+    # it is within r_det, so the end is ranged by motion parallax (on main it was not
+    # ranged at 50 m and was passed at 4.1 m)
+    config = load_config(MISSIONS / "wall_end_uturn.yaml", {"sensor.kind": "vision", "vehicle.altitude_m": altitude_m})
+    sensor = _FlagSources(config)
+    result = sim.run(config, sensor)
+    # THEN closest approach >= 0.8 r_det sin(eta_d), no collision, every waypoint
+    _assert_rounded_safely(result)
+    # AND at 50 m the end was flagged from its parallax range only (no foot line in those frames)
+    if altitude_m == 50.0:
+        assert sensor.by_parallax > 0 and sensor.by_foot == 0, (sensor.by_foot, sensor.by_parallax)
+    else:
+        assert sensor.by_foot > 0
+
+
 # ----------------------------------------------------------------------------- the envelope
 
 

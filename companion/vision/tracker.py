@@ -52,8 +52,10 @@ carried to the frame's time along rho_dot = -V cos(eta) (eq (2)). The static-poi
 an estimate is used only while it agrees (``ranging_consistency_sigma``) with the one half
 a window earlier carried along the same rho_dot; a point that slides (the virtual
 obstacle, which keeps its range r_det while its parallax range wanders) fails it, and an
-edge needs one and a half windows unclipped before its first range. (The two fits share
-half their samples: the test is the stricter the longer that lag, and the later.) Consecutive frames'
+edge needs ``ranging_min_samples`` frames and half a window more unclipped before its
+first range. (The two fits share half their samples at most: the test is the stricter
+the longer that lag, and the later.) A filter started from these cues starts with a
+static point's range rate, -V cos(eta). Consecutive frames'
 windows share their samples, so each estimate enters its filter with its variance times
 the number of samples (n frames then carry one window's information, not n windows').
 A filter with no measurement predicts (its 1-sigma grows) for up to :data:`RANGE_COAST_S`;
@@ -80,6 +82,9 @@ EVIDENCE_CAP_PX = 20.0
 """Upper bound of the kind score's magnitude, px: keeps a kind revisable."""
 RANGE_COAST_S = 1.0
 """A track's (or an edge's) range is predicted without a measurement for at most this long, s."""
+STATIC_RATE_SIGMA_M_S = 2.0
+"""1-sigma of a static point's range rate -V cos(eta) when a filter starts from parallax or
+time to contact (the bearing's error over the window and the turn within it), m/s."""
 
 
 @dataclass
@@ -95,8 +100,12 @@ class _RangeFilter:
     """Time of the newest measurement."""
 
     @classmethod
-    def start(cls, range_m: float, sigma_m: float, time_s: float) -> _RangeFilter:
-        return cls(range_m, 0.0, sigma_m * sigma_m, 0.0, 400.0, time_s)  # rate unknown: 20 m/s 1-sigma
+    def start(cls, range_m: float, sigma_m: float, time_s: float, rate_m_s: float | None = None) -> _RangeFilter:
+        """From a first measurement; ``rate_m_s``: a static point's range rate -V cos(eta)
+        when the measurement is of one (else the rate is unknown: 0, 20 m/s 1-sigma)."""
+        if rate_m_s is None:
+            return cls(range_m, 0.0, sigma_m * sigma_m, 0.0, 400.0, time_s)
+        return cls(range_m, rate_m_s, sigma_m * sigma_m, 0.0, STATIC_RATE_SIGMA_M_S ** 2, time_s)
 
     def propagated(self, dt: float, accel_m_s2: float) -> tuple[float, float, float, float]:
         """(range, range variance, covariance, rate variance) ``dt`` after the newest foot."""
@@ -368,12 +377,14 @@ class _Cues:
             return None
         return _Fix(ranging.RangeEstimate(range_m, est.sigma_m), eta, n)
 
-    def confirmed(self, fix: _Fix | None, static: _Static, rf: _RangeFilter | None) -> ranging.RangeEstimate | None:
-        """The fix as a measurement of the filter ``rf`` (None: none yet) if it passes the
-        static-point test, else None."""
+    def confirmed(self, fix: _Fix | None, static: _Static, rf: _RangeFilter | None
+                  ) -> tuple[ranging.RangeEstimate, float] | None:
+        """The fix as a measurement of the filter ``rf`` (None: none yet) with a static
+        point's range rate -V cos(eta), if it passes the static-point test, else None."""
         if fix is None or not static.consistent(self.time_s, fix.estimate, fix.bearing_rad, self):
             return None
-        return fix.measurement(rf is None or self.time_s - rf.time_s > RANGE_COAST_S)
+        first = rf is None or self.time_s - rf.time_s > RANGE_COAST_S
+        return fix.measurement(first), -self.airspeed_m_s * math.cos(fix.bearing_rad)
 
 
 def _sample(track: _Track, det: Detection, time_s: float, heading_rad: float | None, window_s: float) -> None:
@@ -397,15 +408,16 @@ def _sample(track: _Track, det: Detection, time_s: float, heading_rad: float | N
         track.width.add(time_s, det.right_bearing_rad - det.left_bearing_rad, eta_c, window_s)
 
 
-def _filtered(rf: _RangeFilter | None, measurements: list[ranging.RangeEstimate], time_s: float,
-              accel_m_s2: float) -> tuple[_RangeFilter | None, float | None, float | None]:
-    """The filter after this frame's measurements: (filter, range, 1-sigma); a filter with no
-    measurement for RANGE_COAST_S is dropped, one with none this frame reports its prediction."""
+def _filtered(rf: _RangeFilter | None, measurements: list[tuple[ranging.RangeEstimate, float | None]],
+              time_s: float, accel_m_s2: float) -> tuple[_RangeFilter | None, float | None, float | None]:
+    """The filter after this frame's measurements (each with the range rate to start from,
+    :meth:`_RangeFilter.start`): (filter, range, 1-sigma); a filter with no measurement for
+    RANGE_COAST_S is dropped, one with none this frame reports its prediction."""
     if rf is not None and time_s - rf.time_s > RANGE_COAST_S:
         rf = None
-    for m in measurements:
+    for m, rate_m_s in measurements:
         if rf is None:
-            rf = _RangeFilter.start(m.range_m, m.sigma_m, time_s)
+            rf = _RangeFilter.start(m.range_m, m.sigma_m, time_s, rate_m_s)
         else:
             rf.predict(time_s - rf.time_s, accel_m_s2)
             rf.correct(m.range_m, m.sigma_m, time_s)
@@ -422,16 +434,16 @@ def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, acc
     """Filter the track's nearest-point range with this detection's foot and, for a
     cylinder, its parallax and time to contact (module docstring): the range and its
     1-sigma, or (None, None)."""
-    measurements = []
+    measurements: list[tuple[ranging.RangeEstimate, float | None]] = []
     if det.foot is not None:
-        measurements.append(ranging.RangeEstimate(det.foot.range_m, det.foot.range_sigma_m))
+        measurements.append((ranging.RangeEstimate(det.foot.range_m, det.foot.range_sigma_m), None))
     if cues is not None and kind is ObstacleKind.CYLINDER and track.width.times:
         width = track.width.values[-1]
         for fix, static in ((cues.parallax(track.centre_los), track.centre_static),
                             (cues.width_growth(track.width), track.width_static)):
             est = cues.confirmed(fix, static, track.range_filter)
             if est is not None:
-                measurements.append(ranging.nearest_surface(est, width))
+                measurements.append((ranging.nearest_surface(est[0], width), est[1]))
     track.range_filter, range_m, sigma_m = _filtered(track.range_filter, measurements, time_s, accel_m_s2)
     return range_m, sigma_m
 
