@@ -1,4 +1,6 @@
-"""Accuracy of ranging from pixels (the foot over flat ground) against truth.
+"""Accuracy of ranging from pixels against truth: the foot over flat ground
+(:func:`evaluate_ranges`, single frames) and, without the foot, motion parallax and time
+to contact over short flights (:func:`evaluate_motion_ranges`).
 
 A scene: the aircraft at the origin at ``altitude_m``, heading 0, roll uniform in
 +-``max_roll_deg``, pitch in +-``max_pitch_deg``; one obstacle, a cylinder (radius
@@ -24,7 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion import config as cfg
-from companion.vision import CameraModel, VisionPipeline
+from companion.guidance import wrap_pi
+from companion.vision import CameraModel, Tracker, VisionPipeline
 from sitl.camera import CameraPose, Renderer
 from sitl.vision_eval import EFFECTS, moved_scene, textured_camera
 from sitl.world import World
@@ -162,3 +165,119 @@ def evaluate_ranges(config: cfg.MissionConfig, frames: int, seed: int = 1, altit
         res.relative_errors.append((range_m - truth) / truth)
         res.normalised_errors.append((range_m - truth) / sigma_m)
     return res
+
+
+# ----------------------------------------------------------------------------- range without the foot
+
+
+@dataclass
+class MotionRangeResult:
+    """Scores of :func:`evaluate_motion_ranges`, per cue (``cylinder``: time to contact and
+    parallax of a cylinder; ``wall_end``: parallax of a wall's end)."""
+
+    encounters: dict[str, int] = field(default_factory=lambda: {"cylinder": 0, "wall_end": 0})
+    ranged: dict[str, int] = field(default_factory=lambda: {"cylinder": 0, "wall_end": 0})
+    relative_errors: dict[str, list[float]] = field(default_factory=lambda: {"cylinder": [], "wall_end": []})
+    normalised_errors: dict[str, list[float]] = field(default_factory=lambda: {"cylinder": [], "wall_end": []})
+
+    def summary(self, cue: str) -> dict[str, float]:
+        e = np.abs(self.relative_errors[cue]) if self.relative_errors[cue] else np.array([np.nan])
+        z = np.abs(self.normalised_errors[cue]) if self.normalised_errors[cue] else np.array([np.nan])
+        return {
+            "encounters": self.encounters[cue],
+            "scored_frames": len(self.relative_errors[cue]),
+            "ranged_fraction": self.ranged[cue] / max(1, self.encounters[cue]),
+            "relative_error_median": float(np.median(e)),
+            "relative_error_p95": float(np.percentile(e, 95)),
+            "within_2_sigma": float(np.mean(z <= 2.0)),
+        }
+
+
+def evaluate_motion_ranges(config: cfg.MissionConfig, encounters: int, seed: int = 1, altitude_m: float = 50.0,
+                           min_range_m: float = 40.0, max_range_m: float = 150.0, duration_s: float = 1.5,
+                           scored_s: float = 0.5, max_roll_deg: float = 15.0) -> MotionRangeResult:
+    """Range without the foot (companion.vision.ranging) over randomised short flights.
+
+    Each encounter: the aircraft flies from the origin, heading 0, at an airspeed uniform
+    in 10-25 m/s, in a steady coordinated turn (roll uniform in +-``max_roll_deg``:
+    psi_dot = g/V tan(phi), eq (1)), for ``duration_s`` at the camera's frame rate, toward
+    either a cylinder (radius 2-15 m, centre bearing within +-35 deg) or a wall's end (at a
+    bearing 8-40 deg either side, the wall running away from the nose from it at 90-180
+    deg to the line of sight's side, so the end is the wall's inner edge), the nearest
+    point (cylinder) or the end at a range uniform in [``min_range_m``, ``max_range_m``]
+    at the start. Frames are rendered (image effects from :data:`sitl.vision_eval.EFFECTS`)
+    and go through one pipeline (tracked) with the true attitude, heading and airspeed, and
+    no height: no foot, so only the motion cues range. Scored over the last ``scored_s``:
+    the cylinder's ``range_m`` against rho - R; the wall's inner edge's range
+    (``left_range_m`` / ``right_range_m``) against the end's. ``ranged_fraction``: the
+    encounters with a range in every scored frame."""
+    rng = np.random.default_rng(seed)
+    camera = CameraModel.from_config(config.camera, config.sensor)
+    sensor_cfg = config.sensor.model_copy(update={"detection_range_m": 2.0 * max_range_m + 200.0})
+    fps = config.camera.frame_rate_hz
+    n_frames = int(round(duration_s * fps))
+    n_scored = int(round(scored_s * fps))
+    res = MotionRangeResult()
+    for k in range(encounters):
+        airspeed = float(rng.uniform(10.0, 25.0))
+        roll = math.radians(float(rng.uniform(-max_roll_deg, max_roll_deg)))
+        psi_dot = 9.80665 / airspeed * math.tan(roll)
+        height = float(rng.uniform(altitude_m + 20.0, altitude_m + 100.0))
+        near = float(rng.uniform(min_range_m, max_range_m))
+        if rng.random() < 0.5:
+            cue = "cylinder"
+            bearing = float(rng.uniform(-math.radians(35.0), math.radians(35.0)))
+            radius = float(rng.uniform(2.0, 15.0))
+            point = np.array([math.cos(bearing), math.sin(bearing)]) * (near + radius)
+            obstacle = {"type": "cylinder", "center_ne_m": point.tolist(), "radius_m": radius, "height_m": height}
+        else:
+            cue = "wall_end"
+            side = 1.0 if rng.random() < 0.5 else -1.0
+            bearing = side * float(rng.uniform(math.radians(8.0), math.radians(40.0)))
+            radius = 0.0
+            point = np.array([math.cos(bearing), math.sin(bearing)]) * near
+            direction = bearing + side * float(rng.uniform(math.pi / 2.0, math.pi))
+            far = point + 400.0 * np.array([math.cos(direction), math.sin(direction)])
+            obstacle = {"type": "wall", "points_ne_m": [point.tolist(), far.tolist()], "height_m": height}
+        world = World.from_config(cfg.World.model_validate({"obstacles": [obstacle]}), altitude_m)
+        camera_cfg = config.camera.model_copy(update=EFFECTS[int(rng.integers(len(EFFECTS)))])
+        renderer = Renderer(camera_cfg, sensor_cfg.model_copy(update={"seed": k}), world)
+        pipeline = VisionPipeline(camera, tracker=Tracker(config.tracker), checks=config.vision)
+        res.encounters[cue] += 1
+        north = east = psi = 0.0
+        ranged_all = True
+        for i in range(n_frames):
+            t = i / fps
+            image = renderer.render(CameraPose(north, east, altitude_m, psi, roll, 0.0))
+            seen = pipeline.process(image, t, roll, 0.0, psi, None, airspeed)
+            if i >= n_frames - n_scored:
+                truth_range = float(np.hypot(point[0] - north, point[1] - east)) - radius
+                eta = wrap_pi(math.atan2(point[1] - east, point[0] - north) - psi)
+                got = _motion_range(seen, cue, eta)
+                if got is None:
+                    ranged_all = False
+                else:
+                    res.relative_errors[cue].append((got[0] - truth_range) / truth_range)
+                    res.normalised_errors[cue].append((got[0] - truth_range) / got[1])
+            psi += psi_dot / fps
+            north += airspeed * math.cos(psi) / fps
+            east += airspeed * math.sin(psi) / fps
+        res.ranged[cue] += int(ranged_all)
+    return res
+
+
+def _motion_range(seen, cue: str, eta: float) -> tuple[float, float] | None:
+    """(range, 1-sigma) the pipeline gave the scored cue: the cylinder over its true centre
+    bearing, or the wall edge nearest the end's bearing."""
+    if seen is None:
+        return None
+    for ob in seen.obstacles:
+        if cue == "cylinder":
+            if ob.left_bearing_rad <= eta <= ob.right_bearing_rad and ob.range_m is not None:
+                return ob.range_m, ob.range_sigma_m
+            continue
+        for bearing, r, s in ((ob.left_bearing_rad, ob.left_range_m, ob.left_range_sigma_m),
+                              (ob.right_bearing_rad, ob.right_range_m, ob.right_range_sigma_m)):
+            if abs(bearing - eta) < math.radians(1.0) and r is not None and s is not None:
+                return r, s
+    return None
