@@ -53,7 +53,7 @@ def _foot_table(args: argparse.Namespace) -> None:
 
 def _motion_table(args: argparse.Namespace) -> None:
     print()
-    print("| scene | cue (no foot) | flights | ranged throughout the last 0.5 s | frames scored "
+    print("| scene | cue (no foot) | flights | frames in view (last 0.5 s) | ranged (of in view) "
           "| rel. error median | p95 | within 2 sigma |")
     print("|---|---|---|---|---|---|---|---|")
     names = {"cylinder": "cylinder: time to contact + parallax", "wall_end": "wall end: parallax"}
@@ -61,8 +61,8 @@ def _motion_table(args: argparse.Namespace) -> None:
         res = evaluate_motion_ranges(_config(scene), args.motion, seed=args.seed)
         for cue, name in names.items():
             s = res.summary(cue)
-            print(f"| {scene} | {name} | {s['encounters']} | {100 * s['ranged_fraction']:.1f} % | "
-                  f"{s['scored_frames']} | {100 * s['relative_error_median']:.2f} % | "
+            print(f"| {scene} | {name} | {s['encounters']} | {s['frames_in_view']} | "
+                  f"{100 * s['ranged_fraction_in_view']:.1f} % | {100 * s['relative_error_median']:.2f} % | "
                   f"{100 * s['relative_error_p95']:.2f} % | {100 * s['within_2_sigma']:.0f} % |")
 
 

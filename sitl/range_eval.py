@@ -176,7 +176,8 @@ class MotionRangeResult:
     parallax of a cylinder; ``wall_end``: parallax of a wall's end)."""
 
     encounters: dict[str, int] = field(default_factory=lambda: {"cylinder": 0, "wall_end": 0})
-    ranged: dict[str, int] = field(default_factory=lambda: {"cylinder": 0, "wall_end": 0})
+    in_view: dict[str, int] = field(default_factory=lambda: {"cylinder": 0, "wall_end": 0})
+    """Scored frames with the cue inside the view (and a wall's end off the nose)."""
     relative_errors: dict[str, list[float]] = field(default_factory=lambda: {"cylinder": [], "wall_end": []})
     normalised_errors: dict[str, list[float]] = field(default_factory=lambda: {"cylinder": [], "wall_end": []})
 
@@ -185,8 +186,8 @@ class MotionRangeResult:
         z = np.abs(self.normalised_errors[cue]) if self.normalised_errors[cue] else np.array([np.nan])
         return {
             "encounters": self.encounters[cue],
-            "scored_frames": len(self.relative_errors[cue]),
-            "ranged_fraction": self.ranged[cue] / max(1, self.encounters[cue]),
+            "frames_in_view": self.in_view[cue],
+            "ranged_fraction_in_view": len(self.relative_errors[cue]) / max(1, self.in_view[cue]),
             "relative_error_median": float(np.median(e)),
             "relative_error_p95": float(np.percentile(e, 95)),
             "within_2_sigma": float(np.mean(z <= 2.0)),
@@ -195,28 +196,33 @@ class MotionRangeResult:
 
 def evaluate_motion_ranges(config: cfg.MissionConfig, encounters: int, seed: int = 1, altitude_m: float = 50.0,
                            min_range_m: float = 40.0, max_range_m: float = 150.0, duration_s: float = 1.5,
-                           scored_s: float = 0.5, max_roll_deg: float = 15.0) -> MotionRangeResult:
+                           scored_s: float = 0.5, max_roll_deg: float = 10.0) -> MotionRangeResult:
     """Range without the foot (companion.vision.ranging) over randomised short flights.
 
     Each encounter: the aircraft flies from the origin, heading 0, at an airspeed uniform
     in 10-25 m/s, in a steady coordinated turn (roll uniform in +-``max_roll_deg``:
     psi_dot = g/V tan(phi), eq (1)), for ``duration_s`` at the camera's frame rate, toward
     either a cylinder (radius 2-15 m, centre bearing within +-35 deg) or a wall's end (at a
-    bearing 8-40 deg either side, the wall running away from the nose from it at 90-180
-    deg to the line of sight's side, so the end is the wall's inner edge), the nearest
+    bearing 8-35 deg either side, the wall running from it at 30-150 deg to the line of
+    sight, outward, so the end is the wall's inner edge and the wall passes the aircraft
+    at half the end's range at least), the nearest
     point (cylinder) or the end at a range uniform in [``min_range_m``, ``max_range_m``]
     at the start. Frames are rendered (image effects from :data:`sitl.vision_eval.EFFECTS`)
     and go through one pipeline (tracked) with the true attitude, heading and airspeed, and
     no height: no foot, so only the motion cues range. Scored over the last ``scored_s``:
     the cylinder's ``range_m`` against rho - R; the wall's inner edge's range
-    (``left_range_m`` / ``right_range_m``) against the end's. ``ranged_fraction``: the
-    encounters with a range in every scored frame."""
+    (``left_range_m`` / ``right_range_m``) against the end's. Only frames where the cue
+    is inside the view by 2 deg (the cylinder's both edges; the end, and off the nose by
+    ``tracker.parallax_min_bearing_deg``: a turn can carry it out of view or across the
+    nose) are scored; ``ranged_fraction_in_view`` is how many of those had a range."""
     rng = np.random.default_rng(seed)
     camera = CameraModel.from_config(config.camera, config.sensor)
     sensor_cfg = config.sensor.model_copy(update={"detection_range_m": 2.0 * max_range_m + 200.0})
     fps = config.camera.frame_rate_hz
     n_frames = int(round(duration_s * fps))
     n_scored = int(round(scored_s * fps))
+    inside = math.radians(0.5 * config.sensor.fov_deg - 2.0)
+    off_nose = math.radians(config.tracker.parallax_min_bearing_deg)
     res = MotionRangeResult()
     for k in range(encounters):
         airspeed = float(rng.uniform(10.0, 25.0))
@@ -233,10 +239,10 @@ def evaluate_motion_ranges(config: cfg.MissionConfig, encounters: int, seed: int
         else:
             cue = "wall_end"
             side = 1.0 if rng.random() < 0.5 else -1.0
-            bearing = side * float(rng.uniform(math.radians(8.0), math.radians(40.0)))
+            bearing = side * float(rng.uniform(math.radians(8.0), math.radians(35.0)))
             radius = 0.0
             point = np.array([math.cos(bearing), math.sin(bearing)]) * near
-            direction = bearing + side * float(rng.uniform(math.pi / 2.0, math.pi))
+            direction = bearing + side * float(rng.uniform(math.radians(30.0), math.radians(150.0)))
             far = point + 400.0 * np.array([math.cos(direction), math.sin(direction)])
             obstacle = {"type": "wall", "points_ne_m": [point.tolist(), far.tolist()], "height_m": height}
         world = World.from_config(cfg.World.model_validate({"obstacles": [obstacle]}), altitude_m)
@@ -245,24 +251,23 @@ def evaluate_motion_ranges(config: cfg.MissionConfig, encounters: int, seed: int
         pipeline = VisionPipeline(camera, tracker=Tracker(config.tracker), checks=config.vision)
         res.encounters[cue] += 1
         north = east = psi = 0.0
-        ranged_all = True
         for i in range(n_frames):
             t = i / fps
             image = renderer.render(CameraPose(north, east, altitude_m, psi, roll, 0.0))
             seen = pipeline.process(image, t, roll, 0.0, psi, None, airspeed)
-            if i >= n_frames - n_scored:
-                truth_range = float(np.hypot(point[0] - north, point[1] - east)) - radius
-                eta = wrap_pi(math.atan2(point[1] - east, point[0] - north) - psi)
+            truth_range = float(np.hypot(point[0] - north, point[1] - east)) - radius
+            eta = wrap_pi(math.atan2(point[1] - east, point[0] - north) - psi)
+            half = math.asin(radius / (truth_range + radius))
+            in_view = abs(eta) + half < inside and (cue == "cylinder" or abs(eta) >= off_nose)
+            if i >= n_frames - n_scored and in_view:
+                res.in_view[cue] += 1
                 got = _motion_range(seen, cue, eta)
-                if got is None:
-                    ranged_all = False
-                else:
+                if got is not None:
                     res.relative_errors[cue].append((got[0] - truth_range) / truth_range)
                     res.normalised_errors[cue].append((got[0] - truth_range) / got[1])
             psi += psi_dot / fps
             north += airspeed * math.cos(psi) / fps
             east += airspeed * math.sin(psi) / fps
-        res.ranged[cue] += int(ranged_all)
     return res
 
 
