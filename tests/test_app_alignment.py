@@ -129,7 +129,7 @@ class Pipeline:
     def __init__(self):
         self.given: list[float] = []
 
-    def process(self, image, time_s, roll_rad, pitch_rad, heading_rad=None, height_m=None):
+    def process(self, image, time_s, roll_rad, pitch_rad, heading_rad=None, height_m=None, airspeed_m_s=None):
         self.given.append(time_s)
         return Measurement(time_s, ())
 
