@@ -64,6 +64,8 @@ class Slope:
     """The samples' mean time: where the line's value is best known."""
     mean_value: float
     """The line's value at ``mean_time_s`` (the samples' mean)."""
+    noise: float
+    """The per-sample noise taken: max(residual RMS, the floor)."""
 
 
 def fit_slope(times_s: Sequence[float], values: Sequence[float], noise_floor: float) -> Slope | None:
@@ -84,7 +86,7 @@ def fit_slope(times_s: Sequence[float], values: Sequence[float], noise_floor: fl
     slope = sxy / sxx
     ss_res = math.fsum((v - v_mean - slope * (t - t_mean)) ** 2 for t, v in zip(times_s, values, strict=True))
     noise = max(math.sqrt(ss_res / (n - 2)), noise_floor)
-    return Slope(slope, noise / math.sqrt(sxx), t_mean, v_mean)
+    return Slope(slope, noise / math.sqrt(sxx), t_mean, v_mean, noise)
 
 
 def _estimate(range_m: float, rate: float, rate_sigma: float, max_relative_sigma: float) -> RangeEstimate | None:

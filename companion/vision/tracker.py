@@ -360,14 +360,20 @@ class _Cues:
         that is the more precise: the older half then disagrees (the point changed, such as
         a wall's end taking over from the virtual obstacle), and the residual says so."""
         n_min = self.config.ranging_min_samples
-        best = None
         n = len(samples.times)
-        for k in (n, n // 2):
-            if k < n_min:
-                break
-            fit = ranging.fit_slope(list(samples.times)[n - k:], list(samples.values)[n - k:], noise_floor)
-            if fit is not None and (best is None or fit.sigma_per_s < best[0].sigma_per_s):
-                best = fit, math.fsum(list(samples.bearings)[n - k:]) / k, k
+        if n < n_min:
+            return None
+        fit = ranging.fit_slope(samples.times, samples.values, noise_floor)
+        if fit is None:
+            return None
+        best = fit, math.fsum(samples.bearings) / n, n
+        # Half the samples over half the span have 1/8 of sum (t - t_mean)^2: the half can
+        # be the more precise only if the whole's noise exceeds sqrt(8) times the floor.
+        k = n // 2
+        if k >= n_min and fit.noise > math.sqrt(8.0) * noise_floor:
+            half = ranging.fit_slope(list(samples.times)[n - k:], list(samples.values)[n - k:], noise_floor)
+            if half is not None and half.sigma_per_s < fit.sigma_per_s:
+                best = half, math.fsum(list(samples.bearings)[n - k:]) / k, k
         return best
 
     def _now(self, est: ranging.RangeEstimate, eta: float, then_s: float, n: int) -> _Fix | None:
