@@ -348,8 +348,9 @@ class TrackerConfig(_Model):
     )
     range_accel_m_s2: Num = Field(
         5.0, gt=0.0, le=100.0,
-        description="Process noise of a track's range filter (range and range rate from the foot): the range "
-        "acceleration a turning aircraft gives a static obstacle, about V x turn rate, m/s^2",
+        description="Process noise of a track's range filters (range and range rate from the foot, parallax and "
+        "time to contact): the range acceleration a turning aircraft gives a static obstacle, about V x turn "
+        "rate, m/s^2",
     )
     # Range without the foot (companion.vision.ranging): motion parallax and time to contact.
     ranging_window_s: Num = Field(
