@@ -68,7 +68,7 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    elevation each gives at a reference bearing under the obstacle's model (a wall's
    line with the vanishing bearing of 6, so every line of the wall, foot or window row,
    is one bin; a cylinder's base arc from its two edges), and the foot is the lowest
-   bin pair holding ``min_outline_px`` pixels over ``foot_min_span`` of the obstacle's
+   bin pair holding ``min_outline_px`` pixels over ``foot_min_cover`` of the obstacle's
    width (a wall's rows are above it; ground lines seldom follow the model that far).
    It is refitted by least squares on the pixels within ``horizon_fit_tol_px``: a
    cylinder's k in tan_el = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)], k =
@@ -100,6 +100,7 @@ from companion.guidance import wrap_half_pi
 from companion.messages import Foot, ObstacleKind
 from companion.vision.camera_model import _CAMERA_FROM_BODY_AXES as _CAMERA_AXES_IN_BODY
 from companion.vision.camera_model import CameraModel
+from companion.vision.outline import family_candidates, line_coefficients, ransac_line
 
 _WINDOW = np.arange(-3, 4)
 _MAX_HALF_WIDTH_RAD = math.radians(80.0)
@@ -116,6 +117,10 @@ _SKY_STEPS_PER_COLUMN = 2
 """Sky steps kept per grid column, from the top."""
 _SKY_ABOVE_RAD = math.radians(1.0)
 """The sky-step grid reaches this far above the search band (room for the sky test)."""
+_COVER_TIE = 0.05
+"""Outline coverages this close are a tie (the curve with more pixels is the outline)."""
+_SAME_VANISHING_RAD = math.radians(5.0)
+"""A wall's top and foot lines whose vanishing points are this close are the same wall's."""
 _DIFF_POS = np.arange(-2.5, 3.0, 1.0)
 _ONES = np.ones(6)
 
@@ -151,6 +156,12 @@ class DetectionParams:
     """Outline pixels needed for a fit."""
     min_outline_span_px: float = 6.0
     """Bearing span an outline must cover for a fit, px."""
+    outline_min_cover: float = 0.5
+    """An outline (a wall's line or a cylinder's arc through the obstacle's edge pixels,
+    companion.vision.outline) decides the kind only where it covers this fraction of the
+    obstacle's bearings."""
+    outline_cover_bin_px: float = 2.0
+    """Bearing bins of an outline's coverage, px."""
     max_wall_residual_px: float = 0.8
     """A straight-line outline fits a wall at least this well (RMS, px)."""
     min_model_gap_px: float = 0.3
@@ -170,8 +181,10 @@ class DetectionParams:
     foot_bin_px: float = 1.0
     """Foot search: outline pixels are binned by the depression they give at the obstacle's
     reference bearing, in bins this wide, px."""
-    foot_min_span: float = 0.4
-    """A foot candidate's pixels must span this fraction of the obstacle's measured width."""
+    foot_min_cover: float = 0.4
+    """A foot candidate's pixels must cover this fraction of the obstacle's bearings (in bins
+    ``outline_cover_bin_px`` wide): a ground line in front crosses the model's curves, it
+    does not follow one."""
     foot_floor_px: float = 0.3
     """Error of a fitted foot that more pixels do not reduce (anti-aliasing of near-horizontal
     edges, the horizon fit's pitch), px: the floor of the foot's 1-sigma."""
@@ -203,7 +216,8 @@ class DetectionParams:
 
     def __post_init__(self) -> None:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
-                    "min_outline_span_px", "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
+                    "min_outline_span_px", "outline_cover_bin_px",
+                    "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
                     "foot_bin_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px", "foot_agree",
                     "foot_unconfirmed_sigma")
         for name in positive:
@@ -228,8 +242,10 @@ class DetectionParams:
         if not (isinstance(self.border_px, int) and self.border_px >= 4):
             raise ValueError(f"DetectionParams.border_px must be an integer >= 4 (the sub-pixel window reaches "
                              f"4 px from an edge pixel), got {self.border_px!r}")
-        if not 0.0 < self.foot_min_span <= 1.0:
-            raise ValueError(f"DetectionParams.foot_min_span must be in (0, 1], got {self.foot_min_span!r}")
+        if not 0.0 < self.outline_min_cover <= 1.0:
+            raise ValueError(f"DetectionParams.outline_min_cover must be in (0, 1], got {self.outline_min_cover!r}")
+        if not 0.0 < self.foot_min_cover <= 1.0:
+            raise ValueError(f"DetectionParams.foot_min_cover must be in (0, 1], got {self.foot_min_cover!r}")
         if not (isinstance(self.sky_step_smooth_px, int) and self.sky_step_smooth_px >= 1):
             raise ValueError("DetectionParams.sky_step_smooth_px must be an integer >= 1, "
                              f"got {self.sky_step_smooth_px!r}")
@@ -949,7 +965,7 @@ class EdgeDetector:
             if rel is not None:
                 a_dir = -rel
             else:
-                line = _line_coefficients(eta, t)
+                line = line_coefficients(eta, t)
                 if line is None:
                     return None
                 a_dir = math.atan2(line[0], -line[1])
@@ -967,7 +983,7 @@ class EdgeDetector:
             shape = _cylinder_shape(eta - centre, math.sin(beta))
             t_ref = t * shape / (1.0 - math.sin(beta))  # tan elevation at the centre bearing
         el_ref = np.arctan(t_ref)
-        peak = self._lowest_line(eta, el_ref, (b - a - 2.0 * margin) * p.foot_min_span, target_rad)
+        peak = self._lowest_line(eta, el_ref, a + margin, b - margin, target_rad)
         if peak is None:
             return None
         eta, t, shape = eta[peak], t[peak], shape[peak]
@@ -1008,30 +1024,22 @@ class EdgeDetector:
         sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
         return Foot(nearest, sigma, *foot_kind)
 
-    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, min_span_rad: float,
+    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, lo: float, hi: float,
                      target_rad: float | None = None) -> np.ndarray | None:
-        """Mask of the pixels of the lowest outline that spans enough bearing: the pixels
-        binned by the elevation they give at the reference bearing (a line of the model
-        is one bin), the lowest pair of bins holding ``min_outline_px`` pixels over
-        ``min_span_rad`` and ``min_outline_span_px`` of bearing; with ``target_rad``, the
-        such pair nearest that elevation instead."""
+        """Mask of the pixels of the lowest outline of the obstacle's model that covers
+        ``foot_min_cover`` of the bearings lo..hi (companion.vision.outline): the pixels
+        binned by the elevation they give at the reference bearing (a curve of the model is
+        one bin); with ``target_rad``, the such curve nearest that elevation instead."""
         p = self.params
-        width = p.foot_bin_px / self._f
-        lo = float(el_ref.min())
-        idx = ((el_ref - lo) / width).astype(np.int64)
-        counts = np.bincount(idx)
-        pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
-        min_span = max(min_span_rad, p.min_outline_span_px / self._f)
-        candidates = np.flatnonzero(pair >= p.min_outline_px)
-        if target_rad is not None:  # nearest the target first
-            centre = lo + (candidates + 1.0) * width
-            candidates = candidates[np.argsort(np.abs(centre - target_rad), kind="stable")]
-        for k in candidates.tolist():
-            mask = (idx >= k) & (idx <= k + 1)
-            e = eta[mask]
-            if float(e.max() - e.min()) >= min_span:
-                return mask
-        return None
+        f = self._f
+        cands = [(c, o) for c, o in family_candidates(eta, el_ref * f, f, lo, hi, p.foot_bin_px,
+                                                       p.outline_cover_bin_px, p.min_outline_px)
+                 if o.coverage >= p.foot_min_cover]
+        if not cands:
+            return None
+        if target_rad is not None:
+            return min(cands, key=lambda co: abs(co[0] - target_rad * f))[1].inliers
+        return cands[0][1].inliers
 
     def _outline_fits(self, eta_o, tan_o, lo, hi) -> list[tuple]:
         """Wall-line fits of the top (tan_el > 0) and foot outlines between bearings lo
@@ -1051,8 +1059,81 @@ class EdgeDetector:
             fits.append(_fit_wall(e, t, self._f) + (e, t))
         return fits
 
+    def _decide(self, e, t, a, b, left_clipped, right_clipped, r_wall):
+        """(kind, evidence px, winner's RMS px) of one outline by the two models' residuals
+        (docstring, 5); kind None when neither wins by ``min_model_gap_px``."""
+        p = self.params
+        gap = p.min_model_gap_px
+        if left_clipped and right_clipped:
+            r_cyl = None  # spans the image: no cylinder edge to fit
+        else:
+            r_cyl = _fit_cylinder(e, t, self._f, a, b, left_clipped, right_clipped)
+        if r_cyl is None:
+            if r_wall <= p.max_wall_residual_px:
+                return ObstacleKind.WALL, p.max_wall_residual_px - r_wall, r_wall
+            return ObstacleKind.CYLINDER, r_wall - p.max_wall_residual_px, r_wall
+        if r_wall + gap < r_cyl and r_wall <= p.max_wall_residual_px:
+            return ObstacleKind.WALL, r_cyl - r_wall, r_wall
+        if r_cyl + gap < r_wall:
+            return ObstacleKind.CYLINDER, r_wall - r_cyl, r_cyl
+        return None, 0.0, math.inf
+
+    def _wall_direction(self, fits, a_dir: float) -> float | None:
+        """psi - psi_w from the vanishing points of the fitted lines (RMS, a, information,
+        ...) that fit a wall and agree with ``a_dir``, combined on 2a by information."""
+        s2 = c2 = 0.0
+        for r_w, a_w, info, *_ in fits:
+            if r_w <= self.params.max_wall_residual_px and abs(wrap_half_pi(a_w - a_dir)) < _SAME_VANISHING_RAD:
+                s2 += info * math.sin(2.0 * a_w)
+                c2 += info * math.cos(2.0 * a_w)
+        return wrap_half_pi(-0.5 * math.atan2(s2, c2)) if s2 or c2 else None
+
+    def _part_outline(self, e: np.ndarray, t: np.ndarray, lo: float, hi: float, a: float, b: float,
+                      left_clipped: bool, right_clipped: bool, top: bool):
+        """The outline of one part (top: above the horizon; else the foot) between bearings lo
+        and hi: the wall line or the cylinder arc that covers most of it (companion.vision.
+        outline), as (the pixels of either that covers enough: eta, t; the line's (A, B) or
+        None); None when
+        neither covers ``outline_min_cover``, or, below the horizon, when both do with
+        different pixels (a straight ground line in front of a cylinder's base)."""
+        p = self.params
+        f = self._f
+        tol, cover_px = p.horizon_fit_tol_px, p.outline_cover_bin_px
+        found = ransac_line(e, t, f, lo, hi, tol, cover_px)
+        line, coef = (found[0], found[1]) if found is not None else (None, None)
+        arc = None
+        if not (left_clipped and right_clipped):
+            if left_clipped or right_clipped:
+                beta = np.geomspace(0.5 * (b - a) + 1e-6, max(0.5 * (b - a), _MAX_HALF_WIDTH_RAD) + 2e-6, _N_BETA)
+                centre = a + beta if right_clipped else b - beta
+            else:
+                beta, centre = np.array([0.5 * (b - a)]), np.array([0.5 * (a + b)])
+            for be, ce in zip(beta.tolist(), centre.tolist(), strict=True):
+                shape = _cylinder_shape(e - ce, math.sin(be))
+                param_px = np.arctan(t * shape / (1.0 - math.sin(be))) * f
+                for _, cand in family_candidates(e, param_px, f, lo, hi, tol, cover_px, p.min_outline_px):
+                    if arc is None or cand.coverage > arc.coverage:
+                        arc = cand
+        cover = p.outline_min_cover
+        line_ok = line is not None and line.coverage >= cover
+        arc_ok = arc is not None and arc.coverage >= cover
+        if not top and line_ok and arc_ok and line is not None and arc is not None:
+            shared = np.count_nonzero(line.inliers & arc.inliers)
+            if shared < 0.5 * min(np.count_nonzero(line.inliers), np.count_nonzero(arc.inliers)):
+                return None
+        if not (line_ok or arc_ok):
+            return None
+        # The outline: the curve that covers more (nearly equal covers: the one with more
+        # pixels), on whose pixels the two models are then compared.
+        ok = [m for m, good in ((line, line_ok), (arc, arc_ok)) if good and m is not None]
+        best = max(ok, key=lambda m: (round(m.coverage / _COVER_TIE), int(np.count_nonzero(m.inliers))))
+        if np.count_nonzero(best.inliers) < p.min_outline_px:
+            return None
+        return e[best.inliers], t[best.inliers], coef if best is line else None
+
     def _classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o):
-        """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6)."""
+        """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6): the
+        top outline (against the sky) decides when it shows, else the foot's."""
         p = self.params
         f = self._f
         margin = p.end_margin_px / f
@@ -1064,44 +1145,45 @@ class EdgeDetector:
             lo, hi = a, min(b, a + window)
         else:
             lo, hi = max(a, b - window), b
-        fits = self._outline_fits(eta_o, tan_o, max(lo, a + margin), min(hi, b - margin))
-        if not fits and (lo, hi) != (a, b):
-            # Nothing near the guidance end (out of the image height): use all of it.
-            fits = self._outline_fits(eta_o, tan_o, a + margin, b - margin)
-        if not fits:
+        # Clean outlines (the flat scene): all the edge pixels of a part fit one model.
+        for lo_, hi_ in ((max(lo, a + margin), min(hi, b - margin)), (a + margin, b - margin)):
+            fits = self._outline_fits(eta_o, tan_o, lo_, hi_)
+            if fits or (lo, hi) == (a, b):
+                break  # nothing near the guidance end (out of the image height): use all of it
+        if fits:
+            r_wall, a_dir, _, e, t = min(fits, key=lambda fit: fit[0])
+            kind, evidence, r_win = self._decide(e, t, a, b, left_clipped, right_clipped, r_wall)
+            if kind is not None and r_win <= p.max_wall_residual_px:
+                return kind, evidence, self._wall_direction(fits, a_dir) if kind is ObstacleKind.WALL else None
+        # Else (textured: clouds above a top, windows and ground lines about a foot) the
+        # robust outline of each part (companion.vision.outline); the top's decides.
+        parts = []
+        for lo_, hi_ in ((max(lo, a + margin), min(hi, b - margin)), (a + margin, b - margin)):
+            if hi_ <= lo_:
+                continue
+            inside = (eta_o > lo_) & (eta_o < hi_)
+            e_in, t_in = eta_o[inside], tan_o[inside]
+            for top in (True, False):
+                sel = t_in > 0.0 if top else t_in < 0.0
+                if np.count_nonzero(sel) < p.min_outline_px:
+                    continue
+                e, t = e_in[sel], t_in[sel]
+                if (e.max() - e.min()) * f < p.min_outline_span_px:
+                    continue
+                found = self._part_outline(e, t, lo_, hi_, a, b, left_clipped, right_clipped, top)
+                if found is not None:
+                    parts.append(found)
+            if parts or (lo, hi) == (a, b):
+                break
+        if not parts:
             return None, 0.0, None
-        # The outline most like a wall's decides: a wall must pass the line test, and
-        # then also fit clearly better than a cylinder when one could be fitted.
-        r_wall, _, _, e, t = min(fits, key=lambda fit: fit[0])
-        gap = p.min_model_gap_px
-        if left_clipped and right_clipped:
-            r_cyl = None  # spans the image: no cylinder edge to fit
-        elif r_wall > p.max_wall_residual_px:
-            return ObstacleKind.CYLINDER, r_wall - p.max_wall_residual_px, None
-        else:
-            r_cyl = _fit_cylinder(e, t, f, a, b, left_clipped, right_clipped)
-        if r_cyl is None:
-            if r_wall <= p.max_wall_residual_px:
-                kind, evidence = ObstacleKind.WALL, p.max_wall_residual_px - r_wall
-            else:
-                kind, evidence = ObstacleKind.CYLINDER, r_wall - p.max_wall_residual_px
-        elif r_wall + gap < r_cyl and r_wall <= p.max_wall_residual_px:
-            kind, evidence = ObstacleKind.WALL, r_cyl - r_wall
-        elif r_cyl + gap < r_wall:
-            kind, evidence = ObstacleKind.CYLINDER, r_wall - r_cyl
-        else:
-            return None, 0.0, None
-        rel = None
-        if kind is ObstacleKind.WALL:
-            # Vanishing-point bearing a of each outline, combined on 2a by information.
-            s2 = c2 = 0.0
-            for r_w, a_dir, info, _, _ in fits:
-                if r_w <= p.max_wall_residual_px:
-                    s2 += info * math.sin(2.0 * a_dir)
-                    c2 += info * math.cos(2.0 * a_dir)
-            if s2 or c2:
-                rel = wrap_half_pi(-0.5 * math.atan2(s2, c2))
-        return kind, evidence, rel
+        e, t, _ = parts[0]
+        r_wall, a_dir, _ = _fit_wall(e, t, f)
+        kind, evidence, _ = self._decide(e, t, a, b, left_clipped, right_clipped, r_wall)
+        if kind is not ObstacleKind.WALL:
+            return kind, evidence, None
+        lines = [_fit_wall(e_, t_, f) for i, (e_, t_, coef_) in enumerate(parts) if i == 0 or coef_ is not None]
+        return kind, evidence, self._wall_direction(lines, a_dir)
 
 
 def _split_runs(counts: np.ndarray, starts: np.ndarray, ends: np.ndarray, min_px: int):
@@ -1158,7 +1240,7 @@ def _fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, f
     Returns (RMS residual px, vanishing-point bearing a = psi_w - psi, Fisher
     information of a up to the noise variance).
     """
-    coef = _line_coefficients(eta, t)
+    coef = line_coefficients(eta, t)
     if coef is None:
         return math.inf, 0.0, 0.0
     coef_a, coef_b = coef
@@ -1170,17 +1252,6 @@ def _fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, f
     scale2 = coef_a * coef_a + coef_b * coef_b
     info = scale2 * float(np.sum((np.cos(a_dir - eta) * to_px) ** 2))
     return r_wall, a_dir, info
-
-
-def _line_coefficients(eta: np.ndarray, t: np.ndarray) -> tuple[float, float] | None:
-    """Least-squares (A, B) of t = A cos(eta) + B sin(eta), a wall's top or foot line."""
-    c, s = np.cos(eta), np.sin(eta)
-    scc, scs, sss = float(c @ c), float(c @ s), float(s @ s)
-    stc, sts = float(t @ c), float(t @ s)
-    det = scc * sss - scs * scs
-    if det <= 1e-18:
-        return None
-    return (stc * sss - sts * scs) / det, (sts * scc - stc * scs) / det
 
 
 def _cylinder_shape(delta: np.ndarray, sin_beta) -> np.ndarray:
@@ -1196,7 +1267,7 @@ def _foot_fit(eta: np.ndarray, t: np.ndarray, shape: np.ndarray, wall: bool,
     base arc (k,), t = k / shape; with each pixel's residual in px."""
     coef: tuple[float, ...]
     if wall:
-        line = _line_coefficients(eta, t)
+        line = line_coefficients(eta, t)
         if line is None:
             return None
         coef = line

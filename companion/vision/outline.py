@@ -1,0 +1,143 @@
+"""An obstacle's outlines in a frame: robust fits of its top and foot lines.
+
+Pure functions on the outline pixels of one obstacle (bearing eta and tan(elevation) t in
+the level frame, companion.vision.detector, 5-7). Two families of curves:
+
+* a wall's line, t = A cos(eta) + B sin(eta): every straight horizontal line in the
+  world (a wall's top or foot, a row of windows, but also a straight road in front);
+* a cylinder's arc, t = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)], delta =
+  eta - eta_c: the near arc of a horizontal circle on the cylinder (its top, its base,
+  a ring of bark), with the silhouette's half-width beta.
+
+On a textured frame the pixels inside an obstacle's bearings are the outline and much
+else (cloud edges above a top, window rows above a foot, ground lines below it), so an
+outline is not a least-squares fit of them all but the curve of a family that the
+pixels *cover*: the fraction of the obstacle's bearings (in bins ``cover_bin_px``
+wide) holding a pixel within ``tol_px`` of it. Lines are found by RANSAC (pairs of
+pixels far apart in bearing, a fixed seed: the same frame, the same result), then
+refitted by least squares on their inliers; one-parameter curves (arcs with known
+edges, the lines through a known vanishing point) by a histogram of the parameter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_N_HYPOTHESES = 48
+"""RANSAC pairs tried per outline."""
+_MAX_SCORED_PX = 1200
+"""At most this many pixels (every k-th in bearing) score the RANSAC hypotheses."""
+_SEED = 20260
+"""The RANSAC generator's fixed seed."""
+
+
+@dataclass(frozen=True, eq=False)
+class Outline:
+    """A curve of one family through outline pixels: its inliers and how much of the
+    obstacle's bearings they cover."""
+
+    inliers: np.ndarray
+    """Mask over the pixels given."""
+    coverage: float
+    """Fraction of the bearing bins between lo and hi holding an inlier, 0..1."""
+
+
+def line_coefficients(eta: np.ndarray, t: np.ndarray) -> tuple[float, float] | None:
+    """Least-squares (A, B) of t = A cos(eta) + B sin(eta), a wall's top or foot line."""
+    c, s = np.cos(eta), np.sin(eta)
+    scc, scs, sss = float(c @ c), float(c @ s), float(s @ s)
+    stc, sts = float(t @ c), float(t @ s)
+    det = scc * sss - scs * scs
+    if det <= 1e-18:
+        return None
+    return (stc * sss - sts * scs) / det, (sts * scc - stc * scs) / det
+
+
+def _bins(eta: np.ndarray, lo: float, hi: float, bin_rad: float) -> tuple[np.ndarray, int]:
+    n = max(1, int(np.ceil((hi - lo) / bin_rad)))
+    return np.clip(((eta - lo) / bin_rad).astype(np.int64), 0, n - 1), n
+
+
+def _coverage(bins: np.ndarray, n_bins: int, mask: np.ndarray) -> float:
+    return np.count_nonzero(np.bincount(bins[mask], minlength=n_bins)) / n_bins
+
+
+def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
+                bin_px: float) -> tuple[Outline, tuple[float, float]] | None:
+    """The wall line covering most of [lo, hi] (module docstring) and its (A, B); None with
+    fewer than two pixels."""
+    n = len(eta)
+    if n < 2:
+        return None
+    order = np.argsort(eta)
+    e_s, t_s = eta[order], t[order]
+    stride = -(-n // _MAX_SCORED_PX)
+    e_sc, t_sc = e_s[::stride], t_s[::stride]
+    to_px = f / (1.0 + t_sc * t_sc)
+    bins_sc, n_bins = _bins(e_sc, lo, hi, bin_px / f)
+    rng = np.random.default_rng(_SEED)
+    half = n // 2
+    i = rng.integers(0, max(1, half), _N_HYPOTHESES)
+    j = rng.integers(half, n, _N_HYPOTHESES)
+    ci, si, cj, sj = np.cos(e_s[i]), np.sin(e_s[i]), np.cos(e_s[j]), np.sin(e_s[j])
+    det = ci * sj - si * cj
+    ok = np.abs(det) > 1e-12
+    if not ok.any():
+        return None
+    det = np.where(ok, det, 1.0)
+    coef_a = (t_s[i] * sj - t_s[j] * si) / det
+    coef_b = (t_s[j] * ci - t_s[i] * cj) / det
+    c_sc, s_sc = np.cos(e_sc), np.sin(e_sc)
+    res = np.abs((t_sc[None, :] - coef_a[:, None] * c_sc[None, :] - coef_b[:, None] * s_sc[None, :]) * to_px)
+    inl = (res <= tol_px) & ok[:, None]
+    cover = np.zeros((_N_HYPOTHESES, n_bins + 1), dtype=bool)
+    rows = np.nonzero(inl)
+    cover[rows[0], bins_sc[rows[1]]] = True
+    best = int(np.argmax(cover[:, :n_bins].sum(axis=1) * (n + 1) + inl.sum(axis=1)))
+    coef = (float(coef_a[best]), float(coef_b[best]))
+    bins_all, _ = _bins(eta, lo, hi, bin_px / f)
+    to_px_all = f / (1.0 + t * t)
+    c_all, s_all = np.cos(eta), np.sin(eta)
+    inliers = np.abs((t - coef[0] * c_all - coef[1] * s_all) * to_px_all) <= tol_px
+    for _ in range(2):  # least squares on the inliers, then its own inliers
+        if np.count_nonzero(inliers) < 2:
+            break
+        refit = line_coefficients(eta[inliers], t[inliers])
+        if refit is None:
+            break
+        again = np.abs((t - refit[0] * c_all - refit[1] * s_all) * to_px_all) <= tol_px
+        if np.count_nonzero(again) < np.count_nonzero(inliers):
+            break
+        coef, inliers = refit, again
+    return Outline(inliers, _coverage(bins_all, n_bins, inliers)), coef
+
+
+def family_candidates(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
+                      bin_px: float, min_px: int) -> list[tuple[float, Outline]]:
+    """The curves of a one-parameter family through the pixels, each pixel's parameter
+    given in px (its elevation at a reference bearing): bins 2 ``tol_px`` wide, each
+    curve the pixels within ``tol_px`` of a bin's centre; (parameter px, outline) of each
+    with at least ``min_px`` pixels, lowest parameter first, overlapping curves merged
+    into the one covering most."""
+    if len(eta) == 0:
+        return []
+    lo_p = float(param_px.min())
+    idx = ((param_px - lo_p) / tol_px).astype(np.int64)  # half-width bins; a curve is two of them
+    counts = np.bincount(idx)
+    pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
+    bins, n_bins = _bins(eta, lo, hi, bin_px / f)
+    out: list[tuple[float, Outline]] = []
+    last_k = -10
+    for k in np.flatnonzero(pair >= min_px).tolist():
+        mask = (idx >= k) & (idx <= k + 1)
+        outline = Outline(mask, _coverage(bins, n_bins, mask))
+        centre = lo_p + (k + 1) * tol_px
+        if k - last_k <= 1 and out:  # overlaps the previous: keep the one covering more
+            if outline.coverage > out[-1][1].coverage:
+                out[-1] = (centre, outline)
+        else:
+            out.append((centre, outline))
+        last_k = k
+    return out
