@@ -893,42 +893,95 @@ class EdgeDetector:
             # lowest outline in view is then a panel joint or a ring of bark, a line of the
             # same model higher up, which would put it too far).
             return None
-        foot = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
         if kind is ObstacleKind.WALL or (left_clipped and right_clipped):
-            return foot  # a wall's foot is its line (the edges' ends are its ends, not its nearest point)
-        edge = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
-        if edge is None:
-            # The edges were not followed below the horizon: nothing says the outline found is
-            # the base and not a line higher up it (which would put it too far).
+            # A wall's foot is its line (the edges' ends are its ends, not its nearest point).
+            return self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+        if left_clipped or right_clipped:
+            return self._clipped_cylinder_foot(a, b, left_clipped, eta_o, tan_o, height_m, ends or {})
+        found = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
+        if found is None:
+            # The edges were not followed below the horizon: nothing says an outline is the
+            # base and not a line higher up it (which would put it too far).
             return None
-        if foot is None:
-            # The edges alone (a pole, too thin for an outline): trusted to
-            # foot_unconfirmed_sigma of its range at the least.
-            sigma = max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m)
-            return replace(edge, range_sigma_m=sigma)
+        edge, _ = found
         agree = self.params.foot_agree
-        if abs(foot.range_m - edge.range_m) <= agree * max(foot.range_m, edge.range_m):
-            return foot  # confirmed: the outline's fit is the more precise
         # The lowest outline is often a ground line in front of the base: the outline nearest
-        # where the edges end, if it confirms them, is the base.
+        # where the edges end, if it confirms them, is the base (its fit the more precise).
         near_edges = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
                                         -math.atan(height_m / edge.range_m))
         if near_edges is not None and abs(near_edges.range_m - edge.range_m) <= agree * max(near_edges.range_m,
                                                                                            edge.range_m):
             return near_edges
+        foot = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+        if foot is None:
+            # The edges alone, disagreeing (a pole, too thin for an outline): trusted to
+            # foot_unconfirmed_sigma of its range at the least.
+            sigma = max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m)
+            return replace(edge, range_sigma_m=sigma)
         # They disagree (a ground line below the base, or an edge continued by the ground's):
         # the nearer, with the disagreement as its uncertainty.
         near = min(foot, edge, key=lambda x: x.range_m)
         return replace(near, range_sigma_m=max(near.range_sigma_m, abs(foot.range_m - edge.range_m)))
 
+    def _clipped_cylinder_foot(self, a: float, b: float, left_clipped: bool, eta_o: np.ndarray, tan_o: np.ndarray,
+                               height_m: float, ends: dict[float, float | None]) -> Foot | None:
+        """The foot of a cylinder with one edge clipped by the image border: its half-width
+        beta is unknown, but its base arc passes through where its visible edge ends (the
+        tangent point, tan_el = k / cos(beta)); of the arcs so drawn over a grid of beta,
+        the one the foot's outline pixels cover most (at least ``foot_min_cover``) is the
+        base, k refitted on its pixels; its 1-sigma covers the arcs covering nearly as
+        much. None without the edge's end or such an arc."""
+        p = self.params
+        f = self._f
+        edge_bearing = b if left_clipped else a
+        v = ends.get(edge_bearing, math.nan)
+        if v is None or not v < 0.0:
+            return None
+        margin = p.end_margin_px / f
+        lo, hi = a + margin, b - margin
+        sel = (eta_o > lo) & (eta_o < hi) & (tan_o < 0.0)
+        if np.count_nonzero(sel) < p.min_outline_px or hi <= lo:
+            return None
+        eta, t = eta_o[sel], tan_o[sel]
+        to_px = f / (1.0 + t * t)
+        bins = np.clip(((eta - lo) * f / p.outline_cover_bin_px).astype(np.int64), 0, None)
+        n_bins = max(1, int(math.ceil((hi - lo) * f / p.outline_cover_bin_px)))
+        results = []
+        for beta in np.geomspace(0.5 * (b - a) + 1e-6, max(0.5 * (b - a), _MAX_HALF_WIDTH_RAD) + 2e-6,
+                                 _N_BETA).tolist():
+            centre = b - beta if left_clipped else a + beta
+            shape = _cylinder_shape(eta - centre, math.sin(beta))
+            k = v * math.cos(beta)
+            close = np.abs((t - k / shape) * to_px) <= p.horizon_fit_tol_px
+            if np.count_nonzero(close) < p.min_outline_px:
+                continue
+            cover = np.count_nonzero(np.bincount(np.minimum(bins[close], n_bins - 1), minlength=n_bins)) / n_bins
+            fit = _foot_fit(eta[close], t[close], shape[close], False, f)
+            if fit is None or not fit[0][0] < 0.0:
+                continue
+            k_fit = fit[0][0]
+            rms_px = float(np.sqrt(np.mean(fit[1] ** 2)))
+            results.append((cover, -height_m / k_fit * (1.0 - math.sin(beta)), rms_px, int(np.count_nonzero(close))))
+        if not results:
+            return None
+        best = max(results, key=lambda r: r[0])
+        if best[0] < p.foot_min_cover:
+            return None
+        nearest = best[1]
+        t_near = height_m / nearest
+        sigma_px = math.sqrt(best[2] ** 2 / best[3] + p.foot_floor_px ** 2)
+        sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
+        spread = max(abs(r[1] - nearest) for r in results if r[0] >= best[0] - _COVER_TIE)
+        return Foot(nearest, max(sigma, spread), None, None)
+
     def _edge_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, height_m: float,
-                   ends: dict[float, float | None]) -> Foot | None:
+                   ends: dict[float, float | None]) -> tuple[Foot, bool] | None:
         """A cylinder's foot from where its edges end (:meth:`_edge_bottoms`): each end is a
         tangent point of its base, at the same range for both edges, the nearest point lower
         by the base arc. None with an edge clipped, below the view, not followed below the
         horizon; when the two ends disagree by more than ``foot_agree`` (a wall taken for a
         cylinder, or an edge lost against the ground), the nearer, with the disagreement as
-        its 1-sigma."""
+        its 1-sigma. With the foot, whether the two ends agreed."""
         if left_clipped or right_clipped:
             return None
         values = [ends.get(a, math.nan), ends.get(b, math.nan)]
@@ -945,8 +998,8 @@ class EdgeDetector:
             feet.append(Foot(nearest, sigma, None, None))
         near, far = sorted(feet, key=lambda x: x.range_m)
         if far.range_m - near.range_m > self.params.foot_agree * far.range_m:
-            return replace(near, range_sigma_m=max(near.range_sigma_m, far.range_m - near.range_m))
-        return near
+            return replace(near, range_sigma_m=max(near.range_sigma_m, far.range_m - near.range_m)), False
+        return near, True
 
     def _outline_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
                       rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
