@@ -117,6 +117,8 @@ _SKY_STEPS_PER_COLUMN = 2
 """Sky steps kept per grid column, from the top."""
 _SKY_ABOVE_RAD = math.radians(1.0)
 """The sky-step grid reaches this far above the search band (room for the sky test)."""
+_MIN_VISIBLE = 0.3
+"""A foot candidate in view over less than this fraction of the obstacle's bearings is not judged."""
 _COVER_TIE = 0.05
 """Outline coverages this close are a tie (the curve with more pixels is the outline)."""
 _SAME_VANISHING_RAD = math.radians(5.0)
@@ -348,6 +350,34 @@ class SkySteps:
         return len(self.xn)
 
 
+@dataclass(frozen=True, eq=False)
+class _ViewFloor:
+    """The lowest elevation the usable image shows at each bearing (level frame): its border
+    de-rotated, binned by bearing."""
+
+    tan_eta: np.ndarray
+    """Bin edges' tan(bearing), increasing."""
+    min_tan_el: np.ndarray
+    """Per bin: the lowest tan(elevation) of the border in it (+inf: the border not there)."""
+
+    @classmethod
+    def of(cls, level: tuple[np.ndarray, np.ndarray]) -> _ViewFloor:
+        tan_eta, tan_el = level
+        edges = np.linspace(float(tan_eta.min()), float(tan_eta.max()), 257)
+        idx = np.clip(np.searchsorted(edges, tan_eta) - 1, 0, 255)
+        low = np.full(256, np.inf)
+        np.minimum.at(low, idx, tan_el)
+        return cls(edges, low)
+
+    def visible(self, eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
+        """Whether the directions (eta, tan_el) lie above the image's bottom border."""
+        te = np.tan(eta)
+        idx = np.searchsorted(self.tan_eta, te) - 1
+        inside = (idx >= 0) & (idx < len(self.min_tan_el))
+        low = np.where(inside, self.min_tan_el[np.clip(idx, 0, len(self.min_tan_el) - 1)], np.inf)
+        return inside & (tan_el > low)
+
+
 class EdgeDetector:
     """Canny + vertical-edge histogram + horizon occlusion (module docstring)."""
 
@@ -364,16 +394,16 @@ class EdgeDetector:
         self._tan_band = math.tan(math.radians(params.edge_band_deg))
         self._sin2_tol = math.sin(math.radians(params.vertical_tolerance_deg)) ** 2
         self._cos2_horizon = math.cos(math.radians(30.0)) ** 2
-        if k.has_distortion:
-            # The ring of pixels just inside the ignored border, in order round the
-            # image, to find where the horizon enters and leaves the usable image.
-            b = params.border_px
-            top = [(u, b) for u in range(b, self._w - b)]
-            right = [(self._w - 1 - b, v) for v in range(b, self._h - b)]
-            bottom = [(u, self._h - 1 - b) for u in range(self._w - 1 - b, b - 1, -1)]
-            left = [(b, v) for v in range(self._h - 1 - b, b - 1, -1)]
-            ring = np.array(top + right + bottom + left, dtype=np.float64)[::_RING_STEP]
-            self._ring_xn, self._ring_yn = camera.normalized(ring[:, 0], ring[:, 1])
+        # The ring of pixels just inside the ignored border, in order round the image: where
+        # the horizon enters and leaves the usable image, and the lowest elevation in view.
+        b = params.border_px
+        top = [(u, b) for u in range(b, self._w - b)]
+        right = [(self._w - 1 - b, v) for v in range(b, self._h - b)]
+        bottom = [(u, self._h - 1 - b) for u in range(self._w - 1 - b, b - 1, -1)]
+        left = [(b, v) for v in range(self._h - 1 - b, b - 1, -1)]
+        ring = np.array(top + right + bottom + left, dtype=np.float64)[::_RING_STEP]
+        self._ring_xn, self._ring_yn = camera.normalized(ring[:, 0], ring[:, 1])
+        self._border_xn, self._border_yn = self._ring_xn, self._ring_yn
 
     # ------------------------------------------------------------------ frame
 
@@ -646,7 +676,9 @@ class EdgeDetector:
         def bottoms(bearings: list[float]) -> dict[float, float | None]:
             return self._edge_bottoms(bearings, tan_eta, tan_el, ahead & vertical, m, bins, offset, n_bins)
 
-        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms)
+        floor = _ViewFloor.of(self._ring_level(m)) if height_m is not None else None
+        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms,
+                                     floor)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
     def _sky_cover(self, steps: SkySteps | None, m: np.ndarray, offset: int, n_bins: int, band: float) -> np.ndarray:
@@ -676,6 +708,16 @@ class EdgeDetector:
         return min(max(b, 0), n_bins)
 
     # ------------------------------------------------------------------ parts
+
+    def _ring_level(self, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(tan bearing, tan elevation) of the usable image's border, in front of the camera."""
+        xn, yn = self._border_xn, self._border_yn
+        lx = m[0, 0] * xn + m[0, 1] * yn + m[0, 2]
+        ly = m[1, 0] * xn + m[1, 1] * yn + m[1, 2]
+        lz = m[2, 0] * xn + m[2, 1] * yn + m[2, 2]
+        ahead = lx > 1e-6
+        lx, ly, lz = lx[ahead], ly[ahead], lz[ahead]
+        return ly / lx, -lz / np.sqrt(lx * lx + ly * ly)
 
     def _horizon_span(self, m: np.ndarray) -> tuple[float, float] | None:
         """Bearings (left, right) where the horizon crosses the usable image border.
@@ -841,7 +883,8 @@ class EdgeDetector:
         return out
 
     def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None,
-                   bottoms_of: Callable[[list[float]], dict[float, float | None]] | None = None) -> list[Detection]:
+                   bottoms_of: Callable[[list[float]], dict[float, float | None]] | None = None,
+                   floor: _ViewFloor | None = None) -> list[Detection]:
         """Cut the horizon at the edges; intervals without horizon are obstacles."""
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
@@ -876,13 +919,13 @@ class EdgeDetector:
             if height_m is not None:
                 ends = {e: bottoms.get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))
                         if not clipped}
-                foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends)
+                foot = self._foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends, floor)
             out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot))
         return out
 
     def _foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
               rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
-              ends: dict[float, float | None] | None = None) -> Foot | None:
+              ends: dict[float, float | None] | None = None, floor: _ViewFloor | None = None) -> Foot | None:
         """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7).
         ``ends``: tan(elevation) where its unclipped edges end below (None: below the view,
         NaN: not followed), from :meth:`_edge_bottoms`. A cylinder whose base outline is
@@ -895,7 +938,7 @@ class EdgeDetector:
             return None
         if kind is ObstacleKind.WALL or (left_clipped and right_clipped):
             # A wall's foot is its line (the edges' ends are its ends, not its nearest point).
-            return self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+            return self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, floor)
         if left_clipped or right_clipped:
             return self._clipped_cylinder_foot(a, b, left_clipped, eta_o, tan_o, height_m, ends or {})
         found = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
@@ -908,11 +951,11 @@ class EdgeDetector:
         # The lowest outline is often a ground line in front of the base: the outline nearest
         # where the edges end, if it confirms them, is the base (its fit the more precise).
         near_edges = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
-                                        -math.atan(height_m / edge.range_m))
+                                        floor, -math.atan(height_m / edge.range_m))
         if near_edges is not None and abs(near_edges.range_m - edge.range_m) <= agree * max(near_edges.range_m,
                                                                                            edge.range_m):
             return near_edges
-        foot = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m)
+        foot = self._outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, floor)
         if foot is None:
             # The edges alone, disagreeing (a pole, too thin for an outline): trusted to
             # foot_unconfirmed_sigma of its range at the least.
@@ -1003,7 +1046,7 @@ class EdgeDetector:
 
     def _outline_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
                       rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
-                      target_rad: float | None = None) -> Foot | None:
+                      floor: _ViewFloor | None = None, target_rad: float | None = None) -> Foot | None:
         """The foot from the obstacle's outline (docstring, 7); with ``target_rad``, the
         outline nearest that elevation at the reference bearing rather than the lowest."""
         p = self.params
@@ -1029,14 +1072,20 @@ class EdgeDetector:
                 return None
             ref = float(np.sin(a_dir - float(np.mean(eta))))
             t_ref = t / shape * ref
+
+            def curve_t(el: float, e: np.ndarray) -> np.ndarray:
+                return math.tan(el) / ref * np.sin(a_dir - e)
         elif left_clipped or right_clipped:
             return None  # a cylinder's half-width is unknown with one edge: no foot model
         else:
             beta, centre = 0.5 * (b - a), 0.5 * (a + b)
             shape = _cylinder_shape(eta - centre, math.sin(beta))
             t_ref = t * shape / (1.0 - math.sin(beta))  # tan elevation at the centre bearing
+
+            def curve_t(el: float, e: np.ndarray) -> np.ndarray:
+                return math.tan(el) * (1.0 - math.sin(beta)) / _cylinder_shape(e - centre, math.sin(beta))
         el_ref = np.arctan(t_ref)
-        peak = self._lowest_line(eta, el_ref, a + margin, b - margin, target_rad)
+        peak = self._lowest_line(eta, el_ref, a + margin, b - margin, curve_t, floor, target_rad)
         if peak is None:
             return None
         eta, t, shape = eta[peak], t[peak], shape[peak]
@@ -1078,16 +1127,29 @@ class EdgeDetector:
         return Foot(nearest, sigma, *foot_kind)
 
     def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, lo: float, hi: float,
+                     curve_t: Callable[[float, np.ndarray], np.ndarray], floor: _ViewFloor | None,
                      target_rad: float | None = None) -> np.ndarray | None:
         """Mask of the pixels of the lowest outline of the obstacle's model that covers
-        ``foot_min_cover`` of the bearings lo..hi (companion.vision.outline): the pixels
-        binned by the elevation they give at the reference bearing (a curve of the model is
-        one bin); with ``target_rad``, the such curve nearest that elevation instead."""
+        ``foot_min_cover`` of the bearings lo..hi where it is in view (companion.vision.
+        outline): the pixels binned by the elevation they give at the reference bearing (a
+        curve of the model is one bin, ``curve_t(el_ref, eta)`` its tan elevation at the
+        bearings eta); with ``target_rad``, the such curve nearest that elevation instead."""
         p = self.params
         f = self._f
-        cands = [(c, o) for c, o in family_candidates(eta, el_ref * f, f, lo, hi, p.foot_bin_px,
-                                                       p.outline_cover_bin_px, p.min_outline_px)
-                 if o.coverage >= p.foot_min_cover]
+        bin_rad = p.outline_cover_bin_px / f
+        centres = lo + (np.arange(max(1, int(math.ceil((hi - lo) / bin_rad)))) + 0.5) * bin_rad
+        cands = []
+        for c, o in family_candidates(eta, el_ref * f, f, lo, hi, p.foot_bin_px, p.outline_cover_bin_px,
+                                      p.min_outline_px):
+            cover = o.coverage
+            if floor is not None:  # of the bearings where the curve is in view
+                visible = floor.visible(centres, curve_t(c / f, centres))
+                n_visible = int(np.count_nonzero(visible))
+                if n_visible < _MIN_VISIBLE * len(centres):
+                    continue  # mostly below the view: too little of it to judge
+                cover = cover * len(centres) / n_visible
+            if cover >= p.foot_min_cover:
+                cands.append((c, o))
         if not cands:
             return None
         if target_rad is not None:
@@ -1146,7 +1208,7 @@ class EdgeDetector:
         """The outline of one part (top: above the horizon; else the foot) between bearings lo
         and hi: the wall line or the cylinder arc that covers most of it (companion.vision.
         outline), as (the pixels of either that covers enough: eta, t; the line's (A, B) or
-        None); None when
+        None; its coverage); None when
         neither covers ``outline_min_cover``, or, below the horizon, when both do with
         different pixels (a straight ground line in front of a cylinder's base)."""
         p = self.params
@@ -1182,11 +1244,12 @@ class EdgeDetector:
         best = max(ok, key=lambda m: (round(m.coverage / _COVER_TIE), int(np.count_nonzero(m.inliers))))
         if np.count_nonzero(best.inliers) < p.min_outline_px:
             return None
-        return e[best.inliers], t[best.inliers], coef if best is line else None
+        return e[best.inliers], t[best.inliers], coef if best is line else None, best.coverage
 
     def _classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o):
-        """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6): the
-        top outline (against the sky) decides when it shows, else the foot's."""
+        """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6): all
+        the edge pixels of a part when they fit a model, else the robust outline (top or
+        foot) that covers most of the obstacle's bearings."""
         p = self.params
         f = self._f
         margin = p.end_margin_px / f
@@ -1206,7 +1269,11 @@ class EdgeDetector:
         if fits:
             r_wall, a_dir, _, e, t = min(fits, key=lambda fit: fit[0])
             kind, evidence, r_win = self._decide(e, t, a, b, left_clipped, right_clipped, r_wall)
-            if kind is not None and r_win <= p.max_wall_residual_px:
+            # A cylinder's arc with an edge clipped has its half-width free as well: it can
+            # follow a mixture of lines (a wall's top and a texture's boundary) better than
+            # one line does, so only a cylinder with both edges in view is decided here.
+            clean_cylinder = kind is ObstacleKind.CYLINDER and not (left_clipped or right_clipped)
+            if (kind is ObstacleKind.WALL or clean_cylinder) and r_win <= p.max_wall_residual_px:
                 return kind, evidence, self._wall_direction(fits, a_dir) if kind is ObstacleKind.WALL else None
         # Else (textured: clouds above a top, windows and ground lines about a foot) the
         # robust outline of each part (companion.vision.outline); the top's decides.
@@ -1230,12 +1297,13 @@ class EdgeDetector:
                 break
         if not parts:
             return None, 0.0, None
-        e, t, _ = parts[0]
+        parts.sort(key=lambda part: -part[3])  # the outline covering most decides
+        e, t, _, _ = parts[0]
         r_wall, a_dir, _ = _fit_wall(e, t, f)
         kind, evidence, _ = self._decide(e, t, a, b, left_clipped, right_clipped, r_wall)
         if kind is not ObstacleKind.WALL:
             return kind, evidence, None
-        lines = [_fit_wall(e_, t_, f) for i, (e_, t_, coef_) in enumerate(parts) if i == 0 or coef_ is not None]
+        lines = [_fit_wall(e_, t_, f) for i, (e_, t_, coef_, _) in enumerate(parts) if i == 0 or coef_ is not None]
         return kind, evidence, self._wall_direction(lines, a_dir)
 
 

@@ -240,6 +240,10 @@ class VisionPipeline:
                 if wide is not None:
                     steps = wide
                     fit = self.detector.fit_horizon(steps, roll_rad, pitch_rad, checks.horizon_search_rad)
+                    if fit is not None and not fit.roll_checked:
+                        # Far off and too short for its slope: as likely a near wall's top or foot
+                        # line as the horizon, which the obstacles then hide (used as given).
+                        fit = None
         d_roll = d_pitch = None
         if fit is not None:
             d_roll = fit.roll_rad - roll_rad if fit.roll_checked else None
