@@ -117,7 +117,7 @@ _SKY_STEPS_PER_COLUMN = 2
 """Sky steps kept per grid column, from the top."""
 _SKY_ABOVE_RAD = math.radians(1.0)
 """The sky-step grid reaches this far above the search band (room for the sky test)."""
-_MIN_VISIBLE = 0.3
+_MIN_VISIBLE = 0.2
 """A foot candidate in view over less than this fraction of the obstacle's bearings is not judged."""
 _COVER_TIE = 0.05
 """Outline coverages this close are a tie (the curve with more pixels is the outline)."""
