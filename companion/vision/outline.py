@@ -141,3 +141,10 @@ def family_candidates(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float
             out.append((centre, outline))
         last_k = k
     return out
+
+
+def cylinder_shape(delta: np.ndarray, sin_beta) -> np.ndarray:
+    """cos(delta) - sqrt(sin^2 beta - sin^2 delta): a cylinder's near outline, as the
+    distance to it over the centre's range (module docstring); ``sin_beta`` a number or an
+    array broadcasting against ``delta``."""
+    return np.cos(delta) - np.sqrt(np.maximum(sin_beta * sin_beta - np.sin(delta) ** 2, 0.0))

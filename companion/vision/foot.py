@@ -1,0 +1,313 @@
+"""An obstacle's foot over flat ground and its range (companion.vision.detector, 7).
+
+:class:`FootFinder` weighs the cues (the outline, where the silhouette edges end);
+:class:`OutlineFoot` finds the foot among the outline's curves of the obstacle's model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from companion.messages import Foot, ObstacleKind
+from companion.vision.camera_model import CameraModel
+from companion.vision.outline import cylinder_shape, family_candidates, line_coefficients
+from companion.vision.params import COVER_TIE, MAX_HALF_WIDTH_RAD, N_BETA, DetectionParams, ImagePart
+
+_MIN_VISIBLE = 0.2
+"""A foot candidate in view over less than this fraction of the obstacle's bearings is not judged."""
+
+
+@dataclass(frozen=True, eq=False)
+class ViewFloor:
+    """The lowest elevation the usable image shows at each bearing (level frame): its border
+    de-rotated, binned by bearing."""
+
+    tan_eta: np.ndarray
+    """Bin edges' tan(bearing), increasing."""
+    min_tan_el: np.ndarray
+    """Per bin: the lowest tan(elevation) of the border in it (+inf: the border not there)."""
+
+    @classmethod
+    def of(cls, level: tuple[np.ndarray, np.ndarray]) -> ViewFloor:
+        tan_eta, tan_el = level
+        edges = np.linspace(float(tan_eta.min()), float(tan_eta.max()), 257)
+        idx = np.clip(np.searchsorted(edges, tan_eta) - 1, 0, 255)
+        low = np.full(256, np.inf)
+        np.minimum.at(low, idx, tan_el)
+        return cls(edges, low)
+
+    def visible(self, eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
+        """Whether the directions (eta, tan_el) lie above the image's bottom border."""
+        te = np.tan(eta)
+        idx = np.searchsorted(self.tan_eta, te) - 1
+        inside = (idx >= 0) & (idx < len(self.min_tan_el))
+        low = np.where(inside, self.min_tan_el[np.clip(idx, 0, len(self.min_tan_el) - 1)], np.inf)
+        return inside & (tan_el > low)
+
+
+class FootFinder(ImagePart):
+    """The foot of one obstacle from all its cues."""
+
+    def __init__(self, camera: CameraModel, params: DetectionParams):
+        super().__init__(camera, params)
+        self._outline = OutlineFoot(camera, params)
+
+    def foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
+              rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
+              ends: dict[float, float | None] | None = None, floor: ViewFloor | None = None) -> Foot | None:
+        """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7).
+        ``ends``: tan(elevation) where its unclipped edges end below (None: below the view,
+        NaN: not followed), from :meth:`companion.vision.edges.VerticalEdges.bottoms`. A cylinder whose base outline is
+        too small or hidden (a pole) is ranged from where its edges end: the lower of the
+        two is the base's tangent point, the nearest point lower by its base arc."""
+        if kind is not ObstacleKind.WALL and any(v is None for v in (ends or {}).values()):
+            # An edge runs out of the bottom of the image: so does the base (a cylinder's
+            # lowest outline in view is then a panel joint or a ring of bark, a line of the
+            # same model higher up, which would put it too far).
+            return None
+        if kind is ObstacleKind.WALL or (left_clipped and right_clipped):
+            # A wall's foot is its line (the edges' ends are its ends, not its nearest point).
+            return self._outline.outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
+                                              floor)
+        if left_clipped or right_clipped:
+            return self._clipped_cylinder_foot(a, b, left_clipped, eta_o, tan_o, height_m, ends or {})
+        found = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
+        if found is None:
+            # The edges were not followed below the horizon: nothing says an outline is the
+            # base and not a line higher up it (which would put it too far).
+            return None
+        edge, _ = found
+        agree = self.params.foot_agree
+        # The lowest outline is often a ground line in front of the base: the outline nearest
+        # where the edges end, if it confirms them, is the base (its fit the more precise).
+        near_edges = self._outline.outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
+                                        floor, -math.atan(height_m / edge.range_m))
+        if near_edges is not None and abs(near_edges.range_m - edge.range_m) <= agree * max(near_edges.range_m,
+                                                                                           edge.range_m):
+            return near_edges
+        foot = self._outline.outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, floor)
+        if foot is None:
+            # The edges alone, disagreeing (a pole, too thin for an outline): trusted to
+            # foot_unconfirmed_sigma of its range at the least.
+            sigma = max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m)
+            return replace(edge, range_sigma_m=sigma)
+        # They disagree (a ground line below the base, or an edge continued by the ground's):
+        # the nearer, with the disagreement as its uncertainty.
+        near = min(foot, edge, key=lambda x: x.range_m)
+        return replace(near, range_sigma_m=max(near.range_sigma_m, abs(foot.range_m - edge.range_m)))
+
+    def _clipped_cylinder_foot(self, a: float, b: float, left_clipped: bool, eta_o: np.ndarray, tan_o: np.ndarray,
+                               height_m: float, ends: dict[float, float | None]) -> Foot | None:
+        """The foot of a cylinder with one edge clipped by the image border: its half-width
+        beta is unknown, but its base arc passes through where its visible edge ends (the
+        tangent point, tan_el = k / cos(beta)); of the arcs so drawn over a grid of beta,
+        the one the foot's outline pixels cover most (at least ``foot_min_cover``) is the
+        base, k refitted on its pixels; its 1-sigma covers the arcs covering nearly as
+        much. None without the edge's end or such an arc."""
+        p = self.params
+        f = self._f
+        edge_bearing = b if left_clipped else a
+        v = ends.get(edge_bearing, math.nan)
+        if v is None or not v < 0.0:
+            return None
+        margin = p.end_margin_px / f
+        lo, hi = a + margin, b - margin
+        sel = (eta_o > lo) & (eta_o < hi) & (tan_o < 0.0)
+        if np.count_nonzero(sel) < p.min_outline_px or hi <= lo:
+            return None
+        eta, t = eta_o[sel], tan_o[sel]
+        to_px = f / (1.0 + t * t)
+        bins = np.clip(((eta - lo) * f / p.outline_cover_bin_px).astype(np.int64), 0, None)
+        n_bins = max(1, int(math.ceil((hi - lo) * f / p.outline_cover_bin_px)))
+        results = []
+        for beta in np.geomspace(0.5 * (b - a) + 1e-6, max(0.5 * (b - a), MAX_HALF_WIDTH_RAD) + 2e-6,
+                                 N_BETA).tolist():
+            centre = b - beta if left_clipped else a + beta
+            shape = cylinder_shape(eta - centre, math.sin(beta))
+            k = v * math.cos(beta)
+            close = np.abs((t - k / shape) * to_px) <= p.horizon_fit_tol_px
+            if np.count_nonzero(close) < p.min_outline_px:
+                continue
+            cover = np.count_nonzero(np.bincount(np.minimum(bins[close], n_bins - 1), minlength=n_bins)) / n_bins
+            fit = _foot_fit(eta[close], t[close], shape[close], False, f)
+            if fit is None or not fit[0][0] < 0.0:
+                continue
+            k_fit = fit[0][0]
+            rms_px = float(np.sqrt(np.mean(fit[1] ** 2)))
+            results.append((cover, -height_m / k_fit * (1.0 - math.sin(beta)), rms_px, int(np.count_nonzero(close))))
+        if not results:
+            return None
+        best = max(results, key=lambda r: r[0])
+        if best[0] < p.foot_min_cover:
+            return None
+        nearest = best[1]
+        t_near = height_m / nearest
+        sigma_px = math.sqrt(best[2] ** 2 / best[3] + p.foot_floor_px ** 2)
+        sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
+        spread = max(abs(r[1] - nearest) for r in results if r[0] >= best[0] - COVER_TIE)
+        return Foot(nearest, max(sigma, spread), None, None)
+
+    def _edge_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, height_m: float,
+                   ends: dict[float, float | None]) -> tuple[Foot, bool] | None:
+        """A cylinder's foot from where its edges end (``VerticalEdges.bottoms``): each end is a
+        tangent point of its base, at the same range for both edges, the nearest point lower
+        by the base arc. None with an edge clipped, below the view, not followed below the
+        horizon; when the two ends disagree by more than ``foot_agree`` (a wall taken for a
+        cylinder, or an edge lost against the ground), the nearer, with the disagreement as
+        its 1-sigma. With the foot, whether the two ends agreed."""
+        if left_clipped or right_clipped:
+            return None
+        values = [ends.get(a, math.nan), ends.get(b, math.nan)]
+        if any(v is None or not v < 0.0 for v in values):
+            return None
+        beta = 0.5 * (b - a)
+        f = self._f
+        feet = []
+        for v in values:
+            assert v is not None
+            t_near = -v * math.cos(beta) / (1.0 - math.sin(beta))
+            nearest = height_m / t_near
+            sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * 0.5 * self.params.foot_edge_tol_px / f
+            feet.append(Foot(nearest, sigma, None, None))
+        near, far = sorted(feet, key=lambda x: x.range_m)
+        if far.range_m - near.range_m > self.params.foot_agree * far.range_m:
+            return replace(near, range_sigma_m=max(near.range_sigma_m, far.range_m - near.range_m)), False
+        return near, True
+
+
+class OutlineFoot(ImagePart):
+    """The foot among the outline's curves of the obstacle's model."""
+
+    def outline_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
+                      rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
+                      floor: ViewFloor | None = None, target_rad: float | None = None) -> Foot | None:
+        """The foot from the obstacle's outline (docstring, 7); with ``target_rad``, the
+        outline nearest that elevation at the reference bearing rather than the lowest."""
+        p = self.params
+        f = self._f
+        margin = p.end_margin_px / f
+        sel = (eta_o > a + margin) & (eta_o < b - margin) & (tan_o < 0.0)
+        if np.count_nonzero(sel) < p.min_outline_px:
+            return None
+        eta, t = eta_o[sel], tan_o[sel]
+        wall = kind is ObstacleKind.WALL or (left_clipped and right_clipped)
+        if wall:
+            if rel is not None:
+                a_dir = -rel
+            else:
+                line = line_coefficients(eta, t)
+                if line is None:
+                    return None
+                a_dir = math.atan2(line[0], -line[1])
+            shape = np.sin(a_dir - eta)
+            steady = np.abs(shape) > 0.05  # far from the vanishing point, where the scale is defined
+            eta, t, shape = eta[steady], t[steady], shape[steady]
+            if len(eta) < p.min_outline_px:
+                return None
+            ref = float(np.sin(a_dir - float(np.mean(eta))))
+            t_ref = t / shape * ref
+
+            def curve_t(el: float, e: np.ndarray) -> np.ndarray:
+                return math.tan(el) / ref * np.sin(a_dir - e)
+        elif left_clipped or right_clipped:
+            return None  # a cylinder's half-width is unknown with one edge: no foot model
+        else:
+            beta, centre = 0.5 * (b - a), 0.5 * (a + b)
+            shape = cylinder_shape(eta - centre, math.sin(beta))
+            t_ref = t * shape / (1.0 - math.sin(beta))  # tan elevation at the centre bearing
+
+            def curve_t(el: float, e: np.ndarray) -> np.ndarray:
+                return math.tan(el) * (1.0 - math.sin(beta)) / cylinder_shape(e - centre, math.sin(beta))
+        el_ref = np.arctan(t_ref)
+        peak = self._lowest_line(eta, el_ref, a + margin, b - margin, curve_t, floor, target_rad)
+        if peak is None:
+            return None
+        eta, t, shape = eta[peak], t[peak], shape[peak]
+        tol = p.horizon_fit_tol_px / f
+        fit = _foot_fit(eta, t, shape, wall, f)
+        for _ in range(2):  # refit on the pixels within tolerance of the fit
+            if fit is None:
+                return None
+            close = np.abs(fit[1]) <= tol * f
+            if np.count_nonzero(close) < p.min_outline_px or close.all():
+                break
+            eta, t, shape = eta[close], t[close], shape[close]
+            fit = _foot_fit(eta, t, shape, wall, f)
+        if fit is None:
+            return None
+        coef, residual_px = fit
+        rms_px = float(np.sqrt(np.mean(residual_px ** 2)))
+        sigma_px = math.sqrt(rms_px * rms_px / len(t) + p.foot_floor_px ** 2)
+        if wall:
+            c = math.hypot(coef[0], coef[1])
+            if c <= 1e-9:
+                return None
+            eta_n = math.atan2(coef[1], coef[0]) + math.pi  # A cos + B sin = -C cos(eta - eta_n)
+            eta_n = math.atan2(math.sin(eta_n), math.cos(eta_n))
+            distance = height_m / c
+            nearest = distance if a <= eta_n <= b else min(
+                (distance / math.cos(e - eta_n) for e in (a, b) if math.cos(e - eta_n) > 1e-6), default=math.inf)
+            foot_kind: tuple[float | None, float | None] = (eta_n, distance)
+        else:
+            k = coef[0]
+            if k >= 0.0:
+                return None  # not below the horizon: no foot
+            nearest = -height_m / k * (1.0 - math.sin(beta))
+            foot_kind = (None, None)
+        if not (math.isfinite(nearest) and nearest > 0.0):
+            return None
+        t_near = height_m / nearest
+        sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
+        return Foot(nearest, sigma, *foot_kind)
+
+    def _lowest_line(self, eta: np.ndarray, el_ref: np.ndarray, lo: float, hi: float,
+                     curve_t: Callable[[float, np.ndarray], np.ndarray], floor: ViewFloor | None,
+                     target_rad: float | None = None) -> np.ndarray | None:
+        """Mask of the pixels of the lowest outline of the obstacle's model that covers
+        ``foot_min_cover`` of the bearings lo..hi where it is in view (companion.vision.
+        outline): the pixels binned by the elevation they give at the reference bearing (a
+        curve of the model is one bin, ``curve_t(el_ref, eta)`` its tan elevation at the
+        bearings eta); with ``target_rad``, the such curve nearest that elevation instead."""
+        p = self.params
+        f = self._f
+        bin_rad = p.outline_cover_bin_px / f
+        centres = lo + (np.arange(max(1, int(math.ceil((hi - lo) / bin_rad)))) + 0.5) * bin_rad
+        cands = []
+        for c, o in family_candidates(eta, el_ref * f, f, lo, hi, p.foot_bin_px, p.outline_cover_bin_px,
+                                      p.min_outline_px):
+            cover = o.coverage
+            if floor is not None:  # of the bearings where the curve is in view
+                visible = floor.visible(centres, curve_t(c / f, centres))
+                n_visible = int(np.count_nonzero(visible))
+                if n_visible < _MIN_VISIBLE * len(centres):
+                    continue  # mostly below the view: too little of it to judge
+                cover = cover * len(centres) / n_visible
+            if cover >= p.foot_min_cover:
+                cands.append((c, o))
+        if not cands:
+            return None
+        if target_rad is not None:
+            return min(cands, key=lambda co: abs(co[0] - target_rad * f))[1].inliers
+        return cands[0][1].inliers
+
+
+def _foot_fit(eta: np.ndarray, t: np.ndarray, shape: np.ndarray, wall: bool,
+              f: float) -> tuple[tuple[float, ...], np.ndarray] | None:
+    """Least-squares foot through outline pixels: a wall's line (A, B) or a cylinder's
+    base arc (k,), t = k / shape; with each pixel's residual in px."""
+    coef: tuple[float, ...]
+    if wall:
+        line = line_coefficients(eta, t)
+        if line is None:
+            return None
+        coef = line
+        model = coef[0] * np.cos(eta) + coef[1] * np.sin(eta)
+    else:
+        inv = 1.0 / shape
+        coef = (float(inv @ t) / float(inv @ inv),)
+        model = coef[0] * inv
+    return coef, (t - model) * f / (1.0 + t * t)

@@ -1,0 +1,212 @@
+"""Cylinder or wall, from an obstacle's top and foot outlines, and a wall's orientation
+from their vanishing point (companion.vision.detector, 5 and 6).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.guidance import wrap_half_pi
+from companion.messages import ObstacleKind
+from companion.vision.outline import cylinder_shape, family_candidates, line_coefficients, ransac_line
+from companion.vision.params import COVER_TIE, MAX_HALF_WIDTH_RAD, N_BETA, ImagePart
+
+_SAME_VANISHING_RAD = math.radians(5.0)
+"""A wall's top and foot lines whose vanishing points are this close are the same wall's."""
+
+
+class KindJudge(ImagePart):
+    """The kind evidence of one obstacle from its outline pixels."""
+
+    def classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o):
+        """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6): all
+        the edge pixels of a part when they fit a model, else the robust outline (top or
+        foot) that covers most of the obstacle's bearings."""
+        p = self.params
+        f = self._f
+        margin = p.end_margin_px / f
+        window = math.radians(p.fit_window_deg)
+        # Guidance end: the unclipped end nearer the nose.
+        if left_clipped and right_clipped:
+            lo, hi = a, b
+        elif right_clipped or (not left_clipped and abs(a) <= abs(b)):
+            lo, hi = a, min(b, a + window)
+        else:
+            lo, hi = max(a, b - window), b
+        # Clean outlines (the flat scene): all the edge pixels of a part fit one model.
+        for lo_, hi_ in ((max(lo, a + margin), min(hi, b - margin)), (a + margin, b - margin)):
+            fits = self._outline_fits(eta_o, tan_o, lo_, hi_)
+            if fits or (lo, hi) == (a, b):
+                break  # nothing near the guidance end (out of the image height): use all of it
+        if fits:
+            r_wall, a_dir, _, e, t = min(fits, key=lambda fit: fit[0])
+            kind, evidence, r_win = self._decide(e, t, a, b, left_clipped, right_clipped, r_wall)
+            # A cylinder's arc with an edge clipped has its half-width free as well: it can
+            # follow a mixture of lines (a wall's top and a texture's boundary) better than
+            # one line does, so only a cylinder with both edges in view is decided here.
+            clean_cylinder = kind is ObstacleKind.CYLINDER and not (left_clipped or right_clipped)
+            if (kind is ObstacleKind.WALL or clean_cylinder) and r_win <= p.max_wall_residual_px:
+                return kind, evidence, self._wall_direction(fits, a_dir) if kind is ObstacleKind.WALL else None
+        # Else (textured: clouds above a top, windows and ground lines about a foot) the
+        # robust outline of each part (companion.vision.outline); the top's decides.
+        parts = []
+        for lo_, hi_ in ((max(lo, a + margin), min(hi, b - margin)), (a + margin, b - margin)):
+            if hi_ <= lo_:
+                continue
+            inside = (eta_o > lo_) & (eta_o < hi_)
+            e_in, t_in = eta_o[inside], tan_o[inside]
+            for top in (True, False):
+                sel = t_in > 0.0 if top else t_in < 0.0
+                if np.count_nonzero(sel) < p.min_outline_px:
+                    continue
+                e, t = e_in[sel], t_in[sel]
+                if (e.max() - e.min()) * f < p.min_outline_span_px:
+                    continue
+                found = self._part_outline(e, t, lo_, hi_, a, b, left_clipped, right_clipped, top)
+                if found is not None:
+                    parts.append(found)
+            if parts or (lo, hi) == (a, b):
+                break
+        if not parts:
+            return None, 0.0, None
+        parts.sort(key=lambda part: -part[3])  # the outline covering most decides
+        e, t, _, _ = parts[0]
+        r_wall, a_dir, _ = fit_wall(e, t, f)
+        kind, evidence, _ = self._decide(e, t, a, b, left_clipped, right_clipped, r_wall)
+        if kind is not ObstacleKind.WALL:
+            return kind, evidence, None
+        lines = [fit_wall(e_, t_, f) for i, (e_, t_, coef_, _) in enumerate(parts) if i == 0 or coef_ is not None]
+        return kind, evidence, self._wall_direction(lines, a_dir)
+
+    def _decide(self, e, t, a, b, left_clipped, right_clipped, r_wall):
+        """(kind, evidence px, winner's RMS px) of one outline by the two models' residuals
+        (docstring, 5); kind None when neither wins by ``min_model_gap_px``."""
+        p = self.params
+        gap = p.min_model_gap_px
+        if left_clipped and right_clipped:
+            r_cyl = None  # spans the image: no cylinder edge to fit
+        else:
+            r_cyl = fit_cylinder(e, t, self._f, a, b, left_clipped, right_clipped)
+        if r_cyl is None:
+            if r_wall <= p.max_wall_residual_px:
+                return ObstacleKind.WALL, p.max_wall_residual_px - r_wall, r_wall
+            return ObstacleKind.CYLINDER, r_wall - p.max_wall_residual_px, r_wall
+        if r_wall + gap < r_cyl and r_wall <= p.max_wall_residual_px:
+            return ObstacleKind.WALL, r_cyl - r_wall, r_wall
+        if r_cyl + gap < r_wall:
+            return ObstacleKind.CYLINDER, r_wall - r_cyl, r_cyl
+        return None, 0.0, math.inf
+
+    def _outline_fits(self, eta_o, tan_o, lo, hi) -> list[tuple]:
+        """Wall-line fits of the top (tan_el > 0) and foot outlines between bearings lo
+        and hi: (RMS px, vanishing-point bearing, its information, eta, tan_el) each."""
+        p = self.params
+        inside = (eta_o > lo) & (eta_o < hi)
+        if not inside.any():
+            return []
+        e_in, t_in = eta_o[inside], tan_o[inside]
+        fits = []
+        for part in (t_in > 0.0, t_in < 0.0):
+            if np.count_nonzero(part) < p.min_outline_px:
+                continue
+            e, t = e_in[part], t_in[part]
+            if (e.max() - e.min()) * self._f < p.min_outline_span_px:
+                continue
+            fits.append(fit_wall(e, t, self._f) + (e, t))
+        return fits
+
+    def _wall_direction(self, fits, a_dir: float) -> float | None:
+        """psi - psi_w from the vanishing points of the fitted lines (RMS, a, information,
+        ...) that fit a wall and agree with ``a_dir``, combined on 2a by information."""
+        s2 = c2 = 0.0
+        for r_w, a_w, info, *_ in fits:
+            if r_w <= self.params.max_wall_residual_px and abs(wrap_half_pi(a_w - a_dir)) < _SAME_VANISHING_RAD:
+                s2 += info * math.sin(2.0 * a_w)
+                c2 += info * math.cos(2.0 * a_w)
+        return wrap_half_pi(-0.5 * math.atan2(s2, c2)) if s2 or c2 else None
+
+    def _part_outline(self, e: np.ndarray, t: np.ndarray, lo: float, hi: float, a: float, b: float,
+                      left_clipped: bool, right_clipped: bool, top: bool):
+        """The outline of one part (top: above the horizon; else the foot) between bearings lo
+        and hi: the wall line or the cylinder arc that covers most of it (companion.vision.
+        outline), as (the pixels of either that covers enough: eta, t; the line's (A, B) or
+        None; its coverage); None when
+        neither covers ``outline_min_cover``, or, below the horizon, when both do with
+        different pixels (a straight ground line in front of a cylinder's base)."""
+        p = self.params
+        f = self._f
+        tol, cover_px = p.horizon_fit_tol_px, p.outline_cover_bin_px
+        found = ransac_line(e, t, f, lo, hi, tol, cover_px)
+        line, coef = (found[0], found[1]) if found is not None else (None, None)
+        arc = None
+        if not (left_clipped and right_clipped):
+            if left_clipped or right_clipped:
+                beta = np.geomspace(0.5 * (b - a) + 1e-6, max(0.5 * (b - a), MAX_HALF_WIDTH_RAD) + 2e-6, N_BETA)
+                centre = a + beta if right_clipped else b - beta
+            else:
+                beta, centre = np.array([0.5 * (b - a)]), np.array([0.5 * (a + b)])
+            for be, ce in zip(beta.tolist(), centre.tolist(), strict=True):
+                shape = cylinder_shape(e - ce, math.sin(be))
+                param_px = np.arctan(t * shape / (1.0 - math.sin(be))) * f
+                for _, cand in family_candidates(e, param_px, f, lo, hi, tol, cover_px, p.min_outline_px):
+                    if arc is None or cand.coverage > arc.coverage:
+                        arc = cand
+        cover = p.outline_min_cover
+        line_ok = line is not None and line.coverage >= cover
+        arc_ok = arc is not None and arc.coverage >= cover
+        if not top and line_ok and arc_ok and line is not None and arc is not None:
+            shared = np.count_nonzero(line.inliers & arc.inliers)
+            if shared < 0.5 * min(np.count_nonzero(line.inliers), np.count_nonzero(arc.inliers)):
+                return None
+        if not (line_ok or arc_ok):
+            return None
+        # The outline: the curve that covers more (nearly equal covers: the one with more
+        # pixels), on whose pixels the two models are then compared.
+        ok = [m for m, good in ((line, line_ok), (arc, arc_ok)) if good and m is not None]
+        best = max(ok, key=lambda m: (round(m.coverage / COVER_TIE), int(np.count_nonzero(m.inliers))))
+        if np.count_nonzero(best.inliers) < p.min_outline_px:
+            return None
+        return e[best.inliers], t[best.inliers], coef if best is line else None, best.coverage
+
+
+def fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, float]:
+    """Fit an outline (tan elevation t vs bearing eta) as a wall's top or foot line,
+    t = A cos(eta) + B sin(eta) (module docstring, 5).
+
+    Returns (RMS residual px, vanishing-point bearing a = psi_w - psi, Fisher
+    information of a up to the noise variance).
+    """
+    coef = line_coefficients(eta, t)
+    if coef is None:
+        return math.inf, 0.0, 0.0
+    coef_a, coef_b = coef
+    c, s = np.cos(eta), np.sin(eta)
+    to_px = f / (1.0 + t * t)  # d(elevation) = d(tan) / (1 + tan^2)
+    r_wall = float(np.sqrt(np.mean(((t - coef_a * c - coef_b * s) * to_px) ** 2)))
+    # t = scale * sin(a - eta): coef_a = scale sin(a), coef_b = -scale cos(a).
+    a_dir = math.atan2(coef_a, -coef_b)
+    scale2 = coef_a * coef_a + coef_b * coef_b
+    info = scale2 * float(np.sum((np.cos(a_dir - eta) * to_px) ** 2))
+    return r_wall, a_dir, info
+
+
+def fit_cylinder(eta: np.ndarray, t: np.ndarray, f: float, a: float, b: float, left_clipped: bool,
+                  right_clipped: bool) -> float:
+    """RMS residual (px) of an outline fitted as a cylinder's near top or base arc,
+    t = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)] (module docstring, 5).
+
+    Both edges seen: beta and the centre are known, k is fitted. One edge seen: the
+    half-width is searched too (the silhouette must contain what is visible).
+    """
+    if left_clipped or right_clipped:
+        beta = np.geomspace(0.5 * (b - a) + 1e-6, max(0.5 * (b - a), MAX_HALF_WIDTH_RAD) + 2e-6, N_BETA)
+        centre = a + beta if right_clipped else b - beta
+    else:
+        beta = np.array([0.5 * (b - a)])
+        centre = np.array([0.5 * (a + b)])
+    inv = 1.0 / cylinder_shape(eta[None, :] - centre[:, None], np.sin(beta)[:, None])
+    k = (inv @ t) / np.einsum("ij,ij->i", inv, inv)
+    to_px = f / (1.0 + t * t)
+    return float(np.sqrt(np.min(np.mean(((t[None, :] - k[:, None] * inv) * to_px[None, :]) ** 2, axis=1))))
