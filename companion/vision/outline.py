@@ -127,19 +127,22 @@ def family_candidates(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float
     idx = ((param_px - lo_p) / tol_px).astype(np.int64)  # half-width bins; a curve is two of them
     counts = np.bincount(idx)
     pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
+    ks = np.flatnonzero(pair >= min_px)
+    if len(ks) == 0:
+        return []
     bins, n_bins = _bins(eta, lo, hi, bin_px / f)
+    occupied = np.zeros((len(counts) + 1, n_bins), dtype=bool)
+    occupied[idx, bins] = True
+    cover = np.count_nonzero(occupied[ks] | occupied[ks + 1], axis=1) / n_bins
+    # Runs of overlapping candidates (consecutive k): the one covering most of each.
+    run_start = np.concatenate([[True], np.diff(ks) > 1])
+    run_id = np.cumsum(run_start) - 1
     out: list[tuple[float, Outline]] = []
-    last_k = -10
-    for k in np.flatnonzero(pair >= min_px).tolist():
-        mask = (idx >= k) & (idx <= k + 1)
-        outline = Outline(mask, _coverage(bins, n_bins, mask))
-        centre = lo_p + (k + 1) * tol_px
-        if k - last_k <= 1 and out:  # overlaps the previous: keep the one covering more
-            if outline.coverage > out[-1][1].coverage:
-                out[-1] = (centre, outline)
-        else:
-            out.append((centre, outline))
-        last_k = k
+    for r in range(int(run_id[-1]) + 1):
+        members = np.flatnonzero(run_id == r)
+        best = int(members[np.argmax(cover[members])])
+        k = int(ks[best])
+        out.append((lo_p + (k + 1) * tol_px, Outline((idx >= k) & (idx <= k + 1), float(cover[best]))))
     return out
 
 
