@@ -147,3 +147,49 @@ def test_a_textured_frame_without_the_horizon_in_view_says_so():
     assert pipeline.process(img, 0.0, 0.0, -60.0 * DEG) is None
     status = pipeline.last_status
     assert status is not None and status.kind is VisionStatusKind.NO_HORIZON
+
+
+FIG6_WALL = {"type": "wall", "points_ne_m": [[-150.0, -519.6], [1150.0, 1732.1]], "height_m": 120.0}
+"""Fig 6's wall (configs/paper_fig6_straight_wall.yaml): through (150, 0) at psi_w = 60 deg."""
+FIG6_PSI_W = math.atan2(1732.1 + 519.6, 1150.0 + 150.0)
+FIG6_R_DET = 80.0
+
+
+@pytest.mark.parametrize("standoff_m,dpsi_deg,roll_deg", [(40.0, 0.0, 0.0), (40.0, 0.0, 20.0), (40.0, 5.0, -10.0),
+                                                          (30.0, -5.0, 15.0)])
+def test_a_textured_wall_followed_is_a_wall_cut_at_the_virtual_point(standoff_m, dpsi_deg, roll_deg):
+    # GIVEN fig 6's brick wall on the left, the aircraft standoff_m from it, heading
+    # psi_w + dpsi, rolled, r_det 80 m (the wall is drawn whole, to its real ends 2 km away)
+    u = (math.cos(FIG6_PSI_W), math.sin(FIG6_PSI_W))
+    left = (-u[1], u[0])
+    n, e = 150.0 + 400.0 * u[0] + standoff_m * left[0], 400.0 * u[1] + standoff_m * left[1]
+    psi = FIG6_PSI_W + dpsi_deg * DEG
+    img = _frame([FIG6_WALL], roll_deg, 0.0, math.degrees(psi), n, e)
+    pipeline = _pipeline(detection_range_m=FIG6_R_DET)
+    m = pipeline.process(img, 0.0, roll_deg * DEG, 0.0, psi, ALT)
+    # THEN one wall, psi - psi_w within 0.5 deg, its foot line at the standoff (within 2 %),
+    # and its edge toward the nose moved to the paper's virtual obstacle: the point of the
+    # wall at range r_det, bearing -(90 deg - dpsi) + acos(standoff / r_det) ... from the nose
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    assert ob.kind.name == "WALL"
+    assert ob.wall_relative_heading_rad == pytest.approx(dpsi_deg * DEG, abs=0.5 * DEG)
+    assert ob.foot is not None and ob.foot.line_distance_m == pytest.approx(standoff_m, rel=0.02)
+    virtual = -(90.0 * DEG + dpsi_deg * DEG) + math.acos(standoff_m / FIG6_R_DET)
+    assert not ob.right_clipped and not ob.right_real_end
+    assert ob.right_bearing_rad == pytest.approx(virtual, abs=1.0 * DEG)
+
+
+def test_a_textured_wall_under_clouds_with_a_road_in_front_is_a_wall_ranged_at_its_foot():
+    # GIVEN a brick wall 150 m off across the view, clouds above its top and a road and
+    # field edges in front of its foot (outline pixels of neither belong to the wall)
+    wall = {"type": "wall", "points_ne_m": [[150.0, -120.0], [150.0, 60.0]], "height_m": 120.0}
+    img = _frame([wall], 0.0, -5.0, 0.0, cloud_cover=0.6)
+    pipeline = _pipeline()
+    m = pipeline.process(img, 0.0, 0.0, -5.0 * DEG, 0.0, ALT)
+    # THEN a wall seen face on (psi - psi_w = -90 deg: wrapped to +-90), its foot line 150 m off
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    assert ob.kind.name == "WALL"
+    assert abs(ob.wall_relative_heading_rad) == pytest.approx(90.0 * DEG, abs=0.5 * DEG)
+    assert ob.foot is not None and ob.foot.line_distance_m == pytest.approx(150.0, rel=0.03)
