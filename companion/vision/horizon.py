@@ -25,6 +25,8 @@ SKY_COLUMN_PX = 2.0
 """The sky-step grid's columns are this far apart along the horizon (at the image centre)."""
 _SKY_STEPS_PER_COLUMN = 2
 """Sky steps kept per grid column, from the top."""
+_FRAME_SKY_FRACTION = 0.85
+"""The sky is at least this fraction of the frame's 99th-percentile brightness (clouds, lit sky)."""
 SKY_ABOVE_RAD = math.radians(1.0)
 """The sky-step grid reaches this far above the search band (room for the sky test)."""
 
@@ -129,6 +131,10 @@ class SkyStepFinder(ImagePart):
             return None
         sample = upper[::3]
         sky_level = float(np.partition(sample, int(0.95 * (len(sample) - 1)))[int(0.95 * (len(sample) - 1))])
+        # Where obstacles fill the band (a near wall), its brightest are their lit parts (rows
+        # of windows), not sky: the sky is nearly as bright as the frame's brightest.
+        whole = gray[::4, ::4]
+        sky_level = max(sky_level, _FRAME_SKY_FRACTION * float(np.percentile(whole, 99.0)))
         d = smooth[:-2] - smooth[2:]  # d[i - 1]: row i's upper minus lower neighbour
         rows = len(tan_el)
         if rows < 10:
