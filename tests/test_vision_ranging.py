@@ -178,3 +178,22 @@ def test_bad_height_is_refused():
     for bad in (0.0, -5.0, math.nan):
         with pytest.raises(ValueError, match="height"):
             _pipeline(config).process(image, 0.0, 0.0, 0.0, 0.0, bad)
+
+
+@pytest.mark.parametrize("surface_range_m,side", [(120.0, -1.0), (160.0, 1.0)])
+def test_a_cylinder_with_one_edge_clipped_is_ranged_through_its_visible_edge(surface_range_m, side):
+    # GIVEN a 10 m cylinder at the image's side, its outer edge beyond the 90 deg field of
+    # view (half-width unknown), its foot in view
+    config = _config()
+    b = side * math.radians(45.0)
+    rho = surface_range_m + 10.0
+    image, _ = _frame(config, [{"type": "cylinder", "center_ne_m": [rho * math.cos(b), rho * math.sin(b)],
+                                "radius_m": 10.0, "height_m": 120.0}])
+    m = _pipeline(config).process(image, 0.0, 0.0, 0.0, 0.0, ALT_M)
+    # THEN it is one obstacle with that edge clipped, ranged within 5 % of rho - R: the base
+    # arc through where the visible edge ends, its half-width the one the foot's pixels cover
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    assert (ob.left_clipped, ob.right_clipped) == ((True, False) if side < 0 else (False, True))
+    assert ob.range_m == pytest.approx(surface_range_m, rel=0.05)
+    assert abs(ob.range_m - surface_range_m) <= 3.0 * ob.range_sigma_m + 0.01 * surface_range_m
