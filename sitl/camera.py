@@ -104,6 +104,9 @@ MAX_TEXTURED_SEGMENTS = 6
 its flat colour only (one texture warp per segment would cost too much)."""
 TEXTURE_NEAR_M = 1.0
 """Texture warps are drawn only on the part of a surface at least this far in front."""
+MASK_INSET_PX = 0.7
+"""OpenCV's plain polygon fill takes pixels whose centre is up to 0.69 px outside the
+polygon (measured); a texture's mask is such a fill, its silhouette edges moved in this far."""
 _CAMERA_FROM_BODY = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Rows: camera x, y, z in body axes (camera x = body y, y = body z, z = body x)."""
 
@@ -440,7 +443,8 @@ class _SurfaceTexturer:
         self.intrinsics = intrinsics
         self.width_px, self.height_px = intrinsics.width_px, intrinsics.height_px
         self._airlight_bgr = airlight_bgr
-        self._crop_buf = np.empty((0, 0, 3), np.uint8)
+        self._bufs = [np.empty(0, np.uint8), np.empty(0, np.uint8)]
+        self._mask_buf = np.empty(0, np.uint8)
 
     def draw(self, img: np.ndarray, surf: _Surface) -> None:
         """sitl.scenery: the texture's columns run along the surface from s0 to s1 metres,
@@ -497,30 +501,72 @@ class _SurfaceTexturer:
         i1 = min(tex.shape[0] - 1, math.floor(min(b_in[2][1], b_in[3][1], max(vis_i) + 1.0)))
         if j1 - j0 < 2 or i1 - i0 < 2:
             return
-        factor, t = surf.shade
-        lut = scenery.surface_lut(factor * t, (1.0 - t) * self._airlight_bgr)
-        crop = self._crop_scratch(i1 - i0 + 1, j1 - j0 + 1)
-        cv2.LUT(tex[i0:i1 + 1, j0:j1 + 1], lut, dst=crop)
-        xs, ys = [p[0] for p in seen], [p[1] for p in seen]
+        # Where the texture rectangle [j0, j1] x [i0, i1] lands in the image (the forward
+        # map, texture -> image, is the adjugate of inv): the pixels to write.
+        f00, f01, f02 = h11 * h22 - h12 * h21, h02 * h21 - h01 * h22, h01 * h12 - h02 * h11
+        f10, f11, f12 = h12 * h20 - h10 * h22, h00 * h22 - h02 * h20, h02 * h10 - h00 * h12
+        f20, f21, f22 = h10 * h21 - h11 * h20, h01 * h20 - h00 * h21, h00 * h11 - h01 * h10
+        rect = []
+        for tj, ti in ((j0, i0), (j1, i0), (j1, i1), (j0, i1)):
+            w = f20 * tj + f21 * ti + f22
+            if abs(w) < 1e-12:
+                return
+            rect.append(((f00 * tj + f01 * ti + f02) / w, (f10 * tj + f11 * ti + f12) / w))
+        # Its silhouette edges moved in by MASK_INSET_PX: the mask (a plain polygon fill) then
+        # takes no pixel nearer the silhouette than the rectangle is.
+        inset = _inner_quad(rect, [MASK_INSET_PX if f else 0.0 for f in surf.silhouette])
+        if inset is None:
+            return
+        xs, ys = [p[0] for p in inset], [p[1] for p in inset]
         bx0, by0 = max(0, int(math.floor(min(xs)))), max(0, int(math.floor(min(ys))))
         bx1 = min(self.width_px, int(math.ceil(max(xs))) + 1)
         by1 = min(self.height_px, int(math.ceil(max(ys))) + 1)
         if bx1 - bx0 < 2 or by1 - by0 < 2:
             return
+        # The crop: the rectangle and a texel round it where the texture has one; the mask's
+        # pixels beyond that blend in the border, the surface's flat colour (BORDER_CONSTANT:
+        # what maps outside the crop costs next to nothing, where REPLICATE is 20x slower).
+        ci0, ci1 = max(0, i0 - 1), min(tex.shape[0] - 1, i1 + 1)
+        cj0, cj1 = max(0, j0 - 1), min(tex.shape[1] - 1, j1 + 1)
+        # Shading and haze, out = texel * factor * t + (1 - t) * airlight: the gain on the
+        # crop, the offset (integers: a fractional one makes cv2.add 60x slower) on its warp.
+        factor, t = surf.shade
+        gain = factor * t
+        crop = self._scratch(0, ci1 - ci0 + 1, cj1 - cj0 + 1)
+        cv2.convertScaleAbs(tex[ci0:ci1 + 1, cj0:cj1 + 1], dst=crop, alpha=gain)
+        mean_b, mean_g, mean_r = (min(255.0, gain * float(c)) for c in surf.texture.mean_bgr)
+        flat = (mean_b, mean_g, mean_r, 0.0)
+        off_b, off_g, off_r = (round(float(c)) for c in (1.0 - t) * self._airlight_bgr)
         # ROI pixel -> image pixel -> texture -> crop pixel.
-        a0, a1, a2 = h00 - j0 * h20, h01 - j0 * h21, h02 - j0 * h22
-        b0, b1, b2 = h10 - i0 * h20, h11 - i0 * h21, h12 - i0 * h22
+        a0, a1, a2 = h00 - cj0 * h20, h01 - cj0 * h21, h02 - cj0 * h22
+        b0, b1, b2 = h10 - ci0 * h20, h11 - ci0 * h21, h12 - ci0 * h22
         m = np.array([[a0, a1, a0 * bx0 + a1 * by0 + a2], [b0, b1, b0 * bx0 + b1 * by0 + b2],
                       [h20, h21, h20 * bx0 + h21 * by0 + h22]])
-        cv2.warpPerspective(crop, m, (bx1 - bx0, by1 - by0), dst=img[by0:by1, bx0:bx1],
-                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_TRANSPARENT)
+        bw, bh = bx1 - bx0, by1 - by0
+        warped = self._scratch(1, bh, bw)
+        cv2.warpPerspective(crop, m, (bw, bh), dst=warped, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=flat)
+        cv2.add(warped, (off_b, off_g, off_r, 0), dst=warped)
+        # Written through a mask of that quad (BORDER_TRANSPARENT, which writes only
+        # the pixels that map into the crop, is 2x slower for three channels).
+        mask = self._mask_scratch(bh, bw)
+        mask[:] = 0
+        corners = np.rint((np.array(inset) - (bx0, by0)) * _SCALE).astype(np.int32)
+        cv2.fillConvexPoly(mask, corners, 255, cv2.LINE_8, _SHIFT)
+        cv2.copyTo(warped, mask, img[by0:by1, bx0:bx1])
 
-    def _crop_scratch(self, h: int, w: int) -> np.ndarray:
-        """A (h, w, 3) view of a reused buffer for a texture crop."""
-        buf = self._crop_buf
-        if buf.shape[0] < h or buf.shape[1] < w:
-            buf = self._crop_buf = np.empty((max(h, buf.shape[0]), max(w, buf.shape[1]), 3), np.uint8)
-        return buf[:h, :w]
+    def _scratch(self, which: int, h: int, w: int) -> np.ndarray:
+        """A contiguous (h, w, 3) view of reused buffer ``which`` (0: the texture crop, 1:
+        its warp; OpenCV's arithmetic on a contiguous array is up to 10x faster)."""
+        n = h * w * 3
+        if len(self._bufs[which]) < n:
+            self._bufs[which] = np.empty(2 * n, np.uint8)
+        return self._bufs[which][:n].reshape(h, w, 3)
+
+    def _mask_scratch(self, h: int, w: int) -> np.ndarray:
+        if len(self._mask_buf) < h * w:
+            self._mask_buf = np.empty(2 * h * w, np.uint8)
+        return self._mask_buf[:h * w].reshape(h, w)
 
 
 class _PolygonFiller:

@@ -722,18 +722,3 @@ class Background:
         self._air = np.empty(shape, np.uint8)
         self._air[:] = _to_u8(AIRLIGHT_BGR)
         self._shape = shape[:2]
-
-
-# ----------------------------------------------------------------------- surfaces
-
-
-_LEVELS_256 = np.arange(256, dtype=np.float32).reshape(256, 1, 1)
-
-
-def surface_lut(gain: float, offset_bgr: np.ndarray) -> np.ndarray:
-    """(256, 1, 3) uint8 LUT: out_c = in_c * gain + offset_c (shading and haze)."""
-    x = _LEVELS_256 * np.float32(gain) + offset_bgr.astype(np.float32).reshape(1, 1, 3)
-    np.maximum(x, 0.0, out=x)  # clip to [0, 255] (two ufuncs: np.clip's wrapper costs more than both)
-    np.minimum(x, 255.0, out=x)
-    x += 0.5
-    return x.astype(np.uint8)
