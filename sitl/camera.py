@@ -453,12 +453,13 @@ class _SurfaceTexturer:
         Small-matrix work is in plain floats (four vertices are cheaper without numpy)."""
         k = self.intrinsics
         fx, fy, cx, cy = float(k.fx), float(k.fy), float(k.cx), float(k.cy)
-        quad = [(fx * x / z + cx, fy * y / z + cy) for x, y, z in surf.corners_cam.tolist()]
+        corners = surf.corners_cam.tolist()
+        quad = [(fx * x / z + cx, fy * y / z + cy) for x, y, z in corners]
         us, vs = [p[0] for p in quad], [p[1] for p in quad]
         if min(max(us) - min(us), max(vs) - min(vs)) < scenery.TEXTURE_MIN_PX or max(us) < 0 or max(vs) < 0 or \
                 min(us) > self.width_px or min(vs) > self.height_px:
             return
-        z_min = float(surf.corners_cam[:, 2].min())
+        z_min = min(c[2] for c in corners)
         level = int(math.floor(math.log2(max(z_min / k.fx / scenery.SURFACE_TEXEL_M, 1e-9)) + 0.5))
         if level >= scenery.SURFACE_LEVELS:
             return

@@ -60,13 +60,17 @@ GROUND_PAD_TEXELS = (768, 512)
 """Ground pyramid level 0 is stored wrap-padded by 768 texels, the others by 512, so a
 band's footprint can be read without BORDER_WRAP (2x slower in OpenCV); larger
 footprints are split."""
-CANVAS_SCALE = 0.6
+CANVAS_SCALE = 0.5
 """The canvas (sky, ground, terrain) is drawn at this fraction of the frame's focal
 length and magnified by the final warp: half the pixels to texture and haze; the
 obstacles, drawn afterwards at full resolution, keep their exact edges."""
 HAZE_CHUNK_ROWS = 48
-"""Sky, clouds and haze are drawn in chunks of this many canvas rows, each only as wide
-as the frame reads there."""
+"""Sky, clouds and haze are drawn in chunks of rows, each only as wide as the frame reads
+there: at least this many rows, more the less the frame is rolled (CHUNK_COST_PX)."""
+CHUNK_COST_PX = 6000.0
+"""The calls of one chunk cost about as much as the work on this many canvas pixels: a
+chunk of h rows of a frame rolled by theta reads about h^2 |tan theta| pixels it need not
+(its slanted ends), so chunks are sqrt(CHUNK_COST_PX / |tan theta|) rows high."""
 MIN_BAND_ROWS = 6
 """Distance bands thinner than this take the next coarser pyramid level."""
 CLOUD_BASE_M = 1200.0
@@ -379,6 +383,20 @@ class Canvas:
     """The row where down = 0 (+-inf if no row is level)."""
     footprint: tuple[tuple[float, float], ...]
     """The frame's corners, a pixel out, in canvas pixels (a convex quad)."""
+    chunk_rows: int
+    """Height of the chunks of rows sky, clouds and haze are drawn in (CHUNK_COST_PX)."""
+    edges: tuple[tuple[float, float, float, float], ...] = ()
+    """The footprint's edges as (y_low, y_high, x at y_low, dx/dy), for :meth:`columns`."""
+
+    @staticmethod
+    def footprint_edges(poly) -> tuple[tuple[float, float, float, float], ...]:
+        out = []
+        for i in range(len(poly)):
+            (ax, ay), (bx, by) = poly[i], poly[(i + 1) % len(poly)]
+            if ay > by:
+                ax, ay, bx, by = bx, by, ax, ay
+            out.append((ay, by, ax, 0.0 if by == ay else (bx - ax) / (by - ay)))
+        return tuple(out)
 
     @property
     def height(self) -> int:
@@ -391,19 +409,21 @@ class Canvas:
     def columns(self, r0: int, r1: int) -> tuple[int, int]:
         """The columns [c0, c1) of rows [r0, r1) the final warp can read (the footprint
         with a 2-pixel margin): a rolled frame's canvas is its bounding box, and only this
-        part of it is drawn."""
-        poly = self.footprint
+        part of it is drawn. (Comparisons, not min/max calls: this runs for every chunk.)"""
         lo, hi = math.inf, -math.inf
-        for i in range(4):
-            (ax, ay), (bx, by) = poly[i], poly[(i + 1) % 4]
-            if ay > by:
-                ax, ay, bx, by = bx, by, ax, ay
-            ya, yb = max(ay, r0 - 1.0), min(by, r1 + 0.0)
-            if ya > yb:
+        y0, y1 = r0 - 1.0, float(r1)
+        for ya, yb, xa, slope in self.edges:
+            a = ya if ya > y0 else y0
+            b = yb if yb < y1 else y1
+            if a > b:
                 continue  # the edge does not reach these rows
-            for y in (ya, yb):
-                x = ax if by == ay else ax + (y - ay) / (by - ay) * (bx - ax)
-                lo, hi = min(lo, x), max(hi, x)
+            xa_, xb_ = xa + (a - ya) * slope, xa + (b - ya) * slope
+            if xa_ > xb_:
+                xa_, xb_ = xb_, xa_
+            if xa_ < lo:
+                lo = xa_
+            if xb_ > hi:
+                hi = xb_
         if lo > hi:
             return 0, 0
         return max(0, math.floor(lo) - 2), min(self.width, math.ceil(hi) + 3)
@@ -435,7 +455,13 @@ class PlaneTexture:
         # Pixel footprint on the plane at the row (geometric mean of along and across).
         inv = 1.0 / np.maximum(d, 1e-12)
         across = height_m * inv / canvas.f  # metres per pixel along the row
-        along = height_m * np.abs(np.gradient(inv)) if len(inv) > 1 else across  # per row, forward
+        if len(inv) > 1:  # per row, forward (np.gradient written out: 4x cheaper)
+            step = np.empty_like(inv)
+            step[1:-1] = 0.5 * (inv[2:] - inv[:-2])
+            step[0], step[-1] = inv[1] - inv[0], inv[-1] - inv[-2]
+            along = height_m * np.abs(step)
+        else:
+            along = across
         foot = np.where(good, np.sqrt(across * np.maximum(along, across)), np.inf)
         n_levels = len(self.pyramid)
         level = np.clip(np.floor(np.log2(np.maximum(foot / self.texel_m, 1e-9)) + 0.3), 0, n_levels - 1).astype(int)
@@ -522,8 +548,9 @@ class Sky:
         grad = (1.0 - w)[:, None] * SKY_HORIZON_BGR[None, :] + w[:, None] * SKY_ZENITH_BGR[None, :]
         sky = canvas.image[:v1]
         grad_u8 = _to_u8(grad)[:, None, :]
-        for r0 in range(0, v1, HAZE_CHUNK_ROWS):  # each row one colour, only where the frame reads it
-            r1 = min(v1, r0 + HAZE_CHUNK_ROWS)
+        step = canvas.chunk_rows
+        for r0 in range(0, v1, step):  # each row one colour, only where the frame reads it
+            r1 = min(v1, r0 + step)
             c0, c1 = canvas.columns(r0, r1)
             if c1 > c0:
                 cv2.resize(grad_u8[r0:r1], (c1 - c0, r1 - r0), dst=sky[r0:r1, c0:c1], interpolation=cv2.INTER_NEAREST)
@@ -549,8 +576,8 @@ class Sky:
             -ned_from_pix[2],
         ])
         self.clouds.draw(canvas, hom, 0, vb, rise, tmp)
-        for r0 in range(0, vb, HAZE_CHUNK_ROWS):  # the cloud opacity times (cloud - sky), added
-            r1 = min(vb, r0 + HAZE_CHUNK_ROWS)
+        for r0 in range(0, vb, step):  # the cloud opacity times (cloud - sky), added
+            r1 = min(vb, r0 + step)
             c0, c1 = canvas.columns(r0, r1)
             if c1 <= c0:
                 continue
@@ -605,8 +632,8 @@ class Ground:
         norm = np.sqrt(1.0 + xn[None, :] ** 2 + yn[:, None] ** 2)
         t_small = np.exp(-self.atmosphere.sigma_per_m * altitude_m * norm / down[va:, None]).astype(np.float32)
         t_map = cv2.resize(t_small, (len(us) * step, ch - va), interpolation=cv2.INTER_LINEAR)
-        for r0 in range(va, ch, HAZE_CHUNK_ROWS):
-            r1 = min(ch, r0 + HAZE_CHUNK_ROWS)
+        for r0 in range(va, ch, canvas.chunk_rows):
+            r1 = min(ch, r0 + canvas.chunk_rows)
             c0, c1 = canvas.columns(r0, r1)
             if c1 <= c0:
                 continue
@@ -701,7 +728,11 @@ class Background:
         # The horizon: down = 0. Sky above (down < 0), ground below.
         horizon_v = -a_d / b_d if abs(b_d) > 1e-12 else (math.inf if a_d < 0 else -math.inf)
         footprint = tuple((float(u) - x0, float(v) - y0) for u, v in cc.tolist())
-        canvas = Canvas(self._canvas[:ch, :cw], f, cx_c, cy_c, ned_from_pix, down, horizon_v, footprint)
+        (ax, ay), (bx, by) = footprint[0], footprint[1]  # the frame's top edge
+        slant = min(abs(by - ay), abs(bx - ax)) / max(abs(by - ay), abs(bx - ax), 1e-9)  # |tan| of the roll
+        chunk = ch if slant < 1e-9 else max(HAZE_CHUNK_ROWS, min(ch, int(math.sqrt(CHUNK_COST_PX / slant))))
+        canvas = Canvas(self._canvas[:ch, :cw], f, cx_c, cy_c, ned_from_pix, down, horizon_v, footprint, chunk,
+                        Canvas.footprint_edges(footprint))
         self.sky.draw(canvas, altitude_m, north_m, east_m, self._tmp, self._tmp2)
         self.ground.draw(canvas, altitude_m, north_m, east_m, self._air)
         if self.terrain is not None:
