@@ -123,7 +123,7 @@ class _Piece:
 
 
 _Deferred = tuple[CapsuleNode, float, float, float, float, float, float, float, float]
-"""A run stepped over whole (module docstring), to be opened by :meth:`_WallWalk._refine`
+"""A run stepped over whole (module docstring), to be opened by :meth:`_PieceExtent._refine`
 if its bearing bound could move an extreme in the FOV: (node, u0, raw0, rho0, u1, raw1,
 rho1, lo_bound, hi_bound), the unwrapped bearing, the bearing as atan2 gives it and the
 range of the run's first vertex, the same for its last vertex, and bounds on the
@@ -132,16 +132,16 @@ unpacked whole in one place: a record costs about four times as much to build, w
 made ``measure`` 10 % slower on the sine-wall scenes of ``scripts/bench_geometry.py``."""
 
 
-class _WallWalk:
-    """Cuts one polyline into :class:`_Piece` s inside the detection disc (module docstring)."""
+class _PieceExtent:
+    """The pieces of one polyline as :func:`_walk_wall` finds them: the open piece's
+    unwrapped bearing and extent as the walk moves along it, the runs it stepped over,
+    opened when the piece closes if they could move an extreme in the FOV, and the closed
+    pieces (module docstring)."""
 
-    __slots__ = (
-        "poly", "mn", "me", "r_det", "psi", "fov", "pieces", "in_piece",
-        "raw", "u", "lo", "hi", "start", "deferred",
-    )
+    __slots__ = ("poly", "mn", "me", "psi", "fov", "pieces", "in_piece", "raw", "u", "lo", "hi", "start", "deferred")
 
-    def __init__(self, poly: Polyline, mn: float, me: float, r_det: float, psi: float, fov: float) -> None:
-        self.poly, self.mn, self.me, self.r_det, self.psi, self.fov = poly, mn, me, r_det, psi, fov
+    def __init__(self, poly: Polyline, mn: float, me: float, psi: float, fov: float) -> None:
+        self.poly, self.mn, self.me, self.psi, self.fov = poly, mn, me, psi, fov
         self.pieces: list[_Piece] = []
         self.in_piece = False
         self.raw = self.u = self.lo = self.hi = 0.0
@@ -149,7 +149,6 @@ class _WallWalk:
         """(unwrapped bearing, range, segment) of the open piece's start."""
         self.deferred: list[_Deferred] = []
 
-    # -- one piece ---------------------------------------------------------------------
     def begin(self, pn: float, pe: float, seg: int) -> None:
         raw = _atan2(pe, pn)
         self.raw = self.u = self.lo = self.hi = raw
@@ -237,93 +236,97 @@ class _WallWalk:
                     clo, chi = blo, bhi  # aircraft inside the child's capsule: keep the parent's bound
                 stack.append((child, ua, rawa, rhoa, ub, rawb, rhob, clo, chi))
 
-    # -- the whole polyline --------------------------------------------------------------
-    def run(self, cut: tuple[CapsuleNode, ...]) -> list[_Piece]:
-        """Walk the polyline, starting from ``cut`` (see :func:`_cut`), in order."""
-        poly, mn, me, r_det = self.poly, self.mn, self.me, self.r_det
-        north, east, segments = poly.north, poly.east, poly.segments
-        r2 = r_det * r_det
-        pn, pe = north[0] - mn, east[0] - me
-        if _hypot(pn, pe) <= r_det:
-            self.begin(pn, pe, 0)  # a real wall end inside the disc
-        stack = list(reversed(cut))
-        while stack:
-            node = stack.pop()
-            inflation = node.inflation_m
-            dn = node.d_n
-            de = node.d_e
-            wn = mn - node.a_n
-            we = me - node.a_e
-            t = (wn * dn + we * de) * node.inv_len2
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            qn = wn - t * dn
-            qe = we - t * de
-            gap = _sqrt(qn * qn + qe * qe)  # distance to the chord
-            if not self.in_piece:
-                if gap - inflation > r_det:
-                    continue  # wholly outside the disc
-            elif gap > inflation:
-                rho_a = _hypot(wn, we)
-                bn, be = north[node.i1] - mn, east[node.i1] - me
-                rho_b = _hypot(bn, be)
-                if (rho_a if rho_a > rho_b else rho_b) + inflation <= r_det:
-                    # Wholly inside, aircraft outside the capsule: step over the run.
-                    u0, raw0 = self.u, self.raw
-                    self.extend(bn, be)
-                    if inflation > 0.0:
-                        aa, ab = _asin(inflation / rho_a), _asin(inflation / rho_b)
-                        u1 = self.u
-                        blo = u0 - aa if u0 - aa < u1 - ab else u1 - ab
-                        bhi = u0 + aa if u0 + aa > u1 + ab else u1 + ab
-                        if blo < self.lo or bhi > self.hi:
-                            self.deferred.append((node, u0, raw0, rho_a, u1, self.raw, rho_b, blo, bhi))
-                    continue
-            if node.left is not None and node.right is not None:
-                stack.append(node.right)
-                stack.append(node.left)
+
+def _walk_wall(piece: _PieceExtent, cut: tuple[CapsuleNode, ...], r_det: float) -> list[_Piece]:
+    """Cut ``piece.poly`` into :class:`_Piece` s inside the detection disc (module
+    docstring): descend its capsule hierarchy from ``cut`` (see :func:`_cut`) in polyline
+    order and find where it enters and leaves the disc; ``piece`` keeps the bearings along
+    each piece. (A function, not a second object per wall per frame: that cost 4 % on
+    the scenes of straight walls in ``scripts/bench_geometry.py``.)"""
+    poly, mn, me = piece.poly, piece.mn, piece.me
+    north, east, segments = poly.north, poly.east, poly.segments
+    r2 = r_det * r_det
+    pn, pe = north[0] - mn, east[0] - me
+    if _hypot(pn, pe) <= r_det:
+        piece.begin(pn, pe, 0)  # a real wall end inside the disc
+    stack = list(reversed(cut))
+    while stack:
+        node = stack.pop()
+        inflation = node.inflation_m
+        dn = node.d_n
+        de = node.d_e
+        wn = mn - node.a_n
+        we = me - node.a_e
+        t = (wn * dn + we * de) * node.inv_len2
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        qn = wn - t * dn
+        qe = we - t * de
+        gap = _sqrt(qn * qn + qe * qe)  # distance to the chord
+        if not piece.in_piece:
+            if gap - inflation > r_det:
+                continue  # wholly outside the disc
+        elif gap > inflation:
+            rho_a = _hypot(wn, we)
+            bn, be = north[node.i1] - mn, east[node.i1] - me
+            rho_b = _hypot(bn, be)
+            if (rho_a if rho_a > rho_b else rho_b) + inflation <= r_det:
+                # Wholly inside, aircraft outside the capsule: step over the run.
+                u0, raw0 = piece.u, piece.raw
+                piece.extend(bn, be)
+                if inflation > 0.0:
+                    aa, ab = _asin(inflation / rho_a), _asin(inflation / rho_b)
+                    u1 = piece.u
+                    blo = u0 - aa if u0 - aa < u1 - ab else u1 - ab
+                    bhi = u0 + aa if u0 + aa > u1 + ab else u1 + ab
+                    if blo < piece.lo or bhi > piece.hi:
+                        piece.deferred.append((node, u0, raw0, rho_a, u1, piece.raw, rho_b, blo, bhi))
                 continue
-            for k in range(node.i0, node.i1):
-                # Segment k against the circle |a + t d - M| = r_det, t in [0, 1].
-                an, ae, dn, de, inv = segments[k]
-                fn = an - mn
-                fe = ae - me
-                b = fn * dn + fe * de
-                c = fn * fn + fe * fe - r2
-                if self.in_piece:
-                    bn, be = fn + dn, fe + de
-                    if bn * bn + be * be <= r2:
-                        self.extend(bn, be)  # still inside at the segment's end
-                        continue
-                    a = dn * dn + de * de
-                    disc = b * b - a * c
-                    t = (-b + _sqrt(disc)) / a if disc > 0.0 else 0.0
-                    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-                    pn, pe = fn + t * dn, fe + t * de
-                    self.extend(pn, pe)
-                    self.end(pn, pe, k)  # leaves through the circle
+        if node.left is not None and node.right is not None:
+            stack.append(node.right)
+            stack.append(node.left)
+            continue
+        for k in range(node.i0, node.i1):
+            # Segment k against the circle |a + t d - M| = r_det, t in [0, 1].
+            an, ae, dn, de, inv = segments[k]
+            fn = an - mn
+            fe = ae - me
+            b = fn * dn + fe * de
+            c = fn * fn + fe * fe - r2
+            if piece.in_piece:
+                bn, be = fn + dn, fe + de
+                if bn * bn + be * be <= r2:
+                    piece.extend(bn, be)  # still inside at the segment's end
                     continue
-                if b >= 0.0 and c > 0.0:
-                    continue  # starts outside and moves away: cannot enter
                 a = dn * dn + de * de
                 disc = b * b - a * c
-                if disc < 0.0:
-                    continue
-                sq = _sqrt(disc)
-                t1 = (-b - sq) / a
-                t2 = (-b + sq) / a
-                if t1 > 1.0 or t2 < 0.0:
-                    continue
-                t = t1 if t1 > 0.0 else 0.0
-                self.begin(fn + t * dn, fe + t * de, k)  # enters through the circle
-                if t2 >= 1.0:
-                    self.extend(fn + dn, fe + de)
-                else:
-                    pn, pe = fn + t2 * dn, fe + t2 * de
-                    self.extend(pn, pe)
-                    self.end(pn, pe, k)
-        if self.in_piece:
-            self.end(north[-1] - mn, east[-1] - me, len(segments) - 1)  # a real wall end
-        return self.pieces
+                t = (-b + _sqrt(disc)) / a if disc > 0.0 else 0.0
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                pn, pe = fn + t * dn, fe + t * de
+                piece.extend(pn, pe)
+                piece.end(pn, pe, k)  # leaves through the circle
+                continue
+            if b >= 0.0 and c > 0.0:
+                continue  # starts outside and moves away: cannot enter
+            a = dn * dn + de * de
+            disc = b * b - a * c
+            if disc < 0.0:
+                continue
+            sq = _sqrt(disc)
+            t1 = (-b - sq) / a
+            t2 = (-b + sq) / a
+            if t1 > 1.0 or t2 < 0.0:
+                continue
+            t = t1 if t1 > 0.0 else 0.0
+            piece.begin(fn + t * dn, fe + t * de, k)  # enters through the circle
+            if t2 >= 1.0:
+                piece.extend(fn + dn, fe + de)
+            else:
+                pn, pe = fn + t2 * dn, fe + t2 * de
+                piece.extend(pn, pe)
+                piece.end(pn, pe, k)
+    if piece.in_piece:
+        piece.end(north[-1] - mn, east[-1] - me, len(segments) - 1)  # a real wall end
+    return piece.pieces
 
 
 _CUT_CELL_M = 4.0
@@ -434,7 +437,7 @@ class GeometricSensor:
             cut = cuts[key] = _cut(poly, key[0], key[1], self._r_det)
         best = None
         best_nose = math.inf
-        for piece in _WallWalk(poly, mn, me, self._r_det, psi, fov).run(cut):
+        for piece in _walk_wall(_PieceExtent(poly, mn, me, psi, fov), cut, self._r_det):
             lo, hi = piece.lo_rad - psi, piece.hi_rad - psi
             for k in range(_ceil((lo - fov) / _TWO_PI), _floor((hi + fov) / _TWO_PI) + 1):
                 off = _TWO_PI * k
