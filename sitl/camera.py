@@ -106,7 +106,8 @@ TEXTURE_NEAR_M = 1.0
 """Texture warps are drawn only on the part of a surface at least this far in front."""
 MASK_INSET_PX = 0.7
 """OpenCV's plain polygon fill takes pixels whose centre is up to 0.69 px outside the
-polygon (measured); a texture's mask is such a fill, its silhouette edges moved in this far."""
+polygon (measured); a texture's mask is such a fill, so its quad keeps this much more
+than scenery.TEXTURE_MARGIN_PX from silhouette edges."""
 _CAMERA_FROM_BODY = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Rows: camera x, y, z in body axes (camera x = body y, y = body z, z = body x)."""
 
@@ -329,17 +330,21 @@ class _Surface:
     """A planar textured quad drawn after its polygon's flat fill (textured scene)."""
 
     texture: scenery.SurfaceTexture
-    corners_cam: np.ndarray  # (4, 3): bottom at s0, bottom at s1, top at s1, top at s0
+    corners_cam: tuple[Vec3, Vec3, Vec3, Vec3]  # bottom at s0, bottom at s1, top at s1, top at s0
     s0_m: float
     s1_m: float
     height_m: float
-    silhouette: np.ndarray  # (4,) bool: bottom, s1 side, top, s0 side
+    silhouette: tuple[bool, bool, bool, bool]  # bottom, s1 side, top, s0 side
     shade: tuple[float, float]  # (brightness factor, haze transmittance)
 
 
-def _surface_quad(texture: scenery.SurfaceTexture, bottom0: np.ndarray, bottom1: np.ndarray, top1: np.ndarray,
-                  top0: np.ndarray, s0_m: float, s1_m: float, height_m: float,
-                  silhouette: tuple[bool, bool, bool, bool], shade: tuple[float, float]) -> _Surface | None:
+Vec3 = list[float]
+"""A camera-frame point as plain floats (four corners are cheaper without numpy)."""
+
+
+def _surface_quad(texture: scenery.SurfaceTexture, bottom0: Vec3, bottom1: Vec3, top1: Vec3, top0: Vec3,
+                  s0_m: float, s1_m: float, height_m: float, silhouette: tuple[bool, bool, bool, bool],
+                  shade: tuple[float, float]) -> _Surface | None:
     """The textured quad of a planar patch, cut to its part TEXTURE_NEAR_M or more in
     front of the camera (depth is linear along the patch); None if nothing is left."""
     lo, hi = 0.0, 1.0
@@ -352,15 +357,15 @@ def _surface_quad(texture: scenery.SurfaceTexture, bottom0: np.ndarray, bottom1:
             hi = min(hi, (TEXTURE_NEAR_M - za) / (zb - za))
     if hi - lo < 1e-6:
         return None
-    sil = np.array(silhouette, dtype=bool)
     if lo > 0.0 or hi < 1.0:
-        b0, b1 = bottom0 + lo * (bottom1 - bottom0), bottom0 + hi * (bottom1 - bottom0)
-        t0, t1 = top0 + lo * (top1 - top0), top0 + hi * (top1 - top0)
-        s_a, s_b = s0_m + lo * (s1_m - s0_m), s0_m + hi * (s1_m - s0_m)
-        sil[3] &= lo == 0.0
-        sil[1] &= hi == 1.0
-        bottom0, bottom1, top1, top0, s0_m, s1_m = b0, b1, t1, t0, s_a, s_b
-    return _Surface(texture, np.array([bottom0, bottom1, top1, top0]), s0_m, s1_m, height_m, sil, shade)
+        def at(p: Vec3, q: Vec3, f: float) -> Vec3:
+            return [p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1]), p[2] + f * (q[2] - p[2])]
+
+        bottom0, bottom1 = at(bottom0, bottom1, lo), at(bottom0, bottom1, hi)
+        top0, top1 = at(top0, top1, lo), at(top0, top1, hi)
+        s0_m, s1_m = s0_m + lo * (s1_m - s0_m), s0_m + hi * (s1_m - s0_m)
+        silhouette = (silhouette[0], silhouette[1] and hi == 1.0, silhouette[2], silhouette[3] and lo == 0.0)
+    return _Surface(texture, (bottom0, bottom1, top1, top0), s0_m, s1_m, height_m, silhouette, shade)
 
 
 Polygon = tuple[np.ndarray, np.ndarray, tuple[float, ...], tuple[_Surface, ...]]
@@ -442,7 +447,7 @@ class _SurfaceTexturer:
     def __init__(self, intrinsics: Intrinsics, airlight_bgr: np.ndarray):
         self.intrinsics = intrinsics
         self.width_px, self.height_px = intrinsics.width_px, intrinsics.height_px
-        self._airlight_bgr = airlight_bgr
+        self._airlight_bgr = tuple(float(c) for c in airlight_bgr)
         self._bufs = [np.empty(0, np.uint8), np.empty(0, np.uint8)]
         self._mask_buf = np.empty(0, np.uint8)
 
@@ -453,7 +458,7 @@ class _SurfaceTexturer:
         Small-matrix work is in plain floats (four vertices are cheaper without numpy)."""
         k = self.intrinsics
         fx, fy, cx, cy = float(k.fx), float(k.fy), float(k.cx), float(k.cy)
-        corners = surf.corners_cam.tolist()
+        corners = surf.corners_cam
         quad = [(fx * x / z + cx, fy * y / z + cy) for x, y, z in corners]
         us, vs = [p[0] for p in quad], [p[1] for p in quad]
         if min(max(us) - min(us), max(vs) - min(vs)) < scenery.TEXTURE_MIN_PX or max(us) < 0 or max(vs) < 0 or \
@@ -479,10 +484,12 @@ class _SurfaceTexturer:
         inv = _texture_from_image(quad, c0, c1, rz)
         if inv is None:
             return
-        # The quad with silhouette edges moved in and shared ones out, back in texture
-        # coordinates: the texture rectangle inside it; and of that only what the image
-        # shows (the quad clipped to the image, back in texture coordinates).
-        inner = _inner_quad(quad, [scenery.TEXTURE_MARGIN_PX if f else -1.0 for f in surf.silhouette])
+        # The quad with silhouette edges moved in (the margin, and the mask's reach beyond
+        # its quad) and shared ones out, back in texture coordinates: the texture rectangle
+        # inside it; and of that only what the image shows (the quad clipped to the image,
+        # back in texture coordinates).
+        margin = scenery.TEXTURE_MARGIN_PX + MASK_INSET_PX
+        inner = _inner_quad(quad, [margin if f else -1.0 for f in surf.silhouette])
         seen = _clip_to_rect(quad, -1.0, -1.0, float(self.width_px), float(self.height_px))
         if inner is None or len(seen) < 3:
             return
@@ -513,12 +520,7 @@ class _SurfaceTexturer:
             if abs(w) < 1e-12:
                 return
             rect.append(((f00 * tj + f01 * ti + f02) / w, (f10 * tj + f11 * ti + f12) / w))
-        # Its silhouette edges moved in by MASK_INSET_PX: the mask (a plain polygon fill) then
-        # takes no pixel nearer the silhouette than the rectangle is.
-        inset = _inner_quad(rect, [MASK_INSET_PX if f else 0.0 for f in surf.silhouette])
-        if inset is None:
-            return
-        xs, ys = [p[0] for p in inset], [p[1] for p in inset]
+        xs, ys = [p[0] for p in rect], [p[1] for p in rect]
         bx0, by0 = max(0, int(math.floor(min(xs)))), max(0, int(math.floor(min(ys))))
         bx1 = min(self.width_px, int(math.ceil(max(xs))) + 1)
         by1 = min(self.height_px, int(math.ceil(max(ys))) + 1)
@@ -535,9 +537,9 @@ class _SurfaceTexturer:
         gain = factor * t
         crop = self._scratch(0, ci1 - ci0 + 1, cj1 - cj0 + 1)
         cv2.convertScaleAbs(tex[ci0:ci1 + 1, cj0:cj1 + 1], dst=crop, alpha=gain)
-        mean_b, mean_g, mean_r = (min(255.0, gain * float(c)) for c in surf.texture.mean_bgr)
+        mean_b, mean_g, mean_r = (min(255.0, gain * c) for c in surf.texture.mean_bgr.tolist())
         flat = (mean_b, mean_g, mean_r, 0.0)
-        off_b, off_g, off_r = (round(float(c)) for c in (1.0 - t) * self._airlight_bgr)
+        off_b, off_g, off_r = (round((1.0 - t) * c) for c in self._airlight_bgr)
         # ROI pixel -> image pixel -> texture -> crop pixel.
         a0, a1, a2 = h00 - cj0 * h20, h01 - cj0 * h21, h02 - cj0 * h22
         b0, b1, b2 = h10 - ci0 * h20, h11 - ci0 * h21, h12 - ci0 * h22
@@ -552,8 +554,8 @@ class _SurfaceTexturer:
         # the pixels that map into the crop, is 2x slower for three channels).
         mask = self._mask_scratch(bh, bw)
         mask[:] = 0
-        corners = np.rint((np.array(inset) - (bx0, by0)) * _SCALE).astype(np.int32)
-        cv2.fillConvexPoly(mask, corners, 255, cv2.LINE_8, _SHIFT)
+        fixed = np.array([(round((x - bx0) * _SCALE), round((y - by0) * _SCALE)) for x, y in rect], np.int32)
+        cv2.fillConvexPoly(mask, fixed, 255, cv2.LINE_8, _SHIFT)
         cv2.copyTo(warped, mask, img[by0:by1, bx0:bx1])
 
     def _scratch(self, which: int, h: int, w: int) -> np.ndarray:
@@ -657,7 +659,8 @@ class _CylinderPolygons:
         textured = self.shading.textured
         texture = self.shading.cylinder_texture(r) if textured else None
         # Distance round the surface, increasing left to right in the image (for the texture).
-        s_arc = -r * np.unwrap(np.arctan2(near_e - cyl.east_m, near_n - cyl.north_m)) if textured else None
+        s_arc = (-r * np.unwrap(np.arctan2(near_e - cyl.east_m, near_n - cyl.north_m))).tolist() if textured else None
+        bottom_l, top_l = (cam_bottom.tolist(), cam_top.tolist()) if textured else ([], [])
         polys: list[Polygon] = []
         for s in range(n_strips):
             i0, i1 = bounds[s], bounds[s + 1]
@@ -676,8 +679,7 @@ class _CylinderPolygons:
             flags[len(pts) - 1] = _SILHOUETTE if s == 0 else _SHARED  # side at the arc's start
             surf = None
             if shade is not None and texture is not None and s_arc is not None:
-                surf = _surface_quad(texture, cam_bottom[i0], cam_bottom[i1], cam_top[i1], cam_top[i0],
-                                     float(s_arc[i0]), float(s_arc[i1]), h,
+                surf = _surface_quad(texture, bottom_l[i0], bottom_l[i1], top_l[i1], top_l[i0], s_arc[i0], s_arc[i1], h,
                                      (True, s == n_strips - 1, not above_top, s == 0), shade)
             polys.append((pts, flags, colour, () if surf is None else (surf,)))
         if above_top:
@@ -746,9 +748,11 @@ class _WallPolygons:
             bottom = (np.column_stack([pts + cam, np.zeros(len(pts))]) - origin) @ rot.T
             top = bottom + up
             s_along = None
+            bottom_l, top_l = [], []
             if texture is not None:  # distance along the wall of each vertex
                 run_s0 = wall.s0_m[idx[run[0]]] + t_lo[run[0]] * math.sqrt(qa[run[0]])
-                s_along = run_s0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+                s_along = (run_s0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])).tolist()
+                bottom_l, top_l = bottom.tolist(), top.tolist()
             for (i0, i1), start_cut, end_cut in zip(bounds, cut[:-1], cut[1:], strict=True):
                 if not ahead[i0:i1 + 1].any():
                     continue  # wholly behind the aircraft: outside any field of view < 180 deg
@@ -767,8 +771,8 @@ class _WallPolygons:
                 if shade is not None and texture is not None and s_along is not None and \
                         i1 - i0 <= MAX_TEXTURED_SEGMENTS:
                     for j in range(i0, i1):
-                        surf = _surface_quad(texture, bottom[j], bottom[j + 1], top[j + 1], top[j],
-                                             float(s_along[j]), float(s_along[j + 1]), wall.height_m,
+                        surf = _surface_quad(texture, bottom_l[j], bottom_l[j + 1], top_l[j + 1], top_l[j],
+                                             s_along[j], s_along[j + 1], wall.height_m,
                                              (True, j + 1 == i1 and not end_cut, True, j == i0 and not start_cut),
                                              shade)
                         if surf is not None:
