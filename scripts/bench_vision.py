@@ -48,7 +48,7 @@ from companion import config as cfg  # noqa: E402
 from companion.config import load_config  # noqa: E402
 from companion.vision import CameraModel, VisionPipeline  # noqa: E402
 from sitl import sim  # noqa: E402
-from sitl.camera import CameraPose, Renderer  # noqa: E402
+from sitl.camera import CameraPose, Renderer, VisionSensor  # noqa: E402
 from sitl.vision_eval import EFFECTS, random_scene  # noqa: E402
 from sitl.world import World  # noqa: E402
 
@@ -166,22 +166,47 @@ def main() -> int:
 
 def textured_simulation() -> tuple[float, float]:
     """The in-process vision simulation on the textured scene (module docstring); returns
-    the slowest run's real-time factors (wall-clock, CPU)."""
+    the slowest run's real-time factors (wall-clock, CPU). Each run's CPU time per camera
+    frame is split into the render, the pipeline and the rest (dynamics, brain, logging),
+    and the multiple of real time at 30 fps that this budget allows is printed beside it."""
     print(f"  in-process textured vision simulation, 30 fps camera, first {SIM_S:g} s of each:")
     worst_wall, worst_cpu = math.inf, math.inf
     for name in SIM_CONFIGS:
         config = load_config(ROOT / "configs" / name, {
             "sensor.kind": "vision", "camera.frame_rate_hz": 30, "camera.scene": "textured",
             "sim.duration_s": SIM_S})
+        sensor = VisionSensor(config, World.from_config(config.world, config.vehicle.altitude_m))
+        spent = {"render": 0.0, "pipeline": 0.0, "frames": 0}
+        sensor.renderer.render = _timed(sensor.renderer.render, spent, "render")  # type: ignore[method-assign]
+        sensor.pipeline.process = _timed(sensor.pipeline.process, spent, "pipeline")  # type: ignore[method-assign]
         c0 = time.process_time()
-        result = sim.run(config)
+        result = sim.run(config, sensor)
         cpu = time.process_time() - c0
         wall_x, cpu_x = result.sim_time_s / result.wall_time_s, result.sim_time_s / cpu
         worst_wall, worst_cpu = min(worst_wall, wall_x), min(worst_cpu, cpu_x)
+        n = max(1, int(spent["frames"]))
+        render_ms, pipe_ms = 1e3 * spent["render"] / n, 1e3 * spent["pipeline"] / n
+        rest_ms = 1e3 * cpu / n - render_ms - pipe_ms
         print(f"    {name:32s}{result.sim_time_s:6.1f} s simulated: {wall_x:5.1f} x real time "
-              f"(cpu {cpu_x:5.1f} x)")
-    print(f"    slowest{'':25s}{worst_wall:5.1f} x real time (cpu {worst_cpu:5.1f} x)  (target >= 15 x)")
+              f"(cpu {cpu_x:5.1f} x); per frame: render {render_ms:.2f} + pipeline {pipe_ms:.2f} + rest "
+              f"{rest_ms:.2f} ms = {render_ms + pipe_ms + rest_ms:.2f} ms, "
+              f"{1e3 / (30.0 * (render_ms + pipe_ms + rest_ms)):.1f} x at 30 fps")
+    print(f"    slowest{'':25s}{worst_wall:5.1f} x real time (cpu {worst_cpu:5.1f} x)  (target >= 15 x: "
+          f"{1e3 / (30.0 * 15.0):.2f} ms a frame for render, pipeline and the rest)")
     return worst_wall, worst_cpu
+
+
+def _timed(fn, spent: dict, key: str):
+    """``fn`` with its CPU time added to ``spent[key]`` (and, for the render, a frame counted)."""
+    def call(*args, **kwargs):
+        c0 = time.process_time()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            spent[key] += time.process_time() - c0
+            if key == "render":
+                spent["frames"] += 1
+    return call
 
 
 if __name__ == "__main__":
