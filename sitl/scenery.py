@@ -60,7 +60,7 @@ GROUND_PAD_TEXELS = (768, 512)
 """Ground pyramid level 0 is stored wrap-padded by 768 texels, the others by 512, so a
 band's footprint can be read without BORDER_WRAP (2x slower in OpenCV); larger
 footprints are split."""
-CANVAS_SCALE = 0.5
+CANVAS_SCALE = 0.6
 """The canvas (sky, ground, terrain) is drawn at this fraction of the frame's focal
 length and magnified by the final warp: half the pixels to texture and haze; the
 obstacles, drawn afterwards at full resolution, keep their exact edges."""
