@@ -44,7 +44,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -385,12 +385,12 @@ class Canvas:
     """The frame's corners, a pixel out, in canvas pixels (a convex quad)."""
     chunk_rows: int
     """Height of the chunks of rows sky, clouds and haze are drawn in (CHUNK_COST_PX)."""
-    edges: tuple[tuple[float, float, float, float], ...] = ()
-    """The footprint's edges as (y_low, y_high, x at y_low, dx/dy), for :meth:`columns`."""
 
-    @staticmethod
-    def footprint_edges(poly) -> tuple[tuple[float, float, float, float], ...]:
+    @cached_property
+    def edges(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The footprint's edges as (y_low, y_high, x at y_low, dx/dy), for :meth:`columns`."""
         out = []
+        poly = self.footprint
         for i in range(len(poly)):
             (ax, ay), (bx, by) = poly[i], poly[(i + 1) % len(poly)]
             if ay > by:
@@ -731,8 +731,7 @@ class Background:
         (ax, ay), (bx, by) = footprint[0], footprint[1]  # the frame's top edge
         slant = min(abs(by - ay), abs(bx - ax)) / max(abs(by - ay), abs(bx - ax), 1e-9)  # |tan| of the roll
         chunk = ch if slant < 1e-9 else max(HAZE_CHUNK_ROWS, min(ch, int(math.sqrt(CHUNK_COST_PX / slant))))
-        canvas = Canvas(self._canvas[:ch, :cw], f, cx_c, cy_c, ned_from_pix, down, horizon_v, footprint, chunk,
-                        Canvas.footprint_edges(footprint))
+        canvas = Canvas(self._canvas[:ch, :cw], f, cx_c, cy_c, ned_from_pix, down, horizon_v, footprint, chunk)
         self.sky.draw(canvas, altitude_m, north_m, east_m, self._tmp, self._tmp2)
         self.ground.draw(canvas, altitude_m, north_m, east_m, self._air)
         if self.terrain is not None:
