@@ -96,6 +96,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -396,6 +397,112 @@ def continuing_wall(
 # --------------------------------------------------------------------------- the brain
 
 
+AvoidLaw = Callable[[VehicleState, ObstacleObservation, int, float, float], float]
+"""The brain's roll command for a target's guided edge: (state, observation, side, eta_d,
+heading turned since it was seen) -> roll, rad."""
+
+
+class EndRounder:
+    """A followed wall's real end: placed in the world frame from its fixes (foot fixes
+    averaged with inverse-variance weights, an exact edge range replacing them), then
+    rounded as a cylinder of radius R_e = r_det |sin eta_d_wall| cos(eta_d_cyl) (module
+    docstring, "Wall ends and corners"). ``end`` is None while no end is being rounded."""
+
+    def __init__(self, config: MissionConfig):
+        self._config = config
+        g = config.guidance
+        self.radius_m = gd.wall_standoff_m(config.sensor.detection_range_m, g.eta_d_wall_rad) * math.cos(
+            g.eta_d_cylinder_rad)
+        """R_e: the cylinder law's steady orbit R_e / cos(eta_d_cyl) is the wall standoff."""
+        self.end: WallEnd | None = None
+
+    def place(self, state: VehicleState, ob: ObstacleObservation, side: int, events: list[str]) -> None:
+        """Place (or refine) the wall's real end in the world when its guided edge is one."""
+        fix = real_end_fix(ob, side)
+        if fix is None:
+            return
+        rng, sigma = fix
+        lam = state.heading_rad + guided_edge_rad(ob, side)
+        n, e = state.north_m + rng * math.cos(lam), state.east_m + rng * math.sin(lam)
+        end = self.end
+        if end is None:
+            weight = math.inf if sigma is None else 1.0 / max(sigma * sigma, 1e-12)
+            self.end = WallEnd(ob.track_id, n, e, weight)
+            standoff = self.radius_m / math.cos(self._config.guidance.eta_d_cylinder_rad)
+            events.append(
+                f"obstacle {ob.track_id}: its guided edge is the wall's real end, {rng:.1f} m away: rounding it as a "
+                f"point obstacle at the wall standoff {standoff:.1f} m"
+            )
+        elif sigma is None:
+            end.north_m, end.east_m, end.weight = n, e, math.inf
+        elif math.isfinite(end.weight):
+            w = 1.0 / max(sigma * sigma, 1e-12)
+            total = end.weight + w
+            end.north_m += (n - end.north_m) * w / total
+            end.east_m += (e - end.east_m) * w / total
+            end.weight = total
+
+    def wall_beyond(self, state: VehicleState, ob: ObstacleObservation, side: int) -> bool:
+        """Is the wall seen past the rounded end's circle on the passing side? Its guided edge
+        is then the virtual obstacle (not an end, not the image border) beyond the circle's
+        tangent: the end has been rounded to the wall's far face (or the wall, seen end-on,
+        runs on behind it), and orbiting on would cross the wall, so the wall law resumes."""
+        assert self.end is not None
+        if ob.left_real_end if side > 0 else ob.right_real_end:
+            return False
+        if ob.left_clipped if side > 0 else ob.right_clipped:
+            return False
+        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (self.end.north_m, self.end.east_m),
+                          self.radius_m, side)
+        return side * (guided_edge_rad(ob, side) - (tan.eta_end_rad - side * tan.half_width_rad)) < 0.0
+
+    def observation(self, state: VehicleState, side: int, seen: ObstacleObservation | None) -> ObstacleObservation:
+        """The wall target while its end is rounded: its guided edge on the tangent to the
+        circle R_e about the end, the far edge the wall's (if seen) or the circle's."""
+        end = self.end
+        assert end is not None
+        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (end.north_m, end.east_m),
+                          self.radius_m, side)
+        edge = tan.eta_end_rad - side * tan.half_width_rad
+        far = tan.eta_end_rad + side * tan.half_width_rad
+        far_clipped = False
+        if seen is not None:
+            seen_far = seen.right_bearing_rad if side > 0 else seen.left_bearing_rad
+            if (seen_far - far) * side > 0.0:
+                far, far_clipped = seen_far, seen.right_clipped if side > 0 else seen.left_clipped
+        left, right = (edge, far) if side > 0 else (far, edge)
+        return ObstacleObservation(
+            end.track_id, ObstacleKind.WALL, min(left, right), max(left, right),
+            left_clipped=side < 0 and far_clipped, right_clipped=side > 0 and far_clipped,
+            wall_relative_heading_rad=seen.wall_relative_heading_rad if seen is not None else None,
+        )
+
+    def round(self, state: VehicleState, side: int, eta_d: float, law: AvoidLaw) -> tuple[float, float]:
+        """(roll, guided edge bearing) rounding the placed end as a cylinder of radius R_e,
+        ``law`` the brain's roll command for an edge (:meth:`Brain._avoid`)."""
+        end = self.end
+        assert end is not None
+        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (end.north_m, end.east_m),
+                          self.radius_m, side)
+        edge = tan.eta_end_rad - side * tan.half_width_rad
+        if tan.tangent_range_m <= 0.0:  # inside the circle: turn away as hard as allowed
+            return -side * self._config.autopilot.roll_limit_rad, edge
+        cyl = ObstacleObservation(
+            end.track_id, ObstacleKind.CYLINDER, edge if side > 0 else tan.eta_end_rad - tan.half_width_rad,
+            tan.eta_end_rad + tan.half_width_rad if side > 0 else edge,
+            left_range_m=tan.tangent_range_m, right_range_m=tan.tangent_range_m,
+        )
+        roll = law(state, cyl, side, eta_d, 0.0)
+        if side * edge > 0.0:
+            # The tangent lies on the passing side of the nose: the straight line misses the
+            # circle, and at zero roll eq (6) moves the edge toward eta_d on its own
+            # (eta_hat_dot = V sin(eta_hat) / rho_hat, of the sign of side), so W = s^2 / 2
+            # decreases without turning away from the end. Only turns toward it are kept:
+            # the end met along the wall is rounded from the wall standoff without a swing.
+            roll = side * max(side * roll, 0.0)
+        return roll, edge
+
+
 class Brain:
     """Mode manager + guidance: measurements and vehicle state in, roll setpoint out.
 
@@ -424,12 +531,8 @@ class Brain:
         self._prev_heading_rad: float | None = None
         self._unreachable_said = False
         """The last waypoint was reported unreachable (said once; the obstacle is orbited)."""
-        self._end: WallEnd | None = None
+        self._ends = EndRounder(config)
         """The wall target's real end being rounded, once its guided edge was seen to be one."""
-        g = config.guidance
-        self._end_radius_m = gd.wall_standoff_m(config.sensor.detection_range_m, g.eta_d_wall_rad) * math.cos(
-            g.eta_d_cylinder_rad)
-        """R_e: the cylinder law's steady orbit R_e / cos(eta_d_cyl) is the wall standoff."""
 
     @property
     def mission_complete(self) -> bool:
@@ -456,12 +559,13 @@ class Brain:
         followed = None  # the wall target's guided edge now (corner / re-identification test)
         if old_target is not None:
             raw_ob = next((ob for ob in raw if ob.track_id == old_target.track_id), None)
-            if self._end is not None and raw_ob is not None and self._wall_beyond_end(state, raw_ob, old_target.side):
+            ends = self._ends
+            if ends.end is not None and raw_ob is not None and ends.wall_beyond(state, raw_ob, old_target.side):
                 events.append(f"obstacle {old_target.track_id}: the wall runs on past its end's circle on the "
                               "passing side: following it again (wall law)")
-                self._end = None
-            if self._end is not None:  # its end is rounded: the mode manager sees the tangent
-                rounded = self._rounding_observation(state, self._end, old_target.side, raw_ob)
+                self._ends.end = None
+            if self._ends.end is not None:  # its end is rounded: the mode manager sees the tangent
+                rounded = self._ends.observation(state, old_target.side, raw_ob)
                 obstacles = (*(ob for ob in obstacles if ob.track_id != old_target.track_id), rounded)
                 followed = guided_edge_rad(rounded, old_target.side)
             elif old_target.kind is ObstacleKind.WALL:
@@ -473,12 +577,12 @@ class Brain:
         self.mode, self.target, target_ob, mode_events = transition(
             self.mode, self.target, obstacles, state.time_s, (0.0, course_rel),
             (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav, followed,
-            self._end_radius_m,
+            self._ends.radius_m,
         )
         events.extend(mode_events)
         if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
             self._seen, self._wp_hidden, self._hidden_turn_rad = None, False, 0.0
-            self._end = None
+            self._ends.end = None
             raw_ob = None if self.target is None else next(
                 (ob for ob in raw if ob.track_id == self.target.track_id), None)
 
@@ -490,10 +594,10 @@ class Brain:
             side = self.target.side
             eta_d = side * (g.eta_d_wall_rad if self.target.kind is ObstacleKind.WALL else g.eta_d_cylinder_rad)
             if raw_ob is not None:
-                self._place_end(state, raw_ob, side, events)
-            if self._end is not None:
+                self._ends.place(state, raw_ob, side, events)
+            if self._ends.end is not None:
                 eta_d = side * g.eta_d_cylinder_rad
-                roll, eta_hat = self._round_end(state, self._end, side, eta_d)
+                roll, eta_hat = self._ends.round(state, side, eta_d, self._avoid)
                 if wp_rel is not None and target_ob is not None:
                     self._wp_hidden = not clear_of(target_ob, side, (wp_rel,), nav.avoid_exit_margin_rad)
             elif raw_ob is not None and target_ob is not None:
@@ -594,89 +698,6 @@ class Brain:
         start = leg_start if i == 0 else self._waypoints[i - 1]
         return line_course_rad(state.north_m, state.east_m, start, self._waypoints[i], nav.path_gain_per_m,
                                nav.approach_angle_rad), 0.0
-
-    def _place_end(self, state: VehicleState, ob: ObstacleObservation, side: int, events: list[str]) -> None:
-        """Place (or refine) the wall's real end in the world when its guided edge is one."""
-        fix = real_end_fix(ob, side)
-        if fix is None:
-            return
-        rng, sigma = fix
-        lam = state.heading_rad + guided_edge_rad(ob, side)
-        n, e = state.north_m + rng * math.cos(lam), state.east_m + rng * math.sin(lam)
-        end = self._end
-        if end is None:
-            weight = math.inf if sigma is None else 1.0 / max(sigma * sigma, 1e-12)
-            self._end = WallEnd(ob.track_id, n, e, weight)
-            standoff = self._end_radius_m / math.cos(self.config.guidance.eta_d_cylinder_rad)
-            events.append(
-                f"obstacle {ob.track_id}: its guided edge is the wall's real end, {rng:.1f} m away: rounding it as a "
-                f"point obstacle at the wall standoff {standoff:.1f} m"
-            )
-        elif sigma is None:
-            end.north_m, end.east_m, end.weight = n, e, math.inf
-        elif math.isfinite(end.weight):
-            w = 1.0 / max(sigma * sigma, 1e-12)
-            total = end.weight + w
-            end.north_m += (n - end.north_m) * w / total
-            end.east_m += (e - end.east_m) * w / total
-            end.weight = total
-
-    def _wall_beyond_end(self, state: VehicleState, ob: ObstacleObservation, side: int) -> bool:
-        """Is the wall seen past the rounded end's circle on the passing side? Its guided edge
-        is then the virtual obstacle (not an end, not the image border) beyond the circle's
-        tangent: the end has been rounded to the wall's far face (or the wall, seen end-on,
-        runs on behind it), and orbiting on would cross the wall, so the wall law resumes."""
-        assert self._end is not None
-        if ob.left_real_end if side > 0 else ob.right_real_end:
-            return False
-        if ob.left_clipped if side > 0 else ob.right_clipped:
-            return False
-        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (self._end.north_m, self._end.east_m),
-                          self._end_radius_m, side)
-        return side * (guided_edge_rad(ob, side) - (tan.eta_end_rad - side * tan.half_width_rad)) < 0.0
-
-    def _rounding_observation(
-        self, state: VehicleState, end: WallEnd, side: int, seen: ObstacleObservation | None,
-    ) -> ObstacleObservation:
-        """The wall target while its end is rounded: its guided edge on the tangent to the
-        circle R_e about the end, the far edge the wall's (if seen) or the circle's."""
-        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (end.north_m, end.east_m),
-                          self._end_radius_m, side)
-        edge = tan.eta_end_rad - side * tan.half_width_rad
-        far = tan.eta_end_rad + side * tan.half_width_rad
-        far_clipped = False
-        if seen is not None:
-            seen_far = seen.right_bearing_rad if side > 0 else seen.left_bearing_rad
-            if (seen_far - far) * side > 0.0:
-                far, far_clipped = seen_far, seen.right_clipped if side > 0 else seen.left_clipped
-        left, right = (edge, far) if side > 0 else (far, edge)
-        return ObstacleObservation(
-            end.track_id, ObstacleKind.WALL, min(left, right), max(left, right),
-            left_clipped=side < 0 and far_clipped, right_clipped=side > 0 and far_clipped,
-            wall_relative_heading_rad=seen.wall_relative_heading_rad if seen is not None else None,
-        )
-
-    def _round_end(self, state: VehicleState, end: WallEnd, side: int, eta_d: float) -> tuple[float, float]:
-        """(roll, guided edge bearing) rounding the placed end as a cylinder of radius R_e."""
-        tan = end_tangent(state.north_m, state.east_m, state.heading_rad, (end.north_m, end.east_m),
-                          self._end_radius_m, side)
-        edge = tan.eta_end_rad - side * tan.half_width_rad
-        if tan.tangent_range_m <= 0.0:  # inside the circle: turn away as hard as allowed
-            return -side * self.config.autopilot.roll_limit_rad, edge
-        cyl = ObstacleObservation(
-            end.track_id, ObstacleKind.CYLINDER, edge if side > 0 else tan.eta_end_rad - tan.half_width_rad,
-            tan.eta_end_rad + tan.half_width_rad if side > 0 else edge,
-            left_range_m=tan.tangent_range_m, right_range_m=tan.tangent_range_m,
-        )
-        roll = self._avoid(state, cyl, side, eta_d, 0.0)
-        if side * edge > 0.0:
-            # The tangent lies on the passing side of the nose: the straight line misses the
-            # circle, and at zero roll eq (6) moves the edge toward eta_d on its own
-            # (eta_hat_dot = V sin(eta_hat) / rho_hat, of the sign of side), so W = s^2 / 2
-            # decreases without turning away from the end. Only turns toward it are kept:
-            # the end met along the wall is rounded from the wall standoff without a swing.
-            roll = side * max(side * roll, 0.0)
-        return roll, edge
 
     def _avoid(self, state: VehicleState, ob: ObstacleObservation, side: int, eta_d: float, turn_rad: float) -> float:
         """The paper's roll command for the target's guided edge, the bearings of ``ob``
