@@ -16,7 +16,11 @@ decisions are in the parts they call.
   companion.flight while in control), then what a ground station is due to see
   (companion.ground: the STATUSTEXTs of the state changes and brain events, the
   NAMED_VALUE_FLOATs);
-* **stop**: on the caller's ``stop`` event, hand control back and end the others.
+* **stop**: on the caller's ``stop`` event, hand control back and end the others;
+* **mission** (``mission.source: autopilot``): the autopilot's mission, downloaded at
+  start (before control starts: without it there is nothing to fly, and the run ends
+  with a :class:`LinkError` that says why) and again when MISSION_CURRENT says it
+  changed (companion.mission).
 
 Lockstep (the SITL's SYNC records): the SITL pauses at each frame and at each control
 tick the companion asks for; the companion waits for the telemetry stamped at the
@@ -35,12 +39,13 @@ import asyncio
 from pathlib import Path
 
 from companion.alignment import FrameAligner
-from companion.config import MissionConfig
+from companion.config import MAX_DISTANCE_M, MissionConfig
 from companion.control import ControlState
 from companion.flight import Flight
-from companion.ground import SEVERITY_WARNING, GroundReport, GroundValues
+from companion.ground import SEVERITY_INFO, SEVERITY_WARNING, GroundReport, GroundValues
 from companion.link.base import ROLL_LIMIT_PARAM, LinkError, VehicleLink
 from companion.link.frame_stream import Sync
+from companion.mission import AutopilotMission, MissionError, from_items
 from companion.pilot import COMMAND_TIMEOUT_S, Pilot, assess_health
 from companion.rates import RateKeeper
 from companion.recorder import Recorder, escape
@@ -104,6 +109,8 @@ class CompanionApp:
                 tg.create_task(self._until(stop), name="stop")
                 await self._start()
                 tg.create_task(self._rates_task(), name="rates")
+                if self.config.mission.source == "autopilot":
+                    tg.create_task(self._mission_task(), name="mission")
                 tg.create_task(self._camera_task(), name="camera")
                 tg.create_task(self._control_task(), name="control")
         except* _Stop:
@@ -128,6 +135,11 @@ class CompanionApp:
         self.event(f"vehicle found: {autopilot}, mode {self.link.telemetry.mode}")
         self.pilot.found(self.link.telemetry.now_s())
         await self.rates.negotiate()
+        if self.config.mission.source == "autopilot":
+            try:
+                self.flight.set_mission(await self._download_mission())
+            except MissionError as err:
+                raise LinkError(f"mission.source autopilot: {err}") from None
         name = ROLL_LIMIT_PARAM[autopilot]
         limit = await self.link.read_param(name, COMMAND_TIMEOUT_S)
         configured = self.config.autopilot.roll_limit_deg
@@ -137,7 +149,35 @@ class CompanionApp:
             self.event(f"warning: vehicle {name} is {limit:g} deg, below the configured {configured:g} deg: "
                        "commands will be clipped and the guarantee envelope shrinks")
 
+    async def _download_mission(self) -> AutopilotMission:
+        """The vehicle's mission, downloaded and placed (:class:`LinkError`, :class:`MissionError`)."""
+        md = self.config.mission
+        items, home = await self.link.download_mission(md.download_timeout_s, md.download_attempts)
+        mission = from_items(items, home, self.flight.autopilot, MAX_DISTANCE_M)
+        self.say(SEVERITY_INFO, f"mission: downloaded from the autopilot: {mission.describe()}")
+        for text in mission.skipped:
+            self.event(f"mission: not on the companion's path: {text}")
+        return mission
+
     # -- the tasks ---------------------------------------------------------------------
+
+    async def _mission_task(self) -> None:
+        """Download the mission again when the vehicle's MISSION_CURRENT says it changed;
+        a download that fails keeps the mission flown and is tried again at the next change."""
+        failed_total: int | None = None
+        while True:
+            await asyncio.sleep(RATE_CHECK_S)
+            mission, total = self.flight.mission, self.link.telemetry.mission_total
+            if mission is None or total is None or not mission.total_changed(total) or total == failed_total:
+                continue
+            self.say(SEVERITY_INFO, f"mission: changed on the vehicle ({total} items, was {mission.expected_total}); "
+                                    "downloading it again")
+            try:
+                self.flight.set_mission(await self._download_mission())
+                failed_total = None
+            except (LinkError, MissionError) as err:
+                failed_total = total
+                self.say(SEVERITY_WARNING, f"mission: {err}; still flying the mission downloaded before")
 
     async def _clock_task(self) -> None:
         n = 0

@@ -623,7 +623,26 @@ class World(_Model):
 
 
 class Mission(_Model):
-    waypoints_ne_m: list[NE] = Field(min_length=1, description="Waypoints [north, east], m from home")
+    source: Literal["config", "autopilot"] = Field(
+        "config",
+        description="Where the waypoints come from: this file's waypoints_ne_m (config), or the autopilot's "
+        "stored mission, downloaded over MAVLink at start and again when it changes (autopilot: its "
+        "NAV_WAYPOINT items, placed about the vehicle's HOME_POSITION)",
+    )
+    waypoints_ne_m: list[NE] = Field(
+        default_factory=list,
+        description="Waypoints [north, east], m from home; at least one with source config, none with source "
+        "autopilot (the autopilot's mission is flown)",
+    )
+    download_timeout_ms: Num = Field(
+        1000.0, ge=10.0, le=60_000.0,
+        description="Source autopilot: wait this long for each answer of a mission download (MISSION_COUNT, "
+        "each MISSION_ITEM_INT) before asking again, ms",
+    )
+    download_attempts: int = Field(
+        3, ge=1, le=20,
+        description="Source autopilot: ask for each part of a mission download this many times before giving up",
+    )
     waypoint_radius_m: Num = Field(
         30.0, gt=0.0, le=MAX_DISTANCE_M,
         description="A waypoint counts as reached only if the aircraft passes this close to it (the brain's "
@@ -634,6 +653,20 @@ class Mission(_Model):
         description="At mission end: orbit the last waypoint under companion control, "
         "or hand control back to the autopilot in LOITER or RTL",
     )
+
+    @model_validator(mode="after")
+    def _waypoints_match_source(self) -> Mission:
+        if self.source == "config" and not self.waypoints_ne_m:
+            raise ValueError("waypoints_ne_m: at least one waypoint is needed with source config (or set "
+                             "source: autopilot to fly the autopilot's mission)")
+        if self.source == "autopilot" and self.waypoints_ne_m:
+            raise ValueError("waypoints_ne_m: given together with source autopilot; the companion flies the "
+                             "mission it downloads from the autopilot: remove the waypoints (or use source config)")
+        return self
+
+    @property
+    def download_timeout_s(self) -> float:
+        return self.download_timeout_ms / 1000.0
 
 
 class Sim(_Model):
@@ -723,6 +756,13 @@ class Link(_Model):
     )
     rate_retry_s: Num = Field(
         1.0, gt=0.0, le=60.0, description="Ask for a stream's rate again at most this often (vehicle time), s"
+    )
+    control: Literal["always", "avoid_only"] = Field(
+        "always",
+        description="always: the companion takes control (GUIDED / OFFBOARD) once it can fly and flies the whole "
+        "mission; avoid_only: the autopilot flies its AUTO mission, the companion watches and takes GUIDED only "
+        "for a detour round a threat, then hands back to AUTO at the right mission item "
+        "(needs mission.source autopilot)",
     )
     stand_down_s: Num = Field(
         5.0, gt=0.0, le=600.0,
@@ -864,6 +904,11 @@ class MissionConfig(_Model):
                 f"tracker.max_age_s ({self.tracker.max_age_s:g}) must exceed navigation.target_lost_s "
                 f"({self.navigation.target_lost_s:g}), or a target that returns to view is a new track "
                 "before the brain gives it up"
+            )
+        if self.link.control == "avoid_only" and self.mission.source != "autopilot":
+            raise ValueError(
+                "link.control avoid_only needs mission.source autopilot: the autopilot flies its own mission, "
+                "and the companion must know that mission to hand back at the right item"
             )
         if self.guidance.law == "lyapunov" and self.sensor.kind != "geometric":
             raise ValueError(

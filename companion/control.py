@@ -15,6 +15,19 @@ Control states::
             link alive
     IN_CONTROL / PAUSED --vehicle left the control mode--> STANDBY (never retakes it)
 
+With ``link.control: avoid_only`` the autopilot flies its mission (AUTO) and the
+companion steps in only for a detour::
+
+    WAITING --healthy, vehicle in AUTO--> WATCHING --the brain leaves waypoint tracking--> TAKING / IN_CONTROL
+                                           ^   |                                            |
+                                           |   +--vehicle left AUTO--> STANDBY              |
+                                           +------ the brain tracks waypoints again: MISSION_SET_CURRENT, AUTO
+
+WATCHING steps the brain on every frame without commanding (its waypoint follows the
+autopilot's MISSION_CURRENT). A mode the companion did not ask for (a pilot's, a ground
+station's, the autopilot's own RTL at the mission's end) while it watches or flies puts
+it in STANDBY.
+
 A pilot's (or ground station's) mode change always wins: the companion stands by. A
 companion that cannot fly safely (stale telemetry, unusable frames) for
 ``link.stand_down_s`` while the vehicle still answers stops waiting for better times:
@@ -38,6 +51,8 @@ from dataclasses import dataclass
 
 class ControlState(enum.Enum):
     WAITING = "waiting"
+    WATCHING = "watching"
+    """avoid_only: the autopilot flies its mission; the companion's brain watches for threats."""
     TAKING = "taking control"
     IN_CONTROL = "in control"
     PAUSED = "paused"
@@ -80,14 +95,28 @@ def control_transition(
     unhealthy_for_s: float,
     stand_down_s: float,
     previous_kind: str = "",
+    watch_mode: str | None = None,
+    mission_over: bool = False,
 ) -> Decision:
     """The companion's control-state transition (module docstring), except taking
     control (WAITING -> TAKING -> IN_CONTROL) and handing back at mission end, which
     need answers from the vehicle and are companion.pilot's.
 
     ``unhealthy_for_s``: vehicle time since health was last good (0 when healthy);
-    ``previous_kind``: the kind of problem last reported (a new cause while paused is said).
+    ``previous_kind``: the kind of problem last reported (a new cause while paused is said);
+    ``watch_mode``: the autopilot's mission mode with ``link.control: avoid_only`` (None otherwise);
+    ``mission_over``: the brain has sequenced the mission's last waypoint (a mode change is
+    then the autopilot's own end of mission).
     """
+    if state is ControlState.WATCHING:
+        if vehicle_mode != watch_mode and mission_over:
+            return Decision(ControlState.STANDBY, f"the autopilot ended its mission in {vehicle_mode}; not watching")
+        if vehicle_mode != watch_mode:
+            return Decision(ControlState.STANDBY, f"the vehicle left {watch_mode} (now {vehicle_mode}): someone "
+                                                  "else flies it; not watching")
+        if health.problem is not None:
+            return Decision(ControlState.WAITING, f"not watching: {health.problem}")
+        return Decision(state)
     if state in (ControlState.IN_CONTROL, ControlState.PAUSED) and vehicle_mode != control_mode:
         return Decision(ControlState.STANDBY, f"the vehicle left {control_mode} (now {vehicle_mode}): someone else "
                                               "flies it; not commanding")

@@ -7,6 +7,11 @@ capture time, so bearings and heading belong together; without one, with the new
 state. Against PX4 the companion holds altitude and airspeed itself
 (companion.longitudinal) and sends pitch and thrust with the roll; against ArduPlane it
 sends roll only.
+
+With ``mission.source: autopilot`` the brain flies the downloaded mission
+(:meth:`Flight.set_mission`); while the companion only watches (``link.control:
+avoid_only``) the brain is stepped without commanding and its waypoint follows the
+autopilot's (:meth:`Flight._follow_autopilot`: MISSION_CURRENT, MISSION_ITEM_REACHED).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from companion.ground import SEVERITY_INFO, GroundValues
 from companion.link.base import AttitudeTarget, Stale, VehicleLink
 from companion.longitudinal import hold_pitch_thrust
 from companion.messages import Measurement, VehicleState
+from companion.mission import AutopilotMission
 from companion.navigation import Brain, BrainOutput
 from companion.recorder import Recorder
 
@@ -44,6 +50,45 @@ class Flight:
         """Vehicle time of the next periodic step (None: at once)."""
         self._hold = config.altitude_hold.gains()
         self._last_brain_s: float | None = None
+        self.mission: AutopilotMission | None = None
+        """The autopilot's mission the brain flies (mission.source autopilot), else None."""
+        self._followed: tuple[int | None, int | None] = (None, None)
+        """The autopilot's MISSION_CURRENT and MISSION_ITEM_REACHED seqs last followed."""
+
+    def set_mission(self, mission: AutopilotMission) -> None:
+        """Fly the autopilot's (new) mission, from the waypoint of its current item."""
+        self.mission = mission
+        seq = self._link.telemetry.mission_seq
+        self.brain.set_mission(mission.waypoints_ne_m, 0 if seq is None else mission.index_of_seq(seq))
+        self._followed = (seq, self._link.telemetry.mission_reached_seq)
+
+    def _follow_autopilot(self) -> bool:
+        """While the autopilot flies its mission: the brain's waypoint is the one of its
+        current item (it sequenced one, or a ground station set another), and past the
+        last waypoint it reached. True if the brain's waypoint changed."""
+        mission, tel = self.mission, self._link.telemetry
+        if mission is None or (tel.mission_seq, tel.mission_reached_seq) == self._followed:
+            return False
+        seen_seq, seen_reached = self._followed
+        self._followed = (tel.mission_seq, tel.mission_reached_seq)
+        brain, was = self.brain, self.brain.waypoint_index
+        index = was
+        if tel.mission_seq is not None and tel.mission_seq != seen_seq:
+            index = mission.index_of_seq(tel.mission_seq)
+        reached = tel.mission_reached_seq
+        if reached is not None and reached != seen_reached and reached in mission.seqs:
+            index = max(index, mission.seqs.index(reached) + 1)
+        if index == was:
+            return False
+        brain.set_waypoint(index)
+        n = len(mission.seqs)
+        if index >= n > was:
+            self._say(SEVERITY_INFO, f"brain: mission complete: the autopilot reached its last waypoint "
+                                     f"(#{mission.seqs[-1]})")
+        else:
+            self._say(SEVERITY_INFO, f"brain: waypoint {brain.waypoint_index} next, as the autopilot's mission "
+                                     f"(item #{tel.mission_seq})")
+        return True
 
     def _state_to_fly(self, now_s: float, measurement: Measurement | None) -> VehicleState | None:
         """The state to fly: at the measurement's capture time when there is one (the
@@ -56,11 +101,15 @@ class Flight:
         state = tel.state(now_s, lk.max_telemetry_age_s, lk.max_airspeed_age_s)
         return None if isinstance(state, Stale) else state
 
-    async def step(self, now_s: float) -> BrainOutput | None:
+    async def step(self, now_s: float, command: bool = True) -> BrainOutput | None:
         """One brain step if a tick is due or a measurement is new (None otherwise, or
-        when no state can be flown)."""
+        when no state can be flown). ``command`` False: the autopilot flies its mission
+        and the companion watches: no target is sent, and the brain follows the
+        autopilot's mission item."""
+        followed = not command and self._follow_autopilot()
         measurement = self._frames.peek()
-        if measurement is None and self.next_tick_s is not None and now_s < self.next_tick_s - 1e-9:
+        if measurement is None and not followed and self.next_tick_s is not None and (
+                now_s < self.next_tick_s - 1e-9):
             return None
         state = self._state_to_fly(now_s, measurement)
         if state is None:
@@ -72,7 +121,8 @@ class Flight:
             self._say(SEVERITY_INFO, f"brain: {text}")
         self._values.on_step(state.time_s, out, measurement)
         target = self._target(state, out)
-        await self._link.send_target(target)
+        if command:
+            await self._link.send_target(target)
         if arrival is not None:
             self._recorder.latency((time.perf_counter() - arrival) * 1000.0)
         self.next_tick_s = now_s + self.period_s

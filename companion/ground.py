@@ -42,7 +42,7 @@ NAV_MODE_NUMBERS = {Mode.WAYPOINT: 0, Mode.AVOID_CYLINDER: 1, Mode.FOLLOW_WALL: 
 """``nav_mode`` values."""
 CONTROL_STATE_NUMBERS = {
     ControlState.WAITING: 0, ControlState.TAKING: 1, ControlState.IN_CONTROL: 2, ControlState.PAUSED: 3,
-    ControlState.STANDBY: 4, ControlState.STOOD_DOWN: 5, ControlState.HANDED_BACK: 6,
+    ControlState.STANDBY: 4, ControlState.STOOD_DOWN: 5, ControlState.HANDED_BACK: 6, ControlState.WATCHING: 7,
 }
 """``ctl_state`` values."""
 VALUE_NAMES = ("etahat_deg", "eta_d_deg", "range_m", "nav_mode", "ctl_state")
@@ -133,14 +133,14 @@ class GroundValues:
 
     def due(self, now_s: float, state: ControlState) -> list[tuple[str, float]]:
         """(name, value) pairs to send at vehicle time ``now_s``: empty unless due. Brain
-        values only while the companion flies (in control, or taking it)."""
+        values only while the companion flies (in control, or taking it) or watches."""
         if self._period_s == math.inf or (self._next_s is not None and now_s < self._next_s - 1e-9):
             return []
         if self._next_s is None or now_s - self._next_s > self._period_s:
             self._next_s = now_s  # the first, or after a pause of the clock: start over from now
         self._next_s += self._period_s
         out: list[tuple[str, float]] = []
-        if state in (ControlState.IN_CONTROL, ControlState.TAKING):
+        if state in (ControlState.IN_CONTROL, ControlState.TAKING, ControlState.WATCHING):
             for name, seen in zip(VALUE_NAMES[:3], (self._eta_hat, self._eta_d, self._range), strict=True):
                 if seen is not None and now_s - seen.time_s <= self._max_age_s:
                     out.append((name, seen.value))

@@ -96,6 +96,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -405,9 +406,11 @@ class Brain:
     law steers on its edge bearing dead-reckoned from the heading (module docstring).
     """
 
-    def __init__(self, config: MissionConfig):
+    def __init__(self, config: MissionConfig, waypoints_ne_m: Sequence[tuple[float, float]] | None = None):
         self.config = config
-        self._waypoints = [(float(n), float(e)) for n, e in config.mission.waypoints_ne_m]
+        self._waypoints = [(float(n), float(e)) for n, e in (
+            config.mission.waypoints_ne_m if waypoints_ne_m is None else waypoints_ne_m)]
+        """The file's waypoints, or those given (the autopilot's mission: :meth:`set_mission`)."""
         self.mode = Mode.WAYPOINT
         self.waypoint_index = 0
         self.target: Target | None = None
@@ -434,6 +437,26 @@ class Brain:
     @property
     def mission_complete(self) -> bool:
         return self.waypoint_index >= len(self._waypoints)
+
+    @property
+    def waypoints_ne_m(self) -> tuple[tuple[float, float], ...]:
+        return tuple(self._waypoints)
+
+    def set_mission(self, waypoints_ne_m: Sequence[tuple[float, float]], index: int = 0) -> None:
+        """Fly these waypoints from now on (the autopilot's mission, downloaded again after a
+        change), to waypoint ``index`` next."""
+        self._waypoints = [(float(n), float(e)) for n, e in waypoints_ne_m]
+        self._leg_start = None
+        self.set_waypoint(index)
+
+    def set_waypoint(self, index: int) -> None:
+        """Fly to waypoint ``index`` next (the autopilot's current item moved: it sequenced
+        one, or a ground station set another), the leg from the one before it (from here
+        for the first). ``len(waypoints)`` and beyond: the mission is over."""
+        self.waypoint_index = max(0, min(index, len(self._waypoints)))
+        self._closest_m = math.inf
+        self._unreachable_said = False
+        self._hidden_turn_rad = 0.0
 
     def step(self, state: VehicleState, measurement: Measurement | None) -> BrainOutput:
         nav = self.config.navigation

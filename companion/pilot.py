@@ -20,6 +20,20 @@ RC_CHANNELS) arms and disarms the companion: disarmed (the channel below
 stands by, handing a control it holds back to the autopilot's mission mode (AUTO /
 MISSION), and says so; armed again, it watches (WAITING) and may take control. A
 standby for a pilot's mode change stays a standby whatever the switch does.
+
+With ``link.control: avoid_only`` (companion.control's second diagram) the vehicle flies
+its AUTO mission and the companion watches (the brain stepped on every frame, no
+targets sent). When the brain leaves waypoint tracking (a threat), it takes GUIDED
+(OFFBOARD on PX4) as companions on ArduPilot do and flies the avoidance; once the brain
+has tracked waypoints again for one step (so a waypoint the detour passed is
+sequenced), it makes the brain's next waypoint the autopilot's current item
+(MISSION_SET_CURRENT, only if it differs) and hands back to AUTO, which resumes there.
+A detour that ends past the last waypoint, with no item after it, ends the mission as
+``mission.end_action`` says. Every hand-over is a STATUSTEXT with its reason. The
+companion knows which GUIDED is its own: it watches only in AUTO and commands only in
+the GUIDED it asked for, so any other mode change (a pilot's, a ground station's, the
+autopilot's RTL at the end of its mission) puts it in STANDBY; it does not re-arm by
+itself (restart it, as after any stand-by).
 """
 
 from __future__ import annotations
@@ -31,6 +45,7 @@ from companion.control import COMMANDING, ControlState, Health, control_transiti
 from companion.flight import Flight
 from companion.ground import SEVERITY_INFO, SEVERITY_NOTICE, SEVERITY_WARNING
 from companion.link.base import CONTROL_MODE, LOITER_MODE, RTL_MODE, LinkError, Stale, VehicleLink
+from companion.navigation import AVOID_MODES, BrainOutput
 
 COMMAND_TIMEOUT_S = 1.5
 """How long a mode change waits for the vehicle's answer (retries included), s."""
@@ -85,6 +100,15 @@ class Pilot:
         self._switch_from_s: float | None = None
         """Vehicle time the switch was first looked at."""
 
+        self._avoid_only = config.link.control == "avoid_only"
+        self._clear_steps = 0
+        """avoid_only, in control: brain steps in a row that tracked waypoints (hand back at 2)."""
+        self._waypoints_passed: list[str] = []
+        """avoid_only, in control: the brain's waypoint events of this detour."""
+        self._last_clear = ""
+        self._waiting_said = False
+        self._take_why = ""
+
     @property
     def autopilot(self) -> str:
         return self._flight.autopilot
@@ -100,8 +124,12 @@ class Pilot:
             return
         if health.problem is None or not health.link_alive or self._healthy_at_s is None:
             self._healthy_at_s = now_s  # a dead link does not count towards standing down: no mode change gets through
+        watched = None
+        if self.state is ControlState.WATCHING and health.problem is None:
+            watched = await self._flight.step(now_s, command=False)  # first: the autopilot's last item reached counts
         decision = control_transition(self.state, health, self._link.telemetry.mode, CONTROL_MODE[self.autopilot],
-                                      now_s - self._healthy_at_s, self.config.link.stand_down_s, self._problem_kind)
+                                      now_s - self._healthy_at_s, self.config.link.stand_down_s, self._problem_kind,
+                                      self._watch_mode, self._flight.brain.mission_complete)
         self._problem_kind = health.kind
         if decision.reason is not None:
             was = self.state
@@ -113,15 +141,23 @@ class Pilot:
                 self._prestream_from_s = None
         st = self.state
         if st is ControlState.WAITING:
-            if health.problem is None and may_take and now_s >= self._retry_after_s:
+            if health.problem is None and may_take and self._avoid_only:
+                self._watch(now_s)
+            elif health.problem is None and may_take and now_s >= self._retry_after_s:
                 await self._take_control(now_s)
+        elif st is ControlState.WATCHING:
+            if watched is not None and watched.mode in AVOID_MODES and now_s >= self._retry_after_s:
+                threat = next((e for e in watched.events if "threatens" in e), watched.mode.name)
+                await self._take_control(now_s, f": {threat}")
         elif st is ControlState.TAKING:
             await self._flight.step(now_s)
             if self._prestream_from_s is not None and now_s - self._prestream_from_s >= PX4_PRESTREAM_S:
                 await self._request_control(now_s)
         elif st is ControlState.IN_CONTROL:
             out = await self._flight.step(now_s)
-            if out is not None and out.mission_complete:
+            if out is not None and self._avoid_only:
+                await self._detour(now_s, out)
+            elif out is not None and out.mission_complete:
                 await self._mission_complete()
 
     def _switch(self, now_s: float) -> tuple[bool, str] | None:
@@ -168,22 +204,79 @@ class Pilot:
             handed = f"the autopilot flies {mode}" if ok else f"{mode} not confirmed ({why})"
             self._switched_off = True
             self._set_state(ControlState.STANDBY, f"avoidance disarmed ({reading}): {handed}")
-        elif was is ControlState.WAITING:
+        elif was in (ControlState.WAITING, ControlState.WATCHING):
             self._switched_off = True
             self._set_state(ControlState.STANDBY, f"avoidance disarmed ({reading}): not taking control")
         else:
             self._say(SEVERITY_NOTICE, f"avoidance disarmed ({reading}); {was.value} already")
         return False
 
+    @property
+    def _watch_mode(self) -> str | None:
+        """The autopilot's mission mode when the companion only avoids, else None."""
+        return MISSION_MODES[self.autopilot] if self._avoid_only else None
+
+    def _watch(self, now_s: float) -> None:
+        """avoid_only, healthy: watch once the vehicle flies its mission."""
+        mode = self._link.telemetry.mode
+        if mode == self._watch_mode:
+            self._set_state(ControlState.WATCHING, f"the vehicle flies {mode}; avoiding only (link.control "
+                                                   "avoid_only)")
+            self._flight.next_tick_s = None
+        elif not self._waiting_said:
+            self._waiting_said = True
+            self._say(SEVERITY_INFO, f"waiting: avoidance arms when the vehicle flies {self._watch_mode} (now {mode})")
+
+    async def _detour(self, now_s: float, out: BrainOutput) -> None:
+        """avoid_only, in control: note the detour's waypoints; hand back once the brain
+        tracks waypoints again (module docstring)."""
+        self._waypoints_passed += [e for e in out.events if e.startswith("waypoint ")]
+        if out.mode in AVOID_MODES:
+            self._clear_steps = 0
+            return
+        self._last_clear = next((e for e in out.events if "->" in e), self._last_clear)
+        self._clear_steps += 1
+        if self._clear_steps < 2:
+            return
+        mission = self._flight.mission
+        assert mission is not None, "avoid_only needs mission.source autopilot (companion.config)"
+        seq = mission.seq_to_resume(self._flight.brain.waypoint_index)
+        if seq is None:
+            await self._mission_complete()
+            return
+        await self._resume_mission(now_s, seq)
+
+    async def _resume_mission(self, now_s: float, seq: int) -> None:
+        tel = self._link.telemetry
+        passed = f"; in the detour: {', '.join(self._waypoints_passed)}" if self._waypoints_passed else ""
+        if tel.mission_seq != seq:
+            md = self.config.mission
+            if not await self._link.set_mission_current(seq, md.download_timeout_s, md.download_attempts):
+                self._say(SEVERITY_WARNING, f"MISSION_SET_CURRENT {seq} not confirmed; the autopilot resumes at "
+                                            f"item #{tel.mission_seq}")
+        mode = MISSION_MODES[self.autopilot]
+        ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
+        if not ok:
+            self._say(SEVERITY_WARNING, f"the vehicle refused {mode} ({why}); still in control, retrying")
+            self._clear_steps = 0
+            return
+        self._set_state(ControlState.WATCHING, f"handed back to {mode} at mission item #{seq}: "
+                                               f"{self._last_clear or 'way clear'}{passed}")
+        self._waypoints_passed = []
+        self._last_clear = ""
+        self._clear_steps = 0
+
     def _set_state(self, state: ControlState, why: str) -> None:
         self.state = state
         self._say(SEVERITY_WARNING if state in WARNING_STATES else SEVERITY_NOTICE, f"{state.value}: {why}")
 
-    async def _take_control(self, now_s: float) -> None:
+    async def _take_control(self, now_s: float, why: str = "") -> None:
+        """``why``: what made the companion take control (avoid_only: the threat)."""
+        self._take_why = why
         if self.autopilot == "px4":
             self._prestream_from_s = now_s
             self._flight.next_tick_s = None
-            self._set_state(ControlState.TAKING, f"streaming targets {PX4_PRESTREAM_S:g} s before OFFBOARD")
+            self._set_state(ControlState.TAKING, f"streaming targets {PX4_PRESTREAM_S:g} s before OFFBOARD{why}")
             await self._flight.step(now_s)
             return
         await self._request_control(now_s)
@@ -192,11 +285,13 @@ class Pilot:
         mode = CONTROL_MODE[self.autopilot]
         ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
         if not ok:
-            self._set_state(ControlState.WAITING, f"the vehicle refused {mode} ({why}); retrying")
+            back = ControlState.WATCHING if self._avoid_only else ControlState.WAITING
+            self._set_state(back, f"the vehicle refused {mode} ({why}); retrying")
             self._retry_after_s = now_s + RETAKE_RETRY_S
             self._prestream_from_s = None
             return
-        self._set_state(ControlState.IN_CONTROL, f"took control in {mode}")
+        self._set_state(ControlState.IN_CONTROL, f"took control in {mode}{self._take_why}")
+        self._clear_steps = 0
         if self.autopilot != "px4":
             await self._flight.step(now_s)
 

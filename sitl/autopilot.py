@@ -54,11 +54,11 @@ from dataclasses import dataclass
 from companion import guidance as gd
 from companion.attitude import body_rates_from_euler
 from companion.config import MissionConfig
+from companion.geo import global_to_ned
 from companion.link.quaternion import quaternion_to_euler
 from companion.longitudinal import HoldGains, hold_pitch_thrust
 from sitl import dynamics
 from sitl.battery import Battery, BatteryState
-from sitl.geo import global_to_ned
 from sitl.mav.link import SYSTEM_ID
 from sitl.mission import Mission, item_leg, mission_from_config
 from sitl.mission_protocol import MAV, MissionItem

@@ -28,7 +28,11 @@ def _load(path: str, law: str | None, sensor: str | None):
         overrides["guidance.law"] = law
     if sensor:
         overrides["sensor.kind"] = sensor
-    return load_config(path, overrides)
+    from sitl.mission import require_waypoints
+
+    config = load_config(path, overrides)
+    require_waypoints(config, path)
+    return config
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -83,9 +87,11 @@ def cmd_paper(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from companion.signing import load_key
     from sitl.mav.link import LinkError
+    from sitl.mission import require_waypoints
     from sitl.vehicle import ServeOptions, VehicleServer
 
     config = load_config(args.config)
+    require_waypoints(config, args.config)
     problems = []
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         problems.append(f"--speedup must be a positive number, got {args.speedup}")

@@ -2,6 +2,7 @@
 
     sitl fly CONFIG --out DIR [--no-lockstep] [--speedup N] [--timeout S]
              [--backend pymavlink|mavsdk] [--profile ardupilot|px4] [--signing-key FILE]
+             [--mission-source config|autopilot] [--control always|avoid_only]
              [--link-loss P] [--link-latency-ms MS] [--link-jitter-ms MS] [--link-duplicate P]
              [--link-reorder P] [--link-direction both|telemetry|commands]
              [--camera-drop P] [--camera-freeze-s S] [--camera-freeze-at-s T]
@@ -22,6 +23,12 @@ MAVLink message (``sitl serve --hold-until-client``; its start-up, seconds on a 
 machine, is then not flown by the autopilot alone, as it is not in lockstep). The companion always flies on
 camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for
 the in-process ``sitl sim``.
+
+The file's waypoints are the simulated autopilot's mission at start. ``--mission-source
+autopilot`` (and ``--control avoid_only``, which needs it) fly the companion the way it
+flies the autopilot's mission on an aircraft: it gets ``companion.yaml`` (written in
+DIR: the file without its waypoints, with ``mission.source: autopilot``) and downloads
+the mission from the vehicle over MAVLink.
 
 Faults (sitl.faults): ``--link-*`` put a UDP proxy between the companion and the
 vehicle (loss, one-way latency and jitter in vehicle time, duplication, reordering; on
@@ -82,6 +89,12 @@ def add_parser(sub) -> None:
     f.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
     f.add_argument("--signing-key", metavar="FILE",
                    help="fly MAVLink 2 signed: both processes get this 32-byte key file (mode 600)")
+    f.add_argument("--mission-source", choices=("config", "autopilot"),
+                   help="override mission.source for the companion (autopilot: it downloads the vehicle's mission "
+                   "and its config has no waypoints)")
+    f.add_argument("--control", choices=("always", "avoid_only"),
+                   help="override link.control for the companion (avoid_only: the vehicle flies AUTO, the companion "
+                   "takes GUIDED for each detour; needs --mission-source autopilot)")
     g = f.add_argument_group("faults (sitl.faults; vehicle time)")
     g.add_argument("--link-loss", type=float, default=0.0, metavar="P", help="MAVLink datagram loss probability")
     g.add_argument("--link-latency-ms", type=float, default=0.0, metavar="MS", help="one-way MAVLink latency")
@@ -124,8 +137,12 @@ def cmd_fly(args) -> int:
     from companion.cli import warn_outside_envelope
     from companion.config import load_config
     from companion.vision import CameraModel
+    from sitl.mission import require_waypoints
 
     config = load_config(args.config, {"autopilot.profile": args.profile} if args.profile else None)
+    require_waypoints(config, args.config)
+    companion_overrides = companion_overrides_from_args(args)
+    companion_config(Path(args.config), config, companion_overrides)  # a bad combination: one error now
     CameraModel.from_config(config.camera, config.sensor)  # a bad calibration file: one error now, not two logs
     warn_outside_envelope(config)  # here once; the companion's copy goes to companion.log
     if not (math.isfinite(args.speedup) and args.speedup > 0):
@@ -156,7 +173,8 @@ def cmd_fly(args) -> int:
     result = fly(Path(args.config), Path(args.out), lockstep=lockstep, speedup=args.speedup,
                  timeout_s=args.timeout, log=lambda text: print(text, flush=True),
                  backend=args.backend, profile=args.profile, config=config,
-                 faults=faults if faults.active else None, signing_key=args.signing_key)
+                 faults=faults if faults.active else None, signing_key=args.signing_key,
+                 companion_overrides=companion_overrides)
     s = result["summary"]
     pace = "lockstep" if s["lockstep"] else f"{s['speedup']:g}x"
     print(
@@ -169,6 +187,35 @@ def cmd_fly(args) -> int:
         print(f"warning: {problem}", file=sys.stderr)
     print(f"outputs in {args.out}/")
     return 0 if not result["problems"] else 1
+
+
+def companion_overrides_from_args(args) -> dict[str, object]:
+    overrides: dict[str, object] = {}
+    if args.mission_source:
+        overrides["mission.source"] = args.mission_source
+    if args.control:
+        overrides["link.control"] = args.control
+    return overrides
+
+
+def companion_config(config_path: Path, config, overrides: dict[str, object]) -> tuple[dict, object] | None:
+    """The companion's own config when ``overrides`` change it: (its YAML data, the
+    validated config), else None (it reads ``config_path``). With ``mission.source
+    autopilot`` the waypoints are left out: the companion downloads them from the
+    vehicle. A combination that does not validate is a :class:`ConfigError`."""
+    from companion.config import parse_config
+
+    if not overrides:
+        return None
+    data = config.model_dump(mode="json", exclude_unset=True)
+    for dotted, value in overrides.items():
+        section, key = dotted.split(".")
+        data.setdefault(section, {})[key] = value
+    if config.camera.calibration_file is not None:  # read from the working directory, wherever the copy is
+        data["camera"]["calibration_file"] = str(Path(config.camera.calibration_file).resolve())
+    if data.get("mission", {}).get("source") == "autopilot":
+        data["mission"].pop("waypoints_ne_m", None)
+    return data, parse_config(data, f"{config_path} with {', '.join(f'{k}={v}' for k, v in overrides.items())}")
 
 
 # --------------------------------------------------------------------------- the run
@@ -202,7 +249,7 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
 def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
         config=None, on_started=None, log=None, faults=None, cancel=None,
-        signing_key: str | Path | None = None) -> dict:
+        signing_key: str | Path | None = None, companion_overrides: dict[str, object] | None = None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
     ``speedup`` is the free-running pace (all of it without ``lockstep``).
@@ -213,6 +260,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     place; link faults in lockstep raise :class:`sitl.faults.FaultError`. ``cancel``
     (a threading.Event), once set, ends the run early (both processes stopped).
     ``signing_key`` (a key file) makes both processes sign (``--signing-key``).
+    ``companion_overrides`` (dotted fields: ``mission.source``, ``link.control``) give the
+    companion its own config, ``companion.yaml`` in ``out`` (:func:`companion_config`).
     Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
     Both processes are always reaped.
     """
@@ -224,6 +273,13 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
 
         check(faults, lockstep)
     out.mkdir(parents=True, exist_ok=True)
+    companion_path = config_path
+    own = companion_config(config_path, config, companion_overrides or {})
+    if own is not None:
+        import yaml
+
+        companion_path = out / "companion.yaml"
+        companion_path.write_text(yaml.safe_dump(own[0], sort_keys=False))
     ready_file = out / "sitl.ready.json"
     ready_file.unlink(missing_ok=True)
     (out / "sitl" / "sitl.json").unlink(missing_ok=True)
@@ -254,7 +310,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
             if faults is not None:
                 connect, camera = _start_injectors(faults, ready, speedup, injectors, connect, camera)
             companion_cmd = [
-                sys.executable, "-m", "companion.cli", "run", str(config_path),
+                sys.executable, "-m", "companion.cli", "run", str(companion_path),
                 "--connect", connect, "--camera", camera,
                 "--log-dir", str(out / "companion"), "--backend", backend, *signing,
             ]

@@ -22,9 +22,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
-from companion.config import MavlinkHome, MissionConfig
-from sitl.geo import global_to_ned, ned_to_global
+from companion.config import ConfigError, MavlinkHome, MissionConfig
+from companion.geo import global_to_ned, ned_to_global
 from sitl.mission_protocol import MAV, MissionItem
 
 FLOWN_NAV = frozenset({MAV.MAV_CMD_NAV_WAYPOINT, MAV.MAV_CMD_NAV_LOITER_UNLIM, MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH})
@@ -48,6 +49,17 @@ def waypoint_item(seq: int, lat_deg: float, lon_deg: float, altitude_m: float) -
     """A NAV_WAYPOINT at ``altitude_m`` above home."""
     return MissionItem(seq, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0,
                        0.0, int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), float(altitude_m))
+
+
+def require_waypoints(config: MissionConfig, path: str | Path) -> None:
+    """The SITL flies and scores the file's waypoints: a file without them (``mission.source:
+    autopilot``, the companion's side) is a :class:`ConfigError` for ``sitl sim``, ``serve``
+    and ``fly``."""
+    if not config.mission.waypoints_ne_m:
+        raise ConfigError(
+            f"{path}: mission.waypoints_ne_m: the simulated autopilot needs its mission in the file (its mission at "
+            "start, and what the run is scored on); give the waypoints with mission.source config, and fly them "
+            "the companion's way with sitl fly --mission-source autopilot")
 
 
 def mission_from_config(config: MissionConfig, home_is_item_0: bool) -> list[MissionItem]:

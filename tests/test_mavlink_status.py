@@ -31,7 +31,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk_support import connect, first
 from pymavlink.quaternion import Quaternion
 
-from sitl.geo import ned_to_global
+from companion.geo import ned_to_global
 
 GUIDED, LOITER = 15, 12
 WAYPOINT_N_M = 2000.0

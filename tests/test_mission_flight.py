@@ -8,8 +8,8 @@ import math
 import pytest
 from mavlink_support import small_config
 
+from companion.geo import ned_to_global
 from sitl import autopilot as ap
-from sitl.geo import ned_to_global
 from sitl.mission import home_item
 from sitl.mission_protocol import MAV, MissionItem
 

@@ -17,7 +17,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 from mavsdk_support import connect
 
-from sitl.geo import global_to_ned, ned_to_global
+from companion.geo import global_to_ned, ned_to_global
 
 HOME = {"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0}
 

@@ -25,6 +25,7 @@ from companion.attitude import euler_rates_from_body
 from companion.guidance import wrap_pi
 from companion.link.clock import VehicleClock
 from companion.messages import VehicleState
+from companion.mission import Home, Item
 from companion.signing import Refusals
 
 CONTROL_MODE = {"ardupilot": "GUIDED", "px4": "OFFBOARD"}
@@ -146,6 +147,14 @@ class VehicleTelemetry:
         self.rejected_samples = 0
         """Samples refused as implausible (NaN, out of range, out of order, a clock jump)."""
         self._jump_candidates: list[float] = []
+        self.mission_seq: int | None = None
+        """MISSION_CURRENT.seq: the autopilot's current mission item."""
+        self.mission_total: int | None = None
+        """MISSION_CURRENT.total: its items, ArduPilot's home left out (0: not reported)."""
+        self.mission_reached_seq: int | None = None
+        """MISSION_ITEM_REACHED.seq: the last mission item the autopilot reached."""
+        self.home: Home | None = None
+        """HOME_POSITION: where the downloaded mission's latitudes and longitudes are placed."""
         self.changed = asyncio.Event()
         self._time_waiters: list[tuple[float, asyncio.Future]] = []
 
@@ -186,6 +195,23 @@ class VehicleTelemetry:
             self.clock.reset()
             return True
         return False
+
+    def on_mission_current(self, seq: int, total: int) -> None:
+        self.mission_seq, self.mission_total = seq, total
+        self.on_message()
+        self.changed.set()
+
+    def on_mission_reached(self, seq: int) -> None:
+        self.mission_reached_seq = seq
+        self.on_message()
+        self.changed.set()
+
+    def on_home(self, home: Home) -> None:
+        if math.isfinite(home.lat_deg) and math.isfinite(home.lon_deg) and abs(home.lat_deg) <= 90.0 and (
+                abs(home.lon_deg) <= 180.0 and max(abs(home.north_m), abs(home.east_m)) <= MAX_POSITION_M):
+            self.home = home
+        else:
+            self.rejected_samples += 1
 
     def on_time(self, time_s: float) -> None:
         if not self._plausible_time(time_s):
@@ -488,6 +514,18 @@ class VehicleLink(abc.ABC):
     @abc.abstractmethod
     async def set_mode(self, mode: str, timeout_s: float) -> tuple[bool, str]:
         """Change mode by name (GUIDED, OFFBOARD, LOITER, RTL); (accepted, why not)."""
+
+    async def download_mission(self, timeout_s: float, attempts: int) -> tuple[list[Item], Home]:
+        """The vehicle's stored mission (MISSION_REQUEST_LIST, MISSION_COUNT, then
+        MISSION_REQUEST_INT -> MISSION_ITEM_INT per item, MISSION_ACK), each answer waited
+        for ``timeout_s`` and asked again up to ``attempts`` times, and its HOME_POSITION.
+        Raises :class:`LinkError` saying which answer never came (or what was refused),
+        or that the backend has no mission protocol (the MAVSDK one)."""
+        raise LinkError("this MAVLink backend does not download missions: use --backend pymavlink")
+
+    async def set_mission_current(self, seq: int, timeout_s: float, attempts: int) -> bool:
+        """MISSION_SET_CURRENT; True once MISSION_CURRENT says ``seq``."""
+        raise LinkError("this MAVLink backend does not set the mission item: use --backend pymavlink")
 
     @abc.abstractmethod
     async def send_target(self, target: AttitudeTarget) -> None:

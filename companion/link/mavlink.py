@@ -26,6 +26,7 @@ in :attr:`PymavlinkLink.refusals` and reported through ``on_note``.
 from __future__ import annotations
 
 import asyncio
+import functools
 import os
 import time
 from collections.abc import Callable
@@ -43,6 +44,7 @@ from companion.link.base import (
     VehicleTelemetry,
 )
 from companion.link.quaternion import euler_to_quaternion
+from companion.mission import Home, Item
 from companion.signing import Refusals, keep_up
 from companion.signing import enable as enable_signing
 
@@ -148,6 +150,9 @@ class MavlinkInbox:
         """Resolves to "ardupilot" or "px4" (or a LinkError) at the first autopilot HEARTBEAT."""
         self._acks: dict[int, list[asyncio.Future]] = {}
         self._params: dict[str, list[asyncio.Future]] = {}
+        self._mission: dict[tuple, list[asyncio.Future]] = {}
+        """Waiting for a mission answer: ("MISSION_COUNT",), ("MISSION_ITEM_INT", seq),
+        ("MISSION_CURRENT", seq) or ("HOME_POSITION",); a refusing MISSION_ACK fails them."""
         self._text_parts: dict[int, str] = {}
         self._timesync_sent: dict[int, float] = {}
 
@@ -159,6 +164,11 @@ class MavlinkInbox:
     def expect_param(self, name: str) -> asyncio.Future:
         fut = asyncio.get_running_loop().create_future()
         self._params.setdefault(name, []).append(fut)
+        return fut
+
+    def expect_mission(self, *key) -> asyncio.Future:
+        fut = asyncio.get_running_loop().create_future()
+        self._mission.setdefault(tuple(key), []).append(fut)
         return fut
 
     def timesync_sent(self, ts1: int, monotonic_s: float) -> None:
@@ -210,6 +220,33 @@ class MavlinkInbox:
             _resolve(self._params.pop(msg.param_id, []), float(msg.param_value))
         elif kind == "STATUSTEXT":
             self._statustext(msg)
+        elif kind == "MISSION_CURRENT":
+            tel.on_mission_current(msg.seq, msg.total)
+            _resolve(self._mission.pop(("MISSION_CURRENT", msg.seq), []), msg.seq)
+        elif kind == "MISSION_ITEM_REACHED":
+            tel.on_mission_reached(msg.seq)
+        elif kind == "HOME_POSITION":
+            tel.on_home(Home(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.x, msg.y))
+            if tel.home is not None:
+                _resolve(self._mission.pop(("HOME_POSITION",), []), tel.home)
+        elif kind in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK") and (
+                getattr(msg, "mission_type", MAV.MAV_MISSION_TYPE_MISSION) == MAV.MAV_MISSION_TYPE_MISSION):
+            self._mission_answer(kind, msg)
+
+    def _mission_answer(self, kind: str, msg) -> None:
+        if kind == "MISSION_COUNT":
+            _resolve(self._mission.pop(("MISSION_COUNT",), []), msg.count)
+        elif kind == "MISSION_ITEM_INT":
+            item = Item(msg.seq, msg.frame, msg.command, msg.x, msg.y, msg.z)
+            _resolve(self._mission.pop(("MISSION_ITEM_INT", msg.seq), []), item)
+        elif msg.type != MAV.MAV_MISSION_ACCEPTED:  # the vehicle refused the transfer under way
+            result = MAV.enums["MAV_MISSION_RESULT"].get(msg.type)
+            err = LinkError(f"the vehicle refused the mission download: MISSION_ACK "
+                            f"{result.name if result is not None else msg.type}")
+            for key in [k for k in self._mission if k[0] in ("MISSION_COUNT", "MISSION_ITEM_INT")]:
+                for fut in self._mission.pop(key):
+                    if not fut.done():
+                        fut.set_exception(err)
 
     def _statustext(self, msg) -> None:
         text = msg.text
@@ -309,6 +346,52 @@ class PymavlinkLink(VehicleLink):
             except TimeoutError:
                 continue
         return None
+
+    async def _ask(self, key: tuple, send: Callable[[], None], timeout_s: float, attempts: int):
+        """Send, wait ``timeout_s`` for the answer ``key``, again up to ``attempts`` times;
+        the answer, or None."""
+        for _ in range(attempts):
+            fut = self._inbox.expect_mission(*key)
+            send()
+            try:
+                return await asyncio.wait_for(fut, timeout_s)
+            except TimeoutError:
+                continue
+        return None
+
+    async def download_mission(self, timeout_s: float, attempts: int) -> tuple[list[Item], Home]:
+        sysid, compid = self._require_target()
+        mav, mission = self._conn.mav, MAV.MAV_MISSION_TYPE_MISSION
+        home = self.telemetry.home
+        if home is None:
+            home = await self._ask(("HOME_POSITION",), lambda: mav.command_long_send(
+                sysid, compid, MAV.MAV_CMD_REQUEST_MESSAGE, 0, MAV.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0),
+                timeout_s, attempts)
+            if home is None:
+                raise LinkError(f"no HOME_POSITION from the vehicle ({attempts} requests, {timeout_s:g} s each): "
+                                "its mission's latitudes and longitudes cannot be placed")
+        count = await self._ask(("MISSION_COUNT",), lambda: mav.mission_request_list_send(sysid, compid, mission),
+                                timeout_s, attempts)
+        if count is None:
+            raise LinkError(f"no MISSION_COUNT for {attempts} MISSION_REQUEST_LIST ({timeout_s:g} s each): the "
+                            "vehicle does not answer the mission protocol")
+        items = []
+        for seq in range(count):
+            item = await self._ask(("MISSION_ITEM_INT", seq), functools.partial(
+                mav.mission_request_int_send, sysid, compid, seq, mission), timeout_s, attempts)
+            if item is None:
+                mav.mission_ack_send(sysid, compid, MAV.MAV_MISSION_OPERATION_CANCELLED, mission)
+                raise LinkError(f"no MISSION_ITEM_INT {seq} of {count} for {attempts} MISSION_REQUEST_INT "
+                                f"({timeout_s:g} s each): mission download abandoned")
+            items.append(item)
+        mav.mission_ack_send(sysid, compid, MAV.MAV_MISSION_ACCEPTED, mission)
+        return items, home
+
+    async def set_mission_current(self, seq: int, timeout_s: float, attempts: int) -> bool:
+        sysid, compid = self._require_target()
+        answer = await self._ask(("MISSION_CURRENT", seq), lambda: self._conn.mav.mission_set_current_send(
+            sysid, compid, seq), timeout_s, attempts)
+        return answer is not None
 
     async def send_heartbeat(self) -> None:
         self._conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0,

@@ -43,10 +43,10 @@ import math
 from collections.abc import Callable
 
 from companion.config import MavlinkHome
+from companion.geo import ned_to_global
 from companion.guidance import wrap_pi
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
-from sitl.geo import ned_to_global
 from sitl.mav.link import MAV
 from sitl.rc import NO_CHANGE
 

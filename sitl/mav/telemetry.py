@@ -1,6 +1,6 @@
 """The vehicle's messages, built from an autopilot snapshot (pure: no sockets, no clock).
 
-Positions are NED from home = the config's ``home`` lat/lon (flat earth, sitl.geo).
+Positions are NED from home = the config's ``home`` lat/lon (flat earth, companion.geo).
 ATTITUDE's rollspeed/pitchspeed/yawspeed are the body rates p, q, r (as on ArduPilot and PX4), not Euler angle rates.
 
 What the autopilot is doing (its navigation, targets, RC, battery, estimator) is built
@@ -17,9 +17,9 @@ import math
 from dataclasses import dataclass
 
 from companion.config import MissionConfig
+from companion.geo import ned_to_global
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
-from sitl.geo import ned_to_global
 from sitl.mav import status
 from sitl.mav.link import COMPONENT_ID, MAV, SYSTEM_ID
 

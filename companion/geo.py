@@ -1,4 +1,5 @@
-"""Flat-earth conversions about home, the one place the SITL turns metres into degrees.
+"""Flat-earth conversions about home, the one place metres become degrees (the SITL's
+positions, the companion's downloaded mission).
 
 North/east offsets in metres from home <-> latitude/longitude in degrees, on the WGS-84
 equatorial radius (the frame companion.config bounds to MAX_DISTANCE_M of home).
