@@ -5,10 +5,13 @@ transitions, and the download over real UDP against ``sitl serve`` in a thread."
 from __future__ import annotations
 
 import asyncio
+import subprocess
+import sys
 import threading
 
 import pytest
-from mavlink_support import MAV, running_vehicle, small_config
+import yaml
+from mavlink_support import MAV, client_for, recv, running_vehicle, small_config
 from pymavlink import mavutil
 
 from companion.config import MAX_DISTANCE_M, ConfigError, parse_config
@@ -202,3 +205,27 @@ def test_a_vehicle_that_does_not_answer_the_mission_protocol_is_one_clear_error(
         stop.set()
         thread.join(5.0)
         fake.close()
+
+
+def test_companion_run_against_a_vehicle_without_a_mission_says_so_and_exits_1(tmp_path):
+    # GIVEN a PX4 vehicle whose mission a ground station cleared, and a companion file without
+    # waypoints (mission.source autopilot)
+    own = tmp_path / "own.yaml"
+    own.write_text(yaml.safe_dump({"scenario": "no_mission", "mission": {"source": "autopilot"},
+                                   "link": {"control": "avoid_only"}}))
+    cfg = small_config(autopilot={"profile": "px4"})
+    with running_vehicle(cfg, speedup=1.0, camera_port=0) as server:
+        gcs = client_for(server)
+        gcs.mav.mission_clear_all_send(1, 1, MAV.MAV_MISSION_TYPE_MISSION)
+        assert recv(gcs, "MISSION_ACK").type == MAV.MAV_MISSION_ACCEPTED
+        url = "udpout:" + server.links[0].address.split(":", 1)[1]
+        run = subprocess.run(
+            [sys.executable, "-m", "companion.cli", "run", str(own), "--connect", url,
+             "--camera", f"tcp://127.0.0.1:{server.frames.port}", "--wait-vehicle", "10"],
+            capture_output=True, text=True, timeout=60)
+    # THEN one error line that says what is missing, and exit status 1 (no vehicle to fly with)
+    assert run.returncode == 1
+    errors = [line for line in run.stderr.splitlines() if line.startswith("error:")]
+    assert errors == ["error: mission.source autopilot: the vehicle has no mission (MISSION_COUNT 0): upload one "
+                      "from a ground station, or fly the file's waypoints (mission.source config)"]
+    assert "Traceback" not in run.stderr
