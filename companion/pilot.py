@@ -106,8 +106,11 @@ class Pilot:
         self._waypoints_passed: list[str] = []
         """avoid_only, in control: the brain's waypoint events of this detour."""
         self._last_clear = ""
+        """avoid_only, in control: the brain's event that ended the avoidance (the hand-back's reason)."""
         self._waiting_said = False
+        """avoid_only: said once that avoidance arms only in the mission mode."""
         self._take_why = ""
+        """What made the companion take control (avoid_only: the threat), for its STATUSTEXT."""
 
     @property
     def autopilot(self) -> str:

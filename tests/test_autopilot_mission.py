@@ -8,6 +8,7 @@ import asyncio
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import pytest
 import yaml
@@ -229,3 +230,24 @@ def test_companion_run_against_a_vehicle_without_a_mission_says_so_and_exits_1(t
     assert errors == ["error: mission.source autopilot: the vehicle has no mission (MISSION_COUNT 0): upload one "
                       "from a ground station, or fly the file's waypoints (mission.source config)"]
     assert "Traceback" not in run.stderr
+
+
+def test_the_sitl_needs_the_waypoints_and_sitl_fly_gives_the_companion_a_file_without_them(tmp_path):
+    from sitl.cli import main as sitl_main
+    from sitl.fly import companion_config
+
+    own = tmp_path / "own.yaml"
+    own.write_text(yaml.safe_dump({"scenario": "no_waypoints", "mission": {"source": "autopilot"}}))
+    # GIVEN a companion's file without waypoints THEN sitl sim refuses it in one line (exit 2):
+    # the simulated autopilot has no mission to fly or score
+    assert sitl_main(["sim", str(own), "--out", str(tmp_path / "x")]) == 2
+    # AND sitl fly's companion file for fig 5, avoiding only, is fig 5 without its waypoints
+    fig5 = Path(__file__).resolve().parent.parent / "configs" / "paper_fig5_waypoints.yaml"
+    config = parse_config(yaml.safe_load(fig5.read_text()))
+    data, derived = companion_config(fig5, config, {"mission.source": "autopilot", "link.control": "avoid_only"})
+    assert "waypoints_ne_m" not in data["mission"] and derived.mission.waypoints_ne_m == []
+    assert (derived.link.control, derived.mission.source) == ("avoid_only", "autopilot")
+    assert derived.world == config.world and derived.guidance == config.guidance
+    # AND avoid_only alone, with the file's waypoints, is refused as the config would be
+    with pytest.raises(ConfigError, match="avoid_only needs mission.source autopilot"):
+        companion_config(fig5, config, {"link.control": "avoid_only"})

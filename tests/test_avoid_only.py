@@ -40,13 +40,15 @@ def fly_avoid_only(config: Path, out: Path, **kwargs) -> dict:
 @pytest.fixture(scope="module")
 def fig5(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig5_avoid_only")
-    return out, fly_avoid_only(FIG5, out)
+    result = fly_avoid_only(FIG5, out)
+    return out, result, read_tlog(out / "flight.tlog")
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo_avoid_only")
-    return out, fly_avoid_only(DEMO, out)
+    result = fly_avoid_only(DEMO, out)
+    return out, result, read_tlog(out / "flight.tlog")
 
 
 def closest_per_obstacle(config, positions) -> list[float]:
@@ -113,8 +115,8 @@ def read_tlog(path: Path) -> dict:
     return log
 
 
-def check_avoid_only_flight(out: Path, result: dict, config_path: Path) -> dict:
-    """What every avoid-only flight of a shipped mission must show; returns the tlog."""
+def check_avoid_only_flight(out: Path, result: dict, log: dict, config_path: Path) -> None:
+    """What every avoid-only flight of a shipped mission must show (``log``: its tlog read)."""
     s = result["summary"]
     config = load_config(config_path)
     n_obstacles = len(config.world.obstacles)
@@ -133,7 +135,6 @@ def check_avoid_only_flight(out: Path, result: dict, config_path: Path) -> dict:
     assert s["mission_complete"]
     # AND the tlog: AUTO, then GUIDED and back to AUTO once per obstacle, then the autopilot's
     # own RTL at the end of its mission
-    log = read_tlog(out / "flight.tlog")
     modes = [m for _, m in log["modes"]]
     assert modes == ["AUTO"] + ["GUIDED", "AUTO"] * n_obstacles + ["RTL"]
     # AND (truth, every step) the i-th GUIDED stretch is the detour round obstacle i: taken while it
@@ -167,24 +168,21 @@ def check_avoid_only_flight(out: Path, result: dict, config_path: Path) -> dict:
     back = [t for t in log["texts"] if t.startswith("avoid: watching: handed back to AUTO")]
     assert len(took) == len(back) == n_obstacles
     assert all("threatens" in t for t in took)
-    return log
 
 
 def test_fig5_avoiding_only_flies_auto_and_takes_guided_round_each_cylinder(fig5):
-    out, result = fig5
-    check_avoid_only_flight(out, result, FIG5)
+    check_avoid_only_flight(*fig5, FIG5)
 
 
 def test_demo_avoiding_only_flies_auto_and_takes_guided_round_each_obstacle(demo):
-    out, result = demo
-    check_avoid_only_flight(out, result, DEMO)
+    check_avoid_only_flight(*demo, DEMO)
 
 
 @pytest.mark.parametrize("which", ["fig5", "demo"])
 def test_closest_approaches_are_those_of_the_companion_flying_the_whole_mission(which, request):
     # GIVEN the avoid-only flight, and the same mission flown by the brain in control all the way
     # (in process, geometric bearings: the paper's reference run, 1000x real time)
-    out, _ = request.getfixturevalue(which)
+    out, _, _ = request.getfixturevalue(which)
     path = FIG5 if which == "fig5" else DEMO
     config = load_config(path)
     reference = sim.run(load_config(path, {"sensor.kind": "geometric"}))
@@ -257,7 +255,7 @@ def takeover(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("takeover")
     data = yaml.safe_load(FIG5.read_text())
     data["world"]["obstacles"] = data["world"]["obstacles"][:2]
-    data["sim"]["duration_s"] = 80.0
+    data["sim"]["duration_s"] = 66.0  # the LOITER comes at about 58 s
     mission = tmp / "takeover.yaml"
     mission.write_text(yaml.safe_dump(data))
     config = load_config(mission)
@@ -278,11 +276,11 @@ def takeover(tmp_path_factory):
         gcs.close()
 
     result = fly_avoid_only(mission, out, on_started=ground_station)
-    return out, result, seen
+    return out, result, seen, read_tlog(out / "flight.tlog")
 
 
 def test_a_mission_uploaded_mid_flight_is_downloaded_again_and_flown(takeover):
-    out, _, seen = takeover
+    out, _, seen, _ = takeover
     events = (out / "companion" / "events.log").read_text()
     # GIVEN a ground station's upload of a 3-item mission (home + 2) over the 4-item one flown
     assert seen["upload"] == MAV.MAV_MISSION_ACCEPTED
@@ -292,9 +290,8 @@ def test_a_mission_uploaded_mid_flight_is_downloaded_again_and_flown(takeover):
 
 
 def test_a_detour_past_an_unreachable_waypoint_resumes_auto_at_the_next_item(takeover):
-    out, _, _ = takeover
+    out, _, _, log = takeover
     events = (out / "companion" / "events.log").read_text()
-    log = read_tlog(out / "flight.tlog")
     # GIVEN the new mission's first waypoint at the first cylinder's centre, orbited in GUIDED
     assert "waypoint 0 unreachable" in events
     # THEN the companion made item #2 current before handing back (MISSION_SET_CURRENT 2), the
@@ -306,8 +303,7 @@ def test_a_detour_past_an_unreachable_waypoint_resumes_auto_at_the_next_item(tak
 
 
 def test_a_pilots_mode_change_mid_avoidance_leaves_the_companion_standing_by(takeover):
-    out, result, seen = takeover
-    log = read_tlog(out / "flight.tlog")
+    out, result, seen, log = takeover
     # GIVEN a pilot's LOITER (DO_SET_MODE from a ground station) while the companion avoids in GUIDED
     assert seen["loiter"] == MAV.MAV_RESULT_ACCEPTED
     rows = truth_rows(out)
