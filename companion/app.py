@@ -164,19 +164,18 @@ class CompanionApp:
     async def _mission_task(self) -> None:
         """Download the mission again when the vehicle's MISSION_CURRENT says it changed;
         a download that fails keeps the mission flown and is tried again at the next change."""
-        failed_total: int | None = None
+        tried_total: int | None = None
         while True:
             await asyncio.sleep(RATE_CHECK_S)
             mission, total = self.flight.mission, self.link.telemetry.mission_total
-            if mission is None or total is None or not mission.total_changed(total) or total == failed_total:
+            if mission is None or total is None or not mission.total_changed(total) or total == tried_total:
                 continue
+            tried_total = total  # once per change: a total the download does not explain is not asked again
             self.say(SEVERITY_INFO, f"mission: changed on the vehicle ({total} items, was {mission.expected_total}); "
                                     "downloading it again")
             try:
                 self.flight.set_mission(await self._download_mission())
-                failed_total = None
             except (LinkError, MissionError) as err:
-                failed_total = total
                 self.say(SEVERITY_WARNING, f"mission: {err}; still flying the mission downloaded before")
 
     async def _clock_task(self) -> None:

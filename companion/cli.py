@@ -117,10 +117,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         print("error: link.avoidance_switch_channel needs --backend pymavlink: the MAVSDK backend does not "
               "read RC_CHANNELS", file=sys.stderr)
         return 2
-    if args.backend == "mavsdk" and config.mission.source == "autopilot":
-        print("error: mission.source autopilot needs --backend pymavlink: the MAVSDK backend does not download "
-              "missions", file=sys.stderr)
-        return 2
     signing_key = None
     if args.signing_key is not None:
         if args.backend == "mavsdk":

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from mavlink_support import MAV, client_for, recv, running_vehicle, small_config
+from mavlink_support import MAV, client_for, free_port, recv, running_vehicle, small_config
 from pymavlink import mavutil
 
 from companion.config import MAX_DISTANCE_M, ConfigError, parse_config
@@ -170,6 +170,40 @@ def test_the_companion_downloads_the_vehicles_mission_and_sets_its_current_item(
     assert mission.seqs == ((1, 2, 3) if profile == "ardupilot" else (0, 1, 2))
     # AND MISSION_SET_CURRENT was confirmed by MISSION_CURRENT
     assert moved and current == mission.seqs[2]
+
+
+def test_the_mavsdk_backend_downloads_the_same_mission():
+    # GIVEN a PX4 vehicle pushing MAVLink to the companion's MAVSDK (udpin)
+    from companion.link.mavsdk_backend import MavsdkLink
+
+    port = free_port()
+    cfg = small_config(home={"lat_deg": HOME.lat_deg, "lon_deg": HOME.lon_deg}, autopilot={"profile": "px4"},
+                       mission={"waypoints_ne_m": [list(w) for w in WAYPOINTS]})
+
+    async def scenario():
+        link = MavsdkLink(f"udpin:127.0.0.1:{port}")
+        autopilot = await link.wait_vehicle(30.0)
+        task = asyncio.create_task(link.run())
+        try:
+            items, home = await link.download_mission(1.0, 3)
+            mission = from_items(items, home, autopilot, MAX_DISTANCE_M)
+            moved = await link.set_mission_current(2, 1.0, 3)
+            for _ in range(100):  # MAVSDK's mission progress follows (its own thread: bounded, 10 s)
+                if link.telemetry.mission_seq == 2:
+                    break
+                await asyncio.sleep(0.1)
+            return mission, moved, link.telemetry.mission_seq, link.telemetry.mission_total
+        finally:
+            task.cancel()
+            await link.close()
+
+    with running_vehicle(cfg, extra_links=[f"udpout:127.0.0.1:{port}"], speedup=1.0):
+        mission, moved, current, total = asyncio.run(asyncio.wait_for(scenario(), 60.0))
+    # THEN the waypoints and seqs of the pymavlink download, and the current item set
+    for got, want in zip(mission.waypoints_ne_m, WAYPOINTS, strict=True):
+        assert got == pytest.approx(want, abs=0.02)
+    assert mission.seqs == (0, 1, 2)
+    assert moved and current == 2 and not mission.total_changed(total)
 
 
 def test_a_vehicle_that_does_not_answer_the_mission_protocol_is_one_clear_error():

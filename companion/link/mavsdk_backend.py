@@ -9,7 +9,8 @@ about 20 Hz, and sends DO_SET_MODE for ``Offboard.start()`` (PX4 OFFBOARD) and
 ``Action.hold()`` / ``return_to_launch()``. Attitude targets go out as
 ``Offboard.set_attitude`` (roll, pitch, yaw in degrees and thrust), which MAVSDK encodes
 as SET_ATTITUDE_TARGET type_mask 7. STATUSTEXT and NAMED_VALUE_FLOAT (companion.ground)
-go through MAVSDK's MavlinkDirect plugin.
+go through MAVSDK's MavlinkDirect plugin; the autopilot's mission (``mission.source:
+autopilot``) through its MissionRaw plugin (download, current item, progress).
 
 Only PX4 is flown through this backend: MAVSDK's attitude offboard would force pitch
 and throttle on ArduPlane too (type_mask 7), where the companion should send roll only;
@@ -41,8 +42,11 @@ from companion.link.base import (
     VehicleLink,
     VehicleTelemetry,
 )
+from companion.mission import Home, Item
 
 HEARTBEAT_REFRESH_S = 0.5
+ITEMS_BOUND = 50
+"""A MAVSDK download is one call: it is bounded as if the mission had this many items."""
 COMPONENT_ID = 191
 """MAV_COMP_ID_ONBOARD_COMPUTER, as the pymavlink backend (MAVSDK's companion default is 195)."""
 _MODE_NAMES = {"OFFBOARD": "OFFBOARD", "HOLD": "LOITER", "MISSION": "MISSION", "RETURN_TO_LAUNCH": "RTL"}
@@ -87,6 +91,7 @@ class MavsdkLink(VehicleLink):
         from mavsdk.asyncio import Configuration, Mavsdk, MavsdkConnectionError
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.param import ParamAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -110,6 +115,7 @@ class MavsdkLink(VehicleLink):
         self._action = ActionAsync(system)
         self._param = ParamAsync(system)
         self._direct = MavlinkDirectAsync(system)
+        self._mission_raw = MissionRawAsync(system)
         self.telemetry.autopilot = "px4"
         self._ready.set()
         return "px4"
@@ -119,7 +125,7 @@ class MavsdkLink(VehicleLink):
     async def run(self) -> None:
         await self._ready.wait()
         await MavsdkFeed(self._system, self._telemetry, self.telemetry,
-                         lambda severity, text: self.on_text(severity, text)).run()
+                         lambda severity, text: self.on_text(severity, text), self._mission_raw).run()
 
     def catch_up(self) -> None:
         """MAVSDK reads on its own thread and hands messages over as they come."""
@@ -187,6 +193,33 @@ class MavsdkLink(VehicleLink):
         self.telemetry.mode = mode
         return True, ""
 
+    async def download_mission(self, timeout_s: float, attempts: int) -> tuple[list[Item], Home]:
+        """MAVSDK's MissionRaw download (its own requests, timeouts and retries), bounded by
+        ``timeout_s`` for each of ``attempts`` x (items + 1) answers, and the home position
+        (latitude and longitude; MAVSDK gives no local x, y: home is taken as the local origin)."""
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawError
+        from mavsdk.asyncio.plugins.telemetry import TelemetryError
+
+        bound_s = timeout_s * attempts * (ITEMS_BOUND + 1)
+        try:
+            raw = await asyncio.wait_for(self._mission_raw.download_mission(), bound_s)
+            home = await asyncio.wait_for(self._telemetry.home(), timeout_s * attempts)
+        except (MissionRawError, TelemetryError) as err:
+            raise LinkError(f"MAVSDK: mission download failed: {err}") from None
+        except TimeoutError:
+            raise LinkError(f"MAVSDK: no mission or home position within {bound_s:g} s") from None
+        items = [Item(int(i.seq), int(i.frame), int(i.command), int(i.x), int(i.y), float(i.z)) for i in raw]
+        return items, Home(float(home.latitude_deg), float(home.longitude_deg))
+
+    async def set_mission_current(self, seq: int, timeout_s: float, attempts: int) -> bool:
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawError
+
+        try:
+            await asyncio.wait_for(self._mission_raw.set_current_mission_item(seq), timeout_s * attempts)
+        except (MissionRawError, TimeoutError):
+            return False
+        return True
+
     async def send_target(self, target: AttitudeTarget) -> None:
         from mavsdk.asyncio.plugins.offboard import Attitude
 
@@ -208,10 +241,12 @@ class MavsdkFeed:
     that it drops after missing them; while connected, the heartbeat time is refreshed."""
 
     def __init__(self, system: Any, plugin: Any, telemetry: VehicleTelemetry,
-                 on_text: Callable[[int, str], None]) -> None:
+                 on_text: Callable[[int, str], None], mission_raw: Any = None) -> None:
         self._system = system
         self._plugin = plugin
         """mavsdk's TelemetryAsync."""
+        self._mission_raw = mission_raw
+        """mavsdk's MissionRawAsync: the mission progress (MISSION_CURRENT's seq and total)."""
         self.telemetry = telemetry
         self._on_text = on_text
         self._connected = True
@@ -227,6 +262,12 @@ class MavsdkFeed:
             tg.create_task(self._texts())
             tg.create_task(self._connection())
             tg.create_task(self._heartbeat_refresh())
+            if self._mission_raw is not None:
+                tg.create_task(self._mission_progress())
+
+    async def _mission_progress(self) -> None:
+        async for p in self._mission_raw.subscribe_mission_progress():
+            self.telemetry.on_mission_current(int(p.current), int(p.total))
 
     async def _attitude(self) -> None:
         async for e in self._plugin.subscribe_attitude_euler():
