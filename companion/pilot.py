@@ -239,7 +239,7 @@ class Pilot:
             return
         self._last_clear = next((e for e in out.events if "->" in e), self._last_clear)
         self._clear_steps += 1
-        if self._clear_steps < 2:
+        if self._clear_steps < 2 or now_s < self._retry_after_s:
             return
         mission = self._flight.mission
         assert mission is not None, "avoid_only needs mission.source autopilot (companion.config)"
@@ -260,8 +260,9 @@ class Pilot:
         mode = MISSION_MODES[self.autopilot]
         ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
         if not ok:
-            self._say(SEVERITY_WARNING, f"the vehicle refused {mode} ({why}); still in control, retrying")
-            self._clear_steps = 0
+            self._say(SEVERITY_WARNING, f"the vehicle refused {mode} ({why}); still in control, retrying in "
+                                        f"{RETAKE_RETRY_S:g} s")
+            self._retry_after_s = now_s + RETAKE_RETRY_S
             return
         self._set_state(ControlState.WATCHING, f"handed back to {mode} at mission item #{seq}: "
                                                f"{self._last_clear or 'way clear'}{passed}")

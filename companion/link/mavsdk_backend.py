@@ -181,14 +181,15 @@ class MavsdkLink(VehicleLink):
     async def set_mode(self, mode: str, timeout_s: float) -> tuple[bool, str]:
         from mavsdk import MavsdkError
 
-        calls = {"OFFBOARD": self._offboard.start, "LOITER": self._action.hold, "RTL": self._action.return_to_launch}
+        calls = {"OFFBOARD": self._offboard.start, "LOITER": self._action.hold, "RTL": self._action.return_to_launch,
+                 "MISSION": self._mission_raw.start_mission}
         if mode not in calls:
             return False, f"the mavsdk backend cannot switch to {mode!r}"
         try:
             await asyncio.wait_for(calls[mode](), timeout_s)
         except TimeoutError:
             return False, "no answer"
-        except MavsdkError as err:
+        except MavsdkError as err:  # MissionRawError among them
             return False, str(err)
         self.telemetry.mode = mode
         return True, ""
