@@ -132,7 +132,7 @@ class Pilot:
             watched = await self._flight.step(now_s, command=False)  # first: the autopilot's last item reached counts
         decision = control_transition(self.state, health, self._link.telemetry.mode, CONTROL_MODE[self.autopilot],
                                       now_s - self._healthy_at_s, self.config.link.stand_down_s, self._problem_kind,
-                                      self._watch_mode, self._flight.brain.mission_complete)
+                                      self._watch_mode, self._avoid_only and self._flight.brain.mission_complete)
         self._problem_kind = health.kind
         if decision.reason is not None:
             was = self.state
