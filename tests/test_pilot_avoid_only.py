@@ -84,9 +84,9 @@ class Flight:
         return BrainOutput(RollSetpoint(now_s, 0.0), mode, events, self.brain.mission_complete, index, 0.0)
 
 
-def pilot_for(script, mode: str = "AUTO", end_action: str = "loiter"):
+def pilot_for(script, mode: str = "AUTO", end_action: str = "loiter", switch_channel: int = 0):
     config = parse_config({"scenario": "pilot", "mission": {"source": "autopilot", "end_action": end_action},
-                           "link": {"control": "avoid_only"}})
+                           "link": {"control": "avoid_only", "avoidance_switch_channel": switch_channel}})
     link, flight, said = Link(mode), Flight(list(script)), []
     pilot = Pilot(config, link, flight, lambda severity, text: said.append(text))  # a scripted Flight
     pilot.found(0.0)
@@ -177,3 +177,30 @@ def test_a_detour_past_the_last_waypoint_ends_the_mission_as_end_action_says():
     assert link.asked == ["GUIDED", "LOITER"]
     assert pilot.state is ControlState.HANDED_BACK
     assert said[-1] == "handed back: mission complete (end_action loiter): the autopilot flies LOITER"
+
+
+def test_the_avoidance_switch_disarms_a_watching_companion_and_arming_it_watches_again():
+    # GIVEN an avoidance switch on channel 7, up (armed), and the companion watching AUTO
+    pilot, link, flight, said = pilot_for([], switch_channel=7)
+    tel = link.telemetry
+
+    def switch(t: float, pulse_us: int) -> None:
+        tel.on_rc_channels(t, (1500,) * 6 + (pulse_us,))
+
+    for k in range(3):
+        switch(0.1 * k, 1900)
+        run(pilot, [0.1 * k])
+    assert pilot.state is ControlState.WATCHING
+    # WHEN the pilot puts it down THEN it stands by, and the brain is no longer stepped
+    switch(0.3, 1100)
+    steps = len(flight.commanded)
+    run(pilot, [0.3])
+    assert pilot.state is ControlState.STANDBY and said[-1].startswith("standby: avoidance disarmed")
+    switch(0.4, 1100)
+    run(pilot, [0.4])
+    assert len(flight.commanded) == steps and link.asked == []
+    # WHEN it is put up again THEN it waits, then watches AUTO again
+    for k in range(5, 8):
+        switch(0.1 * k, 1900)
+        run(pilot, [0.1 * k])
+    assert pilot.state is ControlState.WATCHING and link.asked == []
