@@ -202,6 +202,10 @@ class Pilot:
             return True
         was = self.state
         if was in COMMANDING:
+            mission = self._flight.mission if self._avoid_only else None
+            seq = None if mission is None else mission.seq_to_resume(self._flight.brain.waypoint_index)
+            if seq is not None:  # avoiding only: the mission resumes where the detour got to
+                await self._set_resume_item(seq)
             mode = MISSION_MODES[self.autopilot]
             ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
             handed = f"the autopilot flies {mode}" if ok else f"{mode} not confirmed ({why})"
@@ -249,14 +253,18 @@ class Pilot:
             return
         await self._resume_mission(now_s, seq)
 
-    async def _resume_mission(self, now_s: float, seq: int) -> None:
+    async def _set_resume_item(self, seq: int) -> None:
+        """MISSION_SET_CURRENT ``seq`` before AUTO resumes, unless it is current already."""
         tel = self._link.telemetry
-        passed = f"; in the detour: {', '.join(self._waypoints_passed)}" if self._waypoints_passed else ""
         if tel.mission_seq != seq:
             md = self.config.mission
             if not await self._link.set_mission_current(seq, md.download_timeout_s, md.download_attempts):
                 self._say(SEVERITY_WARNING, f"MISSION_SET_CURRENT {seq} not confirmed; the autopilot resumes at "
                                             f"item #{tel.mission_seq}")
+
+    async def _resume_mission(self, now_s: float, seq: int) -> None:
+        passed = f"; in the detour: {', '.join(self._waypoints_passed)}" if self._waypoints_passed else ""
+        await self._set_resume_item(seq)
         mode = MISSION_MODES[self.autopilot]
         ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
         if not ok:

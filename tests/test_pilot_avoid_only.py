@@ -204,3 +204,18 @@ def test_the_avoidance_switch_disarms_a_watching_companion_and_arming_it_watches
         switch(0.1 * k, 1900)
         run(pilot, [0.1 * k])
     assert pilot.state is ControlState.WATCHING and link.asked == []
+
+
+def test_disarming_mid_detour_hands_back_at_the_item_the_detour_got_to():
+    # GIVEN a detour in GUIDED that has passed waypoint 0 (the brain flies to waypoint 1, item 2)
+    passing = (Mode.AVOID_CYLINDER, 1, ("waypoint 0 unreachable",))
+    pilot, link, _, said = pilot_for([(Mode.WAYPOINT, 0, ()), THREAT, AVOIDING, passing], switch_channel=7)
+    for k in range(4):
+        link.telemetry.on_rc_channels(0.1 * k, (1500,) * 6 + (1900,))
+        run(pilot, [0.1 * k])
+    assert pilot.state is ControlState.IN_CONTROL and link.asked == ["GUIDED"]
+    # WHEN the pilot disarms avoidance THEN item 2 is made current before AUTO, and it stands by
+    link.telemetry.on_rc_channels(0.4, (1500,) * 6 + (1100,))
+    run(pilot, [0.4])
+    assert link.asked == ["GUIDED", "SET 2", "AUTO"] and pilot.state is ControlState.STANDBY
+    assert said[-1] == "standby: avoidance disarmed (RC channel 7 at 1100 us, below 1700 us): the autopilot flies AUTO"
