@@ -28,6 +28,7 @@ TESTS = Path(__file__).resolve().parent
 LONGEST_FIRST = (
     "test_vision_closed_loop.py",
     "test_fly_missions.py",
+    "test_avoid_only.py",
     "test_faults.py",
     "test_sweep.py",
     "test_cylinder_fields.py",

@@ -178,12 +178,17 @@ def test_demo_avoiding_only_flies_auto_and_takes_guided_round_each_obstacle(demo
     check_avoid_only_flight(*demo, DEMO)
 
 
-@pytest.mark.parametrize("which", ["fig5", "demo"])
-def test_closest_approaches_are_those_of_the_companion_flying_the_whole_mission(which, request):
+def test_fig5_closest_approaches_are_those_of_the_companion_flying_the_whole_mission(fig5):
+    check_closest_approaches(fig5[0], FIG5)
+
+
+def test_demo_closest_approaches_are_those_of_the_companion_flying_the_whole_mission(demo):
+    check_closest_approaches(demo[0], DEMO)
+
+
+def check_closest_approaches(out: Path, path: Path) -> None:
     # GIVEN the avoid-only flight, and the same mission flown by the brain in control all the way
     # (in process, geometric bearings: the paper's reference run, 1000x real time)
-    out, _, _ = request.getfixturevalue(which)
-    path = FIG5 if which == "fig5" else DEMO
     config = load_config(path)
     reference = sim.run(load_config(path, {"sensor.kind": "geometric"}))
     flown = closest_per_obstacle(config, truth_positions(out))
