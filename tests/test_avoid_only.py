@@ -217,6 +217,13 @@ def gcs_for(ready: dict):
     return conn
 
 
+def drain(conn) -> None:
+    """Drop what the ground station received while nobody read it: a full socket buffer
+    would drop the answer it waits for next."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+
+
 def wait_log(path: Path, needle: str, count: int = 1) -> None:
     deadline = time.monotonic() + HOOK_WAIT_S
     while time.monotonic() < deadline:
@@ -271,8 +278,10 @@ def takeover(tmp_path_factory):
     def ground_station(sitl_proc, companion, ready):
         gcs = gcs_for(ready)
         wait_log(log, "watching: the vehicle flies AUTO")
+        drain(gcs)
         seen["upload"] = upload(gcs, config.home, NEW_MISSION_NE_M, config.vehicle.altitude_m)
         wait_log(log, "in control: took control in GUIDED", count=2)  # the second cylinder
+        drain(gcs)
         gcs.mav.command_long_send(1, 1, MAV.MAV_CMD_DO_SET_MODE, 0, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                   mavutil.mode_mapping_byname(MAV.MAV_TYPE_FIXED_WING)["LOITER"], 0, 0, 0, 0, 0)
         ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=HOOK_WAIT_S,
