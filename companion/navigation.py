@@ -397,6 +397,79 @@ def continuing_wall(
 # --------------------------------------------------------------------------- the brain
 
 
+class Route:
+    """The waypoints flown, the one next and the leg to it (module docstring, "Waypoint
+    sequencing"): the closest approach to the next one so far, sequencing in WAYPOINT mode,
+    and the commanded course of the leg or of the terminal orbit about the last one."""
+
+    def __init__(self, config: MissionConfig, waypoints_ne_m: Sequence[tuple[float, float]]):
+        self._config = config
+        self.waypoints = [(float(n), float(e)) for n, e in waypoints_ne_m]
+        self.index = 0
+        self.leg_start: tuple[float, float] | None = None
+        """Where the first leg starts: where the aircraft was at the first step."""
+        self._closest_m = math.inf
+        """Closest approach to the next waypoint so far."""
+
+    @property
+    def complete(self) -> bool:
+        return self.index >= len(self.waypoints)
+
+    @property
+    def next_waypoint(self) -> tuple[float, float] | None:
+        return None if self.complete else self.waypoints[self.index]
+
+    def replace(self, waypoints_ne_m: Sequence[tuple[float, float]], index: int) -> None:
+        """Fly these waypoints from now on, to waypoint ``index`` next, the first leg from here."""
+        self.waypoints = [(float(n), float(e)) for n, e in waypoints_ne_m]
+        self.leg_start = None
+        self.go_to(index)
+
+    def go_to(self, index: int) -> None:
+        """Waypoint ``index`` next (clamped; ``len(waypoints)``: the mission is over)."""
+        self.index = max(0, min(index, len(self.waypoints)))
+        self._closest_m = math.inf
+
+    def sequence(self, state: VehicleState, sequencing: bool, events: list[str]) -> None:
+        """Track the closest approach to the next waypoint; when ``sequencing`` (WAYPOINT
+        mode), pass the waypoints whose half-planes were crossed, saying reached or missed."""
+        if self.leg_start is None:
+            self.leg_start = (state.north_m, state.east_m)
+        if self.complete:
+            return
+        wn, we = self.waypoints[self.index]
+        self._closest_m = min(self._closest_m, math.hypot(state.north_m - wn, state.east_m - we))
+        if not sequencing:
+            return
+        radius = self._config.mission.waypoint_radius_m
+        self.index, passed = sequence_waypoints(
+            self.index, state.north_m, state.east_m, self.leg_start, self.waypoints, self._closest_m, radius,
+        )
+        for p in passed:
+            self._closest_m = math.inf
+            if p.reached:
+                events.append(f"waypoint {p.waypoint_index} reached")
+            else:
+                events.append(f"waypoint {p.waypoint_index} missed: passed {p.closest_m:.1f} m from it "
+                              f"(acceptance radius {radius:g} m); not reached")
+        if passed and self.complete:
+            events.append(f"mission complete: last waypoint {'reached' if passed[-1].reached else 'missed'}")
+
+    def desired_course(self, state: VehicleState) -> tuple[float, float]:
+        """Commanded course and feed-forward roll of the active path (leg or orbit), after
+        :meth:`sequence` has been called once."""
+        nav = self._config.navigation
+        if self.complete:
+            chi = orbit_course_rad(state.north_m, state.east_m, self.waypoints[-1], nav.orbit_radius_m,
+                                   nav.orbit_gain)
+            return chi, gd.turn_roll_rad(state.airspeed_m_s, nav.orbit_radius_m)
+        i = self.index
+        assert self.leg_start is not None, "sequence() starts the first leg"
+        start = self.leg_start if i == 0 else self.waypoints[i - 1]
+        return line_course_rad(state.north_m, state.east_m, start, self.waypoints[i], nav.path_gain_per_m,
+                               nav.approach_angle_rad), 0.0
+
+
 AvoidLaw = Callable[[VehicleState, ObstacleObservation, int, float, float], float]
 """The brain's roll command for a target's guided edge: (state, observation, side, eta_d,
 heading turned since it was seen) -> roll, rad."""
@@ -514,15 +587,10 @@ class Brain:
 
     def __init__(self, config: MissionConfig, waypoints_ne_m: Sequence[tuple[float, float]] | None = None):
         self.config = config
-        self._waypoints = [(float(n), float(e)) for n, e in (
-            config.mission.waypoints_ne_m if waypoints_ne_m is None else waypoints_ne_m)]
+        self.route = Route(config, config.mission.waypoints_ne_m if waypoints_ne_m is None else waypoints_ne_m)
         """The file's waypoints, or those given (the autopilot's mission: :meth:`set_mission`)."""
         self.mode = Mode.WAYPOINT
-        self.waypoint_index = 0
         self.target: Target | None = None
-        self._leg_start: tuple[float, float] | None = None
-        self._closest_m = math.inf
-        """Closest approach to the current waypoint so far."""
         self._last_roll = 0.0
         self._seen: tuple[ObstacleObservation, float] | None = None
         """The target's newest observation and the heading then (for dead reckoning)."""
@@ -538,41 +606,44 @@ class Brain:
 
     @property
     def mission_complete(self) -> bool:
-        return self.waypoint_index >= len(self._waypoints)
+        return self.route.complete
+
+    @property
+    def waypoint_index(self) -> int:
+        return self.route.index
+
+    @waypoint_index.setter
+    def waypoint_index(self, index: int) -> None:
+        self.route.index = index
 
     @property
     def waypoints_ne_m(self) -> tuple[tuple[float, float], ...]:
-        return tuple(self._waypoints)
+        return tuple(self.route.waypoints)
 
     def set_mission(self, waypoints_ne_m: Sequence[tuple[float, float]], index: int = 0) -> None:
         """Fly these waypoints from now on (the autopilot's mission, downloaded again after a
         change), to waypoint ``index`` next."""
-        self._waypoints = [(float(n), float(e)) for n, e in waypoints_ne_m]
-        self._leg_start = None
-        self.set_waypoint(index)
+        self.route.replace(waypoints_ne_m, index)
+        self._unreachable_said = False
+        self._hidden_turn_rad = 0.0
 
     def set_waypoint(self, index: int) -> None:
         """Fly to waypoint ``index`` next (the autopilot's current item moved: it sequenced
         one, or a ground station set another), the leg from the one before it (from here
         for the first). ``len(waypoints)`` and beyond: the mission is over."""
-        self.waypoint_index = max(0, min(index, len(self._waypoints)))
-        self._closest_m = math.inf
+        self.route.go_to(index)
         self._unreachable_said = False
         self._hidden_turn_rad = 0.0
 
     def step(self, state: VehicleState, measurement: Measurement | None) -> BrainOutput:
         nav = self.config.navigation
         events: list[str] = []
-        if self._leg_start is None:
-            self._leg_start = (state.north_m, state.east_m)
-        leg_start = self._leg_start
-        self._sequence_waypoints(state, leg_start, events)
-        chi_c, roll_ff = self._desired_course(state, leg_start)
+        self.route.sequence(state, self.mode is Mode.WAYPOINT, events)
+        chi_c, roll_ff = self.route.desired_course(state)
         course_rel = gd.wrap_pi(chi_c - state.heading_rad)
         wp_rel = None
-        if not self.mission_complete:
-            wn, we = self._waypoints[self.waypoint_index]
-            wp_rel = gd.wrap_pi(math.atan2(we - state.east_m, wn - state.north_m) - state.heading_rad)
+        if (wp := self.route.next_waypoint) is not None:
+            wp_rel = gd.wrap_pi(math.atan2(wp[1] - state.east_m, wp[0] - state.north_m) - state.heading_rad)
 
         raw = measurement.obstacles if measurement is not None else ()
         obstacles = raw
@@ -657,30 +728,6 @@ class Brain:
 
     # -- internals -------------------------------------------------------------------
 
-    def _sequence_waypoints(self, state: VehicleState, leg_start: tuple[float, float], events: list[str]) -> None:
-        if self.mission_complete:
-            return
-        wn, we = self._waypoints[self.waypoint_index]
-        d = math.hypot(state.north_m - wn, state.east_m - we)
-        if d < self._closest_m:
-            self._closest_m = d
-        if self.mode is not Mode.WAYPOINT:
-            return
-        radius = self.config.mission.waypoint_radius_m
-        self.waypoint_index, passed = sequence_waypoints(
-            self.waypoint_index, state.north_m, state.east_m, leg_start, self._waypoints,
-            self._closest_m, radius,
-        )
-        for p in passed:
-            self._closest_m = math.inf
-            if p.reached:
-                events.append(f"waypoint {p.waypoint_index} reached")
-            else:
-                events.append(f"waypoint {p.waypoint_index} missed: passed {p.closest_m:.1f} m from it "
-                              f"(acceptance radius {radius:g} m); not reached")
-        if passed and self.mission_complete:
-            events.append(f"mission complete: last waypoint {'reached' if passed[-1].reached else 'missed'}")
-
     def _check_unreachable(self, state: VehicleState, events: list[str]) -> None:
         """A waypoint whose direction stays inside the target's extent through a full
         turn about it is inside (or hugging) the obstacle: unreachable, go on."""
@@ -692,8 +739,8 @@ class Brain:
             self._hidden_turn_rad += gd.wrap_pi(state.heading_rad - prev)
         if abs(self._hidden_turn_rad) < 2.0 * math.pi:
             return
-        i = self.waypoint_index
-        last = i == len(self._waypoints) - 1
+        i = self.route.index
+        last = i == len(self.route.waypoints) - 1
         if last and self._unreachable_said:
             return
         events.append(
@@ -704,22 +751,8 @@ class Brain:
         if last:  # the avoidance orbit about the obstacle stands in for the terminal orbit
             self._unreachable_said = True
             return
-        self.waypoint_index += 1
-        self._closest_m = math.inf
+        self.route.go_to(i + 1)
         self._wp_hidden, self._hidden_turn_rad = False, 0.0
-
-    def _desired_course(self, state: VehicleState, leg_start: tuple[float, float]) -> tuple[float, float]:
-        """Commanded course and feed-forward roll of the active path (leg or orbit)."""
-        nav = self.config.navigation
-        if self.mission_complete:
-            center = self._waypoints[-1]
-            chi = orbit_course_rad(state.north_m, state.east_m, center, nav.orbit_radius_m, nav.orbit_gain)
-            ff = gd.turn_roll_rad(state.airspeed_m_s, nav.orbit_radius_m)
-            return chi, ff
-        i = self.waypoint_index
-        start = leg_start if i == 0 else self._waypoints[i - 1]
-        return line_course_rad(state.north_m, state.east_m, start, self._waypoints[i], nav.path_gain_per_m,
-                               nav.approach_angle_rad), 0.0
 
     def _avoid(self, state: VehicleState, ob: ObstacleObservation, side: int, eta_d: float, turn_rad: float) -> float:
         """The paper's roll command for the target's guided edge, the bearings of ``ob``
