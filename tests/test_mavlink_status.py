@@ -68,6 +68,18 @@ def param_set(conn, name: str, value: float) -> None:
     assert got.param_value == value
 
 
+def goto(conn, home, north_m: float, east_m: float, altitude_m: float) -> tuple[float, float]:
+    """A guided goto (DO_REPOSITION with the change-mode flag, as MAVSDK's goto_location)
+    to a point about home, accepted; its latitude and longitude, deg."""
+    lat, lon = ned_to_global(north_m, east_m, home.lat_deg, home.lon_deg)
+    conn.mav.command_int_send(1, 1, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV.MAV_CMD_DO_REPOSITION, 0, 0,
+                              -1, MAV.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, int(round(lat * 1e7)),
+                              int(round(lon * 1e7)), altitude_m)
+    ack = recv(conn, "COMMAND_ACK", where=lambda m: m.command == MAV.MAV_CMD_DO_REPOSITION)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    return lat, lon
+
+
 def count_rate_hz(conn, kind: str, seconds: float) -> float:
     """Messages of ``kind`` per vehicle second over ``seconds`` (LOCAL_POSITION_NED's stamps)."""
     drain(conn)
@@ -120,12 +132,7 @@ def test_airspeed_error_units_per_profile(profile, param, scale):
         assert abs(nav.aspd_error) > 2.0 * abs(scale)
         # WHEN a guided goto asks for 80 m THEN alt_error is 80 m - altitude on ArduPlane, the other way on PX4
         home = server.config.home
-        lat, lon = ned_to_global(300.0, 300.0, home.lat_deg, home.lon_deg)
-        conn.mav.command_int_send(1, 1, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV.MAV_CMD_DO_REPOSITION, 0, 0,
-                                  -1, MAV.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, int(round(lat * 1e7)),
-                                  int(round(lon * 1e7)), 80.0)
-        assert recv(conn, "COMMAND_ACK", where=lambda m: m.command == MAV.MAV_CMD_DO_REPOSITION).result == \
-            MAV.MAV_RESULT_ACCEPTED
+        lat, lon = goto(conn, home, 300.0, 300.0, 80.0)
         drain(conn)
         got = same_instant(conn, "NAV_CONTROLLER_OUTPUT", ["LOCAL_POSITION_NED"])
         sign = 1.0 if profile == "ardupilot" else -1.0
@@ -140,12 +147,7 @@ def test_guided_point_and_attitude_target():
     with running_vehicle(config, lockstep=True) as server:
         conn = client_for(server)
         # GIVEN a guided goto 500 m east at 80 m (DO_REPOSITION with the change-mode flag)
-        lat, lon = ned_to_global(0.0, 500.0, home.lat_deg, home.lon_deg)
-        conn.mav.command_int_send(1, 1, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV.MAV_CMD_DO_REPOSITION, 0, 0,
-                                  -1, MAV.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, int(round(lat * 1e7)),
-                                  int(round(lon * 1e7)), 80.0)
-        assert recv(conn, "COMMAND_ACK", where=lambda m: m.command == MAV.MAV_CMD_DO_REPOSITION).result == \
-            MAV.MAV_RESULT_ACCEPTED
+        lat, lon = goto(conn, home, 0.0, 500.0, 80.0)
         # THEN POSITION_TARGET_GLOBAL_INT is that point, MAV_FRAME_GLOBAL (AMSL), only the position a target
         drain(conn)
         target = recv(conn, "POSITION_TARGET_GLOBAL_INT")
