@@ -14,22 +14,10 @@ against PX4 OFFBOARD after streaming targets :data:`PX4_PRESTREAM_S` first), ste
 brain while in control (companion.flight), stand down, and hand back at mission end or
 shutdown (RTL if ``mission.end_action`` is rtl, else LOITER).
 
-An avoidance switch (``link.avoidance_switch_channel``, read from the vehicle's
-RC_CHANNELS) arms and disarms the companion: disarmed (the channel below
-``link.avoidance_switch_threshold_us``, or not reported for ``link.link_timeout_s``) it
-stands by, handing a control it holds back to the autopilot's mission mode (AUTO /
-MISSION), and says so; armed again, it watches (WAITING) and may take control. A
-standby for a pilot's mode change stays a standby whatever the switch does.
+An avoidance switch (companion.avoidance_switch) arms and disarms the companion.
 
-With ``link.control: avoid_only`` (companion.control's second diagram) the vehicle flies
-its AUTO mission and the companion watches (the brain stepped on every frame, no
-targets sent). When the brain leaves waypoint tracking (a threat), it takes GUIDED
-(OFFBOARD on PX4) as companions on ArduPilot do and flies the avoidance; once the brain
-has tracked waypoints again for one step (so a waypoint the detour passed is
-sequenced), it makes the brain's next waypoint the autopilot's current item
-(MISSION_SET_CURRENT, only if it differs) and hands back to AUTO, which resumes there.
-A detour that ends past the last waypoint, with no item after it, ends the mission as
-``mission.end_action`` says. Every hand-over is a STATUSTEXT with its reason. The
+With ``link.control: avoid_only`` the vehicle flies its AUTO mission and the companion
+takes GUIDED only for a detour, then hands back to AUTO (companion.handover). The
 companion knows which GUIDED is its own: it watches only in AUTO and commands only in
 the GUIDED it asked for, so any other mode change (a pilot's, a ground station's, the
 autopilot's RTL at the end of its mission) puts it in STANDBY; it does not re-arm by
@@ -40,21 +28,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from companion.avoidance_switch import AvoidanceSwitch
 from companion.config import Link, MissionConfig
 from companion.control import COMMANDING, ControlState, Health, control_transition
 from companion.flight import Flight
 from companion.ground import SEVERITY_INFO, SEVERITY_NOTICE, SEVERITY_WARNING
-from companion.link.base import CONTROL_MODE, LOITER_MODE, RTL_MODE, LinkError, Stale, VehicleLink
+from companion.handover import COMMAND_TIMEOUT_S, Handover
+from companion.link.base import CONTROL_MODE, Stale, VehicleLink
 from companion.navigation import AVOID_MODES, BrainOutput
 
-COMMAND_TIMEOUT_S = 1.5
-"""How long a mode change waits for the vehicle's answer (retries included), s."""
 PX4_PRESTREAM_S = 0.5
 """Stream targets this long (vehicle time) before asking PX4 for OFFBOARD (> 2 Hz before)."""
 RETAKE_RETRY_S = 1.0
 """After a refused mode change, try again this much later (vehicle time)."""
-MISSION_MODES = {"ardupilot": "AUTO", "px4": "MISSION"}
-"""The autopilot flying its own mission, blind to obstacles: where standing down loiters."""
 WARNING_STATES = (ControlState.PAUSED, ControlState.STANDBY, ControlState.STOOD_DOWN)
 """States said as warnings to a ground station (the others are notices)."""
 
@@ -93,22 +79,10 @@ class Pilot:
         self._prestream_from_s: float | None = None
         self._retry_after_s = -float("inf")
         self._mission_done_logged = False
-        self._armed: bool | None = None
-        """The avoidance switch as last said (None: not read yet, or no switch)."""
-        self._switched_off = False
-        """Standing by because the switch disarmed avoidance (re-arming ends it)."""
-        self._switch_from_s: float | None = None
-        """Vehicle time the switch was first looked at."""
-
         self._avoid_only = config.link.control == "avoid_only"
-        self._clear_steps = 0
-        """avoid_only, in control: brain steps in a row that tracked waypoints (hand back at 2)."""
-        self._waypoints_passed: list[str] = []
-        """avoid_only, in control: the brain's waypoint events of this detour."""
-        self._last_clear = ""
-        """avoid_only, in control: the brain's event that ended the avoidance (the hand-back's reason)."""
-        self._waiting_said = False
-        """avoid_only: said once that avoidance arms only in the mission mode."""
+        self._handover = Handover(config, link, flight, say)
+        self._switch = AvoidanceSwitch(config.link, link.telemetry, say, self._set_state,
+                                       lambda: self._handover.switched_off(self._avoid_only))
         self._take_why = ""
         """What made the companion take control (avoid_only: the threat), for its STATUSTEXT."""
 
@@ -123,7 +97,7 @@ class Pilot:
     async def control(self, now_s: float, health: Health, may_take: bool) -> None:
         """One look at the situation: the transition, then what the state asks for.
         ``may_take``: control may be taken (the camera's pace is known)."""
-        if not await self._follow_switch(now_s):
+        if not await self._switch.follow(now_s, self.state):
             return
         if health.problem is None or not health.link_alive or self._healthy_at_s is None:
             self._healthy_at_s = now_s  # a dead link does not count towards standing down: no mode change gets through
@@ -132,7 +106,8 @@ class Pilot:
             watched = await self._flight.step(now_s, command=False)  # first: the autopilot's last item reached counts
         decision = control_transition(self.state, health, self._link.telemetry.mode, CONTROL_MODE[self.autopilot],
                                       now_s - self._healthy_at_s, self.config.link.stand_down_s, self._problem_kind,
-                                      self._watch_mode, self._avoid_only and self._flight.brain.mission_complete)
+                                      self._handover.mission_mode if self._avoid_only else None,
+                                      self._avoid_only and self._flight.brain.mission_complete)
         self._problem_kind = health.kind
         if decision.reason is not None:
             was = self.state
@@ -145,7 +120,8 @@ class Pilot:
         st = self.state
         if st is ControlState.WAITING:
             if health.problem is None and may_take and self._avoid_only:
-                self._watch(now_s)
+                if (why := self._handover.watch()) is not None:
+                    self._set_state(ControlState.WATCHING, why)
             elif health.problem is None and may_take and now_s >= self._retry_after_s:
                 await self._take_control(now_s)
         elif st is ControlState.WATCHING:
@@ -163,120 +139,22 @@ class Pilot:
             elif out is not None and out.mission_complete:
                 await self._mission_complete()
 
-    def _switch(self, now_s: float) -> tuple[bool, str] | None:
-        """The avoidance switch at ``now_s``: (armed, what it reads), or None without one."""
-        lk = self.config.link
-        channel = lk.avoidance_switch_channel
-        if not channel:
-            return None
-        tel = self._link.telemetry
-        pulse = tel.rc_channel_us(channel, now_s, lk.link_timeout_s)
-        if pulse is None:
-            if not tel.rc_heard:
-                return False, f"no RC_CHANNELS from the vehicle in {lk.link_timeout_s:g} s"
-            return False, f"RC channel {channel} not reported for {lk.link_timeout_s:g} s"
-        if pulse >= lk.avoidance_switch_threshold_us:
-            return True, f"RC channel {channel} at {pulse} us"
-        return False, f"RC channel {channel} at {pulse} us, below {lk.avoidance_switch_threshold_us} us"
-
-    async def _follow_switch(self, now_s: float) -> bool:
-        """Arm or disarm avoidance by the switch (module docstring); False while disarmed."""
-        switch = self._switch(now_s)
-        if switch is None:
-            return True
-        armed, reading = switch
-        if self._switch_from_s is None:
-            self._switch_from_s = now_s
-        waited_s = now_s - self._switch_from_s
-        if not (armed or self._link.telemetry.rc_heard) and waited_s < self.config.link.link_timeout_s:
-            return False  # the first RC_CHANNELS is on its way: not armed, not worth a word yet
-        if armed == self._armed:
-            return armed
-        self._armed = armed
-        if armed:
-            if self._switched_off:
-                self._switched_off = False
-                self._set_state(ControlState.WAITING, f"avoidance armed ({reading}): watching")
-            else:
-                self._say(SEVERITY_INFO, f"avoidance armed ({reading})")
-            return True
-        was = self.state
-        if was in COMMANDING:
-            mission = self._flight.mission if self._avoid_only else None
-            seq = None if mission is None else mission.seq_to_resume(self._flight.brain.waypoint_index)
-            if seq is not None:  # avoiding only: the mission resumes where the detour got to
-                await self._set_resume_item(seq)
-            mode = MISSION_MODES[self.autopilot]
-            ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
-            handed = f"the autopilot flies {mode}" if ok else f"{mode} not confirmed ({why})"
-            self._switched_off = True
-            self._set_state(ControlState.STANDBY, f"avoidance disarmed ({reading}): {handed}")
-        elif was in (ControlState.WAITING, ControlState.WATCHING):
-            self._switched_off = True
-            self._set_state(ControlState.STANDBY, f"avoidance disarmed ({reading}): not taking control")
-        else:
-            self._say(SEVERITY_NOTICE, f"avoidance disarmed ({reading}); {was.value} already")
-        return False
-
-    @property
-    def _watch_mode(self) -> str | None:
-        """The autopilot's mission mode when the companion only avoids, else None."""
-        return MISSION_MODES[self.autopilot] if self._avoid_only else None
-
-    def _watch(self, now_s: float) -> None:
-        """avoid_only, healthy: watch once the vehicle flies its mission."""
-        mode = self._link.telemetry.mode
-        if mode == self._watch_mode:
-            self._set_state(ControlState.WATCHING, f"the vehicle flies {mode}; avoiding only (link.control "
-                                                   "avoid_only)")
-            self._flight.next_tick_s = None
-        elif not self._waiting_said:
-            self._waiting_said = True
-            self._say(SEVERITY_INFO, f"waiting: avoidance arms when the vehicle flies {self._watch_mode} (now {mode})")
-
     async def _detour(self, now_s: float, out: BrainOutput) -> None:
-        """avoid_only, in control: note the detour's waypoints; hand back once the brain
-        tracks waypoints again (module docstring)."""
-        self._waypoints_passed += [e for e in out.events if e.startswith("waypoint ")]
-        if out.mode in AVOID_MODES:
-            self._clear_steps = 0
+        """avoid_only, in control: hand back once the brain tracks waypoints again (companion.handover)."""
+        if not self._handover.cleared(out) or now_s < self._retry_after_s:
             return
-        self._last_clear = next((e for e in out.events if "->" in e), self._last_clear)
-        self._clear_steps += 1
-        if self._clear_steps < 2 or now_s < self._retry_after_s:
-            return
-        mission = self._flight.mission
-        assert mission is not None, "avoid_only needs mission.source autopilot (companion.config)"
-        seq = mission.seq_to_resume(self._flight.brain.waypoint_index)
+        assert self._flight.mission is not None, "avoid_only needs mission.source autopilot (companion.config)"
+        seq = self._handover.resume_seq()
         if seq is None:
             await self._mission_complete()
             return
-        await self._resume_mission(now_s, seq)
-
-    async def _set_resume_item(self, seq: int) -> None:
-        """MISSION_SET_CURRENT ``seq`` before AUTO resumes, unless it is current already."""
-        tel = self._link.telemetry
-        if tel.mission_seq != seq:
-            md = self.config.mission
-            if not await self._link.set_mission_current(seq, md.download_timeout_s, md.download_attempts):
-                self._say(SEVERITY_WARNING, f"MISSION_SET_CURRENT {seq} not confirmed; the autopilot resumes at "
-                                            f"item #{tel.mission_seq}")
-
-    async def _resume_mission(self, now_s: float, seq: int) -> None:
-        passed = f"; in the detour: {', '.join(self._waypoints_passed)}" if self._waypoints_passed else ""
-        await self._set_resume_item(seq)
-        mode = MISSION_MODES[self.autopilot]
-        ok, why = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
+        ok, why = await self._handover.to_mission(seq)
         if not ok:
-            self._say(SEVERITY_WARNING, f"the vehicle refused {mode} ({why}); still in control, retrying in "
-                                        f"{RETAKE_RETRY_S:g} s")
+            self._say(SEVERITY_WARNING, f"the vehicle refused {self._handover.mission_mode} ({why}); still in "
+                                        f"control, retrying in {RETAKE_RETRY_S:g} s")
             self._retry_after_s = now_s + RETAKE_RETRY_S
             return
-        self._set_state(ControlState.WATCHING, f"handed back to {mode} at mission item #{seq}: "
-                                               f"{self._last_clear or 'way clear'}{passed}")
-        self._waypoints_passed = []
-        self._last_clear = ""
-        self._clear_steps = 0
+        self._set_state(ControlState.WATCHING, self._handover.handed_back(seq))
 
     def _set_state(self, state: ControlState, why: str) -> None:
         self.state = state
@@ -303,7 +181,7 @@ class Pilot:
             self._prestream_from_s = None
             return
         self._set_state(ControlState.IN_CONTROL, f"took control in {mode}{self._take_why}")
-        self._clear_steps = 0
+        self._handover.taken()
         if self.autopilot != "px4":
             await self._flight.step(now_s)
 
@@ -321,25 +199,14 @@ class Pilot:
         control, or the vehicle flies its mission blind (from WAITING). A pilot flying
         any other mode is left alone."""
         mode = self._link.telemetry.mode
-        if was not in COMMANDING and mode != MISSION_MODES[self.autopilot]:
+        if was not in COMMANDING and mode != self._handover.mission_mode:
             self._say(SEVERITY_NOTICE, f"standing down: not commanding; the vehicle stays in {mode}")
             return
-        await self._set_autopilot_mode("standing down")
+        await self._handover.to_autopilot("standing down")
 
     async def hand_back(self, why: str) -> None:
         """Hand control back to the autopilot, if the companion holds it."""
         if self.state not in COMMANDING:
             return
         self.state = ControlState.HANDED_BACK
-        await self._set_autopilot_mode(f"handed back: {why}")
-
-    async def _set_autopilot_mode(self, what: str) -> None:
-        mode = (RTL_MODE if self.config.mission.end_action == "rtl" else LOITER_MODE)[self.autopilot]
-        try:
-            ok, reason = await self._link.set_mode(mode, COMMAND_TIMEOUT_S)
-        except LinkError as err:
-            ok, reason = False, str(err)
-        if ok:
-            self._say(SEVERITY_NOTICE, f"{what}: the autopilot flies {mode}")
-        else:
-            self._say(SEVERITY_WARNING, f"{what}: {mode} not confirmed ({reason}); the autopilot's own timeout applies")
+        await self._handover.to_autopilot(f"handed back: {why}")
