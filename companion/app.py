@@ -20,11 +20,12 @@ decisions are in the parts they call.
 * **mission** (``mission.source: autopilot``): the autopilot's mission, downloaded at
   start (before control starts: without it there is nothing to fly, and the run ends
   with a :class:`LinkError` that says why) and again when MISSION_CURRENT says it
-  changed (companion.mission).
+  changed (companion.mission_sync).
 
-Lockstep (the SITL's SYNC records): the SITL pauses at each frame and at each control
-tick the companion asks for; the companion waits for the telemetry stamped at the
-pause, handles what frames it can, and answers with a GRANT up to its next tick.
+Lockstep (the SITL's SYNC records, companion.lockstep): the SITL pauses at each frame
+and at each control tick the companion asks for; the companion waits for the telemetry
+stamped at the pause, handles what frames it can, and answers with a GRANT up to its
+next tick.
 Nothing in the app reads the wall clock for control: ticks, staleness, retries and the
 brain all run on vehicle time.
 
@@ -39,19 +40,19 @@ import asyncio
 from pathlib import Path
 
 from companion.alignment import FrameAligner
-from companion.config import MAX_DISTANCE_M, MissionConfig
+from companion.config import MissionConfig
 from companion.control import ControlState
 from companion.flight import Flight
-from companion.ground import SEVERITY_INFO, SEVERITY_WARNING, GroundReport, GroundValues
-from companion.link.base import ROLL_LIMIT_PARAM, LinkError, VehicleLink
+from companion.ground import SEVERITY_WARNING, GroundReport, GroundValues
+from companion.link.base import LinkError, VehicleLink
 from companion.link.frame_stream import Sync
-from companion.mission import AutopilotMission, MissionError, from_items
+from companion.lockstep import Pace
+from companion.mission_sync import MissionSync
 from companion.pilot import COMMAND_TIMEOUT_S, Pilot, assess_health
 from companion.rates import RateKeeper
 from companion.recorder import Recorder, escape
 
 VEHICLE_WAIT_S = 30.0
-SYNC_TELEMETRY_WAIT_S = 2.0
 HEALTH_POLL_S = 0.1
 """The control task looks at link health at least this often (wall), even with no news."""
 TIMESYNC_PERIOD_S = 0.25
@@ -78,8 +79,9 @@ class CompanionApp:
                                    GroundValues(lk.ground_values_rate_hz, lk.camera_timeout_s), self.event)
         self.flight = Flight(config, link, self.frames, self.recorder, self.say, self.ground.values)
         self.pilot = Pilot(config, link, self.flight, self.say)
+        self.missions = MissionSync(config, link, self.flight, self.say, self.event)
         self.rates = RateKeeper(link, lk, self.event)
-        self.pace = Pace()
+        self.pace = Pace(link, camera, self.frames, self.event, self._wake)
 
     @property
     def state(self) -> ControlState:
@@ -136,47 +138,15 @@ class CompanionApp:
         self.pilot.found(self.link.telemetry.now_s())
         await self.rates.negotiate()
         if self.config.mission.source == "autopilot":
-            try:
-                self.flight.set_mission(await self._download_mission())
-            except MissionError as err:
-                raise LinkError(f"mission.source autopilot: {err}") from None
-        name = ROLL_LIMIT_PARAM[autopilot]
-        limit = await self.link.read_param(name, COMMAND_TIMEOUT_S)
-        configured = self.config.autopilot.roll_limit_deg
-        if limit is None:
-            self.event(f"warning: no answer for {name}; assuming the configured roll limit {configured:g} deg")
-        elif limit + 1e-3 < configured:
-            self.event(f"warning: vehicle {name} is {limit:g} deg, below the configured {configured:g} deg: "
-                       "commands will be clipped and the guarantee envelope shrinks")
-
-    async def _download_mission(self) -> AutopilotMission:
-        """The vehicle's mission, downloaded and placed (:class:`LinkError`, :class:`MissionError`)."""
-        md = self.config.mission
-        items, home = await self.link.download_mission(md.download_timeout_s, md.download_attempts)
-        mission = from_items(items, home, self.flight.autopilot, MAX_DISTANCE_M)
-        self.say(SEVERITY_INFO, f"mission: downloaded from the autopilot: {mission.describe()}")
-        for text in mission.skipped:
-            self.event(f"mission: not on the companion's path: {text}")
-        return mission
+            await self.missions.start()
+        await self.flight.check_roll_limit(COMMAND_TIMEOUT_S, self.event)
 
     # -- the tasks ---------------------------------------------------------------------
 
     async def _mission_task(self) -> None:
-        """Download the mission again when the vehicle's MISSION_CURRENT says it changed;
-        a download that fails keeps the mission flown and is tried again at the next change."""
-        tried_total: int | None = None
         while True:
             await asyncio.sleep(RATE_CHECK_S)
-            mission, total = self.flight.mission, self.link.telemetry.mission_total
-            if mission is None or total is None or not mission.total_changed(total) or total == tried_total:
-                continue
-            tried_total = total  # once per change: a total the download does not explain is not asked again
-            self.say(SEVERITY_INFO, f"mission: changed on the vehicle ({total} items, was {mission.expected_total}); "
-                                    "downloading it again")
-            try:
-                self.flight.set_mission(await self._download_mission())
-            except (LinkError, MissionError) as err:
-                self.say(SEVERITY_WARNING, f"mission: {err}; still flying the mission downloaded before")
+            await self.missions.check()
 
     async def _clock_task(self) -> None:
         n = 0
@@ -199,15 +169,7 @@ class CompanionApp:
         pace = self.pace
         async for item in self.camera.records():
             if isinstance(item, Sync):
-                if pace.on_sync():
-                    self.event(f"lockstep: the SITL waits for this companion (paused at t={item.time_s:.2f} s)")
-                self.link.catch_up()  # the pause's telemetry came before its SYNC
-                if not await self.link.telemetry.wait_time(item.time_s, SYNC_TELEMETRY_WAIT_S):
-                    self.event(f"lockstep: telemetry for t={item.time_s:.2f} s did not arrive; acting on what there is")
-                pace.pause(item.time_s)
-                self.frames.drain(item.time_s)
-                self._wake.set()
-                await pace.answered.wait()
+                await pace.hold(item)
                 continue
             self.frames.add(item)
             pace.on_frame(self.recorder.frames)
@@ -248,47 +210,7 @@ class CompanionApp:
             await self.pilot.control(now_s, health, pace.known)
         await self.ground.send(now_s, self.state)
         if pace.lockstep and now_s is not None:
-            tick = self.flight.next_tick_s
-            until = tick if tick is not None else now_s + self.flight.period_s
-            await self.camera.grant(max(until, now_s + 1e-6), self.link.targets_sent)
-            pace.answered.set()
-
-
-class Pace:
-    """Whether the SITL runs in lockstep with this companion, and the pause it waits in.
-
-    Known once a SYNC came (lockstep) or a second frame without one (free-running);
-    until then frames wait and control is not taken, so a lockstep run is the same
-    every time. In lockstep, vehicle time *now* is the pause's time; a pause is answered
-    (GRANT) once, by the control task.
-    """
-
-    def __init__(self) -> None:
-        self.known = False
-        self.lockstep = False
-        self._sync_s: float | None = None
-        self.answered = asyncio.Event()
-        """Set when the current pause has been answered."""
-
-    def on_frame(self, frames: int) -> None:
-        if frames >= 2:
-            self.known = True  # a second frame without a SYNC: the camera runs free (unless a SYNC came)
-
-    def on_sync(self) -> bool:
-        """A SYNC came (the pause starts once its telemetry is in: :meth:`pause`); True
-        for the first (the run is in lockstep)."""
-        first = not self.lockstep
-        self.known = self.lockstep = True
-        return first
-
-    def pause(self, time_s: float) -> None:
-        """The vehicle waits at ``time_s`` for an answer."""
-        self._sync_s = time_s
-        self.answered.clear()
-
-    def pause_s(self) -> float | None:
-        """The pause's vehicle time while it waits for an answer, else None."""
-        return None if self._sync_s is None or self.answered.is_set() else self._sync_s
+            await pace.answer(now_s, self.flight.next_tick_s, self.flight.period_s)
 
 
 class _Stop(Exception):

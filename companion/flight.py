@@ -22,7 +22,7 @@ from collections.abc import Callable
 from companion.alignment import FrameAligner
 from companion.config import MissionConfig
 from companion.ground import SEVERITY_INFO, GroundValues
-from companion.link.base import AttitudeTarget, Stale, VehicleLink
+from companion.link.base import ROLL_LIMIT_PARAM, AttitudeTarget, Stale, VehicleLink
 from companion.longitudinal import hold_pitch_thrust
 from companion.messages import Measurement, VehicleState
 from companion.mission import AutopilotMission
@@ -54,6 +54,17 @@ class Flight:
         """The autopilot's mission the brain flies (mission.source autopilot), else None."""
         self._followed: tuple[int | None, int | None] = (None, None)
         """The autopilot's MISSION_CURRENT and MISSION_ITEM_REACHED seqs last followed."""
+
+    async def check_roll_limit(self, timeout_s: float, event: Callable[[str], None]) -> None:
+        """Warn (``event``) if the vehicle's roll limit is unknown or below the configured one."""
+        name = ROLL_LIMIT_PARAM[self.autopilot]
+        limit = await self._link.read_param(name, timeout_s)
+        configured = self.config.autopilot.roll_limit_deg
+        if limit is None:
+            event(f"warning: no answer for {name}; assuming the configured roll limit {configured:g} deg")
+        elif limit + 1e-3 < configured:
+            event(f"warning: vehicle {name} is {limit:g} deg, below the configured {configured:g} deg: "
+                  "commands will be clipped and the guarantee envelope shrinks")
 
     def set_mission(self, mission: AutopilotMission) -> None:
         """Fly the autopilot's (new) mission, from the waypoint of its current item."""

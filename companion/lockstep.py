@@ -1,0 +1,83 @@
+"""The SITL's lockstep, as the companion keeps it: SYNC records in, GRANT records out.
+
+The SITL pauses at each frame and at each control tick the companion asks for (a SYNC
+record on the frame stream, companion.link.frame_stream); the companion waits for the
+telemetry stamped at the pause, handles what frames it can, and answers with a GRANT up
+to its next tick (:class:`Pace`). Without SYNC records the camera runs free.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+
+from companion.alignment import FrameAligner
+from companion.link.base import VehicleLink
+from companion.link.frame_stream import Sync
+
+SYNC_TELEMETRY_WAIT_S = 2.0
+"""How long a pause waits for the telemetry stamped at its time (wall), s."""
+
+
+class Pace:
+    """Whether the SITL runs in lockstep with this companion, and the pause it waits in.
+
+    Known once a SYNC came (lockstep) or a second frame without one (free-running);
+    until then frames wait and control is not taken, so a lockstep run is the same
+    every time. In lockstep, vehicle time *now* is the pause's time; a pause is answered
+    (GRANT) once, by the control task.
+    """
+
+    def __init__(self, link: VehicleLink, camera, frames: FrameAligner, event: Callable[[str], None],
+                 wake: asyncio.Event) -> None:
+        self._link = link
+        self._camera = camera
+        self._frames = frames
+        self._event = event
+        self._wake = wake
+        """Wakes the control task, which answers the pause."""
+        self.known = False
+        self.lockstep = False
+        self._sync_s: float | None = None
+        self.answered = asyncio.Event()
+        """Set when the current pause has been answered."""
+
+    def on_frame(self, frames: int) -> None:
+        if frames >= 2:
+            self.known = True  # a second frame without a SYNC: the camera runs free (unless a SYNC came)
+
+    def on_sync(self) -> bool:
+        """A SYNC came (the pause starts once its telemetry is in: :meth:`pause`); True
+        for the first (the run is in lockstep)."""
+        first = not self.lockstep
+        self.known = self.lockstep = True
+        return first
+
+    def pause(self, time_s: float) -> None:
+        """The vehicle waits at ``time_s`` for an answer."""
+        self._sync_s = time_s
+        self.answered.clear()
+
+    def pause_s(self) -> float | None:
+        """The pause's vehicle time while it waits for an answer, else None."""
+        return None if self._sync_s is None or self.answered.is_set() else self._sync_s
+
+    async def hold(self, sync: Sync) -> None:
+        """A SYNC record: wait for the pause's telemetry, handle the frames it brackets,
+        wake the control task and wait until it has answered."""
+        if self.on_sync():
+            self._event(f"lockstep: the SITL waits for this companion (paused at t={sync.time_s:.2f} s)")
+        self._link.catch_up()  # the pause's telemetry came before its SYNC
+        if not await self._link.telemetry.wait_time(sync.time_s, SYNC_TELEMETRY_WAIT_S):
+            self._event(f"lockstep: telemetry for t={sync.time_s:.2f} s did not arrive; acting on what there is")
+        self.pause(sync.time_s)
+        self._frames.drain(sync.time_s)
+        self._wake.set()
+        await self.answered.wait()
+
+    async def answer(self, now_s: float, tick_s: float | None, period_s: float) -> None:
+        """GRANT the paused SITL up to the next control tick ``tick_s`` (None: one
+        ``period_s`` on); the pause is answered."""
+        until = tick_s if tick_s is not None else now_s + period_s
+        await self._camera.grant(max(until, now_s + 1e-6), self._link.targets_sent)
+        self.answered.set()
