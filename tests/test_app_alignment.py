@@ -154,25 +154,32 @@ def run_app(app: CompanionApp, until) -> None:
     asyncio.run(main())
 
 
-def fly(vehicle: ScriptedVehicle, until_vehicle_s: float, until=lambda app: True) -> tuple[CompanionApp, Pipeline]:
-    """Fly the app against ``vehicle`` until vehicle time ``until_vehicle_s`` and ``until(app)``."""
-    pipeline = Pipeline()
-    app = CompanionApp(load_config(FIG5), vehicle, Camera(vehicle), pipeline, log=lambda text: None)
-    run_app(app, lambda: vehicle.vehicle_s() >= until_vehicle_s and until(app))
-    return app, pipeline
-
-
 TOO_OLD = "older than link.max_frame_age_ms (late frame, or telemetry never caught up)"
 
 
 def test_a_frame_whose_attitude_never_arrives_is_dropped_not_flown():
-    # GIVEN a vehicle whose ATTITUDE stops at t = 3 s while frames keep coming
-    vehicle = ScriptedVehicle(attitude_until_s=3.0)
-    app, pipeline = fly(vehicle, until_vehicle_s=6.0, until=lambda app: app.recorder.dropped[TOO_OLD] > 0)
+    # GIVEN a vehicle whose ATTITUDE stops once the app commands on frames it was given
+    # (an event, not a fixed vehicle time: a busy machine may take longer to get there),
+    # while frames keep coming; and a stand-down (link.stand_down_s) beyond the scenario,
+    # so that how long a busy machine lets it run on does not change the app's state
+    vehicle = ScriptedVehicle()
+    pipeline = Pipeline()
+    config = load_config(FIG5, {"link.stand_down_s": 600.0})
+    app = CompanionApp(config, vehicle, Camera(vehicle), pipeline, log=lambda text: None)
+
+    def attitude_stopped_and_frames_dropped() -> bool:
+        if vehicle.attitude_until_s == math.inf:
+            if app.state is ControlState.IN_CONTROL and pipeline.given and vehicle.targets:
+                vehicle.attitude_until_s = vehicle.vehicle_s()
+            return False
+        return vehicle.vehicle_s() >= vehicle.attitude_until_s + 3.0 and app.recorder.dropped[TOO_OLD] > 0
+
+    run_app(app, attitude_stopped_and_frames_dropped)
+    stopped_s = vehicle.attitude_until_s
     # THEN no frame captured after the last attitude sample (plus the 5 ms it may be
     # propagated) was given to the vision pipeline: each was dropped and counted
     newest = app.link.telemetry.newest_attitude_s()
-    assert newest is not None and newest <= 3.0 + 1e-9
+    assert newest is not None and newest <= stopped_s + 1e-9
     assert pipeline.given and max(pipeline.given) <= newest + app.config.link.max_extrapolation_s + 1e-9
     # every frame is accounted for: given to vision, dropped with a reason, or still waiting
     dropped = sum(app.recorder.dropped.values())
@@ -180,7 +187,7 @@ def test_a_frame_whose_attitude_never_arrives_is_dropped_not_flown():
     assert app.recorder.dropped[TOO_OLD] > 0
     # AND the app stopped commanding on the stale attitude (then handed back at shutdown)
     assert app.state is ControlState.HANDED_BACK
-    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= 3.0 + 1e-9
+    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= stopped_s + 1e-9
 
 
 def test_a_stale_position_makes_the_app_stop_commanding_and_say_which():

@@ -14,16 +14,20 @@ import os
 import signal
 import subprocess
 import sys
-import time
+import threading
 from pathlib import Path
 
 import pytest
 import yaml
 
 from companion.config import load_config
+from companion.link import framing
+from sitl import fly as fly_module
 from sitl import report
+from sitl.faults import CameraFaults, Faults, FrameStreamFaultProxy
 from sitl.fly import fly
 from tests.flights import FIG5_FIRST_S, fly_fig5_first_seconds, paper_flight
+from tests.mavlink_support import HANG_S
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
@@ -168,33 +172,81 @@ def test_lockstep_flights_are_identical_run_to_run(fig5_first_seconds_flight, tm
     assert (a_out / "companion" / "control.csv").read_bytes() == (b_out / "companion" / "control.csv").read_bytes()
 
 
-def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(tmp_path):
-    # GIVEN fig 5 with GUIDED_TIMEOUT 3 s and a 60 m loiter radius; once the companion is gone the
-    # SITL runs free at 10x
+class KillAtFrame(FrameStreamFaultProxy):
+    """The frame stream through a proxy that crashes the companion (SIGKILL: no hand-back)
+    when the SITL sends its first frame captured at or after ``kill_at_s``, before that
+    frame reaches it. A lockstep SITL pauses at every frame until the companion answers,
+    so the vehicle stands at that frame's time while the companion dies: the kill moment
+    is a vehicle time, whatever the machine's load. Then the proxy closes the stream."""
+
+    def __init__(self, upstream: tuple[str, int], kill_at_s: float):
+        super().__init__(upstream, CameraFaults())
+        self.kill_at_s = kill_at_s
+        self.companion: subprocess.Popen | None = None
+        self.started = threading.Event()
+        """Set once the companion's process is known (on_started)."""
+        self.killed_at_s: float | None = None
+
+    def _keep(self, header: framing.Header) -> tuple[bool, int]:
+        t = header.time_us * 1e-6
+        if self.killed_at_s is None and t >= self.kill_at_s - 1e-9:
+            assert self.started.wait(HANG_S) and self.companion is not None
+            self.companion.send_signal(signal.SIGKILL)
+            self.companion.wait(HANG_S)
+            self.killed_at_s = t
+            raise OSError("the companion is gone")  # _down ends: the stream is closed both ways
+        return super()._keep(header)
+
+
+def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(fig5_first_seconds_flight, tmp_path,
+                                                                            monkeypatch):
+    # GIVEN fig 5 with GUIDED_TIMEOUT 3 s and a 60 m loiter radius, flown in lockstep; once the
+    # companion is gone the SITL runs free at 10x
     mission = variant(FIG5, tmp_path, sim={"duration_s": 66.0}, autopilot={"guided_timeout_s": 3.0,
                                                                             "loiter_radius_m": 60.0})
-    killed = {}
+    # AND the companion killed at the first frame after its hardest turn of the first avoidance,
+    # found in the same lockstep flight flown to 20 s (tests/conftest.py): mid-avoidance by the
+    # flight's own record, in vehicle time
+    ref_out, _ = fig5_first_seconds_flight
+    avoiding = [r for r in rows(ref_out / "companion" / "control.csv") if r["mode"] == "avoid_cylinder"]
+    assert avoiding, "the reference flight never avoided"
+    turn = max(avoiding, key=lambda r: abs(float(r["roll_cmd_rad"])))
+    kill_at_s = float(turn["time_s"]) + 1e-3
+    assert kill_at_s < FIG5_FIRST_S
+    proxies: list[KillAtFrame] = []
 
-    def kill_mid_avoidance(sitl_proc, companion, ready):
-        log = tmp_path / "out" / "companion.log"
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and "-> AVOID_CYLINDER" not in log.read_text():
-            time.sleep(0.02)
-        companion.send_signal(signal.SIGKILL)  # a crash: no hand-back
-        killed["at"] = time.monotonic()
+    def start_killer(faults, ready, speedup, injectors, connect, camera):
+        proxy = KillAtFrame(fly_module._host_port(ready["camera"]), kill_at_s)
+        proxies.append(proxy)
+        injectors["camera"] = proxy.start()
+        return connect, f"tcp://127.0.0.1:{proxy.port}"
 
-    result = fly(mission, tmp_path / "out", speedup=10.0, timeout_s=FLIGHT_TIMEOUT_S, on_started=kill_mid_avoidance)
-    assert "at" in killed
+    def started(sitl_proc, companion, ready):
+        proxies[0].companion = companion
+        proxies[0].started.set()
+
+    monkeypatch.setattr(fly_module, "_start_injectors", start_killer)
+    result = fly(mission, tmp_path / "out", speedup=10.0, timeout_s=FLIGHT_TIMEOUT_S, on_started=started,
+                 faults=Faults())
+    killed_at_s = proxies[0].killed_at_s
+    assert killed_at_s is not None and kill_at_s <= killed_at_s < kill_at_s + 0.1
     record = json.loads((tmp_path / "out" / "sitl" / "sitl.json").read_text())
     events = record["events"]
     gone = next(t for t, text in events if "companion gone" in text)
     loiter = next(t for t, text in events if "loitering at the guided point" in text)
-    # THEN it holds the last target for GUIDED_TIMEOUT and then says it loiters
-    assert loiter - gone == pytest.approx(3.0, abs=0.05)
+    assert gone == pytest.approx(killed_at_s, abs=0.02)
+    # THEN up to the kill it is the reference flight, to the last digit (lockstep)
     truth = rows(tmp_path / "out" / "sitl" / "truth.csv")
+    before = [r for r in truth if float(r["time_s"]) < killed_at_s]
+    ref_truth = rows(ref_out / "sitl" / "truth.csv")
+    assert before == ref_truth[:len(before)]
+    # AND it holds the last target for GUIDED_TIMEOUT and then says it loiters
+    assert loiter - gone == pytest.approx(3.0, abs=0.05)
     held = [float(r["roll_cmd_rad"]) for r in truth if gone + 0.02 < float(r["time_s"]) < loiter - 0.02]
     assert held and max(held) == min(held)
-    assert abs(held[0]) > math.radians(5.0)  # it was turning: mid-avoidance
+    # AND the roll it holds is the companion's last command, given mid-turn
+    assert held[0] == float(before[-1]["roll_cmd_rad"])
+    assert abs(held[0]) > math.radians(5.0)
     # AND it never leaves GUIDED (no resume of AUTO), AND it circles the guided point, where the
     # companion switched to GUIDED: the start, (-100, 0) m
     assert {r["mode"] for r in truth if float(r["time_s"]) > gone} == {"GUIDED"}
