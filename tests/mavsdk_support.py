@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import asyncio
 
-from mavlink_support import HANG_S
 from mavsdk import ComponentType
 from mavsdk.asyncio import Configuration, Mavsdk
+
+from tests.mavlink_support import HANG_S
 
 
 async def first(stream, where=lambda x: True, timeout_s: float = HANG_S):

@@ -22,7 +22,9 @@ from pathlib import Path
 
 import pytest
 import yaml
-from mavlink_support import (
+
+from sitl.fly import fly
+from tests.mavlink_support import (
     HANG_S,
     TcpProxy,
     UdpProxy,
@@ -33,8 +35,6 @@ from mavlink_support import (
     small_config,
     wait_for,
 )
-
-from sitl.fly import fly
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"

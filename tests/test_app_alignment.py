@@ -185,9 +185,12 @@ def test_a_frame_whose_attitude_never_arrives_is_dropped_not_flown():
     dropped = sum(app.recorder.dropped.values())
     assert app.recorder.frames == len(pipeline.given) + dropped + len(app.frames.pending)
     assert app.recorder.dropped[TOO_OLD] > 0
-    # AND the app stopped commanding on the stale attitude (then handed back at shutdown)
+    # AND the app stopped commanding on the stale attitude (then handed back at shutdown): no
+    # target is for a time past the last attitude sample and the propagation it allows (a frame
+    # that old may still be flown)
     assert app.state is ControlState.HANDED_BACK
-    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= stopped_s + 1e-9
+    assert vehicle.targets and max(t.time_s for t in vehicle.targets) <= (
+        newest + app.config.link.max_extrapolation_s + 1e-9)
 
 
 def test_a_stale_position_makes_the_app_stop_commanding_and_say_which():

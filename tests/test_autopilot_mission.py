@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-from mavlink_support import MAV, client_for, free_port, recv, running_vehicle, small_config
 from pymavlink import mavutil
 
 from companion.config import MAX_DISTANCE_M, ConfigError, parse_config
@@ -21,6 +20,7 @@ from companion.geo import ned_to_global
 from companion.link.base import LinkError
 from companion.link.mavlink import PymavlinkLink
 from companion.mission import Home, Item, MissionError, from_items
+from tests.mavlink_support import MAV, client_for, free_port, recv, running_vehicle, small_config
 
 HOME = Home(40.0, -111.0)
 WAYPOINTS = [(500.0, 0.0), (500.0, 500.0), (0.0, 500.0)]

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-from mavlink_support import MAV, wait_for
 from pymavlink import mavutil
 
 from companion.control import ControlState
@@ -39,6 +38,7 @@ from companion.ground import (
 from companion.link.base import LinkError
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation, RollSetpoint
 from companion.navigation import BrainOutput, Mode
+from tests.mavlink_support import MAV, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"

@@ -27,7 +27,10 @@ import sys
 from pathlib import Path
 
 import yaml
-from mavlink_support import (
+
+from companion.link import framing
+from companion.link.quaternion import euler_to_quaternion
+from tests.mavlink_support import (
     HANG_S,
     MAV,
     TcpProxy,
@@ -38,9 +41,6 @@ from mavlink_support import (
     wait_for,
     wait_vehicle_s,
 )
-
-from companion.link import framing
-from companion.link.quaternion import euler_to_quaternion
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"

@@ -16,7 +16,10 @@ import asyncio
 import math
 
 import pytest
-from mavlink_support import (
+from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+from tests.mavlink_support import (
     MAV,
     client_for,
     command,
@@ -25,9 +28,7 @@ from mavlink_support import (
     small_config,
     wait_vehicle_s,
 )
-from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
-from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
-from mavsdk_support import connect, first
+from tests.mavsdk_support import connect, first
 
 EARTH_RADIUS_M = 6378137.0
 MAVSDK_ARDUPILOT, MAVSDK_PX4 = 2, 1  # mavsdk.Autopilot

@@ -9,7 +9,8 @@ libraries/GCS_MAVLink/GCS_Common.cpp, PX4 src/modules/mavlink/mavlink_main.cpp
 from __future__ import annotations
 
 import pytest
-from mavlink_support import MAV, client_for, command, recv, running_vehicle, small_config, statustexts_until
+
+from tests.mavlink_support import MAV, client_for, command, recv, running_vehicle, small_config, statustexts_until
 
 PX4_MISSION = (4 << 16) | (4 << 24)
 PX4_LOITER = (4 << 16) | (3 << 24)

@@ -16,7 +16,11 @@ import asyncio
 import math
 
 import pytest
-from mavlink_support import (
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from pymavlink.quaternion import Quaternion
+
+from companion.geo import ned_to_global
+from tests.mavlink_support import (
     MAV,
     client_for,
     command,
@@ -27,11 +31,7 @@ from mavlink_support import (
     small_config,
     statustexts_until,
 )
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from mavsdk_support import connect, first
-from pymavlink.quaternion import Quaternion
-
-from companion.geo import ned_to_global
+from tests.mavsdk_support import connect, first
 
 GUIDED, LOITER = 15, 12
 WAYPOINT_N_M = 2000.0

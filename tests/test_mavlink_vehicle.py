@@ -19,7 +19,9 @@ import math
 import time
 
 import pytest
-from mavlink_support import (
+
+from companion.link.quaternion import euler_to_quaternion
+from tests.mavlink_support import (
     HANG_S,
     MAV,
     client_for,
@@ -32,8 +34,6 @@ from mavlink_support import (
     statustexts_until,
     wait_for,
 )
-
-from companion.link.quaternion import euler_to_quaternion
 
 ARDUPLANE_MODES = {"AUTO": 10, "RTL": 11, "LOITER": 12, "GUIDED": 15}
 ROLL_ONLY = 198  # ignore attitude (128) + throttle (64) + pitch/yaw rates (2, 4): roll from q

@@ -6,12 +6,12 @@ from __future__ import annotations
 import math
 
 import pytest
-from mavlink_support import small_config
 
 from companion.geo import ned_to_global
 from sitl import autopilot as ap
 from sitl.mission import home_item
 from sitl.mission_protocol import MAV, MissionItem
+from tests.mavlink_support import small_config
 
 HOME = {"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0}
 REL = MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

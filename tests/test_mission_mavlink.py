@@ -4,7 +4,7 @@ and SET_POSITION_TARGET_GLOBAL_INT as ArduPlane answers them."""
 
 from __future__ import annotations
 
-from mavlink_support import MAV, client_for, command, recv, running_vehicle, small_config, statustexts_until
+from tests.mavlink_support import MAV, client_for, command, recv, running_vehicle, small_config, statustexts_until
 
 HOME = {"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0}
 

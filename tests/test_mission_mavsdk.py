@@ -10,14 +10,14 @@ import asyncio
 import math
 
 import pytest
-from mavlink_support import MAV, client_for, command, free_port, recv, running_vehicle, small_config
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
-from mavsdk_support import connect
 
 from companion.geo import global_to_ned, ned_to_global
+from tests.mavlink_support import MAV, client_for, command, free_port, recv, running_vehicle, small_config
+from tests.mavsdk_support import connect
 
 HOME = {"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0}
 

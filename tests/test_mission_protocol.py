@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import pytest
-from mavlink_support import small_config
 
 from sitl import autopilot as ap
 from sitl.mission import home_item, waypoint_item
@@ -25,6 +24,7 @@ from sitl.mission_protocol import (
     MissionProtocol,
     Sender,
 )
+from tests.mavlink_support import small_config
 
 GCS = Sender("link-a", 255, 190)
 OTHER = Sender("link-b", 254, 1)

@@ -21,12 +21,12 @@ import time
 from pathlib import Path
 
 import yaml
-from mavlink_support import MAV, small_config, wait_for
 from pymavlink import mavutil
 
 from companion.control import ControlState, Health
 from companion.link.base import VehicleTelemetry
 from companion.pilot import Pilot as CompanionPilot
+from tests.mavlink_support import MAV, small_config, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"

@@ -11,11 +11,11 @@ import threading
 import time
 
 import pytest
-from mavlink_support import MAV, client_for, command, recv, small_config
 
 from sitl.mav.commands import Reply
 from sitl.mav.link import Link
 from sitl.vehicle import ServeOptions, VehicleServer
+from tests.mavlink_support import MAV, client_for, command, recv, small_config
 
 
 class NoLogs:

@@ -14,8 +14,9 @@ import socket
 import time
 
 import pytest
-from mavlink_support import HANG_S, MAV, free_port, recv, running_vehicle, small_config
 from pymavlink import mavutil
+
+from tests.mavlink_support import HANG_S, MAV, free_port, recv, running_vehicle, small_config
 
 SPEEDUP = 20.0
 HELD_WALL_S = 1.0

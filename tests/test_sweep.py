@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from mavlink_support import wait_for
 
 from companion import envelope
 from companion.config import ConfigError, parse_config
@@ -20,6 +19,7 @@ from sitl import cli
 from sitl.sweep import encounter, engine
 from sitl.sweep.spec import load_spec, parse_spec
 from sitl.sweep.stats import binomial_cdf, clopper_pearson_upper, wilson
+from tests.mavlink_support import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = ROOT / "configs" / "paper_fig4_cylinder.yaml"
