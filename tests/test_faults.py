@@ -376,9 +376,18 @@ def short_fig5(tmp_path: Path, **sections) -> Path:
 
 FLIGHT_TIMEOUT_S = 180.0
 """Wall-clock bound of one closed-loop flight: a hang, not a speed target."""
-CLOSED_LOOP_SPEEDUP = 2.0
+CLOSED_LOOP_SPEEDUP = 1.0
 """Free-running pace of the closed-loop cells: at 4x, with other work on a 2-core
-machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %."""
+machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %. Free running,
+the companion's start-up (from its first MAVLink message, which starts the vehicle
+clock, to its camera connecting) is flown in vehicle time at this pace, and on a busy
+machine it is long: at load 10-15 on 2 cores, 18.7 vehicle s at 2x to "vehicle found",
+then no frame for 5 s, so it stood down before the first cylinder (met 16-17 s in) and
+the aircraft hit it; at 1x the same start-up cost 13 vehicle s, control was taken at
+16.6 s and the flight passed with 10.2 m. 1x halves what the load costs in vehicle
+time; it does not remove it. That takes holding the vehicle clock (``sitl serve
+--hold-until-client``) until the companion's camera connects, with the fault proxy's
+clock (sitl.faults.VehicleClock) restarting at the first vehicle stamp."""
 
 
 FREE_RUNNING_CAMERA = {"width_px": 320, "height_px": 240}
