@@ -10,7 +10,7 @@ import numpy as np
 
 from companion.guidance import wrap_half_pi
 from companion.messages import ObstacleKind
-from companion.vision.outline import cylinder_shape, family_candidates, line_coefficients, ransac_line
+from companion.vision.outline import best_family_candidate, cylinder_shape, line_coefficients, ransac_line
 from companion.vision.params import COVER_TIE, MAX_HALF_WIDTH_RAD, N_BETA, ImagePart
 
 _SAME_VANISHING_RAD = math.radians(5.0)
@@ -147,12 +147,10 @@ class KindJudge(ImagePart):
                 centre = a + beta if right_clipped else b - beta
             else:
                 beta, centre = np.array([0.5 * (b - a)]), np.array([0.5 * (a + b)])
-            for be, ce in zip(beta.tolist(), centre.tolist(), strict=True):
-                shape = cylinder_shape(e - ce, math.sin(be))
-                param_px = np.arctan(t * shape / (1.0 - math.sin(be))) * f
-                for _, cand in family_candidates(e, param_px, f, lo, hi, tol, cover_px, p.min_outline_px):
-                    if arc is None or cand.coverage > arc.coverage:
-                        arc = cand
+            sin_beta = np.sin(beta)[:, None]
+            shape = cylinder_shape(e[None, :] - centre[:, None], sin_beta)
+            param_px = np.arctan(t * shape / (1.0 - sin_beta)) * f
+            arc = best_family_candidate(e, param_px, f, lo, hi, tol, cover_px, p.min_outline_px)
         cover = p.outline_min_cover
         line_ok = line is not None and line.coverage >= cover
         arc_ok = arc is not None and arc.coverage >= cover

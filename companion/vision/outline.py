@@ -90,12 +90,17 @@ def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, 
     coef_a = (t_s[i] * sj - t_s[j] * si) / det
     coef_b = (t_s[j] * ci - t_s[i] * cj) / det
     c_sc, s_sc = np.cos(e_sc), np.sin(e_sc)
-    res = np.abs((t_sc[None, :] - coef_a[:, None] * c_sc[None, :] - coef_b[:, None] * s_sc[None, :]) * to_px)
+    res = coef_a[:, None] * c_sc[None, :]  # |t - A cos - B sin| px, in place (the hypotheses x the pixels)
+    np.subtract(t_sc[None, :], res, out=res)
+    res -= coef_b[:, None] * s_sc[None, :]
+    res *= to_px
+    np.abs(res, out=res)
     inl = (res <= tol_px) & ok[:, None]
-    cover = np.zeros((_N_HYPOTHESES, n_bins + 1), dtype=bool)
-    rows = np.nonzero(inl)
-    cover[rows[0], bins_sc[rows[1]]] = True
-    best = int(np.argmax(cover[:, :n_bins].sum(axis=1) * (n + 1) + inl.sum(axis=1)))
+    # The scored pixels are in bearing order, so each bin is one run of them: a hypothesis
+    # covers a bin when any of its run is an inlier.
+    starts = np.flatnonzero(np.concatenate([[True], bins_sc[1:] != bins_sc[:-1]]))
+    covered = np.logical_or.reduceat(inl, starts, axis=1).sum(axis=1)
+    best = int(np.argmax(covered * (n + 1) + inl.sum(axis=1)))
     coef = (float(coef_a[best]), float(coef_b[best]))
     bins_all, _ = _bins(eta, lo, hi, bin_px / f)
     to_px_all = f / (1.0 + t * t)
@@ -114,6 +119,38 @@ def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, 
     return Outline(inliers, _coverage(bins_all, n_bins, inliers)), coef
 
 
+def _family_covers(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
+                   bin_px: float, min_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                       np.ndarray] | None:
+    """The curves of :func:`family_candidates` before merging, for each row of
+    ``param_px`` (a family each, over the same pixels) at once: each pixel's half-width
+    bin per row, each row's lowest parameter, and of the curves (in row order, then by
+    increasing parameter) the row, the first bin k and the cover; None without a curve."""
+    rows, n = param_px.shape
+    if n == 0:
+        return None
+    lo_p = param_px.min(axis=1, keepdims=True)
+    idx = ((param_px - lo_p) / tol_px).astype(np.int64)  # half-width bins; a curve is two of them
+    size = idx.max(axis=1) + 1
+    # The rows' bins one after the other, each followed by an empty one (no pair across rows).
+    offset = np.concatenate([[0], np.cumsum(size + 1)[:-1]])
+    flat = idx + offset[:, None]
+    total = int(offset[-1] + size[-1] + 1)
+    counts = np.bincount(flat.ravel(), minlength=total)
+    row_of = np.repeat(np.arange(rows), size + 1)[:-1]
+    local = np.arange(total - 1) - offset[row_of]
+    # A curve's two bins both in its row (a row of one bin: that bin alone).
+    pair_ok = local < np.maximum(size - 1, 1)[row_of]
+    ks = np.flatnonzero(pair_ok & (counts[:-1] + counts[1:] >= min_px))
+    if len(ks) == 0:
+        return None
+    bins, n_bins = _bins(eta, lo, hi, bin_px / f)
+    occupied = np.zeros((total, n_bins), dtype=bool)
+    occupied[flat, bins[None, :]] = True
+    cover = np.count_nonzero(occupied[ks] | occupied[ks + 1], axis=1) / n_bins
+    return idx, lo_p[:, 0], row_of[ks], local[ks], cover
+
+
 def family_candidates(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
                       bin_px: float, min_px: int) -> list[tuple[float, Outline]]:
     """The curves of a one-parameter family through the pixels, each pixel's parameter
@@ -121,19 +158,10 @@ def family_candidates(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float
     curve the pixels within ``tol_px`` of a bin's centre; (parameter px, outline) of each
     with at least ``min_px`` pixels, lowest parameter first, overlapping curves merged
     into the one covering most."""
-    if len(eta) == 0:
+    found = _family_covers(eta, param_px[None, :], f, lo, hi, tol_px, bin_px, min_px)
+    if found is None:
         return []
-    lo_p = float(param_px.min())
-    idx = ((param_px - lo_p) / tol_px).astype(np.int64)  # half-width bins; a curve is two of them
-    counts = np.bincount(idx)
-    pair = counts[:-1] + counts[1:] if len(counts) > 1 else counts
-    ks = np.flatnonzero(pair >= min_px)
-    if len(ks) == 0:
-        return []
-    bins, n_bins = _bins(eta, lo, hi, bin_px / f)
-    occupied = np.zeros((len(counts) + 1, n_bins), dtype=bool)
-    occupied[idx, bins] = True
-    cover = np.count_nonzero(occupied[ks] | occupied[ks + 1], axis=1) / n_bins
+    idx, lo_p, _, ks, cover = found
     # Runs of overlapping candidates (consecutive k): the one covering most of each.
     run_start = np.concatenate([[True], np.diff(ks) > 1])
     run_id = np.cumsum(run_start) - 1
@@ -142,8 +170,23 @@ def family_candidates(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float
         members = np.flatnonzero(run_id == r)
         best = int(members[np.argmax(cover[members])])
         k = int(ks[best])
-        out.append((lo_p + (k + 1) * tol_px, Outline((idx >= k) & (idx <= k + 1), float(cover[best]))))
+        out.append((float(lo_p[0]) + (k + 1) * tol_px, Outline((idx[0] >= k) & (idx[0] <= k + 1),
+                                                               float(cover[best]))))
     return out
+
+
+def best_family_candidate(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
+                          bin_px: float, min_px: int) -> Outline | None:
+    """Of the :func:`family_candidates` of each row of ``param_px`` (members of a family
+    of families, e.g. a cylinder's arcs over a grid of half-widths, over the same
+    pixels), the first covering most, rows in order; None without a curve."""
+    found = _family_covers(eta, param_px, f, lo, hi, tol_px, bin_px, min_px)
+    if found is None:
+        return None
+    idx, _, row, ks, cover = found
+    best = int(np.argmax(cover))  # the first maximum: the first row's lowest run's best
+    k, r = int(ks[best]), int(row[best])
+    return Outline((idx[r] >= k) & (idx[r] <= k + 1), float(cover[best]))
 
 
 def cylinder_shape(delta: np.ndarray, sin_beta) -> np.ndarray:
