@@ -29,8 +29,8 @@ _N_HYPOTHESES = 48
 """RANSAC pairs tried per outline."""
 _MAX_SCORED_PX = 1200
 """At most this many pixels (every k-th in bearing) score the RANSAC hypotheses."""
-_SEED = 20260
-"""The RANSAC generator's fixed seed."""
+_SEED = np.random.SeedSequence(20260)
+"""The RANSAC generator's fixed seed (its sequence made once: seeding costs more than the draws)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,7 +77,7 @@ def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, 
     e_sc, t_sc = e_s[::stride], t_s[::stride]
     to_px = f / (1.0 + t_sc * t_sc)
     bins_sc, n_bins = _bins(e_sc, lo, hi, bin_px / f)
-    rng = np.random.default_rng(_SEED)
+    rng = np.random.Generator(np.random.PCG64(_SEED))
     half = n // 2
     i = rng.integers(0, max(1, half), _N_HYPOTHESES)
     j = rng.integers(half, n, _N_HYPOTHESES)
