@@ -47,7 +47,7 @@ Int = Annotated[int, BeforeValidator(_not_bool)]
 MAX_DISTANCE_M = 100_000.0
 """Largest |north| or |east| of a position, and largest horizontal length or radius, in a
 mission file: 100 km. Positions are a flat-earth frame about home, and the companion
-stops believing local positions 1000 km from home (``companion.link.base.MAX_POSITION_M``,
+stops believing local positions 1000 km from home (``companion.link.history.MAX_POSITION_M``,
 where that frame means nothing); a micro air vehicle's mission spans a few km. 100 km
 keeps every position, plus any radius or length flown about it, ten times inside the
 frame, and GLOBAL_POSITION_INT's latitude/longitude (int32, 1e-7 deg) in range."""

@@ -2,6 +2,9 @@
 
 * :mod:`companion.link.base`: the one interface the app flies through
   (:class:`~companion.link.base.VehicleLink`) and the data it carries.
+* :mod:`companion.link.telemetry`: what the vehicle reported, as the app reads it, built
+  on :mod:`companion.link.history` (sample histories, interpolation at a frame's time)
+  and :mod:`companion.link.freshness` (clock jumps, staleness, message rates).
 * :mod:`companion.link.mavlink`: the pymavlink backend (ArduPlane GUIDED roll-only
   targets, PX4 OFFBOARD attitude + thrust).
 * :mod:`companion.link.mavsdk_backend`: the MAVSDK backend (mavsdk 4.x native binding)

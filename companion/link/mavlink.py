@@ -270,6 +270,64 @@ def _resolve(futures: list[asyncio.Future], value) -> None:
             fut.set_result(value)
 
 
+class MissionClient:
+    """The requesting side of the mission protocol (download, MISSION_SET_CURRENT) on a
+    pymavlink connection: each request sent, its answer waited for through the
+    :class:`MavlinkInbox`, and asked again a few times."""
+
+    def __init__(self, conn, inbox: MavlinkInbox) -> None:
+        self._conn = conn
+        self._inbox = inbox
+
+    async def _ask(self, key: tuple, send: Callable[[], None], timeout_s: float, attempts: int):
+        """Send, wait ``timeout_s`` for the answer ``key``, again up to ``attempts`` times;
+        the answer, or None."""
+        for _ in range(attempts):
+            fut = self._inbox.expect_mission(*key)
+            send()
+            try:
+                return await asyncio.wait_for(fut, timeout_s)
+            except TimeoutError:
+                continue
+        return None
+
+    async def download(self, target: tuple[int, int], timeout_s: float, attempts: int) -> tuple[list[Item], Home]:
+        """:meth:`companion.link.base.VehicleLink.download_mission` from the vehicle ``target``."""
+        sysid, compid = target
+        mav, mission = self._conn.mav, MAV.MAV_MISSION_TYPE_MISSION
+        home = self._inbox.telemetry.home
+        if home is None:
+            home = await self._ask(("HOME_POSITION",), lambda: mav.command_long_send(
+                sysid, compid, MAV.MAV_CMD_REQUEST_MESSAGE, 0, MAV.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0),
+                timeout_s, attempts)
+            if home is None:
+                raise LinkError(f"no HOME_POSITION from the vehicle ({attempts} requests, {timeout_s:g} s each): "
+                                "its mission's latitudes and longitudes cannot be placed")
+        count = await self._ask(("MISSION_COUNT",), lambda: mav.mission_request_list_send(sysid, compid, mission),
+                                timeout_s, attempts)
+        if count is None:
+            raise LinkError(f"no MISSION_COUNT for {attempts} MISSION_REQUEST_LIST ({timeout_s:g} s each): the "
+                            "vehicle does not answer the mission protocol")
+        items = []
+        for seq in range(count):
+            item = await self._ask(("MISSION_ITEM_INT", seq), functools.partial(
+                mav.mission_request_int_send, sysid, compid, seq, mission), timeout_s, attempts)
+            if item is None:
+                mav.mission_ack_send(sysid, compid, MAV.MAV_MISSION_OPERATION_CANCELLED, mission)
+                raise LinkError(f"no MISSION_ITEM_INT {seq} of {count} for {attempts} MISSION_REQUEST_INT "
+                                f"({timeout_s:g} s each): mission download abandoned")
+            items.append(item)
+        mav.mission_ack_send(sysid, compid, MAV.MAV_MISSION_ACCEPTED, mission)
+        return items, home
+
+    async def set_current(self, target: tuple[int, int], seq: int, timeout_s: float, attempts: int) -> bool:
+        """MISSION_SET_CURRENT to ``target``; True once MISSION_CURRENT says ``seq``."""
+        sysid, compid = target
+        answer = await self._ask(("MISSION_CURRENT", seq), lambda: self._conn.mav.mission_set_current_send(
+            sysid, compid, seq), timeout_s, attempts)
+        return answer is not None
+
+
 class PymavlinkLink(VehicleLink):
     """A companion's MAVLink link through pymavlink: the connection (opened here, the
     one place), the receive task feeding a :class:`MavlinkInbox`, and what the
@@ -284,6 +342,7 @@ class PymavlinkLink(VehicleLink):
             enable_signing(self._conn, signing_key, link_id=0)
             self.refusals = Refusals()
         self._inbox = MavlinkInbox(self.telemetry, lambda severity, text: self.on_text(severity, text))
+        self._missions = MissionClient(self._conn, self._inbox)
         self._readable = asyncio.Event()
         self.bad_bytes = 0
 
@@ -347,51 +406,11 @@ class PymavlinkLink(VehicleLink):
                 continue
         return None
 
-    async def _ask(self, key: tuple, send: Callable[[], None], timeout_s: float, attempts: int):
-        """Send, wait ``timeout_s`` for the answer ``key``, again up to ``attempts`` times;
-        the answer, or None."""
-        for _ in range(attempts):
-            fut = self._inbox.expect_mission(*key)
-            send()
-            try:
-                return await asyncio.wait_for(fut, timeout_s)
-            except TimeoutError:
-                continue
-        return None
-
     async def download_mission(self, timeout_s: float, attempts: int) -> tuple[list[Item], Home]:
-        sysid, compid = self._require_target()
-        mav, mission = self._conn.mav, MAV.MAV_MISSION_TYPE_MISSION
-        home = self.telemetry.home
-        if home is None:
-            home = await self._ask(("HOME_POSITION",), lambda: mav.command_long_send(
-                sysid, compid, MAV.MAV_CMD_REQUEST_MESSAGE, 0, MAV.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0),
-                timeout_s, attempts)
-            if home is None:
-                raise LinkError(f"no HOME_POSITION from the vehicle ({attempts} requests, {timeout_s:g} s each): "
-                                "its mission's latitudes and longitudes cannot be placed")
-        count = await self._ask(("MISSION_COUNT",), lambda: mav.mission_request_list_send(sysid, compid, mission),
-                                timeout_s, attempts)
-        if count is None:
-            raise LinkError(f"no MISSION_COUNT for {attempts} MISSION_REQUEST_LIST ({timeout_s:g} s each): the "
-                            "vehicle does not answer the mission protocol")
-        items = []
-        for seq in range(count):
-            item = await self._ask(("MISSION_ITEM_INT", seq), functools.partial(
-                mav.mission_request_int_send, sysid, compid, seq, mission), timeout_s, attempts)
-            if item is None:
-                mav.mission_ack_send(sysid, compid, MAV.MAV_MISSION_OPERATION_CANCELLED, mission)
-                raise LinkError(f"no MISSION_ITEM_INT {seq} of {count} for {attempts} MISSION_REQUEST_INT "
-                                f"({timeout_s:g} s each): mission download abandoned")
-            items.append(item)
-        mav.mission_ack_send(sysid, compid, MAV.MAV_MISSION_ACCEPTED, mission)
-        return items, home
+        return await self._missions.download(self._require_target(), timeout_s, attempts)
 
     async def set_mission_current(self, seq: int, timeout_s: float, attempts: int) -> bool:
-        sysid, compid = self._require_target()
-        answer = await self._ask(("MISSION_CURRENT", seq), lambda: self._conn.mav.mission_set_current_send(
-            sysid, compid, seq), timeout_s, attempts)
-        return answer is not None
+        return await self._missions.set_current(self._require_target(), seq, timeout_s, attempts)
 
     async def send_heartbeat(self) -> None:
         self._conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
