@@ -268,24 +268,34 @@ def _clip_polygons(pts: np.ndarray, flags: np.ndarray, poly: np.ndarray, dist: n
     the plane is not a silhouette. Returns the clipped (pts, flags, poly).
     """
     n = len(pts)
-    starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
-    ends = np.append(starts[1:], n)
+    first = np.empty(n, dtype=bool)
+    first[0] = True
+    np.not_equal(poly[1:], poly[:-1], out=first[1:])
+    starts = np.flatnonzero(first)
     nxt = np.arange(1, n + 1)
-    nxt[ends - 1] = starts
+    nxt[starts[1:] - 1] = starts[:-1]  # each polygon's last vertex is followed by its first
+    nxt[n - 1] = starts[-1]
     inside = dist >= 0.0
-    inside_next = inside[nxt]
-    cross = inside != inside_next
-    d_next = dist[nxt]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(cross, dist / (dist - d_next), 0.0)
-    hit = pts + t[:, None] * (pts[nxt] - pts)
+    cross = inside != inside[nxt]
+    hit = pts.copy()
+    c = np.flatnonzero(cross)
+    if len(c):  # the crossing on each edge that crosses (its ends on either side: no 0/0)
+        d_c, c_next = dist[c], nxt[c]
+        t = d_c / (d_c - dist[c_next])
+        hit[c] = pts[c] + t[:, None] * (pts[c_next] - pts[c])
     # Per input vertex i: the vertex itself if inside, then the crossing on edge i if
-    # any. Leaving through the plane, the edge that follows runs along it.
-    out_pts = np.stack([pts, hit], axis=1).reshape(2 * n, -1)
-    out_flags = np.stack([flags, np.where(inside, False, flags)], axis=1).reshape(2 * n)
-    keep = np.stack([inside, cross], axis=1).reshape(2 * n)
-    out_poly = np.repeat(poly, 2)
-    return out_pts[keep], out_flags[keep], out_poly[keep]
+    # any. Leaving through the plane, the edge that follows runs along it. (Filled in
+    # place: np.stack costs more than the clip's arithmetic on a few dozen vertices.)
+    out_pts = np.empty((2 * n, pts.shape[1]))
+    out_pts[0::2] = pts
+    out_pts[1::2] = hit
+    out_flags = np.empty(2 * n, dtype=bool)
+    out_flags[0::2] = flags
+    out_flags[1::2] = flags & ~inside
+    keep = np.empty(2 * n, dtype=bool)
+    keep[0::2] = inside
+    keep[1::2] = cross
+    return out_pts[keep], out_flags[keep], np.repeat(poly, 2)[keep]
 
 
 @dataclass(frozen=True, eq=False)
@@ -918,27 +928,33 @@ def _wall_pieces(pts: np.ndarray, growth: float = 0.0) -> tuple[np.ndarray, list
     """
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     cross = pts[:-1, 0] * pts[1:, 1] - pts[:-1, 1] * pts[1:, 0]
-    turn_s = s[np.flatnonzero(np.sign(cross[1:]) * np.sign(cross[:-1]) < 0) + 1]
+    turn_s = set(s[np.flatnonzero(np.sign(cross[1:]) * np.sign(cross[:-1]) < 0) + 1].tolist())
+    length = float(s[-1])
     if growth > 0.0:
         dist = np.hypot(pts[:, 0], pts[:, 1])
         cut_at: list[float] = []
         at = 0.0
         while True:
             at += max(WALL_PIECE_M, growth * float(np.interp(at, s, dist)))
-            if at >= s[-1] - 1e-9:
+            if at >= length - 1e-9:
                 break
             cut_at.append(at)
-        cut_s = np.array(cut_at)
+        cut_s = set(cut_at)
     else:
-        n_cut = int(math.ceil(s[-1] / WALL_PIECE_M))
-        cut_s = np.linspace(0.0, s[-1], n_cut + 1)[1:-1] if n_cut > 1 else np.empty(0)
-    new_s = np.union1d(s, cut_s)
+        n_cut = int(math.ceil(length / WALL_PIECE_M))
+        cut_s = set(np.linspace(0.0, length, n_cut + 1)[1:-1].tolist()) if n_cut > 1 else set()
+    # Sorted sets of plain floats: np.union1d and np.isin cost more on a few dozen values.
+    new_s = np.array(sorted(cut_s.union(s.tolist())))
     out = np.column_stack([np.interp(new_s, s, pts[:, 0]), np.interp(new_s, s, pts[:, 1])])
-    marks = np.union1d(np.union1d(turn_s, cut_s), [0.0, s[-1]])
-    idx = np.searchsorted(new_s, marks)
-    is_cut = np.isin(marks, cut_s) & ~np.isin(marks, turn_s)
-    bounds = [(int(i0), int(i1)) for i0, i1 in itertools.pairwise(idx) if i1 > i0]
-    cuts = [bool(is_cut[0])] + [bool(is_cut[k + 1]) for k, (i0, i1) in enumerate(itertools.pairwise(idx)) if i1 > i0]
+    marks = sorted(turn_s.union(cut_s, (0.0, length)))
+    idx = np.searchsorted(new_s, marks).tolist()
+    is_cut = [m in cut_s and m not in turn_s for m in marks]
+    bounds: list[tuple[int, int]] = []
+    cuts = [is_cut[0]]
+    for k, (i0, i1) in enumerate(itertools.pairwise(idx)):
+        if i1 > i0:
+            bounds.append((i0, i1))
+            cuts.append(is_cut[k + 1])
     return out, bounds, cuts
 
 
