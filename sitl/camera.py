@@ -142,35 +142,37 @@ def _offset_polygons(pts: np.ndarray, inward_px: np.ndarray, starts: np.ndarray)
     of consecutive moved edges (a parallel pair just shifts). ``pts`` holds the polygons'
     vertices back to back, polygon k starting at ``starts[k]``. Vectorised over all."""
     n_pts = len(pts)
-    ends = np.append(starts[1:], n_pts)
-    idx = np.arange(n_pts)
+    ends = np.empty_like(starts)
+    ends[:-1] = starts[1:]
+    ends[-1] = n_pts
     poly = np.repeat(np.arange(len(starts)), ends - starts)
-    nxt = idx + 1
+    nxt = np.arange(1, n_pts + 1)
     nxt[ends - 1] = starts
-    prv = idx - 1
+    prv = np.arange(-1, n_pts - 1)
     prv[starts] = ends - 1
-    q = pts[nxt]
-    d = q - pts
-    length = np.hypot(d[:, 0], d[:, 1])
+    x0, y0 = pts[:, 0], pts[:, 1]
+    x1, y1 = x0[nxt], y0[nxt]
+    dx, dy = x1 - x0, y1 - y0
+    length = np.hypot(dx, dy)
     length[length == 0.0] = 1.0
-    area2 = np.add.reduceat(pts[:, 0] * q[:, 1] - q[:, 0] * pts[:, 1], starts)
-    # Inward normal: the edge direction turned towards the interior (its left for a
-    # polygon of positive signed area).
+    area2 = np.add.reduceat(x0 * y1 - x1 * y0, starts)
+    # Inward normal (nx, ny): the edge direction turned towards the interior (its left
+    # for a polygon of positive signed area).
     sign = np.where(area2 > 0.0, 1.0, -1.0)[poly] / length
-    n = np.stack([-d[:, 1] * sign, d[:, 0] * sign], axis=1)
-    c = n[:, 0] * pts[:, 0] + n[:, 1] * pts[:, 1] + inward_px  # moved line i: n_i . x = c_i
-    n_prev, c_prev, in_prev = n[prv], c[prv], inward_px[prv]
-    det = n_prev[:, 0] * n[:, 1] - n_prev[:, 1] * n[:, 0]
+    nx, ny = -dy * sign, dx * sign
+    c = nx * x0 + ny * y0 + inward_px  # moved line i: n_i . x = c_i
+    nx_p, ny_p, c_p = nx[prv], ny[prv], c[prv]
+    det = nx_p * ny - ny_p * nx
     ok = np.abs(det) > 1e-6
     safe = np.where(ok, det, 1.0)
-    x = (c_prev * n[:, 1] - c * n_prev[:, 1]) / safe
-    y = (n_prev[:, 0] * c - n[:, 0] * c_prev) / safe
-    shift = np.abs(inward_px) + np.abs(in_prev)
+    x = (c_p * ny - c * ny_p) / safe
+    y = (nx_p * c - nx * c_p) / safe
+    shift = np.abs(inward_px) + np.abs(inward_px[prv])
     # A near-reversal (spike) would send the intersection far away: just shift instead.
-    ok &= np.hypot(x - pts[:, 0], y - pts[:, 1]) <= 4.0 * shift + 1e-9
-    out = pts + n * inward_px[:, None]
-    out[ok, 0] = x[ok]
-    out[ok, 1] = y[ok]
+    ok &= np.hypot(x - x0, y - y0) <= 4.0 * shift + 1e-9
+    out = np.empty_like(pts)
+    out[:, 0] = np.where(ok, x, x0 + nx * inward_px)
+    out[:, 1] = np.where(ok, y, y0 + ny * inward_px)
     return out
 
 
@@ -878,7 +880,9 @@ class Renderer:
             raise ValueError(f"render: the camera must be above the ground, got altitude {pose.altitude_m} m")
         rng = self._rng if rng is None else rng
         gain = self._effects.gain(rng)
-        img = self._image
+        # Flat: the sky covers every pixel before anything else is drawn, so the frame is
+        # drawn into a new array (cheaper than copying a kept one out at the end).
+        img = self._image if self.textured else np.empty_like(self._image)
         rot = self.camera_from_ned(pose)
         origin = np.array([pose.north_m, pose.east_m, -pose.altitude_m])
         # Flat: the exposure gain scales every colour; textured: the finished frame.
@@ -904,7 +908,7 @@ class Renderer:
             items.sort(key=lambda it: -it[0])
             self._filler.fill(img, [p for _, polys in items for p in polys])
         self._effects.apply(img, gain if self.textured else 1.0, rng)
-        return img.copy()
+        return img.copy() if self.textured else img
 
     def _inside_cylinder(self, pose: CameraPose):
         for cyl in self._cylinders:
