@@ -35,9 +35,11 @@ LONGEST_FIRST = (
     "test_vision_accuracy.py",
     "test_signing.py",
     "test_app.py",
+    "test_wall_ends.py",
 )
 """Modules whose tests run longest (whole flights: in process through the camera, or
-sitl serve + companion run), longest first: they are collected first."""
+sitl serve + companion run), longest first: they are collected first. (test_wall_ends,
+three camera flights, last: collected in name order it would end the run.)"""
 
 SHARED_SCOPES = ("class", "module", "package", "session")
 
