@@ -169,7 +169,10 @@ def plot_trajectory(results: list[SimResult], labels: list[str], path: Path, tit
 
 
 def plot_states(results: list[SimResult], labels: list[str], path: Path, title: str) -> None:
-    """psi, eta_hat (with eta_d), rho and R_min against time, as the paper's figs 4b/6b/7b."""
+    """psi, eta_hat (with eta_d), rho and R_min against time, as the paper's figs 4b/6b/7b.
+
+    R_min is the clearance: the distance from the aircraft to the nearest obstacle
+    surface (truth, the log's ``clearance_m``), zero at a collision."""
     fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
     for res, label in zip(results, labels, strict=True):
         t = res.log.array("time_s")
@@ -178,10 +181,12 @@ def plot_states(results: list[SimResult], labels: list[str], path: Path, title: 
         axes[1].plot(t, np.degrees(res.log.array("eta_d_rad")), "k--", lw=0.8)
         avoiding = res.log.array("mode") == Mode.AVOID_CYLINDER.value
         axes[2].plot(t, np.where(avoiding, res.log.array("cylinder_range_m"), np.nan), label=label)
+        axes[3].plot(t, res.log.array("clearance_m"), label=label)
     if not any(np.any(r.log.array("mode") == Mode.AVOID_CYLINDER.value) for r in results):
         axes[2].text(0.5, 0.5, "no cylinder avoided: for a wall the virtual obstacle sits at the\n"
                      "detection range, so rho = r_det by construction", ha="center", va="center",
                      transform=axes[2].transAxes, fontsize=9)
+    axes[3].axhline(0.0, color="k", lw=0.8)  # below it: inside an obstacle
     names = ("psi (deg)", "eta_hat, eta_d (deg)", "rho to cylinder centre (m)", "R_min clearance (m)")
     for ax, name in zip(axes, names, strict=True):
         ax.set_ylabel(name, fontsize=9)
