@@ -249,7 +249,8 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
 def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
         config=None, on_started=None, log=None, faults=None, cancel=None,
-        signing_key: str | Path | None = None, companion_overrides: dict[str, object] | None = None) -> dict:
+        signing_key: str | Path | None = None, companion_overrides: dict[str, object] | None = None,
+        injector_factory=None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
     ``speedup`` is the free-running pace (all of it without ``lockstep``).
@@ -257,7 +258,9 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     it to interfere; the companion may then die without that counting as a problem);
     ``log(text)``, if given, hears where the camera view is. ``faults`` (a
     :class:`sitl.faults.Faults`) puts the fault proxies and the ground station in
-    place; link faults in lockstep raise :class:`sitl.faults.FaultError`. ``cancel``
+    place; link faults in lockstep raise :class:`sitl.faults.FaultError`.
+    ``injector_factory`` (default :func:`start_injectors`, same arguments) starts those
+    proxies (tests put their own in the camera stream's or the link's path). ``cancel``
     (a threading.Event), once set, ends the run early (both processes stopped).
     ``signing_key`` (a key file) makes both processes sign (``--signing-key``).
     ``companion_overrides`` (dotted fields: ``mission.source``, ``link.control``) give the
@@ -308,7 +311,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
             ready = _wait_file(ready_file, sitl, READY_TIMEOUT_S)
             connect, camera = "udpout:" + ready["mavlink"][0].split(":", 1)[1], ready["camera"]
             if faults is not None:
-                connect, camera = _start_injectors(faults, ready, speedup, injectors, connect, camera)
+                connect, camera = (injector_factory or start_injectors)(faults, ready, speedup, injectors,
+                                                                        connect, camera)
             companion_cmd = [
                 sys.executable, "-m", "companion.cli", "run", str(companion_path),
                 "--connect", connect, "--camera", camera,
@@ -364,10 +368,12 @@ def _host_port(url: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def _start_injectors(faults, ready: dict, speedup: float, injectors: dict, connect: str,
-                     camera: str) -> tuple[str, str]:
-    """Start the proxies ``faults`` needs (into ``injectors``); the companion's
-    --connect and --camera (``connect``, ``camera`` where no proxy sits)."""
+def start_injectors(faults, ready: dict, speedup: float, injectors: dict, connect: str,
+                    camera: str) -> tuple[str, str]:
+    """Start the proxies ``faults`` needs (into ``injectors``, name -> a proxy with
+    ``stop()`` and ``stats()``, stopped by :func:`fly` after the companion); returns the
+    companion's --connect and --camera (``connect``, ``camera`` where no proxy sits).
+    ``ready`` is the SITL's ready file (its bound ports)."""
     from sitl.faults import FrameStreamFaultProxy, MavlinkFaultProxy
 
     if faults.link_active:

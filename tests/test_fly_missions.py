@@ -198,8 +198,7 @@ class KillAtFrame(FrameStreamFaultProxy):
         return super()._keep(header)
 
 
-def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(fig5_first_seconds_flight, tmp_path,
-                                                                            monkeypatch):
+def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(fig5_first_seconds_flight, tmp_path):
     # GIVEN fig 5 with GUIDED_TIMEOUT 3 s and a 60 m loiter radius, flown in lockstep; once the
     # companion is gone the SITL runs free at 10x
     mission = variant(FIG5, tmp_path, sim={"duration_s": 66.0}, autopilot={"guided_timeout_s": 3.0,
@@ -225,9 +224,8 @@ def test_killing_the_companion_mid_avoidance_holds_then_loiters_and_says_so(fig5
         proxies[0].companion = companion
         proxies[0].started.set()
 
-    monkeypatch.setattr(fly_module, "_start_injectors", start_killer)
     result = fly(mission, tmp_path / "out", speedup=10.0, timeout_s=FLIGHT_TIMEOUT_S, on_started=started,
-                 faults=Faults())
+                 faults=Faults(), injector_factory=start_killer)
     killed_at_s = proxies[0].killed_at_s
     assert killed_at_s is not None and kill_at_s <= killed_at_s < kill_at_s + 0.1
     record = json.loads((tmp_path / "out" / "sitl" / "sitl.json").read_text())
