@@ -47,7 +47,7 @@ from pathlib import Path
 from companion.config import MissionConfig
 from companion.recorder import escape
 from sitl import autopilot as ap
-from sitl import clock
+from sitl import clock, profiles
 from sitl.camera_feed import CameraFeed
 from sitl.mav.endpoint import MavlinkEndpoint
 from sitl.mav.link import Link
@@ -107,7 +107,7 @@ class VehicleServer:
         self._log = log
         self._stop: str | None = None
         self._wall_start = time.monotonic()
-        self.profile = ap.PROFILES[options.profile or config.autopilot.profile]
+        self.profile = profiles.PROFILES[options.profile or config.autopilot.profile]
         self.autopilot = ap.SimAutopilot(config, self.profile)
         self.dt_s = config.sim.dt_s
         world = World.from_config(config.world, config.vehicle.altitude_m)

@@ -15,7 +15,7 @@ import pytest
 from companion.config import ConfigError, parse_config
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
-from sitl import dynamics, sim
+from sitl import dynamics, profiles, sim
 
 DT = 0.01
 DEG = math.pi / 180.0
@@ -138,14 +138,14 @@ def test_a_non_finite_command_flies_wings_level(response):
 def test_the_simulated_autopilot_flies_the_configured_second_order_response():
     # GIVEN the SITL's autopilot (no sockets) configured with the ArduPlane-like preset, in GUIDED
     cfg = config(**ARDUPLANE_LIKE)
-    pilot = ap.SimAutopilot(cfg, ap.ARDUPILOT)
+    pilot = ap.SimAutopilot(cfg, profiles.ARDUPILOT)
     pilot.request_mode("GUIDED")
     q = euler_to_quaternion(20 * DEG, 0.0, 0.0)
     peak = 0.0
     # WHEN a 20 deg roll target streams at 50 Hz for 6 s
     for k in range(600):
         if k % 2 == 0:
-            pilot.attitude_target(198, q, 0.5)
+            pilot.control.attitude_target(198, q, 0.5)
         pilot.step(DT)
         peak = max(peak, pilot.truth.roll_rad)
     # THEN the roll overshoots by the config's fraction and settles on 20 deg

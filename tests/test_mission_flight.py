@@ -11,6 +11,7 @@ from companion.geo import ned_to_global
 from sitl import autopilot as ap
 from sitl.mission import home_item
 from sitl.mission_protocol import MAV, MissionItem
+from sitl.profiles import ARDUPILOT, PROFILES, Nav, Result
 from tests.mavlink_support import small_config
 
 HOME = {"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0}
@@ -19,7 +20,7 @@ REL = MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 
 def make(profile: str, **sections) -> ap.SimAutopilot:
     cfg = small_config(home=HOME, autopilot={"loiter_radius_m": 60.0}, **sections)
-    return ap.SimAutopilot(cfg, ap.PROFILES[profile])
+    return ap.SimAutopilot(cfg, PROFILES[profile])
 
 
 def at(seq: int, command: int, north_m: float, east_m: float, alt_m: float = 50.0, p1=0.0, p2=0.0, p3=0.0):
@@ -33,10 +34,10 @@ def do(seq: int, command: int, p1=0.0, p2=0.0, p3=0.0):
 
 def upload(a: ap.SimAutopilot, items: list[MissionItem]) -> None:
     """As a completed upload stores it (ArduPilot: home first)."""
-    if a.profile is ap.ARDUPILOT:
+    if a.profile is ARDUPILOT:
         items = [home_item(a.config.home), *[MissionItem(i.seq + 1, *[getattr(i, f) for f in MissionItem.__slots__[1:]])
                                               for i in items]]
-    a.store_mission(items)
+    a.auto.store_mission(items)
 
 
 def fly(a: ap.SimAutopilot, seconds: float, until=lambda a: False, log: list | None = None) -> None:
@@ -44,8 +45,8 @@ def fly(a: ap.SimAutopilot, seconds: float, until=lambda a: False, log: list | N
     for _ in range(int(round(seconds / dt))):  # bounded by vehicle time
         a.step(dt)
         if log is not None:
-            log.extend((round(a.time_s, 2), seq) for seq in a.reached)
-        a.reached.clear()
+            log.extend((round(a.time_s, 2), seq) for seq in a.auto.reached)
+        a.auto.reached.clear()
         if until(a):
             return
 
@@ -67,7 +68,7 @@ def test_auto_flies_waypoints_then_loiters_unlimited_at_the_items_radius(profile
     # (the turn cut at the bisector), and the loiter is current, in AUTO still
     assert [seq for _, seq in reached] == [first, first + 1]
     assert reached[1][0] - reached[0][0] == pytest.approx(400.0 / 15.0, rel=0.2)
-    assert a.mission.current == first + 2 and a.mode.nav is ap.Nav.MISSION
+    assert a.mission.current == first + 2 and a.mode.nav is Nav.MISSION
     # AND it circles the loiter point at the item's 100 m, not the 60 m parameter
     d = []
     fly(a, 60.0, until=lambda a: d.append(distance(a, (400.0, 400.0))) and False)
@@ -98,11 +99,11 @@ def test_do_change_speed_runs_with_the_waypoint_before_it_on_ardupilot_and_after
         # WHEN it flies 10 s (WP1 is 20 s away at 15 m/s)
         fly(a, 10.0)
         # THEN ArduPilot already holds 20 m/s (the DO item loads with WP1); PX4 still 15
-        assert (a.airspeed_target() == 20.0) is before_wp1, profile
+        assert (a.guided.airspeed_target() == 20.0) is before_wp1, profile
         fly(a, 50.0)
         fly(reference, 60.0)
         # AND then it flies as the autopilot holds a cruise airspeed of 20 m/s
-        assert a.airspeed_target() == 20.0
+        assert a.guided.airspeed_target() == 20.0
         assert a.longitudinal.airspeed_m_s == pytest.approx(reference.longitudinal.airspeed_m_s, abs=0.05)
         assert a.longitudinal.airspeed_m_s > 18.0
 
@@ -112,7 +113,7 @@ def test_set_current_jumps_ahead_and_unsimulated_items_are_skipped_with_a_note()
     upload(a, [at(0, MAV.MAV_CMD_NAV_WAYPOINT, 300.0, 0.0), at(1, MAV.MAV_CMD_NAV_LAND, 0.0, 0.0),
                at(2, MAV.MAV_CMD_NAV_WAYPOINT, 300.0, 600.0)])
     a.texts.clear()
-    assert a.set_mission_current(1)
+    assert a.auto.set_mission_current(1)
     # THEN the LAND is skipped (said so) and waypoint 2 is current
     assert a.mission.current == 2
     assert any("command 21 not simulated" in t for _, t in a.texts)
@@ -126,10 +127,10 @@ def test_reposition_on_ardupilot_needs_guided_or_the_change_mode_flag_and_loiter
     lat, lon = ned_to_global(500.0, 300.0, HOME["lat_deg"], HOME["lon_deg"])
     lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
     # WHEN DO_REPOSITION comes in AUTO without MAV_DO_REPOSITION_FLAGS_CHANGE_MODE THEN FAILED
-    assert a.reposition(lat_e7, lon_e7, 70.0, change_mode=False) == ap.Result.FAILED
+    assert a.guided.reposition(lat_e7, lon_e7, 70.0, change_mode=False) == Result.FAILED
     assert a.mode.name == "AUTO"
     # WHEN with the flag THEN GUIDED, loitering about the point at WP_LOITER_RAD, at 70 m
-    assert a.reposition(lat_e7, lon_e7, 70.0, change_mode=True) == ap.Result.ACCEPTED
+    assert a.guided.reposition(lat_e7, lon_e7, 70.0, change_mode=True) == Result.ACCEPTED
     assert a.mode.name == "GUIDED"
     fly(a, 120.0)
     d = []
@@ -137,44 +138,44 @@ def test_reposition_on_ardupilot_needs_guided_or_the_change_mode_flag_and_loiter
     assert min(d) == pytest.approx(60.0, rel=0.1) and max(d) == pytest.approx(60.0, rel=0.1)
     assert a.longitudinal.altitude_m == pytest.approx(70.0, abs=1.0)
     # AND a latitude outside +-90 deg is DENIED
-    assert a.reposition(910_000_000, 0, None, change_mode=True) == ap.Result.DENIED
+    assert a.guided.reposition(910_000_000, 0, None, change_mode=True) == Result.DENIED
     # AND so is 0, 0 (an unset location, refused by ArduPlane): the guided point stays
     centre = a.nav.orbit_center
-    assert a.reposition(0, 0, None, change_mode=True) == ap.Result.DENIED
+    assert a.guided.reposition(0, 0, None, change_mode=True) == Result.DENIED
     assert a.nav.orbit_center == centre
 
 
 def test_px4_reposition_holds_about_the_point():
     a = make("px4")
     lat, lon = ned_to_global(-200.0, 0.0, HOME["lat_deg"], HOME["lon_deg"])
-    assert a.reposition(int(round(lat * 1e7)), int(round(lon * 1e7)), None, change_mode=True) == ap.Result.ACCEPTED
+    assert a.guided.reposition(int(round(lat * 1e7)), int(round(lon * 1e7)), None, change_mode=True) == Result.ACCEPTED
     assert a.mode.name == "LOITER" and a.nav.orbit_center == pytest.approx((-200.0, 0.0), abs=0.01)
 
 
 def test_change_speed_rules():
     a = make("ardupilot")
-    cruise = a.airspeed_target()
+    cruise = a.guided.airspeed_target()
     # airspeed outside the cruise parameter's range: nothing changes
-    assert not a.change_speed(0, 90.0, -1)
-    assert a.airspeed_target() == cruise
+    assert not a.guided.change_speed(0, 90.0, -1)
+    assert a.guided.airspeed_target() == cruise
     # ground speed 22 m/s raises the airspeed held (no wind), then -2 resets an airspeed
-    assert a.change_speed(1, 22.0, -1)
-    assert a.airspeed_target() == 22.0
-    assert a.change_speed(0, 18.0, -1) and a.airspeed_target() == 22.0
-    a.min_groundspeed_m_s = 0.0
-    assert a.airspeed_target() == 18.0
-    assert a.change_speed(0, -2.0, -1) and a.airspeed_target() == cruise
+    assert a.guided.change_speed(1, 22.0, -1)
+    assert a.guided.airspeed_target() == 22.0
+    assert a.guided.change_speed(0, 18.0, -1) and a.guided.airspeed_target() == 22.0
+    a.guided.min_groundspeed_m_s = 0.0
+    assert a.guided.airspeed_target() == 18.0
+    assert a.guided.change_speed(0, -2.0, -1) and a.guided.airspeed_target() == cruise
 
 
 def test_altitude_commands_in_guided_only():
     a = make("ardupilot")
-    assert a.change_altitude(80.0) == ap.Result.FAILED
-    assert not a.position_target(0b11, 0, 0, 80.0)
+    assert a.guided.change_altitude(80.0) == Result.FAILED
+    assert not a.guided.position_target(0b11, 0, 0, 80.0)
     assert "honoured in GUIDED only" in a.texts[-1][1]
     a.request_mode("GUIDED")
-    assert a.change_altitude(80.0) == ap.Result.ACCEPTED
+    assert a.guided.change_altitude(80.0) == Result.ACCEPTED
     # SET_POSITION_TARGET_GLOBAL_INT: position bits set (ignored), altitude 65 m
-    assert a.position_target(0b11, 0, 0, 65.0)
+    assert a.guided.position_target(0b11, 0, 0, 65.0)
     fly(a, 60.0)
     assert a.longitudinal.altitude_m == pytest.approx(65.0, abs=1.0)
     assert a.nav.orbit_center == pytest.approx((0.0, 0.0), abs=200.0)

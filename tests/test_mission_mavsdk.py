@@ -116,7 +116,7 @@ def test_mavsdk_goto_location_and_set_current_speed_on_the_ardupilot_profile():
         # GUIDED (custom mode 15), entered by MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (older heartbeats queued first)
         recv(gcs, "HEARTBEAT", where=lambda m: m.get_srcSystem() == 1 and m.custom_mode == 15)
         a = server.autopilot
-        guided_point, altitude_ref, airspeed = a.nav.orbit_center, a.altitude_ref_m, a.airspeed_target()
+        guided_point, altitude_ref, airspeed = a.nav.orbit_center, a.altitude_ref_m, a.guided.airspeed_target()
         # THEN it flies to the point and loiters about it at WP_LOITER_RAD: sample a lap
         start = recv(gcs, "GLOBAL_POSITION_INT").time_boot_ms
         distances = []

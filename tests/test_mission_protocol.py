@@ -13,6 +13,7 @@ import math
 import pytest
 
 from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mission import home_item, waypoint_item
 from sitl.mission_protocol import (
     ARDUPILOT_RETRY_S,
@@ -33,8 +34,8 @@ HOME = {"lat_deg": 40.0, "lon_deg": -111.0, "alt_amsl_m": 1400.0}
 
 def setup(profile: str):
     cfg = small_config(home=HOME, mission={"waypoints_ne_m": [[500.0, 0.0], [500.0, 500.0]]})
-    autopilot = ap.SimAutopilot(cfg, ap.PROFILES[profile])
-    return autopilot, MissionProtocol(profile, autopilot)
+    autopilot = ap.SimAutopilot(cfg, profiles.PROFILES[profile])
+    return autopilot, MissionProtocol(profile, autopilot.auto)
 
 
 def wps(n: int, first_seq: int) -> list[MissionItem]:

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mav.link import MAV, SYSTEM_ID, Link, addressed_to_us
 
 if TYPE_CHECKING:
@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 class Reply:
     """A command's answer: its MAV_RESULT and the messages that go with it."""
 
-    result: ap.Result
+    result: profiles.Result
     before: tuple[Any, ...] = ()
     """Sent before the COMMAND_ACK."""
     after: tuple[Any, ...] = ()
@@ -42,7 +42,7 @@ class Reply:
 
 
 Handler = Callable[[Link, Any], Reply]
-UNSUPPORTED = Reply(ap.Result.UNSUPPORTED)
+UNSUPPORTED = Reply(profiles.Result.UNSUPPORTED)
 
 
 def params(msg) -> tuple[float, float, float, float]:
@@ -94,14 +94,14 @@ class Commands:
 
     def _do_set_mode(self, link: Link, msg) -> Reply:
         p = params(msg)
-        if self._autopilot.profile is ap.PX4:
+        if self._autopilot.profile is profiles.PX4:
             result, _ = self._autopilot.request_custom_mode((int(p[1]) << 16) | (int(p[2]) << 24), int(p[0]))
         elif int(p[0]) & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             result, _ = self._autopilot.request_custom_mode(int(p[1]))
         else:
             self._endpoint.statustext(MAV.MAV_SEVERITY_WARNING,
                                       "DO_SET_MODE needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a custom mode")
-            result = ap.Result.FAILED
+            result = profiles.Result.FAILED
         return Reply(result)
 
     def _mode_command(self, mode: str) -> Handler:
@@ -113,6 +113,6 @@ class Commands:
 
     def _arm_disarm(self, link: Link, msg) -> Reply:
         if msg.param1 >= 0.5:
-            return Reply(ap.Result.ACCEPTED)
+            return Reply(profiles.Result.ACCEPTED)
         self._endpoint.statustext(MAV.MAV_SEVERITY_WARNING, "Disarm refused: the aircraft is flying")
-        return Reply(ap.Result.DENIED)
+        return Reply(profiles.Result.DENIED)

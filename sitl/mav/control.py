@@ -27,7 +27,7 @@ class AttitudeTargets:
     def handle(self, link: Link, msg) -> None:
         self.received += 1
         if addressed_to_us(msg):
-            self._autopilot.attitude_target(msg.type_mask, tuple(msg.q), msg.thrust)
+            self._autopilot.control.attitude_target(msg.type_mask, tuple(msg.q), msg.thrust)
 
 
 class TimeSync:

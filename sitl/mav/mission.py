@@ -15,9 +15,9 @@ GCS_Common handle them):
 * DO_REPOSITION: the guided goto (MAVSDK ``goto_location`` sends it as COMMAND_INT,
   MAV_FRAME_GLOBAL_INT, absolute altitude, param2 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE);
   a COMMAND_LONG's param5/6/7 are read as latitude, longitude, absolute altitude (as
-  ArduPilot converts a located COMMAND_LONG). See SimAutopilot.reposition.
+  ArduPilot converts a located COMMAND_LONG). See sitl.guided.GuidedCommands.reposition.
 * DO_CHANGE_SPEED (MAVSDK ``set_current_speed``: param1 1 ground speed, param2 m/s):
-  SimAutopilot.change_speed; FAILED when nothing changed.
+  sitl.guided.GuidedCommands.change_speed; FAILED when nothing changed.
 * DO_CHANGE_ALTITUDE (param1 altitude, param2 its MAV_FRAME): GUIDED only.
 * DO_SET_MISSION_CURRENT (param1 seq; param2 1 resets the mission first, DENIED past
   the end): ACCEPTED and a MISSION_CURRENT at once, else FAILED.
@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mav.commands import Reply
 from sitl.mav.link import Link, addressed_to_us
 from sitl.mission_protocol import MAV, MissionProtocol, Sender
@@ -51,7 +51,7 @@ class MissionService:
 
     def __init__(self, endpoint: MavlinkEndpoint):
         self.autopilot = endpoint.autopilot
-        self.protocol = MissionProtocol(self.autopilot.profile.name, self.autopilot)
+        self.protocol = MissionProtocol(self.autopilot.profile.name, self.autopilot.auto)
         self._send = endpoint.send
         self._broadcast = endpoint.broadcast
         self._current_sent: tuple[int, int, int, int] | None = None
@@ -62,14 +62,14 @@ class MissionService:
         for link, msg in replies.messages:
             self._send(link, msg)
         for severity, text in replies.texts:
-            self.autopilot.say(ap.Severity(severity), text)
+            self.autopilot.say(profiles.Severity(severity), text)
 
     def handle(self, link: Link, msg) -> None:
         """A message of :attr:`messages` (ignored unless addressed to this vehicle)."""
         if not addressed_to_us(msg):
             return
         if msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
-            self.autopilot.position_target(int(msg.type_mask), int(msg.lat_int), int(msg.lon_int),
+            self.autopilot.guided.position_target(int(msg.type_mask), int(msg.lat_int), int(msg.lon_int),
                                            self._altitude_above_home(float(msg.alt), int(msg.coordinate_frame)))
             return
         sender = Sender(link, msg.get_srcSystem(), msg.get_srcComponent())
@@ -78,7 +78,7 @@ class MissionService:
     def _altitude_above_home(self, altitude_m: float, frame: int) -> float:
         return altitude_m - self.autopilot.config.home.alt_amsl_m if frame in ABSOLUTE_FRAMES else altitude_m
 
-    def command(self, link: Link, msg) -> ap.Result:
+    def command(self, link: Link, msg) -> profiles.Result:
         """One of :attr:`commands`; the endpoint's commands send the COMMAND_ACK."""
         a = self.autopilot
         cmd = msg.command
@@ -87,40 +87,41 @@ class MissionService:
                 lat_e7, lon_e7, alt, frame = int(msg.x), int(msg.y), float(msg.z), int(msg.frame)
             else:
                 if not (math.isfinite(msg.param5) and math.isfinite(msg.param6)):
-                    return ap.Result.DENIED
+                    return profiles.Result.DENIED
                 lat_e7, lon_e7 = int(round(msg.param5 * 1e7)), int(round(msg.param6 * 1e7))
                 alt, frame = float(msg.param7), MAV.MAV_FRAME_GLOBAL
             altitude = self._altitude_above_home(alt, frame) if math.isfinite(alt) else None
             change_mode = bool(int(msg.param2) & MAV.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) if math.isfinite(
                 msg.param2) else False
-            return a.reposition(lat_e7, lon_e7, altitude, change_mode)
+            return a.guided.reposition(lat_e7, lon_e7, altitude, change_mode)
         if cmd == MAV.MAV_CMD_DO_CHANGE_SPEED:
-            ok = a.change_speed(msg.param1, msg.param2, msg.param3)
-            return ap.Result.ACCEPTED if ok else ap.Result.FAILED
+            ok = a.guided.change_speed(msg.param1, msg.param2, msg.param3)
+            return profiles.Result.ACCEPTED if ok else profiles.Result.FAILED
         if cmd == MAV.MAV_CMD_DO_CHANGE_ALTITUDE:
             if not math.isfinite(msg.param1):
-                return ap.Result.DENIED
-            return a.change_altitude(self._altitude_above_home(msg.param1, int(msg.param2)))
+                return profiles.Result.DENIED
+            return a.guided.change_altitude(self._altitude_above_home(msg.param1, int(msg.param2)))
         if cmd == MAV.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = int(msg.param1) if math.isfinite(msg.param1) else -1
             if msg.param2 > 0.5 and not 0 <= seq < len(a.mission.items):
-                return ap.Result.DENIED
-            if seq < 0 or not a.set_mission_current(seq):
-                return ap.Result.FAILED
+                return profiles.Result.DENIED
+            if seq < 0 or not a.auto.set_mission_current(seq):
+                return profiles.Result.FAILED
             self._current_sent = None  # volunteer the current item (ArduPilot's MSG_CURRENT_WAYPOINT)
-            return ap.Result.ACCEPTED
-        return ap.Result.UNSUPPORTED
+            return profiles.Result.ACCEPTED
+        return profiles.Result.UNSUPPORTED
 
     def tick(self, now_s: float) -> None:
         """After a step: the protocol's timers, then what the mission did (every step:
         nothing is built unless something is due or changed)."""
         if self.protocol.busy:
             self._out(self.protocol.tick(now_s))
-        if self.autopilot.reached:
-            for seq in self.autopilot.reached:
+        reached = self.autopilot.auto.reached
+        if reached:
+            for seq in reached:
                 self._broadcast(MAV.MAVLink_mission_item_reached_message(seq))
-            self.autopilot.reached.clear()
-        key = self.autopilot.mission_status_key()
+            reached.clear()
+        key = self.autopilot.auto.status_key()
         if key != self._current_sent:
             self._current_sent = key
             self._broadcast(MAV.MAVLink_mission_current_message(*key))

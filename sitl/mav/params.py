@@ -13,8 +13,8 @@ from __future__ import annotations
 import struct
 from typing import TYPE_CHECKING
 
-from sitl.autopilot import Param
 from sitl.mav.link import MAV, Link, addressed_to_us
+from sitl.parameters import Param
 
 if TYPE_CHECKING:
     from sitl.mav.endpoint import MavlinkEndpoint

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mav.link import Link, addressed_to_us
 
 if TYPE_CHECKING:
@@ -37,7 +37,7 @@ class RcOverrides:
         if not addressed_to_us(msg):
             return
         sender = msg.get_srcSystem()
-        if autopilot.profile is not ap.ARDUPILOT:
+        if autopilot.profile is not profiles.ARDUPILOT:
             self._say_once(sender, "RC_CHANNELS_OVERRIDE ignored: PX4's manual-control input is not simulated")
             return
         gcs = int(autopilot.params.value("SYSID_MYGCS"))
@@ -45,10 +45,10 @@ class RcOverrides:
             self._say_once(sender, f"RC_CHANNELS_OVERRIDE from system {sender} ignored: only SYSID_MYGCS "
                                    f"({gcs}) is obeyed")
             return
-        autopilot.rc_override([int(getattr(msg, name, 0)) for name in CHANNEL_FIELDS])
+        autopilot.radio.override([int(getattr(msg, name, 0)) for name in CHANNEL_FIELDS])
         self.accepted += 1
 
     def _say_once(self, sender: int, text: str) -> None:
         if sender not in self._refused_said:
             self._refused_said.add(sender)
-            self._autopilot.say(ap.Severity.WARNING, text)
+            self._autopilot.say(profiles.Severity.WARNING, text)

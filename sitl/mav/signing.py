@@ -31,7 +31,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from companion.signing import Refusals, disable, enable, keep_up, wall_clock_timestamp
-from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mav.link import addressed_to_us
 
 if TYPE_CHECKING:
@@ -74,11 +74,11 @@ class Signing:
         if not any(key) and msg.initial_timestamp == 0:
             for each in self._links:
                 disable(each.conn)
-            self._say(ap.Severity.INFO, "Signing disabled by SETUP_SIGNING")
+            self._say(profiles.Severity.INFO, "Signing disabled by SETUP_SIGNING")
             return
         current = max(each.conn.mav.signing.timestamp for each in self._links)  # 0 unsigned
         self._set(key, max(int(msg.initial_timestamp), wall_clock_timestamp(), current))
-        self._say(ap.Severity.INFO, "Signing key set (ArduPilot refuses SETUP_SIGNING armed)")
+        self._say(profiles.Severity.INFO, "Signing key set (ArduPilot refuses SETUP_SIGNING armed)")
 
     def tick(self) -> None:
         """After each read of the links: timestamps kept up with the wall clock, the
@@ -87,7 +87,7 @@ class Signing:
             keep_up(link.conn.mav)
         text = self.refusals.report()
         if text is not None:
-            self._say(ap.Severity.WARNING, text)
+            self._say(profiles.Severity.WARNING, text)
 
     def record(self) -> dict:
         """For sitl.json."""

@@ -47,6 +47,7 @@ from companion.geo import ned_to_global
 from companion.guidance import wrap_pi
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mav.link import MAV
 from sitl.rc import NO_CHANGE
 
@@ -82,7 +83,7 @@ def _distance_bearing(s: ap.Snapshot, target_ne_m: tuple[float, float]) -> tuple
     return math.hypot(dn, de), math.atan2(de, dn)
 
 
-def nav_controller_output(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
+def nav_controller_output(m, s: ap.Snapshot, home: MavlinkHome, profile: profiles.Profile):
     nav = s.nav
     assert nav is not None, "a snapshot of the autopilot carries its navigation"
     distance_m, bearing_rad = _distance_bearing(s, nav.target_ne_m)
@@ -90,7 +91,7 @@ def nav_controller_output(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Prof
     alt_error = s.altitude_ref_m - s.altitude_m
     aspd_error = s.airspeed_ref_m_s - s.airspeed_m_s
     xtrack = nav.crosstrack_m
-    if profile is ap.ARDUPILOT:
+    if profile is profiles.ARDUPILOT:
         target_bearing %= 360
         aspd_error *= 100.0
     else:
@@ -101,12 +102,12 @@ def nav_controller_output(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Prof
         target_bearing, min(int(round(distance_m)), 65535), alt_error, aspd_error, xtrack)
 
 
-def position_target_global_int(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
+def position_target_global_int(m, s: ap.Snapshot, home: MavlinkHome, profile: profiles.Profile):
     nav = s.nav
     assert nav is not None, "a snapshot of the autopilot carries its navigation"
-    if profile is ap.PX4 and s.mode == profile.control_mode:
+    if profile is profiles.PX4 and s.mode == profile.control_mode:
         return None
-    frame, mask = ((MAV.MAV_FRAME_GLOBAL, POSITION_TARGET_MASK) if profile is ap.ARDUPILOT
+    frame, mask = ((MAV.MAV_FRAME_GLOBAL, POSITION_TARGET_MASK) if profile is profiles.ARDUPILOT
                    else (MAV.MAV_FRAME_GLOBAL_INT, 0))
     lat, lon = ned_to_global(nav.target_ne_m[0], nav.target_ne_m[1], home.lat_deg, home.lon_deg)
     return m.position_target_global_int_encode(
@@ -114,17 +115,17 @@ def position_target_global_int(m, s: ap.Snapshot, home: MavlinkHome, profile: ap
         int(round(lon * 1e7)), home.alt_amsl_m + s.altitude_ref_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-def attitude_target(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
+def attitude_target(m, s: ap.Snapshot, home: MavlinkHome, profile: profiles.Profile):
     q = euler_to_quaternion(s.roll_cmd_rad, s.pitch_cmd_rad, s.heading_rad)
     return m.attitude_target_encode(int(round(s.time_s * 1000.0)), ATTITUDE_TARGET_MASK, q, 0.0, 0.0, 0.0,
                                     s.throttle)
 
 
-def rc_channels(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
+def rc_channels(m, s: ap.Snapshot, home: MavlinkHome, profile: profiles.Profile):
     return m.rc_channels_encode(int(round(s.time_s * 1000.0)), len(s.rc_us), *s.rc_us, NO_CHANGE, NO_CHANGE, 255)
 
 
-def battery_status(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
+def battery_status(m, s: ap.Snapshot, home: MavlinkHome, profile: profiles.Profile):
     b = s.battery
     assert b is not None, "a snapshot of the autopilot carries its battery"
     cell_mv = int(round(b.voltage_v / b.cells * 1000.0))
@@ -141,12 +142,12 @@ def battery_status(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
         int(round(b.time_remaining_s)), charge, ext)
 
 
-def ekf_status_report(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
+def ekf_status_report(m, s: ap.Snapshot, home: MavlinkHome, profile: profiles.Profile):
     return m.ekf_status_report_encode(ESTIMATOR_FLAGS, TEST_RATIO, TEST_RATIO, TEST_RATIO, TEST_RATIO, 0.0,
                                       TEST_RATIO)
 
 
-def estimator_status(m, s: ap.Snapshot, home: MavlinkHome, profile: ap.Profile):
+def estimator_status(m, s: ap.Snapshot, home: MavlinkHome, profile: profiles.Profile):
     return m.estimator_status_encode(int(s.time_s * 1e6), ESTIMATOR_FLAGS, TEST_RATIO, TEST_RATIO, TEST_RATIO,
                                      TEST_RATIO, 0.0, TEST_RATIO, 0.5, 0.8)
 

@@ -36,7 +36,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mav.commands import UNSUPPORTED, Reply, params
 from sitl.mav.link import MAV, Link, addressed_to_us
 
@@ -169,13 +169,13 @@ class Streams:
         if not self._autopilot.profile.legacy_streams:
             if not schedule.legacy_ignored_said:
                 schedule.legacy_ignored_said = True
-                self._autopilot.say(ap.Severity.INFO,
+                self._autopilot.say(profiles.Severity.INFO,
                                     "REQUEST_DATA_STREAM ignored (PX4 does): use SET_MESSAGE_INTERVAL")
             return
         if msg.start_stop not in (0, 1):
             return
         rate = msg.req_message_rate if msg.start_stop == 1 else 0
-        interval = ap.stream_group_interval_s(rate, self._autopilot.loop_rate_hz)
+        interval = profiles.stream_group_interval_s(rate, self._autopilot.loop_rate_hz)
         groups = LEGACY_STREAMS.values() if msg.req_stream_id == MAV.MAV_DATA_STREAM_ALL else (
             LEGACY_STREAMS.get(msg.req_stream_id, ()),)
         for group in groups:
@@ -190,24 +190,24 @@ class Streams:
         msg_id, interval_us = int(p[0]), p[1]
         schedule = self._schedules[link]
         if msg_id not in schedule.interval_s:
-            self._autopilot.say(ap.Severity.WARNING, f"SET_MESSAGE_INTERVAL: message {msg_id} is not streamed")
+            self._autopilot.say(profiles.Severity.WARNING, f"SET_MESSAGE_INTERVAL: message {msg_id} is not streamed")
             return UNSUPPORTED
-        answer = ap.message_interval(self._autopilot.profile, msg_id, interval_us, self._autopilot.loop_rate_hz)
+        answer = profiles.message_interval(self._autopilot.profile, msg_id, interval_us, self._autopilot.loop_rate_hz)
         if answer.text is not None:  # queued, so it follows the COMMAND_ACK as ArduPilot's does
             self._autopilot.say(answer.severity, answer.text)
-        if answer.result != ap.Result.ACCEPTED:
+        if answer.result != profiles.Result.ACCEPTED:
             return Reply(answer.result)
         if answer.default:
             self._set_stream(schedule, msg_id, _interval_s(self._rates_hz[msg_id]))
         else:
             self._set_stream(schedule, msg_id, answer.interval_s, say_clamped=True)
-        return Reply(ap.Result.ACCEPTED)
+        return Reply(profiles.Result.ACCEPTED)
 
     def _set_stream(self, schedule: _Schedule, msg_id: int, interval_s: float | None,
                     say_clamped: bool = False) -> None:
         if interval_s is not None and interval_s < self._dt_s - 1e-12:
             if say_clamped:
-                self._autopilot.say(ap.Severity.INFO, f"Message {msg_id} interval clamped to "
+                self._autopilot.say(profiles.Severity.INFO, f"Message {msg_id} interval clamped to "
                                                       f"{self._dt_s * 1e3:g} ms (the simulation step)")
             interval_s = self._dt_s
         schedule.interval_s[msg_id] = interval_s
@@ -223,19 +223,19 @@ class Streams:
 
     def _get_interval(self, link: Link, msg) -> Reply:
         answer = self._interval_message(link, int(msg.param1))
-        return UNSUPPORTED if answer is None else Reply(ap.Result.ACCEPTED, before=(answer,))
+        return UNSUPPORTED if answer is None else Reply(profiles.Result.ACCEPTED, before=(answer,))
 
     def _request_message(self, link: Link, msg) -> Reply:
         p = params(msg)
         msg_id = int(p[0])
         if msg_id == MAV.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # the current way to GET_MESSAGE_INTERVAL
             answer = self._interval_message(link, int(p[1]))
-            return UNSUPPORTED if answer is None else Reply(ap.Result.ACCEPTED, after=(answer,))
+            return UNSUPPORTED if answer is None else Reply(profiles.Result.ACCEPTED, after=(answer,))
         if msg_id in self._rates_hz or msg_id in ONE_SHOT:
             msg = self._telemetry.build(msg_id, self._autopilot.snapshot())
-            return Reply(ap.Result.ACCEPTED, after=(msg,)) if msg is not None else Reply(ap.Result.FAILED)
+            return Reply(profiles.Result.ACCEPTED, after=(msg,)) if msg is not None else Reply(profiles.Result.FAILED)
         return UNSUPPORTED
 
     def _request_capabilities(self, link: Link, msg) -> Reply:
         version = self._telemetry.build(MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION, self._autopilot.snapshot())
-        return Reply(ap.Result.ACCEPTED, after=(version,))
+        return Reply(profiles.Result.ACCEPTED, after=(version,))

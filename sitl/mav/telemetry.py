@@ -20,6 +20,7 @@ from companion.config import MissionConfig
 from companion.geo import ned_to_global
 from companion.link.quaternion import euler_to_quaternion
 from sitl import autopilot as ap
+from sitl import profiles
 from sitl.mav import status
 from sitl.mav.link import COMPONENT_ID, MAV, SYSTEM_ID
 
@@ -77,7 +78,7 @@ UID_SITL = 0x5349544C
 class Telemetry:
     """Builds the vehicle's messages from an autopilot snapshot."""
 
-    def __init__(self, config: MissionConfig, profile: ap.Profile, epoch_us: int):
+    def __init__(self, config: MissionConfig, profile: profiles.Profile, epoch_us: int):
         self._home = config.home
         self._profile = profile
         self._version = VERSIONS[profile.name]
