@@ -34,7 +34,7 @@ Two profiles, after the real autopilots' sources and docs (DESIGN.md, MAVLink):
 What the simulator adds to both, as DESIGN.md asks: every rejected target (malformed
 quaternion, NaN, inverted attitude, thrust outside [0, 1], a type_mask the profile
 cannot fly, a target outside the control mode) is reported in a STATUSTEXT, at most
-one per reason every :data:`TEXT_REPEAT_S` with the number suppressed; and the
+one per reason every :data:`sitl.targets.TEXT_REPEAT_S` with the number suppressed; and the
 GUIDED_TIMEOUT / offboard-loss fallback is announced in a STATUSTEXT, which the real
 autopilots do not do.
 
@@ -42,6 +42,12 @@ Own navigation (AUTO, LOITER, RTL, GUIDED without targets) is sitl.navigator: th
 companion's pure path laws (companion.navigation: straight lines with half-plane
 switching, the orbit law), turned into roll by the course loop
 tan(phi) = V k_chi (chi_c - psi) / g.
+
+Where each rule lives: the profiles' modes, numbers and request answers in
+sitl.profiles; parameters and the loops they set in sitl.parameters; the type_mask
+rules and the held targets in sitl.targets; the control mode (targets, timeout,
+offboard loss) in sitl.control_mode; the guided commands in sitl.guided; what AUTO
+flies and the mission protocol's host in sitl.auto; this module joins them.
 """
 
 from __future__ import annotations
@@ -141,6 +147,11 @@ class SimAutopilot:
     step that joins them in the order of the block diagram; its own navigation is
     sitl.navigator, the loops the parameters set sitl.parameters, the dynamics
     sitl.dynamics.
+
+    About 180 lines, over the house's ~150: the state the parts share (``__init__``),
+    the mode requests by name and by number with the one mode change every part reacts
+    to, the step and the snapshot, which read every part. Each is a few lines that call
+    the parts; apart, they would each need all of the shared state again.
     """
 
     def __init__(self, config: MissionConfig, profile: Profile):

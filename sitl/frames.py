@@ -45,15 +45,72 @@ BLOCKING_SEND_TIMEOUT_S = 10.0
 """Lockstep: a client that does not take a frame within this long is dropped."""
 
 
-class FrameServer:
-    """The frame stream's TCP server side (non-blocking; driven by the SITL's loop).
+class ClientClosed(Exception):
+    """The frame-stream client closed its end."""
 
-    About 150 lines and kept whole: it is one connection's state (the client socket,
-    the bytes in and out, the GRANTs received) with the paths that use it, and every
-    error on any of them resets all of it at once (:meth:`drop`); the record formats
-    themselves are companion.link.framing's, the pacing that reads the GRANTs is
-    sitl.clock's.
-    """
+
+class FrameClient:
+    """The one connected client of the frame stream: its socket, the bytes queued to it
+    and the GRANT records read from it. Every failure is raised (OSError,
+    :class:`ClientClosed`, framing.FramingError) for the server to drop the client."""
+
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
+        self._out: collections.deque[memoryview] = collections.deque()
+        self._in = bytearray()
+
+    @property
+    def pending(self) -> bool:
+        """Bytes are still waiting to go out."""
+        return bool(self._out)
+
+    def receive(self) -> list[tuple[int, int]]:
+        """Read what has arrived; the (until_us, targets_sent) of each whole GRANT in it."""
+        try:
+            data = self.sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return []
+        if not data:
+            raise ClientClosed("closed by the client")
+        self._in += data
+        grants = []
+        while len(self._in) >= framing.HEADER.size:
+            header = framing.unpack_header(bytes(self._in[: framing.HEADER.size]))
+            if header.kind is not framing.Kind.GRANT:
+                raise framing.FramingError(f"a {header.kind.name} record (clients send GRANT only)")
+            end = framing.HEADER.size + header.length
+            if len(self._in) < end:
+                break
+            targets = framing.unpack_grant(bytes(self._in[framing.HEADER.size:end]))
+            del self._in[:end]
+            grants.append((header.time_us, targets))
+        return grants
+
+    def queue(self, pieces: list[bytes | memoryview]) -> None:
+        for p in pieces:
+            if len(p):
+                self._out.append(memoryview(p))
+
+    def flush(self) -> None:
+        """Send what the socket takes now."""
+        while self._out:
+            chunk = self._out[0]
+            try:
+                n = self.sock.send(chunk)
+            except (BlockingIOError, InterruptedError):
+                return
+            if n == len(chunk):
+                self._out.popleft()
+            else:
+                self._out[0] = chunk[n:]
+
+
+class FrameServer:
+    """The frame stream's TCP server side (non-blocking; driven by the SITL's loop): the
+    listening socket, at most one :class:`FrameClient`, the GRANTs it sent, and when a
+    frame goes out or is dropped. Any error on the client drops it and all of its state
+    (:meth:`drop`); the record formats are companion.link.framing's, the pacing that
+    reads the GRANTs is sitl.clock's."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_CAMERA_PORT, log=print):
         self._log = log
@@ -63,9 +120,7 @@ class FrameServer:
         self._listen.listen(4)
         self._listen.setblocking(False)
         self.host, self.port = self._listen.getsockname()[:2]
-        self._client: socket.socket | None = None
-        self._out: collections.deque[memoryview] = collections.deque()
-        self._in = bytearray()
+        self._client: FrameClient | None = None
         self.grants: collections.deque[tuple[int, int]] = collections.deque()
         """(until_us, targets_sent) of GRANT records received, oldest first."""
         self.frames_sent = 0
@@ -78,16 +133,21 @@ class FrameServer:
         return self._client is not None
 
     def read_fds(self) -> list[socket.socket]:
-        return [self._listen] + ([self._client] if self._client is not None else [])
+        return [self._listen] + ([self._client.sock] if self._client is not None else [])
 
     def write_fds(self) -> list[socket.socket]:
-        return [self._client] if self._client is not None and self._out else []
+        return [self._client.sock] if self._client is not None and self._client.pending else []
 
     def handle_readable(self, sock: socket.socket) -> None:
         if sock is self._listen:
             self._accept()
-        elif sock is self._client:
-            self._receive(sock)
+        elif self._client is not None and sock is self._client.sock:
+            try:
+                self.grants.extend(self._client.receive())
+            except framing.FramingError as err:
+                self.drop(f"protocol error: {err}")
+            except (OSError, ClientClosed) as err:
+                self.drop(str(err))
 
     def handle_writable(self) -> None:
         self._flush()
@@ -103,9 +163,7 @@ class FrameServer:
             return
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._client = conn
-        self._out.clear()
-        self._in.clear()
+        self._client = FrameClient(conn)
         self.grants.clear()
         self.connections += 1
         self._log(f"camera: client connected from {addr[0]}:{addr[1]}")
@@ -115,81 +173,39 @@ class FrameServer:
             return
         self._log(f"camera: client disconnected: {why}")
         try:
-            self._client.close()
+            self._client.sock.close()
         finally:
             self._client = None
-            self._out.clear()
-            self._in.clear()
             self.grants.clear()
 
-    def _receive(self, client: socket.socket) -> None:
-        try:
-            data = client.recv(65536)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError as err:
-            self.drop(str(err))
-            return
-        if not data:
-            self.drop("closed by the client")
-            return
-        self._in += data
-        while len(self._in) >= framing.HEADER.size:
-            try:
-                header = framing.unpack_header(bytes(self._in[: framing.HEADER.size]))
-                if header.kind is not framing.Kind.GRANT:
-                    raise framing.FramingError(f"a {header.kind.name} record (clients send GRANT only)")
-            except framing.FramingError as err:
-                self.drop(f"protocol error: {err}")
-                return
-            end = framing.HEADER.size + header.length
-            if len(self._in) < end:
-                return
-            try:
-                targets = framing.unpack_grant(bytes(self._in[framing.HEADER.size:end]))
-            except framing.FramingError as err:
-                self.drop(f"protocol error: {err}")
-                return
-            del self._in[:end]
-            self.grants.append((header.time_us, targets))
-
     def _flush(self) -> None:
-        while self._out and self._client is not None:
-            chunk = self._out[0]
+        if self._client is not None:
             try:
-                n = self._client.send(chunk)
-            except (BlockingIOError, InterruptedError):
-                return
+                self._client.flush()
             except OSError as err:
                 self.drop(str(err))
-                return
-            if n == len(chunk):
-                self._out.popleft()
-            else:
-                self._out[0] = chunk[n:]
-
-    def _queue(self, pieces: list[bytes | memoryview]) -> None:
-        for p in pieces:
-            if len(p):
-                self._out.append(memoryview(p))
-        self._flush()
 
     def _flush_blocking(self) -> None:
         deadline = time.monotonic() + BLOCKING_SEND_TIMEOUT_S
-        while self._out and self._client is not None:
+        while self._client is not None and self._client.pending:
             left = deadline - time.monotonic()
             if left <= 0:
                 self.drop(f"did not read a frame within {BLOCKING_SEND_TIMEOUT_S:g} s")
                 return
-            select.select([], [self._client], [], min(left, 0.5))
+            select.select([], [self._client.sock], [], min(left, 0.5))
             self._flush()
+
+    def _queue(self, pieces: list[bytes | memoryview]) -> None:
+        assert self._client is not None
+        self._client.queue(pieces)
+        self._flush()
 
     def send_frame(self, seq: int, time_us: int, image: np.ndarray, lockstep: bool) -> bool:
         """Send one BGR8 frame. Outside lockstep a frame is dropped (False) while the
         previous one is still going out; in lockstep it is always delivered."""
         if self._client is None:
             return False
-        if self._out and not lockstep:
+        if self._client.pending and not lockstep:
             self.frames_dropped += 1
             return False
         h, w = image.shape[:2]

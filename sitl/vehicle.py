@@ -95,10 +95,9 @@ class ServeOptions:
 class VehicleServer:
     """The ``sitl serve`` process: one autopilot, its links, its camera, its clock.
 
-    About 170 lines, over the ~150 of the house rule, because it is where the rooms meet:
-    the wiring, the tick of the block diagram, the select loop over every socket, the
-    ready file and the records, each a few lines that call the rooms; splitting them
-    further would only move the wiring apart from what it wires.
+    Where the rooms meet: the wiring, the tick of the block diagram, the select loop
+    over every socket and the run's start and end; what it writes is
+    :class:`ServeOutputs`'s.
     """
 
     def __init__(self, config: MissionConfig, options: ServeOptions, log=print):
@@ -106,7 +105,8 @@ class VehicleServer:
         self.options = options
         self._log = log
         self._stop: str | None = None
-        self._wall_start = time.monotonic()
+        self.outputs = ServeOutputs(self, log)
+        """Started first: its wall clock times the whole process."""
         self.profile = profiles.PROFILES[options.profile or config.autopilot.profile]
         self.autopilot = ap.SimAutopilot(config, self.profile)
         self.dt_s = config.sim.dt_s
@@ -215,7 +215,7 @@ class VehicleServer:
         main = threading.current_thread() is threading.main_thread()
         previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
         try:
-            self._write_ready()
+            self.outputs.write_ready()
             clock.run(self, self.lockstep, self.pacer, self._held)
             if self._stop == "end of run" and self.options.wait_at_end:
                 self._hold_at_end()
@@ -223,58 +223,68 @@ class VehicleServer:
             for s, handler in previous.items():
                 signal.signal(s, handler)
             self._note(f"stopping: {self._stop}")
-            self._write_records()
+            self.outputs.write_records(self._stop)
             self.close()
 
     def _hold_at_end(self) -> None:
         """The run is over (records written): the clock stays, MAVLink is still answered
         (a companion can hand control back) until SIGINT/SIGTERM or :meth:`stop`."""
         self._note("run over: records written; clock stopped, still answering MAVLink until SIGTERM")
-        self._write_records()
+        self.outputs.write_records(self._stop)
         self._stop = None
         while self._stop is None:
             self.poll(0.1)
             self.idle()
 
-    # -- outputs -----------------------------------------------------------------------
-
-    def _write_ready(self) -> None:
-        frames, mjpeg = self.camera.frames, self.camera.mjpeg
-        info = {
-            "pid": os.getpid(),
-            "profile": self.profile.name,
-            "mavlink": [link.address for link in self.endpoint.links],
-            "camera": f"tcp://{frames.host}:{frames.port}" if frames else None,
-            "mjpeg": f"http://{mjpeg.host}:{mjpeg.port}/" if mjpeg else None,
-            "lockstep": self.options.lockstep,
-            "speedup": self.options.speedup,
-            "signing": self.signing.key is not None,
-        }
-        self._log("SITL ready: " + "  ".join(f"{k}={v}" for k, v in info.items() if k != "pid"))
-        if self.options.ready_file is not None:
-            tmp = Path(str(self.options.ready_file) + ".tmp")
-            tmp.write_text(json.dumps(info))
-            tmp.replace(self.options.ready_file)
-
-    def _write_records(self) -> None:
-        self.truth.write({
-            "scenario": self.config.scenario,
-            "profile": self.profile.name,
-            "waypoints_total": len(self.config.mission.waypoints_ne_m),
-            "sim_time_s": round(self.autopilot.time_s, 6),
-            "wall_time_s": round(time.monotonic() - self._wall_start, 3),
-            "stop_reason": self._stop,
-            "lockstep": self.options.lockstep,
-            "speedup": self.options.speedup,
-            "frames_sent": self.camera.frames_sent,
-            "frames_dropped": self.camera.frames_dropped,
-            "render_errors": self.camera.render_errors,
-            "mavlink_messages_in": self.endpoint.messages_in,
-            "mavlink_bad_bytes": self.endpoint.bad_bytes,
-            "signing": self.signing.record(),
-        })
-
     def close(self) -> None:
         self.truth.close()
         self.endpoint.close()
         self.camera.close()
+
+
+class ServeOutputs:
+    """What ``sitl serve`` writes of a :class:`VehicleServer`: the ready file (once
+    everything listens) and the records (sitl.truth's, with the run's counters)."""
+
+    def __init__(self, server: VehicleServer, log=print):
+        self._server = server
+        self._log = log
+        self._wall_start = time.monotonic()
+
+    def write_ready(self) -> None:
+        v = self._server
+        frames, mjpeg = v.camera.frames, v.camera.mjpeg
+        info = {
+            "pid": os.getpid(),
+            "profile": v.profile.name,
+            "mavlink": [link.address for link in v.endpoint.links],
+            "camera": f"tcp://{frames.host}:{frames.port}" if frames else None,
+            "mjpeg": f"http://{mjpeg.host}:{mjpeg.port}/" if mjpeg else None,
+            "lockstep": v.options.lockstep,
+            "speedup": v.options.speedup,
+            "signing": v.signing.key is not None,
+        }
+        self._log("SITL ready: " + "  ".join(f"{k}={val}" for k, val in info.items() if k != "pid"))
+        if v.options.ready_file is not None:
+            tmp = Path(str(v.options.ready_file) + ".tmp")
+            tmp.write_text(json.dumps(info))
+            tmp.replace(v.options.ready_file)
+
+    def write_records(self, stop_reason: str | None) -> None:
+        v = self._server
+        v.truth.write({
+            "scenario": v.config.scenario,
+            "profile": v.profile.name,
+            "waypoints_total": len(v.config.mission.waypoints_ne_m),
+            "sim_time_s": round(v.autopilot.time_s, 6),
+            "wall_time_s": round(time.monotonic() - self._wall_start, 3),
+            "stop_reason": stop_reason,
+            "lockstep": v.options.lockstep,
+            "speedup": v.options.speedup,
+            "frames_sent": v.camera.frames_sent,
+            "frames_dropped": v.camera.frames_dropped,
+            "render_errors": v.camera.render_errors,
+            "mavlink_messages_in": v.endpoint.messages_in,
+            "mavlink_bad_bytes": v.endpoint.bad_bytes,
+            "signing": v.signing.record(),
+        })

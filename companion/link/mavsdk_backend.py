@@ -76,7 +76,9 @@ def to_mavsdk_url(url: str) -> str:
 
 
 class MavsdkLink(VehicleLink):
-    """A companion's link through mavsdk 4.x (PX4 offboard)."""
+    """A companion's link through mavsdk 4.x (PX4 offboard): the connection and its
+    plugins, the requests; what it receives is :class:`MavsdkFeed`'s, the mission
+    :class:`MavsdkMission`'s."""
 
     def __init__(self, url: str):
         super().__init__()
@@ -116,6 +118,7 @@ class MavsdkLink(VehicleLink):
         self._param = ParamAsync(system)
         self._direct = MavlinkDirectAsync(system)
         self._mission_raw = MissionRawAsync(system)
+        self._mission = MavsdkMission(self._mission_raw, self._telemetry)
         self.telemetry.autopilot = "px4"
         self._ready.set()
         return "px4"
@@ -195,31 +198,10 @@ class MavsdkLink(VehicleLink):
         return True, ""
 
     async def download_mission(self, timeout_s: float, attempts: int) -> tuple[list[Item], Home]:
-        """MAVSDK's MissionRaw download (its own requests, timeouts and retries), bounded by
-        ``timeout_s`` for each of ``attempts`` x (items + 1) answers, and the home position
-        (latitude and longitude; MAVSDK gives no local x, y: home is taken as the local origin)."""
-        from mavsdk.asyncio.plugins.mission_raw import MissionRawError
-        from mavsdk.asyncio.plugins.telemetry import TelemetryError
-
-        bound_s = timeout_s * attempts * (ITEMS_BOUND + 1)
-        try:
-            raw = await asyncio.wait_for(self._mission_raw.download_mission(), bound_s)
-            home = await asyncio.wait_for(self._telemetry.home(), timeout_s * attempts)
-        except (MissionRawError, TelemetryError) as err:
-            raise LinkError(f"MAVSDK: mission download failed: {err}") from None
-        except TimeoutError:
-            raise LinkError(f"MAVSDK: no mission or home position within {bound_s:g} s") from None
-        items = [Item(int(i.seq), int(i.frame), int(i.command), int(i.x), int(i.y), float(i.z)) for i in raw]
-        return items, Home(float(home.latitude_deg), float(home.longitude_deg))
+        return await self._mission.download(timeout_s, attempts)
 
     async def set_mission_current(self, seq: int, timeout_s: float, attempts: int) -> bool:
-        from mavsdk.asyncio.plugins.mission_raw import MissionRawError
-
-        try:
-            await asyncio.wait_for(self._mission_raw.set_current_mission_item(seq), timeout_s * attempts)
-        except (MissionRawError, TimeoutError):
-            return False
-        return True
+        return await self._mission.set_current(seq, timeout_s, attempts)
 
     async def send_target(self, target: AttitudeTarget) -> None:
         from mavsdk.asyncio.plugins.offboard import Attitude
@@ -234,6 +216,44 @@ class MavsdkLink(VehicleLink):
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
+
+
+class MavsdkMission:
+    """The autopilot's mission through MAVSDK's MissionRaw plugin: the download (with the
+    home position, from the telemetry plugin) and the current item."""
+
+    def __init__(self, mission_raw: Any, telemetry: Any) -> None:
+        self._raw = mission_raw
+        """mavsdk's MissionRawAsync."""
+        self._telemetry = telemetry
+        """mavsdk's TelemetryAsync."""
+
+    async def download(self, timeout_s: float, attempts: int) -> tuple[list[Item], Home]:
+        """MAVSDK's MissionRaw download (its own requests, timeouts and retries), bounded by
+        ``timeout_s`` for each of ``attempts`` x (items + 1) answers, and the home position
+        (latitude and longitude; MAVSDK gives no local x, y: home is taken as the local origin)."""
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawError
+        from mavsdk.asyncio.plugins.telemetry import TelemetryError
+
+        bound_s = timeout_s * attempts * (ITEMS_BOUND + 1)
+        try:
+            raw = await asyncio.wait_for(self._raw.download_mission(), bound_s)
+            home = await asyncio.wait_for(self._telemetry.home(), timeout_s * attempts)
+        except (MissionRawError, TelemetryError) as err:
+            raise LinkError(f"MAVSDK: mission download failed: {err}") from None
+        except TimeoutError:
+            raise LinkError(f"MAVSDK: no mission or home position within {bound_s:g} s") from None
+        items = [Item(int(i.seq), int(i.frame), int(i.command), int(i.x), int(i.y), float(i.z)) for i in raw]
+        return items, Home(float(home.latitude_deg), float(home.longitude_deg))
+
+    async def set_current(self, seq: int, timeout_s: float, attempts: int) -> bool:
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawError
+
+        try:
+            await asyncio.wait_for(self._raw.set_current_mission_item(seq), timeout_s * attempts)
+        except (MissionRawError, TimeoutError):
+            return False
+        return True
 
 
 class MavsdkFeed:
