@@ -4,7 +4,7 @@ Fed decoded messages with who sent them and the vehicle time, it returns the rep
 (and STATUSTEXTs) the real autopilot would send; :meth:`MissionProtocol.tick` runs the
 re-requests and timeouts. It has no sockets and no clock: the endpoint (sitl.vehicle)
 sends the replies, and the mission itself is kept and flown by the autopilot
-(sitl.autopilot), reached through :class:`MissionHost`.
+(sitl.autopilot; sitl.auto is the host), reached through :class:`MissionHost`.
 
 Transfers are of MISSION_ITEM_INT (https://mavlink.io/en/services/mission.html):
 upload MISSION_COUNT -> (request, MISSION_ITEM_INT)* -> MISSION_ACK; download
@@ -102,7 +102,7 @@ KNOWN_COMMANDS = LOCATED_COMMANDS | frozenset({
     MAV.MAV_CMD_NAV_DELAY, MAV.MAV_CMD_CONDITION_DELAY, MAV.MAV_CMD_CONDITION_DISTANCE,
     MAV.MAV_CMD_DO_SET_SERVO, MAV.MAV_CMD_DO_SET_RELAY, MAV.MAV_CMD_DO_AUTOTUNE_ENABLE,
 })
-"""Commands the mission stores (any other is UNSUPPORTED); what AUTO flies is sitl.autopilot's."""
+"""Commands the mission stores (any other is UNSUPPORTED); what AUTO flies is sitl.auto's."""
 
 
 @dataclass(frozen=True, slots=True)

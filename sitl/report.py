@@ -19,6 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from companion import envelope
 from companion import guidance as gd
@@ -169,6 +170,13 @@ def plot_trajectory(results: list[SimResult], labels: list[str], path: Path, tit
 
 
 def plot_states(results: list[SimResult], labels: list[str], path: Path, title: str) -> None:
+    """:func:`states_figure`, saved as ``path``."""
+    fig = states_figure(results, labels, title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def states_figure(results: list[SimResult], labels: list[str], title: str) -> Figure:
     """psi, eta_hat (with eta_d), rho and R_min against time, as the paper's figs 4b/6b/7b.
 
     R_min is the clearance: the distance from the aircraft to the nearest obstacle
@@ -195,8 +203,7 @@ def plot_states(results: list[SimResult], labels: list[str], path: Path, title: 
     axes[0].set_title(title)
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def write_outputs(result: SimResult, out_dir: Path) -> dict:

@@ -7,7 +7,7 @@ UNSUPPORTED. Messages a handler wants sent with its answer go in :class:`Reply`:
 ``before`` the COMMAND_ACK (ArduPilot's and PX4's GET_MESSAGE_INTERVAL) or ``after`` it
 (what REQUEST_MESSAGE asks for, which ArduPilot queues behind the ACK).
 
-Built in here: DO_SET_MODE (decoded as each autopilot does, sitl.autopilot; a mode
+Built in here: DO_SET_MODE (decoded as each autopilot does: SimAutopilot.request_custom_mode; a mode
 this SITL does not fly is FAILED with a STATUSTEXT; ArduPilot: an unknown number
 FAILED; PX4: an unknown main mode ACCEPTED with nothing changed and an unknown AUTO sub
 mode TEMPORARILY_REJECTED, as PX4's Commander answers them; PX4 OFFBOARD without a

@@ -4,7 +4,7 @@ Each is answered by PARAM_VALUE with the value in force, typed: MAV_PARAM_TYPE_R
 INT8/16/32 for an integer parameter (the system id), whose float field carries the value
 cast (ArduPilot) or the integer's bytes (PX4, PARAM_ENCODE_BYTEWISE), as each autopilot
 sends it; PARAM_SET is decoded the same way. The parameters and their limits are
-sitl.autopilot's; a refused PARAM_SET leaves the value unchanged, echoes it and says why in
+sitl.parameters'; a refused PARAM_SET leaves the value unchanged, echoes it and says why in
 a STATUSTEXT; an unknown name or index is a STATUSTEXT, not silence.
 """
 

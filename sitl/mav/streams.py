@@ -11,7 +11,7 @@ POSITION_TARGET_GLOBAL_INT, BATTERY_STATUS and the estimator's report 1 Hz
 (EKF_STATUS_REPORT on ArduPilot, ESTIMATOR_STATUS on PX4: each profile streams its
 own); ATTITUDE_QUATERNION on request.
 
-SET_MESSAGE_INTERVAL follows the profile (sitl.autopilot.message_interval): ArduPilot
+SET_MESSAGE_INTERVAL follows the profile (sitl.profiles.message_interval): ArduPilot
 refuses (DENIED, and the STATUSTEXT "Requested rate for message ID n too fast. Increase
 SCHED_LOOP_RATE") an interval under 0.8 x SCHED_LOOP_RATE in whole ms and keeps the
 rate it had; PX4 accepts any rate. Either way the SITL sends at most once per
@@ -185,7 +185,7 @@ class Streams:
 
     def _set_interval(self, link: Link, msg) -> Reply:
         """SET_MESSAGE_INTERVAL on one link, answered by the profile's rule
-        (sitl.autopilot.message_interval); the SITL then sends at most once per step."""
+        (sitl.profiles.message_interval); the SITL then sends at most once per step."""
         p = params(msg)
         msg_id, interval_us = int(p[0]), p[1]
         schedule = self._schedules[link]
