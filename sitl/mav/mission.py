@@ -70,7 +70,7 @@ class MissionService:
             return
         if msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
             self.autopilot.guided.position_target(int(msg.type_mask), int(msg.lat_int), int(msg.lon_int),
-                                           self._altitude_above_home(float(msg.alt), int(msg.coordinate_frame)))
+                                                  self._altitude_above_home(float(msg.alt), int(msg.coordinate_frame)))
             return
         sender = Sender(link, msg.get_srcSystem(), msg.get_srcComponent())
         self._out(self.protocol.handle(msg, sender, self.autopilot.time_s))
