@@ -4,7 +4,7 @@ Each is answered by PARAM_VALUE with the value in force, typed: MAV_PARAM_TYPE_R
 INT8/16/32 for an integer parameter (the system id), whose float field carries the value
 cast (ArduPilot) or the integer's bytes (PX4, PARAM_ENCODE_BYTEWISE), as each autopilot
 sends it; PARAM_SET is decoded the same way. The parameters and their limits are
-sitl.autopilot's; a refused PARAM_SET leaves the value unchanged, echoes it and says why in
+sitl.parameters'; a refused PARAM_SET leaves the value unchanged, echoes it and says why in
 a STATUSTEXT; an unknown name or index is a STATUSTEXT, not silence.
 """
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 import struct
 from typing import TYPE_CHECKING
 
-from sitl.autopilot import Param
 from sitl.mav.link import MAV, Link, addressed_to_us
+from sitl.parameters import Param
 
 if TYPE_CHECKING:
     from sitl.mav.endpoint import MavlinkEndpoint
