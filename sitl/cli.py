@@ -103,6 +103,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         problems.append(f"--duration must be a positive number of seconds, got {args.duration}")
     if args.lockstep and args.no_camera:
         problems.append("--lockstep needs the frame stream (it paces the SITL by the companion's answers)")
+    if args.hold_until_camera and args.no_camera:
+        problems.append("--hold-until-camera needs the frame stream (the clock starts when its client connects)")
     if problems:
         for p in problems:
             print(f"error: {p}", file=sys.stderr)
@@ -118,6 +120,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         tlog=Path(args.tlog) if args.tlog else None,
         ready_file=Path(args.ready_file) if args.ready_file else None,
         profile=args.profile, wait_at_end=args.wait_at_end, hold_until_client=args.hold_until_client,
+        hold_until_camera=args.hold_until_camera,
     )
     try:
         server = VehicleServer(config, options, log=lambda text: print(text, flush=True))
@@ -156,6 +159,9 @@ def _add_serve_parser(sub) -> None:
     s.add_argument("--hold-until-client", action="store_true",
                    help="keep the clock at 0 until a client shows up (a MAVLink message comes in or a "
                         "frame-stream client connects), then run (lockstep starts at the camera client)")
+    s.add_argument("--hold-until-camera", action="store_true",
+                   help="keep the clock at 0 until a frame-stream client connects (MAVLink is answered meanwhile), "
+                        "then run free, as lockstep starts")
     s.add_argument("--wait-at-end", action="store_true",
                    help="at the end of the run write the records, then keep answering MAVLink until SIGTERM")
     s.set_defaults(func=cmd_serve)

@@ -8,7 +8,8 @@ the companion answers (protocol in companion.link.framing). Lockstep starts paus
 t = 0 until the companion's camera client connects; if that client leaves, the SITL
 runs free at N x and says so, and re-engages lockstep when a client connects again.
 Free running with ``--hold-until-client``, the clock stays at 0 until a client shows up
-(its first MAVLink message, or a camera client).
+(its first MAVLink message, or a camera client); with ``--hold-until-camera``, until a
+camera client connects (``sitl fly --no-lockstep``).
 
 The run ends at ``--duration`` or ``sim.after_mission_s`` after the companion's brain
 logged the mission complete in its events.log (:class:`RunEnd`,

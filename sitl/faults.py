@@ -28,6 +28,10 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
   vehicle-time age of every ATTITUDE at delivery is measured (``telemetry_age_ms`` in
   :meth:`MavlinkFaultProxy.stats`), so a run can show the latency it really had. The
   clock's resolution is the ATTITUDE period (10-20 ms at the rates the companion asks).
+  Until the vehicle's clock starts (``sitl fly`` holds the SITL's clock at 0 until the
+  companion's camera connects) the proxy's clock runs on the wall clock from the
+  proxy's start, so the start-up's commands and answers go through, delayed; the first
+  stamp past 0 restarts it there, and what is queued keeps the delay it has left.
 
   **Not in lockstep.** In lockstep the vehicle clock moves only when the companion
   answers: the SITL waits (up to 1 s of wall time, each time) for every
@@ -219,8 +223,12 @@ def attitude_time_s(datagram: bytes) -> float | None:
 
 class VehicleClock:
     """Vehicle time as a proxy sees it: the newest stamp, run on at ``speedup`` x the
-    wall clock for at most :data:`CLOCK_EXTRAPOLATION_MAX_S`; never backwards. Before
-    the first stamp it runs from 0 at its creation."""
+    wall clock for at most :data:`CLOCK_EXTRAPOLATION_MAX_S`; never backwards once
+    stamped. Before the vehicle's clock has started (no stamp past 0: ``sitl serve
+    --hold-until-camera`` keeps it at 0 until the companion's camera connects) it runs
+    from 0 at its creation at ``speedup`` x the wall clock, so that the start-up's
+    commands and answers still go through, delayed; the first stamp past 0 restarts it
+    there."""
 
     def __init__(self, speedup: float, wall=time.monotonic):
         self.speedup = speedup
@@ -230,9 +238,24 @@ class VehicleClock:
         self._stamped = False
         self._last = 0.0
 
-    def observe(self, time_s: float) -> None:
-        if not self._stamped or time_s > self._stamp_s:
-            self._stamp_s, self._stamp_wall, self._stamped = time_s, self._wall(), True
+    @property
+    def started(self) -> bool:
+        """The vehicle's clock has started (a stamp past 0 came): :meth:`now` is its time."""
+        return self._stamped
+
+    def observe(self, time_s: float) -> float:
+        """A vehicle stamp; returns how far the clock jumped: 0, except at the first
+        stamp past 0, which sets the clock to it (the run before it was wall time, not
+        the vehicle's), forwards or back. A stamp of 0 before it is a held clock's."""
+        if self._stamped:
+            if time_s > self._stamp_s:
+                self._stamp_s, self._stamp_wall = time_s, self._wall()
+            return 0.0
+        if time_s <= 0.0:
+            return 0.0
+        jump = time_s - self.now()
+        self._stamp_s, self._stamp_wall, self._stamped, self._last = time_s, self._wall(), True, time_s
+        return jump
 
     def now(self) -> float:
         ahead = (self._wall() - self._stamp_wall) * self.speedup
@@ -276,6 +299,14 @@ class _Direction:
             self._held = None
             out += [(due, held)] * held_copies
         return out
+
+    def shift(self, jump_s: float) -> None:
+        """The clock jumped by ``jump_s`` (:meth:`VehicleClock.observe`): what is held
+        keeps the delay it has left."""
+        self._last_due += jump_s
+        if self._held is not None:
+            data, copies, held_at = self._held
+            self._held = (data, copies, held_at + jump_s)
 
     def expire_held(self, now_s: float) -> list[tuple[float, bytes]]:
         """A held datagram that waited too long for a successor goes out alone."""
@@ -342,6 +373,7 @@ class MavlinkFaultProxy:
             "commands": self.commands.counters(),
             "telemetry_age_ms": {
                 "samples": len(ages),
+                "min": round(ages[0], 1) if ages else None,
                 "p50": round(statistics.median(ages), 1) if ages else None,
                 "p95": round(ages[int(0.95 * (len(ages) - 1))], 1) if ages else None,
                 "max": round(ages[-1], 1) if ages else None,
@@ -353,6 +385,13 @@ class MavlinkFaultProxy:
             heapq.heappush(self._queue, (due, self._order, direction, data))
             self._order += 1
 
+    def _shift(self, jump_s: float) -> None:
+        """The clock jumped (its first stamp): every queued datagram keeps the delay it has left."""
+        self._queue = [(due + jump_s, order, direction, data) for due, order, direction, data in self._queue]
+        heapq.heapify(self._queue)
+        self.telemetry.shift(jump_s)
+        self.commands.shift(jump_s)
+
     def _deliver(self, direction: int, data: bytes) -> None:
         try:
             if direction == 0:
@@ -361,7 +400,7 @@ class MavlinkFaultProxy:
                 self._client_sock.sendto(data, self._client_addr)
                 self.telemetry.delivered += 1
                 stamp = attitude_time_s(data)
-                if stamp is not None:
+                if stamp is not None and self.clock.started:  # before, the clock is the wall's
                     self._ages_ms.append((self.clock.now() - stamp) * 1e3)
             else:
                 self._vehicle_sock.sendto(data, self.vehicle)
@@ -391,8 +430,8 @@ class MavlinkFaultProxy:
                     self._schedule(1, self.commands.admit(data, self.clock.now()))
                 else:
                     stamp = attitude_time_s(data)
-                    if stamp is not None:
-                        self.clock.observe(stamp)
+                    if stamp is not None and (jump := self.clock.observe(stamp)):
+                        self._shift(jump)
                     self._schedule(0, self.telemetry.admit(data, self.clock.now()))
 
 

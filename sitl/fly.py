@@ -18,9 +18,10 @@ companion is stopped (SIGTERM: it hands control back, to a vehicle that still an
 and the SITL after it. A wall-clock ``--timeout`` bounds the whole run. Default is lockstep
 (deterministic, as fast as the two processes go);
 ``--no-lockstep`` runs free at ``--speedup`` N x real time instead (N is also the pace
-of a lockstep SITL whose companion has gone), from when the companion shows up: its first
-MAVLink message (``sitl serve --hold-until-client``; its start-up, seconds on a busy
-machine, is then not flown by the autopilot alone, as it is not in lockstep). The companion always flies on
+of a lockstep SITL whose companion has gone), from when the companion's camera client
+connects, as lockstep starts (``sitl serve --hold-until-camera``; MAVLink is answered
+before, with the clock stopped: the companion's start-up, seconds on a busy machine, is
+then not flown by the autopilot alone, and a slow one does not change the flight). The companion always flies on
 camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for
 the in-process ``sitl sim``.
 
@@ -295,8 +296,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
         "--stop-after-mission", str(out / "companion" / "events.log"),
         "--duration", repr(config.sim.duration_s), "--wait-at-end",
     ]
-    # free running, the clock starts when the companion shows up (lockstep: when its camera client does)
-    serve_cmd += ["--speedup", repr(speedup)] + (["--lockstep"] if lockstep else ["--hold-until-client"])
+    # the clock starts when the companion's camera client connects, in lockstep or free running
+    serve_cmd += ["--speedup", repr(speedup)] + (["--lockstep"] if lockstep else ["--hold-until-camera"])
     if profile:
         serve_cmd += ["--profile", profile]
     signing = ["--signing-key", str(signing_key)] if signing_key is not None else []

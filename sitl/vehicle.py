@@ -84,9 +84,12 @@ class ServeOptions:
     """MAVLink 2 signing from the start with this key (sitl.mav.signing); None: unsigned until a SETUP_SIGNING."""
     hold_until_client: bool = False
     """Free running: keep the clock at t = 0 until a client shows up (a MAVLink message
-    comes in, or a frame-stream client connects), as lockstep waits for its camera client
-    (sitl fly: the companion's start-up, seconds on a busy machine, is not flown by the
-    autopilot alone)."""
+    comes in, or a frame-stream client connects)."""
+    hold_until_camera: bool = False
+    """Free running: keep the clock at t = 0 until a frame-stream client connects (MAVLink
+    is answered meanwhile, with the clock stopped), as lockstep starts (sitl fly: the
+    companion's start-up up to its camera, seconds of wall time on a busy machine, costs
+    no vehicle time; needs the frame stream)."""
     wait_at_end: bool = False
     """At the end of the run, write the records and keep answering MAVLink (clock
     stopped) until SIGTERM, so the companion can hand control back to a live vehicle."""
@@ -197,8 +200,10 @@ class VehicleServer:
             self.endpoint.heartbeat()
 
     def _held(self) -> bool:
-        """The clock waits for a client (ServeOptions.hold_until_client)."""
+        """The clock waits for a client (ServeOptions.hold_until_client, hold_until_camera)."""
         frames = self.camera.frames
+        if self.options.hold_until_camera and frames is not None and frames.connections == 0:
+            return True
         return self.options.hold_until_client and self.endpoint.messages_in == 0 and (
             frames is None or frames.connections == 0)
 

@@ -15,12 +15,17 @@ wall-clock bound (:data:`HANG_S`) remains on every wait, for a hung process only
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import select
 import socket
+import subprocess
+import sys
 import threading
 import time
 import weakref
+from dataclasses import dataclass
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -380,3 +385,66 @@ class UdpProxy(threading.Thread):
         self.join(2.0)
         self.front.close()
         self.back.close()
+
+
+PROCESS_ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+"""The environment of the ``sitl serve`` / ``companion run`` subprocesses of a test."""
+
+
+@dataclass
+class ServedMission:
+    """A lockstep ``sitl serve`` subprocess and the ground station on its second link
+    (:func:`served_with_ground_station`)."""
+
+    mission: Path
+    tmp_path: Path
+    gcs: object
+    """A pymavlink ``udpin`` connection (system 255) the vehicle pushes its second link to."""
+    sitl: subprocess.Popen
+    addresses: dict
+    """The vehicle's ready file: its ``mavlink`` links and ``camera`` URL."""
+    companion: subprocess.Popen | None = None
+
+    def start_companion(self) -> subprocess.Popen:
+        """``companion run`` of the mission on the vehicle's first link and its camera;
+        its log in ``companion.log``, its records in ``companion/``."""
+        with (self.tmp_path / "companion.log").open("w") as out:
+            self.companion = subprocess.Popen(
+                [sys.executable, "-m", "companion.cli", "run", str(self.mission), "--connect",
+                 "udpout:" + self.addresses["mavlink"][0].split(":", 1)[1], "--camera", self.addresses["camera"],
+                 "--log-dir", str(self.tmp_path / "companion")], stdout=out, stderr=subprocess.STDOUT,
+                env=PROCESS_ENV)
+        return self.companion
+
+
+@contextlib.contextmanager
+def served_with_ground_station(tmp_path: Path, mission: Path, *serve_args: str):
+    """``sitl serve MISSION --lockstep`` as a subprocess (``serve_args`` added, e.g.
+    ``--duration``), its first link ``udpin`` for the companion, its second pushing to a
+    pymavlink ground station, its log in ``sitl.log``; yields a :class:`ServedMission`
+    once the vehicle is ready. On exit both processes are stopped (SIGTERM, then SIGKILL
+    after 10 s) and the ground station closed."""
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
+    ready = tmp_path / "ready.json"
+    served = None
+    sitl = None
+    try:
+        with (tmp_path / "sitl.log").open("w") as out:
+            sitl = subprocess.Popen(
+                [sys.executable, "-m", "sitl.cli", "serve", str(mission), "--lockstep", "--mavlink",
+                 "udpin:127.0.0.1:0", "--mavlink", f"udpout:127.0.0.1:{gcs.port.getsockname()[1]}",
+                 "--camera-port", "0", "--no-mjpeg", "--ready-file", str(ready), *serve_args],
+                stdout=out, stderr=subprocess.STDOUT, env=PROCESS_ENV)
+        addresses = json.loads(wait_for(lambda: ready.exists() and ready.read_text(), 30.0, "sitl ready"))
+        served = ServedMission(mission, tmp_path, gcs, sitl, addresses)
+        yield served
+    finally:
+        for proc in (served.companion if served is not None else None, sitl):
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(10.0)
+        gcs.close()

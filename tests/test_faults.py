@@ -38,11 +38,12 @@ from sitl.faults import (
     GroundStation,
     LinkFaults,
     MavlinkFaultProxy,
+    VehicleClock,
     _Direction,
     attitude_time_s,
 )
 from sitl.fly import fly
-from tests.mavlink_support import running_vehicle, small_config
+from tests.mavlink_support import HANG_S, running_vehicle, small_config, wait_for
 
 MAV = mavutil.mavlink
 ROOT = Path(__file__).resolve().parent.parent
@@ -170,33 +171,92 @@ def test_latency_is_vehicle_time_divided_by_the_speedup_without_stamps(bench):
 def test_telemetry_latency_is_measured_on_the_vehicle_clock_from_the_stamps(bench):
     # GIVEN a vehicle streaming ATTITUDE every 10 ms of vehicle time, at 4x (2.5 ms wall apart),
     # and 200 ms of latency (plus 0-40 ms jitter) on the telemetry
-    b = bench(telemetry=LinkFaults(latency_ms=200.0, jitter_ms=40.0), speedup=4.0)
+    latency_ms, jitter_ms, period_ms, n = 200.0, 40.0, 10, 200
+    b = bench(telemetry=LinkFaults(latency_ms=latency_ms, jitter_ms=jitter_ms), speedup=4.0)
     mav = MAV.MAVLink(None, 1, 1)
     b.companion.sendto(b"cmd 0", b.proxy_addr)  # the companion makes itself known
-    assert select.select([b.vehicle], [], [], 2.0)[0]
+    assert select.select([b.vehicle], [], [], HANG_S)[0]
     _, proxy_side = b.vehicle.recvfrom(100)
     lags_ms, stamps = [], []
     sent_ms = 0
-    for k in range(200):
-        sent_ms = 10 * k
+    # WHEN it streams until the n-th sample has come through (the stream goes on: the
+    # proxy's clock is the stamps, so a sample is due only once later ones have passed)
+    for k in range(1, n + 10 * n):  # from t = 10 ms: the proxy's clock is the vehicle's from a stamp past 0
+        if stamps and stamps[-1] >= period_ms * n:
+            break
+        sent_ms = period_ms * k
         b.vehicle.sendto(attitude_packet(mav, sent_ms), proxy_side)
         deadline = time.monotonic() + 0.0025
         while (left := deadline - time.monotonic()) > 0:
             if select.select([b.companion], [], [], left)[0]:
                 data, _ = b.companion.recvfrom(1000)
-                stamp_ms = attitude_time_s(data) * 1e3
+                stamp_ms = round(attitude_time_s(data) * 1e3)
                 stamps.append(stamp_ms)
                 lags_ms.append(sent_ms - stamp_ms)  # how far the vehicle clock is past the delivered sample
-    # THEN every sample arrives 200-240 ms of vehicle time late, give or take the 10 ms between stamps,
-    # the proxy clock's bounded run past the newest stamp (if this test's sender stalls) and 30 ms of
-    # scheduling slack; in order
-    steady = lags_ms[5:]
-    assert len(steady) > 100
-    assert min(steady) >= 200.0 - 10.0 - CLOCK_EXTRAPOLATION_MAX_S * 1e3
-    assert max(steady) <= 240.0 + 10.0 + 30.0
-    assert stamps == sorted(stamps)
+    # THEN every sample came, in order, none early on this sender's clock (which is at or
+    # past the newest stamp the proxy has seen, and the proxy's clock runs at most
+    # CLOCK_EXTRAPOLATION_MAX_S past that)
+    cap_ms = CLOCK_EXTRAPOLATION_MAX_S * 1e3
+    assert stamps == [period_ms * k for k in range(1, n + 1)]
+    assert min(lags_ms) >= latency_ms - cap_ms
+    # AND the vehicle-time age of each sample at delivery, as the proxy's clock measures it
+    # from the stamps it has read (so however late the threads run), is the latency plus
+    # the jitter: at least the latency; at most latency + jitter + two extrapolation caps
+    # (when admitted the clock is at most cap - period past the stamp; between two looks it
+    # moves at most one stamp and the cap); the median near latency + jitter / 2 (the median
+    # of ~190 uniform draws: +-7 ms is 5 sigma)
     age = b.proxy.stats()["telemetry_age_ms"]
-    assert 200.0 <= age["p50"] <= 240.0 + 10.0
+    assert age["samples"] >= n
+    assert age["min"] >= latency_ms
+    assert age["max"] <= latency_ms + jitter_ms + 2 * cap_ms
+    assert latency_ms + jitter_ms / 2 - 7.0 <= age["p50"] <= latency_ms + jitter_ms / 2 + 2 * cap_ms + 7.0
+
+
+def test_the_proxy_clock_runs_on_the_wall_until_the_first_stamp_then_restarts_there():
+    # GIVEN a proxy clock at 2x on a wall clock the test moves
+    wall = [100.0]
+    clock = VehicleClock(2.0, wall=lambda: wall[0])
+    # WHEN 3 s of wall time pass with no stamp (a vehicle held until its camera connects sends none)
+    wall[0] += 3.0
+    # THEN it has run 6 s, and a stamp of 0 (a held vehicle's) does not stop it; the first stamp
+    # past 0 sets it to that stamp (a jump back) and says by how much
+    assert clock.now() == pytest.approx(6.0)
+    assert clock.observe(0.0) == 0.0
+    wall[0] += 1.0
+    assert clock.now() == pytest.approx(8.0)
+    assert clock.observe(0.5) == pytest.approx(-7.5)
+    assert clock.now() == 0.5
+    # AND from then on it is the stamps: run on past the newest by at most the cap, never back
+    wall[0] += 1.0
+    assert clock.now() == pytest.approx(0.5 + CLOCK_EXTRAPOLATION_MAX_S)
+    assert clock.observe(0.51) == 0.0 and clock.observe(0.2) == 0.0
+    assert clock.now() == pytest.approx(0.5 + CLOCK_EXTRAPOLATION_MAX_S)
+
+
+def test_a_command_queued_before_the_first_stamp_keeps_the_delay_it_has_left(bench):
+    # GIVEN 200 ms of command latency at 1x, and a proxy that has run 1 s on the wall clock with no
+    # stamp (as before a held vehicle's clock starts)
+    b = bench(commands=LinkFaults(latency_ms=200.0), speedup=1.0)
+    b.companion.sendto(b"cmd 0", b.proxy_addr)
+    assert select.select([b.vehicle], [], [], HANG_S)[0]
+    _, proxy_side = b.vehicle.recvfrom(100)
+    time.sleep(1.0)  # not a timing: how far the proxy's clock has run when the vehicle's starts
+    # WHEN a command is queued, then the vehicle's clock starts and runs, one ATTITUDE per 10 ms,
+    # each sent once the proxy has read the one before
+    mav = MAV.MAVLink(None, 1, 1)
+    b.companion.sendto(b"cmd 1", b.proxy_addr)
+    wait_for(lambda: b.proxy.stats()["commands"]["received"] == 2, HANG_S, "the command at the proxy")
+    arrived_at_ms = None
+    for k in range(1, 300):
+        b.vehicle.sendto(attitude_packet(mav, 10 * k), proxy_side)
+        wait_for(lambda k=k: b.proxy.stats()["telemetry"]["received"] == k, HANG_S, "the stamp at the proxy")
+        if select.select([b.vehicle], [], [], 0)[0]:
+            arrived_at_ms = 10 * k
+            break
+    # THEN it arrives within its 200 ms on the vehicle's new clock (at most one stamp period late
+    # to this test's look), not 200 ms after the 1 s the proxy's clock had run on the wall
+    assert arrived_at_ms is not None and arrived_at_ms <= 200 + 10
+    assert b.vehicle.recvfrom(100)[0] == b"cmd 1"
 
 
 def test_the_fault_draws_are_determined_by_the_seed_and_the_arrival_order():
@@ -378,16 +438,12 @@ FLIGHT_TIMEOUT_S = 180.0
 """Wall-clock bound of one closed-loop flight: a hang, not a speed target."""
 CLOSED_LOOP_SPEEDUP = 1.0
 """Free-running pace of the closed-loop cells: at 4x, with other work on a 2-core
-machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %. Free running,
-the companion's start-up (from its first MAVLink message, which starts the vehicle
-clock, to its camera connecting) is flown in vehicle time at this pace, and on a busy
-machine it is long: at load 10-15 on 2 cores, 18.7 vehicle s at 2x to "vehicle found",
-then no frame for 5 s, so it stood down before the first cylinder (met 16-17 s in) and
-the aircraft hit it; at 1x the same start-up cost 13 vehicle s, control was taken at
-16.6 s and the flight passed with 10.2 m. 1x halves what the load costs in vehicle
-time; it does not remove it. That takes holding the vehicle clock (``sitl serve
---hold-until-client``) until the companion's camera connects, with the fault proxy's
-clock (sitl.faults.VehicleClock) restarting at the first vehicle stamp."""
+machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %. The companion's
+start-up costs no vehicle time: ``sitl fly --no-lockstep`` holds the vehicle clock at 0
+until the companion's camera connects (``sitl serve --hold-until-camera``), and the fault
+proxy's clock restarts at the vehicle's first stamp, so a slow start (at load 10-15 on 2
+cores it was 13-19 vehicle s before, and the aircraft met the first cylinder, 16-17 s
+in, with the companion standing down) no longer changes the flight."""
 
 
 FREE_RUNNING_CAMERA = {"width_px": 320, "height_px": 240}
@@ -411,9 +467,16 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
     result = fly(short_fig5(tmp_path, camera=FREE_RUNNING_CAMERA), tmp_path / "out", lockstep=False,
                  speedup=CLOSED_LOOP_SPEEDUP, timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
-    # THEN the faults were applied as asked (the measured telemetry age is the latency)
+    # THEN the faults were applied as asked: 10 % lost, and every ATTITUDE the companion got was
+    # 200 ms of vehicle time old, measured on the proxy's clock from the stamps (at most two
+    # extrapolation caps more: see the bench test above), whatever the machine's load did
+    link = s["faults"]["measured"]["link"]
     assert s["faults"]["telemetry"]["latency_ms"] == 200.0
-    assert s["faults"]["measured"]["link"]["telemetry"]["lost"] > 0
+    for direction in ("telemetry", "commands"):
+        lo, hi = binomial_bounds(link[direction]["received"], 0.1)
+        assert lo <= link[direction]["lost"] <= hi
+    age = link["telemetry_age_ms"]
+    assert 200.0 <= age["min"] and age["max"] <= 200.0 + 2 * CLOCK_EXTRAPOLATION_MAX_S * 1e3
     # AND no collision, every waypoint
     assert result["problems"] == []
     assert_not_starved(s)

@@ -12,14 +12,11 @@ import asyncio
 import json
 import math
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import yaml
-from pymavlink import mavutil
 
 from companion.control import ControlState
 from companion.ground import (
@@ -38,7 +35,7 @@ from companion.ground import (
 from companion.link.base import LinkError
 from companion.messages import Measurement, ObstacleKind, ObstacleObservation, RollSetpoint
 from companion.navigation import BrainOutput, Mode
-from tests.mavlink_support import MAV, wait_for
+from tests.mavlink_support import MAV, served_with_ground_station
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
@@ -184,25 +181,11 @@ def _mission(tmp_path: Path) -> Path:
 def test_a_ground_station_sees_the_companions_heartbeat_texts_and_values(tmp_path):
     mission = _mission(tmp_path)
     config = yaml.safe_load(mission.read_text())
-    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
-    gcs_port = gcs.port.getsockname()[1]
-    ready = tmp_path / "ready.json"
     logs = tmp_path / "companion"
-    sitl = companion = None
-    try:
-        with (tmp_path / "sitl.log").open("w") as out:
-            sitl = subprocess.Popen(
-                [sys.executable, "-m", "sitl.cli", "serve", str(mission), "--lockstep", "--mavlink",
-                 "udpin:127.0.0.1:0", "--mavlink", f"udpout:127.0.0.1:{gcs_port}", "--camera-port", "0",
-                 "--no-mjpeg", "--ready-file", str(ready), "--duration", "50",
-                 "--stop-after-mission", str(logs / "events.log"), "--record", str(tmp_path / "sitl")],
-                stdout=out, stderr=subprocess.STDOUT, env=ENV)
-        addresses = json.loads(wait_for(lambda: ready.exists() and ready.read_text(), 30.0, "sitl ready"))
-        with (tmp_path / "companion.log").open("w") as out:
-            companion = subprocess.Popen(
-                [sys.executable, "-m", "companion.cli", "run", str(mission), "--connect",
-                 "udpout:" + addresses["mavlink"][0].split(":", 1)[1], "--camera", addresses["camera"],
-                 "--log-dir", str(logs)], stdout=out, stderr=subprocess.STDOUT, env=ENV)
+    with served_with_ground_station(tmp_path, mission, "--duration", "50", "--stop-after-mission",
+                                    str(logs / "events.log"), "--record", str(tmp_path / "sitl")) as served:
+        gcs, sitl = served.gcs, served.sitl
+        served.start_companion()
         # WHEN the ground station listens until the vehicle ends the run (vehicle time: --duration,
         # or sim.after_mission_s after the mission; the wall-clock deadline only guards a hang)
         heartbeats, texts, values, vehicle_heartbeats = [], [], [], 0
@@ -233,12 +216,6 @@ def test_a_ground_station_sees_the_companions_heartbeat_texts_and_values(tmp_pat
             elif kind == "NAMED_VALUE_FLOAT":
                 values.append((msg.time_boot_ms / 1000.0, msg.name, msg.value))
         assert sitl.wait(30.0) == 0
-    finally:
-        for proc in (companion, sitl):
-            if proc is not None and proc.poll() is None:
-                proc.kill()
-                proc.wait(10.0)
-        gcs.close()
     summary = json.loads((tmp_path / "sitl" / "sitl.json").read_text())
     assert summary.get("collided") is False
     # THEN the companion's HEARTBEAT: an onboard controller, no autopilot, from MAV_COMP_ID_ONBOARD_COMPUTER,

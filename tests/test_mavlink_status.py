@@ -235,8 +235,13 @@ def test_mavsdk_reads_the_battery_rc_and_health():
         mavsdk, system = await connect(port)
         try:
             telemetry = TelemetryAsync(system)
+            # MAVSDK publishes what it has so far (an RcStatus before the first RC_CHANNELS, a Health
+            # before the first position): each wait is for what the streams make of it, bounded by HANG_S
             battery = await first(telemetry.subscribe_battery(), where=lambda b: math.isfinite(b.current_battery_a))
-            return battery, await first(telemetry.subscribe_rc_status()), await first(telemetry.subscribe_health())
+            rc = await first(telemetry.subscribe_rc_status(), where=lambda r: r.is_available)
+            health = await first(telemetry.subscribe_health(), where=lambda h: h.is_global_position_ok
+                                 and h.is_local_position_ok and h.is_home_position_ok)
+            return battery, rc, health
         finally:
             mavsdk.destroy()
 
@@ -248,9 +253,9 @@ def test_mavsdk_reads_the_battery_rc_and_health():
     assert battery.current_battery_a == pytest.approx(status.current_battery / 100.0, abs=0.5)
     assert 0.0 <= battery.capacity_consumed_ah <= status.current_consumed / 1000.0 + 1e-3
     assert 99.0 <= battery.remaining_percent <= 100.0
-    # AND the RC receiver from RC_CHANNELS, and a healthy estimate and home from SYS_STATUS and the streams
-    assert rc.is_available and rc.was_available_once
-    assert health.is_global_position_ok and health.is_local_position_ok and health.is_home_position_ok
+    # AND the RC receiver from RC_CHANNELS, and a healthy estimate and home from SYS_STATUS and the
+    # streams: the waits above (a TimeoutError if MAVSDK never said so)
+    assert rc.was_available_once and health.is_home_position_ok
 
 
 @pytest.mark.parametrize(("profile", "present", "absent"), [

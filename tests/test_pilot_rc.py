@@ -13,20 +13,17 @@ clock only bounds a hang.
 from __future__ import annotations
 
 import asyncio
-import json
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import yaml
-from pymavlink import mavutil
 
 from companion.control import ControlState, Health
 from companion.link.base import VehicleTelemetry
 from companion.pilot import Pilot as CompanionPilot
-from tests.mavlink_support import MAV, small_config, wait_for
+from tests.mavlink_support import MAV, served_with_ground_station, small_config
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
@@ -196,30 +193,16 @@ class Pilot:
 
 def test_the_avoidance_switch_and_a_pilots_mode_switch_mid_avoidance(tmp_path):
     mission = _mission(tmp_path)
-    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
-    gcs_port = gcs.port.getsockname()[1]
-    ready = tmp_path / "ready.json"
     logs = tmp_path / "companion"
-    sitl = companion = None
-    try:
-        with (tmp_path / "sitl.log").open("w") as out:
-            sitl = subprocess.Popen(
-                [sys.executable, "-m", "sitl.cli", "serve", str(mission), "--lockstep", "--mavlink",
-                 "udpin:127.0.0.1:0", "--mavlink", f"udpout:127.0.0.1:{gcs_port}", "--camera-port", "0",
-                 "--no-mjpeg", "--ready-file", str(ready), "--duration", "80"],
-                stdout=out, stderr=subprocess.STDOUT, env=ENV)
-        addresses = json.loads(wait_for(lambda: ready.exists() and ready.read_text(), 30.0, "sitl ready"))
-        pilot = Pilot(gcs, sitl)
+    with served_with_ground_station(tmp_path, mission, "--duration", "80") as served:
+        gcs = served.gcs
+        pilot = Pilot(gcs, served.sitl)
         while pilot.mode is None:
             pilot.pump()
         # GIVEN FLTMODE6 = LOITER (ArduPlane's default there is MANUAL) and the avoidance switch on
         gcs.mav.param_set_send(1, 1, b"FLTMODE6", LOITER, MAV.MAV_PARAM_TYPE_INT8)
         pilot.switch7_us = ARMED_US
-        with (tmp_path / "companion.log").open("w") as out:
-            companion = subprocess.Popen(
-                [sys.executable, "-m", "companion.cli", "run", str(mission), "--connect",
-                 "udpout:" + addresses["mavlink"][0].split(":", 1)[1], "--camera", addresses["camera"],
-                 "--log-dir", str(logs)], stdout=out, stderr=subprocess.STDOUT, env=ENV)
+        served.start_companion()
         pilot.until_text("in control: took control in GUIDED", within_s=10.0)
         # WHEN the pilot turns avoidance off
         pilot.switch7_us = DISARMED_US
@@ -253,16 +236,6 @@ def test_the_avoidance_switch_and_a_pilots_mode_switch_mid_avoidance(tmp_path):
         after = [text for t, text in pilot.texts if t >= said_ms]
         assert not any("took control" in text or "waiting:" in text for text in after), after
         assert any("avoidance disarmed" in text and "standby already" in text for text in after), after
-    finally:
-        for proc in (companion, sitl):
-            if proc is not None and proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(10.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(10.0)
-        gcs.close()
     # AND the companion's own log agrees that the takeover came in the middle of the avoidance
     events = (logs / "events.log").read_text()
     took_over = events.index("standby: the vehicle left GUIDED (now LOITER)")
