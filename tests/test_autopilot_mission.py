@@ -20,11 +20,15 @@ from companion.geo import ned_to_global
 from companion.link.base import LinkError
 from companion.link.mavlink import PymavlinkLink
 from companion.mission import Home, Item, MissionError, from_items
-from tests.mavlink_support import MAV, client_for, free_port, recv, running_vehicle, small_config
+from tests.mavlink_support import HANG_S, MAV, client_for, free_port, recv, running_vehicle, small_config
 
 HOME = Home(40.0, -111.0)
 WAYPOINTS = [(500.0, 0.0), (500.0, 500.0), (0.0, 500.0)]
 REL = MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+ANSWER_S = 5.0
+"""The companion's wait for each answer of the mission protocol, wall time, against a real
+vehicle at 1x: not what these tests check (a lost answer is retried), so generous for a
+busy machine (mission.download_timeout_ms defaults to 1 s)."""
 
 
 def waypoint(seq: int, north_m: float, east_m: float, command: int = MAV.MAV_CMD_NAV_WAYPOINT,
@@ -153,9 +157,9 @@ def test_the_companion_downloads_the_vehicles_mission_and_sets_its_current_item(
         try:
             await link.send_heartbeat()  # a udpin vehicle answers once it has heard from the client
             autopilot = await link.wait_vehicle(30.0)
-            items, home = await link.download_mission(1.0, 3)
+            items, home = await link.download_mission(ANSWER_S, 3)
             mission = from_items(items, home, autopilot, MAX_DISTANCE_M)
-            moved = await link.set_mission_current(mission.seqs[2], 1.0, 3)
+            moved = await link.set_mission_current(mission.seqs[2], ANSWER_S, 3)
             return mission, moved, link.telemetry.mission_seq
         finally:
             task.cancel()
@@ -185,10 +189,10 @@ def test_the_mavsdk_backend_downloads_the_same_mission():
         autopilot = await link.wait_vehicle(30.0)
         task = asyncio.create_task(link.run())
         try:
-            items, home = await link.download_mission(1.0, 3)
+            items, home = await link.download_mission(ANSWER_S, 3)
             mission = from_items(items, home, autopilot, MAX_DISTANCE_M)
-            moved = await link.set_mission_current(2, 1.0, 3)
-            for _ in range(100):  # MAVSDK's mission progress follows (its own thread: bounded, 10 s)
+            moved = await link.set_mission_current(2, ANSWER_S, 3)
+            for _ in range(int(HANG_S / 0.1)):  # MAVSDK's mission progress follows (its own thread; a hang bound)
                 if link.telemetry.mission_seq == 2:
                     break
                 await asyncio.sleep(0.1)

@@ -326,7 +326,7 @@ def test_camera_proxy_drops_freezes_and_misstamps_frames_as_configured():
 # --------------------------------------------------------------------------- the ground station
 
 
-def attitude_rate_hz(conn, vehicle_s: float, timeout_s: float = 20.0) -> float:
+def attitude_rate_hz(conn, vehicle_s: float, timeout_s: float = HANG_S) -> float:
     """ATTITUDE messages per second of vehicle time over the next ``vehicle_s`` seconds of it."""
     stamps = []
     deadline = time.monotonic() + timeout_s
@@ -345,7 +345,7 @@ def test_a_ground_station_on_the_same_port_replaces_the_companions_rates():
         host_port = server.links[0].address.split(":", 1)[1]
         conn = mavutil.mavlink_connection("udpout:" + host_port, source_system=254, source_component=191)
         conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert conn.wait_heartbeat(timeout=5.0) is not None
+        assert conn.wait_heartbeat(timeout=HANG_S) is not None
         conn.mav.command_long_send(1, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
                                    25_000, 0, 0, 0, 0, 0)
         assert attitude_rate_hz(conn, 2.0) == pytest.approx(40.0, rel=0.1)
