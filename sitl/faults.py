@@ -346,6 +346,8 @@ class MavlinkFaultProxy:
         """Heap of (due vehicle time, order, 0 telemetry / 1 commands, datagram)."""
         self._order = 0
         self._ages_ms: list[float] = []
+        self._lock = threading.Lock()
+        """Held while a datagram is admitted, so that :meth:`stats` counts it whole."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="mavlink fault proxy", daemon=True)
 
@@ -366,11 +368,14 @@ class MavlinkFaultProxy:
         self.stop()
 
     def stats(self) -> dict:
-        """Counters per direction and the measured vehicle-time age of delivered ATTITUDE."""
+        """Counters per direction (of whole datagrams: one admitted is counted in full,
+        whatever thread asks) and the measured vehicle-time age of delivered ATTITUDE."""
+        with self._lock:
+            telemetry, commands = self.telemetry.counters(), self.commands.counters()
         ages = sorted(self._ages_ms)
         return {
-            "telemetry": self.telemetry.counters(),
-            "commands": self.commands.counters(),
+            "telemetry": telemetry,
+            "commands": commands,
             "telemetry_age_ms": {
                 "samples": len(ages),
                 "min": round(ages[0], 1) if ages else None,
@@ -425,14 +430,15 @@ class MavlinkFaultProxy:
                     data, addr = sock.recvfrom(UDP_MAX)
                 except OSError:
                     continue
-                if sock is self._client_sock:
-                    self._client_addr = addr
-                    self._schedule(1, self.commands.admit(data, self.clock.now()))
-                else:
-                    stamp = attitude_time_s(data)
-                    if stamp is not None and (jump := self.clock.observe(stamp)):
-                        self._shift(jump)
-                    self._schedule(0, self.telemetry.admit(data, self.clock.now()))
+                with self._lock:
+                    if sock is self._client_sock:
+                        self._client_addr = addr
+                        self._schedule(1, self.commands.admit(data, self.clock.now()))
+                    else:
+                        stamp = attitude_time_s(data)
+                        if stamp is not None and (jump := self.clock.observe(stamp)):
+                            self._shift(jump)
+                        self._schedule(0, self.telemetry.admit(data, self.clock.now()))
 
 
 # --------------------------------------------------------------------------- camera

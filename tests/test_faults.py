@@ -30,7 +30,6 @@ from companion.link import framing
 from sitl import cli
 from sitl.faults import (
     CLOCK_EXTRAPOLATION_MAX_S,
-    REORDER_HOLD_MAX_S,
     CameraFaults,
     FaultError,
     Faults,
@@ -74,23 +73,35 @@ class Bench:
         self.vehicle.close()
         self.companion.close()
 
-    def commands(self, n: int, batch: int = 50, final_quiet_s: float = 0.1) -> list[int]:
-        """Send n numbered datagrams companion -> vehicle in batches (socket buffers stay
-        far from full); the numbers that arrive, in order."""
+    def commands(self, n: int, batch: int = 50) -> list[int]:
+        """Send n numbered datagrams companion -> vehicle in batches, each once the proxy
+        has read the one before (no socket buffer fills, however the threads are
+        scheduled); the numbers that arrive, in order: all that the proxy's counters say
+        it delivers (each not lost, twice if duplicated; a held one goes out late)."""
         got: list[int] = []
         for start in range(0, n, batch):
             for i in range(start, min(n, start + batch)):
                 self.companion.sendto(b"cmd %d" % i, self.proxy_addr)
-            got += self._drain(self.vehicle)
-        return got + self._drain(self.vehicle, final_quiet_s)
+            sent = min(n, start + batch)
+            wait_for(lambda sent=sent: self.proxy.stats()["commands"]["received"] == sent, HANG_S,
+                     "the proxy to read the batch")
+            got += self._drain(self.vehicle, 0.0)
+        c = self.proxy.stats()["commands"]
+        while len(got) < c["received"] - c["lost"] + c["duplicated"]:
+            one = self._drain(self.vehicle, HANG_S, at_most=1)
+            assert one, "a datagram the proxy owes never came"
+            got += one
+        return got + self._drain(self.vehicle, 0.0)
 
-    def _drain(self, sock, quiet_s: float = 0.1) -> list[int]:
-        out = []
-        while select.select([sock], [], [], quiet_s)[0]:
+    def _drain(self, sock, wait_s: float, at_most: int | None = None) -> list[int]:
+        """What ``sock`` has (waiting up to ``wait_s`` for the first), up to ``at_most``."""
+        out: list[int] = []
+        while (at_most is None or len(out) < at_most) and select.select([sock], [], [], wait_s)[0]:
             data, addr = sock.recvfrom(65535)
             if sock is self.vehicle:
                 self.proxy_vehicle_side = addr
             out.append(int(data.split()[1]))
+            wait_s = 0.0
         return out
 
 
@@ -143,7 +154,7 @@ def test_duplication_rate_matches_and_copies_come_back_to_back(bench):
 def test_reordering_swaps_a_datagram_with_its_successor_at_the_configured_rate(bench):
     b = bench(commands=LinkFaults(reorder=0.2))
     n = 2000
-    got = b.commands(n, final_quiet_s=REORDER_HOLD_MAX_S + 0.5)  # the last one may be held, then sent alone
+    got = b.commands(n)  # the last one may be held, then sent alone after REORDER_HOLD_MAX_S
     # THEN nothing is lost, and each reordered datagram arrives right after the next one
     assert sorted(got) == list(range(n))
     swaps = sum(1 for i in range(len(got) - 1) if got[i] > got[i + 1])
