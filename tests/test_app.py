@@ -209,17 +209,31 @@ def test_a_video_file_camera_flies_until_it_runs_out_then_commanding_stops(tmp_p
     for _ in range(60):
         writer.write(frame)
     writer.release()
+    # AND a vehicle that holds the companion's last (level) target however long its targets stop
+    # (GUIDED_TIMEOUT 120 s), and a companion that waits as long (link.stand_down_s 600 s): the
+    # vehicle runs free, so a companion starved of CPU for seconds misses targets and telemetry
+    # (on a busy machine the vehicle then loitered, banked, and the video's level horizon no
+    # longer matched); only what the file shows decides the outcome
+    config = tmp_path / "mission.yaml"
+    data = yaml.safe_load(FIG5.read_text())
+    data["link"] = {"stand_down_s": 600.0}
+    config.write_text(yaml.safe_dump(data))
     log = tmp_path / "companion.log"
-    with running_vehicle(small_config(), speedup=1) as server:
-        proc = companion(str(FIG5), "--connect", "udpout:" + server.links[0].address.split(":", 1)[1],
+    with running_vehicle(small_config(autopilot={"guided_timeout_s": 120.0}), speedup=1) as server:
+        proc = companion(str(config), "--connect", "udpout:" + server.links[0].address.split(":", 1)[1],
                          "--camera", str(video), log=log)
         try:
             # THEN the companion takes control on the file's frames (stamped with the vehicle clock)
             wait_for(lambda: "took control in GUIDED" in log.read_text(), HANG_S, "the companion to take control")
-            # AND when the file ends it says so and stops commanding: frames are stale
+            # AND when the file ends it says so and stops commanding: frames are stale (or, paused
+            # already by a stall, says that it still does not command, now because they are stale)
             wait_for(lambda: "has no more frames" in log.read_text(), HANG_S, "the end of the video")
-            wait_for(lambda: "stopped commanding: camera frames stale" in log.read_text(), HANG_S,
-                     "the companion to stop commanding")
+
+            def stale_after_the_end() -> bool:
+                after = log.read_text().split("has no more frames", 1)[1]
+                return any(f"{said} commanding: camera frames stale" in after for said in ("stopped", "still not"))
+
+            wait_for(stale_after_the_end, HANG_S, "the companion to stop commanding")
         finally:
             stop(proc)
 
