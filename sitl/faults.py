@@ -62,6 +62,7 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
 import random
@@ -80,6 +81,11 @@ CLOCK_EXTRAPOLATION_MAX_S = 0.02
 """The proxy's vehicle clock runs on at most this far past the newest stamp seen (one
 control period at 50 Hz): a vehicle that falls behind or stops cannot let held
 packets out early by more than this."""
+PROXY_RCVBUF_BYTES = 4 << 20
+"""Receive buffer of each proxy socket: a proxy thread starved of CPU for seconds keeps
+what arrives meanwhile (the default, ~200 KB, held about 1.5 s of a vehicle's telemetry:
+the kernel dropped the rest, beyond the configured loss, and the next stamp jumped the
+proxy's clock by the gap)."""
 MAVLINK_ID_ATTITUDE = 30
 GCS_HEARTBEAT_PERIOD_S = 1.0
 GCS_STREAM_RATE_HZ = 4
@@ -338,6 +344,9 @@ class MavlinkFaultProxy:
         self._client_sock.bind((host, 0))
         self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._vehicle_sock.bind((host, 0))
+        for sock in (self._client_sock, self._vehicle_sock):
+            with contextlib.suppress(OSError):  # the kernel caps it at net.core.rmem_max
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, PROXY_RCVBUF_BYTES)
         self.port = self._client_sock.getsockname()[1]
         self._client_addr: tuple[str, int] | None = None
         self.telemetry = _Direction("telemetry", telemetry, seed)
@@ -346,6 +355,10 @@ class MavlinkFaultProxy:
         """Heap of (due vehicle time, order, 0 telemetry / 1 commands, datagram)."""
         self._order = 0
         self._ages_ms: list[float] = []
+        self._stamp_s = 0.0
+        self._stamp_gap_max_s = 0.0
+        """The largest step between the stamps read (the ATTITUDE period, unless some were
+        lost before the proxy read them)."""
         self._lock = threading.Lock()
         """Held while a datagram is admitted, so that :meth:`stats` counts it whole."""
         self._stop = threading.Event()
@@ -383,6 +396,7 @@ class MavlinkFaultProxy:
                 "p95": round(ages[int(0.95 * (len(ages) - 1))], 1) if ages else None,
                 "max": round(ages[-1], 1) if ages else None,
             },
+            "stamp_gap_max_ms": round(self._stamp_gap_max_s * 1e3, 1),
         }
 
     def _schedule(self, direction: int, deliveries: list[tuple[float, bytes]]) -> None:
@@ -436,8 +450,12 @@ class MavlinkFaultProxy:
                         self._schedule(1, self.commands.admit(data, self.clock.now()))
                     else:
                         stamp = attitude_time_s(data)
+                        if stamp is not None and self.clock.started:
+                            self._stamp_gap_max_s = max(self._stamp_gap_max_s, stamp - self._stamp_s)
                         if stamp is not None and (jump := self.clock.observe(stamp)):
                             self._shift(jump)
+                        if stamp is not None:
+                            self._stamp_s = max(self._stamp_s, stamp)
                         self._schedule(0, self.telemetry.admit(data, self.clock.now()))
 
 

@@ -216,7 +216,9 @@ def test_telemetry_latency_is_measured_on_the_vehicle_clock_from_the_stamps(benc
     # (when admitted the clock is at most cap - period past the stamp; between two looks it
     # moves at most one stamp and the cap); the median near latency + jitter / 2 (the median
     # of ~190 uniform draws: +-7 ms is 5 sigma)
-    age = b.proxy.stats()["telemetry_age_ms"]
+    stats = b.proxy.stats()
+    assert stats["stamp_gap_max_ms"] == period_ms  # the proxy read every stamp
+    age = stats["telemetry_age_ms"]
     assert age["samples"] >= n
     assert age["min"] >= latency_ms
     assert age["max"] <= latency_ms + jitter_ms + 2 * cap_ms
@@ -478,6 +480,7 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
     result = fly(short_fig5(tmp_path, camera=FREE_RUNNING_CAMERA), tmp_path / "out", lockstep=False,
                  speedup=CLOSED_LOOP_SPEEDUP, timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert result["problems"] == []
     # THEN the faults were applied as asked: 10 % lost, and every ATTITUDE the companion got was
     # 200 ms of vehicle time old, measured on the proxy's clock from the stamps (at most two
     # extrapolation caps more: see the bench test above), whatever the machine's load did
@@ -487,9 +490,8 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
         lo, hi = binomial_bounds(link[direction]["received"], 0.1)
         assert lo <= link[direction]["lost"] <= hi
     age = link["telemetry_age_ms"]
-    assert 200.0 <= age["min"] and age["max"] <= 200.0 + 2 * CLOCK_EXTRAPOLATION_MAX_S * 1e3
+    assert 200.0 <= age["min"] and age["max"] <= 200.0 + 2 * CLOCK_EXTRAPOLATION_MAX_S * 1e3, link
     # AND no collision, every waypoint
-    assert result["problems"] == []
     assert_not_starved(s)
     assert not s["collided"]
     assert s["waypoints_reached"] == s["waypoints_total"]
