@@ -48,6 +48,15 @@ def companion(*args: str, log: Path | None = None, **kw):
     return subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=ENV)
 
 
+def fig5_with_link(tmp_path: Path, **link) -> Path:
+    """Fig 5's config with these ``link`` settings, as ``mission.yaml`` in ``tmp_path``."""
+    config = tmp_path / "mission.yaml"
+    data = yaml.safe_load(FIG5.read_text())
+    data["link"] = link
+    config.write_text(yaml.safe_dump(data))
+    return config
+
+
 def stop(proc) -> int:
     if proc.poll() is None:
         proc.kill()
@@ -214,10 +223,7 @@ def test_a_video_file_camera_flies_until_it_runs_out_then_commanding_stops(tmp_p
     # vehicle runs free, so a companion starved of CPU for seconds misses targets and telemetry
     # (on a busy machine the vehicle then loitered, banked, and the video's level horizon no
     # longer matched); only what the file shows decides the outcome
-    config = tmp_path / "mission.yaml"
-    data = yaml.safe_load(FIG5.read_text())
-    data["link"] = {"stand_down_s": 600.0}
-    config.write_text(yaml.safe_dump(data))
+    config = fig5_with_link(tmp_path, stand_down_s=600.0)
     log = tmp_path / "companion.log"
     with running_vehicle(small_config(autopilot={"guided_timeout_s": 120.0}), speedup=1) as server:
         proc = companion(str(config), "--connect", "udpout:" + server.links[0].address.split(":", 1)[1],
@@ -248,10 +254,7 @@ def test_a_capped_lens_is_a_sick_camera_not_an_obstacle_and_the_companion_stands
     for _ in range(30):
         writer.write(np.zeros((480, 640, 3), np.uint8))
     writer.release()
-    config = tmp_path / "mission.yaml"
-    data = yaml.safe_load(FIG5.read_text())
-    data["link"] = {"stand_down_s": 2.0}
-    config.write_text(yaml.safe_dump(data))
+    config = fig5_with_link(tmp_path, stand_down_s=2.0)
     log = tmp_path / "companion.log"
     with running_vehicle(small_config(), speedup=1) as server:
         gcs = client_for(server)
