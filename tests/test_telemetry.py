@@ -227,6 +227,25 @@ def test_clock_estimates_rate_delay_and_now_from_round_trips():
     assert clock.now_s(arrival + 0.01) == pytest.approx(rate * (arrival + 0.01), abs=1e-6)
 
 
+def test_a_stopped_vehicle_clock_is_not_run_on_with_the_companions():
+    # GIVEN a vehicle whose clock stands at 0 (held until its camera client connects): one greeting
+    # stamped 0, then TIMESYNC answers every 0.25 s of companion time, each saying 0, 40 ms round trips
+    clock = VehicleClock()
+    clock.on_stamp(10.0, 0.0)
+    for k in range(1, 41):
+        sent = 10.0 + 0.25 * k
+        clock.on_round_trip(sent, sent + 0.04, 0.0)
+    # WHEN 10 s of companion time have passed
+    # THEN vehicle time is what the answers say plus at most the time since the newest and the
+    # one-way delay, not 10 s; the rate is not fitted from a clock that does not move
+    last_answer = 10.0 + 0.25 * 40 + 0.04
+    assert clock.now_s(last_answer + 0.1) == pytest.approx(0.1 + 0.02)
+    assert clock.rate == 1.0
+    # AND once it runs, its stamps carry vehicle time on as before
+    clock.on_stamp(last_answer + 0.2, 0.01)
+    assert clock.now_s(last_answer + 0.3) == pytest.approx(0.01 + 0.1 + 0.02)
+
+
 def test_clock_without_round_trips_counts_from_the_newest_stamp():
     clock = VehicleClock()
     assert clock.now_s(1.0) is None

@@ -17,7 +17,11 @@ v against (m1 + m2) / 2. Anchoring on the newest stamp rather than on an old rou
 keeps a small rate error from growing: the stamp is at most a telemetry period old
 while the link lives, and when the link dies every age grows at once, as it should.
 Without TIMESYNC answers d = 0 and rate = 1 (ages are then at least right relative to
-each other).
+each other). A TIMESYNC answer is also a stamp (the vehicle read its clock, the answer
+came one way back), and a stamp equal to the newest re-anchors it: while the vehicle's
+clock stands still (``sitl serve --hold-until-camera`` before the camera connects, a
+lockstep pause) the answers keep saying so, and vehicle time runs on at most one
+TIMESYNC period past it instead of with the companion's clock.
 
 Pure: the caller passes the companion's monotonic times.
 """
@@ -73,10 +77,13 @@ class VehicleClock:
             return
         self._trips.append(RoundTrip(sent_monotonic_s + 0.5 * rtt, vehicle_s, rtt))
         self._fit_rate()
+        self.on_stamp(received_monotonic_s, vehicle_s)  # read by the vehicle, then one way back: a stamp
 
     def on_stamp(self, received_monotonic_s: float, vehicle_s: float) -> None:
-        """A telemetry stamp received at this companion time."""
-        if self._newest_stamp_s is None or vehicle_s > self._newest_stamp_s:
+        """A telemetry stamp received at this companion time. One equal to the newest
+        re-anchors it: the vehicle's clock is stopped (a SITL held until the camera
+        connects, or paused), and vehicle time does not run on past what it says."""
+        if self._newest_stamp_s is None or vehicle_s >= self._newest_stamp_s:
             self._newest_stamp_s = vehicle_s
             self._newest_stamp_monotonic_s = received_monotonic_s
 
