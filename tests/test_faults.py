@@ -30,7 +30,6 @@ from companion.link import framing
 from sitl import cli
 from sitl.faults import (
     CLOCK_EXTRAPOLATION_MAX_S,
-    REORDER_HOLD_MAX_S,
     CameraFaults,
     FaultError,
     Faults,
@@ -38,11 +37,12 @@ from sitl.faults import (
     GroundStation,
     LinkFaults,
     MavlinkFaultProxy,
+    VehicleClock,
     _Direction,
     attitude_time_s,
 )
 from sitl.fly import fly
-from tests.mavlink_support import running_vehicle, small_config
+from tests.mavlink_support import HANG_S, running_vehicle, small_config, wait_for
 
 MAV = mavutil.mavlink
 ROOT = Path(__file__).resolve().parent.parent
@@ -73,23 +73,35 @@ class Bench:
         self.vehicle.close()
         self.companion.close()
 
-    def commands(self, n: int, batch: int = 50, final_quiet_s: float = 0.1) -> list[int]:
-        """Send n numbered datagrams companion -> vehicle in batches (socket buffers stay
-        far from full); the numbers that arrive, in order."""
+    def commands(self, n: int, batch: int = 50) -> list[int]:
+        """Send n numbered datagrams companion -> vehicle in batches, each once the proxy
+        has read the one before (no socket buffer fills, however the threads are
+        scheduled); the numbers that arrive, in order: all that the proxy's counters say
+        it delivers (each not lost, twice if duplicated; a held one goes out late)."""
         got: list[int] = []
         for start in range(0, n, batch):
             for i in range(start, min(n, start + batch)):
                 self.companion.sendto(b"cmd %d" % i, self.proxy_addr)
-            got += self._drain(self.vehicle)
-        return got + self._drain(self.vehicle, final_quiet_s)
+            sent = min(n, start + batch)
+            wait_for(lambda sent=sent: self.proxy.stats()["commands"]["received"] == sent, HANG_S,
+                     "the proxy to read the batch")
+            got += self._drain(self.vehicle, 0.0)
+        c = self.proxy.stats()["commands"]
+        while len(got) < c["received"] - c["lost"] + c["duplicated"]:
+            one = self._drain(self.vehicle, HANG_S, at_most=1)
+            assert one, "a datagram the proxy owes never came"
+            got += one
+        return got + self._drain(self.vehicle, 0.0)
 
-    def _drain(self, sock, quiet_s: float = 0.1) -> list[int]:
-        out = []
-        while select.select([sock], [], [], quiet_s)[0]:
+    def _drain(self, sock, wait_s: float, at_most: int | None = None) -> list[int]:
+        """What ``sock`` has (waiting up to ``wait_s`` for the first), up to ``at_most``."""
+        out: list[int] = []
+        while (at_most is None or len(out) < at_most) and select.select([sock], [], [], wait_s)[0]:
             data, addr = sock.recvfrom(65535)
             if sock is self.vehicle:
                 self.proxy_vehicle_side = addr
             out.append(int(data.split()[1]))
+            wait_s = 0.0
         return out
 
 
@@ -142,7 +154,7 @@ def test_duplication_rate_matches_and_copies_come_back_to_back(bench):
 def test_reordering_swaps_a_datagram_with_its_successor_at_the_configured_rate(bench):
     b = bench(commands=LinkFaults(reorder=0.2))
     n = 2000
-    got = b.commands(n, final_quiet_s=REORDER_HOLD_MAX_S + 0.5)  # the last one may be held, then sent alone
+    got = b.commands(n)  # the last one may be held, then sent alone after REORDER_HOLD_MAX_S
     # THEN nothing is lost, and each reordered datagram arrives right after the next one
     assert sorted(got) == list(range(n))
     swaps = sum(1 for i in range(len(got) - 1) if got[i] > got[i + 1])
@@ -170,33 +182,94 @@ def test_latency_is_vehicle_time_divided_by_the_speedup_without_stamps(bench):
 def test_telemetry_latency_is_measured_on_the_vehicle_clock_from_the_stamps(bench):
     # GIVEN a vehicle streaming ATTITUDE every 10 ms of vehicle time, at 4x (2.5 ms wall apart),
     # and 200 ms of latency (plus 0-40 ms jitter) on the telemetry
-    b = bench(telemetry=LinkFaults(latency_ms=200.0, jitter_ms=40.0), speedup=4.0)
+    latency_ms, jitter_ms, period_ms, n = 200.0, 40.0, 10, 200
+    b = bench(telemetry=LinkFaults(latency_ms=latency_ms, jitter_ms=jitter_ms), speedup=4.0)
     mav = MAV.MAVLink(None, 1, 1)
     b.companion.sendto(b"cmd 0", b.proxy_addr)  # the companion makes itself known
-    assert select.select([b.vehicle], [], [], 2.0)[0]
+    assert select.select([b.vehicle], [], [], HANG_S)[0]
     _, proxy_side = b.vehicle.recvfrom(100)
     lags_ms, stamps = [], []
     sent_ms = 0
-    for k in range(200):
-        sent_ms = 10 * k
+    # WHEN it streams until the n-th sample has come through (the stream goes on: the
+    # proxy's clock is the stamps, so a sample is due only once later ones have passed)
+    for k in range(1, n + 10 * n):  # from t = 10 ms: the proxy's clock is the vehicle's from a stamp past 0
+        if stamps and stamps[-1] >= period_ms * n:
+            break
+        sent_ms = period_ms * k
         b.vehicle.sendto(attitude_packet(mav, sent_ms), proxy_side)
         deadline = time.monotonic() + 0.0025
         while (left := deadline - time.monotonic()) > 0:
             if select.select([b.companion], [], [], left)[0]:
                 data, _ = b.companion.recvfrom(1000)
-                stamp_ms = attitude_time_s(data) * 1e3
+                stamp_ms = round(attitude_time_s(data) * 1e3)
                 stamps.append(stamp_ms)
                 lags_ms.append(sent_ms - stamp_ms)  # how far the vehicle clock is past the delivered sample
-    # THEN every sample arrives 200-240 ms of vehicle time late, give or take the 10 ms between stamps,
-    # the proxy clock's bounded run past the newest stamp (if this test's sender stalls) and 30 ms of
-    # scheduling slack; in order
-    steady = lags_ms[5:]
-    assert len(steady) > 100
-    assert min(steady) >= 200.0 - 10.0 - CLOCK_EXTRAPOLATION_MAX_S * 1e3
-    assert max(steady) <= 240.0 + 10.0 + 30.0
-    assert stamps == sorted(stamps)
-    age = b.proxy.stats()["telemetry_age_ms"]
-    assert 200.0 <= age["p50"] <= 240.0 + 10.0
+    # THEN every sample came, in order, none early on this sender's clock (which is at or
+    # past the newest stamp the proxy has seen, and the proxy's clock runs at most
+    # CLOCK_EXTRAPOLATION_MAX_S past that)
+    cap_ms = CLOCK_EXTRAPOLATION_MAX_S * 1e3
+    assert stamps == [period_ms * k for k in range(1, n + 1)]
+    assert min(lags_ms) >= latency_ms - cap_ms
+    # AND the vehicle-time age of each sample at delivery, as the proxy's clock measures it
+    # from the stamps it has read (so however late the threads run), is the latency plus
+    # the jitter: at least the latency; at most latency + jitter + two extrapolation caps
+    # (when admitted the clock is at most cap - period past the stamp; between two looks it
+    # moves at most one stamp and the cap); the median near latency + jitter / 2 (the median
+    # of ~190 uniform draws: +-7 ms is 5 sigma)
+    stats = b.proxy.stats()
+    assert stats["stamp_gap_max_ms"] == period_ms  # the proxy read every stamp
+    age = stats["telemetry_age_ms"]
+    assert age["samples"] >= n
+    assert age["min"] >= latency_ms
+    assert age["max"] <= latency_ms + jitter_ms + 2 * cap_ms
+    assert latency_ms + jitter_ms / 2 - 7.0 <= age["p50"] <= latency_ms + jitter_ms / 2 + 2 * cap_ms + 7.0
+
+
+def test_the_proxy_clock_runs_on_the_wall_until_the_first_stamp_then_restarts_there():
+    # GIVEN a proxy clock at 2x on a wall clock the test moves
+    wall = [100.0]
+    clock = VehicleClock(2.0, wall=lambda: wall[0])
+    # WHEN 3 s of wall time pass with no stamp (a vehicle held until its camera connects sends none)
+    wall[0] += 3.0
+    # THEN it has run 6 s, and a stamp of 0 (a held vehicle's) does not stop it; the first stamp
+    # past 0 sets it to that stamp (a jump back) and says by how much
+    assert clock.now() == pytest.approx(6.0)
+    assert clock.observe(0.0) == 0.0
+    wall[0] += 1.0
+    assert clock.now() == pytest.approx(8.0)
+    assert clock.observe(0.5) == pytest.approx(-7.5)
+    assert clock.now() == 0.5
+    # AND from then on it is the stamps: run on past the newest by at most the cap, never back
+    wall[0] += 1.0
+    assert clock.now() == pytest.approx(0.5 + CLOCK_EXTRAPOLATION_MAX_S)
+    assert clock.observe(0.51) == 0.0 and clock.observe(0.2) == 0.0
+    assert clock.now() == pytest.approx(0.5 + CLOCK_EXTRAPOLATION_MAX_S)
+
+
+def test_a_command_queued_before_the_first_stamp_keeps_the_delay_it_has_left(bench):
+    # GIVEN 200 ms of command latency at 1x, and a proxy that has run 1 s on the wall clock with no
+    # stamp (as before a held vehicle's clock starts)
+    b = bench(commands=LinkFaults(latency_ms=200.0), speedup=1.0)
+    b.companion.sendto(b"cmd 0", b.proxy_addr)
+    assert select.select([b.vehicle], [], [], HANG_S)[0]
+    _, proxy_side = b.vehicle.recvfrom(100)
+    time.sleep(1.0)  # not a timing: how far the proxy's clock has run when the vehicle's starts
+    # WHEN a command is queued, then the vehicle's clock starts and runs, one ATTITUDE per 10 ms,
+    # each sent once the proxy has read the one before
+    mav = MAV.MAVLink(None, 1, 1)
+    b.companion.sendto(b"cmd 1", b.proxy_addr)
+    wait_for(lambda: b.proxy.stats()["commands"]["received"] == 2, HANG_S, "the command at the proxy")
+    arrived_at_ms = None
+    for k in range(1, 300):
+        b.vehicle.sendto(attitude_packet(mav, 10 * k), proxy_side)
+        wait_for(lambda k=k: b.proxy.stats()["telemetry"]["received"] == k, HANG_S, "the stamp at the proxy")
+        if select.select([b.vehicle], [], [], 0)[0]:
+            arrived_at_ms = 10 * k
+            break
+    # THEN it arrives within its 200 ms on the vehicle's new clock (at most one stamp period late
+    # to this test's look), not 200 ms after the 1 s the proxy's clock had run on the wall
+    assert arrived_at_ms is not None and arrived_at_ms <= 200 + 10
+    assert b.vehicle.recvfrom(100)[0] == b"cmd 1"
 
 
 def test_the_fault_draws_are_determined_by_the_seed_and_the_arrival_order():
@@ -266,7 +339,7 @@ def test_camera_proxy_drops_freezes_and_misstamps_frames_as_configured():
 # --------------------------------------------------------------------------- the ground station
 
 
-def attitude_rate_hz(conn, vehicle_s: float, timeout_s: float = 20.0) -> float:
+def attitude_rate_hz(conn, vehicle_s: float, timeout_s: float = HANG_S) -> float:
     """ATTITUDE messages per second of vehicle time over the next ``vehicle_s`` seconds of it."""
     stamps = []
     deadline = time.monotonic() + timeout_s
@@ -285,7 +358,7 @@ def test_a_ground_station_on_the_same_port_replaces_the_companions_rates():
         host_port = server.links[0].address.split(":", 1)[1]
         conn = mavutil.mavlink_connection("udpout:" + host_port, source_system=254, source_component=191)
         conn.mav.heartbeat_send(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert conn.wait_heartbeat(timeout=5.0) is not None
+        assert conn.wait_heartbeat(timeout=HANG_S) is not None
         conn.mav.command_long_send(1, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0, MAV.MAVLINK_MSG_ID_ATTITUDE,
                                    25_000, 0, 0, 0, 0, 0)
         assert attitude_rate_hz(conn, 2.0) == pytest.approx(40.0, rel=0.1)
@@ -378,16 +451,12 @@ FLIGHT_TIMEOUT_S = 180.0
 """Wall-clock bound of one closed-loop flight: a hang, not a speed target."""
 CLOSED_LOOP_SPEEDUP = 1.0
 """Free-running pace of the closed-loop cells: at 4x, with other work on a 2-core
-machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %. Free running,
-the companion's start-up (from its first MAVLink message, which starts the vehicle
-clock, to its camera connecting) is flown in vehicle time at this pace, and on a busy
-machine it is long: at load 10-15 on 2 cores, 18.7 vehicle s at 2x to "vehicle found",
-then no frame for 5 s, so it stood down before the first cylinder (met 16-17 s in) and
-the aircraft hit it; at 1x the same start-up cost 13 vehicle s, control was taken at
-16.6 s and the flight passed with 10.2 m. 1x halves what the load costs in vehicle
-time; it does not remove it. That takes holding the vehicle clock (``sitl serve
---hold-until-client``) until the companion's camera connects, with the fault proxy's
-clock (sitl.faults.VehicleClock) restarting at the first vehicle stamp."""
+machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %. The companion's
+start-up costs no vehicle time: ``sitl fly --no-lockstep`` holds the vehicle clock at 0
+until the companion's camera connects (``sitl serve --hold-until-camera``), and the fault
+proxy's clock restarts at the vehicle's first stamp, so a slow start (at load 10-15 on 2
+cores it was 13-19 vehicle s before, and the aircraft met the first cylinder, 16-17 s
+in, with the companion standing down) no longer changes the flight."""
 
 
 FREE_RUNNING_CAMERA = {"width_px": 320, "height_px": 240}
@@ -411,11 +480,18 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
     result = fly(short_fig5(tmp_path, camera=FREE_RUNNING_CAMERA), tmp_path / "out", lockstep=False,
                  speedup=CLOSED_LOOP_SPEEDUP, timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
-    # THEN the faults were applied as asked (the measured telemetry age is the latency)
-    assert s["faults"]["telemetry"]["latency_ms"] == 200.0
-    assert s["faults"]["measured"]["link"]["telemetry"]["lost"] > 0
-    # AND no collision, every waypoint
     assert result["problems"] == []
+    # THEN the faults were applied as asked: 10 % lost, and every ATTITUDE the companion got was
+    # 200 ms of vehicle time old, measured on the proxy's clock from the stamps (at most two
+    # extrapolation caps more: see the bench test above), whatever the machine's load did
+    link = s["faults"]["measured"]["link"]
+    assert s["faults"]["telemetry"]["latency_ms"] == 200.0
+    for direction in ("telemetry", "commands"):
+        lo, hi = binomial_bounds(link[direction]["received"], 0.1)
+        assert lo <= link[direction]["lost"] <= hi
+    age = link["telemetry_age_ms"]
+    assert 200.0 <= age["min"] and age["max"] <= 200.0 + 2 * CLOCK_EXTRAPOLATION_MAX_S * 1e3, link
+    # AND no collision, every waypoint
     assert_not_starved(s)
     assert not s["collided"]
     assert s["waypoints_reached"] == s["waypoints_total"]
