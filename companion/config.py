@@ -266,8 +266,31 @@ class Navigation(_Model):
     )
     preempt_width_ratio: Num = Field(
         1.5, ge=1.0, le=10.0,
-        description="A new threat takes over from a visible target only if it looks this many times wider "
-        "(an unseen target yields to any threat), dimensionless",
+        description="Without ranges (neither the new threat nor the visible target has a nearest-point range, "
+        "or only the target has one) a new threat takes over only if it looks this many times wider (an "
+        "unseen target yields to any threat), dimensionless",
+    )
+    preempt_range_sigma: Num = Field(
+        2.0, ge=0.0, le=10.0,
+        description="With both ranged, a new threat takes over from a visible target only if its range plus "
+        "this many 1-sigmas (and preempt_range_margin_m) is below the target's range minus as many: "
+        "credibly nearer, dimensionless",
+    )
+    preempt_range_margin_m: Num = Field(
+        10.0, ge=0.0, le=1000.0,
+        description="How much nearer than the target (beyond the sigmas) a ranged threat must be to take over; "
+        "also keeps two obstacles at about the same range from trading places every frame, m",
+    )
+    side_memory_s: Num = Field(
+        10.0, gt=0.0, le=600.0,
+        description="An obstacle avoided is remembered with the side it was kept on for this long after it was "
+        "last the target: no transition takes it (by track id, or by the place the brain put it in the "
+        "world) on the other side meanwhile, s",
+    )
+    side_memory_gate_deg: Num = Field(
+        5.0, ge=0.0, le=45.0,
+        description="A remembered obstacle's place counts as inside another observation when its bearing is "
+        "within the observation's extent widened by this (placement error), deg",
     )
 
     wall_corner_gap_deg: Num = Field(
@@ -301,6 +324,10 @@ class Navigation(_Model):
     @property
     def wall_corner_gap_rad(self) -> float:
         return math.radians(self.wall_corner_gap_deg)
+
+    @property
+    def side_memory_gate_rad(self) -> float:
+        return math.radians(self.side_memory_gate_deg)
 
 
 class Sensor(_Model):

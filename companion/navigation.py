@@ -160,6 +160,20 @@ class Transition(NamedTuple):
     events: tuple[str, ...]
 
 
+class Passed(NamedTuple):
+    """An obstacle avoided recently and the side it was kept on, seen from the aircraft now
+    (:class:`SideMemory`; module docstring, "Side memory")."""
+
+    track_id: int
+    side: int
+    bearing_rad: float | None
+    """Bearing from the nose of the point the brain placed on it (:func:`obstacle_point`),
+    while that point is ahead (within a quarter turn of the nose) and within the detection
+    range; None otherwise, or never placed: then it is recognised by its track id only."""
+    range_m: float | None
+    """Range of that point (None with ``bearing_rad``)."""
+
+
 class WaypointPassed(NamedTuple):
     """A waypoint whose half-plane the aircraft crossed (:func:`sequence_waypoints`)."""
 
@@ -271,6 +285,90 @@ def threatens(ob: ObstacleObservation, directions_rad: tuple[float, ...], margin
     return any(lo <= d <= hi for d in directions_rad)
 
 
+def nearest_range(ob: ObstacleObservation) -> tuple[float, float] | None:
+    """(range, 1-sigma) of the obstacle's nearest point when the sensor measured it (the
+    camera's tracked ``range_m``); None otherwise. The geometric sensor gives edge ranges,
+    not the nearest point, so for it width stays the proxy (module docstring, "Priority")."""
+    r, sigma = ob.range_m, ob.range_sigma_m
+    if r is None or sigma is None or not (math.isfinite(r) and math.isfinite(sigma)) or r < 0.0:
+        return None
+    return r, sigma
+
+
+def credibly_nearer(a: ObstacleObservation, b: ObstacleObservation, nav: Navigation) -> bool:
+    """Are both ranged and ``a`` nearer than ``b`` beyond doubt: r_a + k sigma_a + margin <
+    r_b - k sigma_b (k = ``preempt_range_sigma``, margin ``preempt_range_margin_m``)?"""
+    ra, rb = nearest_range(a), nearest_range(b)
+    if ra is None or rb is None:
+        return False
+    k = nav.preempt_range_sigma
+    return ra[0] + k * ra[1] + nav.preempt_range_margin_m < rb[0] - k * rb[1]
+
+
+def preempts(new: ObstacleObservation, current: ObstacleObservation, nav: Navigation) -> bool:
+    """Does a new threat take over from the visible target (module docstring, "Priority")?
+    A ranged threat only if credibly nearer (never from an unranged target: that may be
+    near, its foot below the view); an unranged one, which may be near, by width."""
+    if nearest_range(new) is not None:
+        return credibly_nearer(new, current, nav)
+    return width_rad(new) > nav.preempt_width_ratio * width_rad(current)
+
+
+def first_threat(threats: Sequence[ObstacleObservation], nav: Navigation) -> ObstacleObservation:
+    """Of several new threats, the one taken: the widest, unless ranged threats are credibly
+    nearer than it; then the nearest of those."""
+    widest = max(threats, key=width_rad)
+    nearer = [ob for ob in threats if credibly_nearer(ob, widest, nav)]
+    return min(nearer, key=lambda ob: ob.range_m or 0.0) if nearer else widest
+
+
+def remembered(ob: ObstacleObservation, passed: Sequence[Passed], gate_rad: float) -> Passed | None:
+    """The recently avoided obstacle that decides ``ob``'s side (module docstring, "Side
+    memory"): the one with its track id, else the nearest whose placed point lies inside
+    its extent widened by ``gate_rad`` (the same obstacle re-identified, or one in front of
+    or behind it: passing ``ob`` on the other side would cross it). None: no constraint."""
+    best = None
+    for p in passed:
+        if p.track_id == ob.track_id:
+            return p
+        if p.bearing_rad is None or p.range_m is None:
+            continue
+        if ob.left_bearing_rad - gate_rad <= p.bearing_rad <= ob.right_bearing_rad + gate_rad and (
+                best is None or best.range_m is None or p.range_m < best.range_m):
+            best = p
+    return best
+
+
+def obstacle_point(ob: ObstacleObservation, side: int) -> tuple[float, float] | None:
+    """(bearing, range) of a point on the obstacle, for the side memory: a cylinder seen
+    whole, its centre (eqs (4)-(5): rho = t / cos(h) from the tangent range t, or
+    rho = r_n / (1 - sin h) from the nearest point's, h its half-width); a cylinder with
+    one edge clipped, its guided tangent point if that edge has a range; a wall, the point
+    of its foot line at the guided edge, else that edge's own range. None without a range."""
+    edge = guided_edge_rad(ob, side)
+    edge_clipped = ob.left_clipped if side > 0 else ob.right_clipped
+    edge_range = ob.left_range_m if side > 0 else ob.right_range_m
+    point: tuple[float, float | None] | None = None
+    if ob.kind is ObstacleKind.CYLINDER:
+        half = 0.5 * width_rad(ob)
+        if not (ob.left_clipped or ob.right_clipped) and 0.0 < half < 0.5 * math.pi:
+            mid = 0.5 * (ob.left_bearing_rad + ob.right_bearing_rad)
+            tangent = [r for r in (ob.left_range_m, ob.right_range_m) if r is not None]
+            near = nearest_range(ob)
+            if tangent:
+                point = (mid, sum(tangent) / len(tangent) / math.cos(half))
+            elif near is not None:
+                point = (mid, near[0] / (1.0 - math.sin(half)))
+        elif not edge_clipped:
+            point = (edge, edge_range)
+    else:
+        foot_range = ob.foot.range_at(edge) if ob.foot is not None else None
+        point = (edge, foot_range if foot_range is not None else None if edge_clipped else edge_range)
+    if point is None or point[1] is None or not (math.isfinite(point[0]) and math.isfinite(point[1])):
+        return None
+    return (point[0], point[1]) if point[1] > 0.0 else None
+
+
 def choose_side(ob: ObstacleObservation, end_radius_m: float = 0.0) -> int:
     """+1: pass with the obstacle on the right (guide its left edge), -1: the mirror.
 
@@ -366,7 +464,8 @@ def end_tangent(
 
 def continuing_wall(
     obstacles: tuple[ObstacleObservation, ...], target: Target, followed_edge_rad: float, gap_rad: float,
-    threat_directions: tuple[float, ...], margin_rad: float,
+    threat_directions: tuple[float, ...], margin_rad: float, passed: Sequence[Passed] = (),
+    memory_gate_rad: float = 0.0,
 ) -> ObstacleObservation | None:
     """Another wall that continues the followed one on the passing side (module docstring):
     it runs past the followed edge on that side (within ``gap_rad``) and either reaches the
@@ -374,12 +473,17 @@ def continuing_wall(
     wholly beyond it and threatens (the next face of a concave corner, seen ahead before
     the corner itself is in range). Of several, the one reaching farthest on that side.
     None when the followed edge is behind the beam (a rounded end left behind): what lies
-    ahead does not continue it."""
+    ahead does not continue it. A wall that a recently avoided obstacle (``passed``, by
+    track id or placed point: :func:`remembered`) puts on the other side never continues
+    it: that is an obstacle being passed the other way, not the followed wall's next face."""
     if abs(followed_edge_rad) > 0.5 * math.pi:
         return None
     best = None
     for ob in obstacles:
         if ob.kind is not ObstacleKind.WALL or ob.track_id == target.track_id:
+            continue
+        memo = remembered(ob, passed, memory_gate_rad)
+        if memo is not None and memo.side != target.side:
             continue
         # Bearings mirrored so that the passing side is always "less than the edge".
         near, far = (ob.left_bearing_rad, ob.right_bearing_rad) if target.side > 0 else (
@@ -576,6 +680,61 @@ class EndRounder:
         return roll, edge
 
 
+@dataclass(slots=True)
+class _Avoided:
+    """One obstacle of the side memory: its side, when it was last the target, and the
+    point placed on it in the world frame (None until it had a range)."""
+
+    side: int
+    last_target_s: float
+    north_m: float | None = None
+    east_m: float | None = None
+
+
+class SideMemory:
+    """The obstacles avoided recently and the side each was kept on (module docstring,
+    "Side memory"): noted every step one is the target, placed in the world when its
+    observation gives a point on it (:func:`obstacle_point`, or the wall end being rounded),
+    forgotten ``navigation.side_memory_s`` after it was last the target."""
+
+    def __init__(self, config: MissionConfig):
+        self._hold_s = config.navigation.side_memory_s
+        self._r_det_m = config.sensor.detection_range_m
+        self._avoided: dict[int, _Avoided] = {}
+
+    def note(self, state: VehicleState, target: Target, ob: ObstacleObservation | None,
+             end: WallEnd | None) -> None:
+        """The target this step, with its observation in this frame (None: unseen) and the
+        real end being rounded (its placed point stands for the obstacle)."""
+        entry = self._avoided.setdefault(target.track_id, _Avoided(target.side, state.time_s))
+        entry.side, entry.last_target_s = target.side, state.time_s
+        north = east = None
+        if end is not None:
+            north, east = end.north_m, end.east_m
+        elif ob is not None and (point := obstacle_point(ob, target.side)) is not None:
+            lam = state.heading_rad + point[0]
+            north, east = state.north_m + point[1] * math.cos(lam), state.east_m + point[1] * math.sin(lam)
+        if north is not None and east is not None and math.isfinite(north) and math.isfinite(east):
+            entry.north_m, entry.east_m = north, east
+
+    def seen_from(self, state: VehicleState) -> tuple[Passed, ...]:
+        """The obstacles remembered now, their placed points seen from the aircraft (a point
+        behind the beam or beyond the detection range gives no bearing)."""
+        t = state.time_s
+        for track_id in [k for k, a in self._avoided.items() if not t - a.last_target_s <= self._hold_s]:
+            del self._avoided[track_id]
+        out = []
+        for track_id, a in self._avoided.items():
+            bearing = rng = None
+            if a.north_m is not None and a.east_m is not None:
+                dn, de = a.north_m - state.north_m, a.east_m - state.east_m
+                eta, rho = gd.wrap_pi(math.atan2(de, dn) - state.heading_rad), math.hypot(dn, de)
+                if abs(eta) <= 0.5 * math.pi and rho <= self._r_det_m:
+                    bearing, rng = eta, rho
+            out.append(Passed(track_id, a.side, bearing, rng))
+        return tuple(out)
+
+
 class Brain:
     """Mode manager + guidance: measurements and vehicle state in, roll setpoint out.
 
@@ -603,6 +762,8 @@ class Brain:
         """The last waypoint was reported unreachable (said once; the obstacle is orbited)."""
         self._ends = EndRounder(config)
         """The wall target's real end being rounded, once its guided edge was seen to be one."""
+        self._memory = SideMemory(config)
+        """The obstacles avoided recently and their sides."""
 
     @property
     def mission_complete(self) -> bool:
@@ -670,7 +831,7 @@ class Brain:
         self.mode, self.target, target_ob, mode_events = transition(
             self.mode, self.target, obstacles, state.time_s, (0.0, course_rel),
             (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav, followed,
-            self._ends.radius_m,
+            self._ends.radius_m, self._memory.seen_from(state),
         )
         events.extend(mode_events)
         if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
@@ -688,6 +849,7 @@ class Brain:
             eta_d = side * (g.eta_d_wall_rad if self.target.kind is ObstacleKind.WALL else g.eta_d_cylinder_rad)
             if raw_ob is not None:
                 self._ends.place(state, raw_ob, side, events)
+            self._memory.note(state, self.target, raw_ob, self._ends.end)
             if self._ends.end is not None:
                 eta_d = side * g.eta_d_cylinder_rad
                 roll, eta_hat = self._ends.round(state, side, eta_d, self._avoid)
@@ -781,6 +943,7 @@ def transition(
     nav: Navigation,
     followed_edge_rad: float | None = None,
     end_radius_m: float = 0.0,
+    passed: Sequence[Passed] = (),
 ) -> Transition:
     """The mode manager's one transition function (module docstring): the new mode, the
     new target, the target's observation in this frame (each ranged real end widened by
@@ -791,6 +954,8 @@ def transition(
     ``end_radius_m``: R_e, the circle a wall's real end is rounded at (0: ends not widened):
     the threat, exit and width tests see each ranged real end with it (:func:`widen_real_ends`),
     and the side of an end-on wall is chosen with it (:func:`choose_side`).
+    ``passed``: the obstacles avoided recently, with their sides, seen from here (the side
+    memory, :class:`SideMemory`): an obstacle one of them covers is taken on its side only.
     """
     raw = obstacles
     if end_radius_m > 0.0:
@@ -802,7 +967,7 @@ def transition(
         # Before the exit and lost tests: a corner's next face blocks the way the followed
         # face may already leave clear, and a new id may stand for the wall just lost.
         nxt = continuing_wall(obstacles, target, followed_edge_rad, nav.wall_corner_gap_rad, threat_directions,
-                              nav.avoid_enter_margin_rad)
+                              nav.avoid_enter_margin_rad, passed, nav.side_memory_gate_rad)
         if nxt is not None:
             events.append(
                 f"obstacle {target.track_id} -> obstacle {nxt.track_id}: a wall continuing past the followed edge "
@@ -814,31 +979,44 @@ def transition(
     if target is not None:
         current = next((ob for ob in obstacles if ob.track_id == target.track_id), None)
         if current is not None:
-            target = Target(target.track_id, target.kind, target.side, time_s)
+            flipped = current.kind is not target.kind
+            target = Target(target.track_id, current.kind, target.side, time_s)  # the mode follows the kind
             if (clear_of(current, target.side, clear_directions, nav.avoid_exit_margin_rad)
                     and not threatens(current, threat_directions, nav.avoid_enter_margin_rad)):
                 events.append(f"{mode.name} -> {path_mode.name}: way clear of obstacle {target.track_id}")
                 target, current = None, None
+            elif flipped:
+                events.append(
+                    f"obstacle {target.track_id} now seen as a {current.kind.value}: {mode.name} -> "
+                    f"{_mode_for(current.kind).name}, keeping it on the {'right' if target.side > 0 else 'left'}"
+                )
         elif time_s - target.last_seen_s > nav.target_lost_s:
             events.append(f"{mode.name} -> {path_mode.name}: obstacle {target.track_id} lost")
             target = None
 
     threats = [ob for ob in obstacles if threatens(ob, threat_directions, nav.avoid_enter_margin_rad)]
     if threats:
-        widest = max(threats, key=width_rad)
-        if target is None or current is None or (
-            widest.track_id != target.track_id and width_rad(widest) > nav.preempt_width_ratio * width_rad(current)
-        ):
-            side = choose_side(next(ob for ob in raw if ob.track_id == widest.track_id), end_radius_m)
-            new_mode = Mode.FOLLOW_WALL if widest.kind is ObstacleKind.WALL else Mode.AVOID_CYLINDER
+        first = first_threat(threats, nav)
+        if target is None or current is None or (first.track_id != target.track_id and preempts(first, current, nav)):
+            seen = next(ob for ob in raw if ob.track_id == first.track_id)
+            memo = remembered(seen, passed, nav.side_memory_gate_rad)
+            side = memo.side if memo is not None else choose_side(seen, end_radius_m)
+            why = ""
+            if memo is not None:
+                why = " (the side it was passed on)" if memo.track_id == first.track_id else (
+                    f" (the side obstacle {memo.track_id}, there, was passed on)")
+            new_mode = _mode_for(first.kind)
             unseen = " (unseen)" if target is not None and current is None else ""
             events.append(
                 f"{mode.name if target is None else 'obstacle ' + str(target.track_id) + unseen} -> "
-                f"{new_mode.name}: obstacle {widest.track_id} ({widest.kind.value}) threatens, keeping it on the "
-                f"{'right' if side > 0 else 'left'}"
+                f"{new_mode.name}: obstacle {first.track_id} ({first.kind.value}) threatens, keeping it on the "
+                f"{'right' if side > 0 else 'left'}{why}"
             )
-            return Transition(new_mode, Target(widest.track_id, widest.kind, side, time_s), widest, tuple(events))
+            return Transition(new_mode, Target(first.track_id, first.kind, side, time_s), first, tuple(events))
     if target is None:
         return Transition(path_mode, None, None, tuple(events))
-    new_mode = Mode.FOLLOW_WALL if target.kind is ObstacleKind.WALL else Mode.AVOID_CYLINDER
-    return Transition(new_mode, target, current, tuple(events))
+    return Transition(_mode_for(target.kind), target, current, tuple(events))
+
+
+def _mode_for(kind: ObstacleKind) -> Mode:
+    return Mode.FOLLOW_WALL if kind is ObstacleKind.WALL else Mode.AVOID_CYLINDER

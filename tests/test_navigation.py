@@ -3,6 +3,7 @@
 Expected values come from the geometry of the situation, not from the code.
 """
 
+import dataclasses
 import math
 
 import pytest
@@ -12,13 +13,21 @@ from companion.messages import Measurement, ObstacleKind, ObstacleObservation, V
 from companion.navigation import (
     Brain,
     Mode,
+    Passed,
+    SideMemory,
+    Target,
     choose_side,
     clear_of,
+    first_threat,
     line_course_rad,
+    obstacle_point,
     orbit_course_rad,
     passed_half_plane,
+    preempts,
     sequence_waypoints,
     threatens,
+    transition,
+    width_rad,
 )
 
 D = math.radians
@@ -314,3 +323,169 @@ def test_every_setpoint_is_finite_and_within_the_roll_limit(law, steps):
         # THEN the one output the autopilot gets is always a finite roll inside its limit
         assert math.isfinite(out.setpoint.roll_rad)
         assert abs(out.setpoint.roll_rad) <= limit + 1e-12
+
+
+# ----------------------------------------------------------------------------- misclassification
+# Priority by range, side memory and kind flips (module docstring, "Priority", "Side
+# memory"): the brain stays safe when the camera gets a range or a kind wrong. The
+# situations are those of the textured demo mission's collision (issue 8).
+
+NAV = config().navigation
+
+
+def seen_cylinder(track, aircraft, centre, radius, *, ranged=True, kind=ObstacleKind.CYLINDER, fov_deg=45.0):
+    """A cylinder as the camera reports it from ``aircraft`` (n, e, psi_deg): edges eta -/+
+    asin(R/rho) clipped to the field of view, eqs (4)-(5), and its nearest point rho - R
+    (1-sigma 1 m) when ``ranged``."""
+    n, e, psi = aircraft
+    dn, de = centre[0] - n, centre[1] - e
+    rho = math.hypot(dn, de)
+    eta = math.degrees(math.atan2(de, dn)) - psi
+    half = math.degrees(math.asin(radius / rho))
+    left, right = max(eta - half, -fov_deg), min(eta + half, fov_deg)
+    return ObstacleObservation(
+        track, kind, D(left), D(right), left_clipped=eta - half < -fov_deg, right_clipped=eta + half > fov_deg,
+        wall_relative_heading_rad=0.0 if kind is ObstacleKind.WALL else None,
+        range_m=rho - radius if ranged else None, range_sigma_m=1.0 if ranged else None)
+
+
+def test_a_far_wide_wall_with_a_range_does_not_preempt_a_near_cylinder():
+    # GIVEN cylinder 13 avoided, its nearest point 47 m away (sigma 2 m), 15 deg wide
+    near = cyl(13, -20, -5, range_m=47.0, range_sigma_m=2.0)
+    target = Target(13, ObstacleKind.CYLINDER, -1, 0.0)
+    # WHEN a wall 33 deg wide across the nose is reported at 89 m (its foot misread: it is
+    # hundreds of metres away), more than preempt_width_ratio (1.5) times wider
+    far = wall(14, -4, 29, 60, range_m=89.0, range_sigma_m=1.0)
+    assert width_rad(far) > NAV.preempt_width_ratio * width_rad(near)
+    out = transition(Mode.AVOID_CYLINDER, target, (near, far), 0.1, (0.0,), (0.0,), False, NAV)
+    # THEN the cylinder stays the target: 89 + 2 x 1 + 10 m is not below 47 - 2 x 2 m
+    assert out.target == Target(13, ObstacleKind.CYLINDER, -1, 0.1) and out.mode is Mode.AVOID_CYLINDER
+    # AND a threat credibly nearer does take over, however narrow: 20 + 2 + 10 < 43
+    close = cyl(15, -2, 3, range_m=20.0, range_sigma_m=1.0)
+    out = transition(Mode.AVOID_CYLINDER, target, (near, close), 0.1, (0.0,), (0.0,), False, NAV)
+    assert out.target is not None and out.target.track_id == 15
+    # BUT one nearer only within the sigmas and the margin does not: 36 + 2 + 10 > 43
+    out = transition(Mode.AVOID_CYLINDER, target, (near, cyl(15, -2, 30, range_m=36.0, range_sigma_m=1.0)), 0.1,
+                     (0.0,), (0.0,), False, NAV)
+    assert out.target is not None and out.target.track_id == 13
+
+
+def test_a_ranged_wall_does_not_preempt_an_unranged_cylinder_clipped_by_the_border():
+    # GIVEN the demo's near cylinder seen clipped at the image border, 9 deg wide, with no
+    # range (its foot below the view: it may be very near) and the far wall with a range
+    near = cyl(13, -48, -39, left_clipped=True)
+    far = wall(14, -4, 29, 60, range_m=89.0, range_sigma_m=1.0)
+    target = Target(13, ObstacleKind.CYLINDER, -1, 0.0)
+    out = transition(Mode.AVOID_CYLINDER, target, (near, far), 0.1, (0.0,), (D(-30),), False, NAV)
+    # THEN the cylinder stays the target (a range does not show the wall nearer than it)
+    assert out.target is not None and out.target.track_id == 13
+    # WHILE an unranged threat that wide (as near as the cylinder, for all the brain knows)
+    # takes over by width, as without ranges
+    out = transition(Mode.AVOID_CYLINDER, target, (near, wall(14, -4, 29, 60)), 0.1, (0.0,), (D(-30),), False, NAV)
+    assert out.target is not None and out.target.track_id == 14
+
+
+def test_of_new_threats_a_credibly_nearer_one_is_taken_before_a_wider_one():
+    # GIVEN no target and two threats: a wall 40 deg wide at 85 m, a cylinder 10 deg wide at 30 m
+    threats = (wall(1, -20, 20, 60, range_m=85.0, range_sigma_m=2.0), cyl(2, -5, 5, range_m=30.0, range_sigma_m=2.0))
+    assert first_threat(threats, NAV).track_id == 2
+    # AND without ranges the widest, as before
+    assert first_threat((wall(1, -20, 20, 60), cyl(2, -5, 5)), NAV).track_id == 1
+    assert preempts(cyl(2, -5, 5), cyl(1, -2, 2), NAV) and not preempts(cyl(2, -5, 5), cyl(1, -4, 4), NAV)
+
+
+def test_a_recently_avoided_obstacle_is_never_attached_on_the_other_side_as_a_continuing_wall():
+    # GIVEN wall 14 followed on the right (guided on its left edge, at -10 deg) and
+    # obstacle 13, avoided a moment ago keeping it on the LEFT, now seen as a wall that
+    # reaches the followed edge and runs on left of it: to continuing_wall a corner
+    followed = wall(14, -10, 20, 0)
+    back = wall(13, -44, -9, 0, left_clipped=True)
+    target = Target(14, ObstacleKind.WALL, 1, 0.0)
+    plain = transition(Mode.FOLLOW_WALL, target, (followed, back), 0.1, (0.0,), (0.0,), False, NAV, D(-10))
+    assert plain.target is not None and (plain.target.track_id, plain.target.side) == (13, 1)
+    # WHEN the side memory says 13 was kept on the left
+    passed = (Passed(13, -1, None, None),)
+    out = transition(Mode.FOLLOW_WALL, target, (followed, back), 0.1, (0.0,), (0.0,), False, NAV, D(-10),
+                     passed=passed)
+    # THEN it is not taken for the followed wall's next face on the right
+    assert out.target == Target(14, ObstacleKind.WALL, 1, 0.1)
+    # AND when it threatens with wall 14 out of view, it is taken on the left, as it was passed
+    out = transition(Mode.FOLLOW_WALL, target, (wall(13, -30, 5, 0, left_clipped=True),), 0.2, (0.0,), (0.0,),
+                     False, NAV, D(-10), passed=passed)
+    assert out.target is not None and (out.target.track_id, out.target.side) == (13, -1)
+    assert any("keeping it on the left (the side it was passed on)" in e for e in out.events)
+
+
+def test_a_placed_obstacle_keeps_its_side_under_a_new_track_id_and_kind():
+    # GIVEN a cylinder of 15 m radius at (100, 20) approached from the origin heading
+    # north, ranged: it is passed on the right (its left edge nearer the nose), side +1
+    brain = Brain(config())
+    centre, radius = (100.0, 20.0), 15.0
+    out = brain.step(state(0.0), Measurement(0.0, (seen_cylinder(3, (0, 0, 0), centre, radius),)))
+    assert out.target_id == 3 and brain.target is not None and brain.target.side == 1
+    # WHEN the tracker loses it (target_lost_s) and, 2 s on and 30 m nearer, sees a "wall"
+    # with a new id covering the same bearings, whose vanishing point puts it on the left
+    lost_s = brain.config.navigation.target_lost_s + 0.1
+    brain.step(state(lost_s, n=10.0), Measurement(lost_s))
+    assert brain.target is None
+    pose = (30.0, 0.0, 0.0)
+    ghost = dataclasses.replace(seen_cylinder(9, pose, centre, radius, kind=ObstacleKind.WALL),
+                                wall_relative_heading_rad=D(-60.0))
+    assert choose_side(ghost) == -1
+    out = brain.step(state(2.0, n=30.0), Measurement(2.0, (ghost,)))
+    # THEN it is taken on the right: the brain put the cylinder's centre there (its bearing
+    # from here is inside the ghost's extent), and passing it on the left would cross it
+    assert out.target_id == 9 and brain.target.side == 1 and out.mode is Mode.FOLLOW_WALL
+    assert any("the side obstacle 3, there, was passed on" in e for e in out.events)
+    # AND once side_memory_s has passed since it was last the target, the ghost's own side holds
+    brain = Brain(config())
+    brain.step(state(0.0), Measurement(0.0, (seen_cylinder(3, (0, 0, 0), centre, radius),)))
+    later = brain.config.navigation.side_memory_s + 0.5
+    brain.step(state(lost_s, n=10.0), Measurement(lost_s))
+    brain.step(state(later, n=30.0), Measurement(later, (ghost,)))
+    assert brain.target is not None and brain.target.side == -1
+
+
+def test_the_side_memory_places_a_cylinder_at_its_centre_and_sees_it_from_the_aircraft():
+    # GIVEN a cylinder R = 20 m whose centre is 100 m dead ahead: h = asin(0.2), rho - R = 80 m
+    ob = seen_cylinder(1, (0, 0, 0), (100.0, 0.0), 20.0)
+    bearing, rng = obstacle_point(ob, 1)
+    # THEN the point is the centre: rho = (rho - R) / (1 - sin h)
+    assert bearing == pytest.approx(0.0, abs=1e-12) and rng == pytest.approx(100.0)
+    # AND from the geometric sensor's tangent range t = sqrt(rho^2 - R^2): rho = t / cos h
+    exact = dataclasses.replace(ob, range_m=None, range_sigma_m=None, left_range_m=math.sqrt(100.0**2 - 400.0),
+                                right_range_m=math.sqrt(100.0**2 - 400.0))
+    assert obstacle_point(exact, -1)[1] == pytest.approx(100.0)
+    # AND with no range, or clipped with no edge range, there is no point
+    assert obstacle_point(cyl(1, -5, 5), 1) is None
+    assert obstacle_point(cyl(1, -45, 5, left_clipped=True, range_m=30.0, range_sigma_m=1.0), 1) is None
+    # WHEN remembered, seen from (20, 30) heading north: the centre at atan2(-30, 80) and
+    # hypot(80, 30); behind the beam or beyond r_det: no bearing
+    memory = SideMemory(config())
+    memory.note(state(0.0), Target(1, ObstacleKind.CYLINDER, 1, 0.0), ob, None)
+    (seen,) = memory.seen_from(state(1.0, n=20.0, e=30.0))
+    assert seen.bearing_rad == pytest.approx(math.atan2(-30.0, 80.0)) and seen.range_m == pytest.approx(
+        math.hypot(80.0, 30.0))
+    assert seen.track_id == 1 and seen.side == 1
+    assert memory.seen_from(state(1.0, n=150.0))[0].bearing_rad is None  # passed: behind
+    assert memory.seen_from(state(1.0, n=-10.0))[0].bearing_rad is None  # 110 m > r_det 100 m
+    assert memory.seen_from(state(NAV.side_memory_s + 0.1)) == ()  # forgotten
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_a_target_whose_kind_flips_keeps_its_side_and_the_mode_follows_the_kind(side):
+    # GIVEN cylinder 7 avoided on the side its edge nearer the nose gives
+    brain = Brain(config())
+    first = brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20) if side > 0 else cyl(7, -20, 5),)))
+    assert brain.target is not None and brain.target.side == side
+    # WHEN the same track is reported a wall, whose vanishing point alone would give the other side
+    flipped = wall(7, -5, 20, -60 * side) if side > 0 else wall(7, -20, 5, -60 * side)
+    assert choose_side(flipped) == -side
+    out = brain.step(state(0.1), Measurement(0.1, (flipped,)))
+    # THEN it is followed as a wall (the wall law's eta_d), on the same side, and the brain says so
+    assert out.mode is Mode.FOLLOW_WALL and out.target_id == 7
+    assert out.eta_d_rad == pytest.approx(side * brain.config.guidance.eta_d_wall_rad)
+    assert any("now seen as a wall" in e for e in out.events)
+    # AND back to a cylinder: the cylinder law again, same side
+    back = brain.step(state(0.2), Measurement(0.2, (cyl(7, -5, 20) if side > 0 else cyl(7, -20, 5),)))
+    assert back.mode is Mode.AVOID_CYLINDER and back.eta_d_rad == first.eta_d_rad
