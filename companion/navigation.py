@@ -24,21 +24,54 @@ stands in for the terminal orbit (the mission is then not complete: paper fig 4 
 this case, its waypoint at the cylinder's centre).
 
 The mode manager (:func:`transition`) chooses between WAYPOINT, AVOID_CYLINDER,
-FOLLOW_WALL and the terminal ORBIT, from bearings alone:
+FOLLOW_WALL and the terminal ORBIT, from bearings, and ranges where the sensor gives
+them (to order obstacles by nearness and to place them in the world):
 
 * Threat (entry): an obstacle threatens when the nose or the desired course lies inside
   its angular extent widened by ``avoid_enter_margin``.
-* Priority: the current target is kept until it exits; among new threats the one that
-  looks widest is taken (angular width is the only proxy of nearness without range).
-  A threat that looks more than ``preempt_width_ratio`` times wider than the visible
-  current target takes over; while the current target is unseen, any threat does (a
-  threat in view outranks an obstacle out of it).
+* Priority: the current target is kept until it exits. Nearness decides, by range where
+  there is one (the camera's tracked nearest-point range ``range_m`` with its 1-sigma;
+  the geometric sensor gives edge ranges only, and its measurement model cuts every
+  obstacle at r_det, so width stays its proxy): a new threat takes over from the visible
+  target only if it is credibly nearer, r_new + k sigma_new + margin < r_cur - k sigma_cur
+  (k ``preempt_range_sigma``, margin ``preempt_range_margin_m``; for static obstacles
+  time to contact orders them as range does). Without a range angular width is the
+  proxy: a threat with none (which may be near: a foot below the view gives none) takes
+  over if it looks more than ``preempt_width_ratio`` times wider than the target; a
+  ranged threat never takes over from an unranged target by width (the obstacle being
+  passed close, its foot out of view or clipped by the image border, looks narrow; a
+  far wall looks wide, and a misread foot can put it inside r_det). Among new threats
+  the widest is taken, unless ranged ones are credibly nearer than it: then the nearest
+  of those (:func:`first_threat`). While the current target is unseen, any threat takes
+  over (a threat in view outranks an obstacle out of it).
 * Side: a cylinder is passed on the side of its edge nearer the nose (DESIGN.md): an
   obstacle to the right (side +1) is guided on its left edge with eta_d > 0. A wall is
   followed in its direction nearer the heading (psi_w with |psi - psi_w| <= 90 deg);
   it lies on the left when its visible chord is left of that direction's vanishing
   bearing -(psi - psi_w) (side -1: guided on the chord's right end, eta_d < 0). A wall
-  with one real end in range is passed round that end (:func:`choose_side`).
+  with one real end in range is passed round that end (:func:`choose_side`). The side
+  memory (next) overrides all of these.
+* Side memory (:class:`SideMemory`): every obstacle that is the target is remembered
+  with its side until ``side_memory_s`` after it was last the target, and placed in the
+  world where its observation gives a point on it (:func:`obstacle_point`: a cylinder
+  seen whole at its centre, from its range and half-width by eqs (4)-(5); a wall at its
+  foot line's or its edge's range on the guided edge; the real end being rounded at that
+  end), from the aircraft's position, heading, the bearing and the range. An obstacle
+  that one of them covers (:func:`remembered`: the same track id; else the nearest
+  remembered point ahead, within r_det, whose bearing lies inside the obstacle's extent
+  widened by ``side_memory_gate_deg``) is taken on that side, whichever transition takes
+  it (preemption, a new threat after an exit, the unseen target's successor), and never
+  continues a followed wall on the other side (:func:`continuing_wall`). The same
+  obstacle re-identified under a new id or kind is recognised by its place; another one
+  in front of or behind it takes its side too, since passing that one the other way
+  would cross the remembered one while it is near. Without a range an obstacle is
+  recognised by its track id only.
+* Kind: the mode follows the kind the sensor reports for the target (the tracker's kind
+  decision, with its own evidence hysteresis): a cylinder seen to be a wall is followed
+  with the wall law, its corners and real ends (a wall taken for a thin cylinder at first
+  is the common case), a wall seen to be a cylinder orbited with the cylinder law; the
+  side never changes with the kind (nor while a wall end is rounded: the brain's own
+  circle stands for the wall until the rounding ends).
 * Continuity: a target out of view (the roll reversal of the sliding law can carry
   the guided edge past the border) is kept, with its side, for ``target_lost_s``; the
   tracker re-associates it by the bearing predicted from the heading change
@@ -82,9 +115,12 @@ fixed point, and holding a fixed point at |eta_d| < 90 deg spirals into it (rho_
   reaches that edge (within ``wall_corner_gap``: the faces of a corner meet there, or it is
   the same wall under a new track id) or lies wholly beyond it and threatens (the next face
   of a concave corner, which enters the detection range before the corner does). The brain
-  follows it on the same side at once, ahead of the width preemption and the vanishing-
-  point side: a corner is followed into the next face, never crossed, and the side
-  survives a new id. (Passing between the two would need a gap the bearings cannot show.)
+  follows it on the same side at once, ahead of the preemption and the vanishing-point
+  side: a corner is followed into the next face, never crossed, and the side survives a
+  new id. (Passing between the two would need a gap the bearings cannot show.) A wall the
+  side memory puts on the other side is no continuation: it is an obstacle being passed
+  the other way (the textured demo's near cylinder, re-seen as a wall, was attached so
+  and flown into).
 
 Guidance in the avoidance modes is companion.guidance: eq (17)/(22) (bearing only) or
 (14)/(19) (range and bearing, geometric sensor only), then the autopilot's roll limit.
@@ -166,6 +202,9 @@ class Passed(NamedTuple):
 
     track_id: int
     side: int
+    since_s: float
+    """When it first became the target (since it is remembered): of two obstacles in the
+    way, the one avoided first keeps priority (module docstring, "Priority")."""
     bearing_rad: float | None
     """Bearing from the nose of the point the brain placed on it (:func:`obstacle_point`),
     while that point is ahead (within a quarter turn of the nose) and within the detection
@@ -320,6 +359,28 @@ def first_threat(threats: Sequence[ObstacleObservation], nav: Navigation) -> Obs
     widest = max(threats, key=width_rad)
     nearer = [ob for ob in threats if credibly_nearer(ob, widest, nav)]
     return min(nearer, key=lambda ob: ob.range_m or 0.0) if nearer else widest
+
+
+def takes_over(new: ObstacleObservation, current: ObstacleObservation, target: Target, passed: Sequence[Passed],
+               current_threatens: bool, nav: Navigation) -> bool:
+    """Does a new threat take over from the visible target (module docstring, "Priority")?
+    Between two remembered obstacles the one avoided first keeps priority unless the other
+    is credibly nearer (or ranged while it is not); otherwise :func:`preempts`."""
+    mine = next((p for p in passed if p.track_id == target.track_id), None)
+    memo = remembered(new, passed, nav.side_memory_gate_rad)
+    if memo is not None and memo.track_id != new.track_id:  # placed there: the same obstacle?
+        near = nearest_range(new)
+        k = nav.preempt_range_sigma
+        if near is not None and memo.range_m is not None and (
+                near[0] - k * near[1] - nav.preempt_range_margin_m > memo.range_m):
+            memo = None  # credibly beyond the remembered point: another obstacle behind it
+    if memo is not None and mine is not None and memo.track_id != mine.track_id:
+        if memo.since_s < mine.since_s:  # avoided before the target: back in the way
+            ranged_over_unranged = nearest_range(new) is not None and nearest_range(current) is None
+            return not credibly_nearer(current, new, nav) and not ranged_over_unranged
+        if current_threatens:  # avoided after the target, which is in the way too
+            return credibly_nearer(new, current, nav)
+    return preempts(new, current, nav)
 
 
 def remembered(ob: ObstacleObservation, passed: Sequence[Passed], gate_rad: float) -> Passed | None:
@@ -686,6 +747,7 @@ class _Avoided:
     point placed on it in the world frame (None until it had a range)."""
 
     side: int
+    first_target_s: float
     last_target_s: float
     north_m: float | None = None
     east_m: float | None = None
@@ -706,7 +768,7 @@ class SideMemory:
              end: WallEnd | None) -> None:
         """The target this step, with its observation in this frame (None: unseen) and the
         real end being rounded (its placed point stands for the obstacle)."""
-        entry = self._avoided.setdefault(target.track_id, _Avoided(target.side, state.time_s))
+        entry = self._avoided.setdefault(target.track_id, _Avoided(target.side, state.time_s, state.time_s))
         entry.side, entry.last_target_s = target.side, state.time_s
         north = east = None
         if end is not None:
@@ -731,7 +793,7 @@ class SideMemory:
                 eta, rho = gd.wrap_pi(math.atan2(de, dn) - state.heading_rad), math.hypot(dn, de)
                 if abs(eta) <= 0.5 * math.pi and rho <= self._r_det_m:
                     bearing, rng = eta, rho
-            out.append(Passed(track_id, a.side, bearing, rng))
+            out.append(Passed(track_id, a.side, a.first_target_s, bearing, rng))
         return tuple(out)
 
 
@@ -996,8 +1058,13 @@ def transition(
 
     threats = [ob for ob in obstacles if threatens(ob, threat_directions, nav.avoid_enter_margin_rad)]
     if threats:
-        first = first_threat(threats, nav)
-        if target is None or current is None or (first.track_id != target.track_id and preempts(first, current, nav)):
+        first: ObstacleObservation | None = first_threat(threats, nav)
+        if target is not None and current is not None:
+            in_way = threatens(current, threat_directions, nav.avoid_enter_margin_rad)
+            contenders = [ob for ob in threats if ob.track_id != target.track_id
+                          and takes_over(ob, current, target, passed, in_way, nav)]
+            first = first_threat(contenders, nav) if contenders else None
+        if first is not None:
             seen = next(ob for ob in raw if ob.track_id == first.track_id)
             memo = remembered(seen, passed, nav.side_memory_gate_rad)
             side = memo.side if memo is not None else choose_side(seen, end_radius_m)

@@ -404,7 +404,7 @@ def test_a_recently_avoided_obstacle_is_never_attached_on_the_other_side_as_a_co
     plain = transition(Mode.FOLLOW_WALL, target, (followed, back), 0.1, (0.0,), (0.0,), False, NAV, D(-10))
     assert plain.target is not None and (plain.target.track_id, plain.target.side) == (13, 1)
     # WHEN the side memory says 13 was kept on the left
-    passed = (Passed(13, -1, None, None),)
+    passed = (Passed(13, -1, 0.0, None, None),)
     out = transition(Mode.FOLLOW_WALL, target, (followed, back), 0.1, (0.0,), (0.0,), False, NAV, D(-10),
                      passed=passed)
     # THEN it is not taken for the followed wall's next face on the right
@@ -489,3 +489,32 @@ def test_a_target_whose_kind_flips_keeps_its_side_and_the_mode_follows_the_kind(
     # AND back to a cylinder: the cylinder law again, same side
     back = brain.step(state(0.2), Measurement(0.2, (cyl(7, -5, 20) if side > 0 else cyl(7, -20, 5),)))
     assert back.mode is Mode.AVOID_CYLINDER and back.eta_d_rad == first.eta_d_rad
+
+
+def test_an_obstacle_avoided_before_the_target_and_back_in_the_way_takes_over_again():
+    # GIVEN cylinder 11 avoided from t = 0 keeping it on the left, left for wall 10 at
+    # t = 5 (taken on the right: guided on its left edge, so the aircraft turns left),
+    # and 11, clipped at the border with no range, now back across the nose
+    back = cyl(11, -45, -8, left_clipped=True)
+    followed = wall(10, -20, 50, 0)
+    target = Target(10, ObstacleKind.WALL, 1, 5.0)
+    passed = (Passed(11, -1, 0.0, None, None), Passed(10, 1, 5.0, None, None))
+    # (by width alone it would not: 37 deg against the wall's 70)
+    assert transition(Mode.FOLLOW_WALL, target, (back, followed), 6.0, (0.0,), (0.0,), False, NAV).target == (
+        Target(10, ObstacleKind.WALL, 1, 6.0))
+    out = transition(Mode.FOLLOW_WALL, target, (back, followed), 6.0, (0.0,), (0.0,), False, NAV, passed=passed)
+    # THEN it is the target again, on the left, as it was passed
+    assert out.target == Target(11, ObstacleKind.CYLINDER, -1, 6.0) and out.mode is Mode.AVOID_CYLINDER
+    # AND the wall, avoided after it, does not take over back while 11 is in the way (no
+    # chatter), however wide, unless credibly nearer by range
+    target = out.target
+    out = transition(Mode.AVOID_CYLINDER, target, (back, followed), 6.1, (0.0,), (0.0,), False, NAV, passed=passed)
+    assert out.target is not None and out.target.track_id == 11
+    # BUT an obstacle avoided before, now ranged, never takes over from an unranged target
+    # (the demo's far wall, its foot misread at 89 m, against the near cylinder being passed)
+    far = wall(14, -4, 29, 60, range_m=89.0, range_sigma_m=1.0)
+    near = cyl(13, -48, -39, left_clipped=True)
+    passed = (Passed(14, 1, 0.0, None, None), Passed(13, -1, 5.0, None, None))
+    out = transition(Mode.AVOID_CYLINDER, Target(13, ObstacleKind.CYLINDER, -1, 5.0), (near, far), 6.0, (0.0,),
+                     (D(-30),), False, NAV, passed=passed)
+    assert out.target is not None and out.target.track_id == 13
