@@ -37,7 +37,9 @@ them (to order obstacles by nearness and to place them in the world):
   (k ``preempt_range_sigma``, margin ``preempt_range_margin_m``; for static obstacles
   time to contact orders them as range does). Without a range angular width is the
   proxy: a threat with none (which may be near: a foot below the view gives none) takes
-  over if it looks more than ``preempt_width_ratio`` times wider than the target; a
+  over if it looks more than ``preempt_width_ratio`` times wider than the target (as
+  seen: not widened by real ends' circles, nor the rounded end's circle for the target;
+  those circles are where the brain flies, not how near an obstacle is); a
   ranged threat never takes over from an unranged target by width (the obstacle being
   passed close, its foot out of view or clipped by the image border, looks narrow; a
   far wall looks wide, and a misread foot can put it inside r_det). Among new threats
@@ -893,7 +895,7 @@ class Brain:
         self.mode, self.target, target_ob, mode_events = transition(
             self.mode, self.target, obstacles, state.time_s, (0.0, course_rel),
             (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav, followed,
-            self._ends.radius_m, self._memory.seen_from(state),
+            self._ends.radius_m, self._memory.seen_from(state), raw_ob,
         )
         events.extend(mode_events)
         if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
@@ -1006,6 +1008,7 @@ def transition(
     followed_edge_rad: float | None = None,
     end_radius_m: float = 0.0,
     passed: Sequence[Passed] = (),
+    target_seen: ObstacleObservation | None = None,
 ) -> Transition:
     """The mode manager's one transition function (module docstring): the new mode, the
     new target, the target's observation in this frame (each ranged real end widened by
@@ -1018,6 +1021,10 @@ def transition(
     and the side of an end-on wall is chosen with it (:func:`choose_side`).
     ``passed``: the obstacles avoided recently, with their sides, seen from here (the side
     memory, :class:`SideMemory`): an obstacle one of them covers is taken on its side only.
+    ``target_seen``: the target's own observation in this frame when ``obstacles`` holds
+    another in its place (the rounded end's tangent, :meth:`EndRounder.observation`).
+    Preemption compares observations as seen, not widened by end circles: the circles are
+    where the brain flies, not how near an obstacle is.
     """
     raw = obstacles
     if end_radius_m > 0.0:
@@ -1061,8 +1068,10 @@ def transition(
         first: ObstacleObservation | None = first_threat(threats, nav)
         if target is not None and current is not None:
             in_way = threatens(current, threat_directions, nav.avoid_enter_margin_rad)
+            as_seen = {ob.track_id: ob for ob in raw}
+            mine = target_seen if target_seen is not None else as_seen[target.track_id]
             contenders = [ob for ob in threats if ob.track_id != target.track_id
-                          and takes_over(ob, current, target, passed, in_way, nav)]
+                          and takes_over(as_seen[ob.track_id], mine, target, passed, in_way, nav)]
             first = first_threat(contenders, nav) if contenders else None
         if first is not None:
             seen = next(ob for ob in raw if ob.track_id == first.track_id)

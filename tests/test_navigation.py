@@ -518,3 +518,20 @@ def test_an_obstacle_avoided_before_the_target_and_back_in_the_way_takes_over_ag
     out = transition(Mode.AVOID_CYLINDER, Target(13, ObstacleKind.CYLINDER, -1, 5.0), (near, far), 6.0, (0.0,),
                      (D(-30),), False, NAV, passed=passed)
     assert out.target is not None and out.target.track_id == 13
+
+
+def test_a_near_threat_is_weighed_against_the_target_as_seen_not_its_end_circle():
+    # GIVEN wall 22 followed while its real end, placed 81 m away, is rounded: the mode
+    # manager sees the circle of R_e about it, 60 deg wide, while the wall itself, as seen,
+    # spans 9 deg; and a cylinder 43 deg wide, clipped at the border, unranged, in the way
+    rounded = wall(22, -30, 30, 0)
+    as_seen = wall(22, 26, 35, 0)
+    near = cyl(28, 1, 44, right_clipped=True)
+    target = Target(22, ObstacleKind.WALL, -1, 0.0)
+    # WHEN the mode manager weighs them THEN the cylinder takes over: 43 > 1.5 x 9 deg
+    out = transition(Mode.FOLLOW_WALL, target, (rounded, near), 0.1, (0.0,), (0.0,), False, NAV,
+                     target_seen=as_seen)
+    assert out.target is not None and out.target.track_id == 28
+    # AND against the circle (60 deg) it would not have
+    out = transition(Mode.FOLLOW_WALL, target, (rounded, near), 0.1, (0.0,), (0.0,), False, NAV)
+    assert out.target is not None and out.target.track_id == 22
