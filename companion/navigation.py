@@ -44,8 +44,14 @@ them (to order obstacles by nearness and to place them in the world):
   passed close, its foot out of view or clipped by the image border, looks narrow; a
   far wall looks wide, and a misread foot can put it inside r_det). Among new threats
   the widest is taken, unless ranged ones are credibly nearer than it: then the nearest
-  of those (:func:`first_threat`). While the current target is unseen, any threat takes
-  over (a threat in view outranks an obstacle out of it).
+  of those (:func:`first_threat`). Of two obstacles in the way that are both in the side
+  memory (below), the one avoided first keeps priority unless the other is credibly
+  nearer, and an obstacle avoided before the target takes over again when back in the
+  way unless the target is credibly nearer (or the obstacle is ranged and the target not):
+  the cylinder just passed close, left for a far wall's misread end, is not flown into
+  while that end is rounded; and with a fixed order the two do not trade places every
+  frame (:func:`takes_over`). While the current target is unseen, any threat takes over
+  (a threat in view outranks an obstacle out of it).
 * Side: a cylinder is passed on the side of its edge nearer the nose (DESIGN.md): an
   obstacle to the right (side +1) is guided on its left edge with eta_d > 0. A wall is
   followed in its direction nearer the heading (psi_w with |psi - psi_w| <= 90 deg);
