@@ -32,26 +32,24 @@ them (to order obstacles by nearness and to place them in the world):
 * Priority: the current target is kept until it exits. Nearness decides, by range where
   there is one (the camera's tracked nearest-point range ``range_m`` with its 1-sigma;
   the geometric sensor gives edge ranges only, and its measurement model cuts every
-  obstacle at r_det, so width stays its proxy): a new threat takes over from the visible
-  target only if it is credibly nearer, r_new + k sigma_new + margin < r_cur - k sigma_cur
-  (k ``preempt_range_sigma``, margin ``preempt_range_margin_m``; for static obstacles
-  time to contact orders them as range does). Without a range angular width is the
-  proxy: a threat with none (which may be near: a foot below the view gives none) takes
-  over if it looks more than ``preempt_width_ratio`` times wider than the target (as
-  seen: not widened by real ends' circles, nor the rounded end's circle for the target;
-  those circles are where the brain flies, not how near an obstacle is); a
-  ranged threat never takes over from an unranged target by width (the obstacle being
-  passed close, its foot out of view or clipped by the image border, looks narrow; a
-  far wall looks wide, and a misread foot can put it inside r_det). Among new threats
-  the widest is taken, unless ranged ones are credibly nearer than it: then the nearest
-  of those (:func:`first_threat`). Of two obstacles in the way that are both in the side
-  memory (below), the one avoided first keeps priority unless the other is credibly
-  nearer, and an obstacle avoided before the target takes over again when back in the
-  way unless the target is credibly nearer (or the obstacle is ranged and the target not):
-  the cylinder just passed close, left for a far wall's misread end, is not flown into
-  while that end is rounded; and with a fixed order the two do not trade places every
-  frame (:func:`takes_over`). While the current target is unseen, any threat takes over
-  (a threat in view outranks an obstacle out of it).
+  obstacle at r_det, so width stays its proxy). A new threat takes over from the visible
+  target (:func:`takes_over`): both ranged, only if credibly nearer, r_new + k sigma_new
+  + margin < r_cur - k sigma_cur (k ``preempt_range_sigma``, margin
+  ``preempt_range_margin_m``; for static obstacles time to contact orders them as range
+  does); a ranged threat never from an unranged target (the obstacle being passed close,
+  its foot out of view or clipped by the image border, has no range and looks narrow; a
+  far wall looks wide, and a misread foot can put it inside r_det); an unranged threat
+  (which may be near: a foot below the view gives none) if it looks more than
+  ``preempt_width_ratio`` times wider, as seen (not widened by real ends' circles, nor the
+  target by the circle of the end being rounded: those are where the brain flies, not
+  how near an obstacle is). With neither ranged and both in the side memory (below), the
+  one avoided first keeps priority: it takes over again when back in the way (the
+  cylinder just passed close, left for a misread far wall, is not flown into while that
+  wall's phantom end is rounded), and the other takes over from it only while it is out
+  of the way, so the two never trade places every frame. Among new threats the widest is
+  taken, unless ranged ones are credibly nearer than it: then the nearest of those
+  (:func:`first_threat`). While the current target is unseen, any threat takes over (a
+  threat in view outranks an obstacle out of it).
 * Side: a cylinder is passed on the side of its edge nearer the nose (DESIGN.md): an
   obstacle to the right (side +1) is guided on its left edge with eta_d > 0. A wall is
   followed in its direction nearer the heading (psi_w with |psi - psi_w| <= 90 deg);
@@ -352,15 +350,6 @@ def credibly_nearer(a: ObstacleObservation, b: ObstacleObservation, nav: Navigat
     return ra[0] + k * ra[1] + nav.preempt_range_margin_m < rb[0] - k * rb[1]
 
 
-def preempts(new: ObstacleObservation, current: ObstacleObservation, nav: Navigation) -> bool:
-    """Does a new threat take over from the visible target (module docstring, "Priority")?
-    A ranged threat only if credibly nearer (never from an unranged target: that may be
-    near, its foot below the view); an unranged one, which may be near, by width."""
-    if nearest_range(new) is not None:
-        return credibly_nearer(new, current, nav)
-    return width_rad(new) > nav.preempt_width_ratio * width_rad(current)
-
-
 def first_threat(threats: Sequence[ObstacleObservation], nav: Navigation) -> ObstacleObservation:
     """Of several new threats, the one taken: the widest, unless ranged threats are credibly
     nearer than it; then the nearest of those."""
@@ -372,23 +361,24 @@ def first_threat(threats: Sequence[ObstacleObservation], nav: Navigation) -> Obs
 def takes_over(new: ObstacleObservation, current: ObstacleObservation, target: Target, passed: Sequence[Passed],
                current_threatens: bool, nav: Navigation) -> bool:
     """Does a new threat take over from the visible target (module docstring, "Priority")?
-    Between two remembered obstacles the one avoided first keeps priority unless the other
-    is credibly nearer (or ranged while it is not); otherwise :func:`preempts`."""
+    Both ranged: if credibly nearer. A ranged threat never takes over from an unranged
+    target; an unranged one, which may be near, from a ranged one by width. Neither ranged:
+    by width, except between two obstacles of the side memory: then the one avoided first
+    keeps priority (takes over again when back in the way; the other takes over from it only
+    while it is out of the way)."""
+    ranged_new, ranged_current = nearest_range(new) is not None, nearest_range(current) is not None
+    if ranged_new:
+        return ranged_current and credibly_nearer(new, current, nav)
+    wider = width_rad(new) > nav.preempt_width_ratio * width_rad(current)
+    if ranged_current:
+        return wider
     mine = next((p for p in passed if p.track_id == target.track_id), None)
     memo = remembered(new, passed, nav.side_memory_gate_rad)
-    if memo is not None and memo.track_id != new.track_id:  # placed there: the same obstacle?
-        near = nearest_range(new)
-        k = nav.preempt_range_sigma
-        if near is not None and memo.range_m is not None and (
-                near[0] - k * near[1] - nav.preempt_range_margin_m > memo.range_m):
-            memo = None  # credibly beyond the remembered point: another obstacle behind it
-    if memo is not None and mine is not None and memo.track_id != mine.track_id:
-        if memo.since_s < mine.since_s:  # avoided before the target: back in the way
-            ranged_over_unranged = nearest_range(new) is not None and nearest_range(current) is None
-            return not credibly_nearer(current, new, nav) and not ranged_over_unranged
-        if current_threatens:  # avoided after the target, which is in the way too
-            return credibly_nearer(new, current, nav)
-    return preempts(new, current, nav)
+    if memo is None or mine is None or memo.track_id == mine.track_id:
+        return wider
+    if memo.since_s < mine.since_s:  # avoided before the target: back in the way
+        return True
+    return wider and not current_threatens
 
 
 def remembered(ob: ObstacleObservation, passed: Sequence[Passed], gate_rad: float) -> Passed | None:

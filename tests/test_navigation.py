@@ -23,8 +23,8 @@ from companion.navigation import (
     obstacle_point,
     orbit_course_rad,
     passed_half_plane,
-    preempts,
     sequence_waypoints,
+    takes_over,
     threatens,
     transition,
     width_rad,
@@ -391,7 +391,11 @@ def test_of_new_threats_a_credibly_nearer_one_is_taken_before_a_wider_one():
     assert first_threat(threats, NAV).track_id == 2
     # AND without ranges the widest, as before
     assert first_threat((wall(1, -20, 20, 60), cyl(2, -5, 5)), NAV).track_id == 1
-    assert preempts(cyl(2, -5, 5), cyl(1, -2, 2), NAV) and not preempts(cyl(2, -5, 5), cyl(1, -4, 4), NAV)
+    # AND a threat with no range takes over by width, 1.5 times, from a target with or without one
+    target = Target(1, ObstacleKind.CYLINDER, 1, 0.0)
+    for ranged in ({}, {"range_m": 40.0, "range_sigma_m": 1.0}):
+        assert takes_over(cyl(2, -5, 5), cyl(1, -2, 2, **ranged), target, (), True, NAV)
+        assert not takes_over(cyl(2, -5, 5), cyl(1, -4, 4, **ranged), target, (), True, NAV)
 
 
 def test_a_recently_avoided_obstacle_is_never_attached_on_the_other_side_as_a_continuing_wall():
