@@ -49,7 +49,8 @@ them (to order obstacles by nearness and to place them in the world):
   of the way, so the two never trade places every frame. Among new threats the widest is
   taken, unless ranged ones are credibly nearer than it: then the nearest of those
   (:func:`first_threat`). While the current target is unseen, any threat takes over (a
-  threat in view outranks an obstacle out of it).
+  threat in view outranks an obstacle out of it); so does it while the target's end is
+  rounded with the wall itself out of view (the circle is the brain's, not a sighting).
 * Side: a cylinder is passed on the side of its edge nearer the nose (DESIGN.md): an
   obstacle to the right (side +1) is guided on its left edge with eta_d > 0. A wall is
   followed in its direction nearer the heading (psi_w with |psi - psi_w| <= 90 deg);
@@ -891,7 +892,7 @@ class Brain:
         self.mode, self.target, target_ob, mode_events = transition(
             self.mode, self.target, obstacles, state.time_s, (0.0, course_rel),
             (course_rel,) if wp_rel is None else (course_rel, wp_rel), self.mission_complete, nav, followed,
-            self._ends.radius_m, self._memory.seen_from(state), raw_ob,
+            self._ends.radius_m, self._memory.seen_from(state), raw_ob, self._ends.end is not None,
         )
         events.extend(mode_events)
         if self.target is None or old_target is None or self.target.track_id != old_target.track_id:
@@ -1005,6 +1006,7 @@ def transition(
     end_radius_m: float = 0.0,
     passed: Sequence[Passed] = (),
     target_seen: ObstacleObservation | None = None,
+    rounding: bool = False,
 ) -> Transition:
     """The mode manager's one transition function (module docstring): the new mode, the
     new target, the target's observation in this frame (each ranged real end widened by
@@ -1017,8 +1019,9 @@ def transition(
     and the side of an end-on wall is chosen with it (:func:`choose_side`).
     ``passed``: the obstacles avoided recently, with their sides, seen from here (the side
     memory, :class:`SideMemory`): an obstacle one of them covers is taken on its side only.
-    ``target_seen``: the target's own observation in this frame when ``obstacles`` holds
-    another in its place (the rounded end's tangent, :meth:`EndRounder.observation`).
+    ``rounding``: ``obstacles`` holds the rounded end's tangent in place of the target
+    (:meth:`EndRounder.observation`), and ``target_seen`` is the target's own observation
+    in this frame (None: the wall is out of view, and for preemption the target is unseen).
     Preemption compares observations as seen, not widened by end circles: the circles are
     where the brain flies, not how near an obstacle is.
     """
@@ -1061,11 +1064,14 @@ def transition(
 
     threats = [ob for ob in obstacles if threatens(ob, threat_directions, nav.avoid_enter_margin_rad)]
     if threats:
-        first: ObstacleObservation | None = first_threat(threats, nav)
-        if target is not None and current is not None:
+        mine = target_seen if rounding else current
+        if target is not None and current is not None and mine is None:  # the end's wall out of view
+            threats = [ob for ob in threats if ob.track_id != target.track_id]
+        first: ObstacleObservation | None = first_threat(threats, nav) if threats else None
+        if target is not None and current is not None and mine is not None:
             in_way = threatens(current, threat_directions, nav.avoid_enter_margin_rad)
             as_seen = {ob.track_id: ob for ob in raw}
-            mine = target_seen if target_seen is not None else as_seen[target.track_id]
+            mine = mine if rounding else as_seen[target.track_id]
             contenders = [ob for ob in threats if ob.track_id != target.track_id
                           and takes_over(as_seen[ob.track_id], mine, target, passed, in_way, nav)]
             first = first_threat(contenders, nav) if contenders else None
@@ -1078,7 +1084,7 @@ def transition(
                 why = " (the side it was passed on)" if memo.track_id == first.track_id else (
                     f" (the side obstacle {memo.track_id}, there, was passed on)")
             new_mode = _mode_for(first.kind)
-            unseen = " (unseen)" if target is not None and current is None else ""
+            unseen = " (unseen)" if target is not None and (current is None or mine is None) else ""
             events.append(
                 f"{mode.name if target is None else 'obstacle ' + str(target.track_id) + unseen} -> "
                 f"{new_mode.name}: obstacle {first.track_id} ({first.kind.value}) threatens, keeping it on the "

@@ -534,8 +534,15 @@ def test_a_near_threat_is_weighed_against_the_target_as_seen_not_its_end_circle(
     target = Target(22, ObstacleKind.WALL, -1, 0.0)
     # WHEN the mode manager weighs them THEN the cylinder takes over: 43 > 1.5 x 9 deg
     out = transition(Mode.FOLLOW_WALL, target, (rounded, near), 0.1, (0.0,), (0.0,), False, NAV,
-                     target_seen=as_seen)
+                     target_seen=as_seen, rounding=True)
     assert out.target is not None and out.target.track_id == 28
     # AND against the circle (60 deg) it would not have
     out = transition(Mode.FOLLOW_WALL, target, (rounded, near), 0.1, (0.0,), (0.0,), False, NAV)
     assert out.target is not None and out.target.track_id == 22
+    # AND with the wall out of view while its end is rounded, the target counts as unseen:
+    # any threat takes over (here one 10 deg wide), and the circle alone never re-takes it
+    out = transition(Mode.FOLLOW_WALL, target, (rounded, cyl(28, -2, 8)), 0.1, (0.0,), (0.0,), False, NAV,
+                     rounding=True)
+    assert out.target is not None and out.target.track_id == 28 and "obstacle 22 (unseen)" in out.events[0]
+    out = transition(Mode.FOLLOW_WALL, target, (rounded,), 0.1, (0.0,), (0.0,), False, NAV, rounding=True)
+    assert out.target == Target(22, ObstacleKind.WALL, -1, 0.1) and not out.events
