@@ -73,12 +73,15 @@ them (to order obstacles by nearness and to place them in the world):
   in front of or behind it takes its side too, since passing that one the other way
   would cross the remembered one while it is near. Without a range an obstacle is
   recognised by its track id only.
-* Kind: the mode follows the kind the sensor reports for the target (the tracker's kind
-  decision, with its own evidence hysteresis): a cylinder seen to be a wall is followed
-  with the wall law, its corners and real ends (a wall taken for a thin cylinder at first
-  is the common case), a wall seen to be a cylinder orbited with the cylinder law; the
-  side never changes with the kind (nor while a wall end is rounded: the brain's own
-  circle stands for the wall until the rounding ends).
+* Kind: a target keeps the kind it was taken with until the avoidance ends; the law's
+  wall terms (the virtual point's speed, epsilon_wall) follow the kind the tracker reports
+  in each frame. Neither wrong law is safe on the wrong obstacle, but the mode change is the
+  worse one: a cylinder turned into a wall mid-avoidance has its silhouette edge flagged a
+  real end and rounded at the wall standoff from that edge, a circle that reaches into the
+  cylinder (fig 4 through the textured camera passed 3.5 m from it so; kind latched: it
+  orbits at R / cos(eta_d)). A wall first taken for a cylinder is passed by its edge with
+  the cylinder's eta_d, the conservative reaction, and followed as a wall from its next
+  avoidance. The side never changes with the kind.
 * Continuity: a target out of view (the roll reversal of the sliding law can carry
   the guided edge past the border) is kept, with its side, for ``target_lost_s``; the
   tracker re-associates it by the bearing predicted from the heading change
@@ -1047,17 +1050,11 @@ def transition(
     if target is not None:
         current = next((ob for ob in obstacles if ob.track_id == target.track_id), None)
         if current is not None:
-            flipped = current.kind is not target.kind
-            target = Target(target.track_id, current.kind, target.side, time_s)  # the mode follows the kind
+            target = Target(target.track_id, target.kind, target.side, time_s)
             if (clear_of(current, target.side, clear_directions, nav.avoid_exit_margin_rad)
                     and not threatens(current, threat_directions, nav.avoid_enter_margin_rad)):
                 events.append(f"{mode.name} -> {path_mode.name}: way clear of obstacle {target.track_id}")
                 target, current = None, None
-            elif flipped:
-                events.append(
-                    f"obstacle {target.track_id} now seen as a {current.kind.value}: {mode.name} -> "
-                    f"{_mode_for(current.kind).name}, keeping it on the {'right' if target.side > 0 else 'left'}"
-                )
         elif time_s - target.last_seen_s > nav.target_lost_s:
             events.append(f"{mode.name} -> {path_mode.name}: obstacle {target.track_id} lost")
             target = None

@@ -477,22 +477,22 @@ def test_the_side_memory_places_a_cylinder_at_its_centre_and_sees_it_from_the_ai
 
 
 @pytest.mark.parametrize("side", [1, -1])
-def test_a_target_whose_kind_flips_keeps_its_side_and_the_mode_follows_the_kind(side):
+def test_a_target_whose_kind_flips_keeps_its_side_and_the_kind_it_was_taken_with(side):
     # GIVEN cylinder 7 avoided on the side its edge nearer the nose gives
     brain = Brain(config())
     first = brain.step(state(0.0), Measurement(0.0, (cyl(7, -5, 20) if side > 0 else cyl(7, -20, 5),)))
     assert brain.target is not None and brain.target.side == side
+    assert first.mode is Mode.AVOID_CYLINDER
     # WHEN the same track is reported a wall, whose vanishing point alone would give the other side
     flipped = wall(7, -5, 20, -60 * side) if side > 0 else wall(7, -20, 5, -60 * side)
     assert choose_side(flipped) == -side
     out = brain.step(state(0.1), Measurement(0.1, (flipped,)))
-    # THEN it is followed as a wall (the wall law's eta_d), on the same side, and the brain says so
-    assert out.mode is Mode.FOLLOW_WALL and out.target_id == 7
-    assert out.eta_d_rad == pytest.approx(side * brain.config.guidance.eta_d_wall_rad)
-    assert any("now seen as a wall" in e for e in out.events)
-    # AND back to a cylinder: the cylinder law again, same side
-    back = brain.step(state(0.2), Measurement(0.2, (cyl(7, -5, 20) if side > 0 else cyl(7, -20, 5),)))
-    assert back.mode is Mode.AVOID_CYLINDER and back.eta_d_rad == first.eta_d_rad
+    # THEN it is still avoided as the cylinder it was taken for (a wall mode would round its
+    # silhouette edge as a real end, a circle reaching into the cylinder), on the same side,
+    # with the cylinder's eta_d
+    assert out.mode is Mode.AVOID_CYLINDER and out.target_id == 7
+    assert brain.target is not None and brain.target.side == side
+    assert out.eta_d_rad == pytest.approx(side * brain.config.guidance.eta_d_cylinder_rad) == first.eta_d_rad
 
 
 def test_an_obstacle_avoided_before_the_target_and_back_in_the_way_takes_over_again():
