@@ -193,3 +193,103 @@ def test_a_textured_wall_under_clouds_with_a_road_in_front_is_a_wall_ranged_at_i
     assert ob.kind.name == "WALL"
     assert abs(ob.wall_relative_heading_rad) == pytest.approx(90.0 * DEG, abs=0.5 * DEG)
     assert ob.foot is not None and ob.foot.line_distance_m == pytest.approx(150.0, rel=0.03)
+
+
+def _fig6_pose(standoff_m: float, along_m: float = 400.0) -> tuple[float, float]:
+    """North, east of a point standoff_m from fig 6's wall on its south-east side (the wall on
+    the left of psi_w), along_m from (150, 0) along it."""
+    u = (math.cos(FIG6_PSI_W), math.sin(FIG6_PSI_W))
+    return 150.0 + along_m * u[0] - standoff_m * u[1], along_m * u[1] + standoff_m * u[0]
+
+
+@pytest.mark.parametrize("standoff_m,along_m,dpsi_deg,roll_deg", [(82.07, -55.97, -73.07, -0.78),
+                                                                  (88.4, -57.95, -72.7, -1.6)])
+def test_a_textured_wall_filling_the_view_is_a_wall_with_its_orientation(standoff_m, along_m, dpsi_deg, roll_deg):
+    # GIVEN fig 6's brick wall across the whole view, turning towards it (its top in view
+    # over part of the image's width only, its foot hidden against a field of like shade):
+    # poses flown in fig 6 through the textured camera
+    n, e = _fig6_pose(standoff_m, along_m)
+    psi = FIG6_PSI_W + dpsi_deg * DEG
+    img = _frame([FIG6_WALL], roll_deg, 0.0, math.degrees(psi), n, e)
+    pipeline = _pipeline()
+    m = pipeline.process(img, 0.0, roll_deg * DEG, 0.0, psi, ALT)
+    # THEN one wall spanning the view (both edges clipped), psi - psi_w within 0.5 deg: the
+    # top's coverage counts where the top is in view (main: undecided, no orientation, so
+    # the side to follow it on was a coin toss)
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    assert ob.left_clipped and ob.right_clipped
+    assert ob.kind.name == "WALL"
+    assert ob.wall_relative_heading_rad == pytest.approx(dpsi_deg * DEG, abs=0.5 * DEG)
+
+
+@pytest.mark.parametrize("standoff_m,along_m,dpsi_deg,roll_deg", [(154.6, 470.0, -22.0, 25.4),
+                                                                  (86.8, 280.0, 19.4, -37.0),
+                                                                  (101.6, -75.8, 12.3, -16.0),
+                                                                  (126.4, 52.3, 22.4, -36.8)])
+def test_a_textured_wall_seen_obliquely_rolled_has_its_vanishing_point_and_foot(standoff_m, along_m, dpsi_deg,
+                                                                                roll_deg):
+    # GIVEN fig 6's wall seen obliquely from poses flown in fig 6 through the textured
+    # camera: clouds above its top, ground lines (roads, field edges, furrows) below its
+    # foot, the renderer's surface bands on its face, the aircraft rolled
+    n, e = _fig6_pose(standoff_m, along_m)
+    psi = FIG6_PSI_W + dpsi_deg * DEG
+    img = _frame([FIG6_WALL], roll_deg, 0.0, math.degrees(psi), n, e)
+    pipeline = _pipeline(detection_range_m=FIG6_R_DET)
+    pipeline.process(img, 0.0, roll_deg * DEG, 0.0, psi, ALT)
+    # THEN the frame's one obstacle is a wall with psi - psi_w within 0.5 deg and its foot
+    # line at the standoff within 2 % (main: a ground line's vanishing point, the foot
+    # line a furrow 20-60 m off, so the wall's far end was flagged a real end within r_det)
+    overlay = pipeline.last_overlay
+    assert overlay is not None and overlay.detections is not None and len(overlay.detections.detections) == 1
+    det = overlay.detections.detections[0]
+    assert det.kind_evidence is not None and det.kind_evidence.name == "WALL"
+    assert det.wall_relative_heading_rad == pytest.approx(dpsi_deg * DEG, abs=0.5 * DEG)
+    assert det.foot is not None and det.foot.line_distance_m == pytest.approx(standoff_m, rel=0.02)
+
+
+def test_a_textured_wall_whose_near_end_is_out_of_view_is_clipped_there_not_ended():
+    # GIVEN a 150 m brick wall along psi_w = 60 deg starting at (150, 0), the aircraft 30 m
+    # to its side and 40 m short of its start, heading psi_w + 10 deg, rolled 15 deg: the
+    # near end 50 m away at -46.9 deg, outside the image (a texture edge of the face lies
+    # within a few pixels of the image's left border)
+    psi_w = 60.0 * DEG
+    u = (math.cos(psi_w), math.sin(psi_w))
+    start = (150.0, 0.0)
+    end = (start[0] + 150.0 * u[0], start[1] + 150.0 * u[1])
+    n, e = start[0] - 40.0 * u[0] - 30.0 * u[1], start[1] - 40.0 * u[1] + 30.0 * u[0]
+    psi = psi_w + 10.0 * DEG
+    wall = {"type": "wall", "points_ne_m": [list(start), list(end)], "height_m": 120.0}
+    img = _frame([wall], 15.0, 0.0, math.degrees(psi), n, e)
+    pipeline = _pipeline()
+    m = pipeline.process(img, 0.0, 15.0 * DEG, 0.0, psi, ALT)
+    # THEN one obstacle, clipped on the left (not ended at the texture edge: an end 50 m off
+    # would be a real end within r_det), its right edge on the far end's bearing
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    far = math.atan2(end[1] - e, end[0] - n) - psi
+    assert ob.left_clipped
+    assert not ob.right_clipped and ob.right_bearing_rad == pytest.approx(far, abs=0.1 * DEG)
+
+
+@pytest.mark.parametrize("surface_m,bearing_deg,sun_deg", [(70.0, 0.0, 200.0), (30.0, -25.0, 60.0)])
+def test_a_near_shaded_concrete_cylinder_is_one_obstacle(surface_m, bearing_deg, sun_deg):
+    # GIVEN an 18 m concrete cylinder (panel joints every 6 m, sun shading across it)
+    # surface_m from its nearest point, the aircraft level
+    radius = 18.0
+    rho = radius + surface_m
+    north, east = rho * math.cos(bearing_deg * DEG), rho * math.sin(bearing_deg * DEG)
+    img = _frame([{"type": "cylinder", "center_ne_m": [north, east], "radius_m": radius, "height_m": 120.0}],
+                 sun_azimuth_deg=sun_deg)
+    m = _pipeline().process(img, 0.0, 0.0, 0.0, 0.0, ALT)
+    # THEN one obstacle with its tangent bearings (4)-(5) (main: cut in two at a panel
+    # joint a pixel from another edge); a tangent outside the image: clipped there
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    left, right = _tangents(north, east, radius)
+    half_fov = 45.0 * DEG
+    if left < -half_fov:
+        assert ob.left_clipped
+    else:
+        assert ob.left_bearing_rad == pytest.approx(left, abs=0.1 * DEG)
+    assert ob.right_bearing_rad == pytest.approx(right, abs=0.1 * DEG)

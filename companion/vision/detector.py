@@ -273,7 +273,7 @@ class EdgeDetector(ImagePart):
         def bottoms(bearings: list[float]) -> dict[float, float | None]:
             return self._edges.bottoms(bearings, tan_eta, tan_el, ahead & vertical, m, bins, offset, n_bins)
 
-        floor = ViewFloor.of(self._sky.ring_level(m)) if height_m is not None else None
+        floor = ViewFloor.of(self._sky.ring_level(m))
         detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms,
                                      floor)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
@@ -307,15 +307,29 @@ class EdgeDetector(ImagePart):
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
         margin = self.params.end_margin_px / self._f
         found: list[tuple[float, float, bool, bool]] = []
+        border_sliver = False
         for i in range(len(bearings) - 1):
             a, b = bearings[i], bearings[i + 1]
             if (i == 0 or i == len(bearings) - 2) and len(bearings) > 2 and math.tan(b) - math.tan(a) < margin:
-                continue  # a sliver (px ~ f tan) between an edge and the image border: too narrow to show its horizon
+                # A sliver (px ~ f tan) between an edge and the image border, too narrow to show
+                # its horizon: it belongs to the obstacle it touches, clipped there (the edge
+                # may be its surface's texture; its silhouette edge, if it is one, within a
+                # few pixels of the border).
+                if i == 0:
+                    border_sliver = True
+                elif found and found[-1][1] == a:
+                    found[-1] = (found[-1][0], b, found[-1][2], True)
+                continue
             n = len(cover)
             ia, ib = self._bin_of(a + margin, offset, n), self._bin_of(b - margin, offset, n)
             if ib <= ia:
                 ia, ib = self._bin_of(a, offset, n) + 1, self._bin_of(b, offset, n)
                 if ib <= ia:
+                    # Two edges a pixel or so apart (a texture boundary beside a silhouette
+                    # edge, or one edge found twice): no horizon between them to judge; the
+                    # sliver belongs to the obstacle it touches, which may go on beyond it.
+                    if found and found[-1][1] == a:
+                        found[-1] = (found[-1][0], b, found[-1][2], i == len(bearings) - 2)
                     continue
             if cover[ia:ib].mean() >= self.params.horizon_cover:
                 continue
@@ -324,6 +338,8 @@ class EdgeDetector(ImagePart):
                 # surface's texture (bark, panel joints, windows), or two obstacles overlapping
                 # in view, reported as one extent.
                 found[-1] = (found[-1][0], b, found[-1][2], i == len(bearings) - 2)
+            elif border_sliver and i == 1:
+                found.append((bearings[0], b, True, i == len(bearings) - 2))
             else:
                 found.append((a, b, i == 0, i == len(bearings) - 2))
         out = []
@@ -331,7 +347,7 @@ class EdgeDetector(ImagePart):
         if height_m is not None and bottoms_of is not None:  # the obstacles' unclipped edges only
             bottoms = bottoms_of([e for a, b, lc, rc in found for e, c in ((a, lc), (b, rc)) if not c])
         for a, b, left_clipped, right_clipped in found:
-            kind, evidence, rel = self._kind.classify(a, b, left_clipped, right_clipped, eta_o, tan_o)
+            kind, evidence, rel = self._kind.classify(a, b, left_clipped, right_clipped, eta_o, tan_o, floor)
             foot = None
             if height_m is not None:
                 ends = {e: bottoms.get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))

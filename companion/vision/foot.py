@@ -17,6 +17,9 @@ from companion.vision.camera_model import CameraModel
 from companion.vision.outline import cylinder_shape, family_candidates, line_coefficients
 from companion.vision.params import COVER_TIE, MAX_HALF_WIDTH_RAD, N_BETA, DetectionParams, ImagePart
 
+_VIEW_BINS = 128
+"""Bearing bins of :class:`ViewFloor`: wider than the ring's sample spacing
+(companion.vision.horizon), so that each holds samples of both the top and the bottom border."""
 _MIN_VISIBLE = 0.2
 """A foot candidate in view over less than this fraction of the obstacle's bearings is not judged."""
 
@@ -30,15 +33,33 @@ class ViewFloor:
     """Bin edges' tan(bearing), increasing."""
     min_tan_el: np.ndarray
     """Per bin: the lowest tan(elevation) of the border in it (+inf: the border not there)."""
+    max_tan_el: np.ndarray
+    """Per bin: the highest tan(elevation) of the border in it (-inf: the border not there)."""
 
     @classmethod
     def of(cls, level: tuple[np.ndarray, np.ndarray]) -> ViewFloor:
         tan_eta, tan_el = level
-        edges = np.linspace(float(tan_eta.min()), float(tan_eta.max()), 257)
-        idx = np.clip(np.searchsorted(edges, tan_eta) - 1, 0, 255)
-        low = np.full(256, np.inf)
+        edges = np.linspace(float(tan_eta.min()), float(tan_eta.max()), _VIEW_BINS + 1)
+        idx = np.clip(np.searchsorted(edges, tan_eta) - 1, 0, _VIEW_BINS - 1)
+        low = np.full(_VIEW_BINS, np.inf)
         np.minimum.at(low, idx, tan_el)
-        return cls(edges, low)
+        high = np.full(_VIEW_BINS, -np.inf)
+        np.maximum.at(high, idx, tan_el)
+        # A bin the ring's samples missed takes its neighbours'.
+        centre = np.arange(_VIEW_BINS)
+        for bound in (low, high):
+            seen = np.isfinite(bound)
+            if seen.any() and not seen.all():
+                bound[~seen] = np.interp(centre[~seen], centre[seen], bound[seen])
+        return cls(edges, low, high)
+
+    def below_top(self, eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
+        """Whether the directions (eta, tan_el) lie below the image's top border."""
+        te = np.tan(eta)
+        idx = np.searchsorted(self.tan_eta, te) - 1
+        inside = (idx >= 0) & (idx < len(self.max_tan_el))
+        high = np.where(inside, self.max_tan_el[np.clip(idx, 0, len(self.max_tan_el) - 1)], -np.inf)
+        return inside & (tan_el < high)
 
     def visible(self, eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
         """Whether the directions (eta, tan_el) lie above the image's bottom border."""
@@ -277,8 +298,9 @@ class OutlineFoot(ImagePart):
         bin_rad = p.outline_cover_bin_px / f
         centres = lo + (np.arange(max(1, int(math.ceil((hi - lo) / bin_rad)))) + 0.5) * bin_rad
         cands = []
+        min_run = max(1, math.ceil(p.foot_min_run_px / p.outline_cover_bin_px))
         for c, o in family_candidates(eta, el_ref * f, f, lo, hi, p.foot_bin_px, p.outline_cover_bin_px,
-                                      p.min_outline_px):
+                                      p.min_outline_px, min_run):
             cover = o.coverage
             if floor is not None:  # of the bearings where the curve is in view
                 visible = floor.visible(centres, curve_t(c / f, centres))
@@ -290,6 +312,10 @@ class OutlineFoot(ImagePart):
                 cands.append((c, o))
         if not cands:
             return None
+        # Texture below the foot, mostly out of view, can cover enough of its little visible
+        # part: a candidate must also cover a good part of what the best covers.
+        most = max(o.coverage for _, o in cands)
+        cands = [(c, o) for c, o in cands if o.coverage >= p.foot_relative_cover * most]
         if target_rad is not None:
             return min(cands, key=lambda co: abs(co[0] - target_rad * f))[1].inliers
         return cands[0][1].inliers

@@ -10,9 +10,12 @@ import numpy as np
 
 from companion.guidance import wrap_half_pi
 from companion.messages import ObstacleKind
-from companion.vision.outline import best_family_candidate, cylinder_shape, line_coefficients, ransac_line
+from companion.vision.foot import ViewFloor
+from companion.vision.outline import Outline, best_family_candidate, cylinder_shape, line_coefficients, ransac_line
 from companion.vision.params import COVER_TIE, MAX_HALF_WIDTH_RAD, N_BETA, ImagePart
 
+_MIN_IN_VIEW = 0.2
+"""A line in view over less of an obstacle's bearings keeps its coverage of all of them."""
 _SAME_VANISHING_RAD = math.radians(5.0)
 """A wall's top and foot lines whose vanishing points are this close are the same wall's."""
 
@@ -20,10 +23,11 @@ _SAME_VANISHING_RAD = math.radians(5.0)
 class KindJudge(ImagePart):
     """The kind evidence of one obstacle from its outline pixels."""
 
-    def classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o):
+    def classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o, view: ViewFloor | None = None):
         """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6): all
         the edge pixels of a part when they fit a model, else the robust outline (top or
-        foot) that covers most of the obstacle's bearings."""
+        foot) that covers most of the obstacle's bearings (``view``: the image's borders; an
+        obstacle filling the view's width is judged where its outline is in view)."""
         p = self.params
         f = self._f
         margin = p.end_margin_px / f
@@ -50,7 +54,8 @@ class KindJudge(ImagePart):
             if (kind is ObstacleKind.WALL or clean_cylinder) and r_win <= p.max_wall_residual_px:
                 return kind, evidence, self._wall_direction(fits, a_dir) if kind is ObstacleKind.WALL else None
         # Else (textured: clouds above a top, windows and ground lines about a foot) the
-        # robust outline of each part (companion.vision.outline); the top's decides.
+        # robust outline of each part (companion.vision.outline); the top's decides (the
+        # ground's roads and field edges are straight lines too, clouds seldom are).
         parts = []
         for lo_, hi_ in ((max(lo, a + margin), min(hi, b - margin)), (a + margin, b - margin)):
             if hi_ <= lo_:
@@ -64,20 +69,20 @@ class KindJudge(ImagePart):
                 e, t = e_in[sel], t_in[sel]
                 if (e.max() - e.min()) * f < p.min_outline_span_px:
                     continue
-                found = self._part_outline(e, t, lo_, hi_, a, b, left_clipped, right_clipped, top)
+                found = self._part_outline(e, t, lo_, hi_, a, b, left_clipped, right_clipped, top, view)
                 if found is not None:
-                    parts.append(found)
+                    parts.append(found + (top,))
             if parts or (lo, hi) == (a, b):
                 break
         if not parts:
             return None, 0.0, None
-        parts.sort(key=lambda part: -part[3])  # the outline covering most decides
-        e, t, _, _ = parts[0]
+        parts.sort(key=lambda part: (not part[4], -part[3]))  # the top, else the outline covering most
+        e, t, _, _, _ = parts[0]
         r_wall, a_dir, _ = fit_wall(e, t, f)
         kind, evidence, _ = self._decide(e, t, a, b, left_clipped, right_clipped, r_wall)
         if kind is not ObstacleKind.WALL:
             return kind, evidence, None
-        lines = [fit_wall(e_, t_, f) for i, (e_, t_, coef_, _) in enumerate(parts) if i == 0 or coef_ is not None]
+        lines = [fit_wall(e_, t_, f) for i, (e_, t_, coef_, _, _) in enumerate(parts) if i == 0 or coef_ is not None]
         return kind, evidence, self._wall_direction(lines, a_dir)
 
     def _decide(self, e, t, a, b, left_clipped, right_clipped, r_wall):
@@ -128,7 +133,7 @@ class KindJudge(ImagePart):
         return wrap_half_pi(-0.5 * math.atan2(s2, c2)) if s2 or c2 else None
 
     def _part_outline(self, e: np.ndarray, t: np.ndarray, lo: float, hi: float, a: float, b: float,
-                      left_clipped: bool, right_clipped: bool, top: bool):
+                      left_clipped: bool, right_clipped: bool, top: bool, view: ViewFloor | None = None):
         """The outline of one part (top: above the horizon; else the foot) between bearings lo
         and hi: the wall line or the cylinder arc that covers most of it (companion.vision.
         outline), as (the pixels of either that covers enough: eta, t; the line's (A, B) or
@@ -141,7 +146,10 @@ class KindJudge(ImagePart):
         found = ransac_line(e, t, f, lo, hi, tol, cover_px)
         line, coef = (found[0], found[1]) if found is not None else (None, None)
         arc = None
-        if not (left_clipped and right_clipped):
+        if left_clipped and right_clipped:
+            if line is not None and coef is not None and view is not None:
+                line = self._cover_in_view(line, coef, lo, hi, top, view)
+        else:
             if left_clipped or right_clipped:
                 beta = np.geomspace(0.5 * (b - a) + 1e-6, max(0.5 * (b - a), MAX_HALF_WIDTH_RAD) + 2e-6, N_BETA)
                 centre = a + beta if right_clipped else b - beta
@@ -167,6 +175,21 @@ class KindJudge(ImagePart):
         if np.count_nonzero(best.inliers) < p.min_outline_px:
             return None
         return e[best.inliers], t[best.inliers], coef if best is line else None, best.coverage
+
+
+    def _cover_in_view(self, line: Outline, coef: tuple[float, float], lo: float, hi: float, top: bool,
+                       view: ViewFloor) -> Outline:
+        """The line's coverage of the bearings where it is in view (a near wall filling the
+        view shows its top, or foot, over a part of the image's width only); as it was when
+        in view over less than ``_MIN_IN_VIEW`` of them."""
+        bin_rad = self.params.outline_cover_bin_px / self._f
+        centres = lo + (np.arange(max(1, int(math.ceil((hi - lo) / bin_rad)))) + 0.5) * bin_rad
+        curve = coef[0] * np.cos(centres) + coef[1] * np.sin(centres)
+        seen = view.below_top(centres, curve) if top else view.visible(centres, curve)
+        n_seen = int(np.count_nonzero(seen))
+        if n_seen < _MIN_IN_VIEW * len(centres):
+            return line
+        return Outline(line.inliers, min(1.0, line.coverage * len(centres) / n_seen))
 
 
 def fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, float]:

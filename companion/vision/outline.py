@@ -25,10 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_N_HYPOTHESES = 48
+_N_HYPOTHESES = 384
 """RANSAC pairs tried per outline."""
+_MAX_COARSE_PX = 160
+"""At most this many pixels (every k-th in bearing) rank the RANSAC hypotheses."""
+_N_REFINED = 12
+"""The best-ranked hypotheses re-scored on up to _MAX_SCORED_PX pixels."""
 _MAX_SCORED_PX = 1200
-"""At most this many pixels (every k-th in bearing) score the RANSAC hypotheses."""
+"""At most this many pixels (every k-th in bearing) score the best-ranked hypotheses."""
 _SEED = np.random.SeedSequence(20260)
 """The RANSAC generator's fixed seed (its sequence made once: seeding costs more than the draws)."""
 
@@ -64,19 +68,37 @@ def _coverage(bins: np.ndarray, n_bins: int, mask: np.ndarray) -> float:
     return np.count_nonzero(np.bincount(bins[mask], minlength=n_bins)) / n_bins
 
 
+def _line_scores(coef_a: np.ndarray, coef_b: np.ndarray, eta: np.ndarray, t: np.ndarray, f: float, lo: float,
+                 hi: float, tol_px: float, bin_px: float) -> np.ndarray:
+    """Score of each line hypothesis on pixels in bearing order: bins covered x (n + 1) +
+    inliers (more cover wins, then more pixels)."""
+    n = len(eta)
+    to_px = f / (1.0 + t * t)
+    bins, _ = _bins(eta, lo, hi, bin_px / f)
+    res = coef_a[:, None] * np.cos(eta)[None, :]  # |t - A cos - B sin| px, in place (the hypotheses x the pixels)
+    np.subtract(t[None, :], res, out=res)
+    res -= coef_b[:, None] * np.sin(eta)[None, :]
+    res *= to_px
+    np.abs(res, out=res)
+    inl = res <= tol_px
+    # The pixels are in bearing order, so each bin is one run of them: a hypothesis covers
+    # a bin when any of its run is an inlier.
+    starts = np.flatnonzero(np.concatenate([[True], bins[1:] != bins[:-1]]))
+    covered = np.logical_or.reduceat(inl, starts, axis=1).sum(axis=1)
+    return covered * (n + 1) + inl.sum(axis=1)
+
+
 def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
                 bin_px: float) -> tuple[Outline, tuple[float, float]] | None:
     """The wall line covering most of [lo, hi] (module docstring) and its (A, B); None with
-    fewer than two pixels."""
+    fewer than two pixels. Coarse to fine: the hypotheses are ranked on a sparse sample of
+    the pixels, the best few re-scored on a denser one (a wall's top may be a tenth of the
+    pixels among clouds: a pair on it is drawn about once in a hundred)."""
     n = len(eta)
     if n < 2:
         return None
     order = np.argsort(eta)
     e_s, t_s = eta[order], t[order]
-    stride = -(-n // _MAX_SCORED_PX)
-    e_sc, t_sc = e_s[::stride], t_s[::stride]
-    to_px = f / (1.0 + t_sc * t_sc)
-    bins_sc, n_bins = _bins(e_sc, lo, hi, bin_px / f)
     rng = np.random.Generator(np.random.PCG64(_SEED))
     half = n // 2
     i = rng.integers(0, max(1, half), _N_HYPOTHESES)
@@ -86,23 +108,19 @@ def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, 
     ok = np.abs(det) > 1e-12
     if not ok.any():
         return None
-    det = np.where(ok, det, 1.0)
+    det = det[ok]
+    i, j, ci, si, cj, sj = i[ok], j[ok], ci[ok], si[ok], cj[ok], sj[ok]
     coef_a = (t_s[i] * sj - t_s[j] * si) / det
     coef_b = (t_s[j] * ci - t_s[i] * cj) / det
-    c_sc, s_sc = np.cos(e_sc), np.sin(e_sc)
-    res = coef_a[:, None] * c_sc[None, :]  # |t - A cos - B sin| px, in place (the hypotheses x the pixels)
-    np.subtract(t_sc[None, :], res, out=res)
-    res -= coef_b[:, None] * s_sc[None, :]
-    res *= to_px
-    np.abs(res, out=res)
-    inl = (res <= tol_px) & ok[:, None]
-    # The scored pixels are in bearing order, so each bin is one run of them: a hypothesis
-    # covers a bin when any of its run is an inlier.
-    starts = np.flatnonzero(np.concatenate([[True], bins_sc[1:] != bins_sc[:-1]]))
-    covered = np.logical_or.reduceat(inl, starts, axis=1).sum(axis=1)
-    best = int(np.argmax(covered * (n + 1) + inl.sum(axis=1)))
+    coarse = -(-n // _MAX_COARSE_PX)
+    score = _line_scores(coef_a, coef_b, e_s[::coarse], t_s[::coarse], f, lo, hi, tol_px, bin_px)
+    if len(score) > _N_REFINED:
+        keep = np.argpartition(-score, _N_REFINED)[:_N_REFINED]
+        coef_a, coef_b = coef_a[keep], coef_b[keep]
+    stride = -(-n // _MAX_SCORED_PX)
+    best = int(np.argmax(_line_scores(coef_a, coef_b, e_s[::stride], t_s[::stride], f, lo, hi, tol_px, bin_px)))
     coef = (float(coef_a[best]), float(coef_b[best]))
-    bins_all, _ = _bins(eta, lo, hi, bin_px / f)
+    bins_all, n_bins = _bins(eta, lo, hi, bin_px / f)
     to_px_all = f / (1.0 + t * t)
     c_all, s_all = np.cos(eta), np.sin(eta)
     inliers = np.abs((t - coef[0] * c_all - coef[1] * s_all) * to_px_all) <= tol_px
@@ -119,9 +137,24 @@ def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, 
     return Outline(inliers, _coverage(bins_all, n_bins, inliers)), coef
 
 
+def run_cover(occupied: np.ndarray, min_run: int) -> np.ndarray:
+    """Per row of a (curves x bearing bins) occupancy, the fraction of the bins in runs of
+    at least ``min_run`` occupied bins (one-bin gaps bridged): a curve's own edge is one
+    run, texture crossing its band only touches it here and there."""
+    occ = occupied.copy()
+    occ[:, 1:-1] |= occupied[:, :-2] & occupied[:, 2:]
+    pad = np.zeros((len(occ), 1), dtype=np.int8)
+    change = np.diff(np.concatenate([pad, occ.astype(np.int8), pad], axis=1), axis=1)
+    r0, c0 = np.nonzero(change == 1)
+    _, c1 = np.nonzero(change == -1)  # ends in the same (row-major) order as the starts
+    length = c1 - c0
+    long_run = length >= min_run
+    return np.bincount(r0[long_run], weights=length[long_run], minlength=len(occ)) / occ.shape[1]
+
+
 def _family_covers(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
-                   bin_px: float, min_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                       np.ndarray] | None:
+                   bin_px: float, min_px: int,
+                   min_run: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """The curves of :func:`family_candidates` before merging, for each row of
     ``param_px`` (a family each, over the same pixels) at once: each pixel's half-width
     bin per row, each row's lowest parameter, and of the curves (in row order, then by
@@ -147,18 +180,20 @@ def _family_covers(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float, h
     bins, n_bins = _bins(eta, lo, hi, bin_px / f)
     occupied = np.zeros((total, n_bins), dtype=bool)
     occupied[flat, bins[None, :]] = True
-    cover = np.count_nonzero(occupied[ks] | occupied[ks + 1], axis=1) / n_bins
+    occ = occupied[ks] | occupied[ks + 1]
+    cover = np.count_nonzero(occ, axis=1) / n_bins if min_run <= 1 else run_cover(occ, min_run)
     return idx, lo_p[:, 0], row_of[ks], local[ks], cover
 
 
 def family_candidates(eta: np.ndarray, param_px: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
-                      bin_px: float, min_px: int) -> list[tuple[float, Outline]]:
+                      bin_px: float, min_px: int, min_run: int = 1) -> list[tuple[float, Outline]]:
     """The curves of a one-parameter family through the pixels, each pixel's parameter
     given in px (its elevation at a reference bearing): bins 2 ``tol_px`` wide, each
     curve the pixels within ``tol_px`` of a bin's centre; (parameter px, outline) of each
     with at least ``min_px`` pixels, lowest parameter first, overlapping curves merged
-    into the one covering most."""
-    found = _family_covers(eta, param_px[None, :], f, lo, hi, tol_px, bin_px, min_px)
+    into the one covering most. ``min_run`` > 1: a curve covers only the bins in runs of
+    at least that many (:func:`run_cover`)."""
+    found = _family_covers(eta, param_px[None, :], f, lo, hi, tol_px, bin_px, min_px, min_run)
     if found is None:
         return []
     idx, lo_p, _, ks, cover = found

@@ -82,6 +82,13 @@ class DetectionParams:
     """A foot candidate's pixels must cover this fraction of the obstacle's bearings (in bins
     ``outline_cover_bin_px`` wide): a ground line in front crosses the model's curves, it
     does not follow one."""
+    foot_min_run_px: float = 8.0
+    """A foot candidate covers only the bearings in unbroken runs at least this long (gaps of
+    one bin bridged): the foot is one edge along the obstacle, ground texture below it
+    crosses the candidate's band in short pieces, px."""
+    foot_relative_cover: float = 0.5
+    """A foot candidate must cover at least this fraction of the bearings the best-covering
+    candidate covers (ground texture mostly below the view can cover its small visible part)."""
     foot_floor_px: float = 0.3
     """Error of a fitted foot that more pixels do not reduce (anti-aliasing of near-horizontal
     edges, the horizon fit's pitch), px: the floor of the foot's 1-sigma."""
@@ -115,7 +122,8 @@ class DetectionParams:
         positive = ("canny_low", "canny_high", "bin_px", "horizon_band_px", "end_margin_px", "fit_window_deg",
                     "min_outline_span_px", "outline_cover_bin_px",
                     "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
-                    "foot_bin_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px", "foot_agree",
+                    "foot_bin_px", "foot_min_run_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px",
+                    "foot_agree",
                     "foot_unconfirmed_sigma")
         for name in positive:
             value = getattr(self, name)
@@ -141,6 +149,8 @@ class DetectionParams:
                              f"4 px from an edge pixel), got {self.border_px!r}")
         if not 0.0 < self.outline_min_cover <= 1.0:
             raise ValueError(f"DetectionParams.outline_min_cover must be in (0, 1], got {self.outline_min_cover!r}")
+        if not 0.0 <= self.foot_relative_cover <= 1.0:
+            raise ValueError(f"DetectionParams.foot_relative_cover must be in [0, 1], got {self.foot_relative_cover!r}")
         if not 0.0 < self.foot_min_cover <= 1.0:
             raise ValueError(f"DetectionParams.foot_min_cover must be in (0, 1], got {self.foot_min_cover!r}")
         if not (isinstance(self.sky_step_smooth_px, int) and self.sky_step_smooth_px >= 1):
