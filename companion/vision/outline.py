@@ -73,14 +73,14 @@ def _line_scores(coef_a: np.ndarray, coef_b: np.ndarray, eta: np.ndarray, t: np.
     """Score of each line hypothesis on pixels in bearing order: bins covered x (n + 1) +
     inliers (more cover wins, then more pixels)."""
     n = len(eta)
-    to_px = f / (1.0 + t * t)
     bins, _ = _bins(eta, lo, hi, bin_px / f)
-    res = coef_a[:, None] * np.cos(eta)[None, :]  # |t - A cos - B sin| px, in place (the hypotheses x the pixels)
-    np.subtract(t[None, :], res, out=res)
-    res -= coef_b[:, None] * np.sin(eta)[None, :]
-    res *= to_px
+    # |A cos + B sin - t| against the tolerance in tan(elevation) (tol_px / f (1 + t^2)), in
+    # single precision (the hypotheses x the pixels: the cost of the fit).
+    res = np.multiply.outer(coef_a.astype(np.float32), np.cos(eta).astype(np.float32))
+    res += np.multiply.outer(coef_b.astype(np.float32), np.sin(eta).astype(np.float32))
+    res -= t.astype(np.float32)
     np.abs(res, out=res)
-    inl = res <= tol_px
+    inl = res <= (tol_px / f * (1.0 + t * t)).astype(np.float32)
     # The pixels are in bearing order, so each bin is one run of them: a hypothesis covers
     # a bin when any of its run is an inlier.
     starts = np.flatnonzero(np.concatenate([[True], bins[1:] != bins[:-1]]))
