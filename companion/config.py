@@ -411,6 +411,26 @@ class TrackerConfig(_Model):
         "the combined 1-sigma, with the range half a window before carried along rho_dot = -V cos(eta): a "
         "static point's (the virtual obstacle where a wall leaves the detection range slides and fails), sigmas",
     )
+    range_agree_sigma: Num = Field(
+        3.0, gt=0.0, le=10.0,
+        description="A track's foot and motion ranges agree within this many of their combined 1-sigma and are "
+        "then combined; apart, the motion range is taken (a foot nearer than it does not bring a far obstacle "
+        "within the detection range). Also the gate of a foot against the track's foot filter: one farther off "
+        "is an outlier, sigmas",
+    )
+    range_kind_evidence_px: Num = Field(
+        2.0, ge=0.0, le=20.0,
+        description="Kind score a frame adds when a track's foot and its two edges' parallax ranges fit a cylinder "
+        "(one tangent length, the nearest point at T (1 - sin beta) / cos beta) and not a wall (the segment "
+        "between its ends), or the reverse (companion.vision.kind.ranged_kind): as much as a clear outline gives "
+        "on textured frames (0.5-5 px); 0: ranges do not judge the kind, px",
+    )
+    foot_outlier_frames: Int = Field(
+        3, ge=1, le=100,
+        description="Consecutive frames of foot outliers (range_agree_sigma) after which a track's foot filter "
+        "starts again from the newest foot: a lasting disagreement is the foot's, not one frame's (1: every foot "
+        "restarts an outlying filter at once)",
+    )
     ranging_max_relative_sigma: Num = Field(
         0.3, gt=0.0, le=1.0,
         description="A parallax or time-to-contact range whose 1-sigma exceeds this fraction of it is no "

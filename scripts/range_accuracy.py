@@ -6,7 +6,10 @@ Prints, per scene, the relative error of the foot range (median, p95) between 20
 and how often the reported 1-sigma covers the error. With ``--motion N``, then the same
 for the ranges without the foot (motion parallax of a wall's end, time to contact and
 parallax of a cylinder) over N randomised short flights per scene
-(sitl.range_eval.evaluate_motion_ranges).
+(sitl.range_eval.evaluate_motion_ranges). With ``--gate N``, the detection-range policy
+over N randomised short flights per scene with every cue (foot, parallax, time to
+contact): how often an obstacle beyond 1.1 r_det is reported, and the recall of those
+within it (sitl.range_eval.evaluate_range_gate).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from __future__ import annotations
 import argparse
 
 from companion import config as cfg
-from sitl.range_eval import evaluate_motion_ranges, evaluate_ranges
+from sitl.range_eval import evaluate_motion_ranges, evaluate_range_gate, evaluate_ranges
 
 
 def main() -> int:
@@ -24,11 +27,15 @@ def main() -> int:
     ap.add_argument("--scenes", default="flat,textured", help="comma-separated camera.scene values")
     ap.add_argument("--motion", type=int, default=0, metavar="N",
                     help="also N short flights per scene ranged without the foot (default 0: none)")
+    ap.add_argument("--gate", type=int, default=0, metavar="N",
+                    help="also N short flights per scene through the detection-range policy (default 0: none)")
     args = ap.parse_args()
     if args.frames > 0:
         _foot_table(args)
     if args.motion > 0:
         _motion_table(args)
+    if args.gate > 0:
+        _gate_table(args)
     return 0
 
 
@@ -64,6 +71,18 @@ def _motion_table(args: argparse.Namespace) -> None:
             print(f"| {scene} | {name} | {s['encounters']} | {s['frames_in_view']} | "
                   f"{100 * s['ranged_fraction_in_view']:.1f} % | {100 * s['relative_error_median']:.2f} % | "
                   f"{100 * s['relative_error_p95']:.2f} % | {100 * s['within_2_sigma']:.0f} % |")
+
+
+def _gate_table(args: argparse.Namespace) -> None:
+    print()
+    print("| scene | flights | frames beyond 1.1 r_det (last 0.5 s) | of them reported | flights beyond throughout, "
+          "reported in any frame | frames within r_det in view | recall |")
+    print("|---|---|---|---|---|---|---|")
+    for scene in args.scenes.split(","):
+        s = evaluate_range_gate(_config(scene), args.gate, seed=args.seed).summary()
+        print(f"| {scene} | {s['encounters']} | {s['far_frames']} | {100 * s['far_reported_fraction']:.1f} % | "
+              f"{s['far_encounters_reported']} of {s['far_encounters']} | {s['near_frames']} | "
+              f"{100 * s['near_recall']:.1f} % |")
 
 
 if __name__ == "__main__":

@@ -286,3 +286,143 @@ def _motion_range(seen, cue: str, eta: float) -> tuple[float, float] | None:
             if abs(bearing - eta) < math.radians(1.0) and r is not None and s is not None:
                 return r, s
     return None
+
+
+# ----------------------------------------------------------------------------- the detection-range gate
+
+
+@dataclass
+class GateResult:
+    """Scores of :func:`evaluate_range_gate` over the scored frames."""
+
+    encounters: int = 0
+    far_frames: int = 0
+    """Scored frames whose obstacle's nearest point is beyond 1.1 r_det."""
+    far_reported: int = 0
+    """Of those, frames that report an obstacle (there is one obstacle: any report is wrong)."""
+    near_frames: int = 0
+    """Scored frames whose obstacle's nearest point is within r_det and in view."""
+    near_reported: int = 0
+    far_encounters_reported: int = 0
+    """Encounters with the obstacle far throughout the scored frames and reported in any."""
+    far_encounters: int = 0
+
+    def summary(self) -> dict[str, float]:
+        return {
+            "encounters": self.encounters,
+            "far_frames": self.far_frames,
+            "far_reported_fraction": self.far_reported / max(1, self.far_frames),
+            "far_encounters": self.far_encounters,
+            "far_encounters_reported": self.far_encounters_reported,
+            "near_frames": self.near_frames,
+            "near_recall": self.near_reported / max(1, self.near_frames),
+        }
+
+
+def evaluate_range_gate(config: cfg.MissionConfig, encounters: int, seed: int = 1, altitude_m: float = 50.0,
+                        min_range_m: float = 20.0, max_range_m: float = 300.0, duration_s: float = 1.5,
+                        scored_s: float = 0.5, max_roll_deg: float = 10.0) -> GateResult:
+    """The detection-range policy on tracked short flights, with every cue: the foot (the
+    height given), motion parallax and time to contact (the heading and airspeed given).
+
+    Each encounter as :func:`evaluate_motion_ranges` (airspeed 10-25 m/s, a steady turn at
+    roll +-``max_roll_deg``) with one obstacle (:func:`_gate_obstacle`), taller than the
+    flight, its nearest point at a range uniform in [``min_range_m``, ``max_range_m``] at the
+    start and a bearing within +-35 deg; on the textured scene a random look per
+    encounter (:func:`sitl.vision_eval.textured_camera`: a treeline or hills in half)
+    anywhere over the ground. The pipeline has r_det = ``sensor.detection_range_m``.
+    Scored over the last ``scored_s``: a frame whose obstacle is beyond 1.1 r_det must
+    report nothing (``far_reported``: it reported something); one whose obstacle is within
+    r_det, its nearest point inside the view by 2 deg, must report something
+    (``near_recall``)."""
+    rng = np.random.default_rng(seed)
+    camera = CameraModel.from_config(config.camera, config.sensor)
+    r_det = config.sensor.detection_range_m
+    fps = config.camera.frame_rate_hz
+    n_frames = int(round(duration_s * fps))
+    n_scored = int(round(scored_s * fps))
+    inside = math.radians(0.5 * config.sensor.fov_deg - 2.0)
+    textured = config.camera.scene == "textured"
+    res = GateResult()
+    for k in range(encounters):
+        airspeed = float(rng.uniform(10.0, 25.0))
+        roll = math.radians(float(rng.uniform(-max_roll_deg, max_roll_deg)))
+        psi_dot = 9.80665 / airspeed * math.tan(roll)
+        near0 = float(rng.uniform(min_range_m, max_range_m))
+        bearing = float(rng.uniform(-math.radians(35.0), math.radians(35.0)))
+        obstacle = _gate_obstacle(rng, near0, bearing, float(rng.uniform(altitude_m + 10.0, altitude_m + 100.0)))
+        camera_cfg = config.camera.model_copy(update=EFFECTS[int(rng.integers(len(EFFECTS)))])
+        h0, n0, e0 = 0.0, 0.0, 0.0
+        world_cfg = cfg.World.model_validate({"obstacles": [obstacle]})
+        if textured:
+            camera_cfg = textured_camera(rng, camera_cfg)
+            h0 = float(rng.uniform(-math.pi, math.pi))
+            n0, e0 = (float(x) for x in rng.uniform(-2000.0, 2000.0, 2))
+            world_cfg = moved_scene(world_cfg, h0, n0, e0)
+        world = World.from_config(world_cfg, altitude_m)
+        renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), world)
+        pipeline = VisionPipeline(camera, tracker=Tracker(config.tracker), checks=config.vision,
+                                  detection_range_m=r_det)
+        res.encounters += 1
+        north = east = psi = 0.0
+        far_throughout, reported_far = True, False
+        c0, s0 = math.cos(h0), math.sin(h0)
+        for i in range(n_frames):
+            t = i / fps
+            pose = CameraPose(n0 + c0 * north - s0 * east, e0 + s0 * north + c0 * east, altitude_m, h0 + psi, roll, 0.0)
+            image = renderer.render(pose)
+            seen = pipeline.process(image, t, roll, 0.0, h0 + psi, altitude_m, airspeed)
+            if i >= n_frames - n_scored:
+                truth, eta = _nearest_from(obstacle, north, east, psi)
+                reported = seen is not None and len(seen.obstacles) > 0
+                if truth > 1.1 * r_det:
+                    res.far_frames += 1
+                    res.far_reported += reported
+                    reported_far |= reported
+                else:
+                    far_throughout = False
+                    if truth <= r_det and abs(eta) < inside:
+                        res.near_frames += 1
+                        res.near_reported += reported
+            psi += psi_dot / fps
+            north += airspeed * math.cos(psi) / fps
+            east += airspeed * math.sin(psi) / fps
+        if far_throughout:
+            res.far_encounters += 1
+            res.far_encounters_reported += reported_far
+    return res
+
+
+def _gate_obstacle(rng: np.random.Generator, near_m: float, bearing_rad: float, height_m: float) -> dict:
+    """A cylinder (radius 1-20 m) or a wall (10-150 m long) whose nearest point is ``near_m``
+    away at ``bearing_rad``: a wall across the line of sight there (that point inside it), or
+    one ending there and running away at up to 80 deg off the line of sight."""
+    u = np.array([math.cos(bearing_rad), math.sin(bearing_rad)])
+    q = u * near_m
+    if rng.random() < 0.7:
+        radius = float(rng.uniform(1.0, 20.0))
+        return {"type": "cylinder", "center_ne_m": (u * (near_m + radius)).tolist(), "radius_m": radius,
+                "height_m": height_m}
+    length = float(rng.uniform(10.0, 150.0))
+    if rng.random() < 0.5:
+        d = np.array([-u[1], u[0]])
+        s0 = float(rng.uniform(-length, 0.0))
+        a, b = q + s0 * d, q + (s0 + length) * d
+    else:
+        turn = float(rng.uniform(-math.radians(80.0), math.radians(80.0)))
+        d = np.array([math.cos(bearing_rad + turn), math.sin(bearing_rad + turn)])
+        a, b = q, q + length * d
+    return {"type": "wall", "points_ne_m": [a.tolist(), b.tolist()], "height_m": height_m}
+
+
+def _nearest_from(obstacle: dict, north: float, east: float, psi: float) -> tuple[float, float]:
+    """(range, bearing from the nose) of the obstacle's nearest point from (north, east)."""
+    p = np.array([north, east])
+    if obstacle["type"] == "cylinder":
+        c = np.asarray(obstacle["center_ne_m"], dtype=np.float64)
+        d = c - p
+        rho = float(np.hypot(*d))
+        return rho - float(obstacle["radius_m"]), wrap_pi(math.atan2(d[1], d[0]) - psi)
+    a, b = (np.asarray(x, dtype=np.float64) - p for x in obstacle["points_ne_m"])
+    q = _nearest_on_segment(a, b)
+    return float(np.hypot(*q)), wrap_pi(math.atan2(q[1], q[0]) - psi)

@@ -307,6 +307,7 @@ class EdgeDetector(ImagePart):
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
         margin = self.params.end_margin_px / self._f
         found: list[tuple[float, float, bool, bool]] = []
+        bridge = math.nan  # the far side of a sliver between two edges that follows an obstacle
         for i in range(len(bearings) - 1):
             a, b = bearings[i], bearings[i + 1]
             if (i == 0 or i == len(bearings) - 2) and len(bearings) > 2 and math.tan(b) - math.tan(a) < margin:
@@ -316,10 +317,12 @@ class EdgeDetector(ImagePart):
             if ib <= ia:
                 ia, ib = self._bin_of(a, offset, n) + 1, self._bin_of(b, offset, n)
                 if ib <= ia:
+                    if found and found[-1][1] == a:
+                        bridge = b  # too narrow to show the horizon: it does not part its neighbours
                     continue
             if cover[ia:ib].mean() >= self.params.horizon_cover:
                 continue
-            if found and found[-1][1] == a:
+            if found and (found[-1][1] == a or bridge == a):
                 # Two obstacle intervals meeting at an edge are one obstacle: the edge is its
                 # surface's texture (bark, panel joints, windows), or two obstacles overlapping
                 # in view, reported as one extent.

@@ -1,5 +1,21 @@
 """Cylinder or wall, from an obstacle's top and foot outlines, and a wall's orientation
-from their vanishing point (companion.vision.detector, 5 and 6).
+from their vanishing point (companion.vision.detector, 5 and 6); and, over frames, from
+its ranges (:func:`ranged_kind`).
+
+**Kind from ranges.** An obstacle with both silhouette edges in view, its nearest point
+ranged (the foot) and each edge ranged as a static point by motion parallax
+(companion.vision.tracker) is measured three times, and the two models say different
+things of the three. A cylinder's edges are its tangent points: a tangent point at
+bearing eta_c +- beta (beta = asin(R / rho), the half-width) has lambda_dot = V sin(eta_c
++- beta) / (rho cos(beta)) (eq (3) for the centre plus the half-width's growth), so its
+parallax range, V sin(eta) / lambda_dot, is the tangent length T = rho cos(beta),
+the same for both edges, and the nearest point is at rho - R = T (1 - sin(beta)) /
+cos(beta). A wall's edges are its ends, static points at ranges of their own, and its
+nearest point is the nearest point of the segment between them
+(:func:`companion.vision.ranging.segment_range`; seen broadside at T cos(beta)). The two
+differ by T sin(beta) (1 - sin(beta)) / cos(beta) (11 % of T at beta = 7 deg), many
+times a foot's 1-sigma (0.5 %) and a parallax range's (5 %) once the obstacle is a few
+degrees wide; a thin far obstacle fits both and is left to its outline.
 """
 
 from __future__ import annotations
@@ -10,6 +26,7 @@ import numpy as np
 
 from companion.guidance import wrap_half_pi
 from companion.messages import ObstacleKind
+from companion.vision import ranging
 from companion.vision.outline import best_family_candidate, cylinder_shape, line_coefficients, ransac_line
 from companion.vision.params import COVER_TIE, MAX_HALF_WIDTH_RAD, N_BETA, ImagePart
 
@@ -208,3 +225,26 @@ def fit_cylinder(eta: np.ndarray, t: np.ndarray, f: float, a: float, b: float, l
     k = (inv @ t) / np.einsum("ij,ij->i", inv, inv)
     to_px = f / (1.0 + t * t)
     return float(np.sqrt(np.min(np.mean(((t[None, :] - k[:, None] * inv) * to_px[None, :]) ** 2, axis=1))))
+
+
+def ranged_kind(nearest: ranging.RangeEstimate, left: ranging.RangeEstimate, left_bearing_rad: float,
+                right: ranging.RangeEstimate, right_bearing_rad: float, agree_sigma: float) -> ObstacleKind | None:
+    """Cylinder or wall from the nearest point's range and the two edges' static-point
+    ranges (module docstring): the model that fits them within ``agree_sigma`` of the
+    combined 1-sigma when the other does not; None when both fit or neither does."""
+    beta = 0.5 * (right_bearing_rad - left_bearing_rad)
+    if not 0.0 < beta < 0.5 * math.pi:
+        return None
+    # A cylinder: one tangent length T for both edges, the nearest point at T k.
+    apart = abs(left.range_m - right.range_m) > agree_sigma * math.hypot(left.sigma_m, right.sigma_m)
+    tangent = ranging.fuse_ranges(left, right, math.inf)
+    assert tangent is not None
+    k = (1.0 - math.sin(beta)) / math.cos(beta)
+    cylinder = not apart and abs(nearest.range_m - k * tangent.range_m) <= agree_sigma * math.hypot(
+        nearest.sigma_m, k * tangent.sigma_m)
+    # A wall: the nearest point on the segment between its ends.
+    segment = ranging.segment_range(left, left_bearing_rad, right, right_bearing_rad)
+    wall = abs(nearest.range_m - segment.range_m) <= agree_sigma * math.hypot(nearest.sigma_m, segment.sigma_m)
+    if cylinder == wall:
+        return None
+    return ObstacleKind.CYLINDER if cylinder else ObstacleKind.WALL

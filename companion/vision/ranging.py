@@ -29,6 +29,19 @@ and the nearest surface point is at rho (1 - sin(w/2)). Ill-posed broadside
 (cos(eta_c) -> 0); a width that does not grow is no estimate. The two cues complement
 each other: parallax is best abeam, time to contact head-on.
 
+**Foot and motion together.** A track can be ranged from its foot (one frame's picture)
+and from the motion cues above (its bearings over time) at once: :func:`fuse_ranges`.
+Where the two agree within ``agree_sigma`` of their combined 1-sigma they are
+independent measurements of one range, combined by inverse variance. Where they do not,
+one of them has measured something else, and on textured frames that is the foot: a
+ground line in front of a cylinder's base, or an edge that loses contrast against the
+ground, is taken for the foot in a single frame, while the motion cues follow the
+obstacle's own silhouette edges as static points (or a cylinder's constant radius) over
+a window and pass the static-point test (companion.vision.tracker). So the motion range
+is taken, with its own 1-sigma, whichever side the foot lies: a foot nearer than it does
+not bring a far obstacle within the detection range, and a motion range nearer than the
+foot is the nearer one anyway (the reaction errs near).
+
 **Rates and uncertainty.** Rates are least-squares slopes over a short window
 (:func:`fit_slope`); their 1-sigma is the per-sample noise over sqrt(sum (t - t_mean)^2),
 the noise being the fit's own residual RMS or a given floor, whichever is larger (so an
@@ -128,3 +141,41 @@ def nearest_surface(centre: RangeEstimate, width_rad: float) -> RangeEstimate:
     range (eqs (4)-(5): R = rho sin(w/2)); the 1-sigma scales alike."""
     k = 1.0 - math.sin(0.5 * width_rad)
     return RangeEstimate(centre.range_m * k, centre.sigma_m * k)
+
+
+def fuse_ranges(foot: RangeEstimate | None, motion: RangeEstimate | None, agree_sigma: float) -> RangeEstimate | None:
+    """One range from a track's foot and motion ranges (module docstring): the one there
+    is; both within ``agree_sigma`` of their combined 1-sigma: their inverse-variance
+    mean; else the motion range."""
+    if foot is None or motion is None:
+        return motion if foot is None else foot
+    if abs(foot.range_m - motion.range_m) > agree_sigma * math.hypot(foot.sigma_m, motion.sigma_m):
+        return motion
+    if foot.sigma_m <= 0.0 or motion.sigma_m <= 0.0:
+        return foot if foot.sigma_m <= motion.sigma_m else motion
+    w_f, w_m = 1.0 / foot.sigma_m ** 2, 1.0 / motion.sigma_m ** 2
+    return RangeEstimate((w_f * foot.range_m + w_m * motion.range_m) / (w_f + w_m), 1.0 / math.sqrt(w_f + w_m))
+
+
+def segment_range(left: RangeEstimate, left_bearing_rad: float, right: RangeEstimate,
+                  right_bearing_rad: float) -> RangeEstimate:
+    """Horizontal distance d to the nearest point of a straight segment between two static
+    points ranged at these bearings (a wall between its two real ends). 1-sigma to first
+    order: the nearest point P(u) = (1 - u) P_l + u P_r moves along the segment to stay
+    nearest, which leaves d unchanged to first order, so d moves by n . dP(u), n the unit
+    vector to it: sigma_d^2 = ((1 - u) (n . e_l) sigma_l)^2 + (u (n . e_r) sigma_r)^2,
+    e_l and e_r the unit vectors to the ends."""
+    cl, sl = math.cos(left_bearing_rad), math.sin(left_bearing_rad)
+    cr, sr = math.cos(right_bearing_rad), math.sin(right_bearing_rad)
+    ax, ay = left.range_m * cl, left.range_m * sl
+    bx, by = right.range_m * cr, right.range_m * sr
+    dx, dy = bx - ax, by - ay
+    length2 = dx * dx + dy * dy
+    u = 0.0 if length2 <= 0.0 else min(1.0, max(0.0, -(ax * dx + ay * dy) / length2))
+    px, py = ax + u * dx, ay + u * dy
+    d = math.hypot(px, py)
+    if d <= 0.0:
+        return RangeEstimate(0.0, math.hypot(left.sigma_m, right.sigma_m))
+    nx, ny = px / d, py / d
+    sigma = math.hypot((1.0 - u) * (nx * cl + ny * sl) * left.sigma_m, u * (nx * cr + ny * sr) * right.sigma_m)
+    return RangeEstimate(d, sigma)

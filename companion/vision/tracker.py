@@ -30,22 +30,37 @@ first seen too close to show its outline is a cylinder (score 0: passed by its e
 the conservative reaction) until its outline says otherwise, and a wall's orientation
 is reported only while it is a wall.
 
-Range: a detection's foot range (companion.vision.detector, 7) is filtered per track by a
-constant-velocity Kalman filter on (range, range rate) with white acceleration of
-``range_accel_m_s2``; the observation reports the filtered range and its 1-sigma. Without
-the foot, the range comes from the bearings over time and the airspeed
-(companion.vision.ranging), when both are given: each track keeps the last
-``ranging_window_s`` of its unclipped edges' and centre's world line-of-sight angles
-(psi + eta) and of its angular width, and
+Range: two filters per track, fused for the report (and so for the pipeline's gate at
+the detection range). Each is a constant-velocity Kalman filter on (range, range rate) of
+the nearest point with white acceleration of ``range_accel_m_s2``:
 
-* a cylinder's centre is ranged by motion parallax and by time to contact (the growth of
-  its width); both, turned into its nearest surface point, are measurements of the same
-  filter as the foot;
-* each unclipped edge of a wall is ranged by motion parallax as a static point, in a
-  filter of its own, reported as ``left_range_m`` / ``right_range_m`` with their 1-sigma:
-  a real end is such a point (the pipeline flags it a real end when it is nearer than the
-  detection range, companion.vision.pipeline); the paper's virtual obstacle is not (it
-  reads far, or gives no estimate).
+* the foot filter: each detection's foot range (companion.vision.detector, 7). A foot
+  farther than ``range_agree_sigma`` of the innovation's 1-sigma from the filter's
+  prediction is an outlier and not filtered (one frame's ground line, or a piece of the
+  obstacle matched in its place); after ``foot_outlier_frames`` consecutive outliers the
+  filter starts again from the newest foot (the lasting disagreement is the filter's);
+* the motion filter, from the bearings over time and the airspeed
+  (companion.vision.ranging), when both are given: each track keeps the last
+  ``ranging_window_s`` of its unclipped edges' and centre's world line-of-sight angles
+  (psi + eta) and of its angular width, and a cylinder's centre is ranged by motion
+  parallax and by time to contact (the growth of its width), both turned into its
+  nearest surface point; a wall whose two edges are both ranged as static points (below)
+  has its nearest point on the segment between them
+  (:func:`companion.vision.ranging.segment_range`).
+
+The reported ``range_m`` / ``range_sigma_m``: :func:`companion.vision.ranging.fuse_ranges`
+of the two filters' ranges (either one alone; both agreeing within
+``range_agree_sigma``: their inverse-variance mean; apart: the motion range). So where
+the motion cues have a range, a foot that disagrees with it cannot bring a far obstacle
+within the detection range, and a motion range nearer than the foot is reported near.
+Without the airspeed, or before a track's motion cues have passed the static-point test
+(about ``ranging_window_s`` after it is first seen), the foot alone ranges it.
+
+Each unclipped edge of a wall is ranged by motion parallax as a static point, in a
+filter of its own, reported as ``left_range_m`` / ``right_range_m`` with their 1-sigma: a
+real end is such a point (the pipeline flags it a real end when it is nearer than the
+detection range, companion.vision.pipeline); the paper's virtual obstacle is not (it
+reads far, or gives no estimate).
 
 A rate fitted over the window is the rate at the window's mean time, so its range is
 carried to the frame's time along rho_dot = -V cos(eta) (eq (2)). The static-point test:
@@ -75,6 +90,7 @@ from companion.guidance import wrap_pi
 from companion.messages import ObstacleKind, ObstacleObservation
 from companion.vision import ranging
 from companion.vision.detector import Detection
+from companion.vision.kind import ranged_kind
 
 PREDICT_HORIZON_S = 0.2
 """Edge rates extrapolate a track's extent over at most this long."""
@@ -82,6 +98,8 @@ EVIDENCE_CAP_PX = 20.0
 """Upper bound of the kind score's magnitude, px: keeps a kind revisable."""
 RANGE_COAST_S = 1.0
 """A track's (or an edge's) range is predicted without a measurement for at most this long, s."""
+_EdgeRanges = tuple[ranging.RangeEstimate | None, ranging.RangeEstimate | None]
+"""A track's left and right edges' ranges as static points in one frame (None: not ranged)."""
 STATIC_RATE_SIGMA_M_S = 2.0
 """1-sigma of a static point's range rate -V cos(eta) when a filter starts from parallax or
 time to contact (the bearing's error over the window and the turn within it), m/s."""
@@ -162,7 +180,12 @@ class _Track:
     left_rate_rad_s: float = 0.0
     right_rate_rad_s: float = 0.0
     kind_score: float = 0.0
-    range_filter: _RangeFilter | None = None
+    foot_filter: _RangeFilter | None = None
+    """The nearest point's range from the feet (module docstring)."""
+    foot_outliers: int = 0
+    """Consecutive frames whose foot was an outlier of ``foot_filter``."""
+    motion_filter: _RangeFilter | None = None
+    """The nearest point's range from parallax and time to contact (module docstring)."""
     left_los: _Samples = field(default_factory=lambda: _Samples())
     """World line-of-sight angle psi + eta of the left edge while unclipped (ranging)."""
     right_los: _Samples = field(default_factory=lambda: _Samples())
@@ -253,15 +276,20 @@ class Tracker:
                 track = found
                 _advance(track, det, time_s, heading_rad)
             track.kind_score = _score(track.kind_score, det, cfg.evidence_decay)
-            kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
             _sample(track, det, time_s, heading_rad, cfg.ranging_window_s)
             cues = _Cues(cfg, time_s, airspeed_m_s) if airspeed_m_s else None
-            range_m, range_sigma_m = _range(track, det, kind, time_s, cfg.range_accel_m_s2, cues)
+            # Every unclipped edge is ranged as a static point: a wall's are its ends (reported),
+            # a cylinder's its tangent points (used for the kind only, below).
+            edges = (_estimate(_edge_range(track, True, det.left_clipped, time_s, cfg.range_accel_m_s2, cues)),
+                     _estimate(_edge_range(track, False, det.right_clipped, time_s, cfg.range_accel_m_s2, cues)))
+            foot = _foot_range(track, det, time_s, cfg)
+            track.kind_score = _ranged_score(track.kind_score, det, foot, edges, cfg)
+            kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
             left: tuple[float | None, float | None] = (None, None)
             right = left
             if kind is ObstacleKind.WALL:
-                left = _edge_range(track, True, det.left_clipped, time_s, cfg.range_accel_m_s2, cues)
-                right = _edge_range(track, False, det.right_clipped, time_s, cfg.range_accel_m_s2, cues)
+                left, right = (_pair(e) for e in edges)
+            range_m, range_sigma_m = _range(track, det, kind, time_s, cfg, cues, foot, edges)
             out.append(ObstacleObservation(
                 track_id=track.track_id,
                 kind=kind,
@@ -435,23 +463,74 @@ def _filtered(rf: _RangeFilter | None, measurements: list[tuple[ranging.RangeEst
     return rf, range_m, math.sqrt(max(p_rr, 0.0))
 
 
-def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, accel_m_s2: float,
-           cues: _Cues | None) -> tuple[float | None, float | None]:
-    """Filter the track's nearest-point range with this detection's foot and, for a
-    cylinder, its parallax and time to contact (module docstring): the range and its
-    1-sigma, or (None, None)."""
-    measurements: list[tuple[ranging.RangeEstimate, float | None]] = []
-    if det.foot is not None:
-        measurements.append((ranging.RangeEstimate(det.foot.range_m, det.foot.range_sigma_m), None))
+def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, cfg: TrackerConfig,
+           cues: _Cues | None, foot: ranging.RangeEstimate | None,
+           edges: _EdgeRanges) -> tuple[float | None, float | None]:
+    """The track's nearest-point range and its 1-sigma from its foot filter's ``foot`` and
+    its motion filter (module docstring; ``edges``: its edges' ranges as static points this
+    frame), or (None, None)."""
+    motion: list[tuple[ranging.RangeEstimate, float | None]] = []
     if cues is not None and kind is ObstacleKind.CYLINDER and track.width.times:
         width = track.width.values[-1]
         for fix, static in ((cues.parallax(track.centre_los), track.centre_static),
                             (cues.width_growth(track.width), track.width_static)):
-            est = cues.confirmed(fix, static, track.range_filter)
+            est = cues.confirmed(fix, static, track.motion_filter)
             if est is not None:
-                measurements.append((ranging.nearest_surface(est[0], width), est[1]))
-    track.range_filter, range_m, sigma_m = _filtered(track.range_filter, measurements, time_s, accel_m_s2)
-    return range_m, sigma_m
+                motion.append((ranging.nearest_surface(est[0], width), est[1]))
+    track.motion_filter, motion_m, motion_sigma_m = _filtered(track.motion_filter, motion, time_s,
+                                                              cfg.range_accel_m_s2)
+    motion_range = _estimate((motion_m, motion_sigma_m))
+    left, right = edges
+    if kind is ObstacleKind.WALL and left is not None and right is not None:
+        # Both ends static points: the wall's nearest point lies on the segment between them.
+        motion_range = ranging.segment_range(left, det.left_bearing_rad, right, det.right_bearing_rad)
+    fused = ranging.fuse_ranges(foot, motion_range, cfg.range_agree_sigma)
+    return (None, None) if fused is None else (fused.range_m, fused.sigma_m)
+
+
+def _estimate(pair: tuple[float | None, float | None]) -> ranging.RangeEstimate | None:
+    return None if pair[0] is None or pair[1] is None else ranging.RangeEstimate(pair[0], pair[1])
+
+
+def _pair(est: ranging.RangeEstimate | None) -> tuple[float | None, float | None]:
+    return (None, None) if est is None else (est.range_m, est.sigma_m)
+
+
+def _ranged_score(score: float, det: Detection, foot: ranging.RangeEstimate | None,
+                  edges: _EdgeRanges, cfg: TrackerConfig) -> float:
+    """The kind score after this frame's range evidence (module docstring): + for a wall, -
+    for a cylinder, ``range_kind_evidence_px`` when the track's foot and its two edges'
+    static-point ranges fit one model and not the other (companion.vision.kind.ranged_kind)."""
+    left, right = edges
+    if foot is None or left is None or right is None:
+        return score
+    found = ranged_kind(foot, left, det.left_bearing_rad, right, det.right_bearing_rad, cfg.range_agree_sigma)
+    if found is None:
+        return score
+    evidence = cfg.range_kind_evidence_px if found is ObstacleKind.WALL else -cfg.range_kind_evidence_px
+    return max(-EVIDENCE_CAP_PX, min(EVIDENCE_CAP_PX, score + evidence))
+
+
+def _foot_range(track: _Track, det: Detection, time_s: float, cfg: TrackerConfig) -> ranging.RangeEstimate | None:
+    """The track's foot filter after this detection's foot, outliers held out (module
+    docstring): its range and 1-sigma, or None."""
+    rf = track.foot_filter
+    feet: list[tuple[ranging.RangeEstimate, float | None]] = []
+    if det.foot is not None:
+        foot = ranging.RangeEstimate(det.foot.range_m, det.foot.range_sigma_m)
+        held_out = False
+        if rf is not None and time_s - rf.time_s <= RANGE_COAST_S:
+            predicted, p_rr, _, _ = rf.propagated(time_s - rf.time_s, cfg.range_accel_m_s2)
+            if abs(foot.range_m - predicted) > cfg.range_agree_sigma * math.sqrt(max(p_rr, 0.0) + foot.sigma_m ** 2):
+                track.foot_outliers += 1
+                held_out = track.foot_outliers < cfg.foot_outlier_frames  # one frame's: not filtered
+                if not held_out:
+                    rf = None  # lasting: start again from it
+        if not held_out:
+            track.foot_outliers = 0
+            feet.append((foot, None))
+    track.foot_filter, range_m, sigma_m = _filtered(rf, feet, time_s, cfg.range_accel_m_s2)
+    return None if range_m is None or sigma_m is None else ranging.RangeEstimate(range_m, sigma_m)
 
 
 def _edge_range(track: _Track, left: bool, clipped: bool, time_s: float, accel_m_s2: float,
@@ -502,7 +581,12 @@ def _match_cost(old: Detection, pred_left: float, pred_right: float, det: Detect
 
 
 def _score(score: float, det: Detection, decay: float) -> float:
+    """The kind score after this frame's outline evidence (module docstring)."""
     score *= decay
+    if det.left_clipped and det.right_clipped and score < 0.0:
+        # Filling the view: no silhouette edge, so no cylinder to fit, and a near cylinder's
+        # base arc over part of it can pass for a line: it does not count against a cylinder.
+        return score
     if det.kind_evidence is ObstacleKind.WALL:
         score += det.evidence_px
     elif det.kind_evidence is ObstacleKind.CYLINDER:
