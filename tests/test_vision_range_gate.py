@@ -69,20 +69,22 @@ def test_a_wall_between_two_ranged_ends_is_as_near_as_its_nearest_point():
     # hypot(100, 50) +- 3 m and hypot(100, 80) +- 4 m, bearings atan2(-50, 100) and atan2(80, 100)
     left = RangeEstimate(math.hypot(100.0, 50.0), 3.0)
     right = RangeEstimate(math.hypot(100.0, 80.0), 4.0)
-    got = segment_range(left, math.atan2(-50.0, 100.0), right, math.atan2(80.0, 100.0))
+    got, bearing = segment_range(left, math.atan2(-50.0, 100.0), right, math.atan2(80.0, 100.0))
     # THEN its nearest point is the foot of the perpendicular, 100 m, u = 50/130 of the way
     # from the left end; to first order it moves by n . dP(u), n = north: 1-sigma
     # hypot((1 - u) cos(eta_l) 3, u cos(eta_r) 4)
     u = 50.0 / 130.0
     assert got.range_m == pytest.approx(100.0)
+    assert bearing == pytest.approx(0.0, abs=1e-12)
     assert got.sigma_m == pytest.approx(math.hypot((1.0 - u) * 100.0 / math.hypot(100.0, 50.0) * 3.0,
                                                    u * 100.0 / math.hypot(100.0, 80.0) * 4.0))
     # AND a wall from (100, 20) to (150, 60) (both ends right of the nose) is nearest at
     # its near end, with that end's sigma
-    near = segment_range(RangeEstimate(math.hypot(100.0, 20.0), 1.5), math.atan2(20.0, 100.0),
+    near, bearing = segment_range(RangeEstimate(math.hypot(100.0, 20.0), 1.5), math.atan2(20.0, 100.0),
                          RangeEstimate(math.hypot(150.0, 60.0), 1.0), math.atan2(60.0, 150.0))
     assert near.range_m == pytest.approx(math.hypot(100.0, 20.0))
     assert near.sigma_m == pytest.approx(1.5)
+    assert bearing == pytest.approx(math.atan2(20.0, 100.0))
 
 
 # ----------------------------------------------------------------------------- the kind from ranges
@@ -118,7 +120,7 @@ def test_a_broadside_wall_and_an_oblique_one_fit_a_wall_not_a_cylinder():
     # AND a wall seen obliquely, its ends 120 m and 200 m away at -10 and +20 deg: its two
     # ends' ranges differ (a cylinder's tangent lengths are equal)
     left, right = RangeEstimate(120.0, 5.0), RangeEstimate(200.0, 8.0)
-    seg = segment_range(left, D(-10.0), right, D(20.0))
+    seg, _ = segment_range(left, D(-10.0), right, D(20.0))
     assert ranged_kind(RangeEstimate(seg.range_m, 0.5), left, D(-10.0), right, D(20.0), 3.0) is ObstacleKind.WALL
 
 

@@ -243,7 +243,7 @@ def ranged_kind(nearest: ranging.RangeEstimate, left: ranging.RangeEstimate, lef
     cylinder = not apart and abs(nearest.range_m - k * tangent.range_m) <= agree_sigma * math.hypot(
         nearest.sigma_m, k * tangent.sigma_m)
     # A wall: the nearest point on the segment between its ends.
-    segment = ranging.segment_range(left, left_bearing_rad, right, right_bearing_rad)
+    segment, _ = ranging.segment_range(left, left_bearing_rad, right, right_bearing_rad)
     wall = abs(nearest.range_m - segment.range_m) <= agree_sigma * math.hypot(nearest.sigma_m, segment.sigma_m)
     if cylinder == wall:
         return None

@@ -52,7 +52,14 @@ the companion's own policy, not a property of the picture (DESIGN.md):
 * An obstacle whose ranged nearest point is beyond r_det by ``vision.range_gate_sigma``
   of its 1-sigma is tracked but not reported: not a threat yet. A distant treeline or
   hill is such an obstacle. One without a range (foot out of view or not found) is
-  reported: a foot below the image is near.
+  reported: a foot below the image is near. The range is the tracker's fusion of all
+  the track's range information (companion.vision.tracker): its filtered foot and, where
+  the motion cues (parallax, time to contact, a wall's two ranged ends) have a range, that
+  too; where the two disagree beyond ``tracker.range_agree_sigma`` the motion range is
+  taken with its own 1-sigma, so one frame's foot on a ground line in front of a far
+  obstacle does not bring it within r_det, and a motion range nearer than the foot is
+  reported near. A track's first frames (before its motion cues pass the static-point
+  test, about ``tracker.ranging_window_s``) are gated on the foot alone.
 * A wall's measured foot line gives the paper's virtual obstacle: the point of the
   line at range r_det, bearing eta_n +- acos(D / r_det). An edge of the wall (a real
   end, or the image border) whose foot is beyond r_det by the same margin is moved to

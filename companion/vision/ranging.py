@@ -158,9 +158,10 @@ def fuse_ranges(foot: RangeEstimate | None, motion: RangeEstimate | None, agree_
 
 
 def segment_range(left: RangeEstimate, left_bearing_rad: float, right: RangeEstimate,
-                  right_bearing_rad: float) -> RangeEstimate:
+                  right_bearing_rad: float) -> tuple[RangeEstimate, float]:
     """Horizontal distance d to the nearest point of a straight segment between two static
-    points ranged at these bearings (a wall between its two real ends). 1-sigma to first
+    points ranged at these bearings (a wall between its two real ends), and the bearing of
+    that point. 1-sigma to first
     order: the nearest point P(u) = (1 - u) P_l + u P_r moves along the segment to stay
     nearest, which leaves d unchanged to first order, so d moves by n . dP(u), n the unit
     vector to it: sigma_d^2 = ((1 - u) (n . e_l) sigma_l)^2 + (u (n . e_r) sigma_r)^2,
@@ -175,7 +176,7 @@ def segment_range(left: RangeEstimate, left_bearing_rad: float, right: RangeEsti
     px, py = ax + u * dx, ay + u * dy
     d = math.hypot(px, py)
     if d <= 0.0:
-        return RangeEstimate(0.0, math.hypot(left.sigma_m, right.sigma_m))
+        return RangeEstimate(0.0, math.hypot(left.sigma_m, right.sigma_m)), 0.5 * (left_bearing_rad + right_bearing_rad)
     nx, ny = px / d, py / d
     sigma = math.hypot((1.0 - u) * (nx * cl + ny * sl) * left.sigma_m, u * (nx * cr + ny * sr) * right.sigma_m)
-    return RangeEstimate(d, sigma)
+    return RangeEstimate(d, sigma), math.atan2(ny, nx)

@@ -28,7 +28,21 @@ score, + for a wall and - for a cylinder, after the old score decays by
 single unclear frame cannot flip a kind that many frames established, an obstacle
 first seen too close to show its outline is a cylinder (score 0: passed by its edge,
 the conservative reaction) until its outline says otherwise, and a wall's orientation
-is reported only while it is a wall.
+is reported only while it is a wall. Two rules over frames weigh the outline against
+physics:
+
+* the ranges judge too: where the track's foot range and both its edges' ranges as
+  static points (motion parallax, below) fit a cylinder (equal tangent lengths T, the
+  nearest point at T (1 - sin beta) / cos beta) and not a wall (the nearest point of
+  the segment between its ends), or the reverse, the frame adds
+  ``range_kind_evidence_px`` for that kind (companion.vision.kind.ranged_kind). A
+  ground line in front of a cylinder's base can make its outline a line for a few
+  frames; its ranges still say cylinder;
+* a detection with both edges clipped (the obstacle fills the view) shows no
+  silhouette edge, so no cylinder can be fitted to its outline and a near cylinder's
+  base arc over part of the view passes for a wall's line: its outline evidence does
+  not count against a track that is a cylinder (it still counts for a track that is a
+  wall or undecided).
 
 Range: two filters per track, fused for the report (and so for the pipeline's gate at
 the detection range). Each is a constant-velocity Kalman filter on (range, range rate) of
@@ -46,7 +60,10 @@ the nearest point with white acceleration of ``range_accel_m_s2``:
   parallax and by time to contact (the growth of its width), both turned into its
   nearest surface point; a wall whose two edges are both ranged as static points (below)
   has its nearest point on the segment between them
-  (:func:`companion.vision.ranging.segment_range`).
+  (:func:`companion.vision.ranging.segment_range`), from which the filter starts again
+  each frame with a static point's range rate (the ends' filters carry the frames'
+  information) and coasts, as every filter does, for :data:`RANGE_COAST_S` once an end
+  leaves the view.
 
 The reported ``range_m`` / ``range_sigma_m``: :func:`companion.vision.ranging.fuse_ranges`
 of the two filters' ranges (either one alone; both agreeing within
@@ -477,13 +494,17 @@ def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, cfg
             est = cues.confirmed(fix, static, track.motion_filter)
             if est is not None:
                 motion.append((ranging.nearest_surface(est[0], width), est[1]))
+    left, right = edges
+    if kind is ObstacleKind.WALL and left is not None and right is not None and cues is not None:
+        # Both ends static points: the wall's nearest point lies on the segment between them,
+        # closing as a static point's (eq (2)); the filter restarts from it each frame (the
+        # ends' filters already carry the frames' information) and coasts when an end leaves.
+        segment, eta_n = ranging.segment_range(left, det.left_bearing_rad, right, det.right_bearing_rad)
+        track.motion_filter = _RangeFilter.start(segment.range_m, segment.sigma_m, time_s,
+                                                 -cues.airspeed_m_s * math.cos(eta_n))
     track.motion_filter, motion_m, motion_sigma_m = _filtered(track.motion_filter, motion, time_s,
                                                               cfg.range_accel_m_s2)
     motion_range = _estimate((motion_m, motion_sigma_m))
-    left, right = edges
-    if kind is ObstacleKind.WALL and left is not None and right is not None:
-        # Both ends static points: the wall's nearest point lies on the segment between them.
-        motion_range = ranging.segment_range(left, det.left_bearing_rad, right, det.right_bearing_rad)
     fused = ranging.fuse_ranges(foot, motion_range, cfg.range_agree_sigma)
     return (None, None) if fused is None else (fused.range_m, fused.sigma_m)
 
