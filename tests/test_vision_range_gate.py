@@ -209,6 +209,27 @@ def test_a_single_foot_outlier_is_held_out_and_a_lasting_one_restarts_the_filter
     assert at(34, -60.0).range_m == pytest.approx(120.0 - V * 34 / FPS - 60.0, abs=0.01)
 
 
+def test_a_cylinder_filling_the_view_is_not_flipped_to_a_wall_by_its_outline():
+    # GIVEN a track established as a cylinder over 60 frames (outline evidence 2 px each)
+    tracker = Tracker()
+    for k in range(60):
+        ob = tracker.update(k / FPS, (Detection(D(-10.0), D(10.0), False, False, ObstacleKind.CYLINDER, 2.0,
+                                                None),))[0]
+    assert ob.kind is ObstacleKind.CYLINDER
+    # WHEN it comes close and fills the view (both edges clipped) with its base arc taken for
+    # a line (wall evidence 5 px a frame) for 2 s
+    kinds = []
+    for k in range(60, 120):
+        det = Detection(D(-45.0), D(45.0), True, True, ObstacleKind.WALL, 5.0, 0.0)
+        kinds.append(tracker.update(k / FPS, (det,))[0].kind)
+    # THEN it stays a cylinder
+    assert set(kinds) == {ObstacleKind.CYLINDER}
+    # AND a new obstacle first seen filling the view with a wall's outline is a wall (no
+    # cylinder established)
+    fresh = Tracker().update(0.0, (Detection(D(-45.0), D(45.0), True, True, ObstacleKind.WALL, 5.0, 0.0),))[0]
+    assert fresh.kind is ObstacleKind.WALL
+
+
 # ----------------------------------------------------------------------------- a sliver between two edges
 
 
