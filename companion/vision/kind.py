@@ -235,13 +235,11 @@ def ranged_kind(nearest: ranging.RangeEstimate, left: ranging.RangeEstimate, lef
     beta = 0.5 * (right_bearing_rad - left_bearing_rad)
     if not 0.0 < beta < 0.5 * math.pi:
         return None
-    # A cylinder: one tangent length T for both edges, the nearest point at T k.
+    # A cylinder: one tangent length T for both edges, the nearest point at T (1 - sin b) / cos b.
     apart = abs(left.range_m - right.range_m) > agree_sigma * math.hypot(left.sigma_m, right.sigma_m)
-    tangent = ranging.fuse_ranges(left, right, math.inf)
-    assert tangent is not None
-    k = (1.0 - math.sin(beta)) / math.cos(beta)
-    cylinder = not apart and abs(nearest.range_m - k * tangent.range_m) <= agree_sigma * math.hypot(
-        nearest.sigma_m, k * tangent.sigma_m)
+    near = ranging.tangent_nearest(left, right, 2.0 * beta)
+    cylinder = not apart and abs(nearest.range_m - near.range_m) <= agree_sigma * math.hypot(
+        nearest.sigma_m, near.sigma_m)
     # A wall: the nearest point on the segment between its ends.
     segment, _ = ranging.segment_range(left, left_bearing_rad, right, right_bearing_rad)
     wall = abs(nearest.range_m - segment.range_m) <= agree_sigma * math.hypot(nearest.sigma_m, segment.sigma_m)

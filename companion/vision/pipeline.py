@@ -68,6 +68,9 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   fitted line) stays and is flagged a real end (``ObstacleObservation.left_real_end``). So
   the wall law holds on frames that show walls whole, and on frames cut at r_det (the
   flat scene) nothing moves.
+* A wall whose foot line in this frame lies farther than its tracked range by
+  ``tracker.range_agree_sigma`` (the line a ground line or a row of windows, the range
+  its ends' parallax) is not cut by that line: it is treated as one without.
 * A wall without a measured foot line (its foot out of view) has no virtual point from
   ranging, but an unclipped edge the tracker ranges as a static point by motion parallax
   (``left_range_m``, given the airspeed; companion.vision.tracker) nearer than r_det by
@@ -204,7 +207,8 @@ class VisionPipeline:
         for ob in tracked:
             if ob.range_m is not None and ob.range_sigma_m is not None and ob.range_m - gate * ob.range_sigma_m > r_det:
                 continue  # tracked, not reported: beyond the detection range
-            if ob.kind is ObstacleKind.WALL and ob.foot is not None and ob.foot.line_distance_m is not None:
+            if ob.kind is ObstacleKind.WALL and ob.foot is not None and ob.foot.line_distance_m is not None \
+                    and not self._foot_beyond_track(ob):
                 cut = _cut_wall(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
                 if cut is None:
                     continue
@@ -213,6 +217,17 @@ class VisionPipeline:
                 ob = _flag_ranged_ends(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
             out.append(ob)
         return tuple(out)
+
+    def _foot_beyond_track(self, ob: ObstacleObservation) -> bool:
+        """Whether this frame's foot lies farther than the track's range (companion.vision.
+        tracker: the fused foot and motion ranges) beyond ``tracker.range_agree_sigma``: a
+        foot line the track's ranges disagree with is not used to cut a wall (the cut would
+        drop what the track puts nearer)."""
+        foot = ob.foot
+        if foot is None or ob.range_m is None or ob.range_sigma_m is None:
+            return False
+        k = self.tracker.config.range_agree_sigma
+        return foot.range_m - ob.range_m > k * math.hypot(foot.range_sigma_m, ob.range_sigma_m)
 
     def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, height_m: float | None):
         """(status, detections or None, roll and pitch used) of one grey frame."""

@@ -180,3 +180,13 @@ def segment_range(left: RangeEstimate, left_bearing_rad: float, right: RangeEsti
     nx, ny = px / d, py / d
     sigma = math.hypot((1.0 - u) * (nx * cl + ny * sl) * left.sigma_m, u * (nx * cr + ny * sr) * right.sigma_m)
     return RangeEstimate(d, sigma), math.atan2(ny, nx)
+
+
+def tangent_nearest(left: RangeEstimate, right: RangeEstimate, width_rad: float) -> RangeEstimate:
+    """A cylinder's nearest surface point from the ranges of its two tangent points (both
+    the tangent length T: their inverse-variance mean) and its angular width w:
+    T (1 - sin(w/2)) / cos(w/2) (companion.vision.kind, "Kind from ranges")."""
+    tangent = fuse_ranges(left, right, math.inf)
+    assert tangent is not None
+    k = (1.0 - math.sin(0.5 * width_rad)) / math.cos(0.5 * width_rad)
+    return RangeEstimate(k * tangent.range_m, k * tangent.sigma_m)

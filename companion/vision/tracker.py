@@ -60,7 +60,10 @@ the nearest point with white acceleration of ``range_accel_m_s2``:
   parallax and by time to contact (the growth of its width), both turned into its
   nearest surface point; a wall whose two edges are both ranged as static points (below)
   has its nearest point on the segment between them
-  (:func:`companion.vision.ranging.segment_range`), from which the filter starts again
+  (:func:`companion.vision.ranging.segment_range`; unless the ranges say wall,
+  companion.vision.kind.ranged_kind, the nearer of that and the nearest point of a
+  cylinder with those two tangent points: the edges may be a cylinder's taken for a
+  wall's, and its nearest point is nearer than the chord's), from which the filter starts again
   each frame with a static point's range rate (the ends' filters carry the frames'
   information) and coasts, as every filter does, for :data:`RANGE_COAST_S` once an end
   leaves the view.
@@ -500,6 +503,12 @@ def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, cfg
         # closing as a static point's (eq (2)); the filter restarts from it each frame (the
         # ends' filters already carry the frames' information) and coasts when an end leaves.
         segment, eta_n = ranging.segment_range(left, det.left_bearing_rad, right, det.right_bearing_rad)
+        if foot is None or ranged_kind(foot, left, det.left_bearing_rad, right, det.right_bearing_rad,
+                                       cfg.range_agree_sigma) is not ObstacleKind.WALL:
+            # Unless its ranges say wall, the two edges may be a cylinder's tangent points, whose
+            # nearest point is nearer than the chord's: the nearer of the two (errs near).
+            segment = min(segment, ranging.tangent_nearest(left, right, det.right_bearing_rad - det.left_bearing_rad),
+                          key=lambda e: e.range_m)
         track.motion_filter = _RangeFilter.start(segment.range_m, segment.sigma_m, time_s,
                                                  -cues.airspeed_m_s * math.cos(eta_n))
     track.motion_filter, motion_m, motion_sigma_m = _filtered(track.motion_filter, motion, time_s,
