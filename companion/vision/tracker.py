@@ -76,8 +76,9 @@ within the detection range, and a motion range nearer than the foot is reported 
 Without the airspeed, or before a track's motion cues have passed the static-point test
 (about ``ranging_window_s`` after it is first seen), the foot alone ranges it.
 
-Each unclipped edge of a wall is ranged by motion parallax as a static point, in a
-filter of its own, reported as ``left_range_m`` / ``right_range_m`` with their 1-sigma: a
+Each unclipped edge is ranged by motion parallax as a static point, in a filter of its
+own; a wall's are reported as ``left_range_m`` / ``right_range_m`` with their 1-sigma (a
+cylinder's edges are its tangent points: they judge its kind only, above). A wall's
 real end is such a point (the pipeline flags it a real end when it is nearer than the
 detection range, companion.vision.pipeline); the paper's virtual obstacle is not (it
 reads far, or gives no estimate).
