@@ -415,6 +415,8 @@ class World:
         len2 = sn * sn + se * se
         inv = 1.0 / len2 if len2 > 0.0 else 0.0
         for cn, ce, _, r2 in self._cylinders_fast:
+            # the point-to-segment projection inlined (as in Polyline.distance_below_m):
+            # this loop runs every simulation step
             wn = cn - n0
             we = ce - e0
             t = (wn * sn + we * se) * inv
