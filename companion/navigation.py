@@ -806,6 +806,11 @@ class Brain:
     alike. Call :meth:`step` at the control rate with the frame that arrived since the
     last step, or None when none did. While the target is not in the newest frame the
     law steers on its edge bearing dead-reckoned from the heading (module docstring).
+
+    Its size (about 200 lines, over the house's 150): :meth:`step` is the mode manager's
+    one sequence (route, end rounding, transition, law), each stage already a part
+    (:class:`Route`, :class:`EndRounder`, :class:`SideMemory`, :func:`transition`); what
+    is left is the state they share and the order they run in.
     """
 
     def __init__(self, config: MissionConfig, waypoints_ne_m: Sequence[tuple[float, float]] | None = None):

@@ -168,7 +168,11 @@ class FrameEdges:
 class EdgeDetector(ImagePart):
     """Canny + vertical-edge histogram + horizon occlusion (module docstring), its parts:
     the horizon (:class:`SkyStepFinder`, :class:`HorizonFitter`), the vertical edges
-    (:class:`VerticalEdges`), the kind (:class:`KindJudge`) and the foot (:class:`FootFinder`)."""
+    (:class:`VerticalEdges`), the kind (:class:`KindJudge`) and the foot (:class:`FootFinder`).
+
+    Its size (about 195 lines): the frame's sequence through those parts and the cut of
+    the horizon into obstacles (:meth:`_obstacles`), whose rules (slivers, joins, clipping)
+    read best in one loop."""
 
     def __init__(self, camera: CameraModel, params: DetectionParams = DEFAULT_PARAMS):
         super().__init__(camera, params)

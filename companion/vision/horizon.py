@@ -68,7 +68,10 @@ class SkySteps:
 
 
 class SkyStepFinder(ImagePart):
-    """Where the horizon crosses the image, and the sky's boundaries near it."""
+    """Where the horizon crosses the image, and the sky's boundaries near it.
+
+    Its size (about 160 lines): one search, the sky step along the ring of border pixels
+    and down the columns, whose precomputed rings and columns its methods share."""
 
     def __init__(self, camera: CameraModel, params: DetectionParams):
         super().__init__(camera, params)

@@ -38,7 +38,11 @@ _SAME_VANISHING_RAD = math.radians(5.0)
 
 
 class KindJudge(ImagePart):
-    """The kind evidence of one obstacle from its outline pixels."""
+    """The kind evidence of one obstacle from its outline pixels.
+
+    Its size (about 170 lines): one decision, whose steps (the model fit of a part, the
+    robust top and foot outlines, their cover in view, the wall's direction) are its
+    methods; the families themselves are companion.vision.outline."""
 
     def classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o, view: ViewFloor | None = None):
         """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6): all

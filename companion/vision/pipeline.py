@@ -145,7 +145,11 @@ class FrameOverlay:
 
 
 class VisionPipeline:
-    """Camera frames -> tracked obstacle bearings (module docstring)."""
+    """Camera frames -> tracked obstacle bearings (module docstring).
+
+    Its size (about 165 lines): the frame's checks, the detector, the tracker and the
+    range gate in their order, with the gate's two rules as methods.
+    """
 
     def __init__(self, camera: CameraModel, params: DetectionParams = DetectionParams(),
                  tracker: Tracker | None = None, checks: cfg.Vision = cfg.Vision(),
