@@ -18,7 +18,8 @@ import pytest
 
 from companion import config as cfg
 from companion.config import TrackerConfig
-from companion.messages import Foot, ObstacleKind
+from companion.messages import Foot, ObstacleKind, ObstacleObservation
+from companion.navigation import real_end_fix
 from companion.vision import CameraModel, Detection, Tracker, VisionPipeline
 from companion.vision.detector import EdgeDetector
 from companion.vision.kind import ranged_kind
@@ -285,3 +286,33 @@ def test_a_far_textured_cylinder_flown_at_is_tracked_not_reported_and_a_near_one
             assert all(len(obs) == 1 and obs[0].kind is ObstacleKind.CYLINDER for obs in reports)
         else:
             assert not any(reports)
+
+
+# ----------------------------------------------------------------------------- a foot line the track disagrees with
+
+
+def test_a_wall_foot_line_farther_than_the_track_is_dropped_and_its_end_ranged_by_parallax():
+    # GIVEN a wall tracked at 60 +- 2 m whose left end is ranged by parallax at 60 +- 2 m,
+    # r_det 100 m, and a foot line in this frame 500 m off (a ground line far beyond it)
+    c = cfg.MissionConfig(scenario="gate", mission={"waypoints_ne_m": [[0.0, 0.0]]})
+    pipeline = VisionPipeline(CameraModel.from_config(c.camera, c.sensor), tracker=Tracker(c.tracker),
+                              checks=c.vision, detection_range_m=100.0)
+    far_line = Foot(range_m=500.0, range_sigma_m=10.0, line_normal_bearing_rad=D(-10.0), line_distance_m=500.0)
+    ob = ObstacleObservation(
+        track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-20.0), right_bearing_rad=D(30.0),
+        right_clipped=True, wall_relative_heading_rad=D(40.0), left_range_m=60.0, left_range_sigma_m=2.0,
+        range_m=60.0, range_sigma_m=2.0, foot=far_line,
+    )
+    # WHEN the detection-range policy reports it
+    (out,) = pipeline._within_detection_range((ob,))
+    # THEN the line is not passed on, the left end (60 + 2 sigma + margin < 100 m) is a real
+    # end, and the brain ranges that end by its parallax range, not at ~500 / cos(10 deg) m
+    # on the line
+    assert out.foot is None and out.left_real_end and not out.right_real_end
+    assert real_end_fix(out, 1) == (60.0, 2.0)
+    # AND with the line agreeing with the track (60 m), the line cuts the wall as before
+    near_line = Foot(range_m=60.0, range_sigma_m=1.0, line_normal_bearing_rad=D(-10.0), line_distance_m=59.0)
+    (cut,) = pipeline._within_detection_range((ObstacleObservation(
+        track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-20.0), right_bearing_rad=D(30.0),
+        right_clipped=True, wall_relative_heading_rad=D(40.0), range_m=60.0, range_sigma_m=2.0, foot=near_line),))
+    assert cut.foot is near_line

@@ -70,7 +70,8 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   flat scene) nothing moves.
 * A wall whose foot line in this frame lies farther than its tracked range by
   ``tracker.range_agree_sigma`` (the line a ground line or a row of windows, the range
-  its ends' parallax) is not cut by that line: it is treated as one without.
+  its ends' parallax) is not cut by that line: it is treated as one without, and the line
+  is not reported (``foot`` None), so that the brain does not place the wall's ends on it.
 * A wall without a measured foot line (its foot out of view) has no virtual point from
   ranging, but an unclipped edge the tracker ranges as a static point by motion parallax
   (``left_range_m``, given the airspeed; companion.vision.tracker) nearer than r_det by
@@ -211,13 +212,20 @@ class VisionPipeline:
         for ob in tracked:
             if ob.range_m is not None and ob.range_sigma_m is not None and ob.range_m - gate * ob.range_sigma_m > r_det:
                 continue  # tracked, not reported: beyond the detection range
-            if ob.kind is ObstacleKind.WALL and ob.foot is not None and ob.foot.line_distance_m is not None \
-                    and not self._foot_beyond_track(ob):
+            if ob.kind is not ObstacleKind.WALL:
+                out.append(ob)
+                continue
+            lined = ob.foot is not None and ob.foot.line_distance_m is not None
+            if lined and self._foot_beyond_track(ob):
+                # Not passed on either: the brain would range the wall's ends on it (an end
+                # flagged by its edge range then placed kilometres off, on this line).
+                ob, lined = replace(ob, foot=None), False
+            if lined:
                 cut = _cut_wall(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
                 if cut is None:
                     continue
                 ob = cut
-            elif ob.kind is ObstacleKind.WALL:
+            else:
                 ob = _flag_ranged_ends(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
             out.append(ob)
         return tuple(out)
