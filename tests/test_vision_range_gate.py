@@ -316,3 +316,24 @@ def test_a_wall_foot_line_farther_than_the_track_is_dropped_and_its_end_ranged_b
         track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-20.0), right_bearing_rad=D(30.0),
         right_clipped=True, wall_relative_heading_rad=D(40.0), range_m=60.0, range_sigma_m=2.0, foot=near_line),))
     assert cut.foot is near_line
+
+
+def test_a_wall_whose_foot_is_within_r_det_is_reported_whatever_its_track_range_says():
+    # GIVEN r_det 100 m and a wall and a cylinder both tracked at 300 +- 5 m, whose feet in
+    # this frame read 60 +- 2 m
+    c = cfg.MissionConfig(scenario="gate", mission={"waypoints_ne_m": [[0.0, 0.0]]})
+    pipeline = VisionPipeline(CameraModel.from_config(c.camera, c.sensor), tracker=Tracker(c.tracker),
+                              checks=c.vision, detection_range_m=100.0)
+    line = Foot(range_m=60.0, range_sigma_m=2.0, line_normal_bearing_rad=D(0.0), line_distance_m=60.0)
+    wall = ObstacleObservation(
+        track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-20.0), right_bearing_rad=D(20.0),
+        left_clipped=True, right_clipped=True, wall_relative_heading_rad=D(90.0), range_m=300.0, range_sigma_m=5.0,
+        foot=line)
+    cylinder = ObstacleObservation(
+        track_id=2, kind=ObstacleKind.CYLINDER, left_bearing_rad=D(30.0), right_bearing_rad=D(32.0),
+        range_m=300.0, range_sigma_m=5.0, foot=Foot(range_m=60.0, range_sigma_m=2.0))
+    # WHEN the detection-range policy reports them
+    reported = pipeline._within_detection_range((wall, cylinder))
+    # THEN the wall is (its foot within r_det: errs near), the cylinder is not (its track's
+    # motion range, 300 - 2 x 5 m, beyond r_det, as the gate over frames wants)
+    assert [ob.track_id for ob in reported] == [1]

@@ -59,7 +59,10 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   taken with its own 1-sigma, so one frame's foot on a ground line in front of a far
   obstacle does not bring it within r_det, and a motion range nearer than the foot is
   reported near. A track's first frames (before its motion cues pass the static-point
-  test, about ``tracker.ranging_window_s``) are gated on the foot alone.
+  test, about ``tracker.ranging_window_s``) are gated on the foot alone. A wall whose foot
+  in this frame is within r_det is reported whatever its track's range says (errs near:
+  fig 6 through the textured camera lost the wall it followed, ranged by a segment between
+  a far end and an edge taken for a static point).
 * A wall's measured foot line gives the paper's virtual obstacle: the point of the
   line at range r_det, bearing eta_n +- acos(D / r_det). An edge of the wall (a real
   end, or the image border) whose foot is beyond r_det by the same margin is moved to
@@ -210,7 +213,9 @@ class VisionPipeline:
         gate = self.checks.range_gate_sigma
         out = []
         for ob in tracked:
-            if ob.range_m is not None and ob.range_sigma_m is not None and ob.range_m - gate * ob.range_sigma_m > r_det:
+            beyond = (ob.range_m is not None and ob.range_sigma_m is not None
+                      and ob.range_m - gate * ob.range_sigma_m > r_det)
+            if beyond and not _foot_within(ob, r_det, gate):
                 continue  # tracked, not reported: beyond the detection range
             if ob.kind is not ObstacleKind.WALL:
                 out.append(ob)
@@ -362,6 +367,15 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
         return ob
     return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
                    right_clipped=right_clipped, left_real_end=left_end, right_real_end=right_end)
+
+
+def _foot_within(ob: ObstacleObservation, r_det: float, gate: float) -> bool:
+    """A wall whose foot in this frame is within r_det (module docstring): reported whatever
+    its track's range says. The track's range of a wall is its two ranged edges' segment,
+    and an edge taken for a static point that is not one (a texture edge, the view's
+    border) can put the segment, and so a wall the aircraft is following, kilometres off."""
+    foot = ob.foot
+    return ob.kind is ObstacleKind.WALL and foot is not None and foot.range_m - gate * foot.range_sigma_m <= r_det
 
 
 def _flag_ranged_ends(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float) -> ObstacleObservation:
