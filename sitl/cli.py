@@ -1,6 +1,6 @@
 """The ``sitl`` command: fly missions on the built-in simulated aircraft.
 
-    sitl sim CONFIG --out DIR [--law sliding|lyapunov] [--sensor geometric|vision]
+    sitl sim CONFIG --out DIR [--law sliding|lyapunov] [--sensor geometric|vision] [--scene flat|textured]
     sitl paper --out DIR
     sitl serve CONFIG [--mavlink URL] [--speedup N | --lockstep] ...   (sitl.vehicle)
     sitl fly CONFIG --out DIR [--lockstep | --speedup N] ...           (sitl.fly)
@@ -22,12 +22,14 @@ from companion.cli import run_command, warn_outside_envelope
 from companion.config import load_config
 
 
-def _load(path: str, law: str | None, sensor: str | None):
+def _load(path: str, law: str | None, sensor: str | None, scene: str | None = None):
     overrides: dict[str, object] = {}
     if law:
         overrides["guidance.law"] = law
     if sensor:
         overrides["sensor.kind"] = sensor
+    if scene:
+        overrides["camera.scene"] = scene
     from sitl.mission import require_waypoints
 
     config = load_config(path, overrides)
@@ -38,7 +40,7 @@ def _load(path: str, law: str | None, sensor: str | None):
 def cmd_sim(args: argparse.Namespace) -> int:
     from sitl import report, sim
 
-    config = _load(args.config, args.law, args.sensor)
+    config = _load(args.config, args.law, args.sensor, args.scene)
     warn_outside_envelope(config)
     out = Path(args.out)
     if config.sensor.kind == "vision":
@@ -175,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--law", choices=("sliding", "lyapunov"), help="override guidance.law")
     s.add_argument("--sensor", choices=("geometric", "vision"), help="override sensor.kind")
+    s.add_argument("--scene", choices=("flat", "textured"), help="override camera.scene (what --sensor vision sees)")
     s.set_defaults(func=cmd_sim)
     pp = sub.add_parser("paper", help="reproduce the paper's four figures with both laws, plus report.md")
     pp.add_argument("--out", required=True, help="output directory")

@@ -85,3 +85,18 @@ def test_vision_sim_writes_camera_mp4(tmp_path):
 def test_paper_without_its_configs_is_one_error(tmp_path, capsys):
     assert cli.main(["paper", "--out", str(tmp_path), "--configs", str(tmp_path / "none")]) == 2
     assert "paper_fig4_cylinder.yaml: no such file" in capsys.readouterr().err
+
+
+def test_sim_scene_overrides_the_camera_scene_and_refuses_an_unknown_one(capsys):
+    # GIVEN the paper's fig 6 file, whose camera draws the flat scene
+    path = str(CONFIGS / "paper_fig6_straight_wall.yaml")
+    args = cli.build_parser().parse_args(["sim", path, "--out", "x", "--sensor", "vision", "--scene", "textured"])
+    # WHEN it is loaded with --scene textured
+    config = cli._load(args.config, args.law, args.sensor, args.scene)
+    # THEN the camera draws the textured scene, the rest of the file unchanged
+    assert config.camera.scene == "textured" and config.sensor.kind == "vision"
+    assert cli._load(path, None, None).camera.scene == "flat"
+    # AND an unknown scene is one usage error, exit status 2
+    with pytest.raises(SystemExit) as e:
+        cli.build_parser().parse_args(["sim", path, "--out", "x", "--scene", "photo"])
+    assert e.value.code == 2 and "invalid choice: 'photo'" in capsys.readouterr().err
