@@ -337,3 +337,24 @@ def test_a_wall_whose_foot_is_within_r_det_is_reported_whatever_its_track_range_
     # THEN the wall is (its foot within r_det: errs near), the cylinder is not (its track's
     # motion range, 300 - 2 x 5 m, beyond r_det, as the gate over frames wants)
     assert [ob.track_id for ob in reported] == [1]
+
+
+def test_a_wall_clipped_by_the_border_is_as_near_as_its_foot_line():
+    # GIVEN r_det 80 m and a wall clipped at the left border, its foot line 56 m off
+    # (abeam), the nearest foot point in view 180 m off and its track at 180 +- 1 m: fig 6's
+    # wall at t = 8.3 s, followed at its standoff with a sliver of it in the view's corner
+    c = cfg.MissionConfig(scenario="gate", mission={"waypoints_ne_m": [[0.0, 0.0]]})
+    pipeline = VisionPipeline(CameraModel.from_config(c.camera, c.sensor), tracker=Tracker(c.tracker),
+                              checks=c.vision, detection_range_m=80.0)
+    line = Foot(range_m=180.0, range_sigma_m=0.7, line_normal_bearing_rad=D(-90.0), line_distance_m=56.0)
+    wall = ObstacleObservation(
+        track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-45.0), right_bearing_rad=D(-28.0),
+        left_clipped=True, wall_relative_heading_rad=D(0.0), range_m=180.0, range_sigma_m=0.7, foot=line)
+    # WHEN the detection-range policy reports it
+    # THEN it is reported (the wall runs on out of view, as near as 56 m), and the same wall
+    # seen whole (not clipped) is not (its nearest point in view is its nearest, 180 m)
+    assert [ob.track_id for ob in pipeline._within_detection_range((wall,))] == [1]
+    whole = ObstacleObservation(
+        track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-40.0), right_bearing_rad=D(-28.0),
+        wall_relative_heading_rad=D(0.0), range_m=180.0, range_sigma_m=0.7, foot=line)
+    assert pipeline._within_detection_range((whole,)) == ()

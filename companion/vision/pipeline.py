@@ -60,7 +60,8 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   obstacle does not bring it within r_det, and a motion range nearer than the foot is
   reported near. A track's first frames (before its motion cues pass the static-point
   test, about ``tracker.ranging_window_s``) are gated on the foot alone. A wall whose foot
-  in this frame is within r_det is reported whatever its track's range says (errs near:
+  in this frame is within r_det (for a wall clipped by the view's border, its foot line's
+  distance: it runs on out of view) is reported whatever its track's range says (errs near:
   fig 6 through the textured camera lost the wall it followed, ranged by a segment between
   a far end and an edge taken for a static point).
 * A wall's measured foot line gives the paper's virtual obstacle: the point of the
@@ -370,12 +371,19 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
 
 
 def _foot_within(ob: ObstacleObservation, r_det: float, gate: float) -> bool:
-    """A wall whose foot in this frame is within r_det (module docstring): reported whatever
-    its track's range says. The track's range of a wall is its two ranged edges' segment,
-    and an edge taken for a static point that is not one (a texture edge, the view's
-    border) can put the segment, and so a wall the aircraft is following, kilometres off."""
+    """A wall whose foot in this frame is within r_det (module docstring; clipped by the
+    view's border, its foot line's distance): reported whatever its track's range says. The
+    track's range of a wall is its foot in view, or its two ranged edges' segment, and an
+    edge taken for a static point that is not one (a texture edge, the view's border) can
+    put the segment, and so a wall the aircraft is following, kilometres off."""
     foot = ob.foot
-    return ob.kind is ObstacleKind.WALL and foot is not None and foot.range_m - gate * foot.range_sigma_m <= r_det
+    if ob.kind is not ObstacleKind.WALL or foot is None:
+        return False
+    nearest = foot.range_m
+    if (ob.left_clipped or ob.right_clipped) and foot.line_distance_m is not None:
+        # It runs on out of view: as near as its foot line comes (errs near).
+        nearest = min(nearest, foot.line_distance_m)
+    return nearest - gate * foot.range_sigma_m <= r_det
 
 
 def _flag_ranged_ends(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float) -> ObstacleObservation:
