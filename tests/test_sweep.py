@@ -206,9 +206,10 @@ def test_sweep_on_a_scheduler_and_worker_started_with_the_dask_command(tmp_path)
 
 
 def test_resume_after_an_interruption(tmp_path):
-    # GIVEN a sweep of 160 quick encounters (one worker, 4 per part) interrupted with
-    # SIGINT once its first parts are on disk
-    text = (SMALL.replace("encounters: 12", "encounters: 160").replace("chunk_size: 3", "chunk_size: 4")
+    # GIVEN a sweep of 400 quick encounters (one worker, 4 per part) interrupted with
+    # SIGINT once its first parts are on disk (160 were flown to the end before the signal
+    # landed once, on an idle machine)
+    text = (SMALL.replace("encounters: 12", "encounters: 400").replace("chunk_size: 3", "chunk_size: 4")
             .replace("{choice: [30, 30, 30, 60]}", "30"))
     spec_path = _spec(tmp_path, text)
     out = tmp_path / "out"
@@ -226,14 +227,14 @@ def test_resume_after_an_interruption(tmp_path):
             proc.wait(timeout=10)
     spec, base = load_spec(spec_path)
     before = engine.read_parts(out, engine.schema(spec)).column("row_id").to_pylist()
-    assert 0 < len(before) < 160, "the interruption must land mid-sweep"
+    assert 0 < len(before) < 400, "the interruption must land mid-sweep"
     assert proc.returncode == 130, proc.stderr.read().decode()[-2000:]
     # WHEN it is resumed
     figures = engine.run(spec, base, out, workers=2, resume=True, progress=False, log=lambda s: None)
     # THEN only the missing encounters are flown, and the table holds each exactly once
-    assert figures["skipped"] == len(before) and figures["flown"] == 160 - len(before)
+    assert figures["skipped"] == len(before) and figures["flown"] == 400 - len(before)
     table = engine.finish(spec, out, csv=False)
-    assert table.column("row_id").to_pylist() == list(range(160))
+    assert table.column("row_id").to_pylist() == list(range(400))
     # AND the rows written before the interruption are the ones an uninterrupted run gives
     rows = {r["row_id"]: r for r in table.to_pylist()}
     for i in before[:5] + before[-3:]:
