@@ -207,8 +207,8 @@ def test_sweep_on_a_scheduler_and_worker_started_with_the_dask_command(tmp_path)
 
 def test_resume_after_an_interruption(tmp_path):
     # GIVEN a sweep of 400 quick encounters (one worker, 4 per part) interrupted with
-    # SIGINT once its first parts are on disk (160 were flown to the end before the signal
-    # landed once, on an idle machine)
+    # SIGINT once its first part is on disk (a part takes milliseconds: with 160 and the
+    # signal after the second part, an idle machine flew them all before it landed)
     text = (SMALL.replace("encounters: 12", "encounters: 400").replace("chunk_size: 3", "chunk_size: 4")
             .replace("{choice: [30, 30, 30, 60]}", "30"))
     spec_path = _spec(tmp_path, text)
@@ -217,8 +217,8 @@ def test_resume_after_an_interruption(tmp_path):
                              "--workers", "1", "--no-progress"], env=_env(), cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        wait_for(lambda: len(list((out / "parts").glob("*.parquet"))) >= 2 if (out / "parts").is_dir() else False,
-                  120, "the first parts")
+        wait_for(lambda: any((out / "parts").glob("*.parquet")) if (out / "parts").is_dir() else False,
+                  120, "the first part")
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
     finally:
