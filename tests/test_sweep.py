@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -205,36 +204,37 @@ def test_sweep_on_a_scheduler_and_worker_started_with_the_dask_command(tmp_path)
                 p.wait(timeout=10)
 
 
-def test_resume_after_an_interruption(tmp_path):
-    # GIVEN a sweep of 400 quick encounters (one worker, 4 per part) interrupted with
-    # SIGINT once its first part is on disk (a part takes milliseconds: with 160 and the
-    # signal after the second part, an idle machine flew them all before it landed)
-    text = (SMALL.replace("encounters: 12", "encounters: 400").replace("chunk_size: 3", "chunk_size: 4")
+def test_resume_after_an_interruption(tmp_path, monkeypatch):
+    # GIVEN a sweep of 160 quick encounters (one worker, 4 per part) interrupted by Ctrl-C
+    # (KeyboardInterrupt, what SIGINT raises) once its first two parts are on disk. Raised
+    # at that point, not sent from outside: a part takes milliseconds on an idle machine,
+    # and a SIGINT sent when the first parts appeared landed after the last.
+    text = (SMALL.replace("encounters: 12", "encounters: 160").replace("chunk_size: 3", "chunk_size: 4")
             .replace("{choice: [30, 30, 30, 60]}", "30"))
     spec_path = _spec(tmp_path, text)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "sitl.cli", "sweep", str(spec_path), "--out", str(out),
-                             "--workers", "1", "--no-progress"], env=_env(), cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        wait_for(lambda: any((out / "parts").glob("*.parquet")) if (out / "parts").is_dir() else False,
-                  120, "the first part")
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+    write_part = engine._write_part
+    written = []
+
+    def write_then_interrupt(*args):
+        if len(written) == 2:
+            raise KeyboardInterrupt
+        write_part(*args)
+        written.append(args)
+
+    with monkeypatch.context() as m:
+        m.setattr(engine, "_write_part", write_then_interrupt)
+        # THEN the command ends with Ctrl-C's exit status
+        assert cli.main(["sweep", str(spec_path), "--out", str(out), "--workers", "1", "--no-progress"]) == 130
     spec, base = load_spec(spec_path)
     before = engine.read_parts(out, engine.schema(spec)).column("row_id").to_pylist()
-    assert 0 < len(before) < 400, "the interruption must land mid-sweep"
-    assert proc.returncode == 130, proc.stderr.read().decode()[-2000:]
+    assert len(before) == 8, "the two parts written before the interruption"
     # WHEN it is resumed
     figures = engine.run(spec, base, out, workers=2, resume=True, progress=False, log=lambda s: None)
     # THEN only the missing encounters are flown, and the table holds each exactly once
-    assert figures["skipped"] == len(before) and figures["flown"] == 400 - len(before)
+    assert figures["skipped"] == len(before) and figures["flown"] == 160 - len(before)
     table = engine.finish(spec, out, csv=False)
-    assert table.column("row_id").to_pylist() == list(range(400))
+    assert table.column("row_id").to_pylist() == list(range(160))
     # AND the rows written before the interruption are the ones an uninterrupted run gives
     rows = {r["row_id"]: r for r in table.to_pylist()}
     for i in before[:5] + before[-3:]:
