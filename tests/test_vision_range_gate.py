@@ -291,12 +291,17 @@ def test_a_far_textured_cylinder_flown_at_is_tracked_not_reported_and_a_near_one
 # ----------------------------------------------------------------------------- a foot line the track disagrees with
 
 
+def _gate_pipeline(r_det_m: float) -> VisionPipeline:
+    """The default mission's pipeline with detection range ``r_det_m``, for its range gate."""
+    c = cfg.MissionConfig(scenario="gate", mission={"waypoints_ne_m": [[0.0, 0.0]]})
+    return VisionPipeline(CameraModel.from_config(c.camera, c.sensor), tracker=Tracker(c.tracker),
+                          checks=c.vision, detection_range_m=r_det_m)
+
+
 def test_a_wall_foot_line_farther_than_the_track_is_dropped_and_its_end_ranged_by_parallax():
     # GIVEN a wall tracked at 60 +- 2 m whose left end is ranged by parallax at 60 +- 2 m,
     # r_det 100 m, and a foot line in this frame 500 m off (a ground line far beyond it)
-    c = cfg.MissionConfig(scenario="gate", mission={"waypoints_ne_m": [[0.0, 0.0]]})
-    pipeline = VisionPipeline(CameraModel.from_config(c.camera, c.sensor), tracker=Tracker(c.tracker),
-                              checks=c.vision, detection_range_m=100.0)
+    pipeline = _gate_pipeline(100.0)
     far_line = Foot(range_m=500.0, range_sigma_m=10.0, line_normal_bearing_rad=D(-10.0), line_distance_m=500.0)
     ob = ObstacleObservation(
         track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-20.0), right_bearing_rad=D(30.0),
@@ -321,9 +326,7 @@ def test_a_wall_foot_line_farther_than_the_track_is_dropped_and_its_end_ranged_b
 def test_a_wall_whose_foot_is_within_r_det_is_reported_whatever_its_track_range_says():
     # GIVEN r_det 100 m and a wall and a cylinder both tracked at 300 +- 5 m, whose feet in
     # this frame read 60 +- 2 m
-    c = cfg.MissionConfig(scenario="gate", mission={"waypoints_ne_m": [[0.0, 0.0]]})
-    pipeline = VisionPipeline(CameraModel.from_config(c.camera, c.sensor), tracker=Tracker(c.tracker),
-                              checks=c.vision, detection_range_m=100.0)
+    pipeline = _gate_pipeline(100.0)
     line = Foot(range_m=60.0, range_sigma_m=2.0, line_normal_bearing_rad=D(0.0), line_distance_m=60.0)
     wall = ObstacleObservation(
         track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-20.0), right_bearing_rad=D(20.0),
@@ -343,9 +346,7 @@ def test_a_wall_clipped_by_the_border_is_as_near_as_its_foot_line():
     # GIVEN r_det 80 m and a wall clipped at the left border, its foot line 56 m off
     # (abeam), the nearest foot point in view 180 m off and its track at 180 +- 1 m: fig 6's
     # wall at t = 8.3 s, followed at its standoff with a sliver of it in the view's corner
-    c = cfg.MissionConfig(scenario="gate", mission={"waypoints_ne_m": [[0.0, 0.0]]})
-    pipeline = VisionPipeline(CameraModel.from_config(c.camera, c.sensor), tracker=Tracker(c.tracker),
-                              checks=c.vision, detection_range_m=80.0)
+    pipeline = _gate_pipeline(80.0)
     line = Foot(range_m=180.0, range_sigma_m=0.7, line_normal_bearing_rad=D(-90.0), line_distance_m=56.0)
     wall = ObstacleObservation(
         track_id=1, kind=ObstacleKind.WALL, left_bearing_rad=D(-45.0), right_bearing_rad=D(-28.0),
