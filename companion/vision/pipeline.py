@@ -62,8 +62,9 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   test, about ``tracker.ranging_window_s``) are gated on the foot alone. A wall whose foot
   in this frame is within r_det (for a wall clipped by the view's border, its foot line's
   distance: it runs on out of view) is reported whatever its track's range says (errs near:
-  fig 6 through the textured camera lost the wall it followed, ranged by a segment between
-  a far end and an edge taken for a static point).
+  fig 6 through the textured camera lost the wall it followed, the foot of the sliver of it
+  left in the view's corner reading 80-465 m, and its track with it, while its foot line
+  was 56-70 m off).
 * A wall's measured foot line gives the paper's virtual obstacle: the point of the
   line at range r_det, bearing eta_n +- acos(D / r_det). An edge of the wall (a real
   end, or the image border) whose foot is beyond r_det by the same margin is moved to
@@ -153,7 +154,8 @@ class VisionPipeline:
     """Camera frames -> tracked obstacle bearings (module docstring).
 
     Its size (about 165 lines): the frame's checks, the detector, the tracker and the
-    range gate in their order, with the gate's two rules as methods.
+    range gate in their order (the gate's rules: :meth:`_within_detection_range`, its
+    method and the module's functions).
     """
 
     def __init__(self, camera: CameraModel, params: DetectionParams = DetectionParams(),
@@ -373,9 +375,9 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
 def _foot_within(ob: ObstacleObservation, r_det: float, gate: float) -> bool:
     """A wall whose foot in this frame is within r_det (module docstring; clipped by the
     view's border, its foot line's distance): reported whatever its track's range says. The
-    track's range of a wall is its foot in view, or its two ranged edges' segment, and an
-    edge taken for a static point that is not one (a texture edge, the view's border) can
-    put the segment, and so a wall the aircraft is following, kilometres off."""
+    track's range of a wall is its nearest foot point in view, or its two ranged edges'
+    segment: for a wall clipped by the border, or one whose edge taken for a static point
+    is not one, either can put a wall the aircraft is following far off."""
     foot = ob.foot
     if ob.kind is not ObstacleKind.WALL or foot is None:
         return False
