@@ -204,7 +204,7 @@ def test_sweep_on_a_scheduler_and_worker_started_with_the_dask_command(tmp_path)
                 p.wait(timeout=10)
 
 
-def test_resume_after_an_interruption(tmp_path, monkeypatch):
+def test_resume_after_an_interruption(tmp_path, monkeypatch, capsys):
     # GIVEN a sweep of 160 quick encounters (one worker, 4 per part) interrupted by Ctrl-C
     # (KeyboardInterrupt, what SIGINT raises) once its first two parts are on disk. Raised
     # at that point, not sent from outside: a part takes milliseconds on an idle machine,
@@ -229,6 +229,10 @@ def test_resume_after_an_interruption(tmp_path, monkeypatch):
     spec, base = load_spec(spec_path)
     before = engine.read_parts(out, engine.schema(spec)).column("row_id").to_pylist()
     assert len(before) == 8, "the two parts written before the interruption"
+    # AND it says what is on disk and how to finish
+    said = capsys.readouterr().err
+    assert f"interrupted with 8 of 160 encounters on disk in {out}/parts" in said
+    assert f"--out {out} --resume` flies the rest" in said
     # WHEN it is resumed
     figures = engine.run(spec, base, out, workers=2, resume=True, progress=False, log=lambda s: None)
     # THEN only the missing encounters are flown, and the table holds each exactly once

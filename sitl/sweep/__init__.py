@@ -36,8 +36,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     spec, base = load_spec(args.spec)
     out = Path(args.out)
-    figures = engine.run(spec, base, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                         progress=not args.no_progress)
+    try:
+        figures = engine.run(spec, base, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+                             progress=not args.no_progress)
+    except KeyboardInterrupt:
+        on_disk = engine.read_parts(out, engine.schema(spec)).num_rows
+        print(f"sweep: interrupted with {on_disk} of {spec.encounters} encounters on disk in {out}/parts; "
+              f"`sitl sweep {args.spec} --out {out} --resume` flies the rest", file=sys.stderr)
+        raise
     table = engine.finish(spec, out, args.csv)
     head = results.write(spec, table.to_pylist(), out, figures)
     if figures["flown"]:
