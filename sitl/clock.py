@@ -122,6 +122,8 @@ class Lockstep:
         self.grant_until_s = 0.0
         """The companion needs to act at this vehicle time (its last GRANT)."""
         self._seen_client = False
+        self.pauses = 0
+        """SYNCs sent so far (each a pause answered or waited for)."""
 
     def engaged(self) -> bool:
         """Pacing by the companion: its camera client is connected, or none has come yet."""
@@ -154,6 +156,7 @@ class Lockstep:
             self._endpoint.broadcast(self._endpoint.telemetry.build(MAV.MAVLINK_MSG_ID_ATTITUDE,
                                                                     autopilot.snapshot()))
         frames.send_sync(int(round(t * 1e6)))
+        self.pauses += 1
         deadline = time.monotonic() + LOCKSTEP_TIMEOUT_S
         while not frames.grants and frames.connected and not host.stopping:
             if time.monotonic() > deadline:

@@ -291,5 +291,6 @@ class ServeOutputs:
             "render_errors": v.camera.render_errors,
             "mavlink_messages_in": v.endpoint.messages_in,
             "mavlink_bad_bytes": v.endpoint.bad_bytes,
+            "lockstep_pauses": v.lockstep.pauses,
             "signing": v.signing.record(),
         })
