@@ -10,8 +10,10 @@ decisions are in the parts they call.
 * **rates**: the streams kept at the rates the vehicle accepted (companion.rates);
 * **camera**: frames into companion.alignment, which waits, bounded, for the telemetry
   that brackets their capture time and measures them with the attitude *at that time*;
-* **control**: at every wake-up (news from the vehicle, a measurement, a lockstep pause,
-  or :data:`HEALTH_POLL_S` without news) the health (companion.pilot.assess_health) and
+* **control**: at every wake-up (news from the vehicle, a measurement, or
+  :data:`HEALTH_POLL_S` without news; once the run is known to be in lockstep this task
+  ends, and each pause is acted on by the camera task that reads it: companion.lockstep)
+  the health (companion.pilot.assess_health) and
   the control state (companion.pilot.Pilot, which steps the brain through
   companion.flight while in control), then what a ground station is due to see
   (companion.ground: the STATUSTEXTs of the state changes and brain events, the
@@ -81,7 +83,9 @@ class CompanionApp:
         self.pilot = Pilot(config, link, self.flight, self.say)
         self.missions = MissionSync(config, link, self.flight, self.say, self.event)
         self.rates = RateKeeper(link, lk, self.event)
-        self.pace = Pace(link, camera, self.frames, self.event, self._wake)
+        self.pace = Pace(link, camera, self.frames, self.event)
+        self._acting = asyncio.Lock()
+        """One control step at a time (the control task's, or a lockstep pause's)."""
 
     @property
     def state(self) -> ControlState:
@@ -169,7 +173,7 @@ class CompanionApp:
         pace = self.pace
         async for item in self.camera.records():
             if isinstance(item, Sync):
-                await pace.hold(item)
+                await pace.hold(item, self._at_pause)
                 continue
             self.frames.add(item)
             pace.on_frame(self.recorder.frames)
@@ -187,30 +191,31 @@ class CompanionApp:
 
         health_poll()
         try:
-            while True:
+            while not self.pace.lockstep:  # in lockstep each pause is acted on by the camera task (Pace.hold)
                 await self._wake.wait()
                 self._wake.clear()
-                await self._control_once()
+                if not self.pace.lockstep:
+                    await self._control_once(self.link.telemetry.now_s())
         finally:
             if timer is not None:
                 timer.cancel()
 
-    async def _control_once(self) -> None:
+    async def _at_pause(self, now_s: float) -> tuple[float | None, float]:
+        """Lockstep: the control step at the pause's time; the next tick and the period, for the GRANT."""
+        await self._control_once(now_s)
+        return self.flight.next_tick_s, self.flight.period_s
+
+    async def _control_once(self, now_s: float | None) -> None:
+        """Health, control state and brain at vehicle time ``now_s`` (None: not known
+        yet), then what a ground station is due to see."""
         pace = self.pace
-        if pace.lockstep:
-            now_s = pace.pause_s()
-            if now_s is None:
-                return  # between pauses: the vehicle is not waiting
-        else:
-            now_s = self.link.telemetry.now_s()
-            if pace.known:
+        async with self._acting:
+            if pace.known and not pace.lockstep:
                 self.frames.drain(now_s)
-        if now_s is not None:
-            health = assess_health(self.link, self.config.link, now_s, self.frames.camera_problem(now_s))
-            await self.pilot.control(now_s, health, pace.known)
-        await self.ground.send(now_s, self.state)
-        if pace.lockstep and now_s is not None:
-            await pace.answer(now_s, self.flight.next_tick_s, self.flight.period_s)
+            if now_s is not None:
+                health = assess_health(self.link, self.config.link, now_s, self.frames.camera_problem(now_s))
+                await self.pilot.control(now_s, health, pace.known)
+            await self.ground.send(now_s, self.state)
 
 
 class _Stop(Exception):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import http.server
+import itertools
 import math
 import select
 import socket
@@ -41,6 +42,8 @@ STILL_WAIT_S = 2.0
 """/frame.jpg waits this long for a frame when none was being rendered."""
 STILL_WATCH_S = 5.0
 """After a /frame.jpg request, frames are rendered for the view this long."""
+SENDMSG_PIECES = 64
+"""At most this many queued pieces per sendmsg (well under the system's IOV_MAX)."""
 BLOCKING_SEND_TIMEOUT_S = 10.0
 """Lockstep: a client that does not take a frame within this long is dropped."""
 
@@ -92,17 +95,21 @@ class FrameClient:
                 self._out.append(memoryview(p))
 
     def flush(self) -> None:
-        """Send what the socket takes now."""
-        while self._out:
-            chunk = self._out[0]
+        """Send what the socket takes now: every queued piece in one sendmsg (a frame's
+        header, meta and image leave as one write, not three segments to wake the
+        reader for)."""
+        out = self._out
+        while out:
             try:
-                n = self.sock.send(chunk)
+                n = self.sock.sendmsg(list(itertools.islice(out, SENDMSG_PIECES)))
             except (BlockingIOError, InterruptedError):
                 return
-            if n == len(chunk):
-                self._out.popleft()
-            else:
-                self._out[0] = chunk[n:]
+            if n == 0:
+                return
+            while n and n >= len(out[0]):
+                n -= len(out.popleft())
+            if n:
+                out[0] = out[0][n:]
 
 
 class FrameServer:

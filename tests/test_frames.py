@@ -62,3 +62,23 @@ def test_queued_bytes_go_out_and_pending_says_when_all_have(pair):
     data = companion.recv(framing.HEADER.size)
     header = framing.unpack_header(data)
     assert header.kind is framing.Kind.SYNC and header.time_us == 7_000 and header.length == 0
+
+
+def test_pieces_larger_than_the_socket_takes_go_out_whole_and_in_order(pair):
+    client, companion = pair
+    # GIVEN a frame's pieces (header, meta, image of 1 MB) and a SYNC queued, more than the socket buffer holds
+    image = bytes(range(256)) * 4096
+    pieces = framing.frame_record(3, 9_000, 1024, 341, framing.Encoding.BGR8, image[: 1024 * 341 * 3])
+    client.queue([*pieces, framing.sync_record(9_000)])
+    expected = b"".join(bytes(p) for p in pieces) + framing.sync_record(9_000)
+    # WHEN flushed as the peer reads (each flush sends what the socket takes)
+    received = bytearray()
+    companion.settimeout(5.0)
+    for _ in range(10_000):
+        client.flush()
+        if not client.pending and len(received) == len(expected):
+            break
+        received += companion.recv(1 << 16)
+    # THEN the peer got every byte, in order, and nothing is left queued
+    assert bytes(received) == expected
+    assert not client.pending

@@ -343,20 +343,29 @@ class PymavlinkLink(VehicleLink):
             self.refusals = Refusals()
         self._inbox = MavlinkInbox(self.telemetry, lambda severity, text: self.on_text(severity, text))
         self._missions = MissionClient(self._conn, self._inbox)
-        self._readable = asyncio.Event()
         self.bad_bytes = 0
 
     # -- receive -----------------------------------------------------------------------
 
     async def run(self) -> None:
+        """Read the socket from the event loop's reader callback itself (no task to wake
+        per datagram: in lockstep a datagram comes at every pause); a failure there ends
+        this task with it."""
         loop = asyncio.get_running_loop()
         fd = self._conn.fd
-        loop.add_reader(fd, self._readable.set)
-        try:
-            while True:
-                await self._readable.wait()
-                self._readable.clear()
+        failed: asyncio.Future[None] = loop.create_future()
+
+        def readable() -> None:
+            try:
                 self._drain()
+            except Exception as err:  # noqa: BLE001 - raised below, in this task, as before
+                loop.remove_reader(fd)
+                if not failed.done():
+                    failed.set_exception(err)
+
+        loop.add_reader(fd, readable)
+        try:
+            await failed
         finally:
             loop.remove_reader(fd)
 
@@ -364,9 +373,9 @@ class PymavlinkLink(VehicleLink):
         self._drain()
 
     def _drain(self) -> None:
-        count = 0
+        """What waits on the socket, up to 2000 messages (more left: the reader fires
+        again after the other callbacks ran)."""
         for msg in read_messages(self._conn, 2000):
-            count += 1
             if msg.get_type() == "BAD_DATA":
                 if self.refusals is None or not self.refusals.refused(msg, self._conn.mav.signing.secret_key):
                     self.bad_bytes += len(msg.get_msgbuf() or b"") or 1
@@ -377,8 +386,6 @@ class PymavlinkLink(VehicleLink):
             report = self.refusals.report()
             if report is not None:
                 self.on_note(report)
-        if count >= 2000:
-            self._readable.set()  # more left: come back after other tasks ran
 
     # -- requests ----------------------------------------------------------------------
 

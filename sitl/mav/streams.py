@@ -32,6 +32,7 @@ A client heard for the first time gets a HEARTBEAT and the state messages at onc
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -124,6 +125,8 @@ class Streams:
         self._dt_s = self._autopilot.config.sim.dt_s
         self._rates_hz = stream_rates(self._autopilot.profile.name)
         self._schedules = {link: _Schedule.of(self._rates_hz) for link in endpoint.links}
+        self._next_s = 0.0
+        """The earliest vehicle time any stream is due (send_due skips the steps before it)."""
         self.attitude_sent_s: float | None = None
         """Vehicle time of the last ATTITUDE that went out on every link (lockstep's marker)."""
         commands = endpoint.commands
@@ -134,14 +137,22 @@ class Streams:
 
     def send_due(self, t: float) -> None:
         """Send every stream due at vehicle time ``t`` (each message built once for all links)."""
+        if t + 1e-9 < self._next_s:  # most steps (100 Hz steps, 25 Hz the fastest default stream)
+            self.attitude_sent_s = None
+            return
         snap = None
         built: dict[int, object] = {}
+        next_s = math.inf
         for link, schedule in self._schedules.items():
             for msg_id, interval in schedule.interval_s.items():
-                if interval is None or schedule.next_due_s[msg_id] > t + 1e-9:
+                if interval is None:
+                    continue
+                if schedule.next_due_s[msg_id] > t + 1e-9:
+                    next_s = min(next_s, schedule.next_due_s[msg_id])
                     continue
                 due = schedule.next_due_s[msg_id] + interval
-                schedule.next_due_s[msg_id] = due if due > t else t + interval
+                schedule.next_due_s[msg_id] = due = due if due > t else t + interval
+                next_s = min(next_s, due)
                 if msg_id not in built:
                     snap = snap or self._autopilot.snapshot()
                     built[msg_id] = self._telemetry.build(msg_id, snap)
@@ -149,6 +160,7 @@ class Streams:
                     self._endpoint.send(link, built[msg_id])
                 if msg_id == MAV.MAVLINK_MSG_ID_HEARTBEAT:
                     self._endpoint.last_heartbeat_wall = time.monotonic()
+        self._next_s = next_s
         one_link = len(self._schedules) == 1
         self.attitude_sent_s = t if one_link and built.get(MAV.MAVLINK_MSG_ID_ATTITUDE) is not None else None
 
@@ -211,7 +223,8 @@ class Streams:
                                                       f"{self._dt_s * 1e3:g} ms (the simulation step)")
             interval_s = self._dt_s
         schedule.interval_s[msg_id] = interval_s
-        schedule.next_due_s[msg_id] = self._autopilot.time_s
+        schedule.next_due_s[msg_id] = now_s = self._autopilot.time_s
+        self._next_s = min(self._next_s, now_s)
 
     def _interval_message(self, link: Link, msg_id: int):
         """MESSAGE_INTERVAL of ``msg_id`` on ``link`` (-1: off), or None if it is not a stream."""
