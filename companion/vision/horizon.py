@@ -110,19 +110,30 @@ class SkyStepFinder(ImagePart):
         tan_eta = np.arange(math.tan(span[0]), math.tan(span[1]), SKY_COLUMN_PX / f)
         top = math.tan(search_rad + SKY_ABOVE_RAD)
         tan_el = top - np.arange(int((top + math.tan(search_rad)) * f) + 1) / f
-        cam = self._grid_rays(m, tan_eta, tan_el)
+        cam_x, cam_y, cam_z = self._grid_rays(m, tan_eta, tan_el)
         k_ = self.camera.intrinsics
-        if k_.has_distortion:
-            u, v = self.camera.project_camera_points(cam)
-        else:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                inv_z = np.where(cam[..., 2] > 0.0, 1.0 / cam[..., 2], np.nan)
-            u, v = k_.fx * cam[..., 0] * inv_z + k_.cx, k_.fy * cam[..., 1] * inv_z + k_.cy
         b = p.border_px
-        with np.errstate(invalid="ignore"):
-            valid = (u >= b) & (u <= self._w - 1 - b) & (v >= b) & (v <= self._h - 1 - b)
-        u = np.where(valid, u, -1.0).astype(np.float32)
-        v = np.where(valid, v, -1.0).astype(np.float32)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            if k_.has_distortion:
+                u, v = self.camera.project_camera_points(np.stack([cam_x, cam_y, cam_z], axis=-1))
+            else:  # in place, as fx x / z + cx (rays behind the camera are invalid below)
+                inv_z = np.divide(1.0, cam_z, out=cam_z)
+                u = np.multiply(cam_x, k_.fx, out=cam_x)
+                u *= inv_z
+                u += k_.cx
+                v = np.multiply(cam_y, k_.fy, out=cam_y)
+                v *= inv_z
+                v += k_.cy
+            valid = u >= b
+            valid &= u <= self._w - 1 - b
+            valid &= v >= b
+            valid &= v <= self._h - 1 - b
+            if not k_.has_distortion:
+                valid &= inv_z > 0.0
+        invalid = ~valid
+        u[invalid] = -1.0
+        v[invalid] = -1.0
+        u, v = u.astype(np.float32), v.astype(np.float32)
         strip = cv2.remap(gray, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT).astype(np.float32)
         k = max(1, round(p.sky_step_smooth_px / SKY_COLUMN_PX))
         smooth = cv2.blur(strip, (k, 1), borderType=cv2.BORDER_REPLICATE)
@@ -137,7 +148,7 @@ class SkyStepFinder(ImagePart):
         # Where obstacles fill the band (a near wall), its brightest are their lit parts (rows
         # of windows), not sky: the sky is nearly as bright as the frame's brightest.
         whole = gray[::4, ::4]
-        sky_level = max(sky_level, _FRAME_SKY_FRACTION * float(np.percentile(whole, 99.0)))
+        sky_level = max(sky_level, _FRAME_SKY_FRACTION * _percentile_u8(whole, 99.0))
         d = smooth[:-2] - smooth[2:]  # d[i - 1]: row i's upper minus lower neighbour
         rows = len(tan_el)
         if rows < 10:
@@ -164,13 +175,18 @@ class SkyStepFinder(ImagePart):
         ray = m[0][:, None] + m[1][:, None] * t_eta[None, :] - m[2][:, None] * (t_el * ce)[None, :]
         return SkySteps(ray[0] / ray[2], ray[1] / ray[2], t_el, sky_level)
 
-    def _grid_rays(self, m: np.ndarray, tan_eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
-        """(rows, cols, 3) camera-frame rays of the level directions at bearings tan_eta
-        (columns) and elevations tan_el (rows): (1, t, -s sqrt(1 + t^2)) turned by m^T."""
+    def _grid_rays(self, m: np.ndarray, tan_eta: np.ndarray,
+                   tan_el: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Camera-frame x, y and z, each (rows, cols), of the level directions at bearings
+        tan_eta (columns) and elevations tan_el (rows): (1, t, -s sqrt(1 + t^2)) turned by
+        m^T. (Three planes, not one (rows, cols, 3) array: the projection reads each whole.)"""
         ce = np.sqrt(1.0 + tan_eta * tan_eta)
-        a = m[0][None, :] + tan_eta[:, None] * m[1][None, :]          # (cols, 3)
-        b = ce[:, None] * m[2][None, :]                                # (cols, 3)
-        return a[None, :, :] - tan_el[:, None, None] * b[None, :, :]
+        out = []
+        for j in range(3):
+            a = m[0, j] + tan_eta * m[1, j]
+            plane = np.multiply.outer(tan_el, ce * m[2, j])
+            out.append(np.subtract(a, plane, out=plane))
+        return out[0], out[1], out[2]
 
     def ring_level(self, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(tan bearing, tan elevation) of the usable image's border, in front of the camera."""
@@ -335,6 +351,18 @@ class HorizonFitter(ImagePart):
         inliers_in_order = np.empty(n, dtype=bool)
         inliers_in_order[order] = inliers
         return line + (inliers_in_order,)
+
+
+def _percentile_u8(image: np.ndarray, q: float) -> float:
+    """``np.percentile(image, q)`` of a uint8 image: from its histogram when the order
+    statistics about rank (n - 1) q / 100 are one value (the interpolation between them
+    then gives that value exactly, however its weight is rounded), else numpy's own
+    (3x cheaper on a frame's 19200 samples when the histogram answers)."""
+    below = np.cumsum(np.bincount(image.ravel(), minlength=256))
+    k = (image.size - 1) * q / 100.0
+    ranks = (max(0, math.floor(k) - 1), min(image.size - 1, math.ceil(k) + 1))
+    lo, hi = np.searchsorted(below, ranks, side="right")
+    return float(lo) if lo == hi else float(np.percentile(image, q))
 
 
 def _total_least_squares_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
