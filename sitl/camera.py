@@ -52,6 +52,7 @@ import itertools
 import math
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -792,6 +793,25 @@ class _WallPolygons:
                 items.append((dist, [(outline, flags, colour, tuple(surfs))]))
 
 
+NOISE_PAD_PX = 64
+"""The noise bank is this much larger than the frame both ways: a frame reads it at a
+random offset in [0, NOISE_PAD_PX) along each axis."""
+
+
+@lru_cache(maxsize=8)
+def _noise_bank(seed: int, sigma: float, height_px: int, width_px: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The noise bank of one camera (module docstring): its positive and negative parts as
+    uint8 images (read-only) and the pad. Drawing it costs about 20 ms a camera, so it is
+    kept per (seed, sigma, size): renderers of the same seed and camera share it."""
+    bank_rng = np.random.default_rng(seed)
+    shape = (height_px + NOISE_PAD_PX, width_px + NOISE_PAD_PX, 3)
+    noise = np.rint(bank_rng.normal(0.0, sigma, shape))
+    noise = np.clip(noise, -255, 255)
+    pos, neg = np.maximum(noise, 0).astype(np.uint8), np.maximum(-noise, 0).astype(np.uint8)
+    pos.flags.writeable = neg.flags.writeable = False
+    return pos, neg, NOISE_PAD_PX
+
+
 class _ImageEffects:
     """Exposure (with its per-frame random change), blur and sensor noise (module docstring)."""
 
@@ -802,12 +822,8 @@ class _ImageEffects:
         self.height_px, self.width_px = intrinsics.height_px, intrinsics.width_px
         self._noise = None
         if camera_cfg.noise_sigma > 0.0:
-            bank_rng = np.random.default_rng(sensor_cfg.seed + 7919)
-            pad = 64
-            shape = (self.height_px + pad, self.width_px + pad, 3)
-            noise = np.rint(bank_rng.normal(0.0, camera_cfg.noise_sigma, shape))
-            noise = np.clip(noise, -255, 255)
-            self._noise = (np.maximum(noise, 0).astype(np.uint8), np.maximum(-noise, 0).astype(np.uint8), pad)
+            self._noise = _noise_bank(sensor_cfg.seed + 7919, float(camera_cfg.noise_sigma), self.height_px,
+                                      self.width_px)
 
     def gain(self, rng: np.random.Generator) -> float:
         """This frame's exposure gain (drawn first, before anything else of the frame)."""

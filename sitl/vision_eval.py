@@ -287,6 +287,7 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
     pipeline = VisionPipeline(camera, checks=config.vision, detection_range_m=r_det) if textured else \
         VisionPipeline(camera)
     truth_sensor_cfg = truth_sensor_config(config)
+    noise_sensor_cfg = config.sensor.model_copy(update={"seed": seed})
     res = AccuracyResult()
     alt = config.vehicle.altitude_m
     for k in range(frames + empty_frames):
@@ -309,8 +310,11 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
             scene_cfg = moved_scene(world_cfg, h - heading, north, east)
             heading = h
         world = World.from_config(scene_cfg, alt)
-        renderer = Renderer(camera_cfg, config.sensor.model_copy(update={"seed": k}), world)
-        image = renderer.render(CameraPose(north, east, alt, heading, roll, pitch))
+        # One noise bank per image-effect profile for the whole evaluation (sensor seed =
+        # ``seed``), read at a random offset per frame, as a flight reads its one bank
+        # (sitl.camera); the offset and the exposure change come from the frame's own rng.
+        renderer = Renderer(camera_cfg, noise_sensor_cfg, world)
+        image = renderer.render(CameraPose(north, east, alt, heading, roll, pitch), np.random.default_rng(k))
         truth = GeometricSensor(truth_sensor_cfg, world).measure(0.0, AircraftState(north, east, heading, roll))
         assert truth is not None, "the truth sensor has no dropout"
         pipeline.tracker.reset()
