@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -324,13 +325,7 @@ class HorizonFitter(ImagePart):
         order = np.argsort(px * -d1 + py * d0)
         px, py = px[order], py[order]
         n = len(px)
-        i_list, j_list = [], []
-        for sep in (n // 2, n // 4, n // 8):
-            if sep >= 1:
-                i = np.linspace(0, n - 1 - sep, 16).astype(np.int64)
-                i_list.append(i)
-                j_list.append(i + sep)
-        i, j = np.concatenate(i_list), np.concatenate(j_list)
+        i, j = _ransac_pairs(n)
         nx, ny = -(py[j] - py[i]), px[j] - px[i]
         length = np.hypot(nx, ny)
         ok = length > 0.0
@@ -351,6 +346,22 @@ class HorizonFitter(ImagePart):
         inliers_in_order = np.empty(n, dtype=bool)
         inliers_in_order[order] = inliers
         return line + (inliers_in_order,)
+
+
+@lru_cache(maxsize=512)
+def _ransac_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The RANSAC pairs (i, j) of :meth:`HorizonFitter._fit_line` for ``n`` candidates in
+    order along the line: 16 evenly spaced pairs at each of the separations n/2, n/4 and
+    n/8 (read-only; kept per n, as they depend on nothing else)."""
+    i_list, j_list = [], []
+    for sep in (n // 2, n // 4, n // 8):
+        if sep >= 1:
+            i = np.linspace(0, n - 1 - sep, 16).astype(np.int64)
+            i_list.append(i)
+            j_list.append(i + sep)
+    i, j = np.concatenate(i_list), np.concatenate(j_list)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
 
 
 def _percentile_u8(image: np.ndarray, q: float) -> float:
