@@ -17,9 +17,10 @@ best of several passes over all frames (the machine is shared), per frame:
   tracking) with a fresh tracker per frame;
 * bare Canny: ``cv2.Canny`` with the pipeline's thresholds on the grey frames, and the
   pipeline / Canny ratio;
-* in-process textured vision simulation: ``sitl.sim.run`` of the paper's fig 4 and fig 6
-  configs (the first SIM_S seconds) with ``sensor.kind: vision``, ``camera.scene:
-  textured`` at 30 fps: simulated seconds per second, of wall-clock and of CPU time.
+* in-process vision simulation: ``sitl.sim.run`` of the paper's fig 4 and fig 6 configs
+  (the first SIM_S seconds) with ``sensor.kind: vision`` at 30 fps, in the ``flat`` scene
+  (as the test suite flies them) and in the ``textured`` one: simulated seconds per
+  second, of wall-clock and of CPU time.
 
 Targets (issue "See the obstacles"): pipeline >= 300 fps and at most 3x the bare
 Canny; render >= 300 fps (flat); issue 8: textured render >= 200 fps, pipeline on
@@ -158,22 +159,23 @@ def main() -> int:
     line("Canny textured", t_canny_tex, c_canny_tex, f"(pipeline / Canny {t_pipe_tex / t_canny_tex:.2f} x)")
     print(f"  render + pipeline {(t_render + t_pipe) * 1e6:8.1f} us/frame: at 30 fps, "
           f"{1.0 / (30.0 * (t_render + t_pipe)):5.1f} x real time for the camera path alone")
-    worst_wall, worst_cpu = textured_simulation()
+    simulation("flat")
+    worst_wall, worst_cpu = simulation("textured")
     ok = (1.0 / t_render >= 300.0 and 1.0 / t_effects >= 300.0 and 1.0 / t_pipe >= 300.0 and t_pipe / t_canny <= 3.0
           and 1.0 / t_tex >= 200.0 and 1.0 / t_pipe_tex >= 300.0 and worst_cpu >= 15.0)
     return 0 if ok else 1
 
 
-def textured_simulation() -> tuple[float, float]:
-    """The in-process vision simulation on the textured scene (module docstring); returns
-    the slowest run's real-time factors (wall-clock, CPU). Each run's CPU time per camera
+def simulation(scene: str) -> tuple[float, float]:
+    """The in-process vision simulation on the ``scene`` (module docstring); returns the
+    slowest run's real-time factors (wall-clock, CPU). Each run's CPU time per camera
     frame is split into the render, the pipeline and the rest (dynamics, brain, logging),
     and the multiple of real time at 30 fps that this budget allows is printed beside it."""
-    print(f"  in-process textured vision simulation, 30 fps camera, first {SIM_S:g} s of each:")
+    print(f"  in-process {scene} vision simulation, 30 fps camera, first {SIM_S:g} s of each:")
     worst_wall, worst_cpu = math.inf, math.inf
     for name in SIM_CONFIGS:
         config = load_config(ROOT / "configs" / name, {
-            "sensor.kind": "vision", "camera.frame_rate_hz": 30, "camera.scene": "textured",
+            "sensor.kind": "vision", "camera.frame_rate_hz": 30, "camera.scene": scene,
             "sim.duration_s": SIM_S})
         sensor = VisionSensor(config, World.from_config(config.world, config.vehicle.altitude_m))
         spent = {"render": 0.0, "pipeline": 0.0, "frames": 0}
@@ -191,8 +193,9 @@ def textured_simulation() -> tuple[float, float]:
               f"(cpu {cpu_x:5.1f} x); per frame: render {render_ms:.2f} + pipeline {pipe_ms:.2f} + rest "
               f"{rest_ms:.2f} ms = {render_ms + pipe_ms + rest_ms:.2f} ms, "
               f"{1e3 / (30.0 * (render_ms + pipe_ms + rest_ms)):.1f} x at 30 fps")
-    print(f"    slowest{'':25s}{worst_wall:5.1f} x real time (cpu {worst_cpu:5.1f} x)  (target >= 15 x: "
-          f"{1e3 / (30.0 * 15.0):.2f} ms a frame for render, pipeline and the rest)")
+    target = (f"  (target >= 15 x: {1e3 / (30.0 * 15.0):.2f} ms a frame for render, pipeline and the rest)"
+              if scene == "textured" else "")
+    print(f"    slowest{'':25s}{worst_wall:5.1f} x real time (cpu {worst_cpu:5.1f} x){target}")
     return worst_wall, worst_cpu
 
 
