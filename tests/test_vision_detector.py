@@ -227,3 +227,29 @@ def test_arbitrary_frames_keep_the_measurement_contract():
             assert ob.left_range_m is None and ob.right_range_m is None  # a camera measures no range
             rel = ob.wall_relative_heading_rad
             assert rel is None or (ob.kind is ObstacleKind.WALL and -math.pi / 2 < rel <= math.pi / 2)
+
+
+@pytest.mark.parametrize("kind", ["uniform", "bright_tail", "constant", "two_levels", "single"])
+def test_the_frame_percentile_from_its_histogram_is_numpys(kind):
+    # GIVEN uint8 images whose top percent is one value, or straddles two (sky, clouds,
+    # a saturated patch), of many sizes (companion.vision.horizon._percentile_u8)
+    from companion.vision.horizon import _percentile_u8
+
+    rng = np.random.default_rng(["uniform", "bright_tail", "constant", "two_levels", "single"].index(kind))
+    for _ in range(200):
+        n = 1 if kind == "single" else int(rng.integers(2, 4000))
+        if kind == "uniform":
+            img = rng.integers(0, 256, n, dtype=np.uint8)
+        elif kind == "bright_tail":
+            img = rng.integers(0, 120, n, dtype=np.uint8)
+            img[rng.integers(0, n, max(1, n // int(rng.integers(20, 200))))] = rng.integers(200, 256)
+        elif kind == "constant":
+            img = np.full(n, rng.integers(0, 256), np.uint8)
+        elif kind == "two_levels":
+            img = rng.choice(np.array([30, 200, 201], np.uint8), n, p=[0.6, 0.39, 0.01])
+        else:
+            img = rng.integers(0, 256, n, dtype=np.uint8)
+        img = img.reshape(1, -1)[:, ::int(rng.integers(1, 3))]
+        # WHEN its percentiles are taken; THEN they are numpy's, to the last bit
+        for q in (0.0, 50.0, 95.0, 99.0, 100.0):
+            assert _percentile_u8(img, q) == float(np.percentile(img, q))

@@ -170,3 +170,25 @@ def test_attitude_noise_has_the_configured_sigma_and_is_seeded():
     again = VisionSensor(config, _world(config))
     again._remember(0.0, 0.1, 0.02)
     assert again.companion_attitude(0.0) == tuple(draws[0])
+
+
+def test_renderers_of_one_seed_share_their_noise_bank():
+    # GIVEN two renderers of one noisy camera and sensor seed (as sitl.vision_eval builds
+    # one per frame), and one of another seed
+    from sitl.camera import CameraPose, Renderer
+
+    world = World.from_config(_config().world, 50.0)
+    camera = cfg.Camera(noise_sigma=3.0)
+    a, b = (Renderer(camera, cfg.Sensor(seed=4), world) for _ in range(2))
+    other = Renderer(camera, cfg.Sensor(seed=5), world)
+    pose = CameraPose(0.0, 0.0, 50.0, 0.0, 0.1, 0.0)
+    # WHEN each renders the same pose with the same per-frame random stream
+    frames = [r.render(pose, np.random.default_rng(9)) for r in (a, b, other)]
+    # THEN the two of one seed draw the same frame from one bank, drawn once and read-only
+    assert np.array_equal(frames[0], frames[1])
+    bank_a, bank_b = a._effects._noise, b._effects._noise
+    assert bank_a is not None and bank_b is not None and bank_a[0] is bank_b[0]
+    assert not bank_a[0].flags.writeable and not bank_a[1].flags.writeable
+    # AND another seed's bank is another noise field: the frames differ by about the noise
+    diff = frames[0].astype(np.float64) - frames[2]
+    assert 0.5 * 3.0 * math.sqrt(2.0) < diff.std() < 1.5 * 3.0 * math.sqrt(2.0)
