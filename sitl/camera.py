@@ -41,7 +41,8 @@ Optional image effects (companion.config.Camera): exposure (a gain on every colo
 with an optional per-frame random change), Gaussian blur, and additive per-channel
 Gaussian noise. Noise is drawn from a bank precomputed for the configured sigma and
 read at a random offset each frame, so a frame costs two saturating adds instead of
-a million random draws. Everything random comes from the ``rng`` passed to
+a million random draws; the bank is kept per (seed, sigma, frame size), so renderers of
+one seed share it. Everything random comes from the ``rng`` passed to
 :meth:`Renderer.render` (default: one seeded with ``sensor.seed``): same seed, same
 frames.
 """

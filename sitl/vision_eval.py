@@ -13,7 +13,9 @@ taller than the flight altitude; with probability ``p_low`` one extra obstacle l
 than the flight altitude (rendered, flown over: it must not be reported). Extents are
 kept 1.5 deg apart at the horizon (with the renderer's visibility), so that each truth
 obstacle has one visible image; image effects are drawn per scene from
-:data:`EFFECTS`. Obstacle-free scenes have only sky, ground and the horizon.
+:data:`EFFECTS` (the noise from one bank per profile for the whole evaluation, read at
+each frame's own random offset, as a flight reads its camera's one bank).
+Obstacle-free scenes have only sky, ground and the horizon.
 
 Scoring: a vision obstacle matches the truth obstacle its extent overlaps most.
 
