@@ -582,6 +582,22 @@ class Vision(_Model):
         "straight, and a curved wall's cut at the detection range lies off it by about its sag (fig 7's sine wall: "
         "1.4 %), dimensionless",
     )
+    foot_track_margin_fraction: Num = Field(
+        0.1, ge=0.0, le=1.0,
+        description="A wall's foot line in a frame is set aside as disagreeing with its track (a ground line or a "
+        "row of windows taken for the foot) only where it is farther than the track's range by this fraction of "
+        "that range as well as by tracker.range_agree_sigma: the nearest foot point in view of a wall clipped by "
+        "the view's border moves with the border as the aircraft rolls, faster than the track's filter follows "
+        "(fig 6 through the textured camera: 2-6 % between frames), dimensionless",
+    )
+    foot_hold_s: Num = Field(
+        1.5, ge=0.0, le=5.0,
+        description="A wall tracked with a foot line whose frame shows none (the foot below the view as the "
+        "aircraft rolls, lost against a field of like shade, or set aside as disagreeing with its track) is cut "
+        "at its track's last line, moved by the aircraft's own motion (heading and airspeed), for up to this "
+        "long: uncut, its edge toward the vanishing point is guided on as if it were the virtual obstacle (fig 6 "
+        "through the textured camera, at the standoff: no foot line for up to 1.3 s), s",
+    )
 
     @property
     def attitude_mismatch_max_rad(self) -> float:

@@ -270,8 +270,7 @@ class OutlineFoot(ImagePart):
             eta_n = math.atan2(coef[1], coef[0]) + math.pi  # A cos + B sin = -C cos(eta - eta_n)
             eta_n = math.atan2(math.sin(eta_n), math.cos(eta_n))
             distance = height_m / c
-            nearest = distance if a <= eta_n <= b else min(
-                (distance / math.cos(e - eta_n) for e in (a, b) if math.cos(e - eta_n) > 1e-6), default=math.inf)
+            nearest = line_nearest_m(distance, eta_n, a, b)
             foot_kind: tuple[float | None, float | None] = (eta_n, distance)
         else:
             k = coef[0]
@@ -319,6 +318,16 @@ class OutlineFoot(ImagePart):
         if target_rad is not None:
             return min(cands, key=lambda co: abs(co[0] - target_rad * f))[1].inliers
         return cands[0][1].inliers
+
+
+def line_nearest_m(distance_m: float, normal_bearing_rad: float, a: float, b: float) -> float:
+    """Range of the nearest point between bearings a <= b of a wall's foot line at this
+    distance, its nearest point at this bearing: the line's own distance when its normal
+    lies between them, else the nearer end's D / cos(eta - eta_n) (inf: neither in front)."""
+    if a <= normal_bearing_rad <= b:
+        return distance_m
+    return min((distance_m / math.cos(e - normal_bearing_rad) for e in (a, b)
+                if math.cos(e - normal_bearing_rad) > 1e-6), default=math.inf)
 
 
 def _foot_fit(eta: np.ndarray, t: np.ndarray, shape: np.ndarray, wall: bool,

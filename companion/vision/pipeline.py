@@ -74,9 +74,20 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   the wall law holds on frames that show walls whole, and on frames cut at r_det (the
   flat scene) nothing moves.
 * A wall whose foot line in this frame lies farther than its tracked range by
-  ``tracker.range_agree_sigma`` (the line a ground line or a row of windows, the range
-  its ends' parallax) is not cut by that line: it is treated as one without, and the line
-  is not reported (``foot`` None), so that the brain does not place the wall's ends on it.
+  ``tracker.range_agree_sigma`` and by ``vision.foot_track_margin_fraction`` of that range
+  (the line a ground line or a row of windows, the range its ends' parallax) is not cut by
+  that line: it is treated as one without, and the line is not reported, so that the brain
+  does not place the wall's ends on it. (The margin: the nearest foot point in view of a
+  wall clipped by the view's border moves with the border as the aircraft rolls, and the
+  track's filter, whose 1-sigma is a tenth of a metre, lags it by a few percent.)
+* A wall tracked with a foot line whose frame has none (the foot below the view as the
+  aircraft rolls, not found against the ground, or set aside as above) is cut at its
+  track's last line, moved by the aircraft's own flight since (the heading and the
+  airspeed, static wall, no wind), for up to ``vision.foot_hold_s``. Uncut, such a frame
+  reported the wall's edge toward its vanishing point, tens of degrees from the virtual
+  point, and the wall law turned away from the wall on it (fig 6 through the textured
+  camera: one frame in six while converging on the wall and rolling, until the wall was
+  lost beyond r_det).
 * A wall without a measured foot line (its foot out of view) has no virtual point from
   ranging, but an unclipped edge the tracker ranges as a static point by motion parallax
   (``left_range_m``, given the airspeed; companion.vision.tracker) nearer than r_det by
@@ -93,9 +104,11 @@ import cv2
 import numpy as np
 
 from companion import config as cfg
-from companion.messages import Measurement, ObstacleKind, ObstacleObservation
+from companion.guidance import wrap_pi
+from companion.messages import Foot, Measurement, ObstacleKind, ObstacleObservation
 from companion.vision.camera_model import CameraModel
 from companion.vision.detector import DetectionParams, EdgeDetector, FrameDetections
+from companion.vision.foot import line_nearest_m
 from companion.vision.tracker import Tracker
 
 _SATURATED_WHITE, _SATURATED_BLACK = 254, 1
@@ -173,6 +186,8 @@ class VisionPipeline:
         self.tracker = tracker if tracker is not None else Tracker()
         self.checks = checks
         self.last_overlay: FrameOverlay | None = None
+        self._held: dict[int, _HeldLine] = {}
+        """Each wall track's last foot line used (:meth:`_wall_foot`)."""
         self.last_status: VisionStatus | None = None
         """What came of the newest frame given to :meth:`process`; None before the first."""
 
@@ -203,19 +218,29 @@ class VisionPipeline:
         measurement = None
         if found is not None:
             tracked = self.tracker.update(time_s, found.detections, heading_rad, airspeed_m_s)
-            measurement = Measurement(time_s, self._within_detection_range(tracked))
+            measurement = Measurement(time_s, self._within_detection_range(tracked, time_s, heading_rad,
+                                                                           airspeed_m_s))
         self.last_status = status
         self.last_overlay = FrameOverlay(time_s, roll_rad, pitch_rad, found, measurement, status)
         return measurement
 
-    def _within_detection_range(self, tracked: tuple[ObstacleObservation, ...]) -> tuple[ObstacleObservation, ...]:
-        """The detection-range policy on tracked obstacles (module docstring)."""
+    def _within_detection_range(self, tracked: tuple[ObstacleObservation, ...], time_s: float | None = None,
+                                heading_rad: float | None = None, airspeed_m_s: float | None = None
+                                ) -> tuple[ObstacleObservation, ...]:
+        """The detection-range policy on tracked obstacles (module docstring); with the
+        frame's time, heading and airspeed, a wall without a foot line in it is cut at its
+        track's last one (:meth:`_wall_foot`)."""
         r_det = self.detection_range_m
         if r_det is None:
             return tracked
         gate = self.checks.range_gate_sigma
+        if time_s is not None:  # the lines held no longer (or from before the clock went back)
+            hold = self.checks.foot_hold_s
+            self._held = {k: h for k, h in self._held.items() if 0.0 <= time_s - h.time_s <= hold}
         out = []
         for ob in tracked:
+            if ob.kind is ObstacleKind.WALL:
+                ob = self._wall_foot(ob, time_s, heading_rad, airspeed_m_s)
             beyond = (ob.range_m is not None and ob.range_sigma_m is not None
                       and ob.range_m - gate * ob.range_sigma_m > r_det)
             if beyond and not _foot_within(ob, r_det, gate):
@@ -223,12 +248,7 @@ class VisionPipeline:
             if ob.kind is not ObstacleKind.WALL:
                 out.append(ob)
                 continue
-            lined = ob.foot is not None and ob.foot.line_distance_m is not None
-            if lined and self._foot_beyond_track(ob):
-                # Not passed on either: the brain would range the wall's ends on it (an end
-                # flagged by its edge range then placed kilometres off, on this line).
-                ob, lined = replace(ob, foot=None), False
-            if lined:
+            if ob.foot is not None and ob.foot.line_distance_m is not None:
                 cut = _cut_wall(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
                 if cut is None:
                     continue
@@ -237,6 +257,29 @@ class VisionPipeline:
                 ob = _flag_ranged_ends(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
             out.append(ob)
         return tuple(out)
+
+    def _wall_foot(self, ob: ObstacleObservation, time_s: float | None, heading_rad: float | None,
+                   airspeed_m_s: float | None) -> ObstacleObservation:
+        """The wall with the foot line it is cut by (module docstring): this frame's, unless
+        it lies beyond the track (:meth:`_foot_beyond_track`: not passed on either, or the
+        brain would range the wall's ends on it, an end flagged by its edge range then placed
+        kilometres off on this line); else its track's last line, moved by the aircraft's
+        motion since, for ``vision.foot_hold_s``; else none."""
+        foot = ob.foot
+        if foot is not None and foot.line_distance_m is not None and self._foot_beyond_track(ob):
+            foot = None
+        known = time_s is not None and heading_rad is not None and airspeed_m_s is not None
+        if foot is not None and foot.line_distance_m is not None:
+            if known:
+                assert time_s is not None and heading_rad is not None
+                self._held[ob.track_id] = _HeldLine(time_s, heading_rad, foot)
+            return ob if foot is ob.foot else replace(ob, foot=foot)
+        held = self._held.get(ob.track_id)
+        if held is None or not known:
+            return ob if foot is ob.foot else replace(ob, foot=foot)
+        assert time_s is not None and heading_rad is not None and airspeed_m_s is not None
+        return replace(ob, foot=held.moved(time_s, heading_rad, airspeed_m_s, ob.left_bearing_rad,
+                                           ob.right_bearing_rad))
 
     def _foot_beyond_track(self, ob: ObstacleObservation) -> bool:
         """Whether this frame's foot lies farther than the track's range (companion.vision.
@@ -247,7 +290,8 @@ class VisionPipeline:
         if foot is None or ob.range_m is None or ob.range_sigma_m is None:
             return False
         k = self.tracker.config.range_agree_sigma
-        return foot.range_m - ob.range_m > k * math.hypot(foot.range_sigma_m, ob.range_sigma_m)
+        margin_m = self.checks.foot_track_margin_fraction * ob.range_m
+        return foot.range_m - ob.range_m > max(k * math.hypot(foot.range_sigma_m, ob.range_sigma_m), margin_m)
 
     def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, height_m: float | None):
         """(status, detections or None, roll and pitch used) of one grey frame."""
@@ -327,6 +371,36 @@ class VisionPipeline:
                 "(camera.width_px/height_px or the calibration file)"
             )
         return gray
+
+
+@dataclass(frozen=True)
+class _HeldLine:
+    """A wall track's foot line as last measured, with the frame's time and heading."""
+
+    time_s: float
+    heading_rad: float
+    foot: Foot
+
+    def moved(self, time_s: float, heading_rad: float, airspeed_m_s: float, left_rad: float,
+              right_rad: float) -> Foot | None:
+        """The line seen from where the aircraft is at ``time_s`` with this heading, having
+        flown at this airspeed along the mean heading since (static wall, no wind:
+        companion.vision.ranging); its nearest point between the bearings left..right, its
+        1-sigma grown as range^2 (the foot's error, companion.vision.detector, 7). None when
+        the aircraft has crossed it."""
+        foot = self.foot
+        assert foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
+        normal = self.heading_rad + foot.line_normal_bearing_rad  # the normal's world azimuth
+        course = self.heading_rad + 0.5 * wrap_pi(heading_rad - self.heading_rad)
+        flown = airspeed_m_s * (time_s - self.time_s)
+        distance = foot.line_distance_m - flown * math.cos(course - normal)
+        if not distance > 0.0:
+            return None
+        eta_n = wrap_pi(normal - heading_rad)
+        nearest = line_nearest_m(distance, eta_n, left_rad, right_rad)
+        if not math.isfinite(nearest):
+            return None
+        return Foot(nearest, foot.range_sigma_m * (nearest / foot.range_m) ** 2, eta_n, distance)
 
 
 def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float = 0.0
