@@ -89,7 +89,7 @@ def test_a_frame_without_a_foot_line_is_cut_at_the_tracks_last_one_moved_by_the_
     pipeline = _pipeline()
     line = Foot(range_m=50.0 / math.cos(45.0 * DEG), range_sigma_m=0.5, line_normal_bearing_rad=-90.0 * DEG,
                 line_distance_m=50.0)
-    (first,) = pipeline._within_detection_range((_wall(3, line),), 10.0, 0.0, V)
+    (first,) = pipeline._within_detection_range((_wall(3, line, range_m=line.range_m),), 10.0, 0.0, V)
     assert first.right_bearing_rad == pytest.approx(-90.0 * DEG + math.acos(50.0 / R_DET))
     psi = heading_deg * DEG
     # WHEN the next frame's wall is given the pipeline's detection-range policy
@@ -109,7 +109,7 @@ def test_a_held_foot_line_lapses_and_is_kept_per_track():
     # GIVEN a wall's foot line 50 m off in a frame at t = 10 s (vision.foot_hold_s 1.5 s)
     pipeline = _pipeline()
     line = Foot(range_m=70.7, range_sigma_m=0.5, line_normal_bearing_rad=-90.0 * DEG, line_distance_m=50.0)
-    pipeline._within_detection_range((_wall(3, line),), 10.0, 0.0, V)
+    pipeline._within_detection_range((_wall(3, line, range_m=line.range_m),), 10.0, 0.0, V)
     # WHEN frames without one follow: another track at 10.1 s, this one at 11.6 s
     (other,) = pipeline._within_detection_range((_wall(4, None, range_m=60.0),), 10.1, 0.0, V)
     (late,) = pipeline._within_detection_range((_wall(3, None, range_m=60.0),), 11.6, 0.0, V)
@@ -119,7 +119,7 @@ def test_a_held_foot_line_lapses_and_is_kept_per_track():
     assert late.foot is None and late.right_bearing_rad == pytest.approx(10.0 * DEG)
     # AND with no hold (foot_hold_s 0) or without the heading, a frame 1/30 s later is not cut either
     for pipe, heading in ((_pipeline(foot_hold_s=0.0), 0.0), (_pipeline(), None)):
-        pipe._within_detection_range((_wall(3, line),), 10.0, 0.0, V)
+        pipe._within_detection_range((_wall(3, line, range_m=line.range_m),), 10.0, 0.0, V)
         (ob,) = pipe._within_detection_range((_wall(3, None, range_m=60.0),), 10.0 + 1.0 / FPS, heading, V)
         assert ob.foot is None
 
@@ -136,3 +136,33 @@ def test_a_foot_line_a_few_percent_off_the_tracks_filter_still_cuts_the_wall():
     # foot_track_margin_fraction 10 %: main set it aside and reported the wall uncut)
     assert ob.foot is line
     assert ob.right_bearing_rad == pytest.approx(-80.0 * DEG + math.acos(57.0 / R_DET))
+
+
+def test_one_frames_foot_line_far_nearer_than_the_track_flags_no_real_end():
+    # GIVEN a wall 120 m off (r_det 80 m), converging at 20 deg: its foot line's normal at
+    # -70 deg, its edge toward the vanishing point at +16 deg (the wall running on); the
+    # frame before showed that line, the track agreeing with it (its nearest point in view
+    # 128 m); this frame's foot reads a ground line in front, 67 m off, its normal at -5 deg
+    # (fig 6 on another scenery, t = 5.27 s: main flagged the edge at +16 deg a real end on
+    # it, 67 / cos(21 deg) = 72 m away, and the brain rounded it)
+    pipeline = _pipeline()
+    far = Foot(range_m=128.0, range_sigma_m=0.3, line_normal_bearing_rad=-70.0 * DEG, line_distance_m=120.0)
+    ground = Foot(range_m=67.0, range_sigma_m=0.1, line_normal_bearing_rad=-5.0 * DEG, line_distance_m=67.0)
+
+    def wall(foot: Foot) -> ObstacleObservation:
+        return ObstacleObservation(
+            track_id=4, kind=ObstacleKind.WALL, left_bearing_rad=-45.0 * DEG, right_bearing_rad=16.0 * DEG,
+            left_clipped=True, wall_relative_heading_rad=-20.0 * DEG, range_m=128.0, range_sigma_m=0.3, foot=foot)
+
+    assert pipeline._within_detection_range((wall(far),), 5.24, 0.0, V) == ()
+    # WHEN this frame is given the detection-range policy
+    reported = pipeline._within_detection_range((wall(ground),), 5.27, 0.0, V)
+    # THEN the ground line is set aside (48 % nearer than the track), the wall is cut at its
+    # track's line, moved 0.45 m along the heading: still 120 m off, beyond r_det, so not
+    # reported, and no real end is flagged anywhere
+    assert reported == ()
+    # AND a wall whose track has no line yet is reported on it (errs near), uncut, its edge
+    # toward the vanishing point not flagged (no line it agrees with places it)
+    (fresh,) = _pipeline()._within_detection_range((wall(ground),), 5.27, 0.0, V)
+    assert fresh.foot is None and fresh.right_bearing_rad == pytest.approx(16.0 * DEG)
+    assert not (fresh.left_real_end or fresh.right_real_end)

@@ -73,13 +73,19 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   fitted line) stays and is flagged a real end (``ObstacleObservation.left_real_end``). So
   the wall law holds on frames that show walls whole, and on frames cut at r_det (the
   flat scene) nothing moves.
-* A wall whose foot line in this frame lies farther than its tracked range by
+* A wall whose foot line in this frame lies off its tracked range, farther or nearer, by
   ``tracker.range_agree_sigma`` and by ``vision.foot_track_margin_fraction`` of that range
-  (the line a ground line or a row of windows, the range its ends' parallax) is not cut by
-  that line: it is treated as one without, and the line is not reported, so that the brain
-  does not place the wall's ends on it. (The margin: the nearest foot point in view of a
-  wall clipped by the view's border moves with the border as the aircraft rolls, and the
-  track's filter, whose 1-sigma is a tenth of a metre, lags it by a few percent.)
+  (the line a ground line in front, a furrow or a row of windows; the range the track's
+  filtered feet, or its ends' parallax) is not cut by that line: it is treated as one
+  without (next), and the line is not reported, so that the brain does not place the
+  wall's ends on it (farther: an end flagged by its edge range then placed kilometres off
+  on the line; nearer: the wall's edge toward its vanishing point flagged a real end
+  60-70 m off, fig 6 on another scenery). One frame's line is no lasting disagreement: the
+  tracker's foot filter starts again from the newest foot after
+  ``tracker.foot_outlier_frames`` outliers, and the track's range with it. (The margin: the
+  nearest foot point in view of a wall clipped by the view's border moves with the border
+  as the aircraft rolls, and the track's filter, whose 1-sigma is a tenth of a metre, lags
+  it by a few percent.)
 * A wall tracked with a foot line whose frame has none (the foot below the view as the
   aircraft rolls, not found against the ground, or set aside as above) is cut at its
   track's last line, moved by the aircraft's own flight since (the heading and the
@@ -238,12 +244,11 @@ class VisionPipeline:
             hold = self.checks.foot_hold_s
             self._held = {k: h for k, h in self._held.items() if 0.0 <= time_s - h.time_s <= hold}
         out = []
-        for ob in tracked:
-            if ob.kind is ObstacleKind.WALL:
-                ob = self._wall_foot(ob, time_s, heading_rad, airspeed_m_s)
+        for seen in tracked:
+            ob = self._wall_foot(seen, time_s, heading_rad, airspeed_m_s) if seen.kind is ObstacleKind.WALL else seen
             beyond = (ob.range_m is not None and ob.range_sigma_m is not None
                       and ob.range_m - gate * ob.range_sigma_m > r_det)
-            if beyond and not _foot_within(ob, r_det, gate):
+            if beyond and not (_foot_within(seen, r_det, gate) or _foot_within(ob, r_det, gate)):
                 continue  # tracked, not reported: beyond the detection range
             if ob.kind is not ObstacleKind.WALL:
                 out.append(ob)
@@ -261,12 +266,11 @@ class VisionPipeline:
     def _wall_foot(self, ob: ObstacleObservation, time_s: float | None, heading_rad: float | None,
                    airspeed_m_s: float | None) -> ObstacleObservation:
         """The wall with the foot line it is cut by (module docstring): this frame's, unless
-        it lies beyond the track (:meth:`_foot_beyond_track`: not passed on either, or the
-        brain would range the wall's ends on it, an end flagged by its edge range then placed
-        kilometres off on this line); else its track's last line, moved by the aircraft's
-        motion since, for ``vision.foot_hold_s``; else none."""
+        it lies off the track (:meth:`_foot_off_track`: not passed on either, or the brain
+        would range the wall's ends on it); else its track's last line, moved by the
+        aircraft's motion since, for ``vision.foot_hold_s``; else none."""
         foot = ob.foot
-        if foot is not None and foot.line_distance_m is not None and self._foot_beyond_track(ob):
+        if foot is not None and foot.line_distance_m is not None and self._foot_off_track(ob):
             foot = None
         known = time_s is not None and heading_rad is not None and airspeed_m_s is not None
         if foot is not None and foot.line_distance_m is not None:
@@ -281,17 +285,16 @@ class VisionPipeline:
         return replace(ob, foot=held.moved(time_s, heading_rad, airspeed_m_s, ob.left_bearing_rad,
                                            ob.right_bearing_rad))
 
-    def _foot_beyond_track(self, ob: ObstacleObservation) -> bool:
-        """Whether this frame's foot lies farther than the track's range (companion.vision.
-        tracker: the fused foot and motion ranges) beyond ``tracker.range_agree_sigma``: a
-        foot line the track's ranges disagree with is not used to cut a wall (the cut would
-        drop what the track puts nearer)."""
+    def _foot_off_track(self, ob: ObstacleObservation) -> bool:
+        """Whether this frame's foot lies off the track's range (companion.vision.tracker: the
+        fused foot and motion ranges) by ``tracker.range_agree_sigma`` and by
+        ``vision.foot_track_margin_fraction`` of it, either way (module docstring)."""
         foot = ob.foot
         if foot is None or ob.range_m is None or ob.range_sigma_m is None:
             return False
         k = self.tracker.config.range_agree_sigma
         margin_m = self.checks.foot_track_margin_fraction * ob.range_m
-        return foot.range_m - ob.range_m > max(k * math.hypot(foot.range_sigma_m, ob.range_sigma_m), margin_m)
+        return abs(foot.range_m - ob.range_m) > max(k * math.hypot(foot.range_sigma_m, ob.range_sigma_m), margin_m)
 
     def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, height_m: float | None):
         """(status, detections or None, roll and pitch used) of one grey frame."""
