@@ -194,6 +194,10 @@ class VisionPipeline:
         self.last_overlay: FrameOverlay | None = None
         self._held: dict[int, _HeldLine] = {}
         """Each wall track's last foot line used (:meth:`_wall_foot`)."""
+        self._ne_m: tuple[float, float] | None = None
+        """The aircraft's position dead-reckoned over the frames (:meth:`_fly`), m."""
+        self._last_fly: tuple[float, float] | None = None
+        """(time, heading) of the frame it was reckoned to."""
         self.last_status: VisionStatus | None = None
         """What came of the newest frame given to :meth:`process`; None before the first."""
 
@@ -240,12 +244,11 @@ class VisionPipeline:
         if r_det is None:
             return tracked
         gate = self.checks.range_gate_sigma
-        if time_s is not None:  # the lines held no longer (or from before the clock went back)
-            hold = self.checks.foot_hold_s
-            self._held = {k: h for k, h in self._held.items() if 0.0 <= time_s - h.time_s <= hold}
+        end_margin_m = self.checks.real_end_margin_fraction * r_det
+        self._fly(time_s, heading_rad, airspeed_m_s)
         out = []
         for seen in tracked:
-            ob = self._wall_foot(seen, time_s, heading_rad, airspeed_m_s) if seen.kind is ObstacleKind.WALL else seen
+            ob, held = self._wall_foot(seen, time_s, heading_rad) if seen.kind is ObstacleKind.WALL else (seen, False)
             beyond = (ob.range_m is not None and ob.range_sigma_m is not None
                       and ob.range_m - gate * ob.range_sigma_m > r_det)
             if beyond and not (_foot_within(seen, r_det, gate) or _foot_within(ob, r_det, gate)):
@@ -254,36 +257,61 @@ class VisionPipeline:
                 out.append(ob)
                 continue
             if ob.foot is not None and ob.foot.line_distance_m is not None:
-                cut = _cut_wall(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
+                cut = _cut_wall(ob, r_det, gate, end_margin_m, flag_ends=not held)
                 if cut is None:
                     continue
+                if held:
+                    # A held line carries the reckoning's error: it places the virtual point but
+                    # flags no real end; an edge it did not move may be one by its parallax range.
+                    cut = _flag_ranged_ends(replace(
+                        cut, left_range_m=cut.left_range_m if cut.left_bearing_rad == ob.left_bearing_rad else None,
+                        right_range_m=cut.right_range_m if cut.right_bearing_rad == ob.right_bearing_rad else None,
+                    ), r_det, gate, end_margin_m)
                 ob = cut
             else:
-                ob = _flag_ranged_ends(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
+                ob = _flag_ranged_ends(ob, r_det, gate, end_margin_m)
             out.append(ob)
         return tuple(out)
 
-    def _wall_foot(self, ob: ObstacleObservation, time_s: float | None, heading_rad: float | None,
-                   airspeed_m_s: float | None) -> ObstacleObservation:
-        """The wall with the foot line it is cut by (module docstring): this frame's, unless
-        it lies off the track (:meth:`_foot_off_track`: not passed on either, or the brain
-        would range the wall's ends on it); else its track's last line, moved by the
-        aircraft's motion since, for ``vision.foot_hold_s``; else none."""
+    def _wall_foot(self, ob: ObstacleObservation, time_s: float | None,
+                   heading_rad: float | None) -> tuple[ObstacleObservation, bool]:
+        """The wall with the foot line it is cut by (module docstring), and whether that
+        line is held: this frame's, unless it lies off the track (:meth:`_foot_off_track`:
+        not passed on either, or the brain would range the wall's ends on it); else its
+        track's last line seen from where the aircraft has flown since (:meth:`_fly`), for
+        ``vision.foot_hold_s``; else none."""
         foot = ob.foot
         if foot is not None and foot.line_distance_m is not None and self._foot_off_track(ob):
             foot = None
-        known = time_s is not None and heading_rad is not None and airspeed_m_s is not None
         if foot is not None and foot.line_distance_m is not None:
-            if known:
-                assert time_s is not None and heading_rad is not None
-                self._held[ob.track_id] = _HeldLine(time_s, heading_rad, foot)
-            return ob if foot is ob.foot else replace(ob, foot=foot)
+            if self._ne_m is not None and time_s is not None and heading_rad is not None:
+                self._held[ob.track_id] = _HeldLine.of(time_s, heading_rad, self._ne_m, foot)
+            return (ob if foot is ob.foot else replace(ob, foot=foot)), False
         held = self._held.get(ob.track_id)
-        if held is None or not known:
-            return ob if foot is ob.foot else replace(ob, foot=foot)
-        assert time_s is not None and heading_rad is not None and airspeed_m_s is not None
-        return replace(ob, foot=held.moved(time_s, heading_rad, airspeed_m_s, ob.left_bearing_rad,
-                                           ob.right_bearing_rad))
+        if held is None or self._ne_m is None or heading_rad is None:
+            return (ob if foot is ob.foot else replace(ob, foot=foot)), False
+        seen = held.seen_from(heading_rad, self._ne_m, ob.left_bearing_rad, ob.right_bearing_rad)
+        return replace(ob, foot=seen), seen is not None
+
+    def _fly(self, time_s: float | None, heading_rad: float | None, airspeed_m_s: float | None) -> None:
+        """Dead-reckon the aircraft from the last frame to this one (at the airspeed along the
+        mean of the two headings: static obstacles, no wind, companion.vision.ranging), and
+        drop the held lines older than ``vision.foot_hold_s``. Without the time, heading or
+        airspeed, or after a gap longer than the hold (or the clock going back), the held
+        lines are dropped and the reckoning starts again."""
+        hold = self.checks.foot_hold_s
+        if time_s is None or heading_rad is None or airspeed_m_s is None:
+            self._ne_m, self._last_fly, self._held = None, None, {}
+            return
+        last = self._last_fly
+        if self._ne_m is None or last is None or not 0.0 <= time_s - last[0] <= hold:
+            self._ne_m, self._held = (0.0, 0.0), {}
+        else:
+            course = last[1] + 0.5 * wrap_pi(heading_rad - last[1])
+            step = airspeed_m_s * (time_s - last[0])
+            self._ne_m = (self._ne_m[0] + step * math.cos(course), self._ne_m[1] + step * math.sin(course))
+        self._last_fly = (time_s, heading_rad)
+        self._held = {k: h for k, h in self._held.items() if time_s - h.time_s <= hold}
 
     def _foot_off_track(self, ob: ObstacleObservation) -> bool:
         """Whether this frame's foot lies off the track's range (companion.vision.tracker: the
@@ -378,40 +406,47 @@ class VisionPipeline:
 
 @dataclass(frozen=True)
 class _HeldLine:
-    """A wall track's foot line as last measured, with the frame's time and heading."""
+    """A wall track's foot line as last measured, in the pipeline's dead-reckoned frame
+    (north and east from where it started, companion.vision.pipeline's ``_ne_m``): the
+    line p . n = offset, n the unit normal at world azimuth ``normal_rad``."""
 
     time_s: float
-    heading_rad: float
-    foot: Foot
+    normal_rad: float
+    offset_m: float
+    sigma_m: float
+    """The foot's 1-sigma at ``range_m``..."""
+    range_m: float
+    """... its nearest point's range when measured."""
 
-    def moved(self, time_s: float, heading_rad: float, airspeed_m_s: float, left_rad: float,
-              right_rad: float) -> Foot | None:
-        """The line seen from where the aircraft is at ``time_s`` with this heading, having
-        flown at this airspeed along the mean heading since (static wall, no wind:
-        companion.vision.ranging); its nearest point between the bearings left..right, its
-        1-sigma grown as range^2 (the foot's error, companion.vision.detector, 7). None when
-        the aircraft has crossed it."""
-        foot = self.foot
+    @classmethod
+    def of(cls, time_s: float, heading_rad: float, ne_m: tuple[float, float], foot: Foot) -> _HeldLine:
         assert foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
-        normal = self.heading_rad + foot.line_normal_bearing_rad  # the normal's world azimuth
-        course = self.heading_rad + 0.5 * wrap_pi(heading_rad - self.heading_rad)
-        flown = airspeed_m_s * (time_s - self.time_s)
-        distance = foot.line_distance_m - flown * math.cos(course - normal)
+        normal = heading_rad + foot.line_normal_bearing_rad
+        offset = foot.line_distance_m + ne_m[0] * math.cos(normal) + ne_m[1] * math.sin(normal)
+        return cls(time_s, normal, offset, foot.range_sigma_m, foot.range_m)
+
+    def seen_from(self, heading_rad: float, ne_m: tuple[float, float], left_rad: float,
+                  right_rad: float) -> Foot | None:
+        """The line seen from ``ne_m`` with this heading: its nearest point between the
+        bearings left..right, its 1-sigma grown as range^2 (the foot's error, companion.
+        vision.detector, 7). None when the aircraft has crossed it or it is not in front."""
+        distance = self.offset_m - ne_m[0] * math.cos(self.normal_rad) - ne_m[1] * math.sin(self.normal_rad)
         if not distance > 0.0:
             return None
-        eta_n = wrap_pi(normal - heading_rad)
+        eta_n = wrap_pi(self.normal_rad - heading_rad)
         nearest = line_nearest_m(distance, eta_n, left_rad, right_rad)
         if not math.isfinite(nearest):
             return None
-        return Foot(nearest, foot.range_sigma_m * (nearest / foot.range_m) ** 2, eta_n, distance)
+        return Foot(nearest, self.sigma_m * (nearest / self.range_m) ** 2, eta_n, distance)
 
 
-def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float = 0.0
-              ) -> ObstacleObservation | None:
+def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float = 0.0,
+              flag_ends: bool = True) -> ObstacleObservation | None:
     """The wall's extent within the detection range along its measured foot line: each
     edge whose foot lies clearly beyond r_det moved to the line's point at r_det (the
     virtual obstacle), each nearer by ``gate`` sigmas and ``end_margin_m`` flagged a real
-    end; None when no part of it is within r_det (module docstring)."""
+    end (unless not ``flag_ends``); None when no part of it is within r_det (module
+    docstring)."""
     foot = ob.foot
     assert foot is not None and foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
     distance, eta_n = foot.line_distance_m, foot.line_normal_bearing_rad
@@ -441,8 +476,9 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
     if left > right:
         return None
     # An unclipped edge clearly nearer than r_det is the wall's real end (a fixed point).
-    left_end = not left_clipped and left == ob.left_bearing_rad and offset(left, end_margin_m) < -gate
-    right_end = not right_clipped and right == ob.right_bearing_rad and offset(right, end_margin_m) < -gate
+    left_end = flag_ends and not left_clipped and left == ob.left_bearing_rad and offset(left, end_margin_m) < -gate
+    right_end = (flag_ends and not right_clipped and right == ob.right_bearing_rad
+                 and offset(right, end_margin_m) < -gate)
     if (left, right, left_end, right_end) == (ob.left_bearing_rad, ob.right_bearing_rad, False, False):
         return ob
     return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
