@@ -156,13 +156,13 @@ def test_one_frames_foot_line_far_nearer_than_the_track_flags_no_real_end():
 
     assert pipeline._within_detection_range((wall(far),), 5.24, 0.0, V) == ()
     # WHEN this frame is given the detection-range policy
-    reported = pipeline._within_detection_range((wall(ground),), 5.27, 0.0, V)
-    # THEN the ground line is set aside (48 % nearer than the track), the wall is cut at its
-    # track's line, moved 0.45 m along the heading: still 120 m off, beyond r_det, so not
-    # reported, and no real end is flagged anywhere
-    assert reported == ()
-    # AND a wall whose track has no line yet is reported on it (errs near), uncut, its edge
-    # toward the vanishing point not flagged (no line it agrees with places it)
+    (ob,) = pipeline._within_detection_range((wall(ground),), 5.27, 0.0, V)
+    # THEN it is reported (its foot in this frame within r_det: errs near), but the ground
+    # line is set aside (48 % nearer than the track) and the track's held line, all beyond
+    # r_det, drops no wall: it is reported as one without a line, uncut, and no edge is
+    # flagged a real end (no line the track agrees with places one)
+    assert ob.foot is None and ob.right_bearing_rad == pytest.approx(16.0 * DEG)
+    assert not (ob.left_real_end or ob.right_real_end)
+    # AND so it is for a track without a held line
     (fresh,) = _pipeline()._within_detection_range((wall(ground),), 5.27, 0.0, V)
-    assert fresh.foot is None and fresh.right_bearing_rad == pytest.approx(16.0 * DEG)
-    assert not (fresh.left_real_end or fresh.right_real_end)
+    assert fresh == ob

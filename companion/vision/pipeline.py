@@ -89,7 +89,10 @@ the companion's own policy, not a property of the picture (DESIGN.md):
 * A wall tracked with a foot line whose frame has none (the foot below the view as the
   aircraft rolls, not found against the ground, or set aside as above) is cut at its
   track's last line, moved by the aircraft's own flight since (the heading and the
-  airspeed, static wall, no wind), for up to ``vision.foot_hold_s``. Uncut, such a frame
+  airspeed, static wall, no wind, reckoned frame by frame), for up to ``vision.foot_hold_s``;
+  a held line moves edges to the virtual point only: it drops no wall (all of it beyond
+  r_det on the held line: reported as one without a line) and flags no real end (an edge
+  it leaves in place still may be one by its parallax range). Uncut, such a frame
   reported the wall's edge toward its vanishing point, tens of degrees from the virtual
   point, and the wall law turned away from the wall on it (fig 6 through the textured
   camera: one frame in six while converging on the wall and rolling, until the wall was
@@ -258,15 +261,17 @@ class VisionPipeline:
                 continue
             if ob.foot is not None and ob.foot.line_distance_m is not None:
                 cut = _cut_wall(ob, r_det, gate, end_margin_m, flag_ends=not held)
+                if held:
+                    # A held line is older than the frame: it places the virtual point but drops
+                    # no wall (one filling the view was dropped on a line held from a ground line
+                    # beyond it, fig 7) and flags no real end; an edge it leaves in place may be
+                    # one by its parallax range.
+                    kept = replace(ob, foot=None) if cut is None else replace(
+                        cut, left_range_m=cut.left_range_m if cut.left_bearing_rad == ob.left_bearing_rad else None,
+                        right_range_m=cut.right_range_m if cut.right_bearing_rad == ob.right_bearing_rad else None)
+                    cut = _flag_ranged_ends(kept, r_det, gate, end_margin_m)
                 if cut is None:
                     continue
-                if held:
-                    # A held line carries the reckoning's error: it places the virtual point but
-                    # flags no real end; an edge it did not move may be one by its parallax range.
-                    cut = _flag_ranged_ends(replace(
-                        cut, left_range_m=cut.left_range_m if cut.left_bearing_rad == ob.left_bearing_rad else None,
-                        right_range_m=cut.right_range_m if cut.right_bearing_rad == ob.right_bearing_rad else None,
-                    ), r_det, gate, end_margin_m)
                 ob = cut
             else:
                 ob = _flag_ranged_ends(ob, r_det, gate, end_margin_m)
