@@ -591,12 +591,12 @@ class Vision(_Model):
         "(fig 6 through the textured camera: 2-6 % between frames), dimensionless",
     )
     foot_hold_s: Num = Field(
-        3.0, ge=0.0, le=10.0,
+        5.0, ge=0.0, le=10.0,
         description="A wall tracked with a foot line whose frame shows none (the foot below the view as the "
         "aircraft rolls, lost against a field of like shade, or set aside as disagreeing with its track) is cut "
         "at its track's last line, moved by the aircraft's own motion (heading and airspeed), for up to this "
         "long: uncut, its edge toward the vanishing point is guided on as if it were the virtual obstacle (fig 6 "
-        "through the textured camera, at the standoff: no foot line for up to 2.3 s where the field's grey "
+        "through the textured camera, at the standoff: no foot line for up to 3.7 s where the field's grey "
         "matches the wall's). Still air is assumed (as by the motion ranges): a wind across the wall moves the "
         "held line by its speed times the time held, s",
     )

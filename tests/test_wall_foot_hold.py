@@ -106,14 +106,14 @@ def test_a_frame_without_a_foot_line_is_cut_at_the_tracks_last_one_moved_by_the_
 
 
 def test_a_held_foot_line_lapses_and_is_kept_per_track():
-    # GIVEN a wall's foot line 50 m off in a frame at t = 10 s (vision.foot_hold_s 3 s)
+    # GIVEN a wall's foot line 50 m off in a frame at t = 10 s (vision.foot_hold_s 5 s)
     pipeline = _pipeline()
     line = Foot(range_m=70.7, range_sigma_m=0.5, line_normal_bearing_rad=-90.0 * DEG, line_distance_m=50.0)
     pipeline._within_detection_range((_wall(3, line, range_m=line.range_m),), 10.0, 0.0, V)
-    # WHEN frames without one follow: another track at 10.1 s, this one at 13.1 s
+    # WHEN frames without one follow: another track at 10.1 s, this one at 15.1 s
     (other,) = pipeline._within_detection_range((_wall(4, None, range_m=60.0),), 10.1, 0.0, V)
-    (late,) = pipeline._within_detection_range((_wall(3, None, range_m=60.0),), 13.1, 0.0, V)
-    # THEN neither is cut by it (another wall's line is not this one's; 3.1 s is past the
+    (late,) = pipeline._within_detection_range((_wall(3, None, range_m=60.0),), 15.1, 0.0, V)
+    # THEN neither is cut by it (another wall's line is not this one's; 5.1 s is past the
     # hold): both keep their edge toward the vanishing point, with no foot line
     assert other.foot is None and other.right_bearing_rad == pytest.approx(10.0 * DEG)
     assert late.foot is None and late.right_bearing_rad == pytest.approx(10.0 * DEG)
