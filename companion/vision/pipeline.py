@@ -73,10 +73,30 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   fitted line) stays and is flagged a real end (``ObstacleObservation.left_real_end``). So
   the wall law holds on frames that show walls whole, and on frames cut at r_det (the
   flat scene) nothing moves.
-* A wall whose foot line in this frame lies farther than its tracked range by
-  ``tracker.range_agree_sigma`` (the line a ground line or a row of windows, the range
-  its ends' parallax) is not cut by that line: it is treated as one without, and the line
-  is not reported (``foot`` None), so that the brain does not place the wall's ends on it.
+* A wall whose foot line in this frame lies off its tracked range, farther or nearer, by
+  ``tracker.range_agree_sigma`` and by ``vision.foot_track_margin_fraction`` of that range
+  (the line a ground line in front, a furrow or a row of windows; the range the track's
+  filtered feet, or its ends' parallax) is not cut by that line: it is treated as one
+  without (next), and the line is not reported, so that the brain does not place the
+  wall's ends on it (farther: an end flagged by its edge range then placed kilometres off
+  on the line; nearer: the wall's edge toward its vanishing point flagged a real end
+  60-70 m off, fig 6 on another scenery). One frame's line is no lasting disagreement: the
+  tracker's foot filter starts again from the newest foot after
+  ``tracker.foot_outlier_frames`` outliers, and the track's range with it. (The margin: the
+  nearest foot point in view of a wall clipped by the view's border moves with the border
+  as the aircraft rolls, and the track's filter, whose 1-sigma is a tenth of a metre, lags
+  it by a few percent.)
+* A wall tracked with a foot line whose frame has none (the foot below the view as the
+  aircraft rolls, not found against the ground, or set aside as above) is cut at its
+  track's last line, moved by the aircraft's own flight since (the heading and the
+  airspeed, static wall, no wind, reckoned frame by frame), for up to ``vision.foot_hold_s``;
+  a held line moves edges to the virtual point only: it drops no wall (all of it beyond
+  r_det on the held line: reported as one without a line) and flags no real end (an edge
+  it leaves in place still may be one by its parallax range). Uncut, such a frame
+  reported the wall's edge toward its vanishing point, tens of degrees from the virtual
+  point, and the wall law turned away from the wall on it (fig 6 through the textured
+  camera: one frame in six while converging on the wall and rolling, until the wall was
+  lost beyond r_det).
 * A wall without a measured foot line (its foot out of view) has no virtual point from
   ranging, but an unclipped edge the tracker ranges as a static point by motion parallax
   (``left_range_m``, given the airspeed; companion.vision.tracker) nearer than r_det by
@@ -93,9 +113,11 @@ import cv2
 import numpy as np
 
 from companion import config as cfg
-from companion.messages import Measurement, ObstacleKind, ObstacleObservation
+from companion.guidance import wrap_pi
+from companion.messages import Foot, Measurement, ObstacleKind, ObstacleObservation
 from companion.vision.camera_model import CameraModel
 from companion.vision.detector import DetectionParams, EdgeDetector, FrameDetections
+from companion.vision.foot import line_nearest_m
 from companion.vision.tracker import Tracker
 
 _SATURATED_WHITE, _SATURATED_BLACK = 254, 1
@@ -173,6 +195,12 @@ class VisionPipeline:
         self.tracker = tracker if tracker is not None else Tracker()
         self.checks = checks
         self.last_overlay: FrameOverlay | None = None
+        self._held: dict[int, _HeldLine] = {}
+        """Each wall track's last foot line used (:meth:`_wall_foot`)."""
+        self._ne_m: tuple[float, float] | None = None
+        """The aircraft's position dead-reckoned over the frames (:meth:`_fly`), m."""
+        self._last_fly: tuple[float, float] | None = None
+        """(time, heading) of the frame it was reckoned to."""
         self.last_status: VisionStatus | None = None
         """What came of the newest frame given to :meth:`process`; None before the first."""
 
@@ -203,51 +231,103 @@ class VisionPipeline:
         measurement = None
         if found is not None:
             tracked = self.tracker.update(time_s, found.detections, heading_rad, airspeed_m_s)
-            measurement = Measurement(time_s, self._within_detection_range(tracked))
+            measurement = Measurement(time_s, self._within_detection_range(tracked, time_s, heading_rad,
+                                                                           airspeed_m_s))
         self.last_status = status
         self.last_overlay = FrameOverlay(time_s, roll_rad, pitch_rad, found, measurement, status)
         return measurement
 
-    def _within_detection_range(self, tracked: tuple[ObstacleObservation, ...]) -> tuple[ObstacleObservation, ...]:
-        """The detection-range policy on tracked obstacles (module docstring)."""
+    def _within_detection_range(self, tracked: tuple[ObstacleObservation, ...], time_s: float | None = None,
+                                heading_rad: float | None = None, airspeed_m_s: float | None = None
+                                ) -> tuple[ObstacleObservation, ...]:
+        """The detection-range policy on tracked obstacles (module docstring); with the
+        frame's time, heading and airspeed, a wall without a foot line in it is cut at its
+        track's last one (:meth:`_wall_foot`)."""
         r_det = self.detection_range_m
         if r_det is None:
             return tracked
         gate = self.checks.range_gate_sigma
+        end_margin_m = self.checks.real_end_margin_fraction * r_det
+        self._fly(time_s, heading_rad, airspeed_m_s)
         out = []
-        for ob in tracked:
+        for seen in tracked:
+            ob, held = self._wall_foot(seen, time_s, heading_rad) if seen.kind is ObstacleKind.WALL else (seen, False)
             beyond = (ob.range_m is not None and ob.range_sigma_m is not None
                       and ob.range_m - gate * ob.range_sigma_m > r_det)
-            if beyond and not _foot_within(ob, r_det, gate):
+            if beyond and not (_foot_within(seen, r_det, gate) or _foot_within(ob, r_det, gate)):
                 continue  # tracked, not reported: beyond the detection range
             if ob.kind is not ObstacleKind.WALL:
                 out.append(ob)
                 continue
-            lined = ob.foot is not None and ob.foot.line_distance_m is not None
-            if lined and self._foot_beyond_track(ob):
-                # Not passed on either: the brain would range the wall's ends on it (an end
-                # flagged by its edge range then placed kilometres off, on this line).
-                ob, lined = replace(ob, foot=None), False
-            if lined:
-                cut = _cut_wall(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
+            if ob.foot is not None and ob.foot.line_distance_m is not None:
+                cut = _cut_wall(ob, r_det, gate, end_margin_m, flag_ends=not held)
+                if held:
+                    # A held line is older than the frame: it places the virtual point but drops
+                    # no wall (one filling the view was dropped on a line held from a ground line
+                    # beyond it, fig 7) and flags no real end; an edge it leaves in place may be
+                    # one by its parallax range.
+                    kept = replace(ob, foot=None) if cut is None else replace(
+                        cut, left_range_m=cut.left_range_m if cut.left_bearing_rad == ob.left_bearing_rad else None,
+                        right_range_m=cut.right_range_m if cut.right_bearing_rad == ob.right_bearing_rad else None)
+                    cut = _flag_ranged_ends(kept, r_det, gate, end_margin_m)
                 if cut is None:
                     continue
                 ob = cut
             else:
-                ob = _flag_ranged_ends(ob, r_det, gate, self.checks.real_end_margin_fraction * r_det)
+                ob = _flag_ranged_ends(ob, r_det, gate, end_margin_m)
             out.append(ob)
         return tuple(out)
 
-    def _foot_beyond_track(self, ob: ObstacleObservation) -> bool:
-        """Whether this frame's foot lies farther than the track's range (companion.vision.
-        tracker: the fused foot and motion ranges) beyond ``tracker.range_agree_sigma``: a
-        foot line the track's ranges disagree with is not used to cut a wall (the cut would
-        drop what the track puts nearer)."""
+    def _wall_foot(self, ob: ObstacleObservation, time_s: float | None,
+                   heading_rad: float | None) -> tuple[ObstacleObservation, bool]:
+        """The wall with the foot line it is cut by (module docstring), and whether that
+        line is held: this frame's, unless it lies off the track (:meth:`_foot_off_track`:
+        not passed on either, or the brain would range the wall's ends on it); else its
+        track's last line seen from where the aircraft has flown since (:meth:`_fly`), for
+        ``vision.foot_hold_s``; else none."""
+        foot = ob.foot
+        if foot is not None and foot.line_distance_m is not None and self._foot_off_track(ob):
+            foot = None
+        if foot is not None and foot.line_distance_m is not None:
+            if self._ne_m is not None and time_s is not None and heading_rad is not None:
+                self._held[ob.track_id] = _HeldLine.of(time_s, heading_rad, self._ne_m, foot)
+            return (ob if foot is ob.foot else replace(ob, foot=foot)), False
+        held = self._held.get(ob.track_id)
+        if held is None or self._ne_m is None or heading_rad is None:
+            return (ob if foot is ob.foot else replace(ob, foot=foot)), False
+        seen = held.seen_from(heading_rad, self._ne_m, ob.left_bearing_rad, ob.right_bearing_rad)
+        return replace(ob, foot=seen), seen is not None
+
+    def _fly(self, time_s: float | None, heading_rad: float | None, airspeed_m_s: float | None) -> None:
+        """Dead-reckon the aircraft from the last frame to this one (at the airspeed along the
+        mean of the two headings: static obstacles, no wind, companion.vision.ranging), and
+        drop the held lines older than ``vision.foot_hold_s``. Without the time, heading or
+        airspeed, or after a gap longer than the hold (or the clock going back), the held
+        lines are dropped and the reckoning starts again."""
+        hold = self.checks.foot_hold_s
+        if time_s is None or heading_rad is None or airspeed_m_s is None:
+            self._ne_m, self._last_fly, self._held = None, None, {}
+            return
+        last = self._last_fly
+        if self._ne_m is None or last is None or not 0.0 <= time_s - last[0] <= hold:
+            self._ne_m, self._held = (0.0, 0.0), {}
+        else:
+            course = last[1] + 0.5 * wrap_pi(heading_rad - last[1])
+            step = airspeed_m_s * (time_s - last[0])
+            self._ne_m = (self._ne_m[0] + step * math.cos(course), self._ne_m[1] + step * math.sin(course))
+        self._last_fly = (time_s, heading_rad)
+        self._held = {k: h for k, h in self._held.items() if time_s - h.time_s <= hold}
+
+    def _foot_off_track(self, ob: ObstacleObservation) -> bool:
+        """Whether this frame's foot lies off the track's range (companion.vision.tracker: the
+        fused foot and motion ranges) by ``tracker.range_agree_sigma`` and by
+        ``vision.foot_track_margin_fraction`` of it, either way (module docstring)."""
         foot = ob.foot
         if foot is None or ob.range_m is None or ob.range_sigma_m is None:
             return False
         k = self.tracker.config.range_agree_sigma
-        return foot.range_m - ob.range_m > k * math.hypot(foot.range_sigma_m, ob.range_sigma_m)
+        margin_m = self.checks.foot_track_margin_fraction * ob.range_m
+        return abs(foot.range_m - ob.range_m) > max(k * math.hypot(foot.range_sigma_m, ob.range_sigma_m), margin_m)
 
     def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, height_m: float | None):
         """(status, detections or None, roll and pitch used) of one grey frame."""
@@ -329,12 +409,49 @@ class VisionPipeline:
         return gray
 
 
-def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float = 0.0
-              ) -> ObstacleObservation | None:
+@dataclass(frozen=True)
+class _HeldLine:
+    """A wall track's foot line as last measured, in the pipeline's dead-reckoned frame
+    (north and east from where it started, companion.vision.pipeline's ``_ne_m``): the
+    line p . n = offset, n the unit normal at world azimuth ``normal_rad``."""
+
+    time_s: float
+    normal_rad: float
+    offset_m: float
+    sigma_m: float
+    """The foot's 1-sigma at ``range_m``..."""
+    range_m: float
+    """... its nearest point's range when measured."""
+
+    @classmethod
+    def of(cls, time_s: float, heading_rad: float, ne_m: tuple[float, float], foot: Foot) -> _HeldLine:
+        assert foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
+        normal = heading_rad + foot.line_normal_bearing_rad
+        offset = foot.line_distance_m + ne_m[0] * math.cos(normal) + ne_m[1] * math.sin(normal)
+        return cls(time_s, normal, offset, foot.range_sigma_m, foot.range_m)
+
+    def seen_from(self, heading_rad: float, ne_m: tuple[float, float], left_rad: float,
+                  right_rad: float) -> Foot | None:
+        """The line seen from ``ne_m`` with this heading: its nearest point between the
+        bearings left..right, its 1-sigma grown as range^2 (the foot's error, companion.
+        vision.detector, 7). None when the aircraft has crossed it or it is not in front."""
+        distance = self.offset_m - ne_m[0] * math.cos(self.normal_rad) - ne_m[1] * math.sin(self.normal_rad)
+        if not distance > 0.0:
+            return None
+        eta_n = wrap_pi(self.normal_rad - heading_rad)
+        nearest = line_nearest_m(distance, eta_n, left_rad, right_rad)
+        if not math.isfinite(nearest):
+            return None
+        return Foot(nearest, self.sigma_m * (nearest / self.range_m) ** 2, eta_n, distance)
+
+
+def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float = 0.0,
+              flag_ends: bool = True) -> ObstacleObservation | None:
     """The wall's extent within the detection range along its measured foot line: each
     edge whose foot lies clearly beyond r_det moved to the line's point at r_det (the
     virtual obstacle), each nearer by ``gate`` sigmas and ``end_margin_m`` flagged a real
-    end; None when no part of it is within r_det (module docstring)."""
+    end (unless not ``flag_ends``); None when no part of it is within r_det (module
+    docstring)."""
     foot = ob.foot
     assert foot is not None and foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
     distance, eta_n = foot.line_distance_m, foot.line_normal_bearing_rad
@@ -364,8 +481,9 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
     if left > right:
         return None
     # An unclipped edge clearly nearer than r_det is the wall's real end (a fixed point).
-    left_end = not left_clipped and left == ob.left_bearing_rad and offset(left, end_margin_m) < -gate
-    right_end = not right_clipped and right == ob.right_bearing_rad and offset(right, end_margin_m) < -gate
+    left_end = flag_ends and not left_clipped and left == ob.left_bearing_rad and offset(left, end_margin_m) < -gate
+    right_end = (flag_ends and not right_clipped and right == ob.right_bearing_rad
+                 and offset(right, end_margin_m) < -gate)
     if (left, right, left_end, right_end) == (ob.left_bearing_rad, ob.right_bearing_rad, False, False):
         return ob
     return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
