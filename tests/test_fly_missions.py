@@ -32,7 +32,9 @@ from tests.mavlink_support import HANG_S
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
 WALL = Path(__file__).resolve().parent / "missions" / "wall_crossing.yaml"
-FLIGHT_TIMEOUT_S = 180.0
+FLIGHT_TIMEOUT_S = 600.0
+"""A hang bound, not a speed check: a lockstep flight's wall time is its CPU time over its share
+of the cores (fig 5 ran past 180 s at load 19)."""
 
 
 def variant(path: Path, tmp_path: Path, **sections) -> Path:
