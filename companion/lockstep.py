@@ -2,9 +2,9 @@
 
 The SITL pauses at each frame and at each control tick the companion asks for (a SYNC
 record on the frame stream, companion.link.frame_stream); the companion waits for the
-telemetry stamped at the pause, handles what frames it can, takes its control step and
-answers with a GRANT up to its next tick (:class:`Pace`). Without SYNC records the
-camera runs free.
+telemetry the SYNC names (stamped at the pause, or older through a delaying link),
+handles what frames it can, takes its control step and answers with a GRANT up to its
+next tick (:class:`Pace`). Without SYNC records the camera runs free.
 """
 
 from __future__ import annotations
@@ -55,8 +55,8 @@ class Pace:
         if self.on_sync():
             self._event(f"lockstep: the SITL waits for this companion (paused at t={sync.time_s:.2f} s)")
         self._link.catch_up()  # the pause's telemetry came before its SYNC
-        if not await self._link.telemetry.wait_time(sync.time_s, SYNC_TELEMETRY_WAIT_S):
-            self._event(f"lockstep: telemetry for t={sync.time_s:.2f} s did not arrive; acting on what there is")
+        if not await self._link.telemetry.wait_time(sync.telemetry_s, SYNC_TELEMETRY_WAIT_S):
+            self._event(f"lockstep: telemetry for t={sync.telemetry_s:.2f} s did not arrive; acting on what there is")
         self._frames.drain(sync.time_s)
         tick_s, period_s = await act(sync.time_s)
         await self.answer(sync.time_s, tick_s, period_s)

@@ -33,9 +33,12 @@ the mission from the vehicle over MAVLink.
 
 Faults (sitl.faults): ``--link-*`` put a UDP proxy between the companion and the
 vehicle (loss, one-way latency and jitter in vehicle time, duplication, reordering; on
-both directions or, with ``--link-direction``, on the telemetry or the commands only);
-a link fault makes the run free-running (at ``--speedup``), since lockstep cannot delay
-a packet on the clock that waits for it. ``--camera-*`` put a proxy on the frame
+both directions or, with ``--link-direction``, on the telemetry or the commands only).
+In lockstep (the default) the frame stream goes through a proxy too, whose relay
+keeps the lockstep on the delays: 200 ms of latency is 200 ms of vehicle time however
+loaded the machine is, and the run is the same run every time; ``--no-lockstep``
+flies them free-running at ``--speedup`` (the proxy then reads vehicle time from the
+stamps it passes, as it would on a real, wall-clock link). ``--camera-*`` put a proxy on the frame
 stream (drops, one stall, one mis-stamped frame). ``--ground-station`` joins a
 simulated MAVProxy to the companion's MAVLink port. Without any of them nothing sits
 between the two processes. summary.json's ``faults`` holds what was applied and what
@@ -58,6 +61,7 @@ the brain was avoiding (the brain's own ids are camera track ids).
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import os
@@ -162,16 +166,12 @@ def cmd_fly(args) -> int:
     from sitl.faults import FaultError, check
 
     faults = faults_from_args(args)
-    lockstep = not args.no_lockstep and not faults.link_active
     try:
-        check(faults, lockstep)
+        check(faults)
     except FaultError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    if faults.link_active and not args.no_lockstep:
-        print(f"link faults: running free at {args.speedup:g}x real time (lockstep would stall on a held packet "
-              "instead of delaying it; see sitl/faults.py)", flush=True)
-    result = fly(Path(args.config), Path(args.out), lockstep=lockstep, speedup=args.speedup,
+    result = fly(Path(args.config), Path(args.out), lockstep=not args.no_lockstep, speedup=args.speedup,
                  timeout_s=args.timeout, log=lambda text: print(text, flush=True),
                  backend=args.backend, profile=args.profile, config=config,
                  faults=faults if faults.active else None, signing_key=args.signing_key,
@@ -259,8 +259,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     it to interfere; the companion may then die without that counting as a problem);
     ``log(text)``, if given, hears where the camera view is. ``faults`` (a
     :class:`sitl.faults.Faults`) puts the fault proxies and the ground station in
-    place; link faults in lockstep raise :class:`sitl.faults.FaultError`.
-    ``injector_factory`` (default :func:`start_injectors`, same arguments) starts those
+    place (a bad value raises :class:`sitl.faults.FaultError`).
+    ``injector_factory`` (default :func:`start_injectors`, same arguments but ``lockstep``) starts those
     proxies (tests put their own in the camera stream's or the link's path). ``cancel``
     (a threading.Event), once set, ends the run early (both processes stopped).
     ``signing_key`` (a key file) makes both processes sign (``--signing-key``).
@@ -275,7 +275,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     if faults is not None:
         from sitl.faults import check
 
-        check(faults, lockstep)
+        check(faults)
     out.mkdir(parents=True, exist_ok=True)
     companion_path = config_path
     own = companion_config(config_path, config, companion_overrides or {})
@@ -312,8 +312,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
             ready = _wait_file(ready_file, sitl, READY_TIMEOUT_S)
             connect, camera = "udpout:" + ready["mavlink"][0].split(":", 1)[1], ready["camera"]
             if faults is not None:
-                connect, camera = (injector_factory or start_injectors)(faults, ready, speedup, injectors,
-                                                                        connect, camera)
+                factory = injector_factory or functools.partial(start_injectors, lockstep=lockstep)
+                connect, camera = factory(faults, ready, speedup, injectors, connect, camera)
             companion_cmd = [
                 sys.executable, "-m", "companion.cli", "run", str(companion_path),
                 "--connect", connect, "--camera", camera,
@@ -370,20 +370,24 @@ def _host_port(url: str) -> tuple[str, int]:
 
 
 def start_injectors(faults, ready: dict, speedup: float, injectors: dict, connect: str,
-                    camera: str) -> tuple[str, str]:
+                    camera: str, lockstep: bool = False) -> tuple[str, str]:
     """Start the proxies ``faults`` needs (into ``injectors``, name -> a proxy with
     ``stop()`` and ``stats()``, stopped by :func:`fly` after the companion); returns the
     companion's --connect and --camera (``connect``, ``camera`` where no proxy sits).
-    ``ready`` is the SITL's ready file (its bound ports)."""
+    ``ready`` is the SITL's ready file (its bound ports). Link faults in ``lockstep``
+    put the frame stream through a proxy too, whose relay keeps the lockstep on the
+    link proxy's delays (sitl.faults)."""
     from sitl.faults import FrameStreamFaultProxy, MavlinkFaultProxy
 
+    link_proxy = None
     if faults.link_active:
         link_proxy = MavlinkFaultProxy(_host_port(ready["mavlink"][0]), faults.telemetry, faults.commands,
-                                       seed=faults.seed, speedup=speedup)
+                                       seed=faults.seed, speedup=speedup, lockstep=lockstep)
         injectors["link"] = link_proxy.start()
         connect = f"udpout:127.0.0.1:{link_proxy.port}"
-    if faults.camera.active:
-        camera_proxy = FrameStreamFaultProxy(_host_port(ready["camera"]), faults.camera, seed=faults.seed)
+    if faults.camera.active or (lockstep and link_proxy is not None):
+        camera_proxy = FrameStreamFaultProxy(_host_port(ready["camera"]), faults.camera, seed=faults.seed,
+                                             link=link_proxy if lockstep else None)
         injectors["camera"] = camera_proxy.start()
         camera = f"tcp://127.0.0.1:{camera_proxy.port}"
     return connect, camera

@@ -16,6 +16,7 @@ import math
 import os
 import select
 import socket
+import threading
 import time
 from pathlib import Path
 
@@ -28,10 +29,10 @@ from pymavlink import mavutil
 
 from companion.link import framing
 from sitl import cli
+from sitl.clock import TARGET_WAIT_S
 from sitl.faults import (
     CLOCK_EXTRAPOLATION_MAX_S,
     CameraFaults,
-    FaultError,
     Faults,
     FrameStreamFaultProxy,
     GroundStation,
@@ -40,6 +41,9 @@ from sitl.faults import (
     VehicleClock,
     _Direction,
     attitude_time_s,
+    command_of,
+    mavlink_id,
+    stamp_s,
 )
 from sitl.fly import fly
 from tests.mavlink_support import HANG_S, running_vehicle, small_config, wait_for
@@ -208,7 +212,8 @@ def test_telemetry_latency_is_measured_on_the_vehicle_clock_from_the_stamps(benc
     # past the newest stamp the proxy has seen, and the proxy's clock runs at most
     # CLOCK_EXTRAPOLATION_MAX_S past that)
     cap_ms = CLOCK_EXTRAPOLATION_MAX_S * 1e3
-    assert stamps == [period_ms * k for k in range(1, n + 1)]
+    assert stamps == [period_ms * k for k in range(1, len(stamps) + 1)] and len(stamps) >= n  # (a burst kept
+    # back by one sample's jitter can bring more than the n-th in the last look)
     assert min(lags_ms) >= latency_ms - cap_ms
     # AND the vehicle-time age of each sample at delivery, as the proxy's clock measures it
     # from the stamps it has read (so however late the threads run), is the latency plus
@@ -287,6 +292,209 @@ def test_attitude_stamps_are_read_from_mavlink_2_packets_including_a_zero_stamp(
     assert attitude_time_s(mav.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(mav)) == 0.0  # payload trimmed to 1 byte
     assert attitude_time_s(mav.heartbeat_encode(1, 3, 0, 0, 4).pack(mav)) is None
     assert attitude_time_s(b"\xfd\x01") is None
+
+
+# --------------------------------------------------------------------------- lockstep
+
+
+STEP_MS = 10
+"""The fake SITL's step (sitl's default ``sim.dt_s``)."""
+
+
+def recv_record(sock: socket.socket) -> tuple[framing.Header, bytes]:
+    def exactly(n: int) -> bytes:
+        buf = b""
+        while len(buf) < n:
+            chunk = sock.recv(n - len(buf))
+            assert chunk, "the frame stream closed"
+            buf += chunk
+        return buf
+
+    header = framing.unpack_header(exactly(framing.HEADER.size))
+    return header, exactly(header.length) if header.length else b""
+
+
+class FakeLockstepSitl(threading.Thread):
+    """A SITL as sitl.clock keeps lockstep, on real sockets: it steps STEP_MS at a time,
+    sends an ATTITUDE stamped at every step, and at each step at or past the last GRANT's
+    time pauses (after the step's ATTITUDE, which is its marker: SYNC(t)), waits for the
+    GRANT, then for the SET_ATTITUDE_TARGETs it announces (at most TARGET_WAIT_S, as the
+    SITL does), and answers a COMMAND_LONG with a COMMAND_ACK at the pause it arrives at.
+    Before the camera client connects it is held at 0, streaming ATTITUDE stamped 0."""
+
+    def __init__(self, end_ms: int):
+        super().__init__(daemon=True)
+        self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.udp.bind(("127.0.0.1", 0))
+        self.camera = socket.create_server(("127.0.0.1", 0))
+        self.end_ms = end_ms
+        self.mav = MAV.MAVLink(None, 1, 1)
+        self.pauses_ms: list[int] = []
+        self.targets_at_ms: list[tuple[int, float]] = []
+        """(pause, the target's stamp in s) for each SET_ATTITUDE_TARGET that arrived."""
+        self.commands_at_ms: list[int] = []
+        self.target_waits: list[float] = []
+        """Wall seconds each pause waited for its announced targets (0: they were there)."""
+        self.error: Exception | None = None
+
+    def run(self):
+        try:
+            self._run()
+        except (AssertionError, OSError, framing.FramingError) as err:  # the test thread says what went wrong
+            self.error = err
+
+    def _read_udp(self, t_ms: int, peer: list) -> tuple[int, int]:
+        """Handle what has arrived; (targets, commands) read."""
+        targets = commands = 0
+        while select.select([self.udp], [], [], 0)[0]:
+            data, addr = self.udp.recvfrom(65535)
+            peer[:] = [addr]
+            msg_id = mavlink_id(data)
+            if msg_id == MAV.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+                targets += 1
+                self.targets_at_ms.append((t_ms, stamp_s(data)))
+            elif msg_id == MAV.MAVLINK_MSG_ID_COMMAND_LONG:
+                commands += 1
+                self.commands_at_ms.append(t_ms)
+                self.udp.sendto(self.mav.command_ack_encode(command_of(data), 0).pack(self.mav), addr)
+        return targets, commands
+
+    def _run(self):
+        peer: list = []
+        while not peer:  # the companion's first message, through the proxy: where the telemetry goes
+            assert select.select([self.udp], [], [], HANG_S)[0], "no client"
+            self._read_udp(0, peer)
+        self.camera.settimeout(0.02)
+        while True:  # held at 0 until the camera client connects
+            self.udp.sendto(attitude_packet(self.mav, 0), peer[0])
+            try:
+                stream, _ = self.camera.accept()
+                break
+            except TimeoutError:
+                continue
+        stream.settimeout(HANG_S)
+        until_ms, received, t_ms = 0, 0, 0
+        while t_ms <= self.end_ms:
+            self.udp.sendto(attitude_packet(self.mav, t_ms), peer[0])
+            if t_ms >= until_ms:
+                self.pauses_ms.append(t_ms)
+                stream.sendall(framing.sync_record(t_ms * 1000))
+                header, payload = recv_record(stream)
+                assert header.kind is framing.Kind.GRANT
+                until_ms, announced = round(header.time_us / 1000), framing.unpack_grant(payload)
+                wall0 = time.monotonic()
+                received += self._read_udp(t_ms, peer)[0]
+                while received < announced and time.monotonic() - wall0 < TARGET_WAIT_S:
+                    select.select([self.udp], [], [], 0.002)
+                    received += self._read_udp(t_ms, peer)[0]
+                self.target_waits.append(time.monotonic() - wall0 if received < announced else 0.0)
+                received = max(received, announced)
+            t_ms += STEP_MS
+        stream.close()
+
+
+class FakeCompanion:
+    """A companion as companion.lockstep keeps lockstep: at each SYNC it waits for the
+    telemetry the SYNC names, acts, and GRANTs up to its next tick, every ``tick_ms``."""
+
+    def __init__(self, proxy_port: int, camera_port: int):
+        self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.udp.bind(("127.0.0.1", 0))
+        self.proxy = ("127.0.0.1", proxy_port)
+        self.camera_port = camera_port
+        self.mav = MAV.MAVLink(None, 255, 191)
+        self.newest_attitude_s: float | None = None
+        self.acks: list[int] = []
+        self.targets_sent = 0
+
+    def read(self, wait_s: float = 0.0) -> None:
+        while select.select([self.udp], [], [], wait_s)[0]:
+            data, _ = self.udp.recvfrom(65535)
+            if (t := attitude_time_s(data)) is not None:
+                self.newest_attitude_s = max(self.newest_attitude_s or 0.0, t)
+            elif mavlink_id(data) == MAV.MAVLINK_MSG_ID_COMMAND_ACK:
+                self.acks.append(command_of(data))
+            wait_s = 0.0
+
+    def wait_attitude(self, t_s: float) -> None:
+        deadline = time.monotonic() + HANG_S
+        while self.newest_attitude_s is None or self.newest_attitude_s < t_s - 1e-9:
+            assert time.monotonic() < deadline, f"the ATTITUDE stamped {t_s} never came"
+            self.read(0.01)
+
+    def send(self, msg) -> None:
+        self.udp.sendto(msg.pack(self.mav), self.proxy)
+
+
+def test_lockstep_delays_are_vehicle_time_and_an_awaited_answer_flies_the_vehicle_on():
+    # GIVEN a lockstep SITL and a companion acting every 50 ms (20 Hz), through the fault
+    # proxies with 230 ms of one-way latency both ways (not a multiple of either period)
+    latency_ms, tick_ms = 230, 50
+    sitl = FakeLockstepSitl(end_ms=1500)
+    link = MavlinkFaultProxy(sitl.udp.getsockname(), LinkFaults(latency_ms=latency_ms),
+                             LinkFaults(latency_ms=latency_ms), lockstep=True).start()
+    camera = FrameStreamFaultProxy(sitl.camera.getsockname(), CameraFaults(), link=link).start()
+    companion = FakeCompanion(link.port, camera.port)
+    sitl.start()
+    seen: list[tuple[int, int, float]] = []
+    """(pause, the SYNC's telemetry stamp, the companion's newest ATTITUDE), ms, ms, s."""
+    held_until_ack_s = None
+    try:
+        companion.send(MAV.MAVLink_heartbeat_message(MAV.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 4, 3))
+        companion.wait_attitude(0.0)  # its start-up: the held vehicle's telemetry, on the proxy's wall clock
+        stream = socket.create_connection(("127.0.0.1", camera.port), timeout=HANG_S)
+        while True:
+            try:
+                header, payload = recv_record(stream)
+            except (AssertionError, OSError):
+                break  # the SITL's run is over
+            assert header.kind is framing.Kind.SYNC
+            t_ms, telemetry_us = round(header.time_us / 1000), framing.unpack_sync(header, payload)
+            companion.wait_attitude(telemetry_us * 1e-6)
+            seen.append((t_ms, round(telemetry_us / 1000), companion.newest_attitude_s))
+            # WHEN it sends one SET_ATTITUDE_TARGET at t = 0, and at t = 500 ms a COMMAND_LONG whose
+            # answer it waits for before it GRANTs (as companion.link's set_mode does)
+            if t_ms == 0:
+                companion.send(MAV.MAVLink_set_attitude_target_message(0, 1, 1, 0b111, [1, 0, 0, 0], 0, 0, 0, 0.5))
+                companion.targets_sent += 1
+            if t_ms == 500:
+                companion.send(MAV.MAVLink_command_long_message(1, 1, MAV.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0,
+                                                                0))
+                deadline = time.monotonic() + HANG_S
+                while not companion.acks:
+                    assert time.monotonic() < deadline, "the COMMAND_ACK never came"
+                    companion.read(0.01)
+                held_until_ack_s = companion.newest_attitude_s
+            stream.sendall(framing.grant_record((t_ms + tick_ms) * 1000, companion.targets_sent))
+        sitl.join(HANG_S)
+    finally:
+        camera.stop()
+        link.stop()
+    assert sitl.error is None, sitl.error
+    relay = camera.stats()["lockstep"]
+    # THEN at each of its pauses the companion has the telemetry a 230 ms link brings by then:
+    # its newest ATTITUDE is the one stamped 230 ms ago, rounded to the 10 ms stamps (before the
+    # first one is due, the held clock's), and the SYNC named exactly that one
+    for t_ms, telemetry_ms, newest_s in seen:
+        expected_ms = max(0, (t_ms - latency_ms) // STEP_MS * STEP_MS)
+        assert (telemetry_ms, round(newest_s * 1000)) == (expected_ms, expected_ms), t_ms
+    assert relay["marker_timeouts"] == relay["target_timeouts"] == 0
+    # AND the target sent at t = 0 reached the vehicle at t = 230 ms exactly, a pause the proxy
+    # made and answered itself (the companion acts at multiples of 50 ms), and no pause waited
+    # for an announced target in flight
+    assert sitl.targets_at_ms == [(latency_ms, 0.0)]
+    assert latency_ms in sitl.pauses_ms and latency_ms not in [t for t, _, _ in seen]
+    assert max(sitl.target_waits) == 0.0
+    # AND the command sent at its pause 500 ms reached the vehicle at 730 ms; while the companion
+    # waited for the answer the vehicle flew on, and the answer came back at 960 ms (then the
+    # companion's newest ATTITUDE was 730 ms's); its next pause is the vehicle's time then, 960 ms
+    assert sitl.commands_at_ms == [500 + latency_ms]
+    assert held_until_ack_s == pytest.approx((500 + latency_ms) * 1e-3)
+    after = [t for t, _, _ in seen if t > 500]
+    assert after[0] == 500 + 2 * latency_ms
+    assert relay["drives"] == 1
+    # AND after that the companion's pauses are its ticks again, 50 ms apart
+    assert after[1:6] == [after[0] + tick_ms * k for k in range(1, 6)]
 
 
 # --------------------------------------------------------------------------- the camera proxy
@@ -404,11 +612,6 @@ def test_one_direction_is_named_when_only_it_is_faulty(tmp_path, capsys):
     assert "telemetry latency_ms" in capsys.readouterr().err
 
 
-def test_link_faults_in_lockstep_are_refused_by_fly(tmp_path):
-    with pytest.raises(FaultError, match="need a free-running SITL"):
-        fly(FIG5, tmp_path, lockstep=True, faults=Faults(telemetry=LinkFaults(latency_ms=50.0)))
-
-
 def test_a_camera_stall_through_sitl_fly_in_lockstep_pauses_the_companion_and_is_counted(tmp_path):
     # GIVEN the first 14 s of fig 5 in lockstep, with the camera stalled for 2 s from t = 8 s
     data = yaml.safe_load(FIG5.read_text())
@@ -449,53 +652,49 @@ def short_fig5(tmp_path: Path, **sections) -> Path:
 
 FLIGHT_TIMEOUT_S = 180.0
 """Wall-clock bound of one closed-loop flight: a hang, not a speed target."""
-CLOSED_LOOP_SPEEDUP = 1.0
-"""Free-running pace of the closed-loop cells: at 4x, with other work on a 2-core
-machine, the SITL dropped 14-42 % of its frames (starved); at 2x 2-6 %. The companion's
-start-up costs no vehicle time: ``sitl fly --no-lockstep`` holds the vehicle clock at 0
-until the companion's camera connects (``sitl serve --hold-until-camera``), and the fault
-proxy's clock restarts at the vehicle's first stamp, so a slow start (at load 10-15 on 2
-cores it was 13-19 vehicle s before, and the aircraft met the first cylinder, 16-17 s
-in, with the companion standing down) no longer changes the flight."""
-
-
-FREE_RUNNING_CAMERA = {"width_px": 320, "height_px": 240}
-"""The camera of a free-running closed-loop cell: a quarter of the default's pixels to
-render and detect, so a busy machine keeps up (at 640 x 480 and 2x, with other work on
-the 2 cores, the SITL dropped 7-15 % of the frames)."""
-
-
-def assert_not_starved(s: dict) -> None:
-    """A free-running flight is a measurement of the companion only if it kept up: the
-    SITL drops a frame the companion has not read yet (scripts/faults: "starved")."""
-    sent, dropped = s["frames_sent"], s["frames_dropped"]
-    assert dropped <= 0.05 * (sent + dropped), (
-        f"starved of CPU: the SITL dropped {dropped} of {sent + dropped} frames; the outcome would say more "
-        "about the machine's load than about the link")
+SMALL_CAMERA = {"width_px": 320, "height_px": 240}
+"""A quarter of the default camera's pixels to render and detect: the flight costs less
+CPU (the lockstep flight's wall time is its CPU time; the vision pipeline sees the
+cylinders at this size too: the free-running cell flew with it before lockstep)."""
+SIM_STEP_MS = 10.0
+"""sim.dt_s of the configs: a delayed command reaches the vehicle at the first step at or
+after its due time."""
 
 
 def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_waypoint(tmp_path):
-    # GIVEN fig 5's first leg over a link with 200 ms one-way latency (vehicle time) and 10 % loss
+    # GIVEN fig 5's first leg in lockstep over a link with 200 ms one-way latency (vehicle time)
+    # and 10 % loss both ways
     faults = Faults(telemetry=LinkFaults(loss=0.1, latency_ms=200.0), commands=LinkFaults(loss=0.1, latency_ms=200.0))
-    result = fly(short_fig5(tmp_path, camera=FREE_RUNNING_CAMERA), tmp_path / "out", lockstep=False,
-                 speedup=CLOSED_LOOP_SPEEDUP, timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
+    result = fly(short_fig5(tmp_path, camera=SMALL_CAMERA), tmp_path / "out", lockstep=True,
+                 timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert result["problems"] == []
-    # THEN the faults were applied as asked: 10 % lost, and the ATTITUDEs the companion got were
-    # 200 ms of vehicle time old, measured on the proxy's clock from the stamps (at most two
-    # extrapolation caps more: see the bench test above), the median and the 95th percentile
-    # (not every sample: in one CI run under load 4-6 a few read as 130 ms, min 130.2, p50
-    # 200.1, p95 200.1; the bench test above pins every sample on a quiet link)
-    link = s["faults"]["measured"]["link"]
+    assert s["lockstep"] and s["frames_dropped"] == 0
+    # THEN the faults were applied as asked: 10 % lost each way
+    link, relay = s["faults"]["measured"]["link"], s["faults"]["measured"]["camera"]["lockstep"]
     assert s["faults"]["telemetry"]["latency_ms"] == 200.0
     for direction in ("telemetry", "commands"):
         lo, hi = binomial_bounds(link[direction]["received"], 0.1)
         assert lo <= link[direction]["lost"] <= hi
+    # AND every time-stamped message the companion got (ATTITUDE, LOCAL_POSITION_NED, ...) was
+    # at least 200 ms of vehicle time old when delivered, and at most one stamp period more (the
+    # proxy's clock moves from stamp to stamp); at every pause the companion acted at, its newest
+    # ATTITUDE was at least 200 ms old, and at most pauses (those whose ATTITUDE was not lost)
+    # within one ATTITUDE period of that
     age = link["telemetry_age_ms"]
-    for q in ("p50", "p95"):
-        assert 200.0 <= age[q] <= 200.0 + 2 * CLOCK_EXTRAPOLATION_MAX_S * 1e3, link
+    assert age["samples"] > 1000 and 200.0 <= age["min"] and age["max"] <= 200.0 + link["stamp_gap_max_ms"], link
+    pause_age = relay["pause_attitude_age_ms"]
+    assert pause_age["samples"] > 1000 and 200.0 <= pause_age["min"], relay
+    assert pause_age["p50"] <= 200.0 + link["stamp_gap_max_ms"], relay
+    # AND every command reached the vehicle 200 ms of vehicle time after the companion sent it
+    # (at the first simulation step from then on), so each SET_ATTITUDE_TARGET acted on a state at
+    # least 400 ms old by then (it is stamped with its state's time: both ways of the link)
+    delay = link["command_delay_ms"]
+    assert delay["samples"] > 1000 and 200.0 <= delay["min"] and delay["max"] <= 200.0 + SIM_STEP_MS, link
+    assert link["target_state_age_ms"]["min"] >= 400.0, link
+    # AND the lockstep never waited on the wall clock for a marker or an announced target
+    assert relay["marker_timeouts"] == relay["target_timeouts"] == 0, relay
     # AND no collision, every waypoint
-    assert_not_starved(s)
     assert not s["collided"]
     assert s["waypoints_reached"] == s["waypoints_total"]
 

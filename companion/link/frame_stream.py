@@ -35,9 +35,12 @@ with one buffer: outside lockstep the SITL then drops frames rather than queue t
 
 @dataclass(frozen=True, slots=True)
 class Sync:
-    """Lockstep: the SITL is paused at ``time_s`` until it gets a GRANT."""
+    """Lockstep: the SITL is paused at ``time_s`` until it gets a GRANT; the newest
+    telemetry sent before it is stamped ``telemetry_s`` (``time_s`` from the SITL itself,
+    older through a link that delays it: companion.link.framing)."""
 
     time_s: float
+    telemetry_s: float
 
 
 def parse_camera_url(url: str) -> tuple[str, int]:
@@ -231,7 +234,12 @@ class FrameStreamSource:
                 continue
             header, payload = item
             if header.kind is framing.Kind.SYNC:
-                yield Sync(header.time_us * 1e-6)
+                try:
+                    telemetry_us = framing.unpack_sync(header, payload)
+                except framing.FramingError as err:
+                    self._malformed(err)
+                    telemetry_us = header.time_us
+                yield Sync(header.time_us * 1e-6, telemetry_us * 1e-6)
                 continue
             try:
                 image = self._decode(header, payload)

@@ -45,6 +45,7 @@ VERSION = 1
 HEADER = struct.Struct("<4sBBHIQI")
 FRAME_META = struct.Struct("<HHB3x")
 GRANT_PAYLOAD = struct.Struct("<I")
+SYNC_PAYLOAD = struct.Struct("<Q")
 MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
 """Larger lengths are refused (a 4096 x 4096 BGR frame is 48 MiB)."""
 
@@ -126,8 +127,19 @@ def unpack_frame_meta(payload_length: int, meta: bytes) -> FrameMeta:
     return FrameMeta(width, height, enc)
 
 
-def sync_record(time_us: int) -> bytes:
-    return pack_header(Kind.SYNC, 0, time_us, 0)
+def sync_record(time_us: int, telemetry_us: int | None = None) -> bytes:
+    if telemetry_us is None:
+        return pack_header(Kind.SYNC, 0, time_us, 0)
+    return pack_header(Kind.SYNC, 0, time_us, SYNC_PAYLOAD.size) + SYNC_PAYLOAD.pack(max(0, int(telemetry_us)))
+
+
+def unpack_sync(header: Header, payload: bytes) -> int:
+    """The telemetry stamp a SYNC's client waits for, us (``time_us`` without a payload)."""
+    if not payload:
+        return header.time_us
+    if len(payload) != SYNC_PAYLOAD.size:
+        raise FramingError(f"SYNC payload is {len(payload)} bytes, expected 0 or {SYNC_PAYLOAD.size}")
+    return SYNC_PAYLOAD.unpack(payload)[0]
 
 
 def grant_record(until_us: int, targets_sent: int) -> bytes:
