@@ -381,6 +381,8 @@ class _Direction:
         self.faults = faults
         self._seed = f"{seed}:{name}"
         self._streams: dict[int | None, _Stream] = {}
+        self._holding = 0
+        """How many streams hold a datagram."""
         self.received = self.lost = self.duplicated = self.reordered = self.delivered = 0
 
     def _stream(self, data: bytes) -> _Stream:
@@ -404,6 +406,7 @@ class _Direction:
         self.duplicated += copies - 1
         if st.held is None and u_reorder < f.reorder:
             st.held = (data, copies, now_s)
+            self._holding += 1
             self.reordered += 1
             return []
         due = max(st.last_due, now_s + (f.latency_ms + u_jitter * f.jitter_ms) * 1e-3)
@@ -412,6 +415,7 @@ class _Direction:
         if st.held is not None:
             held, held_copies, held_at = st.held
             st.held = None
+            self._holding -= 1
             out += [(due, held, held_at)] * held_copies
         return out
 
@@ -427,11 +431,14 @@ class _Direction:
     def expire_held(self, now_s: float) -> list[tuple[float, bytes, float]]:
         """A held datagram that waited too long for a successor goes out alone."""
         out: list[tuple[float, bytes, float]] = []
+        if not self._holding:
+            return out
         for st in self._streams.values():
             if st.held is None or now_s - st.held[2] < REORDER_HOLD_MAX_S - TIME_EPS_S:
                 continue
             data, copies, held_at = st.held
             st.held = None
+            self._holding -= 1
             due = max(st.last_due, held_at + self.faults.latency_ms * 1e-3)
             st.last_due = due
             out += [(due, data, held_at)] * copies
@@ -439,6 +446,8 @@ class _Direction:
 
     def next_expiry_s(self) -> float:
         """When the first held datagram goes out alone (inf: none is held)."""
+        if not self._holding:
+            return math.inf
         return min((st.held[2] + REORDER_HOLD_MAX_S for st in self._streams.values() if st.held is not None),
                    default=math.inf)
 
@@ -490,9 +499,9 @@ class MavlinkFaultProxy:
         self._client_addr: tuple[str, int] | None = None
         self.telemetry = _Direction("telemetry", telemetry, seed)
         self.commands = _Direction("commands", commands, seed)
-        self._queue: list[tuple[float, int, int, bytes, float]] = []
-        """Heap of (due vehicle time, order, 0 telemetry / 1 commands, datagram, vehicle
-        time it came: NaN before the clock started)."""
+        self._queues: tuple[list[tuple[float, int, bytes, float]], ...] = ([], [])
+        """Per direction (0 telemetry, 1 commands) a heap of (due vehicle time, order,
+        datagram, vehicle time it came: NaN before the clock started)."""
         self._order = 0
         self._ages_ms: list[float] = []
         self._command_delays_ms: list[float] = []
@@ -558,16 +567,17 @@ class MavlinkFaultProxy:
 
     def _schedule(self, direction: int, deliveries: list[tuple[float, bytes, float]]) -> None:
         for due, data, came_s in deliveries:
-            heapq.heappush(self._queue, (due, self._order, direction, data, came_s if self.clock.started else math.nan))
+            heapq.heappush(self._queues[direction], (due, self._order, data,
+                                                     came_s if self.clock.started else math.nan))
             self._order += 1
 
     def _shift(self, jump_s: float) -> None:
         """The clock jumped (it started): every queued datagram keeps the delay it has left."""
         if not jump_s:
             return
-        self._queue = [(due + jump_s, order, direction, data, came_s + jump_s)
-                       for due, order, direction, data, came_s in self._queue]
-        heapq.heapify(self._queue)
+        for q in self._queues:
+            q[:] = [(due + jump_s, order, data, came_s + jump_s) for due, order, data, came_s in q]
+            heapq.heapify(q)
         self.telemetry.shift(jump_s)
         self.commands.shift(jump_s)
 
@@ -602,13 +612,22 @@ class MavlinkFaultProxy:
         now = self.clock.now()
         for d, direction in ((self.telemetry, 0), (self.commands, 1)):
             self._schedule(direction, d.expire_held(now))
-        while self._queue and self._queue[0][0] <= now + TIME_EPS_S:
-            _, _, direction, data, came_s = heapq.heappop(self._queue)
+        telemetry, commands = self._queues
+        while True:  # in due order across the two directions
+            t_due = telemetry[0][0] if telemetry else math.inf
+            c_due = commands[0][0] if commands else math.inf
+            direction = 0 if t_due <= c_due else 1
+            if min(t_due, c_due) > now + TIME_EPS_S:
+                return
+            _, _, data, came_s = heapq.heappop(self._queues[direction])
             self._deliver(direction, data, came_s)
 
     def next_due_s(self, commands_only: bool = False) -> float:
         """The vehicle time of the next delivery (of a command only, if asked); inf: none."""
-        due = min((q[0] for q in self._queue if q[2] == 1 or not commands_only), default=math.inf)
+        telemetry, commands = self._queues
+        due = commands[0][0] if commands else math.inf
+        if telemetry and not commands_only:
+            due = min(due, telemetry[0][0])
         expiry = self.commands.next_expiry_s()
         if not commands_only:
             expiry = min(expiry, self.telemetry.next_expiry_s())
@@ -671,7 +690,10 @@ class MavlinkFaultProxy:
                 self.deliver_due()
                 now = self.clock.now()
                 first = self.next_due_s()
-            wait = 0.1 if not math.isfinite(first) else max(0.0005, (first - now) / speedup)
+            if not math.isfinite(first) or (self.lockstep and self.clock.started):
+                wait = 0.1  # in lockstep the clock moves with what is read (or with a pause)
+            else:
+                wait = max(0.0005, (first - now) / speedup)
             readable, _, _ = select.select(socks, [], [], min(wait, 0.1))
             with self.cond:
                 for sock in readable:
@@ -793,8 +815,10 @@ class LockstepRelay:
 
     def _grant(self, t: float, until_s: float) -> None:
         until_us = max(int(round(until_s * 1e6)), int(round(t * 1e6)) + 1)  # at least one step on
+        assert self._sitl is not None
+        if not self._sitl[2]:
+            self.answered += 1  # a pause the companion did not see
         self._sitl = None
-        self.answered += 1
         if self._send_sitl is not None:
             self._send_sitl(framing.grant_record(until_us, self._link.targets_out))
 
@@ -881,6 +905,8 @@ class FrameStreamFaultProxy:
                 continue
             for s in (client, sitl):
                 s.settimeout(None)
+                # records are small and answered (SYNC, GRANT): Nagle would hold each for an ACK
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._active = (client, sitl)
             send_sitl = _locked_sender(sitl)
             writer = _QueuedWriter(client)
@@ -979,9 +1005,7 @@ class _QueuedWriter:
     def _run(self) -> None:
         while (pieces := self._queue.get()) is not None:
             try:
-                for piece in pieces:
-                    if piece:
-                        self._sock.sendall(piece)
+                self._sock.sendall(b"".join(pieces))  # one write per record
             except OSError:
                 _shutdown(self._sock)  # the companion is gone: the SITL's stream ends too (see _down)
                 while self._queue.get() is not None:
@@ -995,9 +1019,7 @@ def _locked_sender(sock: socket.socket) -> Callable[..., None]:
 
     def send(*pieces: bytes) -> None:
         with lock:
-            for piece in pieces:
-                if piece:
-                    sock.sendall(piece)
+            sock.sendall(b"".join(pieces))
 
     return send
 
