@@ -3,8 +3,8 @@
     scripts/faults [--missions fig5,demo] [--loss 0,10,30] [--latency 0,50,200,500]
                    [--no-ground-station] [--speedup N] [--jobs 2] [--out out/faults]
 
-Every cell is one ``sitl fly`` run, free-running at ``--speedup`` x real time (link
-faults cannot run in lockstep: sitl/faults.py), with the loss and the one-way latency
+Every cell is one ``sitl fly`` run, free-running at ``--speedup`` x real time (as on a
+wall-clock radio link; ``sitl fly`` also flies link faults in lockstep), with the loss and the one-way latency
 (vehicle time) on both directions of the link, seed 1; plus, per mission, one run
 with a simulated ground station (MAVProxy-like, REQUEST_DATA_STREAM all at 4 Hz) on
 the companion's MAVLink port and no link fault. A cell reads "waypoints reached/total,

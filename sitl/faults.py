@@ -53,12 +53,15 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
     flight yet; so the GRANT announces the number the proxy has delivered, and runs the
     SITL only up to the next command's due time, where the relay stops it (a pause it
     answers itself) and delivers the command: a command reaches the vehicle at its
-    vehicle time, never stalls a pause, and a lost one is not waited for.
+    vehicle time, never stalls a pause, and a lost one is not waited for. (Not for the
+    HEARTBEATs and TIMESYNCs the companion sends on its wall clock: they go out at the
+    first pause at or after their time, so that where the vehicle pauses, and so what it
+    sends, is the same in every run.)
   - a companion that waits for an answer while it holds a pause (a COMMAND_LONG such
     as the mode change: companion.link waits for its COMMAND_ACK, retransmitting on its
     wall clock) would hold the vehicle clock its answer needs. As on a real link, the
-    vehicle flies on meanwhile: the relay runs the SITL from due time to due time until
-    the COMMAND_ACK has been delivered (or, lost, until the link's longest round trip
+    vehicle flies on meanwhile: the relay runs the SITL a step at a time until the
+    COMMAND_ACK has been delivered (or, lost, until the link's longest round trip
     plus :data:`DRIVE_MARGIN_S` is over), then holds it at that time for the
     companion's GRANT; the companion's next pause is the vehicle's time then. (This
     stays deterministic while the round trip runs faster than the companion's wall
@@ -119,7 +122,9 @@ PROXY_RCVBUF_BYTES = 4 << 20
 what arrives meanwhile (the default, ~200 KB, held about 1.5 s of a vehicle's telemetry:
 the kernel dropped the rest, beyond the configured loss, and the next stamp jumped the
 proxy's clock by the gap)."""
+MAVLINK_ID_HEARTBEAT = 0
 MAVLINK_ID_ATTITUDE = 30
+MAVLINK_ID_TIMESYNC = 111
 MAVLINK_ID_COMMAND_INT = 75
 MAVLINK_ID_COMMAND_LONG = 76
 MAVLINK_ID_COMMAND_ACK = 77
@@ -295,10 +300,15 @@ def attitude_time_s(datagram: bytes) -> float | None:
     return stamp_s(datagram) if mavlink_id(datagram) == MAVLINK_ID_ATTITUDE else None
 
 
+COMMAND_IDS = frozenset((MAVLINK_ID_COMMAND_LONG, MAVLINK_ID_COMMAND_INT, MAVLINK_ID_COMMAND_ACK))
+UNPACED_IDS = frozenset((MAVLINK_ID_HEARTBEAT, MAVLINK_ID_TIMESYNC))
+"""What the companion sends on its wall clock (companion.app's clock task)."""
+
+
 def command_of(datagram: bytes) -> int | None:
     """The MAV_CMD of a COMMAND_LONG, COMMAND_INT or COMMAND_ACK; None for anything else."""
     msg_id = mavlink_id(datagram)
-    if msg_id in (MAVLINK_ID_COMMAND_LONG, MAVLINK_ID_COMMAND_INT):
+    if msg_id in COMMAND_IDS and msg_id != MAVLINK_ID_COMMAND_ACK:
         return _payload_u(datagram, 28, 2)  # after seven 4-byte fields (wire order: size first)
     if msg_id == MAVLINK_ID_COMMAND_ACK:
         return _payload_u(datagram, 0, 2)
@@ -371,25 +381,27 @@ class _Stream:
 class _Direction:
     """The fault draws and the counters of one direction.
 
-    Each message id has its own :class:`_Stream` (random draws, the order jitter keeps,
-    the one datagram held for reordering), so that the fate of the k-th ATTITUDE or
-    SET_ATTITUDE_TARGET does not depend on how many HEARTBEATs or TIMESYNCs (sent on the
-    wall clock) came between: in lockstep a run is then the same run under any load."""
+    Each message id (and each MAV_CMD of the commands) has its own :class:`_Stream`
+    (random draws, the order jitter keeps, the one datagram held for reordering), so
+    that the fate of the k-th ATTITUDE or SET_ATTITUDE_TARGET does not depend on how
+    many HEARTBEATs or TIMESYNCs (sent on the wall clock) came between: in lockstep a
+    run is then the same run under any load."""
 
     def __init__(self, name: str, faults: LinkFaults, seed: int):
         self.name = name
         self.faults = faults
         self._seed = f"{seed}:{name}"
-        self._streams: dict[int | None, _Stream] = {}
+        self._streams: dict[object, _Stream] = {}
         self._holding = 0
         """How many streams hold a datagram."""
         self.received = self.lost = self.duplicated = self.reordered = self.delivered = 0
 
     def _stream(self, data: bytes) -> _Stream:
         msg_id = mavlink_id(data)
-        stream = self._streams.get(msg_id)
+        key = msg_id if msg_id not in COMMAND_IDS else (msg_id, command_of(data))  # a mode change is not a rate request
+        stream = self._streams.get(key)
         if stream is None:
-            stream = self._streams[msg_id] = _Stream(f"{self._seed}:{msg_id}")
+            stream = self._streams[key] = _Stream(f"{self._seed}:{key}")
         return stream
 
     def admit(self, data: bytes, now_s: float) -> list[tuple[float, bytes, float]]:
@@ -444,12 +456,13 @@ class _Direction:
             out += [(due, data, held_at)] * copies
         return out
 
-    def next_expiry_s(self) -> float:
-        """When the first held datagram goes out alone (inf: none is held)."""
+    def next_expiry_s(self, paced_only: bool = False) -> float:
+        """When the first held datagram goes out alone (inf: none is held); ``paced_only``:
+        of the messages not sent on a wall clock (:data:`UNPACED_IDS`)."""
         if not self._holding:
             return math.inf
-        return min((st.held[2] + REORDER_HOLD_MAX_S for st in self._streams.values() if st.held is not None),
-                   default=math.inf)
+        return min((st.held[2] + REORDER_HOLD_MAX_S for key, st in self._streams.items()
+                    if st.held is not None and not (paced_only and key in UNPACED_IDS)), default=math.inf)
 
     def round_trip_part_s(self) -> float:
         """The longest one datagram can take this way, vehicle s (a reordered one waits
@@ -502,16 +515,17 @@ class MavlinkFaultProxy:
         self._queues: tuple[list[tuple[float, int, bytes, float]], ...] = ([], [])
         """Per direction (0 telemetry, 1 commands) a heap of (due vehicle time, order,
         datagram, vehicle time it came: NaN before the clock started)."""
+        self._paced_due: list[float] = []
+        """Heap of the due times of the queued commands not in :data:`UNPACED_IDS`."""
         self._order = 0
         self._ages_ms: list[float] = []
         self._command_delays_ms: list[float] = []
         self._target_ages_ms: list[float] = []
-        self._stamp_s = 0.0
-        """The newest stamp read from the vehicle."""
         self._stamp_gap_max_s = 0.0
         """The largest step between the ATTITUDE stamps read (the ATTITUDE period, unless
         some were lost before the proxy read them)."""
         self._attitude_s = 0.0
+        """The newest ATTITUDE stamp read from the vehicle (a lockstep pause's marker)."""
         self.targets_in = 0
         """SET_ATTITUDE_TARGETs read from the client (what its GRANTs count)."""
         self.targets_out = 0
@@ -569,6 +583,8 @@ class MavlinkFaultProxy:
         for due, data, came_s in deliveries:
             heapq.heappush(self._queues[direction], (due, self._order, data,
                                                      came_s if self.clock.started else math.nan))
+            if direction == 1 and mavlink_id(data) not in UNPACED_IDS:
+                heapq.heappush(self._paced_due, due)
             self._order += 1
 
     def _shift(self, jump_s: float) -> None:
@@ -578,6 +594,8 @@ class MavlinkFaultProxy:
         for q in self._queues:
             q[:] = [(due + jump_s, order, data, came_s + jump_s) for due, order, data, came_s in q]
             heapq.heapify(q)
+        self._paced_due[:] = [due + jump_s for due in self._paced_due]
+        heapq.heapify(self._paced_due)
         self.telemetry.shift(jump_s)
         self.commands.shift(jump_s)
 
@@ -589,10 +607,11 @@ class MavlinkFaultProxy:
                 self._client_sock.sendto(data, self._client_addr)
                 self.telemetry.delivered += 1
                 stamp = stamp_s(data)
-                if stamp is not None and self.clock.started:  # before, the clock is the wall's
+                if stamp is not None and math.isfinite(came_s):
+                    # (one that came before the clock started is stamped by a held clock, not when it was sent)
                     self._ages_ms.append((self.clock.now() - stamp) * 1e3)
-                    if mavlink_id(data) == MAVLINK_ID_ATTITUDE:
-                        self.newest_attitude_delivered_s = max(self.newest_attitude_delivered_s or 0.0, stamp)
+                if stamp is not None and self.clock.started and mavlink_id(data) == MAVLINK_ID_ATTITUDE:
+                    self.newest_attitude_delivered_s = max(self.newest_attitude_delivered_s or 0.0, stamp)
                 if self.on_answer is not None and (cmd := command_of(data)) is not None:
                     self.on_answer(cmd)
             else:
@@ -602,7 +621,7 @@ class MavlinkFaultProxy:
                     self._command_delays_ms.append((self.clock.now() - came_s) * 1e3)
                 if mavlink_id(data) == MAVLINK_ID_SET_ATTITUDE_TARGET:
                     self.targets_out += 1
-                    if (stamp := stamp_s(data)) is not None and self.clock.started:
+                    if (stamp := stamp_s(data)) is not None and math.isfinite(came_s):
                         self._target_ages_ms.append((self.clock.now() - stamp) * 1e3)
         except OSError:
             pass  # as a lossy radio would: the datagram is gone
@@ -622,16 +641,21 @@ class MavlinkFaultProxy:
             _, _, data, came_s = heapq.heappop(self._queues[direction])
             self._deliver(direction, data, came_s)
 
-    def next_due_s(self, commands_only: bool = False) -> float:
-        """The vehicle time of the next delivery (of a command only, if asked); inf: none."""
+    def next_due_s(self) -> float:
+        """The vehicle time of the next delivery; inf: none."""
         telemetry, commands = self._queues
-        due = commands[0][0] if commands else math.inf
-        if telemetry and not commands_only:
-            due = min(due, telemetry[0][0])
-        expiry = self.commands.next_expiry_s()
-        if not commands_only:
-            expiry = min(expiry, self.telemetry.next_expiry_s())
-        return min(due, expiry)
+        due = min(telemetry[0][0] if telemetry else math.inf, commands[0][0] if commands else math.inf)
+        return min(due, self.commands.next_expiry_s(), self.telemetry.next_expiry_s())
+
+    def next_paced_command_s(self) -> float:
+        """When the next command not sent on a wall clock (not :data:`UNPACED_IDS`) is due
+        at the vehicle; inf: none. (A lockstep SITL stops there; a HEARTBEAT or TIMESYNC
+        goes out at the pause at or after its time, so that where the vehicle pauses, and
+        so what it sends, does not depend on the companion's wall clock.)"""
+        now, paced = self.clock.now(), self._paced_due
+        while paced and paced[0] <= now + TIME_EPS_S:
+            heapq.heappop(paced)  # delivered
+        return min(paced[0] if paced else math.inf, self.commands.next_expiry_s(paced_only=True))
 
     def round_trip_s(self) -> float:
         """The longest a command and its answer can take, vehicle s."""
@@ -642,7 +666,7 @@ class MavlinkFaultProxy:
         wall time, releasing the lock) until its marker, an ATTITUDE stamped ``t``, has
         been read, so that everything it sent before has; then the clock is at ``t`` and
         everything due by then is delivered. False: the marker never came."""
-        came = self.cond.wait_for(lambda: self._stamp_s >= t - TIME_EPS_S or self._stop.is_set(), timeout_s)
+        came = self.cond.wait_for(lambda: self._attitude_s >= t - TIME_EPS_S or self._stop.is_set(), timeout_s)
         self._shift(self.clock.start(t))
         self.deliver_due()
         return came
@@ -678,7 +702,6 @@ class MavlinkFaultProxy:
                         self._stamp_gap_max_s = max(self._stamp_gap_max_s, stamp - self._attitude_s)
                     self._attitude_s = max(self._attitude_s, stamp)
                 self._shift(self.clock.observe(stamp))
-                self._stamp_s = max(self._stamp_s, stamp)
             self._schedule(0, self.telemetry.admit(data, self.clock.now()))
         self.cond.notify_all()
 
@@ -793,13 +816,13 @@ class LockstepRelay:
             if not forwarded and (frame or t >= self._companion_until_s - TIME_EPS_S):
                 self._forward(t, frame)
             else:  # the companion acts later: on until then, stopping where a command is due
-                self._grant(t, min(self._companion_until_s, self._link.next_due_s(commands_only=True)))
+                self._grant(t, min(self._companion_until_s, self._link.next_paced_command_s()))
             return
         for command, by_s in list(self._awaiting.items()):
             if by_s <= t + TIME_EPS_S:
                 del self._awaiting[command]  # lost, one way or the other: the companion retries on its clock
-        if self._awaiting:  # the companion waits for an answer: the vehicle flies on until it is delivered
-            self._grant(t, min(self._link.next_due_s(), *self._awaiting.values()))
+        if self._awaiting:  # the companion waits for an answer: the vehicle flies on, a step at a time
+            self._grant(t, t)  # (every step a pause: where it pauses does not depend on what is queued when)
         # else the companion is busy with its pause: the SITL waits for it
 
     def _forward(self, t: float, frame: bool) -> None:
