@@ -650,8 +650,10 @@ def short_fig5(tmp_path: Path, **sections) -> Path:
     return path
 
 
-FLIGHT_TIMEOUT_S = 180.0
-"""Wall-clock bound of one closed-loop flight: a hang, not a speed target."""
+FLIGHT_TIMEOUT_S = 600.0
+"""Wall-clock bound of one closed-loop flight: a hang, not a speed target (a lockstep
+flight's wall time is its CPU time over the share of the cores it gets: the 200 ms / 10 %
+cell took 31 s at a load of 9 on 2 cores, 180 s at 15)."""
 SMALL_CAMERA = {"width_px": 320, "height_px": 240}
 """A quarter of the default camera's pixels to render and detect: the flight costs less
 CPU (the lockstep flight's wall time is its CPU time; the vision pipeline sees the
