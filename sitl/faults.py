@@ -7,19 +7,21 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
   vehicle's ``udpin`` port. Per direction (``telemetry`` = vehicle -> companion,
   ``commands`` = companion -> vehicle) a :class:`LinkFaults` says: loss probability,
   one-way latency, jitter, duplication and reordering. Every datagram (one MAVLink
-  packet) draws four numbers from its own stream's ``random.Random``, one stream per
-  direction and message id, seeded from the seed, the direction and the id, so that a
-  run is determined by the seed and the order of each message's own datagrams (the
-  HEARTBEATs and TIMESYNCs the two processes send on their wall clocks do not shift
-  the draws of the ATTITUDEs and SET_ATTITUDE_TARGETs).
+  packet) draws four numbers from its stream's ``random.Random``, seeded from the seed,
+  the direction and the stream. HEARTBEAT and TIMESYNC, which both processes send on
+  their wall clocks too (:data:`UNPACED_IDS`), have a stream each and take exactly the
+  latency (lost or duplicated, never jittered or reordered: a stale HEARTBEAT does not
+  overtake the COMMAND_ACK of a mode change); everything else shares the direction's
+  stream. So a run is determined by the seed and the order of that stream's datagrams,
+  which, in lockstep, the wall clock does not change.
 
   - loss: the datagram is dropped with probability ``loss``;
   - latency and jitter: it is delivered ``latency_ms + U(0, jitter_ms)`` later, never
-    before the one of its message id admitted before it (a radio or a serial line
-    delays, it does not reorder: jitter alone keeps the order of each stream);
+    before the one admitted before it (a radio or a serial line delays, it does not
+    reorder: jitter alone keeps the order);
   - duplicate: it is delivered twice, back to back, with probability ``duplicate``;
   - reorder: with probability ``reorder`` it is held and delivered just after the next
-    datagram of its stream (at most one is held at a time; a held datagram with no
+    datagram of its direction (at most one is held at a time; a held datagram with no
     successor within :data:`REORDER_HOLD_MAX_S` of vehicle time goes out alone).
 
   **Delays are in vehicle time.** The proxy keeps a :class:`VehicleClock`: the newest
@@ -381,35 +383,40 @@ class _Stream:
 class _Direction:
     """The fault draws and the counters of one direction.
 
-    Each message id (and each MAV_CMD of the commands) has its own :class:`_Stream`
-    (random draws, the order jitter keeps, the one datagram held for reordering), so
-    that the fate of the k-th ATTITUDE or SET_ATTITUDE_TARGET does not depend on how
-    many HEARTBEATs or TIMESYNCs (sent on the wall clock) came between: in lockstep a
-    run is then the same run under any load."""
+    The HEARTBEATs and TIMESYNCs (sent on the two processes' wall clocks too:
+    :data:`UNPACED_IDS`) have a :class:`_Stream` (random draws) of their own each and
+    take exactly the latency (lost or duplicated, never jittered or reordered); the
+    rest share one (draws, the order jitter keeps, the one datagram held for
+    reordering), so that the fate of the k-th ATTITUDE or SET_ATTITUDE_TARGET does not
+    depend on how many of the others came between: in lockstep a run is then the same
+    run under any load."""
 
     def __init__(self, name: str, faults: LinkFaults, seed: int):
         self.name = name
         self.faults = faults
         self._seed = f"{seed}:{name}"
-        self._streams: dict[object, _Stream] = {}
+        self._streams: dict[int | None, _Stream] = {}
         self._holding = 0
         """How many streams hold a datagram."""
         self.received = self.lost = self.duplicated = self.reordered = self.delivered = 0
 
-    def _stream(self, data: bytes) -> _Stream:
+    def _stream(self, data: bytes) -> tuple[_Stream, bool]:
+        """(its stream, whether it is sent on a wall clock: :data:`UNPACED_IDS`)."""
         msg_id = mavlink_id(data)
-        key = msg_id if msg_id not in COMMAND_IDS else (msg_id, command_of(data))  # a mode change is not a rate request
+        key = msg_id if msg_id in UNPACED_IDS else None
         stream = self._streams.get(key)
         if stream is None:
             stream = self._streams[key] = _Stream(f"{self._seed}:{key}")
-        return stream
+        return stream, key is not None
 
     def admit(self, data: bytes, now_s: float) -> list[tuple[float, bytes, float]]:
         """The (due vehicle time, datagram, vehicle time it came) deliveries one arriving
         datagram causes."""
         f = self.faults
-        st = self._stream(data)
+        st, unpaced = self._stream(data)
         u_loss, u_dup, u_reorder, u_jitter = (st.rng.random() for _ in range(4))
+        if unpaced:  # exactly the latency: neither jitter nor reordering moves it past the others
+            u_reorder, u_jitter = 1.0, 0.0
         self.received += 1
         if u_loss < f.loss:
             self.lost += 1

@@ -722,7 +722,7 @@ def test_a_lockstep_flight_through_a_delaying_reordering_link_is_the_same_flight
     s = json.loads((a / "summary.json").read_text())
     measured = s["faults"]["measured"]["link"]
     assert measured["telemetry"]["duplicated"] > 0 and measured["commands"]["reordered"] > 0
-    assert s["faults"]["measured"]["camera"]["lockstep"]["pauses_answered_by_proxy"] > 0  # jitter: off the ticks
+    assert s["faults"]["measured"]["camera"]["lockstep"]["drives"] >= 1  # the mode change: the vehicle flew on
     # THEN the true trajectory and every command are the same, to the last digit, however the
     # machine's load ran the processes and the proxy's threads
     assert (a / "sitl" / "truth.csv").read_bytes() == (b / "sitl" / "truth.csv").read_bytes()
