@@ -438,14 +438,21 @@ class _Direction:
             out += [(due, held, held_at)] * held_copies
         return out
 
-    def shift(self, jump_s: float) -> None:
-        """The clock jumped by ``jump_s`` (:meth:`VehicleClock.observe`): what is held
-        keeps the delay it has left."""
+    def restart(self, jump_s: float) -> list[tuple[float, bytes, float]]:
+        """The vehicle's clock started, the proxy's jumping by ``jump_s``
+        (:meth:`VehicleClock.start`): a held datagram goes out with the delay it has left
+        (the deliveries returned), and the draws and the order start anew, so that what
+        came before (the start-up's requests, retransmitted on the companion's wall
+        clock) does not change the run."""
+        out: list[tuple[float, bytes, float]] = []
         for st in self._streams.values():
-            st.last_due += jump_s
             if st.held is not None:
                 data, copies, held_at = st.held
-                st.held = (data, copies, held_at + jump_s)
+                out += [(held_at + jump_s + self.faults.latency_ms * 1e-3, data, math.nan)] * copies
+        self._streams.clear()
+        self._holding = 0
+        self._seed += ":started"
+        return out
 
     def expire_held(self, now_s: float) -> list[tuple[float, bytes, float]]:
         """A held datagram that waited too long for a successor goes out alone."""
@@ -594,17 +601,16 @@ class MavlinkFaultProxy:
                 heapq.heappush(self._paced_due, due)
             self._order += 1
 
-    def _shift(self, jump_s: float) -> None:
-        """The clock jumped (it started): every queued datagram keeps the delay it has left."""
-        if not jump_s:
-            return
+    def _start(self, jump_s: float) -> None:
+        """The vehicle's clock started, the proxy's jumping by ``jump_s``: every queued
+        datagram keeps the delay it has left; the directions start anew (:meth:`_Direction.restart`)."""
         for q in self._queues:
             q[:] = [(due + jump_s, order, data, came_s + jump_s) for due, order, data, came_s in q]
             heapq.heapify(q)
         self._paced_due[:] = [due + jump_s for due in self._paced_due]
         heapq.heapify(self._paced_due)
-        self.telemetry.shift(jump_s)
-        self.commands.shift(jump_s)
+        for direction, d in enumerate((self.telemetry, self.commands)):
+            self._schedule(direction, d.restart(jump_s))
 
     def _deliver(self, direction: int, data: bytes, came_s: float) -> None:
         try:
@@ -674,7 +680,10 @@ class MavlinkFaultProxy:
         been read, so that everything it sent before has; then the clock is at ``t`` and
         everything due by then is delivered. False: the marker never came."""
         came = self.cond.wait_for(lambda: self._attitude_s >= t - TIME_EPS_S or self._stop.is_set(), timeout_s)
-        self._shift(self.clock.start(t))
+        started = self.clock.started
+        jump = self.clock.start(t)
+        if not started:
+            self._start(jump)
         self.deliver_due()
         return came
 
@@ -708,7 +717,10 @@ class MavlinkFaultProxy:
                     if self.clock.started:
                         self._stamp_gap_max_s = max(self._stamp_gap_max_s, stamp - self._attitude_s)
                     self._attitude_s = max(self._attitude_s, stamp)
-                self._shift(self.clock.observe(stamp))
+                started = self.clock.started
+                jump = self.clock.observe(stamp)
+                if not started and self.clock.started:
+                    self._start(jump)
             self._schedule(0, self.telemetry.admit(data, self.clock.now()))
         self.cond.notify_all()
 
