@@ -546,6 +546,10 @@ class MavlinkFaultProxy:
         """SET_ATTITUDE_TARGETs delivered to the vehicle (what the vehicle's lockstep waits for)."""
         self.newest_attitude_delivered_s: float | None = None
         """Stamp of the newest ATTITUDE delivered to the client (its lockstep marker)."""
+        self.client_time_s: float | None = None
+        """Lockstep: the vehicle time of the client's pause (set by the relay): what it
+        sends is sent then, however late this thread reads it (the vehicle may have
+        stepped on after the GRANT, which waits only for the targets it announces)."""
         self.on_request: Callable[[int, float], None] | None = None
         """Called (MAV_CMD, vehicle time) for each command read from the client (the lockstep relay)."""
         self.on_answer: Callable[[int], None] | None = None
@@ -703,7 +707,7 @@ class MavlinkFaultProxy:
             return
         if sock is self._client_sock:
             self._client_addr = addr
-            now = self.clock.now()
+            now = self.clock.now() if self.client_time_s is None else self.client_time_s
             self._schedule(1, self.commands.admit(data, now))
             msg_id = mavlink_id(data)
             if msg_id == MAVLINK_ID_SET_ATTITUDE_TARGET:
@@ -783,6 +787,7 @@ class LockstepRelay:
         """A new companion connection (or none): the protocol starts over."""
         with self._cond:
             self._reset()
+            self._link.client_time_s = None
             self._send_sitl, self._send_client = send_sitl, send_client
 
     def stats(self) -> dict:
@@ -850,7 +855,7 @@ class LockstepRelay:
         if marker is not None:
             self._ages_ms.append((t - marker) * 1e3)
         self._sitl = (t, frame, True)
-        self._companion_pause_s = t
+        self._companion_pause_s = self._link.client_time_s = t
         self.forwarded += 1
         if self._send_client is not None:
             self._send_client(framing.sync_record(int(round(t * 1e6)), marker_us))
