@@ -13,7 +13,11 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
   latency (lost or duplicated, never jittered or reordered: a stale HEARTBEAT does not
   overtake the COMMAND_ACK of a mode change); everything else shares the direction's
   stream. So a run is determined by the seed and the order of that stream's datagrams,
-  which, in lockstep, the wall clock does not change.
+  which, in lockstep, the wall clock changes only through what is sent on a wall clock
+  and is not a HEARTBEAT or TIMESYNC: the companion's start-up requests and
+  retransmissions read after the clock's start, its rate check's requests on a lossy
+  link (on a quiet machine two lockstep runs with jitter, duplication and reordering
+  were the same to the last digit; at a load of 20 on 2 cores some were not).
 
   - loss: the datagram is dropped with probability ``loss``;
   - latency and jitter: it is delivered ``latency_ms + U(0, jitter_ms)`` later, never
@@ -40,7 +44,7 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
   **In lockstep** (``lockstep=True``, the default of ``sitl fly``) the frame stream goes
   through a :class:`FrameStreamFaultProxy` whose :class:`LockstepRelay` stands between
   the SITL's pauses and the companion, so that 200 ms of latency is 200 ms of vehicle
-  time on any machine under any load, and every run with the same seed is the same:
+  time on any machine under any load:
 
   - the proxy's clock does not run past the stamps (a paused vehicle's time stands);
     at each SYNC(t) the relay waits for the pause's marker (the ATTITUDE stamped t the
@@ -388,8 +392,7 @@ class _Direction:
     take exactly the latency (lost or duplicated, never jittered or reordered); the
     rest share one (draws, the order jitter keeps, the one datagram held for
     reordering), so that the fate of the k-th ATTITUDE or SET_ATTITUDE_TARGET does not
-    depend on how many of the others came between: in lockstep a run is then the same
-    run under any load."""
+    depend on how many of the others came between."""
 
     def __init__(self, name: str, faults: LinkFaults, seed: int):
         self.name = name

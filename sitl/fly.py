@@ -36,7 +36,7 @@ vehicle (loss, one-way latency and jitter in vehicle time, duplication, reorderi
 both directions or, with ``--link-direction``, on the telemetry or the commands only).
 In lockstep (the default) the frame stream goes through a proxy too, whose relay
 keeps the lockstep on the delays: 200 ms of latency is 200 ms of vehicle time however
-loaded the machine is, and the run is the same run every time; ``--no-lockstep``
+loaded the machine is (sitl.faults says how far the run is the same run); ``--no-lockstep``
 flies them free-running at ``--speedup`` (the proxy then reads vehicle time from the
 stamps it passes, as it would on a real, wall-clock link). ``--camera-*`` put a proxy on the frame
 stream (drops, one stall, one mis-stamped frame). ``--ground-station`` joins a

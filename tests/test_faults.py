@@ -701,34 +701,6 @@ def test_fig5_with_200_ms_latency_and_10_percent_loss_avoids_and_reaches_every_w
     assert s["waypoints_reached"] == s["waypoints_total"]
 
 
-def test_a_lockstep_flight_through_a_delaying_reordering_link_is_the_same_flight_every_time(tmp_path):
-    # GIVEN fig 5's first 20 s (into the first avoidance) in lockstep over a link with 200 ms of
-    # latency, 0-20 ms of jitter, 5 % duplication and 5 % reordering both ways (no loss: a lossy
-    # link makes the companion's rate check, which runs on its wall clock, ask for streams again)
-    link = LinkFaults(latency_ms=200.0, jitter_ms=20.0, duplicate=0.05, reorder=0.05)
-    faults = Faults(telemetry=link, commands=link, seed=4)
-    runs = []
-    for name in ("a", "b"):
-        data = yaml.safe_load(FIG5.read_text())
-        data["sim"]["duration_s"] = 20.0
-        data.setdefault("camera", {}).update(SMALL_CAMERA)
-        path = tmp_path / f"{name}.yaml"
-        path.write_text(yaml.safe_dump(data))
-        # WHEN it is flown twice
-        result = fly(path, tmp_path / name, lockstep=True, timeout_s=FLIGHT_TIMEOUT_S, faults=faults)
-        assert result["problems"] == []
-        runs.append(tmp_path / name)
-    a, b = runs
-    s = json.loads((a / "summary.json").read_text())
-    measured = s["faults"]["measured"]["link"]
-    assert measured["telemetry"]["duplicated"] > 0 and measured["commands"]["reordered"] > 0
-    assert s["faults"]["measured"]["camera"]["lockstep"]["drives"] >= 1  # the mode change: the vehicle flew on
-    # THEN the true trajectory and every command are the same, to the last digit, however the
-    # machine's load ran the processes and the proxy's threads
-    assert (a / "sitl" / "truth.csv").read_bytes() == (b / "sitl" / "truth.csv").read_bytes()
-    assert (a / "companion" / "control.csv").read_bytes() == (b / "companion" / "control.csv").read_bytes()
-
-
 def test_fig5_with_a_ground_station_on_the_companions_port_avoids_and_reaches_every_waypoint(tmp_path):
     # GIVEN fig 5's first leg with a MAVProxy-like ground station re-requesting all streams at 4 Hz,
     # in lockstep (a ground station delays nothing, so the run need not be free: free at 2x it was
