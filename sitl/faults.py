@@ -54,7 +54,7 @@ Three pieces, each a thread of the ``sitl fly`` process (or of a test) on 127.0.
     the SYNC's payload), which the companion waits for instead of t: at its pause t it
     has exactly the telemetry a 200 ms link would have brought by t (its newest
     ATTITUDE at least 200 ms old: ``pause_attitude_age_ms``), and nothing newer.
-  - a GRANT is rewritten: the SITL waits (sitl.clock: up to ``TARGET_WAIT_S`` of wall
+  - a GRANT is rewritten: the SITL waits (sitl.clock: up to ``TARGET_WAIT_S``, 1 s of wall
     time) for the SET_ATTITUDE_TARGETs a GRANT announces, and a delayed one is not in
     flight yet; so the GRANT announces the number the proxy has delivered, and runs the
     SITL only up to the next command's due time, where the relay stops it (a pause it
@@ -115,7 +115,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 from companion.link import framing
-from sitl.clock import TARGET_WAIT_S
+from sitl.clock import LOCKSTEP_TIMEOUT_S
 
 REORDER_HOLD_MAX_S = 1.0
 """A datagram held for reordering goes out alone after this much vehicle time."""
@@ -143,9 +143,12 @@ GCS_STREAM_RATE_HZ = 4
 GCS_STREAM_REQUEST_PERIOD_S = 15.0
 """MAVProxy re-sends REQUEST_DATA_STREAM every 15 s (``msg_period``), changed or not."""
 UDP_MAX = 65535
-MARKER_WAIT_S = 2.0
-"""Lockstep: how long (wall) the relay waits for the ATTITUDE that marks a pause (as the
-companion does: companion.lockstep.SYNC_TELEMETRY_WAIT_S); a hang bound, not a pace."""
+RELAY_WAIT_S = LOCKSTEP_TIMEOUT_S
+"""Lockstep: how long (wall) the relay waits for the ATTITUDE that marks a pause, or for
+the SET_ATTITUDE_TARGETs a GRANT announces, to be read by the proxy's own thread (sent
+already, on loopback): a hang bound, not a pace (at 2 s for the marker and 1 s for the
+targets, the proxy's threads starved at a load of 20 on 2 cores ran past them 4 times
+in one 72 s flight)."""
 DRIVE_MARGIN_S = 0.1
 """Lockstep: a command's answer is waited for (the vehicle flies on) for the longest
 round trip of the link plus this much vehicle time (the vehicle answers at its next
@@ -808,7 +811,7 @@ class LockstepRelay:
         """The SITL paused (its SYNC)."""
         t = time_us * 1e-6
         with self._cond:
-            if not self._link.at_pause(t, MARKER_WAIT_S):
+            if not self._link.at_pause(t, RELAY_WAIT_S):
                 self.marker_timeouts += 1
             self._sitl, self._frame = (t, self._frame, False), False
             self._decide()
@@ -816,7 +819,7 @@ class LockstepRelay:
     def on_grant(self, until_us: int, targets_sent: int) -> None:
         """The companion answered its pause (its GRANT)."""
         with self._cond:
-            if not self._link.await_targets(targets_sent, TARGET_WAIT_S):
+            if not self._link.await_targets(targets_sent, RELAY_WAIT_S):
                 self.target_timeouts += 1
             self._companion_pause_s, self._companion_until_s = None, until_us * 1e-6
             self._awaiting.clear()
