@@ -495,6 +495,53 @@ class _Direction:
                 "reordered": self.reordered, "delivered": self.delivered}
 
 
+class _Queue:
+    """The datagrams on their way: per direction (0 telemetry, 1 commands) a heap of (due
+    vehicle time, order, datagram, vehicle time it came: NaN before the clock started),
+    and the due times of the commands not in :data:`UNPACED_IDS` (where a lockstep SITL
+    is stopped)."""
+
+    def __init__(self) -> None:
+        self._heaps: tuple[list[tuple[float, int, bytes, float]], ...] = ([], [])
+        self._paced: list[float] = []
+        self._order = 0
+
+    def push(self, direction: int, due_s: float, data: bytes, came_s: float) -> None:
+        heapq.heappush(self._heaps[direction], (due_s, self._order, data, came_s))
+        self._order += 1
+        if direction == 1 and mavlink_id(data) not in UNPACED_IDS:
+            heapq.heappush(self._paced, due_s)
+
+    def shift(self, jump_s: float) -> None:
+        """The clock jumped: every datagram keeps the delay it has left."""
+        for q in self._heaps:
+            q[:] = [(due + jump_s, order, data, came_s + jump_s) for due, order, data, came_s in q]
+            heapq.heapify(q)
+        self._paced[:] = [due + jump_s for due in self._paced]
+        heapq.heapify(self._paced)
+
+    def pop_due(self, now_s: float) -> tuple[int, bytes, float] | None:
+        """The next (direction, datagram, came) due by ``now_s``, in due order across the
+        two directions; None when none is."""
+        telemetry, commands = self._heaps
+        t_due = telemetry[0][0] if telemetry else math.inf
+        c_due = commands[0][0] if commands else math.inf
+        if min(t_due, c_due) > now_s + TIME_EPS_S:
+            return None
+        direction = 0 if t_due <= c_due else 1
+        _, _, data, came_s = heapq.heappop(self._heaps[direction])
+        return direction, data, came_s
+
+    def next_due_s(self) -> float:
+        return min((q[0][0] for q in self._heaps if q), default=math.inf)
+
+    def next_paced_command_s(self, now_s: float) -> float:
+        paced = self._paced
+        while paced and paced[0] <= now_s + TIME_EPS_S:
+            heapq.heappop(paced)  # delivered
+        return paced[0] if paced else math.inf
+
+
 def _quantiles(values: list[float]) -> dict:
     v = sorted(values)
     return {
@@ -532,12 +579,7 @@ class MavlinkFaultProxy:
         self._client_addr: tuple[str, int] | None = None
         self.telemetry = _Direction("telemetry", telemetry, seed)
         self.commands = _Direction("commands", commands, seed)
-        self._queues: tuple[list[tuple[float, int, bytes, float]], ...] = ([], [])
-        """Per direction (0 telemetry, 1 commands) a heap of (due vehicle time, order,
-        datagram, vehicle time it came: NaN before the clock started)."""
-        self._paced_due: list[float] = []
-        """Heap of the due times of the queued commands not in :data:`UNPACED_IDS`."""
-        self._order = 0
+        self._queue = _Queue()
         self._ages_ms: list[float] = []
         self._command_delays_ms: list[float] = []
         self._target_ages_ms: list[float] = []
@@ -605,20 +647,12 @@ class MavlinkFaultProxy:
 
     def _schedule(self, direction: int, deliveries: list[tuple[float, bytes, float]]) -> None:
         for due, data, came_s in deliveries:
-            heapq.heappush(self._queues[direction], (due, self._order, data,
-                                                     came_s if self.clock.started else math.nan))
-            if direction == 1 and mavlink_id(data) not in UNPACED_IDS:
-                heapq.heappush(self._paced_due, due)
-            self._order += 1
+            self._queue.push(direction, due, data, came_s if self.clock.started else math.nan)
 
     def _start(self, jump_s: float) -> None:
         """The vehicle's clock started, the proxy's jumping by ``jump_s``: every queued
         datagram keeps the delay it has left; the directions start anew (:meth:`_Direction.restart`)."""
-        for q in self._queues:
-            q[:] = [(due + jump_s, order, data, came_s + jump_s) for due, order, data, came_s in q]
-            heapq.heapify(q)
-        self._paced_due[:] = [due + jump_s for due in self._paced_due]
-        heapq.heapify(self._paced_due)
+        self._queue.shift(jump_s)
         for direction, d in enumerate((self.telemetry, self.commands)):
             self._schedule(direction, d.restart(jump_s))
 
@@ -654,31 +688,19 @@ class MavlinkFaultProxy:
         now = self.clock.now()
         for d, direction in ((self.telemetry, 0), (self.commands, 1)):
             self._schedule(direction, d.expire_held(now))
-        telemetry, commands = self._queues
-        while True:  # in due order across the two directions
-            t_due = telemetry[0][0] if telemetry else math.inf
-            c_due = commands[0][0] if commands else math.inf
-            direction = 0 if t_due <= c_due else 1
-            if min(t_due, c_due) > now + TIME_EPS_S:
-                return
-            _, _, data, came_s = heapq.heappop(self._queues[direction])
-            self._deliver(direction, data, came_s)
+        while (item := self._queue.pop_due(now)) is not None:
+            self._deliver(*item)
 
     def next_due_s(self) -> float:
         """The vehicle time of the next delivery; inf: none."""
-        telemetry, commands = self._queues
-        due = min(telemetry[0][0] if telemetry else math.inf, commands[0][0] if commands else math.inf)
-        return min(due, self.commands.next_expiry_s(), self.telemetry.next_expiry_s())
+        return min(self._queue.next_due_s(), self.commands.next_expiry_s(), self.telemetry.next_expiry_s())
 
     def next_paced_command_s(self) -> float:
         """When the next command not sent on a wall clock (not :data:`UNPACED_IDS`) is due
         at the vehicle; inf: none. (A lockstep SITL stops there; a HEARTBEAT or TIMESYNC
         goes out at the pause at or after its time, so that where the vehicle pauses, and
         so what it sends, does not depend on the companion's wall clock.)"""
-        now, paced = self.clock.now(), self._paced_due
-        while paced and paced[0] <= now + TIME_EPS_S:
-            heapq.heappop(paced)  # delivered
-        return min(paced[0] if paced else math.inf, self.commands.next_expiry_s(paced_only=True))
+        return min(self._queue.next_paced_command_s(self.clock.now()), self.commands.next_expiry_s(paced_only=True))
 
     def round_trip_s(self) -> float:
         """The longest a command and its answer can take, vehicle s."""
