@@ -874,6 +874,7 @@ class LockstepRelay:
             if by_s <= t + TIME_EPS_S:
                 del self._awaiting[command]  # lost, one way or the other: the companion retries on its clock
         if self._awaiting:  # the companion waits for an answer: the vehicle flies on, a step at a time
+            self._link.client_time_s = None  # what it sends meanwhile (a retransmission) is sent at the vehicle's time
             self._grant(t, t)  # (every step a pause: where it pauses does not depend on what is queued when)
         # else the companion is busy with its pause: the SITL waits for it
 
