@@ -235,7 +235,7 @@ class FrameStreamSource:
             header, payload = item
             if header.kind is framing.Kind.SYNC:
                 try:
-                    telemetry_us = framing.unpack_sync(header, payload)
+                    telemetry_us = framing.unpack_sync(header, bytes(payload))  # 0 or 8 bytes
                 except framing.FramingError as err:
                     self._malformed(err)
                     telemetry_us = header.time_us

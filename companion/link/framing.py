@@ -135,7 +135,7 @@ def sync_record(time_us: int, telemetry_us: int | None = None) -> bytes:
 
 def unpack_sync(header: Header, payload: bytes) -> int:
     """The telemetry stamp a SYNC's client waits for, us (``time_us`` without a payload)."""
-    if not payload:
+    if len(payload) == 0:
         return header.time_us
     if len(payload) != SYNC_PAYLOAD.size:
         raise FramingError(f"SYNC payload is {len(payload)} bytes, expected 0 or {SYNC_PAYLOAD.size}")
