@@ -50,7 +50,13 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    the obstacle's guidance end (the unclipped end nearer the nose; ``fit_window_deg``,
    so a curved wall is judged on its local curvature), or over the whole extent when
    that part of the outline is out of the image, and compared by their RMS residuals
-   in pixels.
+   in pixels. With both silhouette edges in view, the outline is looked for only between
+   where they end above and below (followed up and down from the horizon,
+   :meth:`companion.vision.edges.VerticalEdges.tops` and ``bottoms``), widened by the
+   farthest a cylinder's arc or a wall's line between them can reach
+   (:func:`companion.vision.kind.outline_bound`): above lie clouds, whose edges a far
+   cylinder's narrow interval holds more of than of its top (a straight cloud edge took
+   fig 5's cylinders 570-1030 m away for walls), below lie the roads in front.
    Without enough outline (the obstacle fills the image height) the evidence is
    "unknown" and the tracker keeps the kind it had.
 6. Wall orientation from the vanishing point. The de-rotated top and foot lines of a
@@ -274,11 +280,12 @@ class EdgeDetector(ImagePart):
         outline = ahead & ~vertical & ~on_horizon
         eta_o = np.arctan(tan_eta[outline])
 
-        def bottoms(bearings: list[float]) -> dict[float, float | None]:
-            return self._edges.bottoms(bearings, tan_eta, tan_el, ahead & vertical, m, bins, offset, n_bins)
+        def ends(bearings: list[float], up: bool) -> dict[float, float | None]:
+            find = self._edges.tops if up else self._edges.bottoms
+            return find(bearings, tan_eta, tan_el, ahead & vertical, m, bins, offset, n_bins)
 
         floor = ViewFloor.of(self._sky.ring_level(m))
-        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, bottoms,
+        detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, ends,
                                      floor)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
@@ -304,9 +311,10 @@ class EdgeDetector(ImagePart):
         return cover
 
     def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None,
-                   bottoms_of: Callable[[list[float]], dict[float, float | None]] | None = None,
+                   ends_of: Callable[[list[float], bool], dict[float, float | None]] | None = None,
                    floor: ViewFloor | None = None) -> list[Detection]:
-        """Cut the horizon at the edges; intervals without horizon are obstacles."""
+        """Cut the horizon at the edges; intervals without horizon are obstacles. ``ends_of``
+        (bearings, up): where the vertical edges at those bearings end below (up: above)."""
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
         margin = self.params.end_margin_px / self._f
@@ -348,10 +356,13 @@ class EdgeDetector(ImagePart):
                 found.append((a, b, i == 0, i == len(bearings) - 2))
         out = []
         bottoms: dict[float, float | None] = {}
-        if height_m is not None and bottoms_of is not None:  # the obstacles' unclipped edges only
-            bottoms = bottoms_of([e for a, b, lc, rc in found for e, c in ((a, lc), (b, rc)) if not c])
+        tops: dict[float, float | None] = {}
+        if ends_of is not None:  # the obstacles' unclipped edges only (tops: both edges in view)
+            bottoms = ends_of([e for a, b, lc, rc in found for e, c in ((a, lc), (b, rc)) if not c], False)
+            tops = ends_of([e for a, b, lc, rc in found if not (lc or rc) for e in (a, b)], True)
         for a, b, left_clipped, right_clipped in found:
-            kind, evidence, rel = self._kind.classify(a, b, left_clipped, right_clipped, eta_o, tan_o, floor)
+            kind, evidence, rel = self._kind.classify(a, b, left_clipped, right_clipped, eta_o, tan_o, floor,
+                                                      (tops.get(a), tops.get(b)), (bottoms.get(a), bottoms.get(b)))
             foot = None
             if height_m is not None:
                 ends = {e: bottoms.get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))

@@ -93,6 +93,17 @@ class VerticalEdges(ImagePart):
         its lowest pixel before a gap of ``foot_edge_gap_px``, or None when it runs out of
         the image (the foot below the view). A silhouette edge ends at the obstacle's foot
         (against the ground it keeps an edge while the shades differ)."""
+        return self._ends(bearings, tan_eta, tan_el, cand, m, bins, offset, n_bins, False)
+
+    def tops(self, bearings: list[float], tan_eta: np.ndarray, tan_el: np.ndarray, cand: np.ndarray,
+             m: np.ndarray, bins: np.ndarray, offset: int, n_bins: int) -> dict[float, float | None]:
+        """Where each vertical edge, followed up from the horizon, ends (as :meth:`bottoms`):
+        a silhouette edge ends at the obstacle's top, against the sky (None: the top above
+        the view). Bounds the top outline (companion.vision.kind: clouds lie above it)."""
+        return self._ends(bearings, tan_eta, tan_el, cand, m, bins, offset, n_bins, True)
+
+    def _ends(self, bearings: list[float], tan_eta: np.ndarray, tan_el: np.ndarray, cand: np.ndarray,
+              m: np.ndarray, bins: np.ndarray, offset: int, n_bins: int, up: bool) -> dict[float, float | None]:
         p = self.params
         f = self._f
         out: dict[float, float | None] = {}
@@ -107,8 +118,9 @@ class VerticalEdges(ImagePart):
         in_bins = (bins >= 0) & (bins < n_bins)
         keep = cand & in_bins
         keep[keep] = near_edge[bins[keep]]
-        keep &= tan_el < p.horizon_band_px / f
-        te, tl = tan_eta[keep], tan_el[keep]
+        sign = -1.0 if up else 1.0  # followed down: tan_el falling; up: -tan_el falling
+        keep &= sign * tan_el < p.horizon_band_px / f
+        te, tl = tan_eta[keep], sign * tan_el[keep]
         order = np.argsort(te)
         te, tl = te[order], tl[order]
         found_e, found_b = [], []
@@ -121,12 +133,12 @@ class VerticalEdges(ImagePart):
             step = -np.diff(z) * f / (1.0 + z[1:] * z[1:])  # gaps in px of elevation
             gaps = np.flatnonzero(step > p.foot_edge_gap_px)
             found_e.append(e)
-            found_b.append(float(z[gaps[0]] if len(gaps) else z[-1]))
+            found_b.append(sign * float(z[gaps[0]] if len(gaps) else z[-1]))
         if not found_e:
             return out
-        # Below the view? The point a gap below each bottom, inside the usable image or not.
+        # Out of the view? The point a gap beyond each end, inside the usable image or not.
         eta = np.array(found_e)
-        el = np.arctan(np.array(found_b)) - (p.foot_edge_gap_px + 1.0) / f
+        el = np.arctan(np.array(found_b)) - sign * (p.foot_edge_gap_px + 1.0) / f
         ce = np.cos(el)
         rays = np.stack([ce * np.cos(eta), ce * np.sin(eta), -np.sin(el)], axis=1) @ m
         u, v = self.camera.project_camera_points(rays)

@@ -15,7 +15,12 @@ nearest point is the nearest point of the segment between them
 (:func:`companion.vision.ranging.segment_range`; seen broadside at T cos(beta)). The two
 differ by T sin(beta) (1 - sin(beta)) / cos(beta) (11 % of T at beta = 7 deg), many
 times a foot's 1-sigma (0.5 %) and a parallax range's (5 %) once the obstacle is a few
-degrees wide; a thin far obstacle fits both and is left to its outline.
+degrees wide; a thin far obstacle fits both and is left to its outline. A model is
+taken only where it fits and the other fits worse by a chi-square of ``agree_sigma``
+squared: a foot misread by a few sigmas fits neither (fig 5's cylinder 660 m away, its
+foot read 30 % far: the wall's nearest point 2.9 sigma off, the cylinder's 3.4, and the
+track turned wall), nor does a cylinder with an edge ranged on another obstacle behind
+it, merged in its extent, whose foot still fits the cylinder.
 """
 
 from __future__ import annotations
@@ -44,13 +49,30 @@ class KindJudge(ImagePart):
     robust top and foot outlines, their cover in view, the wall's direction) are its
     methods; the families themselves are companion.vision.outline."""
 
-    def classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o, view: ViewFloor | None = None):
+    def classify(self, a, b, left_clipped, right_clipped, eta_o, tan_o, view: ViewFloor | None = None,
+                 tops: tuple[float | None, float | None] = (None, None),
+                 bottoms: tuple[float | None, float | None] = (None, None)):
         """Cylinder or wall from the outline near the guidance end (docstring, 5 and 6): all
         the edge pixels of a part when they fit a model, else the robust outline (top or
         foot) that covers most of the obstacle's bearings (``view``: the image's borders; an
-        obstacle filling the view's width is judged where its outline is in view)."""
+        obstacle filling the view's width is judged where its outline is in view).
+
+        ``tops`` and ``bottoms``: tan(elevation) where the left and right silhouette edges
+        end above and below (None: not found, or out of the view). With both edges in view
+        and both their ends, the outline is looked for within :func:`outline_bound` of them
+        only: above it lie clouds, below it the ground in front."""
         p = self.params
         f = self._f
+        if not (left_clipped or right_clipped):
+            keep = (eta_o > a) & (eta_o < b)
+            tol = p.foot_edge_tol_px / f
+            top_l, top_r = tops
+            if top_l is not None and top_r is not None and max(top_l, top_r) > 0.0:
+                keep &= tan_o <= outline_bound(max(top_l, top_r), 0.5 * (b - a), tol)
+            bottom_l, bottom_r = bottoms
+            if bottom_l is not None and bottom_r is not None and min(bottom_l, bottom_r) < 0.0:
+                keep &= tan_o >= outline_bound(min(bottom_l, bottom_r), 0.5 * (b - a), tol)
+            eta_o, tan_o = eta_o[keep], tan_o[keep]
         margin = p.end_margin_px / f
         window = math.radians(p.fit_window_deg)
         # Guidance end: the unclipped end nearer the nose.
@@ -213,6 +235,23 @@ class KindJudge(ImagePart):
         return Outline(line.inliers, min(1.0, line.coverage * len(centres) / n_seen))
 
 
+def outline_bound(t_edge: float, half_width_rad: float, tol_rad: float) -> float:
+    """How far from the horizon (tan elevation, the sign of ``t_edge``) an obstacle's top
+    (or foot) can reach between its two silhouette edges, the farther of whose ends is at
+    ``t_edge``, with ``tol_rad`` (the ends' error, rad of elevation) added.
+
+    A cylinder's top (or base) arc, t = k / [cos(delta) - sqrt(sin^2 beta - sin^2 delta)],
+    is k / cos(beta) at its edges and farthest from the horizon at its centre, k / (1 -
+    sin(beta)): cos(beta) / (1 - sin(beta)) times its edges'. A wall's line between its
+    ends, t = (z / D) cos(eta - eta_n), is farthest at its normal, within beta of the
+    nearer end: at most 1 / cos(beta) times that end's, which is less (cos^2 beta >= 1 -
+    sin beta). So nothing of the obstacle's outline lies beyond the bound: what does is
+    sky (a cloud's edge above a top) or ground (a road in front of a foot)."""
+    k = math.cos(half_width_rad) / max(1.0 - math.sin(half_width_rad), 1e-9)
+    el = min(math.atan(abs(t_edge) * k) + tol_rad, 0.5 * math.pi - 1e-6)
+    return math.copysign(math.tan(el), t_edge)
+
+
 def fit_wall(eta: np.ndarray, t: np.ndarray, f: float) -> tuple[float, float, float]:
     """Fit an outline (tan elevation t vs bearing eta) as a wall's top or foot line,
     t = A cos(eta) + B sin(eta) (module docstring, 5).
@@ -258,18 +297,30 @@ def ranged_kind(nearest: ranging.RangeEstimate, left: ranging.RangeEstimate, lef
                 right: ranging.RangeEstimate, right_bearing_rad: float, agree_sigma: float) -> ObstacleKind | None:
     """Cylinder or wall from the nearest point's range and the two edges' static-point
     ranges (module docstring): the model that fits them within ``agree_sigma`` of the
-    combined 1-sigma when the other does not; None when both fit or neither does."""
+    combined 1-sigma, when the other fits them worse by a chi-square of at least
+    ``agree_sigma`` squared (a likelihood ratio of exp(-agree_sigma^2 / 2)); else None.
+
+    The cylinder's misfit is its two residuals' (the tangent lengths' difference, the
+    nearest point's), the wall's its one (the nearest point of the segment). Where the two
+    models' nearest points lie within the errors of each other (a thin or far obstacle), a
+    nearest point misread by a few sigmas fits neither, one a little worse than the other:
+    no evidence either way. So is an edge ranged on another obstacle (one behind, merged in
+    the same extent) while the foot fits the cylinder its other edge is tangent to."""
     beta = 0.5 * (right_bearing_rad - left_bearing_rad)
     if not 0.0 < beta < 0.5 * math.pi:
         return None
     # A cylinder: one tangent length T for both edges, the nearest point at T (1 - sin b) / cos b.
-    apart = abs(left.range_m - right.range_m) > agree_sigma * math.hypot(left.sigma_m, right.sigma_m)
+    z_apart = (left.range_m - right.range_m) / math.hypot(left.sigma_m, right.sigma_m)
     near = ranging.tangent_nearest(left, right, 2.0 * beta)
-    cylinder = not apart and abs(nearest.range_m - near.range_m) <= agree_sigma * math.hypot(
-        nearest.sigma_m, near.sigma_m)
+    z_near = (nearest.range_m - near.range_m) / math.hypot(nearest.sigma_m, near.sigma_m)
+    cylinder = abs(z_apart) <= agree_sigma and abs(z_near) <= agree_sigma
     # A wall: the nearest point on the segment between its ends.
     segment, _ = ranging.segment_range(left, left_bearing_rad, right, right_bearing_rad)
-    wall = abs(nearest.range_m - segment.range_m) <= agree_sigma * math.hypot(nearest.sigma_m, segment.sigma_m)
-    if cylinder == wall:
-        return None
-    return ObstacleKind.CYLINDER if cylinder else ObstacleKind.WALL
+    z_segment = (nearest.range_m - segment.range_m) / math.hypot(nearest.sigma_m, segment.sigma_m)
+    wall = abs(z_segment) <= agree_sigma
+    margin = z_apart * z_apart + z_near * z_near - z_segment * z_segment  # chi-square, cylinder - wall
+    if cylinder and -margin >= agree_sigma * agree_sigma:
+        return ObstacleKind.CYLINDER
+    if wall and margin >= agree_sigma * agree_sigma:
+        return ObstacleKind.WALL
+    return None

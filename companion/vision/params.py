@@ -94,9 +94,10 @@ class DetectionParams:
     edges, the horizon fit's pitch), px: the floor of the foot's 1-sigma."""
     foot_edge_gap_px: float = 12.0
     """A silhouette edge followed down from the horizon ends at the first gap this long in its
-    pixels: there it meets the ground (its foot), px."""
+    pixels: there it meets the ground (its foot), px. Followed up, the same: there it meets
+    the sky (its top)."""
     foot_edge_tol_px: float = 3.0
-    """Twice the 1-sigma of where a silhouette edge ends, px."""
+    """Twice the 1-sigma of where a silhouette edge ends (below or above), px."""
     foot_agree: float = 0.15
     """A cylinder's outline foot and its edges' ends confirm each other when their ranges
     differ by at most this fraction."""

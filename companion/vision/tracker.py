@@ -35,9 +35,12 @@ physics:
   static points (motion parallax, below) fit a cylinder (equal tangent lengths T, the
   nearest point at T (1 - sin beta) / cos beta) and not a wall (the nearest point of
   the segment between its ends), or the reverse, the frame adds
-  ``range_kind_evidence_px`` for that kind (companion.vision.kind.ranged_kind). A
-  ground line in front of a cylinder's base can make its outline a line for a few
-  frames; its ranges still say cylinder;
+  ``range_kind_evidence_px`` for that kind (companion.vision.kind.ranged_kind), when
+  the other model fits them worse by a chi-square of ``range_agree_sigma`` squared (a
+  thin far obstacle, whose two models' nearest points lie within the errors, or one
+  with an edge ranged on another obstacle behind it, adds nothing). A ground line in
+  front of a cylinder's base can make its outline a line for a few frames; its ranges
+  still say cylinder;
 * a detection with both edges clipped (the obstacle fills the view) shows no
   silhouette edge, so no cylinder can be fitted to its outline and a near cylinder's
   base arc over part of the view passes for a wall's line: its outline evidence does
