@@ -71,17 +71,21 @@ def test_ranges_that_cannot_tell_a_thin_far_cylinder_from_a_wall_decide_nothing(
     assert got is None
 
 
-def test_an_edge_ranged_on_an_obstacle_behind_does_not_make_a_cylinder_a_wall():
+@pytest.mark.parametrize(("foot_m", "left_m", "eta_l_deg", "eta_r_deg"), [(295.0, 359.0, 17.6, 26.5),
+                                                                        (296.0, 362.0, 17.3, 26.4)])
+def test_an_edge_ranged_on_an_obstacle_behind_does_not_make_a_cylinder_a_wall(foot_m, left_m, eta_l_deg, eta_r_deg):
     # GIVEN fig 5's cylinder 0, 295 m away, with cylinder 1 (740 m) just beyond its left
-    # edge in the same extent: its foot 295 +- 1 m, its right edge (its own tangent point,
-    # T = 311 m) 309 +- 5 m, its left edge (cylinder 1's) 359 +- 12 m
-    foot, left, right = RangeEstimate(295.0, 1.0), RangeEstimate(359.0, 12.0), RangeEstimate(309.0, 5.0)
-    eta_l, eta_r = D(17.6), D(26.5)
-    # WHEN judged: the edges are apart (3.8 sigma: not one tangent length), the foot 2.7
-    # sigma nearer than the wall's nearest point (the right end), 0.5 sigma from the
-    # cylinder's nearest point
+    # edge in the same extent (frames 3.0 and 3.2 s of the flight): its foot 1 m sigma, its
+    # right edge (its own tangent point, T = 311 m) 309 +- 5 m, its left edge (cylinder
+    # 1's, misranged by the switch) 359-362 +- 12 m
+    foot, left, right = RangeEstimate(foot_m, 1.0), RangeEstimate(left_m, 12.0), RangeEstimate(309.0, 5.0)
+    eta_l, eta_r = D(eta_l_deg), D(eta_r_deg)
+    # WHEN judged: the edges are apart (4 sigma: not one tangent length) and the foot 2.5-2.7
+    # sigma nearer than the wall's nearest point (its right end), but 1.5-2.3 sigma from
+    # the nearest point of the cylinder tangent to the right edge alone,
+    # T (1 - sin beta) / cos beta
     seg, _ = segment_range(left, eta_l, right, eta_r)
-    assert (seg.range_m - foot.range_m) / math.hypot(seg.sigma_m, foot.sigma_m) == pytest.approx(2.75, abs=0.05)
+    assert 2.4 < (seg.range_m - foot.range_m) / math.hypot(seg.sigma_m, foot.sigma_m) < 2.8
     # THEN no kind (main: a wall, 2 px a frame: the track flipped to a wall in 0.5 s)
     assert ranged_kind(foot, left, eta_l, right, eta_r, 3.0) is None
 

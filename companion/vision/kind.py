@@ -297,15 +297,17 @@ def ranged_kind(nearest: ranging.RangeEstimate, left: ranging.RangeEstimate, lef
                 right: ranging.RangeEstimate, right_bearing_rad: float, agree_sigma: float) -> ObstacleKind | None:
     """Cylinder or wall from the nearest point's range and the two edges' static-point
     ranges (module docstring): the model that fits them within ``agree_sigma`` of the
-    combined 1-sigma, when the other fits them worse by a chi-square of at least
+    combined 1-sigma, when every other fits them worse by a chi-square of at least
     ``agree_sigma`` squared (a likelihood ratio of exp(-agree_sigma^2 / 2)); else None.
 
     The cylinder's misfit is its two residuals' (the tangent lengths' difference, the
     nearest point's), the wall's its one (the nearest point of the segment). Where the two
     models' nearest points lie within the errors of each other (a thin or far obstacle), a
     nearest point misread by a few sigmas fits neither, one a little worse than the other:
-    no evidence either way. So is an edge ranged on another obstacle (one behind, merged in
-    the same extent) while the foot fits the cylinder its other edge is tangent to."""
+    no evidence either way. Edges at two ranges are a wall's, or a cylinder's with one edge
+    ranged on another obstacle (behind it, merged in the same extent): the cylinder tangent
+    to the other edge alone, its nearest point at that edge's T (1 - sin beta) / cos beta,
+    must fit worse too (its one residual) for a wall."""
     beta = 0.5 * (right_bearing_rad - left_bearing_rad)
     if not 0.0 < beta < 0.5 * math.pi:
         return None
@@ -314,13 +316,19 @@ def ranged_kind(nearest: ranging.RangeEstimate, left: ranging.RangeEstimate, lef
     near = ranging.tangent_nearest(left, right, 2.0 * beta)
     z_near = (nearest.range_m - near.range_m) / math.hypot(nearest.sigma_m, near.sigma_m)
     cylinder = abs(z_apart) <= agree_sigma and abs(z_near) <= agree_sigma
+    chi2_cylinder = z_apart * z_apart + z_near * z_near
     # A wall: the nearest point on the segment between its ends.
     segment, _ = ranging.segment_range(left, left_bearing_rad, right, right_bearing_rad)
     z_segment = (nearest.range_m - segment.range_m) / math.hypot(nearest.sigma_m, segment.sigma_m)
-    wall = abs(z_segment) <= agree_sigma
-    margin = z_apart * z_apart + z_near * z_near - z_segment * z_segment  # chi-square, cylinder - wall
-    if cylinder and -margin >= agree_sigma * agree_sigma:
+    chi2_wall = z_segment * z_segment
+    # A cylinder with one edge on another obstacle: tangent to the other edge alone.
+    k = (1.0 - math.sin(beta)) / math.cos(beta)
+    chi2_one_edge = min(((nearest.range_m - k * e.range_m) / math.hypot(nearest.sigma_m, k * e.sigma_m)) ** 2
+                        for e in (left, right))
+    least = agree_sigma * agree_sigma
+    if cylinder and chi2_wall - chi2_cylinder >= least:
         return ObstacleKind.CYLINDER
-    if wall and margin >= agree_sigma * agree_sigma:
+    if abs(z_segment) <= agree_sigma and min(chi2_cylinder, chi2_one_edge) - chi2_wall >= least:
         return ObstacleKind.WALL
     return None
+
