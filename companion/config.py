@@ -373,6 +373,13 @@ class TrackerConfig(_Model):
         0.95, gt=0.0, le=1.0,
         description="Per-frame decay of a track's wall/cylinder outline score (1: never forget), dimensionless",
     )
+    wall_score_px: Num = Field(
+        0.5, ge=0.0, le=20.0,
+        description="A track is a wall while its kind score exceeds this (0: any positive score): one weak frame "
+        "(0.3-0.5 px: clouds or ground lines about a cylinder) does not make a wall, one clear frame does (a "
+        "wall filling the view gives 0.6 px and more), and a wall whose score has decayed this low without new "
+        "evidence is a cylinder again, px",
+    )
     range_accel_m_s2: Num = Field(
         5.0, gt=0.0, le=100.0,
         description="Process noise of a track's range filters (range and range rate from the foot, parallax and "

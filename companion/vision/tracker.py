@@ -24,11 +24,14 @@ recognised when it returns.
 
 Kind: a detection's outline evidence (px, companion.vision.detector) adds to the
 score, + for a wall and - for a cylinder, after the old score decays by
-``evidence_decay`` per frame; the track is a wall while its score is positive. So a
-single unclear frame cannot flip a kind that many frames established, an obstacle
-first seen too close to show its outline is a cylinder (score 0: passed by its edge,
-the conservative reaction) until its outline says otherwise, and a wall's orientation
-is reported only while it is a wall. Two rules over frames weigh the outline against
+``evidence_decay`` per frame; the track is a wall while its score exceeds
+``wall_score_px``. So a single unclear frame cannot flip a kind that many frames
+established, nor can one weak frame make a wall; an obstacle first seen too close to
+show its outline is a cylinder (score 0: passed by its edge, the conservative
+reaction) until its outline says otherwise; a wall whose evidence has decayed away
+(fig 5: a far cylinder's score from 3 weak frames, still 1e-3 and so a wall 50 s
+later) is a cylinder again; and a wall's orientation is reported only while it is a
+wall. Two rules over frames weigh the outline against
 physics:
 
 * the ranges judge too: where the track's foot range and both its edges' ranges as
@@ -308,7 +311,7 @@ class Tracker:
                      _estimate(_edge_range(track, False, det.right_clipped, time_s, cfg.range_accel_m_s2, cues)))
             foot = _foot_range(track, det, time_s, cfg)
             track.kind_score = _ranged_score(track.kind_score, det, foot, edges, cfg)
-            kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
+            kind = ObstacleKind.WALL if track.kind_score > cfg.wall_score_px else ObstacleKind.CYLINDER
             left: tuple[float | None, float | None] = (None, None)
             right = left
             if kind is ObstacleKind.WALL:
