@@ -31,8 +31,7 @@ show its outline is a cylinder (score 0: passed by its edge, the conservative
 reaction) until its outline says otherwise; a wall whose evidence has decayed away
 (fig 5: a far cylinder's score from 3 weak frames, still 1e-3 and so a wall 50 s
 later) is a cylinder again; and a wall's orientation is reported only while it is a
-wall. Two rules over frames weigh the outline against
-physics:
+wall. Two rules over frames weigh the outline against physics:
 
 * the ranges judge too: where the track's foot range and both its edges' ranges as
   static points (motion parallax, below) fit a cylinder (equal tangent lengths T, the
