@@ -17,7 +17,7 @@ import pytest
 from companion import config as cfg
 from companion.config import load_config
 from companion.messages import ObstacleKind
-from companion.vision import CameraModel, Tracker, VisionPipeline
+from companion.vision import CameraModel, Detection, Tracker, VisionPipeline
 from companion.vision.kind import outline_bound, ranged_kind
 from companion.vision.ranging import RangeEstimate, segment_range
 from sitl.camera import CameraPose, Renderer
@@ -152,3 +152,28 @@ def test_fig5s_far_cylinders_under_clouds_are_never_taken_for_walls(fig5, pose, 
     # THEN its track is a cylinder in every frame (main: a wall in 4 to 6 of them, its top
     # outline a cloud's edge or its foot a road in front, and fig 5 flew 58 s in FOLLOW_WALL)
     assert set(kinds) == {ObstacleKind.CYLINDER}
+
+
+# ----------------------------------------------------------------------------- the kind score over frames
+
+
+def test_one_weak_frame_makes_no_wall_and_a_decayed_wall_is_a_cylinder_again():
+    # GIVEN the default tracker (outline evidence decays by 0.95 a frame; a wall above
+    # tracker.wall_score_px = 0.5 px) and an obstacle dead ahead 10 deg wide
+    def det(kind, evidence):
+        return (Detection(D(-5.0), D(5.0), False, False, kind, evidence, None),)
+
+    tracker = Tracker()
+    # WHEN one frame's outline says wall weakly (0.4 px: a cloud's edge above a far cylinder)
+    first = tracker.update(0.0, det(ObstacleKind.WALL, 0.4))[0]
+    # THEN it is still a cylinder (main: a wall from any positive score)
+    assert first.kind is ObstacleKind.CYLINDER
+    # AND a clear frame (3 px) makes it a wall
+    assert tracker.update(1.0 / FPS, det(ObstacleKind.WALL, 3.0))[0].kind is ObstacleKind.WALL
+    # AND with no evidence after that it stays a wall while the decayed score (3.38 x 0.95^n)
+    # exceeds 0.5 px, n < 38 frames, and is a cylinder from then on (main: a wall for ever,
+    # the score 1e-3 after 5 s)
+    kinds = [tracker.update((2 + n) / FPS, det(None, 0.0))[0].kind for n in range(150)]
+    n_wall = math.ceil(math.log(0.5 / (0.4 * 0.95 + 3.0)) / math.log(0.95))
+    assert kinds[:n_wall - 1] == [ObstacleKind.WALL] * (n_wall - 1)
+    assert set(kinds[n_wall:]) == {ObstacleKind.CYLINDER}

@@ -141,32 +141,11 @@ class KindJudge(ImagePart):
             if r_wall <= p.max_wall_residual_px:
                 return ObstacleKind.WALL, p.max_wall_residual_px - r_wall, r_wall
             return ObstacleKind.CYLINDER, r_wall - p.max_wall_residual_px, r_wall
-        wins_wall = r_wall + gap < r_cyl and r_wall <= p.max_wall_residual_px
-        if not (wins_wall or r_cyl + gap < r_wall):
-            return None, 0.0, math.inf
-        if not (left_clipped or right_clipped) and self._separation_px(e, t, a, b, wins_wall) < gap:
-            return None, 0.0, math.inf  # the two models' curves alike here: the gap is neither's
-        if wins_wall:
+        if r_wall + gap < r_cyl and r_wall <= p.max_wall_residual_px:
             return ObstacleKind.WALL, r_cyl - r_wall, r_wall
-        return ObstacleKind.CYLINDER, r_wall - r_cyl, r_cyl
-
-    def _separation_px(self, e: np.ndarray, t: np.ndarray, a: float, b: float, wall: bool) -> float:
-        """RMS px by which the other model misses the winner's fitted curve (``wall``: the
-        line's, else the arc of an obstacle with both edges in view) at these bearings:
-        how far apart the two models are here. A far obstacle a degree or two wide has an
-        arc within a fraction of a pixel of a line, so neither can win on its outline
-        there: a gap between their residuals is the pixels' (a cloud, a ground line), not
-        the obstacle's shape."""
-        f = self._f
-        if wall:
-            coef = line_coefficients(e, t)
-            if coef is None:
-                return 0.0
-            curve = coef[0] * np.cos(e) + coef[1] * np.sin(e)
-            return fit_cylinder(e, curve, f, a, b, False, False)
-        inv = 1.0 / cylinder_shape(e - 0.5 * (a + b), math.sin(0.5 * (b - a)))
-        curve = inv * float(inv @ t) / float(inv @ inv)
-        return fit_wall(e, curve, f)[0]
+        if r_cyl + gap < r_wall:
+            return ObstacleKind.CYLINDER, r_wall - r_cyl, r_cyl
+        return None, 0.0, math.inf
 
     def _outline_fits(self, eta_o, tan_o, lo, hi) -> list[tuple]:
         """Wall-line fits of the top (tan_el > 0) and foot outlines between bearings lo
