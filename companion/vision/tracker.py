@@ -24,20 +24,25 @@ recognised when it returns.
 
 Kind: a detection's outline evidence (px, companion.vision.detector) adds to the
 score, + for a wall and - for a cylinder, after the old score decays by
-``evidence_decay`` per frame; the track is a wall while its score is positive. So a
-single unclear frame cannot flip a kind that many frames established, an obstacle
-first seen too close to show its outline is a cylinder (score 0: passed by its edge,
-the conservative reaction) until its outline says otherwise, and a wall's orientation
-is reported only while it is a wall. Two rules over frames weigh the outline against
-physics:
+``evidence_decay`` per frame; the track is a wall while its score exceeds
+``wall_score_px``. So a single unclear frame cannot flip a kind that many frames
+established, nor can one weak frame make a wall; an obstacle first seen too close to
+show its outline is a cylinder (score 0: passed by its edge, the conservative
+reaction) until its outline says otherwise; a wall whose evidence has decayed away
+(fig 5: a far cylinder's score from 3 weak frames, still 1e-3 and so a wall 50 s
+later) is a cylinder again; and a wall's orientation is reported only while it is a
+wall. Two rules over frames weigh the outline against physics:
 
 * the ranges judge too: where the track's foot range and both its edges' ranges as
   static points (motion parallax, below) fit a cylinder (equal tangent lengths T, the
   nearest point at T (1 - sin beta) / cos beta) and not a wall (the nearest point of
   the segment between its ends), or the reverse, the frame adds
-  ``range_kind_evidence_px`` for that kind (companion.vision.kind.ranged_kind). A
-  ground line in front of a cylinder's base can make its outline a line for a few
-  frames; its ranges still say cylinder;
+  ``range_kind_evidence_px`` for that kind (companion.vision.kind.ranged_kind), when
+  the other model fits them worse by a chi-square of ``range_agree_sigma`` squared (a
+  thin far obstacle, whose two models' nearest points lie within the errors, or one
+  with an edge ranged on another obstacle behind it, adds nothing). A ground line in
+  front of a cylinder's base can make its outline a line for a few frames; its ranges
+  still say cylinder;
 * a detection with both edges clipped (the obstacle fills the view) shows no
   silhouette edge, so no cylinder can be fitted to its outline and a near cylinder's
   base arc over part of the view passes for a wall's line: its outline evidence does
@@ -305,7 +310,7 @@ class Tracker:
                      _estimate(_edge_range(track, False, det.right_clipped, time_s, cfg.range_accel_m_s2, cues)))
             foot = _foot_range(track, det, time_s, cfg)
             track.kind_score = _ranged_score(track.kind_score, det, foot, edges, cfg)
-            kind = ObstacleKind.WALL if track.kind_score > 0.0 else ObstacleKind.CYLINDER
+            kind = ObstacleKind.WALL if track.kind_score > cfg.wall_score_px else ObstacleKind.CYLINDER
             left: tuple[float | None, float | None] = (None, None)
             right = left
             if kind is ObstacleKind.WALL:
