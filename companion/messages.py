@@ -47,6 +47,9 @@ class Foot:
     (the foot of the perpendicular from the aircraft)..."""
     line_distance_m: float | None = None
     """... and its distance; the foot point at bearing eta is at range D / cos(eta - eta_n)."""
+    held: bool = False
+    """A wall's line not seen in this frame but held from its track's last one, moved by the
+    flight since (companion.vision.pipeline): it places the virtual point, flags no real end."""
 
     def range_at(self, bearing_rad: float) -> float | None:
         """Range of the wall's foot line at this bearing; None for a cylinder or a bearing

@@ -347,8 +347,8 @@ class _FlagSources:
         m = self._inner.measure(time_s, state)
         for ob in () if m is None else m.obstacles:
             if ob.left_real_end or ob.right_real_end:
-                if ob.foot is not None and ob.foot.line_distance_m is not None:
-                    self.by_foot += 1
+                if ob.foot is not None and ob.foot.line_distance_m is not None and not ob.foot.held:
+                    self.by_foot += 1  # a held line (not seen in this frame) flags no end
                 else:
                     self.by_parallax += 1
         return m

@@ -103,6 +103,8 @@ def test_a_frame_without_a_foot_line_is_cut_at_the_tracks_last_one_moved_by_the_
     assert cut.foot.line_normal_bearing_rad == pytest.approx(eta_n)
     assert cut.right_bearing_rad == pytest.approx(eta_n + math.acos(d / R_DET))
     assert not cut.right_clipped and not cut.right_real_end
+    # AND the measurement says the line is held, where the first frame's was seen
+    assert cut.foot.held and first.foot is not None and not first.foot.held
 
 
 def test_a_held_foot_line_lapses_and_is_kept_per_track():

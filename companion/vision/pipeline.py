@@ -442,7 +442,7 @@ class _HeldLine:
         nearest = line_nearest_m(distance, eta_n, left_rad, right_rad)
         if not math.isfinite(nearest):
             return None
-        return Foot(nearest, self.sigma_m * (nearest / self.range_m) ** 2, eta_n, distance)
+        return Foot(nearest, self.sigma_m * (nearest / self.range_m) ** 2, eta_n, distance, held=True)
 
 
 def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float = 0.0,
