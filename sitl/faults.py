@@ -561,6 +561,10 @@ class MavlinkFaultProxy:
     the SITL runs in lockstep through a :class:`FrameStreamFaultProxy` given this proxy
     as its ``link``: the clock does not run on past the stamps, and the frame stream's
     pauses drive it (module docstring).
+
+    Its size (about 220 lines): one thread's two sockets, the clock and the lockstep
+    hooks the frame-stream proxy calls, all under one lock; the queue of datagrams on
+    their way is :class:`_Queue`.
     """
 
     def __init__(self, vehicle: tuple[str, int], telemetry: LinkFaults, commands: LinkFaults, seed: int = 1,

@@ -175,9 +175,11 @@ class FrameOverlay:
 class VisionPipeline:
     """Camera frames -> tracked obstacle bearings (module docstring).
 
-    Its size (about 165 lines): the frame's checks, the detector, the tracker and the
+    Its size (about 235 lines): the frame's checks, the detector, the tracker and the
     range gate in their order (the gate's rules: :meth:`_within_detection_range`, its
-    method and the module's functions).
+    method and the module's functions), and the walls' held foot lines with the dead
+    reckoning that moves them (:meth:`_wall_foot`, :meth:`_fly`), which share the gate's
+    per-frame state. A held-line class of its own is the next split.
     """
 
     def __init__(self, camera: CameraModel, params: DetectionParams = DetectionParams(),
