@@ -43,6 +43,8 @@ Num = Annotated[float, BeforeValidator(_not_bool)]
 """A float field that refuses YAML booleans."""
 Int = Annotated[int, BeforeValidator(_not_bool)]
 """An int field that refuses YAML booleans."""
+Scene = Literal["flat", "textured"]
+"""camera.scene's values: what the SITL renderer draws."""
 
 MAX_DISTANCE_M = 100_000.0
 """Largest |north| or |east| of a position, and largest horizontal length or radius, in a
@@ -492,7 +494,7 @@ class Camera(_Model):
                     "draws with it and the companion's camera model de-rotates by roll, pitch and this",
     )
     # What the SITL renderer draws (sitl.camera, sitl.scenery); a real camera ignores these.
-    scene: Literal["flat", "textured"] = Field(
+    scene: Scene = Field(
         "flat",
         description="flat: uniform sky and ground, one shade per surface, obstacles drawn only within "
                     "sensor.detection_range_m and walls cut where they leave it (the paper's measurement model). "

@@ -17,9 +17,10 @@ import argparse
 import math
 import sys
 from pathlib import Path
+from typing import get_args
 
 from companion.cli import run_command, warn_outside_envelope
-from companion.config import load_config
+from companion.config import Scene, load_config
 
 
 def _load(path: str, law: str | None, sensor: str | None, scene: str | None = None):
@@ -89,11 +90,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from companion.signing import load_key
     from sitl.mav.link import LinkError
-    from sitl.mission import require_waypoints
     from sitl.vehicle import ServeOptions, VehicleServer
 
-    config = load_config(args.config)
-    require_waypoints(config, args.config)
+    config = _load(args.config, None, None, args.scene)
     problems = []
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         problems.append(f"--speedup must be a positive number, got {args.speedup}")
@@ -149,6 +148,7 @@ def _add_serve_parser(sub) -> None:
     s.add_argument("--lockstep", action="store_true",
                    help="advance only as the companion answers each frame (deterministic, as fast as both go)")
     s.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
+    s.add_argument("--scene", choices=get_args(Scene), help="override camera.scene (what the camera stream shows)")
     s.add_argument("--duration", type=float, help="stop at this vehicle time, s (default: run until interrupted)")
     s.add_argument("--stop-after-mission", metavar="EVENTS_LOG",
                    help="stop sim.after_mission_s after the companion's brain logs the mission complete in this "
@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--law", choices=("sliding", "lyapunov"), help="override guidance.law")
     s.add_argument("--sensor", choices=("geometric", "vision"), help="override sensor.kind")
-    s.add_argument("--scene", choices=("flat", "textured"), help="override camera.scene (what --sensor vision sees)")
+    s.add_argument("--scene", choices=get_args(Scene), help="override camera.scene (what --sensor vision sees)")
     s.set_defaults(func=cmd_sim)
     pp = sub.add_parser("paper", help="reproduce the paper's four figures with both laws, plus report.md")
     pp.add_argument("--out", required=True, help="output directory")

@@ -1,6 +1,6 @@
 """``sitl fly``: the product's shape in one command, the CI loop in one function.
 
-    sitl fly CONFIG --out DIR [--no-lockstep] [--speedup N] [--timeout S]
+    sitl fly CONFIG --out DIR [--no-lockstep] [--speedup N] [--timeout S] [--scene flat|textured]
              [--backend pymavlink|mavsdk] [--profile ardupilot|px4] [--signing-key FILE]
              [--mission-source config|autopilot] [--control always|avoid_only]
              [--link-loss P] [--link-latency-ms MS] [--link-jitter-ms MS] [--link-duplicate P]
@@ -23,7 +23,8 @@ connects, as lockstep starts (``sitl serve --hold-until-camera``; MAVLink is ans
 before, with the clock stopped: the companion's start-up, seconds on a busy machine, is
 then not flown by the autopilot alone, and a slow one does not change the flight). The companion always flies on
 camera frames (the vision pipeline), whatever ``sensor.kind`` says: that setting is for
-the in-process ``sitl sim``.
+the in-process ``sitl sim``. ``--scene`` overrides ``camera.scene``, what the SITL's camera
+draws (``scripts/demo`` flies the textured scene).
 
 The file's waypoints are the simulated autopilot's mission at start. ``--mission-source
 autopilot`` (and ``--control avoid_only``, which needs it) fly the companion the way it
@@ -72,7 +73,7 @@ import time
 from pathlib import Path
 
 DEFAULT_TIMEOUT_S = 600.0
-READY_TIMEOUT_S = 30.0
+READY_TIMEOUT_S = 120.0  # a bound for a hang: start-up takes 3-4 s, 30 s and more on a machine 5x oversubscribed
 COMPANION_STOP_S = 10.0
 
 
@@ -81,6 +82,10 @@ COMPANION_STOP_S = 10.0
 
 def add_parser(sub) -> None:
     """Register ``sitl fly`` (the heavy imports wait for the command)."""
+    from typing import get_args
+
+    from companion.config import Scene
+
     f = sub.add_parser("fly", help="fly CONFIG through MAVLink: sitl serve + companion run as two processes")
     f.add_argument("config", help="YAML mission file")
     f.add_argument("--out", required=True, help="output directory")
@@ -92,6 +97,7 @@ def add_parser(sub) -> None:
     f.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="the companion's MAVLink library")
     f.add_argument("--profile", choices=("ardupilot", "px4"), help="override autopilot.profile")
+    f.add_argument("--scene", choices=get_args(Scene), help="override camera.scene (what the SITL's camera draws)")
     f.add_argument("--signing-key", metavar="FILE",
                    help="fly MAVLink 2 signed: both processes get this 32-byte key file (mode 600)")
     f.add_argument("--mission-source", choices=("config", "autopilot"),
@@ -144,7 +150,7 @@ def cmd_fly(args) -> int:
     from companion.vision import CameraModel
     from sitl.mission import require_waypoints
 
-    config = load_config(args.config, {"autopilot.profile": args.profile} if args.profile else None)
+    config = load_config(args.config, _serve_overrides(args.profile, args.scene))
     require_waypoints(config, args.config)
     companion_overrides = companion_overrides_from_args(args)
     companion_config(Path(args.config), config, companion_overrides)  # a bad combination: one error now
@@ -173,7 +179,7 @@ def cmd_fly(args) -> int:
         return 2
     result = fly(Path(args.config), Path(args.out), lockstep=not args.no_lockstep, speedup=args.speedup,
                  timeout_s=args.timeout, log=lambda text: print(text, flush=True),
-                 backend=args.backend, profile=args.profile, config=config,
+                 backend=args.backend, profile=args.profile, scene=args.scene, config=config,
                  faults=faults if faults.active else None, signing_key=args.signing_key,
                  companion_overrides=companion_overrides)
     s = result["summary"]
@@ -188,6 +194,16 @@ def cmd_fly(args) -> int:
         print(f"warning: {problem}", file=sys.stderr)
     print(f"outputs in {args.out}/")
     return 0 if not result["problems"] else 1
+
+
+def _serve_overrides(profile: str | None, scene: str | None) -> dict[str, object]:
+    """The config fields ``--profile`` and ``--scene`` override (both processes read the file)."""
+    overrides: dict[str, object] = {}
+    if profile:
+        overrides["autopilot.profile"] = profile
+    if scene:
+        overrides["camera.scene"] = scene
+    return overrides
 
 
 def companion_overrides_from_args(args) -> dict[str, object]:
@@ -249,7 +265,7 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float) -> int | None:
 
 def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.0,
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
-        config=None, on_started=None, log=None, faults=None, cancel=None,
+        scene: str | None = None, config=None, on_started=None, log=None, faults=None, cancel=None,
         signing_key: str | Path | None = None, companion_overrides: dict[str, object] | None = None,
         injector_factory=None) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
@@ -264,6 +280,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     proxies (tests put their own in the camera stream's or the link's path). ``cancel``
     (a threading.Event), once set, ends the run early (both processes stopped).
     ``signing_key`` (a key file) makes both processes sign (``--signing-key``).
+    ``profile`` and ``scene`` override ``autopilot.profile`` and ``camera.scene`` for both processes.
     ``companion_overrides`` (dotted fields: ``mission.source``, ``link.control``) give the
     companion its own config, ``companion.yaml`` in ``out`` (:func:`companion_config`).
     Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
@@ -271,7 +288,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     """
     from companion.config import load_config
 
-    config = config or load_config(config_path, {"autopilot.profile": profile} if profile else None)
+    config = config or load_config(config_path, _serve_overrides(profile, scene))
     if faults is not None:
         from sitl.faults import check
 
@@ -300,6 +317,8 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     serve_cmd += ["--speedup", repr(speedup)] + (["--lockstep"] if lockstep else ["--hold-until-camera"])
     if profile:
         serve_cmd += ["--profile", profile]
+    if scene:
+        serve_cmd += ["--scene", scene]
     signing = ["--signing-key", str(signing_key)] if signing_key is not None else []
     serve_cmd += signing
     problems: list[str] = []

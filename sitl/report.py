@@ -2,7 +2,8 @@
 
 summary.json keys (DESIGN.md): scenario, mission_complete, collided, min_clearance_m,
 waypoints_reached, waypoints_total, sim_time_s, wall_time_s, time_in_mode_s{...}, plus
-the scenario metrics: law, sensor, envelope_warnings and, when the run ends settled on
+the scenario metrics: law, sensor, scene (``camera.scene`` for the vision sensor, else
+None), envelope_warnings and, when the run ends settled on
 one obstacle, ``steady`` (measured against the paper's prediction, see
 :func:`steady_metrics`).
 """
@@ -121,6 +122,7 @@ def summary(result: SimResult) -> dict:
         "time_in_mode_s": result.time_in_mode_s,
         "law": cfg.guidance.law,
         "sensor": result.sensor_kind,
+        "scene": cfg.camera.scene if result.sensor_kind == "vision" else None,
         "envelope_warnings": envelope.check(cfg),
         "steady": steady_metrics(result),
     }

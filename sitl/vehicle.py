@@ -265,6 +265,7 @@ class ServeOutputs:
             "mavlink": [link.address for link in v.endpoint.links],
             "camera": f"tcp://{frames.host}:{frames.port}" if frames else None,
             "mjpeg": f"http://{mjpeg.host}:{mjpeg.port}/" if mjpeg else None,
+            "scene": v.config.camera.scene,
             "lockstep": v.options.lockstep,
             "speedup": v.options.speedup,
             "signing": v.signing.key is not None,

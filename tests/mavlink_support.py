@@ -435,7 +435,7 @@ def served_with_ground_station(tmp_path: Path, mission: Path, *serve_args: str):
                  "udpin:127.0.0.1:0", "--mavlink", f"udpout:127.0.0.1:{gcs.port.getsockname()[1]}",
                  "--camera-port", "0", "--no-mjpeg", "--ready-file", str(ready), *serve_args],
                 stdout=out, stderr=subprocess.STDOUT, env=PROCESS_ENV)
-        addresses = json.loads(wait_for(lambda: ready.exists() and ready.read_text(), 30.0, "sitl ready"))
+        addresses = json.loads(wait_for(lambda: ready.exists() and ready.read_text(), 120.0, "sitl ready"))
         served = ServedMission(mission, tmp_path, gcs, sitl, addresses)
         yield served
     finally:

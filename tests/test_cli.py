@@ -13,7 +13,8 @@ from sitl.sim import LOG_COLUMNS
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 SUMMARY_KEYS = {  # DESIGN.md's contract, plus the scenario metrics
     "scenario", "mission_complete", "collided", "min_clearance_m", "waypoints_reached", "waypoints_total",
-    "sim_time_s", "wall_time_s", "time_in_mode_s", "law", "sensor", "envelope_warnings", "steady",
+    "sim_time_s", "wall_time_s", "time_in_mode_s", "law", "sensor", "scene", "envelope_warnings",
+    "steady",
 }
 
 
@@ -96,7 +97,10 @@ def test_sim_scene_overrides_the_camera_scene_and_refuses_an_unknown_one(capsys)
     # THEN the camera draws the textured scene, the rest of the file unchanged
     assert config.camera.scene == "textured" and config.sensor.kind == "vision"
     assert cli._load(path, None, None).camera.scene == "flat"
-    # AND an unknown scene is one usage error, exit status 2
-    with pytest.raises(SystemExit) as e:
-        cli.build_parser().parse_args(["sim", path, "--out", "x", "--scene", "photo"])
-    assert e.value.code == 2 and "invalid choice: 'photo'" in capsys.readouterr().err
+    # AND sitl serve and sitl fly (whose SITL draws the frames) take the same option,
+    # and an unknown scene is one usage error, exit status 2, on all three
+    for command in (["sim", path, "--out", "x"], ["serve", path], ["fly", path, "--out", "x"]):
+        assert cli.build_parser().parse_args([*command, "--scene", "textured"]).scene == "textured"
+        with pytest.raises(SystemExit) as e:
+            cli.build_parser().parse_args([*command, "--scene", "photo"])
+        assert e.value.code == 2 and "invalid choice: 'photo'" in capsys.readouterr().err

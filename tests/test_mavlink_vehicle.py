@@ -514,22 +514,35 @@ def test_px4_altitude_and_airspeed_follow_commanded_pitch_and_thrust():
         assert abs(huds[-1].climb) < 0.05
 
 
-def test_mjpeg_view_serves_the_camera_to_a_browser():
+@pytest.mark.parametrize("scene", ["flat", "textured"])
+def test_mjpeg_view_serves_the_camera_to_a_browser(scene):
     import urllib.error
     import urllib.request
 
     import cv2
     import numpy as np
 
-    # GIVEN the vehicle with its MJPEG view on a free port (640 x 480 camera)
-    with running_vehicle(small_config(camera={"width_px": 640, "height_px": 480}), speedup=1, mjpeg_port=0) as server:
+    def still() -> bytes | None:
+        try:
+            return urllib.request.urlopen(base + "/frame.jpg", timeout=HANG_S).read()
+        except urllib.error.HTTPError as err:  # 503 until the first frame is drawn
+            assert err.code == 503
+            return None
+
+    # GIVEN the vehicle with its MJPEG view on a free port (640 x 480 camera), flying
+    # level at 50 m (the horizon across the middle of the view) over the chosen scene
+    config = small_config(camera={"width_px": 640, "height_px": 480, "scene": scene})
+    with running_vehicle(config, speedup=1, mjpeg_port=0) as server:
         base = f"http://127.0.0.1:{server.mjpeg.port}"
         # THEN the page embeds the stream, a still is a 640 x 480 JPEG, and the stream is multipart JPEG
         page = urllib.request.urlopen(base + "/", timeout=HANG_S).read()
         assert b"/stream.mjpg" in page
-        still = urllib.request.urlopen(base + "/frame.jpg", timeout=HANG_S).read()
-        image = cv2.imdecode(np.frombuffer(still, np.uint8), cv2.IMREAD_COLOR)
+        image = cv2.imdecode(np.frombuffer(wait_for(still, HANG_S, "a still"), np.uint8), cv2.IMREAD_COLOR)
         assert image.shape == (480, 640, 3)
+        # AND it shows the scene: the ground (the bottom 200 rows) one shade when flat,
+        # fields and roads when textured
+        ground_spread = float(image[280:].reshape(-1, 3).std(axis=0).max())  # per colour channel
+        assert ground_spread < 1.0 if scene == "flat" else ground_spread > 5.0
         with urllib.request.urlopen(base + "/stream.mjpg", timeout=HANG_S) as stream:
             assert "multipart/x-mixed-replace" in stream.headers["Content-Type"]
             head = stream.read(200)

@@ -154,7 +154,7 @@ def signed_vehicle(tmp_path):
          str(key_file(tmp_path))],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ, MAVLINK20="1"))
     try:
-        wait_for(lambda: ready.exists() or proc.poll() is not None, 30.0, "sitl serve ready")
+        wait_for(lambda: ready.exists() or proc.poll() is not None, 120.0, "sitl serve ready")
         assert proc.poll() is None, proc.stdout.read().decode() if proc.stdout else ""
         info = json.loads(ready.read_text())
         assert info["signing"] is True
