@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
 DEMO = ROOT / "configs" / "demo_mission.yaml"
 AVOID_ONLY = {"mission.source": "autopilot", "link.control": "avoid_only"}
-FLIGHT_TIMEOUT_S = 300.0
+FLIGHT_TIMEOUT_S = 600.0  # a hang bound, as in test_fly_missions: the fig 5 flight takes 50 s on 2 idle cores
 HOOK_WAIT_S = 120.0
 """Wall-clock bound of a wait for the companion's log (a hung process, not a timing)."""
 
