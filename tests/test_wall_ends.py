@@ -325,12 +325,19 @@ def test_an_l_wall_drawn_as_two_walls_keeps_its_side_at_the_corner():
     _assert_rounded_safely(result)
 
 
-def test_a_wall_end_met_at_45_degrees_through_the_flat_camera():
-    # GIVEN the 45 deg end through the rendered flat camera and the OpenCV pipeline, which
-    # ranges the wall's foot (30 m above flat ground) and flags the end nearer than r_det
-    result = sim.run(load_config(MISSIONS / "wall_end_45.yaml", {"sensor.kind": "vision"}))
-    # THEN the same bar as with the geometric sensor
+@pytest.mark.parametrize("mission", ["wall_end_uturn", "wall_end_45", "wall_l_shape"])
+def test_wall_ends_are_rounded_at_the_standoff_through_the_textured_camera(mission):
+    # GIVEN the three wall-end missions through the textured camera (camera.scene:
+    # textured: the walls drawn whole, to their real ends and beyond r_det, brick with
+    # windows over textured fields, haze, clouds) and the OpenCV pipeline, which finds the
+    # virtual point and the real ends from the walls' feet and parallax, 30 m up
+    config = load_config(MISSIONS / f"{mission}.yaml", {"sensor.kind": "vision", "camera.scene": "textured"})
+    result = sim.run(config)
+    # THEN the same bar as with the geometric sensor (measured: 37.4, 40.6 and 35.3 m
+    # against 32 m), and the L-shaped wall's second face is followed on the first's side
     _assert_rounded_safely(result)
+    if mission == "wall_l_shape":
+        assert not any("keeping it on the left" in text for _, text in result.log.events)
 
 
 class _FlagSources:
