@@ -64,7 +64,12 @@ RATE_CHECK_S = 0.25
 
 
 class CompanionApp:
-    """One companion run: the parts and the tasks that feed them (module docstring)."""
+    """One companion run: the parts and the tasks that feed them (module docstring).
+
+    About 160 lines, at the house's ~150: the start-up and the thin tasks (clock, rates,
+    mission, camera, control) that each hand their input to a part (FrameAligner,
+    GroundReport, the control state in companion.control, the Recorder); one control
+    step is :meth:`_control_once`, which joins them."""
 
     def __init__(self, config: MissionConfig, link: VehicleLink, camera, pipeline, log=print,
                  vehicle_wait_s: float = VEHICLE_WAIT_S, log_dir: Path | None = None):

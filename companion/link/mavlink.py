@@ -331,7 +331,12 @@ class MissionClient:
 class PymavlinkLink(VehicleLink):
     """A companion's MAVLink link through pymavlink: the connection (opened here, the
     one place), the receive task feeding a :class:`MavlinkInbox`, and what the
-    companion sends."""
+    companion sends.
+
+    About 160 lines, a little over the house's ~150: one short method per operation of
+    :class:`VehicleLink` (a message sent, a command with its ACK, a rate, a parameter, a
+    mode), each a few lines over the one connection; the parsing is the inbox's and the
+    mission protocol :class:`MissionClient`'s."""
 
     def __init__(self, url: str, source_system: int = 1, source_component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER,
                  signing_key: bytes | None = None):
