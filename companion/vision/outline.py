@@ -61,7 +61,8 @@ def line_coefficients(eta: np.ndarray, t: np.ndarray) -> tuple[float, float] | N
 
 def _bins(eta: np.ndarray, lo: float, hi: float, bin_rad: float) -> tuple[np.ndarray, int]:
     n = max(1, int(np.ceil((hi - lo) / bin_rad)))
-    return np.clip(((eta - lo) / bin_rad).astype(np.int64), 0, n - 1), n
+    bins = np.maximum(((eta - lo) / bin_rad).astype(np.int64), 0)
+    return np.minimum(bins, n - 1, out=bins), n  # np.clip, which is slower on small arrays
 
 
 def _coverage(bins: np.ndarray, n_bins: int, mask: np.ndarray) -> float:
@@ -75,17 +76,18 @@ def _line_scores(coef_a: np.ndarray, coef_b: np.ndarray, eta: np.ndarray, t: np.
     n = len(eta)
     bins, _ = _bins(eta, lo, hi, bin_px / f)
     # |A cos + B sin - t| against the tolerance in tan(elevation) (tol_px / f (1 + t^2)), in
-    # single precision (the hypotheses x the pixels: the cost of the fit).
-    res = np.multiply.outer(coef_a.astype(np.float32), np.cos(eta).astype(np.float32))
-    res += np.multiply.outer(coef_b.astype(np.float32), np.sin(eta).astype(np.float32))
-    res -= t.astype(np.float32)
+    # single precision (the pixels x the hypotheses: the cost of the fit), a pixel a row.
+    res = np.multiply.outer(np.cos(eta).astype(np.float32), coef_a.astype(np.float32))
+    res += np.multiply.outer(np.sin(eta).astype(np.float32), coef_b.astype(np.float32))
+    res -= t.astype(np.float32)[:, None]
     np.abs(res, out=res)
-    inl = res <= (tol_px / f * (1.0 + t * t)).astype(np.float32)
-    # The pixels are in bearing order, so each bin is one run of them: a hypothesis covers
-    # a bin when any of its run is an inlier.
+    inl = res <= (tol_px / f * (1.0 + t * t)).astype(np.float32)[:, None]
+    # The pixels are in bearing order, so each bin is one run of rows: a hypothesis covers
+    # a bin when any of its run is an inlier (OR over the run, the hypotheses packed 8 a byte).
     starts = np.flatnonzero(np.concatenate([[True], bins[1:] != bins[:-1]]))
-    covered = np.logical_or.reduceat(inl, starts, axis=1).sum(axis=1)
-    return covered * (n + 1) + inl.sum(axis=1)
+    packed = np.bitwise_or.reduceat(np.packbits(inl, axis=1), starts, axis=0)
+    covered = np.unpackbits(packed, axis=1, count=inl.shape[1]).sum(axis=0, dtype=np.int64)
+    return covered * (n + 1) + np.count_nonzero(inl, axis=0)
 
 
 def ransac_line(eta: np.ndarray, t: np.ndarray, f: float, lo: float, hi: float, tol_px: float,
