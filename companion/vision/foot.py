@@ -58,7 +58,7 @@ class ViewFloor:
         te = np.tan(eta)
         idx = np.searchsorted(self.tan_eta, te) - 1
         inside = (idx >= 0) & (idx < len(self.max_tan_el))
-        high = np.where(inside, self.max_tan_el[np.clip(idx, 0, len(self.max_tan_el) - 1)], -np.inf)
+        high = np.where(inside, np.take(self.max_tan_el, idx, mode="clip"), -np.inf)
         return inside & (tan_el < high)
 
     def visible(self, eta: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
@@ -66,7 +66,7 @@ class ViewFloor:
         te = np.tan(eta)
         idx = np.searchsorted(self.tan_eta, te) - 1
         inside = (idx >= 0) & (idx < len(self.min_tan_el))
-        low = np.where(inside, self.min_tan_el[np.clip(idx, 0, len(self.min_tan_el) - 1)], np.inf)
+        low = np.where(inside, np.take(self.min_tan_el, idx, mode="clip"), np.inf)
         return inside & (tan_el > low)
 
 
