@@ -267,7 +267,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
         timeout_s: float = DEFAULT_TIMEOUT_S, backend: str = "pymavlink", profile: str | None = None,
         scene: str | None = None, config=None, on_started=None, log=None, faults=None, cancel=None,
         signing_key: str | Path | None = None, companion_overrides: dict[str, object] | None = None,
-        injector_factory=None) -> dict:
+        injector_factory=None, plots: bool = True) -> dict:
     """Fly ``config_path`` as two processes; write the outputs in ``out``.
 
     ``speedup`` is the free-running pace (all of it without ``lockstep``).
@@ -377,7 +377,7 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
         problems.append(f"companion exited with status {companion_status}")
     record = None if faults is None else faults.as_dict() | {"measured": measured}
     summary = write_outputs(config, out, wall, lockstep=lockstep, speedup=speedup,
-                            companion_status=companion_status, problems=problems, faults=record)
+                            companion_status=companion_status, problems=problems, faults=record, plots=plots)
     return {"summary": summary, "problems": problems}
 
 
@@ -470,8 +470,9 @@ def _read_events(path: Path) -> list[tuple[float, str]]:
 
 def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup: float,
                   companion_status: int | None, problems: list[str] | None = None,
-                  faults: dict | None = None) -> dict:
-    """Join the two processes' records into sitl.report's outputs; returns the summary.
+                  faults: dict | None = None, plots: bool = True) -> dict:
+    """Join the two processes' records into sitl.report's outputs (``plots``: with the
+    plots); returns the summary.
     A control row that does not parse (a companion killed mid-write) is left out and
     counted in ``problems``; ``faults`` (what the fault harness applied) goes into the
     summary as is."""
@@ -530,7 +531,7 @@ def write_outputs(config, out: Path, wall_time_s: float, lockstep: bool, speedup
         sensor_kind="vision",
     )
     if log.rows:
-        summary = report.write_outputs(result, out)
+        summary = report.write_outputs(result, out, plots)
     else:
         summary = report.summary(result)
     summary |= {

@@ -208,13 +208,17 @@ def states_figure(results: list[SimResult], labels: list[str], title: str) -> Fi
     return fig
 
 
-def write_outputs(result: SimResult, out_dir: Path) -> dict:
-    """summary.json, timeseries.csv, events.log, trajectory.png, states.png in ``out_dir``."""
+def write_outputs(result: SimResult, out_dir: Path, plots: bool = True) -> dict:
+    """summary.json, timeseries.csv, events.log and, with ``plots``, trajectory.png and
+    states.png in ``out_dir`` (the two plots cost 0.6-0.8 s of CPU, whatever the flight's
+    length: most of writing the outputs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     s = summary(result)
     (out_dir / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     write_timeseries(result, out_dir / "timeseries.csv")
     (out_dir / "events.log").write_text("".join(f"{t:9.2f}  {escape(ev)}\n" for t, ev in result.log.events))
+    if not plots:
+        return s
     label = f"{result.config.guidance.law} / {result.sensor_kind}"
     plot_trajectory([result], [label], out_dir / "trajectory.png", result.config.scenario)
     plot_states([result], [label], out_dir / "states.png", result.config.scenario)

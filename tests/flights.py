@@ -7,7 +7,8 @@ more than one module carry ``pytest.mark.shared_flight(name)`` so that pytest-xd
 them on one worker (tests/conftest.py); the session fixtures of tests/conftest.py are
 grouped the same way by themselves.
 
-The results are shared, so tests only read them.
+The results are shared, so tests only read them. The tests' ``sitl fly`` flights go
+through :func:`fly` (no plots unless asked for).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from pathlib import Path
 import yaml
 
 from companion.config import load_config
+from sitl import fly as sitl_fly
 from sitl import sim
-from sitl.fly import fly
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 FIG5 = CONFIGS / "paper_fig5_waypoints.yaml"
@@ -39,6 +40,14 @@ def paper_flight(name: str, kind: str) -> sim.SimResult:
     path = CONFIGS / f"{name}.yaml"
     base = load_config(path)
     return sim.run(load_config(path, {"sensor.kind": kind, "sensor.rate_hz": base.camera.frame_rate_hz}))
+
+
+def fly(config_path: Path, out: Path, **options) -> dict:
+    """sitl.fly.fly without trajectory.png and states.png unless ``plots=True``: only
+    test_fly_missions' fig 5 reads them, and drawing them costs the test process 0.6-0.8 s
+    of CPU a flight, whatever its length (measured: fig 5's 170 s 1.0-1.3 s with them,
+    0.4-0.5 s without)."""
+    return sitl_fly.fly(config_path, out, **({"plots": False} | options))
 
 
 def fig5_first_seconds(path: Path, seconds: float = FIG5_FIRST_S) -> Path:

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sitl.fly import fly
+from tests.flights import fly
 from tests.mavlink_support import (
     HANG_S,
     TcpProxy,

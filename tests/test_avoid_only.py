@@ -20,8 +20,8 @@ from pymavlink import mavutil
 
 from companion.config import load_config
 from sitl import sim
-from sitl.fly import fly
 from sitl.world import World
+from tests.flights import fly
 
 MAV = mavutil.mavlink
 ROOT = Path(__file__).resolve().parent.parent

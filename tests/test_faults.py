@@ -45,7 +45,7 @@ from sitl.faults import (
     mavlink_id,
     stamp_s,
 )
-from sitl.fly import fly
+from tests.flights import fly
 from tests.mavlink_support import HANG_S, running_vehicle, small_config, wait_for
 
 MAV = mavutil.mavlink

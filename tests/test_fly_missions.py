@@ -25,8 +25,7 @@ from companion.link import framing
 from sitl import fly as fly_module
 from sitl import report
 from sitl.faults import CameraFaults, Faults, FrameStreamFaultProxy
-from sitl.fly import fly
-from tests.flights import FIG5_FIRST_S, fly_fig5_first_seconds, paper_flight
+from tests.flights import FIG5_FIRST_S, fly, fly_fig5_first_seconds, paper_flight
 from tests.mavlink_support import HANG_S
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -55,7 +54,7 @@ def rows(path: Path) -> list[dict]:
 @pytest.fixture(scope="module")
 def fig5(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig5")
-    return out, fly(FIG5, out, timeout_s=FLIGHT_TIMEOUT_S)
+    return out, fly(FIG5, out, timeout_s=FLIGHT_TIMEOUT_S, plots=True)  # the outputs, plots too, are checked
 
 
 def test_fig5_mission_flies_over_mavlink_without_collision_reaching_every_waypoint(fig5):
@@ -120,7 +119,7 @@ def test_sitl_sim_and_sitl_fly_summaries_mean_the_same(fig5, fig5_in_process, tm
     # GIVEN fig 5 flown both ways: over MAVLink (sitl fly) and in process (sitl sim, vision)
     out, result = fig5
     fly_s = result["summary"]
-    report.write_outputs(fig5_in_process, tmp_path)
+    report.write_outputs(fig5_in_process, tmp_path, plots=False)
     sim_s = json.loads((tmp_path / "summary.json").read_text())
     config = load_config(FIG5)
     # THEN sitl fly's summary has every key of sitl sim's, and the outcome fields agree

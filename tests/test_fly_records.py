@@ -17,7 +17,8 @@ import yaml
 
 from companion.config import load_config
 from companion.recorder import CONTROL_COLUMNS
-from sitl.fly import fly, write_outputs
+from sitl.fly import write_outputs
+from tests.flights import fly
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "configs" / "paper_fig5_waypoints.yaml"
@@ -51,7 +52,7 @@ def test_a_raw_newline_and_a_cut_row_in_the_records_still_give_a_summary(tmp_pat
     problems: list[str] = []
     # WHEN sitl fly joins them
     summary = write_outputs(config, tmp_path, 1.0, lockstep=True, speedup=1.0, companion_status=0,
-                            problems=problems)
+                            problems=problems, plots=False)
     # THEN summary.json is written, from the two rows that parse, and the other two are reported
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
     assert summary["sim_time_s"] == 3.0
