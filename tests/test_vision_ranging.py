@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from companion import config as cfg
 from companion.messages import Foot, ObstacleKind
 from companion.vision import CameraModel, VisionPipeline
-from companion.vision.detector import Detection
+from companion.vision.detector import Detection, DetectionParams
+from companion.vision.foot import FootFinder
+from companion.vision.outline import cylinder_shape
 from companion.vision.tracker import Tracker
 from sitl.camera import CameraPose, Renderer
 from sitl.dynamics import AircraftState
@@ -197,3 +200,29 @@ def test_a_cylinder_with_one_edge_clipped_is_ranged_through_its_visible_edge(sur
     assert (ob.left_clipped, ob.right_clipped) == ((True, False) if side < 0 else (False, True))
     assert ob.range_m == pytest.approx(surface_range_m, rel=0.05)
     assert abs(ob.range_m - surface_range_m) <= 3.0 * ob.range_sigma_m + 0.01 * surface_range_m
+
+
+@pytest.mark.parametrize("edges_m", [400.0, 900.0])
+def test_a_cylinders_base_outline_nearer_than_where_its_edges_fade_is_ranged_by_the_outline(edges_m):
+    # GIVEN the outline pixels of a 15 m cylinder's base arc 150 m away (nearest surface:
+    # tan_el = k / shape, k = -h (1 - sin beta) / 150), and its silhouette edges ending higher,
+    # where they faded against the ground behind (the tangent-point elevation of edges_m:
+    # tan_el = -(h / edges_m) (1 - sin beta) / cos beta)
+    config = _config()
+    camera = CameraModel.from_config(config.camera, config.sensor)
+    params = DetectionParams()
+    near_m, radius_m = 150.0, 15.0
+    beta = math.asin(radius_m / (near_m + radius_m))
+    eta = np.linspace(-beta, beta, 200)[1:-1]
+    tan_el = -ALT_M * (1.0 - math.sin(beta)) / near_m / cylinder_shape(eta, math.sin(beta))
+    v_end = -(ALT_M / edges_m) * (1.0 - math.sin(beta)) / math.cos(beta)
+    # WHEN its foot is found
+    foot = FootFinder(camera, params).foot(-beta, beta, False, False, None, None, eta, tan_el, ALT_M,
+                                           {-beta: v_end, beta: v_end})
+    # THEN it is the outline's range, trusted to foot_outline_sigma of it, not widened by the
+    # disagreement: beyond a 100 m detection range by more than 2 sigma (the disagreement as
+    # its 1-sigma, 250-750 m, would reach inside it)
+    assert foot is not None
+    assert foot.range_m == pytest.approx(near_m, rel=0.005)
+    assert foot.range_sigma_m == pytest.approx(params.foot_outline_sigma * foot.range_m, rel=1e-6)
+    assert foot.range_m - 2.0 * foot.range_sigma_m > 100.0

@@ -116,10 +116,16 @@ class FootFinder(ImagePart):
             # foot_unconfirmed_sigma of its range at the least.
             sigma = max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m)
             return replace(edge, range_sigma_m=sigma)
-        # They disagree (a ground line below the base, or an edge continued by the ground's):
-        # the nearer, with the disagreement as its uncertainty.
-        near = min(foot, edge, key=lambda x: x.range_m)
-        return replace(near, range_sigma_m=max(near.range_sigma_m, abs(foot.range_m - edge.range_m)))
+        if foot.range_m < edge.range_m:
+            # The edges end above the outline: they lost contrast against the ground behind
+            # (the base is then the outline), or the outline is a ground line in front (too
+            # near: the safe side). The outline, trusted to foot_outline_sigma of its range (the
+            # disagreement as its 1-sigma kept every far cylinder whose edges fade within
+            # r_det + 2 sigma).
+            return replace(foot, range_sigma_m=max(foot.range_sigma_m, self.params.foot_outline_sigma * foot.range_m))
+        # The edges end below the outline (an edge continued by the ground's, or the outline a
+        # line up the obstacle): the edges, with the disagreement as their uncertainty.
+        return replace(edge, range_sigma_m=max(edge.range_sigma_m, foot.range_m - edge.range_m))
 
     def _clipped_cylinder_foot(self, a: float, b: float, left_clipped: bool, eta_o: np.ndarray, tan_o: np.ndarray,
                                height_m: float, ends: dict[float, float | None]) -> Foot | None:

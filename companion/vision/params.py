@@ -104,6 +104,12 @@ class DetectionParams:
     foot_unconfirmed_sigma: float = 0.25
     """A foot range from one cue alone (the outline or the edges' ends) has a 1-sigma of at
     least this fraction of it: it is gated beyond the detection range only when far beyond."""
+    foot_outline_sigma: float = 0.1
+    """A cylinder's base outline nearer than where its silhouette edges end (they faded against
+    the ground behind) has a 1-sigma of at least this fraction of its range. Its error on the
+    far side is a ring of the obstacle's surface z above the ground taken for the base, which
+    reads h / (h - z) too far: gated at 2 sigmas, one at r_det stays reported for z up to
+    2 x this x h (10 m at 50 m height)."""
     sky_step_min: float = 4.0
     """A sky boundary (the horizon, a treeline's or an obstacle's top) is a brightening upwards
     along the world vertical of at least this many grey levels over 2 px, after smoothing
@@ -125,7 +131,7 @@ class DetectionParams:
                     "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
                     "foot_bin_px", "foot_min_run_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px",
                     "foot_agree",
-                    "foot_unconfirmed_sigma")
+                    "foot_unconfirmed_sigma", "foot_outline_sigma")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
