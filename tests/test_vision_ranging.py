@@ -226,3 +226,35 @@ def test_a_cylinders_base_outline_nearer_than_where_its_edges_fade_is_ranged_by_
     assert foot.range_m == pytest.approx(near_m, rel=0.005)
     assert foot.range_sigma_m == pytest.approx(params.foot_outline_sigma * foot.range_m, rel=1e-6)
     assert foot.range_m - 2.0 * foot.range_sigma_m > 100.0
+
+
+@pytest.mark.parametrize("sides", [(), ("left",), ("left", "right")])
+def test_a_poles_edges_ending_on_a_ground_line_behind_give_no_range(sides):
+    # GIVEN a 1 m pole 150 m away with no outline pixels between its edges, both edges ending
+    # at its base's tangent points (tan_el = -(h / 150) (1 - sin beta) / cos beta), and a
+    # straight ground line across the view through those two points (tan_el = -(h / D)
+    # cos(eta), D = h cos(beta) / -tan_el) seen outside the edges on ``sides``
+    config = _config()
+    camera = CameraModel.from_config(config.camera, config.sensor)
+    params = DetectionParams()
+    f = camera.intrinsics.fx
+    near_m, radius_m = 150.0, 1.0
+    beta = math.asin(radius_m / (near_m + radius_m))
+    v_end = -(ALT_M / near_m) * (1.0 - math.sin(beta)) / math.cos(beta)
+    line_m = ALT_M * math.cos(beta) / -v_end
+    pieces = {"left": np.arange(-beta - 40.0 / f, -beta - 4.0 / f, 0.5 / f),
+              "right": np.arange(beta + 4.0 / f, beta + 40.0 / f, 0.5 / f)}
+    eta = np.concatenate([pieces[s] for s in sides] + [np.empty(0)])
+    tan_el = -(ALT_M / line_m) * np.cos(eta)
+    # WHEN its foot is found
+    foot = FootFinder(camera, params).foot(-beta, beta, False, False, None, None, eta, tan_el, ALT_M,
+                                           {-beta: v_end, beta: v_end})
+    # THEN with the line running on past both edges, the edges ended where the ground behind
+    # turned the pole's shade, not at its base: no range (reported, as a foot out of view);
+    # with it on one side at most (the base's shadow), the edges' range with 25 % of it
+    if len(sides) == 2:
+        assert foot is None
+    else:
+        assert foot is not None
+        assert foot.range_m == pytest.approx(near_m, rel=0.005)
+        assert foot.range_sigma_m == pytest.approx(params.foot_unconfirmed_sigma * foot.range_m, rel=1e-6)

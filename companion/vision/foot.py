@@ -112,6 +112,10 @@ class FootFinder(ImagePart):
             return near_edges
         foot = self._outline.outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, floor)
         if foot is None:
+            if self._background_line(a, b, ends or {}, eta_o, tan_o):
+                # Where both edges end, a line on the ground behind runs on past them: they
+                # faded where the ground behind turned the obstacle's shade, not at its base.
+                return None
             # The edges alone, disagreeing (a pole, too thin for an outline): trusted to
             # foot_unconfirmed_sigma of its range at the least.
             sigma = max(edge.range_sigma_m, self.params.foot_unconfirmed_sigma * edge.range_m)
@@ -177,6 +181,38 @@ class FootFinder(ImagePart):
         sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * sigma_px / f
         spread = max(abs(r[1] - nearest) for r in results if r[0] >= best[0] - COVER_TIE)
         return Foot(nearest, max(sigma, spread), None, None)
+
+    def _background_line(self, a: float, b: float, ends: dict[float, float | None], eta_o: np.ndarray,
+                         tan_o: np.ndarray) -> bool:
+        """Whether the straight ground line through where the two edges end (t = A cos(eta) +
+        B sin(eta), the wall-line family) has outline pixels within ``foot_edge_tol_px`` of it
+        over ``foot_min_cover`` of ``foot_background_span_px`` (at least the silhouette's
+        width) outside each edge: a boundary of the ground behind the obstacle, where the
+        edges fade, rather than the base's tangent points (a base's line runs on to one side
+        at most, along its shadow)."""
+        p = self.params
+        f = self._f
+        va, vb = ends.get(a), ends.get(b)
+        if va is None or vb is None or not (math.isfinite(va) and math.isfinite(vb)):
+            return False
+        d = math.sin(b - a)
+        if d <= 0.0:
+            return False
+        coef_a = (va * math.sin(b) - vb * math.sin(a)) / d
+        coef_b = (vb * math.cos(a) - va * math.cos(b)) / d
+        span = max(p.foot_background_span_px / f, b - a)
+        margin = p.end_margin_px / f
+        bin_rad = p.outline_cover_bin_px / f
+        for lo, hi in ((a - margin - span, a - margin), (b + margin, b + margin + span)):
+            sel = (eta_o > lo) & (eta_o < hi)
+            eta, t = eta_o[sel], tan_o[sel]
+            model = coef_a * np.cos(eta) + coef_b * np.sin(eta)
+            close = np.abs((t - model) * f / (1.0 + t * t)) <= p.foot_edge_tol_px
+            n_bins = max(1, int(math.ceil((hi - lo) / bin_rad)))
+            covered = np.unique(np.minimum(((eta[close] - lo) / bin_rad).astype(np.int64), n_bins - 1))
+            if len(covered) < p.foot_min_cover * n_bins:
+                return False
+        return True
 
     def _edge_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, height_m: float,
                    ends: dict[float, float | None]) -> tuple[Foot, bool] | None:

@@ -104,6 +104,10 @@ class DetectionParams:
     foot_unconfirmed_sigma: float = 0.25
     """A foot range from one cue alone (the outline or the edges' ends) has a 1-sigma of at
     least this fraction of it: it is gated beyond the detection range only when far beyond."""
+    foot_background_span_px: float = 16.0
+    """Where a cylinder's two edges end with no outline, a ground line through both ends that
+    runs on this far (at least the silhouette's width) outside each edge is the ground behind
+    turning the obstacle's shade, not its base: no range, px."""
     foot_outline_sigma: float = 0.1
     """A cylinder's base outline nearer than where its silhouette edges end (they faded against
     the ground behind) has a 1-sigma of at least this fraction of its range. Its error on the
@@ -131,7 +135,7 @@ class DetectionParams:
                     "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
                     "foot_bin_px", "foot_min_run_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px",
                     "foot_agree",
-                    "foot_unconfirmed_sigma", "foot_outline_sigma")
+                    "foot_unconfirmed_sigma", "foot_outline_sigma", "foot_background_span_px")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
