@@ -47,6 +47,12 @@ class Foot:
     (the foot of the perpendicular from the aircraft)..."""
     line_distance_m: float | None = None
     """... and its distance; the foot point at bearing eta is at range D / cos(eta - eta_n)."""
+    edge_feet_m: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
+    """A wall's left and right silhouette edges' own feet: (range, 1-sigma) where each edge,
+    followed down, meets the ground (inf: it ends at the horizon); None for an edge clipped,
+    running below the view or not followed, and on a held line. A real end stands on the
+    foot line; the far silhouette of a wall running on out of range ends near the horizon
+    whatever line the foot fit found in front (companion.vision.pipeline: no real end)."""
     held: bool = False
     """A wall's line not seen in this frame but held from its track's last one, moved by the
     flight since (companion.vision.pipeline): it places the virtual point, flags no real end."""

@@ -283,10 +283,14 @@ def test_a_wall_edge_ranged_nearer_than_r_det_without_a_foot_line_is_a_real_end(
     def flagged(ob: ObstacleObservation) -> bool:
         return _flag_ranged_ends(ob, 80.0, 2.0, 4.0).left_real_end
 
-    # THEN an edge ranged 70 +- 2 m is an end (70 + 4 + 4 < 80)
+    # THEN an edge ranged 70 +- 2 m is an end: parallax measures the inverse range, and its
+    # rate 2 sigma slower puts it at 70 / (1 - 4 / 70) = 74.2 m, + 4 < 80
     assert flagged(_wall(left_range_m=70.0, left_range_sigma_m=2.0))
-    # AND 73 +- 2 m is not (73 + 4 + 4 > 80), nor one without a sigma, nor one unranged
+    # AND 73 +- 2 m is not (73 / (1 - 4 / 73) + 4 = 81.2), nor one without a sigma, nor one unranged
     assert not flagged(_wall(left_range_m=73.0, left_range_sigma_m=2.0))
+    # AND nor is a range whose 2 sigma exceed it (fig 7 through the textured camera: 24 +- 21 m
+    # coasting, the far silhouette of the wall 1500 m off; 24 + 4 + 42 = 70 < 80 called it near)
+    assert not flagged(_wall(left_range_m=24.0, left_range_sigma_m=21.0))
     assert not flagged(_wall(left_range_m=60.0))
     assert not flagged(_wall())
     # AND a clipped edge (the image border) never is, whatever its range

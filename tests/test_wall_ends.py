@@ -114,6 +114,29 @@ def test_the_pipeline_cut_flags_an_end_whose_foot_is_clearly_nearer_than_r_det()
     assert not _cut_wall(near_cut, R_DET, 2.0, 5.0).right_real_end
 
 
+def test_an_edge_not_standing_on_its_foot_line_is_no_real_end():
+    # GIVEN the line above (50 m, perpendicular at 0 deg, sigma 1 m at 50 m), the left edge at
+    # -30 deg where the line is 57.7 m off
+    def left_end(own: tuple[float, float] | None) -> bool:
+        ob = _foot_wall(-30.0, 20.0, 50.0, 0.0)
+        assert ob.foot is not None
+        ob = dataclasses.replace(ob, foot=dataclasses.replace(ob.foot, edge_feet_m=(own, None)))
+        cut = _cut_wall(ob, R_DET, 2.0)
+        assert cut is not None
+        return cut.left_real_end
+
+    # WHEN the edge, followed down, meets the ground there (57 +- 0.5 m) THEN it is a real end
+    assert left_end((57.0, 0.5))
+    # AND when it ends near the horizon, 900 +- 70 m off (fig 7 through the textured camera: the
+    # sine wall's far silhouette over a foot line fitted in front of it), it is not
+    assert not left_end((900.0, 70.0))
+    # AND nor at the horizon; but an edge whose own foot is within gate sigmas of r_det still
+    # is (errs near), as is one whose foot was not seen (None: below the view, not followed)
+    assert not left_end((math.inf, math.inf))
+    assert left_end((110.0, 6.0))
+    assert left_end(None)
+
+
 # ----------------------------------------------------------------------------- pure helpers
 
 

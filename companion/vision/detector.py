@@ -369,5 +369,7 @@ class EdgeDetector(ImagePart):
                         if not clipped}
                 foot = self._feet.foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends,
                                        floor)
+                if foot is not None and foot.line_distance_m is not None:
+                    foot = self._feet.with_edge_feet(foot, a, b, height_m, ends)
             out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot))
         return out

@@ -214,6 +214,28 @@ class FootFinder(ImagePart):
                 return False
         return True
 
+    def with_edge_feet(self, foot: Foot, a: float, b: float, height_m: float,
+                       ends: dict[float, float | None]) -> Foot:
+        """A wall's foot line with its edges' own feet (``Foot.edge_feet_m``): where each
+        unclipped edge a, b ends below (``ends``, as for :meth:`foot`), a wall's end standing
+        straight above its foot point: range h / tan(depression), inf at or above the horizon."""
+        def own(v: float | None) -> tuple[float, float] | None:
+            if v is None or not math.isfinite(v):
+                return None  # below the view, or not followed
+            if v >= 0.0:
+                return math.inf, math.inf
+            r = -height_m / v
+            return r, self._edge_end_sigma_m(r, height_m)
+
+        feet = (own(ends.get(a)), own(ends.get(b)))
+        return foot if feet == (None, None) else replace(foot, edge_feet_m=feet)
+
+    def _edge_end_sigma_m(self, range_m: float, height_m: float) -> float:
+        """1-sigma of a ground range from where a silhouette edge ends (half
+        ``foot_edge_tol_px``): d(h / t) = h / t^2 dt, dt = (1 + t^2) d(angle)."""
+        t = height_m / range_m
+        return range_m * range_m / height_m * (1.0 + t * t) * 0.5 * self.params.foot_edge_tol_px / self._f
+
     def _edge_foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, height_m: float,
                    ends: dict[float, float | None]) -> tuple[Foot, bool] | None:
         """A cylinder's foot from where its edges end (``VerticalEdges.bottoms``): each end is a
@@ -228,14 +250,12 @@ class FootFinder(ImagePart):
         if any(v is None or not v < 0.0 for v in values):
             return None
         beta = 0.5 * (b - a)
-        f = self._f
         feet = []
         for v in values:
             assert v is not None
             t_near = -v * math.cos(beta) / (1.0 - math.sin(beta))
             nearest = height_m / t_near
-            sigma = nearest * nearest / height_m * (1.0 + t_near * t_near) * 0.5 * self.params.foot_edge_tol_px / f
-            feet.append(Foot(nearest, sigma, None, None))
+            feet.append(Foot(nearest, self._edge_end_sigma_m(nearest, height_m), None, None))
         near, far = sorted(feet, key=lambda x: x.range_m)
         if far.range_m - near.range_m > self.params.foot_agree * far.range_m:
             return replace(near, range_sigma_m=max(near.range_sigma_m, far.range_m - near.range_m)), False

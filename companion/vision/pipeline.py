@@ -70,9 +70,14 @@ the companion's own policy, not a property of the picture (DESIGN.md):
   end, or the image border) whose foot is beyond r_det by the same margin is moved to
   that point and is no longer clipped; an end nearer than r_det by the same margin (and
   by ``vision.real_end_margin_fraction`` of r_det: a curved wall's foot bends off the
-  fitted line) stays and is flagged a real end (``ObstacleObservation.left_real_end``). So
-  the wall law holds on frames that show walls whole, and on frames cut at r_det (the
-  flat scene) nothing moves.
+  fitted line) stays and is flagged a real end (``ObstacleObservation.left_real_end``),
+  unless the edge's own foot (where it meets the ground followed down,
+  ``Foot.edge_feet_m``) is beyond r_det by the same margin: a real end stands on its foot
+  line. (Fig 7 through the textured camera: every false real end, 11 a flight, was the far
+  silhouette of the sine wall running on out of range, its edge ending 2-3 deg below the
+  horizon, 600-2000 m off, where the foot line fitted in front of it read 57-78 m.) So the
+  wall law holds on frames that show walls whole, and on frames cut at r_det
+  (the flat scene) nothing moves.
 * A wall whose foot line in this frame lies off its tracked range, farther or nearer, by
   ``tracker.range_agree_sigma`` and by ``vision.foot_track_margin_fraction`` of that range
   (the line a ground line in front, a furrow or a row of windows; the range the track's
@@ -100,7 +105,10 @@ the companion's own policy, not a property of the picture (DESIGN.md):
 * A wall without a measured foot line (its foot out of view) has no virtual point from
   ranging, but an unclipped edge the tracker ranges as a static point by motion parallax
   (``left_range_m``, given the airspeed; companion.vision.tracker) nearer than r_det by
-  the same margins is flagged a real end all the same (:func:`_flag_ranged_ends`).
+  the same margins is flagged a real end all the same (:func:`_flag_ranged_ends`). The
+  parallax measures the inverse range, so "nearer by ``gate`` sigmas" is taken on the
+  rate: rho / (1 - gate sigma / rho) within r_det (a range coasting with a 1-sigma near
+  itself, 24 +- 21 m, flagged the far silhouette of fig 7's wall, 1500 m off).
 """
 
 from __future__ import annotations
@@ -452,8 +460,8 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
     """The wall's extent within the detection range along its measured foot line: each
     edge whose foot lies clearly beyond r_det moved to the line's point at r_det (the
     virtual obstacle), each nearer by ``gate`` sigmas and ``end_margin_m`` flagged a real
-    end (unless not ``flag_ends``); None when no part of it is within r_det (module
-    docstring)."""
+    end (unless not ``flag_ends``, or its own foot is clearly beyond r_det); None when no
+    part of it is within r_det (module docstring)."""
     foot = ob.foot
     assert foot is not None and foot.line_distance_m is not None and foot.line_normal_bearing_rad is not None
     distance, eta_n = foot.line_distance_m, foot.line_normal_bearing_rad
@@ -474,6 +482,10 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
             return (r - r_det) / sigma
         return 0.0 if r == r_det else math.copysign(math.inf, r - r_det)
 
+    def stands_beyond(own: tuple[float, float] | None) -> bool:
+        """Whether the edge's own foot (``Foot.edge_feet_m``) is clearly beyond r_det."""
+        return own is not None and (math.isinf(own[0]) or own[0] - gate * own[1] > r_det)
+
     left, right = ob.left_bearing_rad, ob.right_bearing_rad
     left_clipped, right_clipped = ob.left_clipped, ob.right_clipped
     if left < lo and offset(left) > gate:
@@ -482,10 +494,11 @@ def _cut_wall(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: 
         right, right_clipped = hi, False
     if left > right:
         return None
-    # An unclipped edge clearly nearer than r_det is the wall's real end (a fixed point).
-    left_end = flag_ends and not left_clipped and left == ob.left_bearing_rad and offset(left, end_margin_m) < -gate
+    # An unclipped edge clearly nearer than r_det, standing on the line, is the wall's real end (a fixed point).
+    left_end = (flag_ends and not left_clipped and left == ob.left_bearing_rad and offset(left, end_margin_m) < -gate
+                and not stands_beyond(foot.edge_feet_m[0]))
     right_end = (flag_ends and not right_clipped and right == ob.right_bearing_rad
-                 and offset(right, end_margin_m) < -gate)
+                 and offset(right, end_margin_m) < -gate and not stands_beyond(foot.edge_feet_m[1]))
     if (left, right, left_end, right_end) == (ob.left_bearing_rad, ob.right_bearing_rad, False, False):
         return ob
     return replace(ob, left_bearing_rad=left, right_bearing_rad=right, left_clipped=left_clipped,
@@ -510,11 +523,14 @@ def _foot_within(ob: ObstacleObservation, r_det: float, gate: float) -> bool:
 
 def _flag_ranged_ends(ob: ObstacleObservation, r_det: float, gate: float, end_margin_m: float) -> ObstacleObservation:
     """A wall without a foot line with each unclipped edge whose tracked range (motion
-    parallax) is nearer than r_det by ``gate`` sigmas and ``end_margin_m`` flagged a real
-    end (module docstring)."""
+    parallax) is nearer than r_det by ``gate`` sigmas of its rate and ``end_margin_m``
+    flagged a real end (module docstring)."""
     def near(range_m: float | None, sigma_m: float | None, clipped: bool) -> bool:
-        return (not clipped and range_m is not None and sigma_m is not None
-                and range_m + end_margin_m + gate * sigma_m < r_det)
+        # Parallax measures the inverse range (rho = V sin(eta) / lambda_dot): the rate at gate
+        # sigmas below its estimate puts the point at rho / (1 - gate sigma / rho), not rho + gate sigma.
+        if clipped or range_m is None or sigma_m is None or not gate * sigma_m < range_m:
+            return False
+        return range_m / (1.0 - gate * sigma_m / range_m) + end_margin_m < r_det
 
     left = ob.left_real_end or near(ob.left_range_m, ob.left_range_sigma_m, ob.left_clipped)
     right = ob.right_real_end or near(ob.right_range_m, ob.right_range_sigma_m, ob.right_clipped)
