@@ -22,11 +22,13 @@ from companion.navigation import real_end_fix
 from companion.vision import Detection, Tracker
 from companion.vision.pipeline import _flag_ranged_ends
 from companion.vision.ranging import (
+    RangeEstimate,
     fit_slope,
     nearest_surface,
     parallax_range,
     width_growth_range,
 )
+from companion.vision.tracker import _standing
 
 D = math.radians
 V = 15.0
@@ -296,6 +298,21 @@ def test_a_wall_edge_ranged_nearer_than_r_det_without_a_foot_line_is_a_real_end(
     # AND a clipped edge (the image border) never is, whatever its range
     clipped = _flag_ranged_ends(_wall(right_range_m=50.0, right_range_sigma_m=1.0), 80.0, 2.0, 4.0)
     assert not clipped.right_real_end
+
+
+def test_a_wall_edge_whose_own_foot_is_far_has_no_static_point_range():
+    # GIVEN an edge ranged 23.8 +- 3.0 m by parallax, agree at 3 sigma (tracker.range_agree_sigma)
+    par = RangeEstimate(23.8, 3.0)
+    # WHEN the edge, followed down, meets the ground 928 +- 60 m off (fig 7 over MAVLink: the
+    # sine wall's far silhouette sliding along the wall, truth 952 m) THEN it has no range
+    assert _standing(par, (928.0, 60.0), 3.0) is None
+    # AND nor when the edge ends at the horizon
+    assert _standing(par, (math.inf, math.inf), 3.0) is None
+    # AND it keeps it where its own foot agrees (a real end stands on it), lies nearer (a
+    # ground line continuing the edge), or was not seen (None: clipped, below the view)
+    assert _standing(par, (26.0, 0.2), 3.0) == par
+    assert _standing(par, (12.0, 0.1), 3.0) == par
+    assert _standing(par, None, 3.0) == par
 
 
 def test_the_brain_takes_the_foot_line_first_then_the_parallax_range():

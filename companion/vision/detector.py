@@ -102,7 +102,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -135,6 +135,9 @@ class Detection:
     foot: Foot | None = None
     """The obstacle's foot measured over flat ground (docstring, 7); None when the height
     is unknown or the foot is out of view."""
+    edge_feet_m: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
+    """Its edges' own feet, with or without a foot (``Foot.edge_feet_m``): the tracker reports
+    no static-point range of an edge whose own foot is clearly farther (companion.vision.tracker)."""
 
 
 @dataclass(frozen=True)
@@ -364,12 +367,14 @@ class EdgeDetector(ImagePart):
             kind, evidence, rel = self._kind.classify(a, b, left_clipped, right_clipped, eta_o, tan_o, floor,
                                                       (tops.get(a), tops.get(b)), (bottoms.get(a), bottoms.get(b)))
             foot = None
+            edge_feet: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
             if height_m is not None:
                 ends = {e: bottoms.get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))
                         if not clipped}
                 foot = self._feet.foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends,
                                        floor)
-                if foot is not None and foot.line_distance_m is not None:
-                    foot = self._feet.with_edge_feet(foot, a, b, height_m, ends)
-            out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot))
+                edge_feet = self._feet.edge_feet(a, b, height_m, ends)
+                if foot is not None and foot.line_distance_m is not None and edge_feet != (None, None):
+                    foot = replace(foot, edge_feet_m=edge_feet)
+            out.append(Detection(a, b, left_clipped, right_clipped, kind, evidence, rel, foot, edge_feet))
         return out

@@ -214,11 +214,12 @@ class FootFinder(ImagePart):
                 return False
         return True
 
-    def with_edge_feet(self, foot: Foot, a: float, b: float, height_m: float,
-                       ends: dict[float, float | None]) -> Foot:
-        """A wall's foot line with its edges' own feet (``Foot.edge_feet_m``): where each
+    def edge_feet(self, a: float, b: float, height_m: float,
+                  ends: dict[float, float | None]) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        """The edges' own feet (``Foot.edge_feet_m``, ``Detection.edge_feet_m``): where each
         unclipped edge a, b ends below (``ends``, as for :meth:`foot`), a wall's end standing
-        straight above its foot point: range h / tan(depression), inf at or above the horizon."""
+        straight above its foot point: (range h / tan(depression), 1-sigma), inf at or above
+        the horizon; None where not seen."""
         def own(v: float | None) -> tuple[float, float] | None:
             if v is None or not math.isfinite(v):
                 return None  # below the view, or not followed
@@ -227,8 +228,7 @@ class FootFinder(ImagePart):
             r = -height_m / v
             return r, self._edge_end_sigma_m(r, height_m)
 
-        feet = (own(ends.get(a)), own(ends.get(b)))
-        return foot if feet == (None, None) else replace(foot, edge_feet_m=feet)
+        return own(ends.get(a)), own(ends.get(b))
 
     def _edge_end_sigma_m(self, range_m: float, height_m: float) -> float:
         """1-sigma of a ground range from where a silhouette edge ends (half

@@ -88,6 +88,12 @@ real end is such a point (the pipeline flags it a real end when it is nearer tha
 detection range, companion.vision.pipeline); the paper's virtual obstacle is not (it
 reads far, or gives no estimate).
 
+A wall's edge is reported without its static-point range in a frame where the edge's own
+foot (where it meets the ground, followed down: ``Detection.edge_feet_m``) is farther than
+that range by ``range_agree_sigma``: a curved wall's far silhouette slides along the wall as
+the aircraft flies and can pass the static-point test at any range (fig 7 over MAVLink: 23 +-
+3 m and 48 +- 7 m for silhouettes whose feet were 930 and 670 m off, flagged real ends).
+
 A rate fitted over the window is the rate at the window's mean time, so its range is
 carried to the frame's time along rho_dot = -V cos(eta) (eq (2)). The static-point test:
 an estimate is used only while it agrees (``ranging_consistency_sigma``) with the one half
@@ -314,7 +320,8 @@ class Tracker:
             left: tuple[float | None, float | None] = (None, None)
             right = left
             if kind is ObstacleKind.WALL:
-                left, right = (_pair(e) for e in edges)
+                left, right = (_pair(_standing(e, own, cfg.range_agree_sigma)) for e, own in zip(edges, det.edge_feet_m,
+                                                                                              strict=True))
             range_m, range_sigma_m = _range(track, det, kind, time_s, cfg, cues, foot, edges)
             out.append(ObstacleObservation(
                 track_id=track.track_id,
@@ -526,6 +533,18 @@ def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, cfg
 
 def _estimate(pair: tuple[float | None, float | None]) -> ranging.RangeEstimate | None:
     return None if pair[0] is None or pair[1] is None else ranging.RangeEstimate(pair[0], pair[1])
+
+
+def _standing(est: ranging.RangeEstimate | None, own: tuple[float, float] | None,
+              agree_sigma: float) -> ranging.RangeEstimate | None:
+    """A wall edge's static-point range, unless the edge's own foot in this frame
+    (``Detection.edge_feet_m``) is farther by ``agree_sigma`` of their combined 1-sigma: the
+    silhouette is then no static point there (module docstring)."""
+    if est is None or own is None:
+        return est
+    if math.isinf(own[0]) or own[0] - est.range_m > agree_sigma * math.hypot(own[1], est.sigma_m):
+        return None
+    return est
 
 
 def _pair(est: ranging.RangeEstimate | None) -> tuple[float | None, float | None]:
