@@ -197,7 +197,8 @@ def cmd_fly(args) -> int:
 
 
 def _serve_overrides(profile: str | None, scene: str | None) -> dict[str, object]:
-    """The config fields ``--profile`` and ``--scene`` override (both processes read the file)."""
+    """The config fields ``--profile`` and ``--scene`` override: the SITL's (``sitl serve`` is
+    passed both options), and this process's copy it scores and reports with."""
     overrides: dict[str, object] = {}
     if profile:
         overrides["autopilot.profile"] = profile
@@ -280,7 +281,9 @@ def fly(config_path: Path, out: Path, lockstep: bool = True, speedup: float = 1.
     proxies (tests put their own in the camera stream's or the link's path). ``cancel``
     (a threading.Event), once set, ends the run early (both processes stopped).
     ``signing_key`` (a key file) makes both processes sign (``--signing-key``).
-    ``profile`` and ``scene`` override ``autopilot.profile`` and ``camera.scene`` for both processes.
+    ``profile`` and ``scene`` override ``autopilot.profile`` and ``camera.scene`` in the SITL
+    (the companion reads neither: it learns the autopilot from its heartbeat, and its camera
+    is what the frames show).
     ``companion_overrides`` (dotted fields: ``mission.source``, ``link.control``) give the
     companion its own config, ``companion.yaml`` in ``out`` (:func:`companion_config`).
     Returns {"summary": the summary dict, "problems": [what went wrong, as text]}.
