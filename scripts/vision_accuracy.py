@@ -3,7 +3,7 @@
 
     scripts/vision_accuracy [--scene flat|textured|both] [--frames 2000] [--empty 300]
                             [--range-frames 1000] [--seed 1]
-                            [--error-frames 300] [--error-empty 150]
+                            [--error-frames 300] [--error-empty 150] [--misses FILE]
 
 Scenes and scoring: sitl.vision_eval. ``flat``: 1 to 4 obstacles within the detection
 range, roll within +-45 deg, pitch within +-10 deg, image effects from none to noise 3
@@ -22,6 +22,9 @@ with roll or pitch off by 0, 0.5, 1, 2 and 5 deg (random sign per frame): phanto
 obstacles per frame on obstacle-free and on obstacle frames, edge-bearing error,
 recall, and the frames the pipeline gave no measurement for, by its status.
 
+``--misses FILE`` writes every recall miss (sitl.vision_eval.AccuracyResult.misses: the
+truth obstacle and what re-renders its frame) as JSON, keyed by scene.
+
 Exit status 0 when every target is met in every scene run (and issue 7's "no phantom
 obstacle at 1 deg of attitude error" on flat).
 """
@@ -29,6 +32,7 @@ obstacle at 1 deg of attitude error" on flat).
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import cv2
@@ -83,8 +87,9 @@ def _shown(value, unit: str, walls_matched: int | None = None) -> str:
 
 def scene_figures(config: cfg.MissionConfig, scene: str, frames: int, empty: int, range_frames: int,
                   seed: int) -> dict:
-    """Every figure of the table for one scene."""
-    s = evaluate(config, frames, empty, seed=seed, scene=scene).summary()
+    """Every figure of the table for one scene (and its recall misses, ``misses``)."""
+    res = evaluate(config, frames, empty, seed=seed, scene=scene)
+    s = res.summary() | {"misses": res.misses}
     if range_frames:
         r_cfg = config.model_copy(update={"camera": config.camera.model_copy(update={"scene": scene})})
         r = evaluate_ranges(r_cfg, range_frames, seed=seed).summary()
@@ -167,6 +172,7 @@ def main() -> int:
                     "(default 300; 0 skips the table)")
     ap.add_argument("--error-empty", type=int, default=150, help="obstacle-free scenes per attitude-error row "
                     "(default 150)")
+    ap.add_argument("--misses", metavar="FILE", help="write every recall miss, with its frame, as JSON")
     args = ap.parse_args()
     if args.frames < 1 or min(args.empty, args.range_frames, args.error_frames, args.error_empty) < 0:
         ap.error("--frames must be >= 1 and --empty, --range-frames, --error-frames, --error-empty >= 0")
@@ -181,6 +187,11 @@ def main() -> int:
           f"{args.range_frames} foot-range frames, {w}x{h}, {config.sensor.fov_deg:g} deg FOV, detection range "
           f"{config.sensor.detection_range_m:g} m, seed {args.seed} ({took:.1f} s)")
     ok = print_table(results)
+    if args.misses:
+        with open(args.misses, "w") as f:
+            json.dump({sc: r["misses"] for sc, r in results.items()}, f)
+        print(f"recall misses written to {args.misses}: " + ", ".join(f"{sc} {len(r['misses'])}"
+                                                                         for sc, r in results.items()))
     if "flat" in scenes and (args.error_frames or args.error_empty):
         ok &= attitude_error_table(config, args.error_frames, args.error_empty, args.seed)
     return 0 if ok else 1

@@ -90,6 +90,10 @@ class AccuracyResult:
     """Frames with an obstacle drawn beyond 1.1 r_det."""
     statuses: dict[str, int] = field(default_factory=dict)
     """Frames by the pipeline's status (companion.vision.pipeline), when it reports one."""
+    misses: list[dict[str, Any]] = field(default_factory=list)
+    """Recall misses, one per truth obstacle counted for recall and not found (a refused
+    frame's such obstacles too, with its status): the truth (kind, bearings, nearest
+    range) and what re-renders the frame (its scene, camera, pose and render seed)."""
 
     def summary(self) -> dict[str, Any]:
         e = np.degrees(np.abs(self.edge_errors_rad)) if self.edge_errors_rad else np.array([np.nan])
@@ -336,18 +340,30 @@ def evaluate(config: cfg.MissionConfig, frames: int, empty_frames: int, seed: in
         if status is not None:
             key = status.kind.name
             res.statuses[key] = res.statuses.get(key, 0) + 1
+        missed: list = []
         if seen is None:
             res.no_measurement_frames += 1
-            continue
-        overlay = pipeline.last_overlay
-        assert overlay is not None and overlay.detections is not None, "a measurement comes with its detections"
-        evidence = {(d.left_bearing_rad, d.right_bearing_rad): d.kind_evidence for d in overlay.detections.detections}
-        near = _far_extents(config, world_cfg, 0.0, r_det) if textured else []  # everything beyond r_det
-        unmatched = _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty, evidence, near)
-        if textured:
-            res.beyond_frames += any(_overlap(f, s) >= 0.0 for s in unmatched for f in far)
-            phantoms = [s for s in unmatched if not any(_overlap(f, s) >= 0.0 for f in near)]
-            res.terrain_false_frames += terrain and bool(phantoms)
+            if not empty:
+                missed = [t for t in truth.obstacles if _visible_width_px(
+                    camera, t.left_bearing_rad, t.right_bearing_rad, roll, pitch) > MIN_WIDTH_PX]
+        else:
+            overlay = pipeline.last_overlay
+            assert overlay is not None and overlay.detections is not None, "a measurement comes with its detections"
+            evidence = {(d.left_bearing_rad, d.right_bearing_rad): d.kind_evidence
+                        for d in overlay.detections.detections}
+            near = _far_extents(config, world_cfg, 0.0, r_det) if textured else []  # everything beyond r_det
+            unmatched = _score(res, camera, truth.obstacles, seen.obstacles, roll, pitch, empty, evidence, near,
+                               missed)
+            if textured:
+                res.beyond_frames += any(_overlap(f, s) >= 0.0 for s in unmatched for f in far)
+                phantoms = [s for s in unmatched if not any(_overlap(f, s) >= 0.0 for f in near)]
+                res.terrain_false_frames += terrain and bool(phantoms)
+        res.misses += [{
+            "frame": k, "status": None if status is None else status.kind.name, "kind": t.kind.name,
+            "left_deg": math.degrees(t.left_bearing_rad), "right_deg": math.degrees(t.right_bearing_rad),
+            "range_m": nearest_range_m(world_cfg.obstacles[t.track_id].model_dump()),
+            "pose": [north, east, alt, heading, roll, pitch], "render_seed": k,
+            "world": scene_cfg.model_dump(), "camera": camera_cfg.model_dump()} for t in missed]
     return res
 
 
@@ -383,11 +399,13 @@ def _overlap(a, b) -> float:
 
 
 def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, pitch: float, empty: bool,
-           evidence: dict, real_beyond: Sequence = ()) -> list:
+           evidence: dict, real_beyond: Sequence = (), missed: list | None = None) -> list:
     """Score one frame into ``res``; the vision obstacles that matched no truth obstacle.
-    Those overlapping an obstacle of ``real_beyond`` (truth beyond r_det) are not false."""
+    Those overlapping an obstacle of ``real_beyond`` (truth beyond r_det) are not false.
+    The truth obstacles counted for recall and not found are appended to ``missed``."""
     from companion.messages import ObstacleKind
 
+    missed = [] if missed is None else missed
     matched_seen = set()
     for t in truth:
         best = max(seen, key=lambda s: _overlap(t, s), default=None)
@@ -397,6 +415,8 @@ def _score(res: AccuracyResult, camera: CameraModel, truth, seen, roll: float, p
         if _visible_width_px(camera, t.left_bearing_rad, t.right_bearing_rad, roll, pitch) > MIN_WIDTH_PX:
             res.recall_total += 1
             res.recall_found += found
+            if not found:
+                missed.append(t)
         if best is None or not found:
             continue
         res.kind_total += 1
