@@ -293,3 +293,109 @@ def test_a_near_shaded_concrete_cylinder_is_one_obstacle(surface_m, bearing_deg,
     else:
         assert ob.left_bearing_rad == pytest.approx(left, abs=0.1 * DEG)
     assert ob.right_bearing_rad == pytest.approx(right, abs=0.1 * DEG)
+
+
+# A concrete cylinder near the aircraft on the open ground: where its silhouette edges cross
+# a field of its own grey shade they fade, while its base lies below the view (from
+# scripts/vision_accuracy's textured frames 418, 1031 and 1304 of seed 1, the other
+# obstacles left out): scenery, sun, clouds, haze, hills; the aircraft's position, heading,
+# roll and pitch; the cylinder's centre, radius and height.
+FADING_EDGES = [
+    ({"scenery_seed": 1, "sun_azimuth_deg": 298.6, "sun_elevation_deg": 26.8, "cloud_cover": 0.25,
+      "visibility_m": 9650.0, "horizon": "hills", "horizon_distance_m": 573.0, "horizon_height_m": 19.1,
+      "noise_sigma": 2.0, "exposure_gain": 0.8},
+     (-724.2, -978.7, 2.655, -18.71, -3.40), ((-696.05, -993.48), 6.92, 144.0)),
+    ({"scenery_seed": 1, "sun_azimuth_deg": 307.9, "sun_elevation_deg": 58.4, "cloud_cover": 0.6,
+      "visibility_m": 8976.0, "horizon": "hills", "horizon_distance_m": 746.0, "horizon_height_m": 11.0,
+      "noise_sigma": 2.0, "exposure_gain": 0.8},
+     (1471.71, -490.0, 83.537, -1.42, 0.77), ((1500.69, -447.56), 12.54, 135.6)),
+    ({"scenery_seed": 1, "sun_azimuth_deg": 254.1, "sun_elevation_deg": 68.3, "cloud_cover": 0.25,
+      "visibility_m": 16780.0, "horizon": "hills", "horizon_distance_m": 358.0, "horizon_height_m": 18.0,
+      "noise_sigma": 1.5, "blur_px": 0.5, "exposure_gain": 0.7},
+     (954.52, 1220.43, 166.742, 6.93, -0.15), ((917.25, 1214.39), 9.73, 106.0)),
+]
+
+
+@pytest.mark.parametrize("look,pose,cylinder", FADING_EDGES)
+def test_a_near_cylinder_whose_edges_fade_above_its_base_below_the_view_is_reported(look, pose, cylinder):
+    # GIVEN a concrete cylinder 25-40 m from its nearest point whose silhouette edges fade
+    # against a field of its shade at 5-9 deg below the horizon (main read 250-550 m from
+    # where they end, beyond r_det = 100 m by 2 of its 25 % sigmas: not reported)
+    north, east, heading_deg, roll_deg, pitch_deg = pose
+    (cn, ce), radius, height = cylinder
+    img = _frame([{"type": "cylinder", "center_ne_m": [cn, ce], "radius_m": radius, "height_m": height}],
+                 roll_deg, pitch_deg, heading_deg, north, east, **look)
+    rho = math.hypot(cn - north, ce - east)
+    eta = math.atan2(ce - east, cn - north) - heading_deg * DEG
+    eta = math.atan2(math.sin(eta), math.cos(eta))
+    camera = CameraModel.from_config(cfg.Camera(), cfg.Sensor())
+    # ... and its base's nearest point, atan(h / (rho - R)) below the horizon, below the view
+    _, v = camera.bearing_to_pixel(eta, -math.atan(ALT / (rho - radius)), roll_deg * DEG, pitch_deg * DEG)
+    assert rho - radius < 50.0 and float(v) > camera.height_px
+    pipeline = _pipeline(detection_range_m=100.0)
+    m = pipeline.process(img, 0.0, roll_deg * DEG, pitch_deg * DEG, heading_deg * DEG, ALT)
+    # THEN it is reported, unranged (the surface between its edges runs on out of the view,
+    # so does its base: a foot below the view is near), on its tangent bearings (4)-(5)
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    half = math.asin(radius / rho)
+    assert ob.left_bearing_rad == pytest.approx(eta - half, abs=0.1 * DEG)
+    assert ob.right_bearing_rad == pytest.approx(eta + half, abs=0.1 * DEG)
+    assert ob.range_m is None
+
+
+def test_a_near_cylinder_clipped_by_the_border_whose_edge_fades_is_reported():
+    # GIVEN a concrete cylinder 35 m from its nearest point, 10.8 m radius, filling the
+    # view's right side (its right tangent beyond the border), whose left edge fades against
+    # a track of its shade 6.5 deg below the horizon (main ranged it through that edge's end,
+    # 361 m: not reported; scripts/vision_accuracy's textured frame 736 of seed 1)
+    north, east, heading_deg, roll_deg, pitch_deg = -37.19, 1088.15, 12.871, 13.05, -8.41
+    cn, ce, radius = -11.41, 1125.78, 10.78
+    img = _frame([{"type": "cylinder", "center_ne_m": [cn, ce], "radius_m": radius, "height_m": 138.3}],
+                 roll_deg, pitch_deg, heading_deg, north, east, scenery_seed=1, sun_azimuth_deg=263.5,
+                 sun_elevation_deg=18.8, cloud_cover=0.6, visibility_m=19700.0)
+    rho = math.hypot(cn - north, ce - east)
+    eta = math.atan2(ce - east, cn - north) - heading_deg * DEG
+    pipeline = _pipeline(detection_range_m=100.0)
+    m = pipeline.process(img, 0.0, roll_deg * DEG, pitch_deg * DEG, heading_deg * DEG, ALT)
+    # THEN it is reported, unranged (the surface beside its edge runs on out of the view),
+    # its left edge on the tangent (4), clipped on the right
+    assert m is not None and len(m.obstacles) == 1
+    ob = m.obstacles[0]
+    assert ob.left_bearing_rad == pytest.approx(eta - math.asin(radius / rho), abs=0.1 * DEG)
+    assert ob.right_clipped and ob.range_m is None
+
+
+# Concrete cylinders 64-81 m off whose edges fade against green fields of their grey's
+# luminance, their bases in view (from sitl.range_eval's textured frames 98 and 120 of seed 1).
+FADING_EDGES_BASE_IN_VIEW = [
+    ({"scenery_seed": 1, "sun_azimuth_deg": 157.4, "sun_elevation_deg": 60.3, "cloud_cover": 0.6,
+      "visibility_m": 9937.0, "horizon": "hills", "horizon_distance_m": 486.0, "horizon_height_m": 16.8,
+      "noise_sigma": 1.5, "blur_px": 0.5, "exposure_gain": 0.7},
+     (1153.41, -1440.9, -4.205, 6.35, -5.70), ((1228.49, -1424.59), 12.48, 73.1)),
+    ({"scenery_seed": 0, "sun_azimuth_deg": 159.6, "sun_elevation_deg": 69.7, "cloud_cover": 0.6,
+      "visibility_m": 7700.0, "horizon": "treeline", "horizon_distance_m": 822.0, "horizon_height_m": 38.3},
+     (-1712.72, 1970.8, -111.889, -0.54, 3.49), ((-1750.75, 1887.1), 11.3, 124.6)),
+]
+
+
+@pytest.mark.parametrize("look,pose,cylinder", FADING_EDGES_BASE_IN_VIEW)
+def test_a_cylinder_whose_edges_fade_above_its_base_in_view_keeps_its_range(look, pose, cylinder):
+    # GIVEN a concrete cylinder whose edges fade against a field of its grey's luminance,
+    # its base in view against the green ground in front (the same luminance: in grey the
+    # surface would seem to run on out of the view; its colour ends at the base)
+    north, east, heading_deg, roll_deg, pitch_deg = pose
+    (cn, ce), radius, height = cylinder
+    img = _frame([{"type": "cylinder", "center_ne_m": [cn, ce], "radius_m": radius, "height_m": height}],
+                 roll_deg, pitch_deg, heading_deg, north, east, **look)
+    rho = math.hypot(cn - north, ce - east)
+    eta = math.atan2(ce - east, cn - north) - heading_deg * DEG
+    eta = math.atan2(math.sin(eta), math.cos(eta))
+    camera = CameraModel.from_config(cfg.Camera(), cfg.Sensor())
+    _, v = camera.bearing_to_pixel(eta, -math.atan(ALT / (rho - radius)), roll_deg * DEG, pitch_deg * DEG)
+    assert float(v) < camera.height_px - 10  # the base in view
+    m = _pipeline().process(img, 0.0, roll_deg * DEG, pitch_deg * DEG, heading_deg * DEG, ALT)
+    # THEN the surface is not taken to run on out of the view: the cylinder keeps a range
+    # (its edges', as on main: 114 and 145 m, with their disagreement as the 1-sigma)
+    assert m is not None and len(m.obstacles) == 1
+    assert m.obstacles[0].range_m is not None

@@ -84,7 +84,10 @@ Method, per frame (all vectorised over edge pixels; no per-pixel Python):
    1-sigma: the fit's RMS over sqrt(n) with a floor ``foot_floor_px``, through
    d(range) = range^2 / h (1 + tan^2 delta) d(delta). A cylinder with one edge clipped
    (half-width unknown) or a foot below the image gives no range. A cylinder's foot is
-   checked against where its silhouette edges end below (:meth:`companion.vision.foot.FootFinder.foot`).
+   checked against where its silhouette edges end below (:meth:`companion.vision.foot.FootFinder.foot`),
+   and has none when the surface between its edges runs on out of the view, colour and
+   shade, below where they end (they faded against the ground behind:
+   :class:`companion.vision.foot.SurfaceEnd`).
 
 Parts (each its own class, about 150 lines or less): the horizon
 (companion.vision.horizon: sky steps, the horizon line), the vertical edges
@@ -110,7 +113,7 @@ import numpy as np
 from companion.messages import Foot, ObstacleKind
 from companion.vision.camera_model import CameraModel
 from companion.vision.edges import VerticalEdges
-from companion.vision.foot import FootFinder, ViewFloor
+from companion.vision.foot import FootFinder, SurfaceEnd, ViewFloor
 from companion.vision.horizon import SKY_ABOVE_RAD, SKY_COLUMN_PX, HorizonFit, HorizonFitter, SkyStepFinder, SkySteps
 from companion.vision.kind import KindJudge
 from companion.vision.params import DEFAULT_PARAMS, DetectionParams, ImagePart
@@ -168,6 +171,9 @@ class FrameEdges:
     xn: np.ndarray
     """Normalised (undistorted) coordinates x/z, y/z of each edge pixel's ray."""
     yn: np.ndarray
+    colour: np.ndarray | None = None
+    """The BGR frame the grey one was made from (None: a grey frame), for the surface's
+    colour (companion.vision.foot.SurfaceEnd)."""
 
     @property
     def count(self) -> int:
@@ -193,9 +199,11 @@ class EdgeDetector(ImagePart):
         self._edges = VerticalEdges(camera, params)
         self._kind = KindJudge(camera, params)
         self._feet = FootFinder(camera, params)
+        self._surface = SurfaceEnd(camera, params)
 
-    def edge_pixels(self, gray: np.ndarray) -> FrameEdges:
-        """Canny edges of a grey frame, their gradients and their rays (camera frame)."""
+    def edge_pixels(self, gray: np.ndarray, colour: np.ndarray | None = None) -> FrameEdges:
+        """Canny edges of a grey frame, their gradients and their rays (camera frame);
+        ``colour``: the BGR frame it was made from, if any."""
         p = self.params
         w, h = self._w, self._h
         edges = cv2.Canny(gray, p.canny_low, p.canny_high)
@@ -218,7 +226,7 @@ class EdgeDetector(ImagePart):
             xn, yn = np.take(self.camera.ray_x, idx), np.take(self.camera.ray_y, idx)
         else:  # the ray table is linear: compute it (no scattered reads of a large table)
             xn, yn = (x - k.cx) * (1.0 / k.fx), (y - k.cy) * (1.0 / k.fy)
-        return FrameEdges(gray, edges, x, y, gx, gy, xn, yn)
+        return FrameEdges(gray, edges, x, y, gx, gy, xn, yn, colour)
 
     def horizon_in_view(self, roll_rad: float, pitch_rad: float) -> bool:
         """Whether this roll and pitch put the horizon across the usable image."""
@@ -288,8 +296,14 @@ class EdgeDetector(ImagePart):
             return find(bearings, tan_eta, tan_el, ahead & vertical, m, bins, offset, n_bins)
 
         floor = ViewFloor.of(self._sky.ring_level(m))
+
+        image = frame.colour if frame.colour is not None else gray
+
+        def surface_runs_out(a: float, b: float, end_tan_el: float, both_edges: bool) -> bool:
+            return self._surface.runs_out_of_view(image, m, a, b, end_tan_el, floor, both_edges)
+
         detections = self._obstacles(edge_list, horizon, cover, offset, eta_o, tan_el[outline], height_m, ends,
-                                     floor)
+                                     floor, surface_runs_out)
         return FrameDetections(tuple(detections), frame.edges, tuple(e[0] for e in edge_list), horizon)
 
     def _sky_cover(self, steps: SkySteps | None, m: np.ndarray, offset: int, n_bins: int, band: float) -> np.ndarray:
@@ -315,9 +329,13 @@ class EdgeDetector(ImagePart):
 
     def _obstacles(self, edges, horizon, cover, offset, eta_o, tan_o, height_m: float | None,
                    ends_of: Callable[[list[float], bool], dict[float, float | None]] | None = None,
-                   floor: ViewFloor | None = None) -> list[Detection]:
+                   floor: ViewFloor | None = None,
+                   surface_runs_out: Callable[[float, float, float, bool], bool] | None = None
+                   ) -> list[Detection]:
         """Cut the horizon at the edges; intervals without horizon are obstacles. ``ends_of``
-        (bearings, up): where the vertical edges at those bearings end below (up: above)."""
+        (bearings, up): where the vertical edges at those bearings end below (up: above);
+        ``surface_runs_out`` (a, b, where the edges end, both in view): whether the surface
+        between them runs on out of the view (:class:`SurfaceEnd`)."""
         lo, hi = horizon
         bearings = [lo] + [e for e, _ in edges if lo < e < hi] + [hi]
         margin = self.params.end_margin_px / self._f
@@ -372,7 +390,7 @@ class EdgeDetector(ImagePart):
                 ends = {e: bottoms.get(e, math.nan) for e, clipped in ((a, left_clipped), (b, right_clipped))
                         if not clipped}
                 foot = self._feet.foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, ends,
-                                       floor)
+                                       floor, surface_runs_out)
                 edge_feet = self._feet.edge_feet(a, b, height_m, ends)
                 if foot is not None and foot.line_distance_m is not None and edge_feet != (None, None):
                     foot = replace(foot, edge_feet_m=edge_feet)

@@ -1,7 +1,8 @@
 """An obstacle's foot over flat ground and its range (companion.vision.detector, 7).
 
-:class:`FootFinder` weighs the cues (the outline, where the silhouette edges end);
-:class:`OutlineFoot` finds the foot among the outline's curves of the obstacle's model.
+:class:`FootFinder` weighs the cues (the outline, where the silhouette edges end, where
+the surface between them ends); :class:`OutlineFoot` finds the foot among the outline's
+curves of the obstacle's model; :class:`SurfaceEnd` follows the surface down.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from companion.messages import Foot, ObstacleKind
@@ -22,6 +24,18 @@ _VIEW_BINS = 128
 (companion.vision.horizon), so that each holds samples of both the top and the bottom border."""
 _MIN_VISIBLE = 0.2
 """A foot candidate in view over less than this fraction of the obstacle's bearings is not judged."""
+_SURFACE_COLUMNS = 16
+"""At most this many columns of an obstacle's surface are followed down (:class:`SurfaceEnd`)."""
+_SURFACE_MIN_COLUMNS = 3
+"""An obstacle narrower (between its edges, inset) shows too little surface to follow."""
+_SURFACE_REF_PX = 8
+"""Rows whose mean is a row's reference shade (and rows above where the edges end needed), px."""
+_SURFACE_DEEPEST_RAD = math.radians(80.0)
+"""A surface is followed down to this depression at the most."""
+_SURFACE_GAP_PX = 4
+"""Rows between a row and the rows above it that give its reference shade, px."""
+_SURFACE_RUN_PX = 3
+"""Rows in a row off the reference that end a column's surface, px."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,12 +93,16 @@ class FootFinder(ImagePart):
 
     def foot(self, a: float, b: float, left_clipped: bool, right_clipped: bool, kind: ObstacleKind | None,
               rel: float | None, eta_o: np.ndarray, tan_o: np.ndarray, height_m: float,
-              ends: dict[float, float | None] | None = None, floor: ViewFloor | None = None) -> Foot | None:
+              ends: dict[float, float | None] | None = None, floor: ViewFloor | None = None,
+              surface_runs_out: Callable[[float, float, float, bool], bool] | None = None) -> Foot | None:
         """The obstacle's foot between bearings a and b, at height ``height_m`` (docstring, 7).
         ``ends``: tan(elevation) where its unclipped edges end below (None: below the view,
         NaN: not followed), from :meth:`companion.vision.edges.VerticalEdges.bottoms`. A cylinder whose base outline is
         too small or hidden (a pole) is ranged from where its edges end: the lower of the
-        two is the base's tangent point, the nearest point lower by its base arc."""
+        two is the base's tangent point, the nearest point lower by its base arc.
+        ``surface_runs_out`` (a, b, tan(elevation) where the edges end, both edges in view):
+        whether the surface between them runs on out of the view (:meth:`SurfaceEnd.
+        runs_out_of_view`): then so does the base, and a cylinder has no foot in view."""
         if kind is not ObstacleKind.WALL and any(v is None for v in (ends or {}).values()):
             # An edge runs out of the bottom of the image: so does the base (a cylinder's
             # lowest outline in view is then a panel joint or a ring of bark, a line of the
@@ -95,24 +113,37 @@ class FootFinder(ImagePart):
             return self._outline.outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
                                               floor)
         if left_clipped or right_clipped:
+            end = (ends or {}).get(b if left_clipped else a)
+            if surface_runs_out is not None and end is not None and end < 0.0 and surface_runs_out(a, b, end, False):
+                return None  # as below, with the visible edge alone
             return self._clipped_cylinder_foot(a, b, left_clipped, eta_o, tan_o, height_m, ends or {})
         found = self._edge_foot(a, b, left_clipped, right_clipped, height_m, ends or {})
         if found is None:
             # The edges were not followed below the horizon: nothing says an outline is the
             # base and not a line higher up it (which would put it too far).
             return None
-        edge, _ = found
+        end_tan_el = max(v for v in (ends or {}).values() if v is not None)
+        if surface_runs_out is not None and surface_runs_out(a, b, end_tan_el, True):
+            # The surface between the edges runs on out of the view: so does the base (the
+            # edges faded against the ground behind, and every outline in view is higher up).
+            return None
+        return self._weighed(found[0], a, b, kind, rel, eta_o, tan_o, height_m, ends or {}, floor)
+
+    def _weighed(self, edge: Foot, a: float, b: float, kind: ObstacleKind | None, rel: float | None,
+                 eta_o: np.ndarray, tan_o: np.ndarray, height_m: float, ends: dict[float, float | None],
+                 floor: ViewFloor | None) -> Foot | None:
+        """A cylinder's foot from its edges' ends (``edge``, :meth:`_edge_foot`) and its outline."""
         agree = self.params.foot_agree
         # The lowest outline is often a ground line in front of the base: the outline nearest
         # where the edges end, if it confirms them, is the base (its fit the more precise).
-        near_edges = self._outline.outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m,
-                                        floor, -math.atan(height_m / edge.range_m))
+        near_edges = self._outline.outline_foot(a, b, False, False, kind, rel, eta_o, tan_o, height_m, floor,
+                                                -math.atan(height_m / edge.range_m))
         if near_edges is not None and abs(near_edges.range_m - edge.range_m) <= agree * max(near_edges.range_m,
                                                                                            edge.range_m):
             return near_edges
-        foot = self._outline.outline_foot(a, b, left_clipped, right_clipped, kind, rel, eta_o, tan_o, height_m, floor)
+        foot = self._outline.outline_foot(a, b, False, False, kind, rel, eta_o, tan_o, height_m, floor)
         if foot is None:
-            if self._background_line(a, b, ends or {}, eta_o, tan_o):
+            if self._background_line(a, b, ends, eta_o, tan_o):
                 # Where both edges end, a line on the ground behind runs on past them: they
                 # faded where the ground behind turned the obstacle's shade, not at its base.
                 return None
@@ -260,6 +291,96 @@ class FootFinder(ImagePart):
         if far.range_m - near.range_m > self.params.foot_agree * far.range_m:
             return replace(near, range_sigma_m=max(near.range_sigma_m, far.range_m - near.range_m)), False
         return near, True
+
+
+class SurfaceEnd(ImagePart):
+    """Whether the surface between a cylinder's two silhouette edges runs on out of the view.
+
+    A silhouette edge ends where the obstacle meets the ground, but also where the ground
+    behind it turns the obstacle's shade: the edge fades there while the obstacle goes on,
+    often down to the bottom of the image (a near cylinder). The surface between the edges
+    tells them apart: down the obstacle its shade changes only slowly (the sun's Lambert
+    shading and the haze do not change down a vertical surface; its texture's blotches
+    drift), and at its base the ground in front begins, a step along the whole base.
+
+    The image is sampled between the edges (inset by ``end_margin_px``; columns 1 px
+    apart, at most ``_SURFACE_COLUMNS``) along the cylinder's base arcs (each row one arc,
+    tan_el = k / shape as in :meth:`OutlineFoot.outline_foot`, 1 px of elevation apart at
+    the centre bearing; 3-row means), from twice ``horizon_band_px`` above the horizon
+    (the obstacle hides it and rises above it) down; with one edge clipped by the image
+    border (the base arc unknown), along level rows, which the base's step still crosses
+    across most of the columns on a flat arc (a far cylinder's). A row is off the surface where the
+    columns' median distance from their mean over the ``_SURFACE_REF_PX`` rows from
+    ``_SURFACE_GAP_PX`` above it exceeds ``surface_step_min`` grey levels or three times
+    that median over the rows above where the edges end (the surface's texture and the
+    noise), whichever is more: the base's step moves every column at once, a texture's a
+    few. The surface runs out of the view when no ``_SURFACE_RUN_PX`` rows in a row below
+    where the edges end are off it before most columns leave the view.
+    """
+
+    def runs_out_of_view(self, image: np.ndarray, m: np.ndarray, a: float, b: float, end_tan_el: float,
+                         floor: ViewFloor | None, arc: bool = True) -> bool:
+        """Whether the surface between the edges at bearings a < b, which end at ``end_tan_el``
+        (the higher of the two), runs on out of the view; False when it cannot tell (too
+        narrow, too little of it above where the edges end). Not ``arc``: one of a, b is the
+        image border (the half-width unknown), the rows are level."""
+        p = self.params
+        f = self._f
+        margin = p.end_margin_px / f
+        lo, hi = a + margin, b - margin
+        n_cols = min(_SURFACE_COLUMNS, int((hi - lo) * f) + 1)
+        if n_cols < _SURFACE_MIN_COLUMNS:
+            return False
+        eta = np.linspace(lo, hi, n_cols)
+        if arc:
+            beta, centre = 0.5 * (b - a), 0.5 * (a + b)
+            scale = (1.0 - math.sin(beta)) / cylinder_shape(eta - centre, math.sin(beta))  # tan_el / centre's
+            deepest = end_tan_el * math.cos(beta) / (1.0 - math.sin(beta))  # the arc through the tangent points
+        else:
+            scale, deepest = np.ones(n_cols), end_tan_el
+        el_top = 2.0 * p.horizon_band_px / f
+        n_ref = int((el_top - math.atan(deepest)) * f) - 1  # rows above where the edges end
+        if n_ref < _SURFACE_REF_PX:
+            return False
+        el_bottom = max(float(np.arctan(np.min(floor.min_tan_el))) if floor is not None else -math.inf,
+                        -_SURFACE_DEEPEST_RAD)
+        el = el_top - np.arange(max(0, int((el_top - el_bottom) * f)) + 1) / f
+        if len(el) <= n_ref:
+            return True  # the view ends above where the edges end
+        tan_el = np.tan(el)[:, None] * scale[None, :]
+        cos_el = 1.0 / np.sqrt(1.0 + tan_el * tan_el)
+        rays = np.stack([cos_el * np.cos(eta)[None, :], cos_el * np.sin(eta)[None, :], -tan_el * cos_el],
+                        axis=-1) @ m
+        u, v = self.camera.project_camera_points(rays)
+        bp = p.border_px
+        with np.errstate(invalid="ignore"):
+            inside = (u >= bp) & (u <= self._w - 1 - bp) & (v >= bp) & (v <= self._h - 1 - bp)
+        inside = cv2.erode(inside.astype(np.uint8), np.ones((3, 1), np.uint8),
+                           borderType=cv2.BORDER_REPLICATE).astype(bool)  # with the 3-row means
+        if not inside[:n_ref].all():
+            return False
+        in_view = np.count_nonzero(inside, axis=1) >= 0.5 * n_cols
+        seen = int(np.argmin(in_view)) if not in_view.all() else len(el)  # most columns in view above this row
+        if seen <= n_ref:
+            return True
+        u = np.where(inside[:seen], u[:seen], -1.0).astype(np.float32)
+        v = np.where(inside[:seen], v[:seen], -1.0).astype(np.float32)
+        sampled = cv2.remap(image, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT).astype(np.float32)
+        strip = cv2.blur(sampled, (1, 3), borderType=cv2.BORDER_REPLICATE).reshape(seen, n_cols, -1)  # 3-row means
+        csum = np.concatenate([np.zeros((1,) + strip.shape[1:], np.float32), np.cumsum(strip, axis=0)])
+        rows = np.arange(seen)
+        top = np.maximum(rows - _SURFACE_GAP_PX - _SURFACE_REF_PX, 0)
+        bottom = np.maximum(rows - _SURFACE_GAP_PX, top + 1)
+        ref = (csum[bottom] - csum[top]) / (bottom - top).astype(np.float32)[:, None, None]
+        dist = np.max(np.abs(strip - ref), axis=2)  # the colour channel that moved most
+        # Each row's median over its columns in view (the others sorted last, as inf).
+        dist = np.sort(np.where(inside[:seen], dist, np.float32(np.inf)), axis=1)
+        n_in = np.count_nonzero(inside[:seen], axis=1)
+        row_dist = dist[rows, n_in // 2]
+        texture = float(np.median(row_dist[_SURFACE_GAP_PX + 1:n_ref])) if n_ref > _SURFACE_GAP_PX + 1 else 0.0
+        off = row_dist[n_ref:] > max(p.surface_step_min, 3.0 * texture)
+        runs = np.convolve(off.astype(np.int64), np.ones(_SURFACE_RUN_PX, np.int64), mode="valid")
+        return not bool(np.any(runs >= _SURFACE_RUN_PX))
 
 
 class OutlineFoot(ImagePart):

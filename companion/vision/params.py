@@ -114,6 +114,12 @@ class DetectionParams:
     far side is a ring of the obstacle's surface z above the ground taken for the base, which
     reads h / (h - z) too far: gated at 2 sigmas, one at r_det stays reported for z up to
     2 x this x h (10 m at 50 m height)."""
+    surface_step_min: float = 8.0
+    """Down an obstacle's surface its colour changes only slowly: a row along a cylinder's
+    base arc leaves the surface (the ground in front begins) where its columns' colour (the
+    median over them) moves off their mean a few rows above by more than this many grey
+    levels, or three times as much as it does up the surface, whichever is more
+    (companion.vision.foot.SurfaceEnd)."""
     sky_step_min: float = 4.0
     """A sky boundary (the horizon, a treeline's or an obstacle's top) is a brightening upwards
     along the world vertical of at least this many grey levels over 2 px, after smoothing
@@ -135,7 +141,7 @@ class DetectionParams:
                     "max_wall_residual_px", "horizon_fit_tol_px", "horizon_fit_min_span_px",
                     "foot_bin_px", "foot_min_run_px", "foot_floor_px", "foot_edge_gap_px", "foot_edge_tol_px",
                     "foot_agree",
-                    "foot_unconfirmed_sigma", "foot_outline_sigma", "foot_background_span_px")
+                    "foot_unconfirmed_sigma", "foot_outline_sigma", "foot_background_span_px", "surface_step_min")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

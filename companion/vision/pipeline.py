@@ -237,7 +237,8 @@ class VisionPipeline:
             raise ValueError(f"vision: the height above the ground must be a positive number of metres, got {height_m}")
         if airspeed_m_s is not None and not (math.isfinite(airspeed_m_s) and airspeed_m_s >= 0.0):
             raise ValueError(f"vision: the airspeed must be a finite number of m/s >= 0, got {airspeed_m_s}")
-        status, found, roll_rad, pitch_rad = self._check_and_detect(gray, roll_rad, pitch_rad, height_m)
+        colour = frame if frame.ndim == 3 else None
+        status, found, roll_rad, pitch_rad = self._check_and_detect(gray, roll_rad, pitch_rad, height_m, colour)
         measurement = None
         if found is not None:
             tracked = self.tracker.update(time_s, found.detections, heading_rad, airspeed_m_s)
@@ -339,8 +340,10 @@ class VisionPipeline:
         margin_m = self.checks.foot_track_margin_fraction * ob.range_m
         return abs(foot.range_m - ob.range_m) > max(k * math.hypot(foot.range_sigma_m, ob.range_sigma_m), margin_m)
 
-    def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, height_m: float | None):
-        """(status, detections or None, roll and pitch used) of one grey frame."""
+    def _check_and_detect(self, gray: np.ndarray, roll_rad: float, pitch_rad: float, height_m: float | None,
+                          colour: np.ndarray | None = None):
+        """(status, detections or None, roll and pitch used) of one grey frame (made from the
+        BGR frame ``colour``, if any)."""
         checks = self.checks
         sample = gray[::_SATURATION_STRIDE, ::_SATURATION_STRIDE]
         n = sample.size
@@ -351,7 +354,7 @@ class VisionPipeline:
             reason = (f"saturated exposure: {100 * max(white, black):.0f} % of the pixels at full {which} "
                       f"(vision.max_saturated_fraction {checks.max_saturated_fraction:g})")
             return VisionStatus(VisionStatusKind.UNHEALTHY, reason), None, roll_rad, pitch_rad
-        edges = self.detector.edge_pixels(gray)
+        edges = self.detector.edge_pixels(gray, colour)
         if edges.count < checks.min_edge_px:
             reason = (f"no edges: {edges.count} edge pixels (vision.min_edge_px {checks.min_edge_px}): "
                       "a capped lens or a blank image")
