@@ -234,7 +234,7 @@ def _road_lines(img: np.ndarray, lines, width_px: int, colour) -> None:
 
 @lru_cache(maxsize=4)
 def cloud_pyramid(seed: int, cover: float) -> tuple[np.ndarray, ...]:
-    """Cloud opacity (0-255, three equal channels) on the cloud plane, periodic, padded."""
+    """Cloud opacity (0-255, one channel) on the cloud plane, periodic, padded."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
     n = CLOUD_TILE_TEXELS
     noise = (0.55 * _periodic_noise(rng, n, n, 6, 6) + 0.3 * _periodic_noise(rng, n, n, 24, 24)
@@ -245,10 +245,9 @@ def cloud_pyramid(seed: int, cover: float) -> tuple[np.ndarray, ...]:
         threshold = float(np.quantile(noise, 1.0 - cover)) if cover < 1.0 else float(noise.min()) - 0.1
         alpha = np.clip((noise - threshold) / 0.08, 0.0, 1.0) * 0.92
     a = _to_u8(255.0 * alpha)
-    a3 = cv2.merge([a, a, a])
     pad = CLOUD_TILE_TEXELS // 2
-    return tuple(np.ascontiguousarray(np.pad(lv, ((0, pad), (0, pad), (0, 0)), mode="wrap"))
-                 for lv in _pyramid(a3, CLOUD_LEVELS, cv2.BORDER_WRAP))
+    return tuple(np.ascontiguousarray(np.pad(lv, ((0, pad), (0, pad)), mode="wrap"))
+                 for lv in _pyramid(a, CLOUD_LEVELS, cv2.BORDER_WRAP))
 
 
 MATERIALS = ("bark", "concrete", "brick")
@@ -535,8 +534,9 @@ class Sky:
         self.visibility_m = visibility_m
 
     def draw(self, canvas: Canvas, altitude_m: float, north_m: float, east_m: float, tmp: np.ndarray,
-             tmp2: np.ndarray) -> None:
-        """The rows above the horizon; ``tmp``, ``tmp2``: canvas-sized scratch images."""
+             tmp2: np.ndarray, grey: np.ndarray) -> None:
+        """The rows above the horizon; ``tmp``, ``tmp2``: canvas-sized scratch images,
+        ``grey`` a one-channel one (the opacity is warped in one channel: 40 % cheaper)."""
         ch, down, horizon_v = canvas.height, canvas.down, canvas.horizon_v
         v1 = int(min(ch, max(0, math.ceil(horizon_v)))) if math.isfinite(horizon_v) else (ch if down[0] < 0 else 0)
         if v1 <= 0:
@@ -575,13 +575,14 @@ class Sky:
             rise * ned_from_pix[1] - east_m * ned_from_pix[2],
             -ned_from_pix[2],
         ])
-        self.clouds.draw(canvas, hom, 0, vb, rise, tmp)
+        self.clouds.draw(canvas, hom, 0, vb, rise, grey)
         for r0 in range(0, vb, step):  # the cloud opacity times (cloud - sky), added
             r1 = min(vb, r0 + step)
             c0, c1 = canvas.columns(r0, r1)
             if c1 <= c0:
                 continue
             opacity, rows = tmp[r0:r1, c0:c1], tmp2[r0:r1, c0:c1]
+            cv2.cvtColor(grey[r0:r1, c0:c1], cv2.COLOR_GRAY2BGR, dst=opacity)
             cv2.resize(delta[r0:r1, None, :], (c1 - c0, r1 - r0), dst=rows, interpolation=cv2.INTER_NEAREST)
             cv2.multiply(opacity, rows, dst=opacity, scale=1.0 / 255.0)
             cv2.add(sky[r0:r1, c0:c1], opacity, dst=sky[r0:r1, c0:c1])
@@ -697,6 +698,7 @@ class Background:
         self._shape = (0, 0)
         self._kf_inv = np.linalg.inv(intrinsics.camera_matrix)
         self._canvas = self._tmp = self._tmp2 = self._air = np.empty((0, 0, 3), np.uint8)
+        self._grey = np.empty((0, 0), np.uint8)
 
     def draw(self, img: np.ndarray, rot: np.ndarray, north_m: float, east_m: float, altitude_m: float) -> None:
         """Fill ``img`` with the background seen with camera rotation ``rot`` (NED ->
@@ -732,7 +734,7 @@ class Background:
         slant = min(abs(by - ay), abs(bx - ax)) / max(abs(by - ay), abs(bx - ax), 1e-9)  # |tan| of the roll
         chunk = ch if slant < 1e-9 else max(HAZE_CHUNK_ROWS, min(ch, int(math.sqrt(CHUNK_COST_PX / slant))))
         canvas = Canvas(self._canvas[:ch, :cw], f, cx_c, cy_c, ned_from_pix, down, horizon_v, footprint, chunk)
-        self.sky.draw(canvas, altitude_m, north_m, east_m, self._tmp, self._tmp2)
+        self.sky.draw(canvas, altitude_m, north_m, east_m, self._tmp, self._tmp2, self._grey)
         self.ground.draw(canvas, altitude_m, north_m, east_m, self._air)
         if self.terrain is not None:
             self.terrain.draw(canvas, rc, yaw, altitude_m)
@@ -749,6 +751,7 @@ class Background:
             return
         shape = (max(ch, self._shape[0]), max(cw, self._shape[1]), 3)
         self._canvas, self._tmp, self._tmp2 = (np.empty(shape, np.uint8) for _ in range(3))
+        self._grey = np.empty(shape[:2], np.uint8)
         self._air = np.empty(shape, np.uint8)
         self._air[:] = _to_u8(AIRLIGHT_BGR)
         self._shape = shape[:2]
