@@ -877,7 +877,6 @@ class Renderer:
         self._cylinders = tuple(world.cylinders)
         self._walls = tuple(_wall_chunks(w) for w in world.walls)
         self._rng = np.random.default_rng(sensor_cfg.seed)
-        self._image = np.empty((k.height_px, k.width_px, 3), np.uint8)
 
     def camera_from_ned(self, pose: CameraPose) -> np.ndarray:
         """3x3 rotation taking an NED vector to camera axes at this pose (with the mount pitch)."""
@@ -897,9 +896,10 @@ class Renderer:
             raise ValueError(f"render: the camera must be above the ground, got altitude {pose.altitude_m} m")
         rng = self._rng if rng is None else rng
         gain = self._effects.gain(rng)
-        # Flat: the sky covers every pixel before anything else is drawn, so the frame is
-        # drawn into a new array (cheaper than copying a kept one out at the end).
-        img = self._image if self.textured else np.empty_like(self._image)
+        # The background (flat: the sky; textured: the canvas's warp) covers every pixel
+        # before anything else is drawn, so the frame is drawn into a new array (cheaper
+        # than copying a kept one out at the end).
+        img = np.empty((self.height_px, self.width_px, 3), np.uint8)
         rot = self.camera_from_ned(pose)
         origin = np.array([pose.north_m, pose.east_m, -pose.altitude_m])
         # Flat: the exposure gain scales every colour; textured: the finished frame.
@@ -925,7 +925,7 @@ class Renderer:
             items.sort(key=lambda it: -it[0])
             self._filler.fill(img, [p for _, polys in items for p in polys])
         self._effects.apply(img, gain if self.textured else 1.0, rng)
-        return img.copy() if self.textured else img
+        return img
 
     def _inside_cylinder(self, pose: CameraPose):
         for cyl in self._cylinders:
