@@ -79,9 +79,6 @@ MIN_STRIPED_PX = 24.0
 GUARD_PX = 1500.0
 """Polygons reaching further than this outside the image are clipped there before filling
 (OpenCV's fill time grows with a polygon's extent: +0.004 us per pixel of it)."""
-CULL_MARGIN_PX = 2.0
-"""A polygon whose vertices all lie this far or farther outside the image on one side is
-not drawn: OpenCV's anti-aliased fill reaches less than a pixel beyond a polygon."""
 WALL_PIECE_M = 25.0
 """Walls are drawn in pieces at most this long, each ordered by its own distance."""
 WALL_SIMPLIFY_M = 0.01
@@ -599,10 +596,10 @@ class _PolygonFiller:
         self.texturer = texturer
 
     def fill(self, img: np.ndarray, polys: list[Polygon]) -> None:
-        """Clip to the near plane, project, move silhouette edges in (AA_GROWTH_PX), drop
-        the polygons off the image (CULL_MARGIN_PX), clip to just outside the image
-        (OpenCV's fill time grows with the polygon's extent, even off-image) and fill, in
-        order; a textured polygon's texture is warped inside its fill straight after it."""
+        """Clip to the near plane, project, move silhouette edges in (AA_GROWTH_PX),
+        clip to just outside the image (OpenCV's fill time grows with the polygon's
+        extent, even off-image) and fill, in order; a textured polygon's texture is
+        warped inside its fill straight after it."""
         if not polys:
             return
         k = self.intrinsics
@@ -619,15 +616,6 @@ class _PolygonFiller:
         np.clip(uv, -1.0e7, 1.0e7, out=uv)
         starts = np.flatnonzero(np.concatenate([[True], poly[1:] != poly[:-1]]))
         uv = _offset_polygons(uv, np.where(flags, AA_GROWTH_PX, 0.0), starts)
-        # Polygons wholly off the image (their vertices' box CULL_MARGIN_PX or more outside
-        # it) draw nothing: dropped before the guard clip and the fill.
-        lo, hi = np.minimum.reduceat(uv, starts), np.maximum.reduceat(uv, starts)
-        m = CULL_MARGIN_PX
-        seen = (hi[:, 0] >= -m) & (lo[:, 0] <= self.width_px - 1.0 + m) & \
-            (hi[:, 1] >= -m) & (lo[:, 1] <= self.height_px - 1.0 + m)
-        if not seen.all():
-            keep = np.repeat(seen, np.diff(np.append(starts, len(uv))))
-            uv, flags, poly = uv[keep], flags[keep], poly[keep]
         g = GUARD_PX
         for axis, limit in ((0, self.width_px - 1.0), (1, self.height_px - 1.0)):
             if len(uv) and uv[:, axis].min() < -g:
