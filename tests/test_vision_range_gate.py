@@ -186,6 +186,34 @@ def test_a_near_cylinder_whose_foot_reads_far_is_reported_near():
         assert ob.range_m + 2.0 * ob.range_sigma_m < 100.0
 
 
+def test_a_near_cylinders_far_foot_refuted_by_parallax_is_not_taken_when_its_edge_clips():
+    # GIVEN a cylinder R = 10 m whose nearest point starts 80 m away, its "foot" read 150 m
+    # farther in every frame (a ground line behind its base), ranged near by its motion cues
+    # for 2 s; THEN its left edge is clipped by the border for 1.5 s (the aircraft turning
+    # toward it), so that neither its centre nor its width is sampled: the motion range
+    # coasts for RANGE_COAST_S and lapses
+    tracker = Tracker()
+    foot_of = lambda t, truth: truth + 150.0  # noqa: E731
+    out = _fly(tracker, 90.0, 10.0, foot_of, seconds=2.0)
+    assert out[-1][2].range_m is not None and abs(out[-1][2].range_m - out[-1][1]) < 5.0
+    border = -D(45.0)
+    late = []
+    for k in range(int(2.0 * FPS), int(3.5 * FPS)):
+        t = k / FPS
+        n = V * t
+        truth = math.hypot(90.0 - n, 20.0) - 10.0
+        full = _cylinder(n, 90.0, 10.0, foot_of(t, truth))
+        det = Detection(border, full.right_bearing_rad, True, False, ObstacleKind.CYLINDER, 1.0, None, full.foot)
+        late.append((t, truth, tracker.update(t, (det,), 0.0, V)[0]))
+    # THEN while the motion range coasts it stays near the truth, and once it has lapsed the
+    # track has no range (reported as near by the pipeline's gate), never the refuted foot
+    for _, truth, ob in late:
+        if ob.range_m is not None:
+            assert ob.range_sigma_m is not None
+            assert abs(ob.range_m - truth) <= 3.0 * ob.range_sigma_m + 1.0
+    assert late[-1][2].range_m is None
+
+
 def test_a_single_foot_outlier_is_held_out_and_a_lasting_one_restarts_the_filter():
     # GIVEN no airspeed (the foot alone ranges), a static obstacle approached at V, its foot
     # 120 m at t = 0 with 0.5 m sigma, foot_outlier_frames 3

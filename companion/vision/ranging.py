@@ -143,13 +143,18 @@ def nearest_surface(centre: RangeEstimate, width_rad: float) -> RangeEstimate:
     return RangeEstimate(centre.range_m * k, centre.sigma_m * k)
 
 
+def ranges_agree(a: RangeEstimate, b: RangeEstimate, agree_sigma: float) -> bool:
+    """Whether two estimates of one range lie within ``agree_sigma`` of their combined 1-sigma."""
+    return abs(a.range_m - b.range_m) <= agree_sigma * math.hypot(a.sigma_m, b.sigma_m)
+
+
 def fuse_ranges(foot: RangeEstimate | None, motion: RangeEstimate | None, agree_sigma: float) -> RangeEstimate | None:
     """One range from a track's foot and motion ranges (module docstring): the one there
     is; both within ``agree_sigma`` of their combined 1-sigma: their inverse-variance
     mean; else the motion range."""
     if foot is None or motion is None:
         return motion if foot is None else foot
-    if abs(foot.range_m - motion.range_m) > agree_sigma * math.hypot(foot.sigma_m, motion.sigma_m):
+    if not ranges_agree(foot, motion, agree_sigma):
         return motion
     if foot.sigma_m <= 0.0 or motion.sigma_m <= 0.0:
         return foot if foot.sigma_m <= motion.sigma_m else motion

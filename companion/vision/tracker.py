@@ -78,6 +78,11 @@ of the two filters' ranges (either one alone; both agreeing within
 ``range_agree_sigma``: their inverse-variance mean; apart: the motion range). So where
 the motion cues have a range, a foot that disagrees with it cannot bring a far obstacle
 within the detection range, and a motion range nearer than the foot is reported near.
+A foot filter the motion range disagreed with stays refuted when the motion range lapses
+(its edges clipped or lost for :data:`RANGE_COAST_S`): the track then has no range, and is
+reported as near, until a new foot filter starts (a textured cylinder field: a cylinder
+24 m off, ranged 35 m by parallax while its foot read 255-285 m on a ground line, took that
+foot the frame its parallax lapsed, was gated out as beyond r_det and was flown into).
 Without the airspeed, or before a track's motion cues have passed the static-point test
 (about ``ranging_window_s`` after it is first seen), the foot alone ranges it.
 
@@ -148,6 +153,8 @@ class _RangeFilter:
     p_vv: float
     time_s: float
     """Time of the newest measurement."""
+    refuted: bool = False
+    """A foot filter only: the track's motion range disagreed with it (module docstring)."""
 
     @classmethod
     def start(cls, range_m: float, sigma_m: float, time_s: float, rate_m_s: float | None = None) -> _RangeFilter:
@@ -527,6 +534,11 @@ def _range(track: _Track, det: Detection, kind: ObstacleKind, time_s: float, cfg
     track.motion_filter, motion_m, motion_sigma_m = _filtered(track.motion_filter, motion, time_s,
                                                               cfg.range_accel_m_s2)
     motion_range = _estimate((motion_m, motion_sigma_m))
+    if foot is not None and track.foot_filter is not None:
+        if motion_range is not None:
+            track.foot_filter.refuted = not ranging.ranges_agree(foot, motion_range, cfg.range_agree_sigma)
+        elif track.foot_filter.refuted:
+            foot = None  # refuted by the motion range, which has lapsed: no range (near) until a new foot filter
     fused = ranging.fuse_ranges(foot, motion_range, cfg.range_agree_sigma)
     return (None, None) if fused is None else (fused.range_m, fused.sigma_m)
 
