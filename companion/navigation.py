@@ -72,7 +72,11 @@ them (to order obstacles by nearness and to place them in the world):
   obstacle re-identified under a new id or kind is recognised by its place; another one
   in front of or behind it takes its side too, since passing that one the other way
   would cross the remembered one while it is near. Without a range an obstacle is
-  recognised by its track id only.
+  recognised by its track id only, with one exception: an unranged wall that takes over
+  from a target unseen (for less than ``target_lost_s``) takes the target's side, being as
+  likely the same wall under a new id (fig 7 through the textured camera, at 27 s, took
+  such a phantom on the other side by its vanishing point). A wall's point is placed only
+  from an unclipped guided edge: the image border is no point of it.
 * Kind: a target keeps the kind it was taken with until the avoidance ends; the law's
   wall terms (the virtual point's speed, epsilon_wall) follow the kind the tracker reports
   in each frame. Neither wrong law is safe on the wrong obstacle, but the mode change is the
@@ -407,7 +411,8 @@ def obstacle_point(ob: ObstacleObservation, side: int) -> tuple[float, float] | 
     whole, its centre (eqs (4)-(5): rho = t / cos(h) from the tangent range t, or
     rho = r_n / (1 - sin h) from the nearest point's, h its half-width); a cylinder with
     one edge clipped, its guided tangent point if that edge has a range; a wall, the point
-    of its foot line at the guided edge, else that edge's own range. None without a range."""
+    of its foot line at the guided edge, else that edge's own range. None without a range
+    or with the guided edge clipped (the image border is no point of the obstacle)."""
     edge = guided_edge_rad(ob, side)
     edge_clipped = ob.left_clipped if side > 0 else ob.right_clipped
     edge_range = ob.left_range_m if side > 0 else ob.right_range_m
@@ -424,9 +429,12 @@ def obstacle_point(ob: ObstacleObservation, side: int) -> tuple[float, float] | 
                 point = (mid, near[0] / (1.0 - math.sin(half)))
         elif not edge_clipped:
             point = (edge, edge_range)
-    else:
+    elif not edge_clipped:
+        # A clipped edge is the image border, not a point of the wall: the foot line there
+        # moves with the view (and a line misread by a few degrees put the point outside the
+        # wall's extent when it was re-identified, fig 7 through the textured camera).
         foot_range = ob.foot.range_at(edge) if ob.foot is not None else None
-        point = (edge, foot_range if foot_range is not None else None if edge_clipped else edge_range)
+        point = (edge, foot_range if foot_range is not None else edge_range)
     if point is None or point[1] is None or not (math.isfinite(point[0]) and math.isfinite(point[1])):
         return None
     return (point[0], point[1]) if point[1] > 0.0 else None
@@ -1080,11 +1088,20 @@ def transition(
         if first is not None:
             seen = next(ob for ob in raw if ob.track_id == first.track_id)
             memo = remembered(seen, passed, nav.side_memory_gate_rad)
-            side = memo.side if memo is not None else choose_side(seen, end_radius_m)
+            # The target just out of view, an unranged wall in the way is as likely the same wall
+            # under a new id (nothing places it elsewhere): it takes the target's side.
+            heir = target if (memo is None and current is None and seen.kind is ObstacleKind.WALL
+                              and nearest_range(seen) is None) else None
             why = ""
             if memo is not None:
+                side = memo.side
                 why = " (the side it was passed on)" if memo.track_id == first.track_id else (
                     f" (the side obstacle {memo.track_id}, there, was passed on)")
+            elif heir is not None:
+                side = heir.side
+                why = f" (the side of obstacle {heir.track_id}, unseen)"
+            else:
+                side = choose_side(seen, end_radius_m)
             new_mode = _mode_for(first.kind)
             unseen = " (unseen)" if target is not None and (current is None or mine is None) else ""
             events.append(

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from companion.config import parse_config
-from companion.messages import Measurement, ObstacleKind, ObstacleObservation, VehicleState
+from companion.messages import Foot, Measurement, ObstacleKind, ObstacleObservation, VehicleState
 from companion.navigation import (
     Brain,
     Mode,
@@ -474,6 +474,42 @@ def test_the_side_memory_places_a_cylinder_at_its_centre_and_sees_it_from_the_ai
     assert memory.seen_from(state(1.0, n=150.0))[0].bearing_rad is None  # passed: behind
     assert memory.seen_from(state(1.0, n=-10.0))[0].bearing_rad is None  # 110 m > r_det 100 m
     assert memory.seen_from(state(NAV.side_memory_s + 0.1)) == ()  # forgotten
+
+
+def test_a_wall_is_placed_from_its_guided_edge_only_when_that_edge_is_not_the_image_border():
+    # GIVEN a wall on the left (side -1, guided on its right edge at +10 deg) whose foot line
+    # lies 40 m off with its nearest point at -60 deg: at +10 deg it is 40 / cos(70 deg) away
+    foot = Foot(60.0, 1.0, D(-60), 40.0)
+    ob = wall(1, -45, 10, 0, left_clipped=True, foot=foot)
+    # THEN the remembered point is the foot line's at that edge
+    bearing, rng = obstacle_point(ob, -1)
+    assert bearing == pytest.approx(D(10)) and rng == pytest.approx(40.0 / math.cos(D(70)))
+    # AND with that edge the image border there is none, foot line or edge range notwithstanding:
+    # the border moves with the view, not with the wall
+    clipped = dataclasses.replace(ob, right_clipped=True, right_range_m=50.0, right_range_sigma_m=1.0)
+    assert obstacle_point(clipped, -1) is None
+
+
+def test_an_unranged_wall_taking_over_from_an_unseen_wall_target_takes_its_side():
+    # GIVEN wall 1 followed on the left (side -1), out of view for less than target_lost_s,
+    # and wall 5, unranged, no placed point covering it, across the nose, its chord right
+    # of the vanishing bearing -rel = -60 deg: by itself it would be taken on the right
+    target = Target(1, ObstacleKind.WALL, -1, 0.0)
+    phantom = wall(5, -20, 30, 60)
+    assert choose_side(phantom) == 1
+    t = 0.5 * NAV.target_lost_s
+    # WHEN it threatens
+    out = transition(Mode.FOLLOW_WALL, target, (phantom,), t, (0.0,), (0.0,), False, NAV)
+    # THEN it is taken on the left, the unseen target's side (nothing says it is another wall)
+    assert out.target == Target(5, ObstacleKind.WALL, -1, t)
+    assert any("(the side of obstacle 1, unseen)" in e for e in out.events)
+    # AND a ranged one, or one once the target is lost, is taken on its own side
+    ranged = dataclasses.replace(phantom, range_m=60.0, range_sigma_m=1.0)
+    out = transition(Mode.FOLLOW_WALL, target, (ranged,), t, (0.0,), (0.0,), False, NAV)
+    assert out.target is not None and out.target.side == 1
+    late = NAV.target_lost_s + 0.1
+    out = transition(Mode.FOLLOW_WALL, target, (phantom,), late, (0.0,), (0.0,), False, NAV)
+    assert out.target is not None and out.target.side == 1
 
 
 @pytest.mark.parametrize("side", [1, -1])
