@@ -11,6 +11,11 @@ The seeds are three of twelve from this generator; on the code before this chang
 seed 1 collided (-2.1 m), seed 9 passed at 0.0 m and seed 5 at 2.8 m (the other nine
 by 3.4 m or more), so these three are the regression cases. After it, all twelve fly
 with no collision and every waypoint, the closest pass 6.5 m.
+
+Through the textured camera (issue 8), the same twelve fields on main at f667dc9: seed
+11 collided (-1.1 m; a near cylinder gated out on a ground-line foot once its parallax
+lapsed, after a far cylinder's ground-line foot had made it a wall to follow), seed 8
+passed at 1.0 m, the other ten by 12 m or more. Seed 11 is the textured regression case.
 """
 
 from __future__ import annotations
@@ -76,9 +81,9 @@ def cylinder_field(seed: int, n: int = 6, band_m: float = 40.0) -> dict:
     }
 
 
-@pytest.mark.parametrize("seed", [1, 5, 9])
-def test_a_random_cylinder_field_is_flown_through_the_camera(seed):
-    config = parse_config(cylinder_field(seed))
+@pytest.mark.parametrize(("seed", "scene"), [(1, "flat"), (5, "flat"), (9, "flat"), (11, "textured")])
+def test_a_random_cylinder_field_is_flown_through_the_camera(seed, scene):
+    config = parse_config({**cylinder_field(seed), "camera": {"scene": scene}})
     cyls = config.world.obstacles
     # GIVEN a field as specified, inside the envelope
     assert len(cyls) == 6 and all(8.0 <= c.radius_m <= 25.0 for c in cyls)
