@@ -316,11 +316,11 @@ FADING_EDGES = [
 ]
 
 
-@pytest.mark.parametrize("look,pose,cylinder", FADING_EDGES)
-def test_a_near_cylinder_whose_edges_fade_above_its_base_below_the_view_is_reported(look, pose, cylinder):
-    # GIVEN a concrete cylinder 25-40 m from its nearest point whose silhouette edges fade
-    # against a field of its shade at 5-9 deg below the horizon (main read 250-550 m from
-    # where they end, beyond r_det = 100 m by 2 of its 25 % sigmas: not reported)
+def _cylinder_frame(look: dict, pose: tuple, cylinder: tuple) -> tuple:
+    """The textured frame of one cylinder ((centre NE, radius, height)) seen from ``pose``
+    ((north, east, heading, roll, pitch), deg) in ``look``: (image, range to its centre,
+    its centre's bearing, the image row of its base's nearest point, atan(h / (rho - R))
+    below the horizon)."""
     north, east, heading_deg, roll_deg, pitch_deg = pose
     (cn, ce), radius, height = cylinder
     img = _frame([{"type": "cylinder", "center_ne_m": [cn, ce], "radius_m": radius, "height_m": height}],
@@ -329,9 +329,20 @@ def test_a_near_cylinder_whose_edges_fade_above_its_base_below_the_view_is_repor
     eta = math.atan2(ce - east, cn - north) - heading_deg * DEG
     eta = math.atan2(math.sin(eta), math.cos(eta))
     camera = CameraModel.from_config(cfg.Camera(), cfg.Sensor())
-    # ... and its base's nearest point, atan(h / (rho - R)) below the horizon, below the view
     _, v = camera.bearing_to_pixel(eta, -math.atan(ALT / (rho - radius)), roll_deg * DEG, pitch_deg * DEG)
-    assert rho - radius < 50.0 and float(v) > camera.height_px
+    return img, rho, eta, float(v)
+
+
+@pytest.mark.parametrize("look,pose,cylinder", FADING_EDGES)
+def test_a_near_cylinder_whose_edges_fade_above_its_base_below_the_view_is_reported(look, pose, cylinder):
+    # GIVEN a concrete cylinder 25-40 m from its nearest point whose silhouette edges fade
+    # against a field of its shade at 5-9 deg below the horizon (main read 250-550 m from
+    # where they end, beyond r_det = 100 m by 2 of its 25 % sigmas: not reported)
+    img, rho, eta, base_v = _cylinder_frame(look, pose, cylinder)
+    _, _, heading_deg, roll_deg, pitch_deg = pose
+    radius = cylinder[1]
+    # ... and its base's nearest point, atan(h / (rho - R)) below the horizon, below the view
+    assert rho - radius < 50.0 and base_v > cfg.Camera().height_px
     pipeline = _pipeline(detection_range_m=100.0)
     m = pipeline.process(img, 0.0, roll_deg * DEG, pitch_deg * DEG, heading_deg * DEG, ALT)
     # THEN it is reported, unranged (the surface between its edges runs on out of the view,
@@ -384,16 +395,9 @@ def test_a_cylinder_whose_edges_fade_above_its_base_in_view_keeps_its_range(look
     # GIVEN a concrete cylinder whose edges fade against a field of its grey's luminance,
     # its base in view against the green ground in front (the same luminance: in grey the
     # surface would seem to run on out of the view; its colour ends at the base)
-    north, east, heading_deg, roll_deg, pitch_deg = pose
-    (cn, ce), radius, height = cylinder
-    img = _frame([{"type": "cylinder", "center_ne_m": [cn, ce], "radius_m": radius, "height_m": height}],
-                 roll_deg, pitch_deg, heading_deg, north, east, **look)
-    rho = math.hypot(cn - north, ce - east)
-    eta = math.atan2(ce - east, cn - north) - heading_deg * DEG
-    eta = math.atan2(math.sin(eta), math.cos(eta))
-    camera = CameraModel.from_config(cfg.Camera(), cfg.Sensor())
-    _, v = camera.bearing_to_pixel(eta, -math.atan(ALT / (rho - radius)), roll_deg * DEG, pitch_deg * DEG)
-    assert float(v) < camera.height_px - 10  # the base in view
+    img, _, _, base_v = _cylinder_frame(look, pose, cylinder)
+    _, _, heading_deg, roll_deg, pitch_deg = pose
+    assert base_v < cfg.Camera().height_px - 10  # the base in view
     m = _pipeline().process(img, 0.0, roll_deg * DEG, pitch_deg * DEG, heading_deg * DEG, ALT)
     # THEN the surface is not taken to run on out of the view: the cylinder keeps a range
     # (its edges', as on main: 114 and 145 m, with their disagreement as the 1-sigma)
