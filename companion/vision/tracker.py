@@ -374,7 +374,7 @@ class _Static:
             return False
         t0, r0, s0, eta0 = prior
         predicted = r0 - cues.airspeed_m_s * math.cos(0.5 * (eta0 + eta)) * (time_s - t0)
-        return abs(est.range_m - predicted) <= cues.config.ranging_consistency_sigma * math.hypot(est.sigma_m, s0)
+        return ranging.ranges_agree(est, ranging.RangeEstimate(predicted, s0), cues.config.ranging_consistency_sigma)
 
 
 @dataclass(frozen=True)
